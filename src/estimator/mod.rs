@@ -1,0 +1,1 @@
+//! estimator: under construction (see issues).

@@ -1,0 +1,1 @@
+//! insoles: under construction (see issues).

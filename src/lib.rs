@@ -1,0 +1,26 @@
+//! podokin: plantar pressure plus a few markers to multi-segment foot
+//! kinematics, and predictions of what an insole's stiffness does to the foot.
+//!
+//! The science modules (no axum, sqlx or tokio; each a stage of SCIENCE.md):
+//! - [`recording`]: the in-memory trial (pressure grid and frames, markers, forces).
+//! - [`formats`]: readers and writers of every accepted file format.
+//! - [`pressure`]: stance, centre of pressure, masks and zones, arch index (SCIENCE.md 2, 7).
+//! - [`model`]: the multibody foot model, kinematics, Jacobians, OpenSim interchange (SCIENCE.md 3).
+//! - [`contact`]: the ellipsoid contact model and elastic-foundation pressure (SCIENCE.md 4).
+//! - [`estimator`]: the PiGe kinematics estimator (SCIENCE.md 5).
+//! - [`dynamics`]: rigid-body dynamics, ligaments, bushing, integrator (SCIENCE.md 6).
+//! - [`insoles`]: reference torques, stance simulations, sweeps (SCIENCE.md 6).
+//! - [`stats`]: the linear mixed model (SCIENCE.md 7).
+//!
+//! The service (feature `service`, on by default) calls them:
+//! [`config`], [`telemetry`], [`store`], [`jobs`], [`api`], [`cli`].
+
+pub mod contact;
+pub mod dynamics;
+pub mod estimator;
+pub mod formats;
+pub mod insoles;
+pub mod model;
+pub mod pressure;
+pub mod recording;
+pub mod stats;

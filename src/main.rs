@@ -1,0 +1,2 @@
+//! The `podokin` binary: see [`podokin::cli`].
+fn main() {}

@@ -1,0 +1,1 @@
+//! model: under construction (see issues).

@@ -1,0 +1,1 @@
+//! pressure: under construction (see issues).

@@ -11,10 +11,13 @@
 //! - [`dynamics`]: rigid-body dynamics, ligaments, bushing, integrator (SCIENCE.md 6).
 //! - [`insoles`]: reference torques, stance simulations, sweeps (SCIENCE.md 6).
 //! - [`stats`]: the linear mixed model (SCIENCE.md 7).
+//! - [`trial`]: the upload metadata schema, plate pose and marker sets (CONVENTIONS.md).
+//! - [`analysis`]: per-trial glue: parse summaries, marker checks, the pressure analysis with the trial's options.
 //!
 //! The service (feature `service`, on by default) calls them:
 //! [`config`], [`telemetry`], [`store`], [`jobs`], [`api`], [`cli`].
 
+pub mod analysis;
 pub mod contact;
 pub mod dynamics;
 pub mod estimator;
@@ -24,3 +27,17 @@ pub mod model;
 pub mod pressure;
 pub mod recording;
 pub mod stats;
+pub mod trial;
+
+#[cfg(feature = "service")]
+pub mod api;
+#[cfg(feature = "service")]
+pub mod cli;
+#[cfg(feature = "service")]
+pub mod config;
+#[cfg(feature = "service")]
+pub mod jobs;
+#[cfg(feature = "service")]
+pub mod store;
+#[cfg(feature = "service")]
+pub mod telemetry;

@@ -1,2 +1,21 @@
 //! The `podokin` binary: see [`podokin::cli`].
-fn main() {}
+use clap::Parser;
+
+fn main() -> std::process::ExitCode {
+    podokin::telemetry::init_logging();
+    let cli = podokin::cli::Cli::parse();
+    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("podokin: cannot start the runtime: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(podokin::cli::run(cli)) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("podokin: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

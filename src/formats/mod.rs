@@ -56,3 +56,5 @@ impl ParseError {
         ParseError { location: Location::File, message: message.into() }
     }
 }
+mod pending;
+pub use pending::*;

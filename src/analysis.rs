@@ -1,0 +1,168 @@
+//! Per-trial glue between the upload metadata and the science modules:
+//! summaries of what was parsed, the marker checks that need no model, and
+//! the pressure analysis run with the trial's options. Pure (no service
+//! crates), shared by the `ingest` job and the CLI.
+
+use crate::recording::{ForceRecording, MarkerTrajectories, PressureRecording};
+use crate::trial::TrialMetadata;
+use serde_json::{json, Value};
+
+/// What the pressure file holds (stored as the trial's parse summary).
+pub fn pressure_summary(rec: &PressureRecording) -> Value {
+    let g = &rec.grid;
+    let duration = match (rec.times_s.first(), rec.times_s.last()) {
+        (Some(a), Some(b)) => b - a,
+        _ => 0.0,
+    };
+    json!({
+        "format": rec.format,
+        "placement": rec.placement,
+        "rows": g.rows,
+        "cols": g.cols,
+        "row_pitch_m": g.row_pitch_m,
+        "col_pitch_m": g.col_pitch_m,
+        "first_cell": [g.first_cell.0, g.first_cell.1],
+        "active_cells": g.active.iter().filter(|a| **a).count(),
+        "frames": rec.frame_count(),
+        "rate_hz": rec.rate_hz(),
+        "duration_s": duration,
+        "has_peak_image": rec.peak_pa.is_some(),
+        "side_in_file": rec.side,
+    })
+}
+
+/// What the force file holds.
+pub fn force_summary(f: &ForceRecording) -> Value {
+    json!({
+        "format": "forces",
+        "plates": f.plates.len(),
+        "samples": f.times_s.len(),
+        "rate_hz": f.rate_hz,
+    })
+}
+
+/// Marker problems a parser-level check can tell (422 at upload).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MarkerCheckError {
+    /// Markers the chosen set needs are absent (after `marker_map`).
+    #[error("markers missing for marker set {set}: {missing:?} (map file names with metadata.marker_map)")]
+    Missing {
+        /// Marker set name.
+        set: String,
+        /// Thesis names not found.
+        missing: Vec<String>,
+    },
+    /// A `marker_map` entry names a marker the file does not have.
+    #[error("marker_map names `{file_name}`, which is not in the marker file")]
+    MapUnknown {
+        /// The file-side name.
+        file_name: String,
+    },
+    /// Distances that no foot has: the file's units are wrong.
+    #[error("frame {frame}: markers {a} and {b} are {distance_m:.1} m apart; a shank and foot span under 1.5 m, so the file's units are probably wrong")]
+    ImplausibleUnits {
+        /// 0-based frame.
+        frame: usize,
+        /// One marker.
+        a: String,
+        /// The other.
+        b: String,
+        /// Their distance as read, m.
+        distance_m: f64,
+    },
+    /// Every tracked marker is missing in every frame.
+    #[error("the tracked markers have no samples")]
+    NoSamples,
+}
+
+impl MarkerCheckError {
+    /// Stable code for the problem body.
+    pub fn code(&self) -> &'static str {
+        match self {
+            Self::Missing { .. } | Self::MapUnknown { .. } => "markers.missing",
+            Self::ImplausibleUnits { .. } => "markers.units",
+            Self::NoSamples => "markers.empty",
+        }
+    }
+}
+
+/// Thesis name of each file marker: `marker_map` first, else the file's name.
+pub fn thesis_names(m: &MarkerTrajectories, meta: &TrialMetadata) -> Result<Vec<String>, MarkerCheckError> {
+    for file_name in meta.marker_map.keys() {
+        if m.marker_index(file_name).is_none() {
+            return Err(MarkerCheckError::MapUnknown { file_name: file_name.clone() });
+        }
+    }
+    Ok(m.names.iter().map(|n| meta.marker_map.get(n).cloned().unwrap_or_else(|| n.clone())).collect())
+}
+
+/// Check the marker file against the metadata's marker set: present names,
+/// samples, plausible units. Returns the marker summary.
+pub fn check_markers(m: &MarkerTrajectories, meta: &TrialMetadata) -> Result<Value, MarkerCheckError> {
+    let names = thesis_names(m, meta)?;
+    let required = meta.marker_set.required_markers();
+    let missing: Vec<String> =
+        required.iter().filter(|r| !names.iter().any(|n| n == *r)).map(|r| r.to_string()).collect();
+    if !missing.is_empty() {
+        return Err(MarkerCheckError::Missing { set: format!("{:?}", meta.marker_set).to_lowercase(), missing });
+    }
+    let tracked: Vec<usize> = if required.is_empty() {
+        (0..m.names.len()).collect()
+    } else {
+        required.iter().filter_map(|r| names.iter().position(|n| n == r)).collect()
+    };
+    let mut any_sample = false;
+    for k in 0..m.frame_count() {
+        let frame = m.frame(k);
+        for (i, &a) in tracked.iter().enumerate() {
+            let Some(pa) = frame.get(a).copied().flatten() else { continue };
+            any_sample = true;
+            for &b in &tracked[i + 1..] {
+                let Some(pb) = frame.get(b).copied().flatten() else { continue };
+                let d = ((pa[0] - pb[0]).powi(2) + (pa[1] - pb[1]).powi(2) + (pa[2] - pb[2]).powi(2)).sqrt();
+                // 1.5 m: longer than any shank + foot (knee epicondyle to hallux is ~0.6 m).
+                if !(d <= 1.5) {
+                    return Err(MarkerCheckError::ImplausibleUnits {
+                        frame: k,
+                        a: names[a].clone(),
+                        b: names[b].clone(),
+                        distance_m: d,
+                    });
+                }
+            }
+        }
+    }
+    if !any_sample && !tracked.is_empty() {
+        return Err(MarkerCheckError::NoSamples);
+    }
+    let gaps = m.positions_m.iter().filter(|p| p.is_none()).count();
+    Ok(json!({
+        "format": "markers",
+        "markers": m.names.len(),
+        "frames": m.frame_count(),
+        "rate_hz": m.rate_hz,
+        "gaps": gaps,
+        "tracked": tracked.iter().map(|&i| names[i].clone()).collect::<Vec<_>>(),
+    }))
+}
+
+/// Why the pressure analysis could not run (a job error with a stable code).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PressureAnalysisError {
+    /// The analysis module refused the recording.
+    #[error("{0}")]
+    Analysis(String),
+}
+
+impl PressureAnalysisError {
+    /// Stable job error code.
+    pub fn code(&self) -> &'static str {
+        "pressure.analysis"
+    }
+}
+
+/// The trial's pressure analysis, with the options its metadata gives.
+pub fn pressure_analysis(rec: &PressureRecording, _meta: &TrialMetadata) -> Result<Value, PressureAnalysisError> {
+    // BOOTSTRAP: replaced by crate::pressure::analyse when that module lands.
+    Ok(json!({"summary": pressure_summary(rec)}))
+}

@@ -1,0 +1,189 @@
+//! The HTTP API v1 (JSON; `Authorization: Bearer <key>`), the operational
+//! endpoints (`/healthz`, `/readyz`, `/metrics`), the OpenAPI document
+//! (`/openapi.json`, `/docs`) and the clinician pages (`static/`).
+//!
+//! A clinic sees only its own rows: every lookup is scoped by the caller's
+//! clinic, and anything else is a 404 (not 403, which would confirm it exists).
+
+mod handlers;
+mod openapi;
+mod problem;
+mod upload;
+
+pub use openapi::ApiDoc;
+pub use problem::{ApiError, Problem};
+
+use crate::config::Config;
+use crate::jobs::Wakeup;
+use crate::store::{Caller, Db, Role};
+use axum::extract::{DefaultBodyLimit, FromRequestParts, MatchedPath, Request, State};
+use axum::http::{header, request::Parts, HeaderName, HeaderValue, StatusCode};
+use axum::middleware::{self, Next};
+use axum::response::Response;
+use utoipa::OpenApi;
+use axum::routing::{get, post};
+use axum::Router;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+use tracing::Instrument;
+
+/// Shared by every handler.
+#[derive(Clone)]
+pub struct AppState {
+    /// The database.
+    pub db: Db,
+    /// Settings.
+    pub cfg: Arc<Config>,
+    /// Wakes in-process workers when a job is queued.
+    pub wakeup: Wakeup,
+    limiter: Arc<Mutex<HashMap<String, (i64, u32)>>>,
+}
+
+impl AppState {
+    /// State for a router.
+    pub fn new(db: Db, cfg: Config, wakeup: Wakeup) -> Self {
+        AppState { db, cfg: Arc::new(cfg), wakeup, limiter: Arc::default() }
+    }
+
+    /// Fixed one-minute window per clinic; false when over the limit.
+    fn admit(&self, clinic_id: &str) -> bool {
+        let limit = self.cfg.rate_limit_per_minute;
+        if limit == 0 {
+            return true;
+        }
+        let minute = crate::store::now_ms() / 60_000;
+        let Ok(mut map) = self.limiter.lock() else { return true };
+        let entry = map.entry(clinic_id.to_string()).or_insert((minute, 0));
+        if entry.0 != minute {
+            *entry = (minute, 0);
+        }
+        entry.1 += 1;
+        entry.1 <= limit
+    }
+}
+
+/// The caller, from the bearer key (401 without a valid one).
+pub struct Auth(pub Caller);
+
+impl FromRequestParts<AppState> for Auth {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, Self::Rejection> {
+        let unauthorized =
+            || ApiError::new(StatusCode::UNAUTHORIZED, "auth.required", "Send a valid API key as `Authorization: Bearer <key>`.");
+        let value = parts.headers.get(header::AUTHORIZATION).ok_or_else(unauthorized)?;
+        let key = value.to_str().ok().and_then(|v| v.strip_prefix("Bearer ")).map(str::trim).ok_or_else(unauthorized)?;
+        if key.is_empty() || key.len() > 200 {
+            return Err(unauthorized());
+        }
+        let caller = state.db.caller_for_key(key).await?.ok_or_else(unauthorized)?;
+        if !state.admit(&caller.clinic_id) {
+            return Err(ApiError::new(StatusCode::TOO_MANY_REQUESTS, "rate_limited", "Too many requests for this clinic; retry shortly."));
+        }
+        Ok(Auth(caller))
+    }
+}
+
+/// Admin keys only (403 for uploader keys: the caller's own clinic, so no leak).
+pub fn require_admin(caller: &Caller) -> Result<(), ApiError> {
+    if caller.role == Role::Admin {
+        Ok(())
+    } else {
+        Err(ApiError::new(StatusCode::FORBIDDEN, "auth.admin_required", "This needs an admin key."))
+    }
+}
+
+/// The whole application router.
+pub fn router(state: AppState) -> Router {
+    let upload_limit = state.cfg.max_upload_bytes;
+    let json_limit = state.cfg.max_json_bytes;
+    let static_dir = std::env::var("PODOKIN_STATIC_DIR").unwrap_or_else(|_| "static".into());
+    let upload = Router::new()
+        .route("/v1/patients/{id}/trials", post(upload::create_trial).get(handlers::list_trials))
+        .layer(DefaultBodyLimit::max(upload_limit));
+    let api = Router::new()
+        .route("/v1/patients", post(handlers::create_patient).get(handlers::list_patients))
+        .route("/v1/patients/{id}", get(handlers::get_patient).delete(handlers::delete_patient))
+        .route("/v1/trials/{id}", get(handlers::get_trial))
+        .route("/v1/trials/{id}/pressure-analysis", get(handlers::get_pressure_analysis))
+        .route("/v1/trials/{id}/pressure", get(handlers::get_pressure))
+        .route("/v1/jobs/{id}", get(handlers::get_job))
+        .route("/v1/jobs/{id}/cancel", post(handlers::cancel_job))
+        .route("/v1/keys", post(handlers::create_key).get(handlers::list_keys))
+        .route("/v1/keys/{id}", axum::routing::delete(handlers::revoke_key))
+        .route("/v1/audit", get(handlers::list_audit))
+        .route("/healthz", get(handlers::healthz))
+        .route("/readyz", get(handlers::readyz))
+        .route("/metrics", get(handlers::metrics))
+        .layer(DefaultBodyLimit::max(json_limit));
+    let mut app = Router::new()
+        .merge(upload)
+        .merge(api)
+        .merge(utoipa_swagger_ui::SwaggerUi::new("/docs").url("/openapi.json", ApiDoc::openapi()))
+        .fallback_service(tower_http::services::ServeDir::new(static_dir).not_found_service(axum::routing::any(not_found)))
+        .with_state(state.clone())
+        .layer(middleware::from_fn(observe));
+    if !state.cfg.cors_origins.is_empty() {
+        let origins: Vec<HeaderValue> = state.cfg.cors_origins.iter().filter_map(|o| o.parse().ok()).collect();
+        app = app.layer(
+            tower_http::cors::CorsLayer::new()
+                .allow_origin(origins)
+                .allow_headers([header::AUTHORIZATION, header::CONTENT_TYPE, HeaderName::from_static("idempotency-key")])
+                .allow_methods([axum::http::Method::GET, axum::http::Method::POST, axum::http::Method::DELETE]),
+        );
+    }
+    app
+}
+
+async fn not_found() -> ApiError {
+    ApiError::new(StatusCode::NOT_FOUND, "not_found", "No such resource.")
+}
+
+/// Request id, tracing span, metrics and security headers for every request.
+async fn observe(req: Request, next: Next) -> Response {
+    let request_id = req
+        .headers()
+        .get("x-request-id")
+        .and_then(|v| v.to_str().ok())
+        .filter(|v| v.len() <= 64 && v.chars().all(|c| c.is_ascii_alphanumeric() || c == '-'))
+        .map(str::to_string)
+        .unwrap_or_else(crate::store::new_id);
+    let route = req.extensions().get::<MatchedPath>().map(|p| p.as_str().to_string()).unwrap_or_else(|| "unmatched".into());
+    let method = req.method().to_string();
+    let span = tracing::info_span!("request", request_id = %request_id, method = %method, route = %route);
+    let start = Instant::now();
+    let mut resp = next.run(req).instrument(span.clone()).await;
+    let elapsed = start.elapsed();
+    let status = resp.status().as_u16();
+    crate::telemetry::observe_request(&method, &route, status, elapsed);
+    span.in_scope(|| tracing::info!(status, ms = elapsed.as_secs_f64() * 1e3, "request"));
+    let h = resp.headers_mut();
+    if let Ok(v) = HeaderValue::from_str(&request_id) {
+        h.insert("x-request-id", v);
+    }
+    h.insert("x-content-type-options", HeaderValue::from_static("nosniff"));
+    h.insert("x-frame-options", HeaderValue::from_static("DENY"));
+    h.insert("referrer-policy", HeaderValue::from_static("no-referrer"));
+    h.insert(
+        "content-security-policy",
+        HeaderValue::from_static("default-src 'self'; img-src 'self' data:; style-src 'self' 'unsafe-inline'; frame-ancestors 'none'"),
+    );
+    if route.starts_with("/v1/") {
+        h.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-store"));
+    }
+    resp
+}
+
+/// Serve until `shutdown` resolves.
+pub async fn serve(
+    listener: tokio::net::TcpListener,
+    state: AppState,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    axum::serve(listener, router(state)).with_graceful_shutdown(shutdown).await
+}
+
+/// Route-level state extractor alias.
+pub type St = State<AppState>;
+

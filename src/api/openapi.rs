@@ -1,0 +1,34 @@
+//! The OpenAPI document (utoipa), served at `/openapi.json` and by the
+//! offline Swagger UI at `/docs`; committed as `openapi/openapi.json`
+//! (a test fails when the committed copy is stale).
+
+use super::handlers;
+use super::upload;
+use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+use utoipa::{Modify, OpenApi};
+
+/// The API description.
+#[derive(OpenApi)]
+#[openapi(
+    info(title = "podokin", description = "Plantar pressure + four markers to multi-segment foot kinematics and insole predictions. \
+Errors are application/problem+json with a stable `code`; job error codes: pressure.parse, pressure.analysis, markers.missing, \
+markers.units, plate_pose.inconsistent, estimate.diverged, estimate.in_shoe, simulate.step_failed, store.unavailable, worker.lost, internal.panic."),
+    paths(
+        handlers::create_patient, handlers::list_patients, handlers::get_patient, handlers::delete_patient,
+        upload::create_trial, handlers::list_trials, handlers::get_trial, handlers::get_pressure_analysis,
+        handlers::get_pressure, handlers::get_job, handlers::cancel_job, handlers::create_key, handlers::list_keys,
+        handlers::revoke_key, handlers::list_audit, handlers::healthz, handlers::readyz, handlers::metrics,
+    ),
+    components(schemas(super::Problem, crate::store::KeyRow, crate::store::AuditRow)),
+    modifiers(&BearerAuth),
+)]
+pub struct ApiDoc;
+
+struct BearerAuth;
+
+impl Modify for BearerAuth {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        let components = openapi.components.get_or_insert_with(Default::default);
+        components.add_security_scheme("bearer", SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()));
+    }
+}

@@ -1,0 +1,234 @@
+//! The `podokin` command line. Other tools drive these commands: keep their
+//! names and flags stable.
+
+use crate::config::Config;
+use crate::store::Db;
+use clap::{Args, Parser, Subcommand};
+use std::time::Duration;
+
+/// podokin: plantar pressure + four markers to foot kinematics and insole predictions.
+#[derive(Debug, Parser)]
+#[command(name = "podokin", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the HTTP API with an in-process worker pool.
+    Serve(ServeArgs),
+    /// Run workers only (for other machines sharing one Postgres).
+    Worker(WorkerArgs),
+    /// Apply database migrations.
+    Migrate(DbArgs),
+    /// Manage clinics and their admin keys.
+    Clinic {
+        /// What to do.
+        #[command(subcommand)]
+        action: ClinicAction,
+    },
+    /// Print the OpenAPI document.
+    Openapi,
+}
+
+/// `--database-url`.
+#[derive(Debug, Clone, Args)]
+pub struct DbArgs {
+    /// `sqlite://podokin.db` (created if missing) or `postgres://user@host/db`.
+    #[arg(long, env = "DATABASE_URL", default_value = "sqlite://podokin.db")]
+    pub database_url: String,
+}
+
+/// Worker settings.
+#[derive(Debug, Clone, Args)]
+pub struct PoolArgs {
+    /// Compute threads (default: number of cores; 0 = no workers).
+    #[arg(long, env = "PODOKIN_WORKERS")]
+    pub workers: Option<usize>,
+    /// Lease length, seconds: a job whose worker misses heartbeats this long is re-claimed.
+    #[arg(long, env = "PODOKIN_LEASE_SECONDS", default_value_t = 30.0)]
+    pub lease_seconds: f64,
+    /// Heartbeat interval, seconds (well under the lease).
+    #[arg(long, env = "PODOKIN_HEARTBEAT_SECONDS", default_value_t = 5.0)]
+    pub heartbeat_seconds: f64,
+    /// Idle poll interval, milliseconds.
+    #[arg(long, env = "PODOKIN_POLL_MS", default_value_t = 500)]
+    pub poll_ms: u64,
+    /// Attempts for jobs failing with retryable errors.
+    #[arg(long, env = "PODOKIN_MAX_ATTEMPTS", default_value_t = 3)]
+    pub max_attempts: i64,
+    /// First retry delay, seconds (doubles per attempt).
+    #[arg(long, env = "PODOKIN_RETRY_BACKOFF_SECONDS", default_value_t = 2.0)]
+    pub retry_backoff_seconds: f64,
+}
+
+/// `serve` flags.
+#[derive(Debug, Clone, Args)]
+pub struct ServeArgs {
+    /// Database.
+    #[command(flatten)]
+    pub db: DbArgs,
+    /// Address to listen on.
+    #[arg(long, env = "PODOKIN_BIND", default_value = "127.0.0.1:8080")]
+    pub bind: String,
+    /// Workers.
+    #[command(flatten)]
+    pub pool: PoolArgs,
+    /// Largest upload, bytes (default 50 MB).
+    #[arg(long, env = "PODOKIN_MAX_UPLOAD_BYTES", default_value_t = 50 * 1024 * 1024)]
+    pub max_upload_bytes: usize,
+    /// Requests per minute per clinic (0 = unlimited).
+    #[arg(long, env = "PODOKIN_RATE_LIMIT_PER_MINUTE", default_value_t = 0)]
+    pub rate_limit_per_minute: u32,
+    /// Allowed CORS origin (repeatable); none = CORS closed.
+    #[arg(long = "cors-origin", env = "PODOKIN_CORS_ORIGINS", value_delimiter = ',')]
+    pub cors_origins: Vec<String>,
+}
+
+/// `worker` flags.
+#[derive(Debug, Clone, Args)]
+pub struct WorkerArgs {
+    /// Database.
+    #[command(flatten)]
+    pub db: DbArgs,
+    /// Workers.
+    #[command(flatten)]
+    pub pool: PoolArgs,
+}
+
+/// `clinic` actions.
+#[derive(Debug, Subcommand)]
+pub enum ClinicAction {
+    /// Create a clinic; prints its first admin key once, as the last line.
+    Create {
+        /// The clinic's name.
+        name: String,
+        /// Database.
+        #[command(flatten)]
+        db: DbArgs,
+    },
+    /// Revoke a clinic's admin keys and print a new one, as the last line.
+    RotateKey {
+        /// The clinic's id or name.
+        clinic: String,
+        /// Database.
+        #[command(flatten)]
+        db: DbArgs,
+    },
+}
+
+impl PoolArgs {
+    fn apply(&self, cfg: &mut Config) {
+        if let Some(w) = self.workers {
+            cfg.workers = w;
+        }
+        cfg.lease = Duration::from_secs_f64(self.lease_seconds.max(0.1));
+        cfg.heartbeat = Duration::from_secs_f64(self.heartbeat_seconds.max(0.05));
+        cfg.poll = Duration::from_millis(self.poll_ms.max(10));
+        cfg.max_attempts = self.max_attempts.max(1);
+        cfg.retry_backoff = Duration::from_secs_f64(self.retry_backoff_seconds.max(0.0));
+    }
+}
+
+async fn open_db(url: &str, cfg: &Config) -> Result<Db, String> {
+    let db = Db::connect(url, (cfg.workers as u32 * 2 + 8).max(10)).await.map_err(|e| format!("database: {e}"))?;
+    db.migrate().await.map_err(|e| format!("migrations: {e}"))?;
+    Ok(db)
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(s) => s,
+            Err(_) => {
+                let _ = ctrl_c.await;
+                return;
+            }
+        };
+        tokio::select! { _ = ctrl_c => {}, _ = term.recv() => {} }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
+}
+
+/// Run the command line; returns the process exit code.
+pub async fn run(cli: Cli) -> Result<(), String> {
+    match cli.command {
+        Command::Serve(args) => {
+            let mut cfg = Config { database_url: args.db.database_url.clone(), ..Config::default() };
+            args.pool.apply(&mut cfg);
+            cfg.max_upload_bytes = args.max_upload_bytes;
+            cfg.rate_limit_per_minute = args.rate_limit_per_minute;
+            cfg.cors_origins = args.cors_origins.clone();
+            let db = open_db(&cfg.database_url, &cfg).await?;
+            let listener = tokio::net::TcpListener::bind(&args.bind).await.map_err(|e| format!("bind {}: {e}", args.bind))?;
+            let addr = listener.local_addr().map_err(|e| e.to_string())?;
+            let (tx, rx) = tokio::sync::watch::channel(false);
+            let wakeup = crate::jobs::Wakeup::default();
+            let workers = crate::jobs::spawn_pool(db.clone(), cfg.clone(), wakeup.clone(), rx);
+            tracing::info!(%addr, workers = cfg.workers, "podokin listening");
+            println!("podokin listening on http://{addr}");
+            let state = crate::api::AppState::new(db, cfg, wakeup);
+            crate::api::serve(listener, state, shutdown_signal()).await.map_err(|e| e.to_string())?;
+            let _ = tx.send(true);
+            for w in workers {
+                let _ = w.await;
+            }
+            Ok(())
+        }
+        Command::Worker(args) => {
+            let mut cfg = Config { database_url: args.db.database_url.clone(), ..Config::default() };
+            args.pool.apply(&mut cfg);
+            let db = open_db(&cfg.database_url, &cfg).await?;
+            let (tx, rx) = tokio::sync::watch::channel(false);
+            let workers = crate::jobs::spawn_pool(db, cfg.clone(), crate::jobs::Wakeup::default(), rx);
+            tracing::info!(workers = cfg.workers, name = %cfg.worker_name, "podokin worker started");
+            println!("podokin worker {} started with {} threads", cfg.worker_name, cfg.workers);
+            shutdown_signal().await;
+            let _ = tx.send(true);
+            for w in workers {
+                let _ = w.await;
+            }
+            Ok(())
+        }
+        Command::Migrate(db) => {
+            open_db(&db.database_url, &Config::default()).await?;
+            println!("migrations applied");
+            Ok(())
+        }
+        Command::Clinic { action: ClinicAction::Create { name, db } } => {
+            if name.trim().is_empty() {
+                return Err("clinic name must not be empty".into());
+            }
+            let db = open_db(&db.database_url, &Config::default()).await?;
+            let (id, key) = db.create_clinic(name.trim()).await.map_err(|e| e.to_string())?;
+            println!("clinic {id} created; its admin key (shown once):");
+            println!("{key}");
+            Ok(())
+        }
+        Command::Clinic { action: ClinicAction::RotateKey { clinic, db } } => {
+            let db = open_db(&db.database_url, &Config::default()).await?;
+            match db.rotate_admin_key(&clinic).await.map_err(|e| e.to_string())? {
+                Some(key) => {
+                    println!("admin keys of {clinic} revoked; the new admin key (shown once):");
+                    println!("{key}");
+                    Ok(())
+                }
+                None => Err(format!("no clinic with id or name {clinic}")),
+            }
+        }
+        Command::Openapi => {
+            use utoipa::OpenApi;
+            let doc = crate::api::ApiDoc::openapi().to_pretty_json().map_err(|e| e.to_string())?;
+            println!("{doc}");
+            Ok(())
+        }
+    }
+}

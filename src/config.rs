@@ -1,0 +1,58 @@
+//! Service configuration: command-line flags with environment fallbacks.
+//! Defaults suit one clinic machine; tests shorten the lease and heartbeat.
+
+use std::time::Duration;
+
+/// Settings shared by `serve` and `worker`.
+#[derive(Debug, Clone)]
+pub struct Config {
+    /// `sqlite://podokin.db` (default) or `postgres://...`.
+    pub database_url: String,
+    /// Worker threads for compute (default: number of cores; 0 = API only).
+    pub workers: usize,
+    /// How long a claimed job is ours without a heartbeat.
+    pub lease: Duration,
+    /// How often a running job renews its lease and reports progress.
+    pub heartbeat: Duration,
+    /// How often an idle worker looks for jobs other processes queued.
+    pub poll: Duration,
+    /// Attempts allowed for a job whose errors are retryable.
+    pub max_attempts: i64,
+    /// First retry delay; doubles per attempt.
+    pub retry_backoff: Duration,
+    /// Largest accepted upload (whole multipart body), bytes. Default 50 MB.
+    pub max_upload_bytes: usize,
+    /// Largest accepted JSON body, bytes.
+    pub max_json_bytes: usize,
+    /// Requests per minute per clinic (0 = unlimited).
+    pub rate_limit_per_minute: u32,
+    /// Origins allowed by CORS; empty = closed (the default).
+    pub cors_origins: Vec<String>,
+    /// A name for this process's workers in leases (host:pid by default).
+    pub worker_name: String,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            database_url: "sqlite://podokin.db".into(),
+            workers: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2),
+            lease: Duration::from_secs(30),
+            heartbeat: Duration::from_secs(5),
+            poll: Duration::from_millis(500),
+            max_attempts: 3,
+            retry_backoff: Duration::from_secs(2),
+            max_upload_bytes: 50 * 1024 * 1024,
+            max_json_bytes: 1024 * 1024,
+            rate_limit_per_minute: 0,
+            cors_origins: Vec::new(),
+            worker_name: default_worker_name(),
+        }
+    }
+}
+
+/// `host:pid`, for telling workers apart in leases and logs.
+pub fn default_worker_name() -> String {
+    let host = std::fs::read_to_string("/etc/hostname").map(|h| h.trim().to_string()).unwrap_or_else(|_| "host".into());
+    format!("{host}:{}", std::process::id())
+}

@@ -1,0 +1,174 @@
+//! Workers: claim jobs from the database queue, run their compute on
+//! blocking threads, keep the lease alive with heartbeats, and record the
+//! outcome (CONVENTIONS.md "Jobs": `ingest` -> `estimate` -> `predict`).
+//!
+//! A worker that dies mid-job loses nothing: its lease expires and another
+//! worker re-claims the job; the dead worker's fencing token is stale, so
+//! it could not complete the job even if it came back.
+
+mod kinds;
+
+pub use kinds::{JobError, JobOutput, Progress};
+
+use crate::config::Config;
+use crate::store::{ClaimedJob, Db, LeaseCheck, StoreError};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::{watch, Notify};
+
+/// Wakes idle in-process workers when the API queues a job.
+#[derive(Clone, Default)]
+pub struct Wakeup(Arc<Notify>);
+
+impl Wakeup {
+    /// Tell one idle worker there is work.
+    pub fn notify(&self) {
+        self.0.notify_waiters();
+    }
+}
+
+/// Start `cfg.workers` worker loops; they stop when `shutdown` turns true.
+pub fn spawn_pool(db: Db, cfg: Config, wakeup: Wakeup, shutdown: watch::Receiver<bool>) -> Vec<tokio::task::JoinHandle<()>> {
+    (0..cfg.workers)
+        .map(|i| {
+            let db = db.clone();
+            let cfg = cfg.clone();
+            let wakeup = wakeup.clone();
+            let mut shutdown = shutdown.clone();
+            tokio::spawn(async move {
+                let name = format!("{}#{i}", cfg.worker_name);
+                loop {
+                    if *shutdown.borrow() {
+                        break;
+                    }
+                    match run_one(&db, &cfg, &name).await {
+                        Ok(true) => continue,
+                        Ok(false) => {}
+                        Err(e) => tracing::warn!(worker = %name, error = %e, "claim failed; database unavailable?"),
+                    }
+                    tokio::select! {
+                        _ = wakeup.0.notified() => {}
+                        _ = tokio::time::sleep(cfg.poll) => {}
+                        _ = shutdown.changed() => {}
+                    }
+                }
+            })
+        })
+        .collect()
+}
+
+/// Run queued jobs in this task until none is runnable; returns how many
+/// ran. Tests use it to drain the queue without sleeps.
+pub async fn drain(db: &Db, cfg: &Config) -> Result<usize, StoreError> {
+    let mut n = 0;
+    while run_one(db, cfg, &format!("{}#drain", cfg.worker_name)).await? {
+        n += 1;
+    }
+    Ok(n)
+}
+
+/// Claim and run one job. Ok(false) when there was nothing to claim.
+pub async fn run_one(db: &Db, cfg: &Config, worker: &str) -> Result<bool, StoreError> {
+    let lease_ms = cfg.lease.as_millis() as i64;
+    let Some(job) = db.claim(worker, lease_ms).await? else { return Ok(false) };
+    let span = tracing::info_span!("job", job_id = %job.id, kind = %job.kind, attempt = job.attempt);
+    let _enter = span.enter();
+    drop(_enter);
+    let started = Instant::now();
+    tracing::info!(parent: &span, "job started");
+    let outcome = execute(db, cfg, &job).await;
+    let elapsed = started.elapsed();
+    let label = match &outcome {
+        Ok(_) => "succeeded",
+        Err(JobError::Retryable { .. }) => "retried",
+        Err(JobError::Fatal { .. }) => "failed",
+        Err(JobError::Cancelled) => "cancelled",
+        Err(JobError::LeaseLost) => "lease_lost",
+    };
+    crate::telemetry::observe_job(&job.kind, label, elapsed);
+    match outcome {
+        Ok(out) => {
+            let follow: Vec<(&str, serde_json::Value, i64)> =
+                out.follow_ups.iter().map(|(k, p)| (k.as_str(), p.clone(), cfg.max_attempts)).collect();
+            let result = out.result.as_ref().map(|(k, v)| (k.as_str(), v));
+            let done = with_retry(|| db.complete(&job, result, &follow)).await?;
+            if done {
+                tracing::info!(parent: &span, ms = elapsed.as_millis() as u64, "job succeeded");
+            } else {
+                tracing::warn!(parent: &span, "completion refused: lease superseded (stale fencing token)");
+            }
+        }
+        Err(JobError::Cancelled) => {
+            with_retry(|| db.mark_cancelled(&job)).await?;
+            tracing::info!(parent: &span, "job cancelled");
+        }
+        Err(JobError::LeaseLost) => {
+            tracing::warn!(parent: &span, "lease lost while running; result discarded");
+        }
+        Err(e) => {
+            let retryable = matches!(e, JobError::Retryable { .. });
+            let backoff = cfg.retry_backoff.as_millis() as i64 * (1_i64 << (job.attempt - 1).clamp(0, 10));
+            let body = e.to_json();
+            if let JobError::Retryable { detail, code, .. } | JobError::Fatal { detail, code, .. } = &e {
+                tracing::warn!(parent: &span, code = %code, detail = %detail, retryable, "job attempt failed");
+            }
+            with_retry(|| db.fail(&job, &body, retryable, backoff)).await?;
+        }
+    }
+    Ok(true)
+}
+
+/// Retry a store call a few times while the database is briefly away.
+async fn with_retry<T, F, Fut>(mut f: F) -> Result<T, StoreError>
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = Result<T, StoreError>>,
+{
+    let mut delay = Duration::from_millis(100);
+    for _ in 0..8 {
+        match f().await {
+            Err(StoreError::Unavailable(_)) => {
+                tokio::time::sleep(delay).await;
+                delay = (delay * 2).min(Duration::from_secs(5));
+            }
+            other => return other,
+        }
+    }
+    f().await
+}
+
+/// Load inputs, run the compute on a blocking thread while heartbeating.
+async fn execute(db: &Db, cfg: &Config, job: &ClaimedJob) -> Result<JobOutput, JobError> {
+    let input = kinds::load(db, job).await?;
+    let progress = Progress::default();
+    let compute_progress = progress.clone();
+    let mut compute = tokio::task::spawn_blocking(move || kinds::compute(input, &compute_progress));
+    let mut ticker = tokio::time::interval(cfg.heartbeat);
+    ticker.tick().await;
+    let lease_ms = cfg.lease.as_millis() as i64;
+    let mut lost = false;
+    let result = loop {
+        tokio::select! {
+            r = &mut compute => break r,
+            _ = ticker.tick() => {
+                match db.heartbeat(job, lease_ms, progress.get()).await {
+                    Ok(LeaseCheck::Held) => {}
+                    Ok(LeaseCheck::CancelRequested) => progress.cancel(),
+                    Ok(LeaseCheck::Lost) => { lost = true; progress.cancel(); }
+                    Err(e) => tracing::warn!(job_id = %job.id, error = %e, "heartbeat failed"),
+                }
+            }
+        }
+    };
+    if lost {
+        return Err(JobError::LeaseLost);
+    }
+    match result {
+        Ok(r) => r,
+        Err(join) => Err(JobError::Fatal {
+            code: "internal.panic".into(),
+            message: "The computation stopped unexpectedly; the team has been notified.".into(),
+            detail: if join.is_panic() { "worker task panicked".into() } else { "worker task cancelled".into() },
+        }),
+    }
+}

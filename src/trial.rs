@@ -1,0 +1,327 @@
+//! The upload metadata of a trial (CONVENTIONS.md "Upload metadata") and
+//! the plate pose (CONVENTIONS.md "Plate"), with validation that names the
+//! field at fault. Used by the API at upload and by the CLI's
+//! `--plate-pose FILE.json`.
+
+use crate::recording::Side;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use std::collections::BTreeMap;
+
+/// The pressure plate's pose in the lab frame (metres, unit axes). The plate
+/// surface is the plane spanned by the axes; its normal must be lab up (+y).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlatePose {
+    /// Outer corner of plate cell (0, 0) in the lab, m.
+    pub origin: [f64; 3],
+    /// Lab direction in which the row index grows (unit).
+    pub row_axis: [f64; 3],
+    /// Lab direction in which the column index grows (unit).
+    pub col_axis: [f64; 3],
+}
+
+impl Default for PlatePose {
+    /// CONVENTIONS.md default: origin (0, 0, 0), rows along lab x (walking
+    /// direction), columns along lab z (to the right), surface at y = 0.
+    fn default() -> Self {
+        PlatePose { origin: [0.0; 3], row_axis: [1.0, 0.0, 0.0], col_axis: [0.0, 0.0, 1.0] }
+    }
+}
+
+/// Which marker set the estimator tracks (SCIENCE.md section 3 table).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MarkerSetName {
+    /// Markers only, all 12 foot markers.
+    Mo,
+    /// All markers + pressure.
+    Amp,
+    /// LM, CCrD, CMTII + pressure.
+    Pig,
+    /// PiG + DFI + pressure: the clinic default.
+    Pige,
+    /// CCrD, DFI + pressure.
+    #[serde(rename = "2m")]
+    TwoM,
+    /// CMTII + pressure.
+    #[serde(rename = "1m")]
+    OneM,
+    /// Store the markers, do not estimate.
+    None,
+}
+
+impl MarkerSetName {
+    /// Parse the API / CLI spelling.
+    pub fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "mo" => Self::Mo,
+            "amp" => Self::Amp,
+            "pig" => Self::Pig,
+            "pige" => Self::Pige,
+            "2m" => Self::TwoM,
+            "1m" => Self::OneM,
+            "none" => Self::None,
+            _ => return None,
+        })
+    }
+}
+
+/// The four tibia markers every marker set tracks (SCIENCE.md section 3):
+/// lateral knee epicondyle and the tibia cluster.
+pub const TIBIA_MARKERS: [&str; 4] = ["EPILB", "CrDOB", "CaVOB", "CaDOB"];
+
+/// The 12 foot markers of the full set (SCIENCE.md section 3), thesis names.
+pub const FOOT_MARKERS: [&str; 12] = ["LM", "CCrD", "CCaD", "Cu", "Na", "CM", "BMTII", "CMTII", "CMTI", "CMTV", "LDFI", "DFI"];
+
+impl MarkerSetName {
+    /// Foot markers tracked by this set (SCIENCE.md section 3 table); the
+    /// tibia markers come on top. Empty for `none`.
+    pub fn foot_markers(self) -> &'static [&'static str] {
+        match self {
+            Self::Mo | Self::Amp => &FOOT_MARKERS,
+            Self::Pig => &["LM", "CCrD", "CMTII"],
+            Self::Pige => &["LM", "CCrD", "CMTII", "DFI"],
+            Self::TwoM => &["CCrD", "DFI"],
+            Self::OneM => &["CMTII"],
+            Self::None => &[],
+        }
+    }
+
+    /// Pressure and marker weights (w_P, w_M), fractions of 1, before a GRF
+    /// term or the prior take their share (SCIENCE.md section 3 table).
+    pub fn weights(self) -> (f64, f64) {
+        match self {
+            Self::Mo => (0.0, 1.0),
+            Self::Amp => (0.6, 0.4),
+            Self::Pig | Self::Pige | Self::OneM => (0.8, 0.2),
+            Self::TwoM => (0.7, 0.3),
+            Self::None => (0.0, 0.0),
+        }
+    }
+
+    /// All markers the upload must carry for this set (foot + tibia).
+    pub fn required_markers(self) -> Vec<&'static str> {
+        if self == Self::None {
+            return Vec::new();
+        }
+        self.foot_markers().iter().copied().chain(TIBIA_MARKERS).collect()
+    }
+}
+
+/// Which stance to analyse when a recording holds several.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum StanceSelector {
+    /// The k-th stance found (0-based).
+    Index(usize),
+    /// The stance overlapping this window on the marker clock, s.
+    Window([f64; 2]),
+}
+
+/// Validated upload metadata.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrialMetadata {
+    /// Which foot.
+    pub side: Side,
+    /// Free condition label ("barefoot", "shoe", an insole name).
+    pub condition: String,
+    /// Marker set to estimate with (default PiGe).
+    pub marker_set: MarkerSetName,
+    /// File marker name -> thesis marker name.
+    pub marker_map: BTreeMap<String, String>,
+    /// Plate pose in the lab.
+    pub plate_pose: PlatePose,
+    /// Time of the first pressure frame on the marker clock, s (default 0).
+    pub pressure_start_s: f64,
+    /// Units for formats that do not declare them, per part.
+    pub units: BTreeMap<String, String>,
+    /// Stance choice; None = the first complete stance.
+    pub stance: Option<StanceSelector>,
+}
+
+/// A metadata field that is wrong: which, and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct FieldError {
+    /// JSON path of the field, e.g. `plate_pose.row_axis`.
+    pub field: String,
+    /// What is wrong and what is expected.
+    pub message: String,
+}
+
+fn field_err(field: &str, message: impl Into<String>) -> FieldError {
+    FieldError { field: field.to_string(), message: message.into() }
+}
+
+const KNOWN_FIELDS: [&str; 8] =
+    ["side", "condition", "marker_set", "marker_map", "plate_pose", "pressure_start_s", "units", "stance"];
+
+/// Units a file may be declared in, per part.
+pub const PRESSURE_UNITS: [&str; 5] = ["N/cm2", "kPa", "MPa", "Pa", "N/mm2"];
+/// Length units for marker files that do not declare them.
+pub const LENGTH_UNITS: [&str; 3] = ["mm", "m", "cm"];
+
+/// Validate the `metadata` part. Unknown fields are errors (CONVENTIONS.md).
+pub fn parse_metadata(text: &[u8]) -> Result<TrialMetadata, FieldError> {
+    let value: Value = serde_json::from_slice(text)
+        .map_err(|e| field_err("metadata", format!("not valid JSON at line {} column {}", e.line(), e.column())))?;
+    let obj = value.as_object().ok_or_else(|| field_err("metadata", "expected a JSON object"))?;
+    if let Some(unknown) = obj.keys().find(|k| !KNOWN_FIELDS.contains(&k.as_str())) {
+        return Err(field_err(unknown, format!("unknown field; expected one of {}", KNOWN_FIELDS.join(", "))));
+    }
+    let side = match obj.get("side") {
+        Some(Value::String(s)) if s == "L" => Side::L,
+        Some(Value::String(s)) if s == "R" => Side::R,
+        Some(_) => return Err(field_err("side", "expected \"L\" or \"R\"")),
+        None => return Err(field_err("side", "required: \"L\" or \"R\"")),
+    };
+    let condition = match obj.get("condition") {
+        None => "unspecified".to_string(),
+        Some(Value::String(s)) if !s.trim().is_empty() && s.len() <= 100 => s.trim().to_string(),
+        Some(_) => return Err(field_err("condition", "expected a non-empty label of at most 100 characters")),
+    };
+    let marker_set = match obj.get("marker_set") {
+        None => MarkerSetName::Pige,
+        Some(Value::String(s)) => MarkerSetName::parse(s)
+            .ok_or_else(|| field_err("marker_set", "expected one of mo, amp, pig, pige, 2m, 1m, none"))?,
+        Some(_) => return Err(field_err("marker_set", "expected a string")),
+    };
+    let marker_map = match obj.get("marker_map") {
+        None => BTreeMap::new(),
+        Some(Value::Object(m)) => {
+            let mut out = BTreeMap::new();
+            for (k, v) in m {
+                let v = v
+                    .as_str()
+                    .ok_or_else(|| field_err(&format!("marker_map.{k}"), "expected a thesis marker name (string)"))?;
+                out.insert(k.clone(), v.to_string());
+            }
+            out
+        }
+        Some(_) => return Err(field_err("marker_map", "expected an object: file name -> thesis name")),
+    };
+    let plate_pose = match obj.get("plate_pose") {
+        None => PlatePose::default(),
+        Some(v) => parse_plate_pose_value(v, "plate_pose")?,
+    };
+    let pressure_start_s = match obj.get("pressure_start_s") {
+        None => 0.0,
+        Some(Value::Number(n)) => n
+            .as_f64()
+            .filter(|x| x.is_finite() && x.abs() < 1e6)
+            .ok_or_else(|| field_err("pressure_start_s", "expected a finite number of seconds"))?,
+        Some(_) => return Err(field_err("pressure_start_s", "expected a number of seconds")),
+    };
+    let units = match obj.get("units") {
+        None => BTreeMap::new(),
+        Some(Value::Object(m)) => {
+            let mut out = BTreeMap::new();
+            for (part, v) in m {
+                let field = format!("units.{part}");
+                let u = v.as_str().ok_or_else(|| field_err(&field, "expected a unit string"))?;
+                let allowed: &[&str] = match part.as_str() {
+                    "pressure" => &PRESSURE_UNITS,
+                    "markers" | "grf_position" => &LENGTH_UNITS,
+                    _ => return Err(field_err(&field, "unknown part; expected pressure or markers")),
+                };
+                if !allowed.contains(&u) {
+                    return Err(field_err(&field, format!("unknown unit; expected one of {}", allowed.join(", "))));
+                }
+                out.insert(part.clone(), u.to_string());
+            }
+            out
+        }
+        Some(_) => return Err(field_err("units", "expected an object such as {\"pressure\": \"kPa\"}")),
+    };
+    let stance = match obj.get("stance") {
+        None | Some(Value::Null) => None,
+        Some(Value::Number(n)) => Some(StanceSelector::Index(
+            n.as_u64()
+                .filter(|&k| k < 10_000)
+                .ok_or_else(|| field_err("stance", "expected a stance index (0, 1, ...) or [t0, t1]"))? as usize,
+        )),
+        Some(Value::Array(a)) if a.len() == 2 => {
+            let t0 = a[0].as_f64().filter(|x| x.is_finite());
+            let t1 = a[1].as_f64().filter(|x| x.is_finite());
+            match (t0, t1) {
+                (Some(t0), Some(t1)) if t1 > t0 => Some(StanceSelector::Window([t0, t1])),
+                _ => return Err(field_err("stance", "expected [t0, t1] in seconds with t1 > t0")),
+            }
+        }
+        Some(_) => return Err(field_err("stance", "expected a stance index (0, 1, ...) or [t0, t1]")),
+    };
+    Ok(TrialMetadata { side, condition, marker_set, marker_map, plate_pose, pressure_start_s, units, stance })
+}
+
+/// Parse and check a plate pose (`--plate-pose FILE.json` or the metadata field).
+pub fn parse_plate_pose(text: &[u8]) -> Result<PlatePose, FieldError> {
+    let value: Value = serde_json::from_slice(text)
+        .map_err(|e| field_err("plate_pose", format!("not valid JSON at line {} column {}", e.line(), e.column())))?;
+    parse_plate_pose_value(&value, "plate_pose")
+}
+
+fn vec3(v: Option<&Value>, field: &str) -> Result<[f64; 3], FieldError> {
+    let a = v.and_then(Value::as_array).ok_or_else(|| field_err(field, "required: [x, y, z] in metres"))?;
+    if a.len() != 3 {
+        return Err(field_err(field, "expected exactly 3 numbers"));
+    }
+    let mut out = [0.0; 3];
+    for (o, x) in out.iter_mut().zip(a) {
+        *o = x.as_f64().filter(|x| x.is_finite()).ok_or_else(|| field_err(field, "expected finite numbers"))?;
+    }
+    Ok(out)
+}
+
+fn parse_plate_pose_value(v: &Value, prefix: &str) -> Result<PlatePose, FieldError> {
+    let obj = v.as_object().ok_or_else(|| field_err(prefix, "expected {origin, row_axis, col_axis}"))?;
+    if let Some(k) = obj.keys().find(|k| !["origin", "row_axis", "col_axis"].contains(&k.as_str())) {
+        return Err(field_err(&format!("{prefix}.{k}"), "unknown field; expected origin, row_axis, col_axis"));
+    }
+    let origin = vec3(obj.get("origin"), &format!("{prefix}.origin"))?;
+    if origin.iter().any(|x| x.abs() > 100.0) {
+        return Err(field_err(&format!("{prefix}.origin"), "more than 100 m from the lab origin: metres expected"));
+    }
+    let row_axis = vec3(obj.get("row_axis"), &format!("{prefix}.row_axis"))?;
+    let col_axis = vec3(obj.get("col_axis"), &format!("{prefix}.col_axis"))?;
+    let norm = |a: &[f64; 3]| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+    // Axes must be unit vectors within 1e-3 (a rounding tolerance for hand-written files).
+    for (a, name) in [(&row_axis, "row_axis"), (&col_axis, "col_axis")] {
+        if (norm(a) - 1.0).abs() > 1e-3 {
+            return Err(field_err(&format!("{prefix}.{name}"), "expected a unit vector"));
+        }
+    }
+    let dot = row_axis[0] * col_axis[0] + row_axis[1] * col_axis[1] + row_axis[2] * col_axis[2];
+    if dot.abs() > 1e-3 {
+        return Err(field_err(&format!("{prefix}.col_axis"), "must be perpendicular to row_axis"));
+    }
+    // The plate's normal is lab up: both axes horizontal (y components ~0).
+    if row_axis[1].abs() > 1e-3 || col_axis[1].abs() > 1e-3 {
+        return Err(field_err(prefix, "the plate surface must be horizontal: row_axis and col_axis need y = 0"));
+    }
+    Ok(PlatePose { origin, row_axis, col_axis })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_and_fields() {
+        let m = parse_metadata(br#"{"side": "L"}"#).unwrap();
+        assert_eq!(m.side, Side::L);
+        assert_eq!(m.marker_set, MarkerSetName::Pige);
+        assert_eq!(m.plate_pose, PlatePose::default());
+        let e = parse_metadata(br#"{"side": "X"}"#).unwrap_err();
+        assert_eq!(e.field, "side");
+        let e = parse_metadata(br#"{"side": "R", "colour": 1}"#).unwrap_err();
+        assert_eq!(e.field, "colour");
+        let e = parse_metadata(br#"{"side": "R", "plate_pose": {"origin": [0,0,0], "row_axis": [1,0,0], "col_axis": [1,0,0]}}"#)
+            .unwrap_err();
+        assert_eq!(e.field, "plate_pose.col_axis");
+        let e = parse_metadata(br#"{"side": "R", "units": {"pressure": "psi"}}"#).unwrap_err();
+        assert_eq!(e.field, "units.pressure");
+        let m = parse_metadata(br#"{"side": "R", "stance": [0.5, 1.25]}"#).unwrap();
+        assert_eq!(m.stance, Some(StanceSelector::Window([0.5, 1.25])));
+        assert!(parse_metadata(b"{").unwrap_err().message.contains("line 1"));
+    }
+}

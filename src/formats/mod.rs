@@ -56,5 +56,3 @@ impl ParseError {
         ParseError { location: Location::File, message: message.into() }
     }
 }
-mod pending;
-pub use pending::*;

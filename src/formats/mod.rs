@@ -48,11 +48,104 @@ pub struct ParseError {
 impl ParseError {
     /// An error at a 1-based line.
     pub fn at_line(line: usize, message: impl Into<String>) -> Self {
-        ParseError { location: Location::Line(line), message: message.into() }
+        ParseError {
+            location: Location::Line(line),
+            message: message.into(),
+        }
     }
 
     /// An error about the file as a whole.
     pub fn file(message: impl Into<String>) -> Self {
-        ParseError { location: Location::File, message: message.into() }
+        ParseError {
+            location: Location::File,
+            message: message.into(),
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Pressure files (footscan / pedcad APD, Tekscan ASF, podokin CSV / JSON).
+
+pub mod apd;
+pub mod plain;
+pub mod pressure_common;
+pub mod tekscan_asf;
+
+pub use apd::{write_footscan_apd, ApdWriteError};
+
+/// A parsed pressure upload, plus the bytes to store (identifying fields removed).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PressureUpload {
+    /// The recording, SI units.
+    pub recording: crate::recording::PressureRecording,
+    /// The file as received minus its identifying lines; reading these
+    /// bytes again gives the same `recording`.
+    pub stored_bytes: Vec<u8>,
+    /// Names of the removed fields or sections (`"[Customer]"`,
+    /// `"FILENAME"`, ...), never their values.
+    pub removed_fields: Vec<String>,
+}
+
+/// Which pressure format some bytes hold, decided from content only.
+fn detect_pressure_format(bytes: &[u8]) -> Result<crate::recording::PressureFormat, ParseError> {
+    use crate::recording::PressureFormat as F;
+    pressure_common::reject_utf16(bytes)?;
+    let first = pressure_common::lines(bytes).find(|l| !pressure_common::trim(l.text).is_empty());
+    let Some(first) = first else {
+        return Err(ParseError::at_line(
+            1,
+            "empty file; expected a pressure recording",
+        ));
+    };
+    let text = pressure_common::trim(first.text);
+    let apd_flavour = || {
+        // footscan exports carry the frame range; pedcad import files do not.
+        let has_frames = pressure_common::lines(bytes).any(|l| {
+            let t = pressure_common::trim(l.text);
+            t.len() >= 7
+                && t.get(..7)
+                    .is_some_and(|k| k.eq_ignore_ascii_case(b"MinIdx="))
+        });
+        if has_frames {
+            F::FootscanApd
+        } else {
+            F::PedcadApd
+        }
+    };
+    if text.first() == Some(&b'[') {
+        Ok(apd_flavour())
+    } else if text.first() == Some(&b'{') {
+        Ok(F::PodokinJson)
+    } else if text.starts_with(plain::CSV_MAGIC.as_bytes()) {
+        Ok(F::PodokinCsv)
+    } else if tekscan_asf::looks_like_asf(text) {
+        Ok(F::TekscanAsf)
+    } else {
+        Err(ParseError::at_line(
+            first.number,
+            format!(
+                "unrecognised pressure file, found {}; expected an APD ([General] ...), a Tekscan ASF (DATA_TYPE ...), a podokin CSV ({}) or JSON ({{...}})",
+                pressure_common::shown(text),
+                plain::CSV_MAGIC
+            ),
+        ))
+    }
+}
+
+/// Detect the format from content (never from a file name) and parse.
+///
+/// `declared_units`: the upload metadata's `units` for formats that do not
+/// declare them ("N/cm2", "kPa", "MPa", "Pa"); a file that declares its
+/// units wins; unknown units are an error.
+pub fn read_pressure(
+    bytes: &[u8],
+    declared_units: Option<&str>,
+) -> Result<PressureUpload, ParseError> {
+    use crate::recording::PressureFormat as F;
+    match detect_pressure_format(bytes)? {
+        F::FootscanApd | F::PedcadApd => apd::read_apd(bytes, declared_units),
+        F::TekscanAsf => tekscan_asf::read_asf(bytes, declared_units),
+        F::PodokinCsv => plain::read_csv(bytes, declared_units),
+        F::PodokinJson => plain::read_json(bytes, declared_units),
     }
 }

@@ -48,18 +48,12 @@ pub struct ParseError {
 impl ParseError {
     /// An error at a 1-based line.
     pub fn at_line(line: usize, message: impl Into<String>) -> Self {
-        ParseError {
-            location: Location::Line(line),
-            message: message.into(),
-        }
+        ParseError { location: Location::Line(line), message: message.into() }
     }
 
     /// An error about the file as a whole.
     pub fn file(message: impl Into<String>) -> Self {
-        ParseError {
-            location: Location::File,
-            message: message.into(),
-        }
+        ParseError { location: Location::File, message: message.into() }
     }
 }
 

@@ -56,3 +56,87 @@ impl ParseError {
         ParseError { location: Location::File, message: message.into() }
     }
 }
+
+pub mod c3d;
+pub mod mot;
+pub mod trc;
+
+use crate::recording::{ForceRecording, MarkerTrajectories};
+
+pub use mot::MotTable;
+pub use trc::TrcUnits;
+
+/// Marker trajectories read from an upload, and the bytes to store.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MarkerUpload {
+    /// Positions in metres, in the lab frame the file states (see
+    /// [`c3d`] for the C3D frame rule), gaps as `None`.
+    pub trajectories: MarkerTrajectories,
+    /// The file as received with its identifying fields scrubbed (TRC: the
+    /// source path on line 1; C3D: see [`c3d::scrub`]).
+    pub stored_bytes: Vec<u8>,
+    /// Tolerated inconsistencies (e.g. a TRC header marker count that
+    /// disagrees with its label row), worded without file contents.
+    pub warnings: Vec<String>,
+}
+
+/// TRC or C3D, detected from content (C3D: byte 2 == 0x50; TRC:
+/// `PathFileType` on line 1). Positions are converted to metres from the
+/// file's units; `declared_units` (`"mm"` | `"m"`) is used only for files that
+/// do not declare units.
+pub fn read_markers(
+    bytes: &[u8],
+    declared_units: Option<&str>,
+) -> Result<MarkerUpload, ParseError> {
+    if c3d::looks_like_c3d(bytes) {
+        c3d::read_markers(bytes, declared_units)
+    } else if trc::looks_like_trc(bytes) {
+        trc::read_markers(bytes, declared_units)
+    } else {
+        Err(ParseError::file(
+            "expected a TRC file (line 1 starting with PathFileType) or a C3D file (second byte 0x50)",
+        ))
+    }
+}
+
+/// Ground reaction forces read from an upload, and the bytes to store.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ForceUpload {
+    /// Forces on the foot, N; COP, m; free moment, N m; lab frame.
+    pub forces: ForceRecording,
+    /// The file as received with its identifying fields scrubbed (C3D: see
+    /// [`c3d::scrub`]; `.mot`/`.sto`: the header's first line, the table
+    /// name, which exporters fill with the source file name).
+    pub stored_bytes: Vec<u8>,
+    /// Tolerated inconsistencies, worded without file contents.
+    pub warnings: Vec<String>,
+}
+
+/// OpenSim `.mot`/`.sto` GRF table or C3D force plates (types 2, 3 and 4,
+/// with COP and free moment), detected from content.
+pub fn read_forces(
+    bytes: &[u8],
+    declared_units: Option<&str>,
+) -> Result<ForceUpload, ParseError> {
+    if c3d::looks_like_c3d(bytes) {
+        c3d::read_forces(bytes)
+    } else {
+        mot::read_forces(bytes, declared_units)
+    }
+}
+
+/// Writes marker trajectories as an OpenSim TRC file (tab separated, gaps
+/// as empty fields) in `units`.
+pub fn write_trc(m: &MarkerTrajectories, units: TrcUnits, out: &mut Vec<u8>) {
+    trc::write_trc(m, units, out)
+}
+
+/// Reads an OpenSim motion/storage table (`.mot`, `.sto`).
+pub fn read_mot(bytes: &[u8]) -> Result<MotTable, ParseError> {
+    mot::read_mot(bytes)
+}
+
+/// Writes an OpenSim motion/storage table (`.mot`, `.sto`).
+pub fn write_mot(t: &MotTable, out: &mut Vec<u8>) {
+    mot::write_mot(t, out)
+}

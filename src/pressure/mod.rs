@@ -42,7 +42,7 @@ pub use masks::{
     MaskBoundaries, MaskSource, Region, RegionMasks, ToeLineSource, UploadedMask, Zone,
 };
 pub use stance::{
-    normalise_to_stance, stance_frames, total_force_n, StanceWindow, DEFAULT_FORCE_THRESHOLD_N,
+    normalise_to_stance, stance_frames, total_force_n, StanceWindow, DEFAULT_FORCE_THRESHOLD_N, MAX_PRESSURE_PA,
 };
 pub use zones::ZoneMetrics;
 
@@ -51,6 +51,9 @@ use stance::{cell_area_m2, cell_count, clean_pa, frame_slice, is_active};
 /// Number of points of the time-normalised curves: every whole percent of
 /// stance, 0..=100 (the thesis' 101-point curves, SCIENCE.md 5).
 pub const NORMALISED_POINTS: usize = 101;
+
+/// Largest plate extent accepted, m (see [`AnalysisError::InvalidGrid`]).
+const MAX_PLATE_EXTENT_M: f64 = 1e3;
 
 /// Share of stance whose centre of pressure decides the heel side
 /// ([`footprint`] docs): the first 20 %.
@@ -104,7 +107,10 @@ impl AnalysisOptions {
 /// Why a recording could not be analysed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum AnalysisError {
-    /// Empty grid or a pitch that is not a finite positive length.
+    /// Empty grid, a pitch that is not in (0, 1] m, or a plate reaching
+    /// further than 1 km from its origin (window offset included): no
+    /// pressure plate is that large, and the bound keeps every coordinate
+    /// and second moment finite.
     #[error("invalid grid: {rows} x {cols} cells, pitch {row_pitch_m} m x {col_pitch_m} m")]
     InvalidGrid {
         rows: usize,
@@ -119,6 +125,10 @@ pub enum AnalysisError {
         expected: usize,
         found: usize,
     },
+    /// A pressure that is not finite or above [`MAX_PRESSURE_PA`]
+    /// (`frame` None: the peak image). Negative values are read as 0.
+    #[error("pressure {value} Pa at cell {cell} of {} is not a finite value <= 1 GPa", frame.map_or("the peak image".to_string(), |k| format!("frame {k}")))]
+    InvalidPressure { frame: Option<usize>, cell: usize, value: f64 },
     /// A time stamp that is not finite or goes backwards.
     #[error("time stamp of frame {frame} is not finite or goes backwards")]
     InvalidTime { frame: usize },
@@ -224,7 +234,7 @@ pub struct PressureAnalysis {
 fn validate(rec: &PressureRecording, opts: &AnalysisOptions) -> Result<usize, AnalysisError> {
     let g = &rec.grid;
     let cells = cell_count(rec).filter(|&n| n > 0);
-    let pitch_ok = |p: f64| p.is_finite() && p > 0.0;
+    let pitch_ok = |p: f64| p.is_finite() && p > 0.0 && p <= 1.0;
     let (Some(cells), true, true) = (cells, pitch_ok(g.row_pitch_m), pitch_ok(g.col_pitch_m))
     else {
         return Err(AnalysisError::InvalidGrid {
@@ -234,7 +244,9 @@ fn validate(rec: &PressureRecording, opts: &AnalysisOptions) -> Result<usize, An
             col_pitch_m: g.col_pitch_m,
         });
     };
-    if !(cell_area_m2(rec) > 0.0) || !(g.rows as f64 * g.row_pitch_m).is_finite() {
+    let extent_rows = (g.first_cell.0 as f64 + g.rows as f64) * g.row_pitch_m;
+    let extent_cols = (g.first_cell.1 as f64 + g.cols as f64) * g.col_pitch_m;
+    if !(cell_area_m2(rec) > 0.0) || !(extent_rows <= MAX_PLATE_EXTENT_M && extent_cols <= MAX_PLATE_EXTENT_M) {
         return Err(AnalysisError::InvalidGrid {
             rows: g.rows,
             cols: g.cols,
@@ -258,6 +270,15 @@ fn validate(rec: &PressureRecording, opts: &AnalysisOptions) -> Result<usize, An
     if let Some(peak) = &rec.peak_pa {
         if peak.len() != cells {
             return Err(inconsistent("peak image", cells, peak.len()));
+        }
+    }
+    let pressure_ok = |v: f64| v.is_finite() && v <= MAX_PRESSURE_PA;
+    if let Some(i) = rec.frames_pa.iter().position(|&v| !pressure_ok(v)) {
+        return Err(AnalysisError::InvalidPressure { frame: Some(i / cells), cell: i % cells, value: rec.frames_pa[i] });
+    }
+    if let Some(peak) = &rec.peak_pa {
+        if let Some(cell) = peak.iter().position(|&v| !pressure_ok(v)) {
+            return Err(AnalysisError::InvalidPressure { frame: None, cell, value: peak[cell] });
         }
     }
     let mut previous = f64::NEG_INFINITY;

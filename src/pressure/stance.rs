@@ -14,12 +14,20 @@ use crate::recording::PressureRecording;
 /// Default stance threshold on the total plantar force, N (SCIENCE.md 2).
 pub const DEFAULT_FORCE_THRESHOLD_N: f64 = 20.0;
 
-/// A pressure value as the analysis uses it, Pa: non-finite and negative
-/// values count as 0 (a pressure sensor cannot pull; NaN-free input is the
-/// readers' promise, this is the guard).
+/// Largest pressure accepted, Pa: 1 GPa, three orders of magnitude above
+/// plantar peaks (a few MPa at most; Tekscan F-Scan saturates at 1.5 MPa),
+/// so a value above it is a unit or file error, and sums of accepted values
+/// stay finite.
+pub const MAX_PRESSURE_PA: f64 = 1e9;
+
+/// A pressure value as the helpers use it, Pa: negative values count as 0
+/// (a sensor cannot pull; zero drift writes small negatives); non-finite
+/// values and values above [`MAX_PRESSURE_PA`] also count as 0 here, while
+/// `analyse` rejects them (NaN-free input is the readers' promise, this is
+/// the guard).
 #[inline]
 pub(crate) fn clean_pa(p: f64) -> f64 {
-    if p.is_finite() && p > 0.0 {
+    if p.is_finite() && p > 0.0 && p <= MAX_PRESSURE_PA {
         p
     } else {
         0.0

@@ -150,19 +150,41 @@ pub fn check_markers(m: &MarkerTrajectories, meta: &TrialMetadata) -> Result<Val
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PressureAnalysisError {
     /// The analysis module refused the recording.
-    #[error("{0}")]
-    Analysis(String),
+    #[error("pressure analysis: {0}")]
+    Analysis(#[from] crate::pressure::AnalysisError),
 }
 
 impl PressureAnalysisError {
     /// Stable job error code.
     pub fn code(&self) -> &'static str {
-        "pressure.analysis"
+        use crate::pressure::AnalysisError as E;
+        match self {
+            Self::Analysis(E::NoStance { .. }) => "pressure.no_stance",
+            Self::Analysis(E::StanceIndexOutOfRange { .. } | E::StanceWindowEmpty { .. }) => "pressure.stance",
+            Self::Analysis(_) => "pressure.analysis",
+        }
     }
 }
 
+/// The analysis options a trial's metadata gives: its side, and its stance
+/// choice moved from the marker clock to the pressure file's clock
+/// (CONVENTIONS.md "Time": pressure frame time + `pressure_start_s`).
+pub fn analysis_options(meta: &TrialMetadata) -> crate::pressure::AnalysisOptions {
+    use crate::pressure::StanceChoice;
+    use crate::trial::StanceSelector;
+    let mut opts = crate::pressure::AnalysisOptions::for_side(meta.side);
+    opts.stance = match &meta.stance {
+        None => StanceChoice::First,
+        Some(StanceSelector::Index(k)) => StanceChoice::Index(*k),
+        Some(StanceSelector::Window([t0, t1])) => {
+            StanceChoice::Window { t0_s: t0 - meta.pressure_start_s, t1_s: t1 - meta.pressure_start_s }
+        }
+    };
+    opts
+}
+
 /// The trial's pressure analysis, with the options its metadata gives.
-pub fn pressure_analysis(rec: &PressureRecording, _meta: &TrialMetadata) -> Result<Value, PressureAnalysisError> {
-    // BOOTSTRAP: replaced by crate::pressure::analyse when that module lands.
-    Ok(json!({"summary": pressure_summary(rec)}))
+pub fn pressure_analysis(rec: &PressureRecording, meta: &TrialMetadata) -> Result<Value, PressureAnalysisError> {
+    let analysis = crate::pressure::analyse(rec, &analysis_options(meta))?;
+    Ok(serde_json::to_value(&analysis).unwrap_or(Value::Null))
 }

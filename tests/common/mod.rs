@@ -175,10 +175,12 @@ impl TestApp {
 
 /// Assert a problem body: status, content type, code; returns the body.
 pub async fn problem(resp: reqwest::Response, status: u16, code: &str) -> serde_json::Value {
-    assert_eq!(resp.status().as_u16(), status, "unexpected status");
+    let got = resp.status().as_u16();
     let ct = resp.headers().get("content-type").and_then(|v| v.to_str().ok()).unwrap_or("").to_string();
-    assert_eq!(ct, "application/problem+json");
-    let v: serde_json::Value = resp.json().await.expect("problem json");
+    let text = resp.text().await.unwrap_or_default();
+    assert_eq!(got, status, "unexpected status; body: {text}");
+    assert_eq!(ct, "application/problem+json", "body: {text}");
+    let v: serde_json::Value = serde_json::from_str(&text).expect("problem json");
     assert_eq!(v["code"], code, "problem: {v}");
     assert_eq!(v["status"], status);
     v
@@ -197,4 +199,44 @@ macro_rules! both_backends {
             async fn $name() { super::$name(super::common::Backend::Postgres).await })*
         }
     };
+}
+
+/// A small footscan APD walk: a pressure blob moving heel to toe over a
+/// 40 x 20 grid (7.62 x 5.08 mm cells), 100 Hz, with unloaded frames before
+/// and after the stance so stance detection has edges to find.
+pub fn footscan_walk() -> Vec<u8> {
+    use podokin::recording::*;
+    let (rows, cols, frames) = (40usize, 20usize, 80usize);
+    let mut frames_pa = vec![0.0; rows * cols * frames];
+    for k in 10..70 {
+        let s = (k - 10) as f64 / 60.0; // 0..1 over stance
+        let centre_row = 6.0 + 26.0 * s;
+        for r in 0..rows {
+            for c in 0..cols {
+                let dr = (r as f64 - centre_row) / 5.0;
+                let dc = (c as f64 - 9.5) / 4.0;
+                let d2 = dr * dr + dc * dc;
+                if d2 < 1.0 {
+                    frames_pa[(k * rows + r) * cols + c] = 250_000.0 * (1.0 - d2);
+                }
+            }
+        }
+    }
+    let rec = PressureRecording {
+        grid: PressureGrid { rows, cols, row_pitch_m: 0.00762, col_pitch_m: 0.00508, first_cell: (0, 0), active: vec![true; rows * cols] },
+        times_s: (0..frames).map(|k| k as f64 * 0.01).collect(),
+        frames_pa,
+        peak_pa: None,
+        placement: SensorPlacement::FloorPlate,
+        side: Some(Side::R),
+        format: PressureFormat::FootscanApd,
+    };
+    let mut out = Vec::new();
+    podokin::formats::write_footscan_apd(&rec, &mut out).expect("write apd");
+    out
+}
+
+/// Path of a file in ../shared/data.
+pub fn shared_data(rel: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data").join(rel)
 }

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Runs every test of podokin: Rust unit and integration tests (SQLite and
+# Postgres), the OpenSim and statsmodels comparisons (through a virtualenv
+# this script's helpers create), and the bounded fuzz runs.
+# Usage: bash scripts/test-all.sh   (from a fresh clone; nothing else to set up)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# The Postgres server this machine runs at 127.0.0.1:5432 (trust auth,
+# database `test`); start it if it is down.
+if ! pg_isready -h 127.0.0.1 -p 5432 -q 2>/dev/null; then
+  echo "test-all: starting PostgreSQL" >&2
+  pg_ctlcluster --skip-systemctl-redirect "$(ls /etc/postgresql | head -1)" main start || true
+  for _ in $(seq 1 30); do pg_isready -h 127.0.0.1 -p 5432 -q && break; sleep 1; done
+fi
+pg_isready -h 127.0.0.1 -p 5432 || { echo "test-all: PostgreSQL is not answering" >&2; exit 1; }
+export PODOKIN_TEST_POSTGRES="${PODOKIN_TEST_POSTGRES:-postgres://postgres@127.0.0.1:5432/test}"
+
+# Build cache outside the clone, reused between runs; a fresh one works too.
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-${HOME:-/root}/.cache/podokin-target}"
+
+# The Python references (OpenSim 4.6, statsmodels) in their own venv.
+PODOKIN_PYTHON="$(bash tests/python/ensure_venv.sh)"
+export PODOKIN_PYTHON
+
+# Fuzz and property tests stay bounded in CI.
+export PODOKIN_FUZZ_CASES="${PODOKIN_FUZZ_CASES:-2000}"
+export PROPTEST_CASES="${PROPTEST_CASES:-256}"
+
+cargo test --locked -- --test-threads 2

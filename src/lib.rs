@@ -11,6 +11,7 @@
 //! - [`dynamics`]: rigid-body dynamics, ligaments, bushing, integrator (SCIENCE.md 6).
 //! - [`insoles`]: reference torques, stance simulations, sweeps (SCIENCE.md 6).
 //! - [`stats`]: the linear mixed model (SCIENCE.md 7).
+//! - [`synth`]: synthetic trials with known truth (markers, pressure, motion) for accuracy tests.
 //! - [`trial`]: the upload metadata schema, plate pose and marker sets (CONVENTIONS.md).
 //! - [`analysis`]: per-trial glue: parse summaries, marker checks, the pressure analysis with the trial's options.
 //!
@@ -27,6 +28,7 @@ pub mod model;
 pub mod pressure;
 pub mod recording;
 pub mod stats;
+pub mod synth;
 pub mod trial;
 
 #[cfg(feature = "service")]

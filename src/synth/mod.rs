@@ -1,0 +1,1 @@
+//! synth: synthetic trials (under construction, see issue 4).

@@ -264,7 +264,7 @@ struct Layout {
 
 fn layout(keys: &Keys, line: usize) -> Result<Layout, ParseError> {
     let (rows, rows_line) = keys.whole("SensCountX", line)?;
-    let (cols, _) = keys.whole("SensCountY", line)?;
+    let (cols, cols_line) = keys.whole("SensCountY", line)?;
     let min = keys.integer("MinIdx")?;
     let max = keys.integer("MaxIdx")?;
     let (frame_range, frame_count) = match (min, max) {
@@ -301,11 +301,11 @@ fn layout(keys: &Keys, line: usize) -> Result<Layout, ParseError> {
             (Some((lo, hi)), count)
         }
     };
-    let size_line = match frame_range {
-        Some(_) => keys.get("MaxIdx").map_or(rows_line, |(_, l)| l),
-        None => rows_line,
-    };
-    let cells = check_size(rows, cols, frame_count, size_line)?;
+    // The grid first (its own lines), then the frames (the MaxIdx line).
+    let cells = check_size(rows, cols, 0, rows_line.max(cols_line))?;
+    if let Some((_, max_line)) = keys.get("MaxIdx") {
+        check_size(rows, cols, frame_count, max_line)?;
+    }
     Ok(Layout {
         rows,
         cols,

@@ -110,7 +110,7 @@ fn detect_pressure_format(bytes: &[u8]) -> Result<crate::recording::PressureForm
         Ok(apd_flavour())
     } else if text.first() == Some(&b'{') {
         Ok(F::PodokinJson)
-    } else if text.starts_with(plain::CSV_MAGIC.as_bytes()) {
+    } else if text.starts_with(b"podokin-pressure-csv") {
         Ok(F::PodokinCsv)
     } else if tekscan_asf::looks_like_asf(text) {
         Ok(F::TekscanAsf)

@@ -538,7 +538,7 @@ fn line_of(text: &str, raw: &RawValue) -> usize {
 
 /// A serde_json error as a located [`ParseError`]; string contents are
 /// blanked so that a value from the file is never echoed.
-fn json_error(e: &serde_json::Error, base_line: usize, what: &str) -> ParseError {
+fn json_error(e: &serde_json::Error, base_line: usize, last_line: usize, what: &str) -> ParseError {
     let mut message = String::new();
     let mut in_quotes = false;
     let full = e.to_string();
@@ -551,7 +551,8 @@ fn json_error(e: &serde_json::Error, base_line: usize, what: &str) -> ParseError
             message.push(ch);
         }
     }
-    let line = base_line + e.line().saturating_sub(1);
+    // serde_json places an end-of-file error after the final newline.
+    let line = (base_line + e.line().saturating_sub(1)).min(last_line);
     ParseError::at_line(line.max(1), format!("{what}: {message}"))
 }
 
@@ -560,7 +561,10 @@ fn json_field<'a, T: Deserialize<'a>>(
     raw: &'a RawValue,
     what: &str,
 ) -> Result<T, ParseError> {
-    serde_json::from_str(raw.get()).map_err(|e| json_error(&e, line_of(text, raw), what))
+    serde_json::from_str(raw.get()).map_err(|e| {
+        let base = line_of(text, raw);
+        json_error(&e, base, base + raw.get().matches('\n').count(), what)
+    })
 }
 
 /// A JSON number or -1 as a cell.
@@ -617,9 +621,9 @@ pub fn read_json(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureU
         }
     };
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let layout: JsonLayout<'_> =
-        serde_json::from_str(text).map_err(|e| json_error(&e, 1, "JSON"))?;
     let end_line = last_line_number(bytes);
+    let layout: JsonLayout<'_> =
+        serde_json::from_str(text).map_err(|e| json_error(&e, 1, end_line, "JSON"))?;
     let missing =
         |k: &str| ParseError::at_line(1, format!("missing key \"{k}\"; expected it in the object"));
     let version_raw = layout

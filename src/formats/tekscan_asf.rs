@@ -284,12 +284,11 @@ pub fn read_asf(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUp
         }
         (None, None) => None,
     };
-    let cells = check_size(
-        rows,
-        cols,
-        declared_frames.map_or(0, |d| d.1),
-        declared_frames.map_or(rows_line, |d| d.2),
-    )?;
+    let (_, cols_line) = header.whole("COLS", data_line)?;
+    let cells = check_size(rows, cols, 0, rows_line.max(cols_line))?;
+    if let Some((_, count, end_line)) = declared_frames {
+        check_size(rows, cols, count, end_line)?;
+    }
     let row_pitch_m = header.spacing_m("ROW_SPACING", data_line)?;
     let col_pitch_m = header.spacing_m("COL_SPACING", data_line)?;
     let (spf_text, spf_line) = header.get("SECONDS_PER_FRAME").ok_or_else(|| {

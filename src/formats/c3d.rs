@@ -149,13 +149,14 @@ pub struct Parameters {
     pub first_block: usize,
 }
 
-/// The largest parameter section we walk, bytes (255 blocks, the most the
-/// header's one-byte block count can say).
-const MAX_PARAMETER_BYTES: usize = 255 * 512;
-
 /// Walks the parameter section (C3D User Guide: records of name length,
 /// group id, name, offset to next, then a group description or a
 /// parameter's type, dimensions, data and description).
+///
+/// The traversal is `c3dio`'s, so every record `c3dio` will read is checked
+/// here first: the section is blocks 2 .. data start, the offset to the next
+/// record is unsigned and counted from the offset field, a zero group id
+/// ends the section, and a later parameter of the same `GROUP:NAME` wins.
 pub fn walk_parameters(bytes: &[u8]) -> Result<Parameters, ParseError> {
     if bytes.len() < 512 {
         return Err(err_block(
@@ -170,18 +171,15 @@ pub fn walk_parameters(bytes: &[u8]) -> Result<Parameters, ParseError> {
         return Err(err_block(1, "expected 0x50 in the header's second byte"));
     }
     let first_block = bytes[0] as usize;
-    if first_block < 2 {
+    if first_block != 2 {
         return Err(err_block(
             1,
-            "expected the parameter section to start at block 2 or later",
+            "expected the parameter section to start at block 2 (header byte 1)",
         ));
     }
-    let start = (first_block - 1) * 512;
+    let start = 512;
     if bytes.len() < start + 512 {
-        return Err(err_block(
-            first_block,
-            "expected a parameter block; the file ends",
-        ));
+        return Err(err_block(2, "expected a parameter block; the file ends"));
     }
     let processor = match bytes[start + 3] {
         0x54 => Processor::Intel,
@@ -189,27 +187,34 @@ pub fn walk_parameters(bytes: &[u8]) -> Result<Parameters, ParseError> {
         0x56 => Processor::Mips,
         _ => {
             return Err(err_block(
-                first_block,
+                2,
                 "expected processor type 0x54, 0x55 or 0x56 in byte 4",
             ))
         }
     };
-    let declared_blocks = (bytes[start + 2] as usize).max(1);
-    let end = (start + declared_blocks * 512)
-        .min(bytes.len())
-        .min(start + MAX_PARAMETER_BYTES);
+    let data_start = processor.u16([bytes[16], bytes[17]]) as usize;
+    if data_start < 3 {
+        return Err(err_block(
+            1,
+            "expected the data section (header word 9) to start at block 3 or later",
+        ));
+    }
+    let end = (data_start - 1) * 512;
+    if end > bytes.len() {
+        return Err(err_block(
+            data_start,
+            "expected the data section; the file ends before it",
+        ));
+    }
     let block_of = |pos: usize| pos / 512 + 1;
 
-    let mut groups: HashMap<i8, String> = HashMap::new();
-    let mut pending: Vec<(i8, RawParameter)> = Vec::new();
+    let mut groups: HashMap<i16, String> = HashMap::new();
+    let mut pending: Vec<(i16, RawParameter)> = Vec::new();
     let mut pos = start + 4;
-    loop {
-        if pos + 2 > end {
-            break; // end of section without a terminator: accepted, as readers do
-        }
+    while pos + 1 < end {
         let len = (bytes[pos] as i8).unsigned_abs() as usize;
-        let id = bytes[pos + 1] as i8;
-        if len == 0 || id == 0 {
+        let id = bytes[pos + 1] as i8 as i16;
+        if id == 0 {
             break;
         }
         let name_end = pos + 2 + len;
@@ -219,10 +224,13 @@ pub fn walk_parameters(bytes: &[u8]) -> Result<Parameters, ParseError> {
                 "expected a parameter record; the section ends inside it",
             ));
         }
-        let name = String::from_utf8_lossy(&bytes[pos + 2..name_end])
-            .trim()
+        // Latin-1, upper case, untrimmed: as c3dio keys it.
+        let name: String = bytes[pos + 2..name_end]
+            .iter()
+            .map(|&b| b as char)
+            .collect::<String>()
             .to_ascii_uppercase();
-        let next = processor.i16([bytes[name_end], bytes[name_end + 1]]);
+        let next = processor.u16([bytes[name_end], bytes[name_end + 1]]) as usize;
         let body = name_end + 2;
         if id < 0 {
             groups.insert(-id, name.clone());
@@ -251,14 +259,18 @@ pub fn walk_parameters(bytes: &[u8]) -> Result<Parameters, ParseError> {
                 .iter()
                 .map(|&d| d as usize)
                 .collect();
-            // Product of at most 7 dims < 256 each fits in u64; bounded by the section below.
-            let count: usize = dims.iter().product();
+            let count = dims
+                .iter()
+                .try_fold(1usize, |a, &d| a.checked_mul(d))
+                .unwrap_or(usize::MAX);
             let data_len = count.saturating_mul(kind.unsigned_abs() as usize);
             let data_offset = body + 2 + ndims;
-            if data_offset.saturating_add(data_len) > end {
+            if data_offset.saturating_add(data_len) >= end {
                 return Err(err_block(
                     block_of(pos),
-                    format!("expected {data_len} data bytes of parameter {name}; the section ends first"),
+                    format!(
+                        "expected {data_len} data bytes of parameter {name}; the section ends first"
+                    ),
                 ));
             }
             pending.push((
@@ -273,14 +285,11 @@ pub fn walk_parameters(bytes: &[u8]) -> Result<Parameters, ParseError> {
                 },
             ));
         }
-        if next <= 0 {
-            break;
-        }
-        pos = name_end + next as usize;
+        pos = name_end + next;
     }
     let mut list = Vec::with_capacity(pending.len());
     for (id, mut p) in pending {
-        p.group = groups.get(&id).cloned().unwrap_or_else(|| format!("#{id}"));
+        p.group = groups.get(&id).cloned().unwrap_or_else(|| id.to_string());
         list.push(p);
     }
     Ok(Parameters {
@@ -471,7 +480,9 @@ fn check_header(bytes: &[u8], params: &Parameters) -> Result<Header, ParseError>
             "expected a non-negative channel count",
         ));
     }
-    if analog_per_frame > 0
+    // c3dio allocates frames x samples per channel x channels before it
+    // checks them against the header: check first.
+    if (analog_per_frame > 0 || analog_used > 0.0)
         && (analog_used as usize).saturating_mul(analog_per_channel) != analog_per_frame
     {
         return Err(err_param(

@@ -1010,12 +1010,20 @@ fn writers_emit_files_for_the_opensim_check() {
             std::env::temp_dir().join(format!("podokin-writers-{}", std::process::id()))
         });
     std::fs::create_dir_all(&dir).unwrap();
-    let m = read_markers(&read("trc/walk.trc"), None)
+    let walk = read_markers(&read("trc/walk.trc"), None)
         .unwrap()
         .trajectories;
-    for (units, name) in [(TrcUnits::Mm, "walk_mm.trc"), (TrcUnits::M, "walk_m.trc")] {
+    let running = read_markers(&read("multisegment-running/S46_trial02.trc"), None)
+        .unwrap()
+        .trajectories;
+    for (m, units, name) in [
+        (&walk, TrcUnits::Mm, "walk_mm.trc"),
+        (&walk, TrcUnits::M, "walk_m.trc"),
+        (&running, TrcUnits::Mm, "running_mm.trc"),
+        (&sample_trajectories(), TrcUnits::M, "sample_m.trc"),
+    ] {
         let mut out = Vec::new();
-        write_trc(&m, units, &mut out);
+        write_trc(m, units, &mut out);
         std::fs::write(dir.join(name), &out).unwrap();
         let scale = if units == TrcUnits::Mm { 1000.0 } else { 1.0 };
         let first: Vec<Option<f64>> = m
@@ -1046,7 +1054,14 @@ fn writers_emit_files_for_the_opensim_check() {
         });
         std::fs::write(dir.join(format!("{name}.expect.json")), expect.to_string()).unwrap();
     }
-    for f in ["walk_mm.trc", "walk_m.trc", "grf.mot", "grf.sto"] {
+    for f in [
+        "walk_mm.trc",
+        "walk_m.trc",
+        "running_mm.trc",
+        "sample_m.trc",
+        "grf.mot",
+        "grf.sto",
+    ] {
         assert!(dir.join(f).exists());
     }
 }

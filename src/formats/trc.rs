@@ -437,8 +437,10 @@ pub fn scrub(bytes: &[u8]) -> Vec<u8> {
 }
 
 /// Writes `m` as a TRC file in `units`: the layout above, `\n` line ends,
-/// shortest round-trip number formatting, gaps as empty fields, frame
-/// numbers from 1, the source path field `podokin.trc`.
+/// shortest round-trip number formatting, gaps as empty fields, each data
+/// row ending in a tab (see below), frame numbers from 1, the source path
+/// field `podokin.trc`. Checked loadable by OpenSim 4.6
+/// (`tests/python/check_writers.py`).
 pub fn write_trc(m: &MarkerTrajectories, units: TrcUnits, out: &mut Vec<u8>) {
     use std::fmt::Write as _;
     let n = m.names.len();
@@ -477,7 +479,10 @@ pub fn write_trc(m: &MarkerTrajectories, units: TrcUnits, out: &mut Vec<u8>) {
                 None => s.push_str("\t\t\t"),
             }
         }
-        s.push('\n');
+        // OpenSim's tokenizer drops a line's last empty field, so a row
+        // ending in a gap would come up short: end every row with a tab
+        // (as Cortex does), which it drops instead.
+        s.push_str("\t\n");
     }
     out.extend_from_slice(s.as_bytes());
 }

@@ -7,15 +7,22 @@
 //! tiny reader of its own so it does not depend on the format parsers.
 
 use podokin::pressure::{
-    analyse, contact_area_m2, cop_m, normalise_to_stance, stance_frames, total_force_n, AnalysisError,
-    AnalysisOptions, AxisDirectionSource, FootType, MaskSource, PressureAnalysis, Region, StanceChoice,
-    ToeLineSource, UploadedMask, Zone,
+    analyse, contact_area_m2, cop_m, normalise_to_stance, stance_frames, total_force_n,
+    AnalysisError, AnalysisOptions, AxisDirectionSource, FootType, MaskSource, MedialSource,
+    PressureAnalysis, Region, StanceChoice, ToeLineSource, UploadedMask, Zone,
 };
 use podokin::recording::{PressureFormat, PressureGrid, PressureRecording, SensorPlacement, Side};
 use proptest::prelude::*;
 
 fn grid(rows: usize, cols: usize, row_pitch_m: f64, col_pitch_m: f64) -> PressureGrid {
-    PressureGrid { rows, cols, row_pitch_m, col_pitch_m, first_cell: (0, 0), active: vec![true; rows * cols] }
+    PressureGrid {
+        rows,
+        cols,
+        row_pitch_m,
+        col_pitch_m,
+        first_cell: (0, 0),
+        active: vec![true; rows * cols],
+    }
 }
 
 fn peak_only(grid: PressureGrid, peak: Vec<f64>) -> PressureRecording {
@@ -50,10 +57,15 @@ fn assert_finite_round_trip(a: &PressureAnalysis) {
     let json = serde_json::to_string(a).expect("serialise");
     if let Err(e) = serde_json::from_str::<PressureAnalysis>(&json) {
         let at = e.column().saturating_sub(200).min(json.len());
-        panic!("non-finite number ({e}) near: {}", json.get(at..(at + 260).min(json.len())).unwrap_or(""));
+        panic!(
+            "non-finite number ({e}) near: {}",
+            json.get(at..(at + 260).min(json.len())).unwrap_or("")
+        );
     }
     let text = format!("{a:?}");
-    let bad = text.split(|c: char| !c.is_ascii_alphanumeric()).find(|t| *t == "NaN" || *t == "inf");
+    let bad = text
+        .split(|c: char| !c.is_ascii_alphanumeric())
+        .find(|t| *t == "NaN" || *t == "inf");
     assert!(bad.is_none(), "non-finite number in the analysis");
 }
 
@@ -75,7 +87,11 @@ fn total_force_is_sum_of_pressure_times_cell_area_by_hand() {
     frame[g.index(2, 0)] = -7e3; // negative: a sensor cannot pull, counted as 0
     let rec = with_frames(g, 100.0, vec![vec![0.0; 12], frame]);
     assert_eq!(total_force_n(&rec, 0), 0.0);
-    assert!((total_force_n(&rec, 1) - 16.0).abs() < 1e-12, "{}", total_force_n(&rec, 1));
+    assert!(
+        (total_force_n(&rec, 1) - 16.0).abs() < 1e-12,
+        "{}",
+        total_force_n(&rec, 1)
+    );
     // Contact area: 3 loaded active cells x 4e-5 m^2.
     assert!((contact_area_m2(&rec, 1) - 1.2e-4).abs() < 1e-18);
     // A frame past the end: 0 N, no panic.
@@ -102,8 +118,14 @@ fn cop_of_a_symmetric_load_is_its_centre() {
         }
         let rec = with_frames(g, 100.0, vec![f]);
         let cop = cop_m(&rec, 0).expect("loaded");
-        let expected = [(first_cell.0 as f64 + 2.5) * pr, (first_cell.1 as f64 + 2.5) * pc];
-        assert!((cop[0] - expected[0]).abs() < 1e-15 && (cop[1] - expected[1]).abs() < 1e-15, "{cop:?} vs {expected:?}");
+        let expected = [
+            (first_cell.0 as f64 + 2.5) * pr,
+            (first_cell.1 as f64 + 2.5) * pc,
+        ];
+        assert!(
+            (cop[0] - expected[0]).abs() < 1e-15 && (cop[1] - expected[1]).abs() < 1e-15,
+            "{cop:?} vs {expected:?}"
+        );
     }
     // Symmetric about a cell corner: a 2 x 2 block of equal pressure in
     // rows 1-2, cols 3-4 -> COP at (2 * pr, 4 * pc).
@@ -114,7 +136,10 @@ fn cop_of_a_symmetric_load_is_its_centre() {
     }
     let rec = with_frames(g, 100.0, vec![f]);
     let cop = cop_m(&rec, 0).expect("loaded");
-    assert!((cop[0] - 2.0 * pr).abs() < 1e-15 && (cop[1] - 4.0 * pc).abs() < 1e-15, "{cop:?}");
+    assert!(
+        (cop[0] - 2.0 * pr).abs() < 1e-15 && (cop[1] - 4.0 * pc).abs() < 1e-15,
+        "{cop:?}"
+    );
 }
 
 // ---------------------------------------------------------------- stance
@@ -148,23 +173,46 @@ fn multi_step_recording() -> PressureRecording {
             _ => 10.0,
         }
     };
-    with_frames(grid(10, 10, 0.01, 0.01), 100.0, (0..70).map(|k| blob_frame(force(k))).collect())
+    with_frames(
+        grid(10, 10, 0.01, 0.01),
+        100.0,
+        (0..70).map(|k| blob_frame(force(k))).collect(),
+    )
 }
 
 #[test]
 fn stance_detection_finds_each_step_and_default_picks_the_first_complete_one() {
     let rec = multi_step_recording();
     let stances = stance_frames(&rec, 20.0);
-    let spans: Vec<(usize, usize, bool, bool, bool)> =
-        stances.iter().map(|s| (s.start_frame, s.end_frame, s.cut_at_start, s.cut_at_end, s.complete)).collect();
+    let spans: Vec<(usize, usize, bool, bool, bool)> = stances
+        .iter()
+        .map(|s| {
+            (
+                s.start_frame,
+                s.end_frame,
+                s.cut_at_start,
+                s.cut_at_end,
+                s.complete,
+            )
+        })
+        .collect();
     assert_eq!(
         spans,
-        vec![(0, 8, true, false, false), (15, 30, false, false, true), (40, 55, false, false, true), (62, 69, false, true, false)]
+        vec![
+            (0, 8, true, false, false),
+            (15, 30, false, false, true),
+            (40, 55, false, false, true),
+            (62, 69, false, true, false)
+        ]
     );
     assert!((stances[1].start_s - 0.15).abs() < 1e-12 && (stances[1].end_s - 0.30).abs() < 1e-12);
     // Peak of bump(15, 30) at the frames nearest mid-stance, k = 22 and 23.
     let peak = 100.0 + 600.0 * (std::f64::consts::PI * 7.0 / 15.0).sin();
-    assert!((stances[1].peak_force_n - peak).abs() < 1e-9, "{}", stances[1].peak_force_n);
+    assert!(
+        (stances[1].peak_force_n - peak).abs() < 1e-9,
+        "{}",
+        stances[1].peak_force_n
+    );
 
     let a = analyse(&rec, &AnalysisOptions::for_side(Side::R)).expect("analysis");
     assert_eq!(a.chosen_stance_index, Some(1));
@@ -190,20 +238,44 @@ fn stance_detection_finds_each_step_and_default_picks_the_first_complete_one() {
     assert_eq!(a3.chosen_stance.as_ref().map(|s| s.complete), Some(false));
     assert!(!a3.warnings.is_empty());
     opts.stance = StanceChoice::Index(7);
-    assert_eq!(analyse(&rec, &opts), Err(AnalysisError::StanceIndexOutOfRange { index: 7, found: 4 }));
-    opts.stance = StanceChoice::Window { t0_s: 0.395, t1_s: 0.505 };
+    assert_eq!(
+        analyse(&rec, &opts),
+        Err(AnalysisError::StanceIndexOutOfRange { index: 7, found: 4 })
+    );
+    opts.stance = StanceChoice::Window {
+        t0_s: 0.395,
+        t1_s: 0.505,
+    };
     let aw = analyse(&rec, &opts).expect("window");
-    assert_eq!(aw.series.as_ref().map(|s| (s.frames[0], *s.frames.last().unwrap())), Some((40, 50)));
+    assert_eq!(
+        aw.series
+            .as_ref()
+            .map(|s| (s.frames[0], *s.frames.last().unwrap())),
+        Some((40, 50))
+    );
     assert_eq!(aw.chosen_stance_index, None);
-    opts.stance = StanceChoice::Window { t0_s: 5.0, t1_s: 6.0 };
-    assert!(matches!(analyse(&rec, &opts), Err(AnalysisError::StanceWindowEmpty { .. })));
+    opts.stance = StanceChoice::Window {
+        t0_s: 5.0,
+        t1_s: 6.0,
+    };
+    assert!(matches!(
+        analyse(&rec, &opts),
+        Err(AnalysisError::StanceWindowEmpty { .. })
+    ));
 }
 
 #[test]
 fn a_recording_that_never_exceeds_the_threshold_is_no_stance_with_its_peak() {
-    let rec = with_frames(grid(10, 10, 0.01, 0.01), 100.0, (0..5).map(|k| blob_frame(3.0 * k as f64)).collect());
+    let rec = with_frames(
+        grid(10, 10, 0.01, 0.01),
+        100.0,
+        (0..5).map(|k| blob_frame(3.0 * k as f64)).collect(),
+    );
     match analyse(&rec, &AnalysisOptions::for_side(Side::L)) {
-        Err(AnalysisError::NoStance { peak_force_n, threshold_n }) => {
+        Err(AnalysisError::NoStance {
+            peak_force_n,
+            threshold_n,
+        }) => {
             assert!((peak_force_n - 12.0).abs() < 1e-9);
             assert_eq!(threshold_n, 20.0);
         }
@@ -265,7 +337,8 @@ fn normalising_edge_cases() {
 fn drawn_foot(midfoot_cols: std::ops::RangeInclusive<usize>) -> (PressureGrid, Vec<bool>) {
     let g = grid(40, 20, 0.005, 0.005);
     let mut loaded = vec![false; 800];
-    let mut draw = |rows: std::ops::RangeInclusive<usize>, cols: std::ops::RangeInclusive<usize>| {
+    let mut draw = |rows: std::ops::RangeInclusive<usize>,
+                    cols: std::ops::RangeInclusive<usize>| {
         for r in rows {
             for c in cols.clone() {
                 loaded[r * 20 + c] = true;
@@ -280,7 +353,9 @@ fn drawn_foot(midfoot_cols: std::ops::RangeInclusive<usize>) -> (PressureGrid, V
 }
 
 fn cells_of_zone(a: &PressureAnalysis, loaded: &[bool], zone: Zone) -> Vec<usize> {
-    (0..loaded.len()).filter(|&i| loaded[i] && a.masks.zones[i] == Some(zone)).collect()
+    (0..loaded.len())
+        .filter(|&i| loaded[i] && a.masks.zones[i] == Some(zone))
+        .collect()
 }
 
 /// Arch index of the drawn foot, by hand: the toe line falls in the gap
@@ -297,24 +372,48 @@ fn arch_index_of_a_drawn_footprint() {
         (5..=14, 100.0 / 300.0, FootType::Flat, 6),
     ] {
         let (g, loaded) = drawn_foot(midfoot.clone());
-        let peak = loaded.iter().map(|&l| if l { 150e3 } else { 0.0 }).collect();
-        let a = analyse(&peak_only(g, peak), &AnalysisOptions::for_side(Side::R)).expect("analysis");
+        let peak = loaded
+            .iter()
+            .map(|&l| if l { 150e3 } else { 0.0 })
+            .collect();
+        let a =
+            analyse(&peak_only(g, peak), &AnalysisOptions::for_side(Side::R)).expect("analysis");
         let b = a.masks.boundaries.as_ref().expect("automatic");
         assert_eq!(b.toe_line_source, ToeLineSource::Gap);
-        assert!((b.toe_line_m - 0.1525).abs() < 1e-9, "toe line {}", b.toe_line_m);
+        assert!(
+            (b.toe_line_m - 0.1525).abs() < 1e-9,
+            "toe line {}",
+            b.toe_line_m
+        );
         assert!((b.toeless_length_m - 0.150).abs() < 1e-9);
-        assert_eq!(a.footprint.axis.direction_source, AxisDirectionSource::ForefootWiderThanHeel);
-        assert!((a.footprint.axis.heel_to_toe[0] - 1.0).abs() < 1e-12, "{:?}", a.footprint.axis.heel_to_toe);
+        assert_eq!(
+            a.footprint.axis.direction_source,
+            AxisDirectionSource::ForefootWiderThanHeel
+        );
+        assert!(
+            (a.footprint.axis.heel_to_toe[0] - 1.0).abs() < 1e-12,
+            "{:?}",
+            a.footprint.axis.heel_to_toe
+        );
         let ai = a.arch.arch_index.expect("arch index");
-        assert!((ai - expected).abs() < 1e-12, "midfoot {midfoot:?}: {ai} vs {expected}");
+        assert!(
+            (ai - expected).abs() < 1e-12,
+            "midfoot {midfoot:?}: {ai} vs {expected}"
+        );
         assert_eq!(a.arch.foot_type, Some(foot_type));
         assert_eq!(a.arch.seven_step, Some(step));
         assert!((a.arch.toes_area_m2 - 40.0 * 25e-6).abs() < 1e-15);
         // Foot length and width: 35 rows x 5 mm, 12 columns x 5 mm.
-        assert!((a.footprint.length_m - 0.175).abs() < 1e-9 && (a.footprint.width_m - 0.060).abs() < 1e-9);
+        assert!(
+            (a.footprint.length_m - 0.175).abs() < 1e-9
+                && (a.footprint.width_m - 0.060).abs() < 1e-9
+        );
         // Peak-only: zones have peak pressure and area, no time measures.
         assert!(a.series.is_none() && a.normalised.is_none() && a.stances.is_empty());
-        assert!(a.zones.iter().all(|z| z.contact_time_s.is_none() && z.max_force_n.is_none()));
+        assert!(a
+            .zones
+            .iter()
+            .all(|z| z.contact_time_s.is_none() && z.max_force_n.is_none()));
         assert_finite_round_trip(&a);
     }
 }
@@ -329,11 +428,21 @@ fn arch_index_of_a_drawn_footprint() {
 #[test]
 fn clinical_zones_of_the_drawn_foot_and_the_left_foot_mirror() {
     let (g, loaded) = drawn_foot(7..=12);
-    let peak: Vec<f64> = loaded.iter().map(|&l| if l { 150e3 } else { 0.0 }).collect();
-    let right = analyse(&peak_only(g.clone(), peak.clone()), &AnalysisOptions::for_side(Side::R)).expect("R");
+    let peak: Vec<f64> = loaded
+        .iter()
+        .map(|&l| if l { 150e3 } else { 0.0 })
+        .collect();
+    let right = analyse(
+        &peak_only(g.clone(), peak.clone()),
+        &AnalysisOptions::for_side(Side::R),
+    )
+    .expect("R");
     let left = analyse(&peak_only(g, peak), &AnalysisOptions::for_side(Side::L)).expect("L");
     let cols = |a: &PressureAnalysis, z: Zone| {
-        let mut c: Vec<usize> = cells_of_zone(a, &loaded, z).iter().map(|i| i % 20).collect();
+        let mut c: Vec<usize> = cells_of_zone(a, &loaded, z)
+            .iter()
+            .map(|i| i % 20)
+            .collect();
         c.sort();
         c.dedup();
         c
@@ -357,8 +466,15 @@ fn clinical_zones_of_the_drawn_foot_and_the_left_foot_mirror() {
         assert_eq!(cols(&left, zone), mirrored, "left {zone:?}");
         assert_eq!(count(&left, zone), n, "left {zone:?}");
     }
-    let [mr, ml] = [right.footprint.axis.lateral_to_medial, left.footprint.axis.lateral_to_medial];
-    assert!((mr[0] + ml[0]).abs() < 1e-12 && (mr[1] + ml[1]).abs() < 1e-12 && (mr[1] + 1.0).abs() < 1e-12);
+    let [mr, ml] = [
+        right.footprint.axis.lateral_to_medial,
+        left.footprint.axis.lateral_to_medial,
+    ];
+    assert!(
+        (mr[0] + ml[0]).abs() < 1e-12
+            && (mr[1] + ml[1]).abs() < 1e-12
+            && (mr[1] + 1.0).abs() < 1e-12
+    );
     for z in &right.zones {
         assert_eq!(z.peak_pressure_pa, 150e3);
     }
@@ -373,7 +489,10 @@ fn clinical_zones_of_the_drawn_foot_and_the_left_foot_mirror() {
 #[test]
 fn zone_measures_by_hand() {
     let (g, loaded) = drawn_foot(7..=12);
-    let on: Vec<f64> = loaded.iter().map(|&l| if l { 200e3 } else { 0.0 }).collect();
+    let on: Vec<f64> = loaded
+        .iter()
+        .map(|&l| if l { 200e3 } else { 0.0 })
+        .collect();
     let off = vec![0.0; on.len()];
     let mut frames = vec![off.clone()];
     frames.extend(std::iter::repeat_n(on, 10));
@@ -389,8 +508,14 @@ fn zone_measures_by_hand() {
         let cells = cells_of_zone(&a, &loaded, z.zone).len() as f64;
         assert_eq!(z.peak_pressure_pa, 200e3);
         assert!((z.contact_time_s.unwrap() - 0.1).abs() < 1e-12, "{z:?}");
-        assert!((z.pressure_time_integral_pa_s.unwrap() - 18e3).abs() < 1e-6, "{z:?}");
-        assert!((z.max_force_n.unwrap() - 200e3 * 25e-6 * cells).abs() < 1e-9, "{z:?}");
+        assert!(
+            (z.pressure_time_integral_pa_s.unwrap() - 18e3).abs() < 1e-6,
+            "{z:?}"
+        );
+        assert!(
+            (z.max_force_n.unwrap() - 200e3 * 25e-6 * cells).abs() < 1e-9,
+            "{z:?}"
+        );
         assert!((z.contact_area_m2 - 25e-6 * cells).abs() < 1e-15);
     }
     let m1 = a.zones.iter().find(|z| z.zone == Zone::M1).unwrap();
@@ -398,15 +523,56 @@ fn zone_measures_by_hand() {
     assert_finite_round_trip(&a);
 }
 
+/// The drawn foot with its midfoot band moved to columns 11-14. On a floor
+/// plate (columns to the right of rows seen from above) that is the right
+/// foot's lateral side: a right foot agrees, a "left" one is flagged and
+/// keeps the data's medial side (towards column 0).
+#[test]
+fn medial_side_from_the_midfoot_contact() {
+    let (g, loaded) = drawn_foot(11..=14);
+    let peak: Vec<f64> = loaded
+        .iter()
+        .map(|&l| if l { 150e3 } else { 0.0 })
+        .collect();
+    for (side, agrees) in [(Side::R, true), (Side::L, false)] {
+        let a = analyse(
+            &peak_only(g.clone(), peak.clone()),
+            &AnalysisOptions::for_side(side),
+        )
+        .expect("analysis");
+        assert_eq!(a.footprint.axis.medial_source, MedialSource::MidfootContact);
+        assert_eq!(a.footprint.axis.medial_agrees_with_side, Some(agrees));
+        assert!(
+            a.footprint.axis.lateral_to_medial[1] < -0.99,
+            "{:?}",
+            a.footprint.axis.lateral_to_medial
+        );
+        assert_eq!(
+            a.warnings.iter().any(|w| w.contains("mirrored")),
+            !agrees,
+            "{:?}",
+            a.warnings
+        );
+    }
+}
+
 #[test]
 fn an_uploaded_mask_overrides_the_automatic_one() {
     let (g, loaded) = drawn_foot(7..=12);
-    let peak: Vec<f64> = loaded.iter().map(|&l| if l { 150e3 } else { 0.0 }).collect();
+    let peak: Vec<f64> = loaded
+        .iter()
+        .map(|&l| if l { 150e3 } else { 0.0 })
+        .collect();
     let rec = peak_only(g, peak);
     // Everything loaded is "midfoot": arch index 1.
     let mut opts = AnalysisOptions::for_side(Side::R);
     opts.uploaded_mask = Some(UploadedMask {
-        regions: Some(loaded.iter().map(|&l| l.then_some(Region::Midfoot)).collect()),
+        regions: Some(
+            loaded
+                .iter()
+                .map(|&l| l.then_some(Region::Midfoot))
+                .collect(),
+        ),
         zones: None,
     });
     let a = analyse(&rec, &opts).expect("analysis");
@@ -425,10 +591,17 @@ fn an_uploaded_mask_overrides_the_automatic_one() {
     assert_eq!(a.masks.regions_source, MaskSource::Automatic);
     assert!((a.zones[Zone::Hallux.index()].contact_area_m2 - 300.0 * 25e-6).abs() < 1e-15);
     // Wrong size.
-    opts.uploaded_mask = Some(UploadedMask { regions: Some(vec![None; 7]), zones: None });
+    opts.uploaded_mask = Some(UploadedMask {
+        regions: Some(vec![None; 7]),
+        zones: None,
+    });
     assert_eq!(
         analyse(&rec, &opts),
-        Err(AnalysisError::MaskSizeMismatch { what: "region".into(), expected: 800, found: 7 })
+        Err(AnalysisError::MaskSizeMismatch {
+            what: "region".into(),
+            expected: 800,
+            found: 7
+        })
     );
 }
 
@@ -454,7 +627,16 @@ fn ellipse_peak(g: &PressureGrid, centre: [f64; 2], angle: f64, a: f64, b: f64) 
 }
 
 fn ellipse_case() -> impl Strategy<Value = (f64, f64, f64, f64, f64, f64, f64, bool)> {
-    (0.0045f64..0.0080, 0.0045f64..0.0080, 0.0f64..std::f64::consts::TAU, 0.070f64..0.125, 0.030f64..0.045, -0.02f64..0.02, -0.02f64..0.02, any::<bool>())
+    (
+        0.0045f64..0.0080,
+        0.0045f64..0.0080,
+        0.0f64..std::f64::consts::TAU,
+        0.070f64..0.125,
+        0.030f64..0.045,
+        -0.02f64..0.02,
+        -0.02f64..0.02,
+        any::<bool>(),
+    )
 }
 
 proptest! {
@@ -533,11 +715,20 @@ fn length_and_width_of_a_drawn_rectangle() {
                 peak[g.index(r, c)] = 90e3;
             }
         }
-        let a = analyse(&peak_only(g, peak), &AnalysisOptions::for_side(Side::R)).expect("analysis");
+        let a =
+            analyse(&peak_only(g, peak), &AnalysisOptions::for_side(Side::R)).expect("analysis");
         let (lr, lc) = (rows.len() as f64 * pr, cols.len() as f64 * pc);
         let (length, width) = if long_along_rows { (lr, lc) } else { (lc, lr) };
-        assert!((a.footprint.length_m - length).abs() < 1e-12, "{} vs {length}", a.footprint.length_m);
-        assert!((a.footprint.width_m - width).abs() < 1e-12, "{} vs {width}", a.footprint.width_m);
+        assert!(
+            (a.footprint.length_m - length).abs() < 1e-12,
+            "{} vs {length}",
+            a.footprint.length_m
+        );
+        assert!(
+            (a.footprint.width_m - width).abs() < 1e-12,
+            "{} vs {width}",
+            a.footprint.width_m
+        );
     }
 }
 
@@ -568,9 +759,20 @@ fn heel_side_from_early_stance_cop() {
                 .collect()
         })
         .collect();
-    let a = analyse(&with_frames(g, 100.0, frames), &AnalysisOptions::for_side(Side::L)).expect("analysis");
-    assert_eq!(a.footprint.axis.direction_source, AxisDirectionSource::EarlyStanceCop);
-    assert!(a.footprint.axis.heel_to_toe[0] < -0.999, "{:?}", a.footprint.axis.heel_to_toe);
+    let a = analyse(
+        &with_frames(g, 100.0, frames),
+        &AnalysisOptions::for_side(Side::L),
+    )
+    .expect("analysis");
+    assert_eq!(
+        a.footprint.axis.direction_source,
+        AxisDirectionSource::EarlyStanceCop
+    );
+    assert!(
+        a.footprint.axis.heel_to_toe[0] < -0.999,
+        "{:?}",
+        a.footprint.axis.heel_to_toe
+    );
     // The COP moves heel -> toe in foot coordinates.
     let cop = &a.series.as_ref().unwrap().cop_foot_m;
     assert!(cop.first().unwrap().unwrap()[0] < cop.last().unwrap().unwrap()[0]);
@@ -581,12 +783,19 @@ fn heel_side_from_early_stance_cop() {
 #[test]
 fn in_shoe_recordings_are_analysed_but_flagged_for_the_contact_model() {
     let (g, loaded) = drawn_foot(7..=12);
-    let mut rec = peak_only(g, loaded.iter().map(|&l| if l { 1e5 } else { 0.0 }).collect());
+    let mut rec = peak_only(
+        g,
+        loaded.iter().map(|&l| if l { 1e5 } else { 0.0 }).collect(),
+    );
     rec.placement = SensorPlacement::InShoe;
     rec.side = Some(Side::L);
     let a = analyse(&rec, &AnalysisOptions::for_side(Side::R)).expect("analysis");
     assert!(!a.contact_model_applicable);
-    assert!(a.warnings.iter().any(|w| w.contains("side")), "{:?}", a.warnings);
+    assert!(
+        a.warnings.iter().any(|w| w.contains("side")),
+        "{:?}",
+        a.warnings
+    );
 }
 
 #[test]
@@ -601,45 +810,91 @@ fn degenerate_recordings_are_errors_not_panics() {
     assert_eq!(analyse(&rec, &opts), Err(AnalysisError::EmptyFootprint));
     // All-zero frames.
     let rec = with_frames(grid(4, 4, 0.005, 0.005), 100.0, vec![vec![0.0; 16]; 5]);
-    assert!(matches!(analyse(&rec, &opts), Err(AnalysisError::NoStance { peak_force_n, .. }) if peak_force_n == 0.0));
+    assert!(
+        matches!(analyse(&rec, &opts), Err(AnalysisError::NoStance { peak_force_n, .. }) if peak_force_n == 0.0)
+    );
     // Empty grid, bad pitch.
-    assert!(matches!(analyse(&peak_only(grid(0, 4, 0.005, 0.005), vec![]), &opts), Err(AnalysisError::InvalidGrid { .. })));
-    assert!(matches!(analyse(&peak_only(grid(2, 2, f64::NAN, 0.005), vec![1e5; 4]), &opts), Err(AnalysisError::InvalidGrid { .. })));
+    assert!(matches!(
+        analyse(&peak_only(grid(0, 4, 0.005, 0.005), vec![]), &opts),
+        Err(AnalysisError::InvalidGrid { .. })
+    ));
+    assert!(matches!(
+        analyse(&peak_only(grid(2, 2, f64::NAN, 0.005), vec![1e5; 4]), &opts),
+        Err(AnalysisError::InvalidGrid { .. })
+    ));
     // Frame data of the wrong length.
     let mut rec = with_frames(grid(2, 2, 0.01, 0.01), 100.0, vec![vec![1e6; 4]; 3]);
     rec.frames_pa.pop();
-    assert!(matches!(analyse(&rec, &opts), Err(AnalysisError::InconsistentRecording { .. })));
+    assert!(matches!(
+        analyse(&rec, &opts),
+        Err(AnalysisError::InconsistentRecording { .. })
+    ));
     assert_eq!(total_force_n(&rec, 2), 0.0);
     // Time going backwards.
     let mut rec = with_frames(grid(2, 2, 0.01, 0.01), 100.0, vec![vec![1e6; 4]; 3]);
     rec.times_s[2] = 0.0;
-    assert_eq!(analyse(&rec, &opts), Err(AnalysisError::InvalidTime { frame: 2 }));
+    assert_eq!(
+        analyse(&rec, &opts),
+        Err(AnalysisError::InvalidTime { frame: 2 })
+    );
     // Threshold NaN.
     let rec = with_frames(grid(2, 2, 0.01, 0.01), 100.0, vec![vec![1e6; 4]; 3]);
     let mut bad = opts.clone();
     bad.force_threshold_n = f64::NAN;
-    assert!(matches!(analyse(&rec, &bad), Err(AnalysisError::InvalidThreshold { .. })));
+    assert!(matches!(
+        analyse(&rec, &bad),
+        Err(AnalysisError::InvalidThreshold { .. })
+    ));
     // A NaN or absurd pressure is an error naming frame and cell.
     let mut rec = with_frames(grid(2, 2, 0.01, 0.01), 100.0, vec![vec![1e5; 4]; 3]);
     rec.frames_pa[9] = f64::NAN;
-    assert!(matches!(analyse(&rec, &opts), Err(AnalysisError::InvalidPressure { frame: Some(2), cell: 1, .. })));
+    assert!(matches!(
+        analyse(&rec, &opts),
+        Err(AnalysisError::InvalidPressure {
+            frame: Some(2),
+            cell: 1,
+            ..
+        })
+    ));
     rec.frames_pa[9] = 1e12;
-    assert!(matches!(analyse(&rec, &opts), Err(AnalysisError::InvalidPressure { frame: Some(2), cell: 1, .. })));
+    assert!(matches!(
+        analyse(&rec, &opts),
+        Err(AnalysisError::InvalidPressure {
+            frame: Some(2),
+            cell: 1,
+            ..
+        })
+    ));
     // ... while the helpers only skip it.
     assert!((total_force_n(&rec, 2) - 3.0 * 1e5 * 1e-4).abs() < 1e-9);
     // A window offset putting the plate light-years away.
     let mut g = grid(2, 2, 0.01, 0.01);
     g.first_cell = (usize::MAX, 0);
-    assert!(matches!(analyse(&peak_only(g, vec![1e5; 4]), &opts), Err(AnalysisError::InvalidGrid { .. })));
+    assert!(matches!(
+        analyse(&peak_only(g, vec![1e5; 4]), &opts),
+        Err(AnalysisError::InvalidGrid { .. })
+    ));
     // One cell, loaded in one frame: a complete stance of one frame.
-    let rec = with_frames(grid(1, 1, 0.01, 0.01), 100.0, vec![vec![0.0], vec![5e5], vec![0.0]]);
+    let rec = with_frames(
+        grid(1, 1, 0.01, 0.01),
+        100.0,
+        vec![vec![0.0], vec![5e5], vec![0.0]],
+    );
     let a = analyse(&rec, &opts).expect("one cell");
     assert!((a.series.as_ref().unwrap().force_n[0] - 50.0).abs() < 1e-9);
     assert_finite_round_trip(&a);
 }
 
 fn value() -> impl Strategy<Value = f64> {
-    prop_oneof![Just(0.0), Just(2e5), Just(5e4), Just(-3.0), Just(f64::NAN), Just(f64::INFINITY), 0.0f64..1e6]
+    prop_oneof![
+        Just(0.0),
+        Just(2e5),
+        Just(5e4),
+        Just(-3.0),
+        Just(f64::NAN),
+        Just(f64::INFINITY),
+        0.0f64..1e6
+    ]
 }
 
 proptest! {
@@ -711,7 +966,11 @@ fn read_tekscan(text: &str) -> PressureRecording {
             let frame = frames.last_mut().expect("a frame");
             for v in line.split(',').map(str::trim) {
                 let is_b = v == "B";
-                frame.push(if is_b { 0.0 } else { v.parse::<f64>().expect("number") * 1e3 });
+                frame.push(if is_b {
+                    0.0
+                } else {
+                    v.parse::<f64>().expect("number") * 1e3
+                });
                 if first_frame {
                     active.push(!is_b);
                 }
@@ -720,7 +979,14 @@ fn read_tekscan(text: &str) -> PressureRecording {
             header.insert(k.to_string(), v.trim().to_string());
         }
     }
-    let num = |k: &str| header[k].split_whitespace().next().unwrap().parse::<f64>().unwrap();
+    let num = |k: &str| {
+        header[k]
+            .split_whitespace()
+            .next()
+            .unwrap()
+            .parse::<f64>()
+            .unwrap()
+    };
     assert_eq!(header["UNITS"], "KPa");
     let dt = num("SECONDS_PER_FRAME");
     PressureRecording {
@@ -749,27 +1015,85 @@ fn read_tekscan(text: &str) -> PressureRecording {
 /// by the start), 29-50, 64-86, 100-121, 136-156, 171-195.
 #[test]
 fn tekscan_file_total_force_at_its_peak_frame_by_hand() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/tekscan-asf/FrasP01L.asf");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/data/tekscan-asf/FrasP01L.asf"
+    );
     let Ok(text) = std::fs::read_to_string(path) else {
         eprintln!("skipped: {path} not present");
         return;
     };
     let rec = read_tekscan(&text);
-    assert_eq!((rec.grid.rows, rec.grid.cols, rec.frame_count()), (60, 21, 205));
-    let forces: Vec<f64> = (0..rec.frame_count()).map(|k| total_force_n(&rec, k)).collect();
-    let peak_frame = (0..forces.len()).max_by(|&a, &b| forces[a].total_cmp(&forces[b])).unwrap();
+    assert_eq!(
+        (rec.grid.rows, rec.grid.cols, rec.frame_count()),
+        (60, 21, 205)
+    );
+    let forces: Vec<f64> = (0..rec.frame_count())
+        .map(|k| total_force_n(&rec, k))
+        .collect();
+    let peak_frame = (0..forces.len())
+        .max_by(|&a, &b| forces[a].total_cmp(&forces[b]))
+        .unwrap();
     assert_eq!(peak_frame, 8);
     let by_hand = 35_819.0e3 * 0.00508 * 0.00508;
-    assert!((forces[8] - by_hand).abs() < 1e-9, "{} vs {by_hand}", forces[8]);
+    assert!(
+        (forces[8] - by_hand).abs() < 1e-9,
+        "{} vs {by_hand}",
+        forces[8]
+    );
 
-    let spans: Vec<(usize, usize)> = stance_frames(&rec, 20.0).iter().map(|s| (s.start_frame, s.end_frame)).collect();
-    assert_eq!(spans, vec![(0, 14), (29, 50), (64, 86), (100, 121), (136, 156), (171, 195)]);
+    let spans: Vec<(usize, usize)> = stance_frames(&rec, 20.0)
+        .iter()
+        .map(|s| (s.start_frame, s.end_frame))
+        .collect();
+    assert_eq!(
+        spans,
+        vec![
+            (0, 14),
+            (29, 50),
+            (64, 86),
+            (100, 121),
+            (136, 156),
+            (171, 195)
+        ]
+    );
+    // The lateral zone M5 lies at lower columns than M1 for this left foot.
     let a = analyse(&rec, &AnalysisOptions::for_side(Side::L)).expect("analysis");
+    let mean_col = |z: Zone| {
+        let cells: Vec<usize> = (0..rec.grid.cell_count())
+            .filter(|&i| a.masks.zones[i] == Some(z))
+            .collect();
+        cells
+            .iter()
+            .map(|i| (i % rec.grid.cols) as f64)
+            .sum::<f64>()
+            / cells.len() as f64
+    };
+    assert!(mean_col(Zone::M5) < mean_col(Zone::M1));
     assert_eq!(a.chosen_stance_index, Some(1));
     assert!(!a.contact_model_applicable);
+    // Heel at the high rows (heel strike), the midfoot contact at low
+    // columns: lateral there, so medial points to high columns, as the
+    // in-shoe top-view convention expects for a left foot.
+    assert_eq!(
+        a.footprint.axis.direction_source,
+        AxisDirectionSource::EarlyStanceCop
+    );
+    assert!(a.footprint.axis.heel_to_toe[0] < -0.99);
+    assert_eq!(a.footprint.axis.medial_source, MedialSource::MidfootContact);
+    assert_eq!(a.footprint.axis.medial_agrees_with_side, Some(true));
+    assert!(a.footprint.axis.lateral_to_medial[1] > 0.99);
     // An insole footprint is about a foot long: 0.2-0.3 m, 0.07-0.11 m wide.
-    assert!((0.20..0.30).contains(&a.footprint.length_m), "{}", a.footprint.length_m);
-    assert!((0.06..0.11).contains(&a.footprint.width_m), "{}", a.footprint.width_m);
+    assert!(
+        (0.20..0.30).contains(&a.footprint.length_m),
+        "{}",
+        a.footprint.length_m
+    );
+    assert!(
+        (0.06..0.11).contains(&a.footprint.width_m),
+        "{}",
+        a.footprint.width_m
+    );
     eprintln!(
         "FrasP01L: length {:.3} m, width {:.3} m, axis {:?} ({:?}), AI {:?}, toe line {:?}",
         a.footprint.length_m,
@@ -777,7 +1101,36 @@ fn tekscan_file_total_force_at_its_peak_frame_by_hand() {
         a.footprint.axis.heel_to_toe,
         a.footprint.axis.direction_source,
         a.arch.arch_index,
-        a.masks.boundaries.as_ref().map(|b| (b.toe_line_m, b.toe_line_source))
+        a.masks
+            .boundaries
+            .as_ref()
+            .map(|b| (b.toe_line_m, b.toe_line_source))
     );
+    assert_finite_round_trip(&a);
+}
+
+/// The right insole of the same walk: the midfoot contact at high columns
+/// (lateral for a right foot in the top-view layout) agrees with its side.
+#[test]
+fn tekscan_right_insole_medial_side() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/data/tekscan-asf/FrasP01R.asf"
+    );
+    let Ok(text) = std::fs::read_to_string(path) else {
+        eprintln!("skipped: {path} not present");
+        return;
+    };
+    let mut rec = read_tekscan(&text);
+    rec.side = Some(Side::R);
+    let a = analyse(&rec, &AnalysisOptions::for_side(Side::R)).expect("analysis");
+    assert_eq!(a.footprint.axis.medial_source, MedialSource::MidfootContact);
+    assert_eq!(a.footprint.axis.medial_agrees_with_side, Some(true));
+    assert!(
+        a.footprint.axis.lateral_to_medial[1] < -0.99,
+        "{:?}",
+        a.footprint.axis.lateral_to_medial
+    );
+    assert!(a.warnings.is_empty(), "{:?}", a.warnings);
     assert_finite_round_trip(&a);
 }

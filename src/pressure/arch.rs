@@ -33,8 +33,10 @@ use super::masks::Region;
 pub const HIGH_ARCH_MAX: f64 = 0.21;
 /// Lower bound of a flat foot (Cavanagh & Rodgers 1987).
 pub const FLAT_FOOT_MIN: f64 = 0.26;
-/// Step width of our seven-step scale: the width of C&R's normal band.
-pub const SEVEN_STEP_WIDTH: f64 = FLAT_FOOT_MIN - HIGH_ARCH_MAX;
+/// Edges of our seven-step scale: C&R's two thresholds and steps of 0.05
+/// (the width of their normal band) beyond them, written out so that no
+/// rounding moves an edge. Steps 1-3 end at an edge (`<=`), 5-7 start at one.
+pub const SEVEN_STEP_EDGES: [f64; 6] = [0.11, 0.16, HIGH_ARCH_MAX, FLAT_FOOT_MIN, 0.31, 0.36];
 
 /// Foot type by Cavanagh & Rodgers' thresholds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -64,18 +66,18 @@ impl FootType {
 /// Step of podokin's own seven-step scale (module docs), 1 (very high arch)
 /// to 7 (very flat).
 pub fn seven_step(ai: f64) -> u8 {
-    let w = SEVEN_STEP_WIDTH;
-    if ai <= HIGH_ARCH_MAX - 2.0 * w {
+    let [e1, e2, e3, e4, e5, e6] = SEVEN_STEP_EDGES;
+    if ai <= e1 {
         1
-    } else if ai <= HIGH_ARCH_MAX - w {
+    } else if ai <= e2 {
         2
-    } else if ai <= HIGH_ARCH_MAX {
+    } else if ai <= e3 {
         3
-    } else if ai < FLAT_FOOT_MIN {
+    } else if ai < e4 {
         4
-    } else if ai < FLAT_FOOT_MIN + w {
+    } else if ai < e5 {
         5
-    } else if ai < FLAT_FOOT_MIN + 2.0 * w {
+    } else if ai < e6 {
         6
     } else {
         7
@@ -123,5 +125,36 @@ pub(crate) fn arch_index(
         arch_index: ai,
         foot_type: ai.map(FootType::from_arch_index),
         seven_step: ai.map(seven_step),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Cavanagh & Rodgers' boundaries belong where their paper puts them:
+    /// 0.21 is high, 0.26 is flat; our scale's edges sit 0.05 apart.
+    #[test]
+    fn thresholds_and_seven_steps() {
+        assert_eq!(FootType::from_arch_index(0.21), FootType::HighArch);
+        assert_eq!(FootType::from_arch_index(0.2100001), FootType::Normal);
+        assert_eq!(FootType::from_arch_index(0.26), FootType::Flat);
+        let steps: Vec<u8> = [
+            0.0, 0.11, 0.12, 0.16, 0.2, 0.21, 0.23, 0.26, 0.30, 0.31, 0.35, 0.36, 1.0,
+        ]
+        .iter()
+        .map(|&ai| seven_step(ai))
+        .collect();
+        assert_eq!(steps, vec![1, 1, 2, 2, 3, 3, 4, 5, 5, 6, 6, 7, 7]);
+        // Steps 1-3 are C&R's high, 4 normal, 5-7 flat, at every index.
+        for i in 0..=1000 {
+            let ai = i as f64 / 1000.0;
+            let expected = match FootType::from_arch_index(ai) {
+                FootType::HighArch => 1..=3,
+                FootType::Normal => 4..=4,
+                FootType::Flat => 5..=7,
+            };
+            assert!(expected.contains(&seven_step(ai)), "{ai}");
+        }
     }
 }

@@ -20,16 +20,31 @@
 //! 3. otherwise undetermined: the axis is oriented so that its larger
 //!    component is positive, and this is reported.
 //!
-//! Medial side: the plate's second axis (columns) is taken to point 90
-//! degrees clockwise from its first axis (rows) seen from above, as in the
-//! default plate pose of CONVENTIONS.md (rows forward, columns to the right).
-//! For a right foot the medial side is then to the left of the heel-to-toe
-//! direction, for a left foot to the right. A grid stored mirrored (a file
-//! whose sensor image is flipped) would swap medial and lateral.
+//! Medial side, in order of preference:
+//! 1. midfoot contact: the loaded cells under the midfoot (35-55 % of the
+//!    footprint's length from the heel end) lie on the lateral side of the
+//!    line joining the heel (0-25 %) and forefoot (60-80 %) centroids (the
+//!    medial longitudinal arch is off the ground; even flat feet load the
+//!    lateral border first). Used when the midfoot centroid is off that
+//!    line by more than 10 % of the foot's width. Extremely flat or
+//!    high-arched prints (no midfoot contact) leave it to rule 2.
+//! 2. grid convention and the trial's side: seen from above, a floor
+//!    plate's second axis (columns) points 90 degrees clockwise from its
+//!    first (rows), as in the default plate pose of CONVENTIONS.md (rows
+//!    forward, columns to the right); an in-shoe grid is printed as seen
+//!    from above with columns 90 degrees counter-clockwise from rows
+//!    (Tekscan's layout: in FrasP01L/R.asf the midfoot contact lies at
+//!    low columns for the left foot and at high ones for the right). A
+//!    right foot's medial side is left of the heel-to-toe direction, a left
+//!    foot's right of it.
+//!
+//! When rule 1 decides and disagrees with rule 2, the grid is mirrored
+//! relative to the convention or the trial's side is wrong: the analysis
+//! keeps rule 1's answer and reports the disagreement.
 
 use serde::{Deserialize, Serialize};
 
-use crate::recording::{PressureRecording, Side};
+use crate::recording::{PressureRecording, SensorPlacement, Side};
 
 use super::stance::{cell_area_m2, centre_m, is_active};
 
@@ -43,6 +58,16 @@ pub enum AxisDirectionSource {
     ForefootWiderThanHeel,
     /// Neither criterion decided; the axis' larger component points forward.
     Undetermined,
+}
+
+/// How the medial side was decided (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MedialSource {
+    /// The midfoot contact lies laterally.
+    MidfootContact,
+    /// The grid's orientation convention and the trial's side.
+    GridConvention,
 }
 
 /// The foot's long axis in the plate's 2-D frame.
@@ -60,6 +85,11 @@ pub struct FootAxis {
     pub toe_end_m: [f64; 2],
     /// How the heel-to-toe sense was decided.
     pub direction_source: AxisDirectionSource,
+    /// How the medial side was decided.
+    pub medial_source: MedialSource,
+    /// Whether the medial side the data shows agrees with the grid
+    /// convention and the trial's side; None when the data did not decide.
+    pub medial_agrees_with_side: Option<bool>,
 }
 
 /// The footprint of the chosen stance, from its peak image.
@@ -212,12 +242,28 @@ pub(crate) fn footprint(
 
     let (sign, direction_source) = heel_to_toe_sense(&centres, centroid, long_axis, early_cop_m);
     let heel_to_toe = [sign * long_axis[0], sign * long_axis[1]];
-    // Right of heel_to_toe seen from above (module docs): (-d1, d0).
-    let right = [-heel_to_toe[1], heel_to_toe[0]];
-    let lateral_to_medial = match side {
+    // Right of heel_to_toe seen from above by the grid convention (module
+    // docs): (-d1, d0) on a floor plate, (d1, -d0) in-shoe.
+    let right = match rec.placement {
+        SensorPlacement::FloorPlate => [-heel_to_toe[1], heel_to_toe[0]],
+        SensorPlacement::InShoe => [heel_to_toe[1], -heel_to_toe[0]],
+    };
+    let by_convention = match side {
         Side::R => [-right[0], -right[1]],
         Side::L => right,
     };
+    let (lateral_to_medial, medial_source, medial_agrees_with_side) =
+        match medial_from_midfoot(&centres, centroid, heel_to_toe, by_convention) {
+            Some(agrees) => {
+                let m = if agrees {
+                    by_convention
+                } else {
+                    [-by_convention[0], -by_convention[1]]
+                };
+                (m, MedialSource::MidfootContact, Some(agrees))
+            }
+            None => (by_convention, MedialSource::GridConvention, None),
+        };
 
     let (mut u_min, mut u_max, mut v_min, mut v_max) = (
         f64::INFINITY,
@@ -253,11 +299,58 @@ pub(crate) fn footprint(
             heel_end_m: at(u_heel),
             toe_end_m: at(u_toe),
             direction_source,
+            medial_source,
+            medial_agrees_with_side,
         },
         length_m: u_toe - u_heel,
         width_m: v_max - v_min + 2.0 * h_across,
         hull_m: convex_hull(centres),
     })
+}
+
+/// Whether the midfoot contact lies on the lateral side of `medial` (i.e.
+/// `medial` is right), or None when it does not decide (module docs).
+fn medial_from_midfoot(
+    centres: &[[f64; 2]],
+    centroid: [f64; 2],
+    heel_to_toe: [f64; 2],
+    medial: [f64; 2],
+) -> Option<bool> {
+    let coords = |x: [f64; 2]| {
+        let d = [x[0] - centroid[0], x[1] - centroid[1]];
+        (dot(d, heel_to_toe), dot(d, medial))
+    };
+    let (mut u_min, mut u_max, mut v_min, mut v_max) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for &x in centres {
+        let (u, v) = coords(x);
+        (u_min, u_max, v_min, v_max) = (u_min.min(u), u_max.max(u), v_min.min(v), v_max.max(v));
+    }
+    let (span, width) = (u_max - u_min, v_max - v_min);
+    if !(span > 0.0 && width > 0.0) {
+        return None;
+    }
+    // Mean `medial` coordinate of the cells between two length fractions.
+    let band = |from: f64, to: f64| {
+        let (mut sum, mut n) = (0.0, 0usize);
+        for &x in centres {
+            let (u, v) = coords(x);
+            let s = (u - u_min) / span;
+            if s >= from && s < to {
+                sum += v;
+                n += 1;
+            }
+        }
+        (n >= 3).then(|| sum / n as f64)
+    };
+    let (heel, midfoot, forefoot) = (band(0.0, 0.25)?, band(0.35, 0.55)?, band(0.60, 0.80)?);
+    let offset = midfoot - 0.5 * (heel + forefoot);
+    // Midfoot contact towards -medial means `medial` is right.
+    (offset.abs() > 0.10 * width).then_some(offset < 0.0)
 }
 
 /// +1 if `long_axis` already points heel to toe, -1 if reversed (module docs).

@@ -18,9 +18,12 @@
 //! (`row_pitch_m`), second along columns, origin at the outer corner of plate
 //! cell (0, 0) (`PressureGrid::cell_centre_m`).
 //!
-//! Which foot: [`AnalysisOptions::side`] (the trial's metadata, required)
-//! decides which side of the foot axis is medial; the recording's own
-//! `side`, when it disagrees, only adds a warning.
+//! Which foot: the medial side comes from the data where the midfoot
+//! contact shows it, else from [`AnalysisOptions::side`] (the trial's
+//! metadata, required) and the grid's orientation convention
+//! ([`footprint`] docs); a disagreement between the two, and a recording
+//! whose own `side` differs from the trial's, add warnings. Medial and
+//! lateral zones therefore swap between a left and a right foot.
 //!
 //! No output is NaN and no input panics: malformed recordings are errors.
 
@@ -37,12 +40,13 @@ use crate::recording::{PressureRecording, SensorPlacement, Side};
 
 pub use arch::{ArchIndex, FootType};
 pub use cop::{contact_area_m2, cop_m};
-pub use footprint::{AxisDirectionSource, FootAxis, Footprint};
+pub use footprint::{AxisDirectionSource, FootAxis, Footprint, MedialSource};
 pub use masks::{
     MaskBoundaries, MaskSource, Region, RegionMasks, ToeLineSource, UploadedMask, Zone,
 };
 pub use stance::{
-    normalise_to_stance, stance_frames, total_force_n, StanceWindow, DEFAULT_FORCE_THRESHOLD_N, MAX_PRESSURE_PA,
+    normalise_to_stance, stance_frames, total_force_n, StanceWindow, DEFAULT_FORCE_THRESHOLD_N,
+    MAX_PRESSURE_PA,
 };
 pub use zones::ZoneMetrics;
 
@@ -128,7 +132,11 @@ pub enum AnalysisError {
     /// A pressure that is not finite or above [`MAX_PRESSURE_PA`]
     /// (`frame` None: the peak image). Negative values are read as 0.
     #[error("pressure {value} Pa at cell {cell} of {} is not a finite value <= 1 GPa", frame.map_or("the peak image".to_string(), |k| format!("frame {k}")))]
-    InvalidPressure { frame: Option<usize>, cell: usize, value: f64 },
+    InvalidPressure {
+        frame: Option<usize>,
+        cell: usize,
+        value: f64,
+    },
     /// A time stamp that is not finite or goes backwards.
     #[error("time stamp of frame {frame} is not finite or goes backwards")]
     InvalidTime { frame: usize },
@@ -246,7 +254,9 @@ fn validate(rec: &PressureRecording, opts: &AnalysisOptions) -> Result<usize, An
     };
     let extent_rows = (g.first_cell.0 as f64 + g.rows as f64) * g.row_pitch_m;
     let extent_cols = (g.first_cell.1 as f64 + g.cols as f64) * g.col_pitch_m;
-    if !(cell_area_m2(rec) > 0.0) || !(extent_rows <= MAX_PLATE_EXTENT_M && extent_cols <= MAX_PLATE_EXTENT_M) {
+    if !(cell_area_m2(rec) > 0.0)
+        || !(extent_rows <= MAX_PLATE_EXTENT_M && extent_cols <= MAX_PLATE_EXTENT_M)
+    {
         return Err(AnalysisError::InvalidGrid {
             rows: g.rows,
             cols: g.cols,
@@ -274,11 +284,19 @@ fn validate(rec: &PressureRecording, opts: &AnalysisOptions) -> Result<usize, An
     }
     let pressure_ok = |v: f64| v.is_finite() && v <= MAX_PRESSURE_PA;
     if let Some(i) = rec.frames_pa.iter().position(|&v| !pressure_ok(v)) {
-        return Err(AnalysisError::InvalidPressure { frame: Some(i / cells), cell: i % cells, value: rec.frames_pa[i] });
+        return Err(AnalysisError::InvalidPressure {
+            frame: Some(i / cells),
+            cell: i % cells,
+            value: rec.frames_pa[i],
+        });
     }
     if let Some(peak) = &rec.peak_pa {
         if let Some(cell) = peak.iter().position(|&v| !pressure_ok(v)) {
-            return Err(AnalysisError::InvalidPressure { frame: None, cell, value: peak[cell] });
+            return Err(AnalysisError::InvalidPressure {
+                frame: None,
+                cell,
+                value: peak[cell],
+            });
         }
     }
     let mut previous = f64::NEG_INFINITY;
@@ -448,6 +466,13 @@ pub fn analyse(
         .collect();
     let fp = footprint::footprint(rec, &peak, early_cop, opts.side)
         .ok_or(AnalysisError::EmptyFootprint)?;
+    if fp.axis.medial_agrees_with_side == Some(false) {
+        warnings.push(format!(
+            "the midfoot contact puts the medial side opposite to where a {:?} foot on this grid has it: \
+             the grid may be mirrored or the trial's side wrong; the data's medial side is used",
+            opts.side
+        ));
+    }
     if fp.axis.direction_source == AxisDirectionSource::Undetermined {
         warnings.push("the heel-to-toe direction could not be decided from the data".into());
     }

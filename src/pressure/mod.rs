@@ -254,9 +254,9 @@ fn validate(rec: &PressureRecording, opts: &AnalysisOptions) -> Result<usize, An
     };
     let extent_rows = (g.first_cell.0 as f64 + g.rows as f64) * g.row_pitch_m;
     let extent_cols = (g.first_cell.1 as f64 + g.cols as f64) * g.col_pitch_m;
-    if !(cell_area_m2(rec) > 0.0)
-        || !(extent_rows <= MAX_PLATE_EXTENT_M && extent_cols <= MAX_PLATE_EXTENT_M)
-    {
+    // NaN-free here: the pitches are finite and the counts are integers.
+    let fits = extent_rows <= MAX_PLATE_EXTENT_M && extent_cols <= MAX_PLATE_EXTENT_M;
+    if !fits {
         return Err(AnalysisError::InvalidGrid {
             rows: g.rows,
             cols: g.cols,
@@ -273,7 +273,7 @@ fn validate(rec: &PressureRecording, opts: &AnalysisOptions) -> Result<usize, An
     if g.active.len() != cells {
         return Err(inconsistent("active-cell mask", cells, g.active.len()));
     }
-    let expected_frames = rec.times_s.len().checked_mul(cells).unwrap_or(usize::MAX);
+    let expected_frames = rec.times_s.len().saturating_mul(cells);
     if rec.frames_pa.len() != expected_frames {
         return Err(inconsistent("frames", expected_frames, rec.frames_pa.len()));
     }

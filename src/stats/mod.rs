@@ -1,1 +1,47 @@
-//! stats: under construction (see issues).
+//! Linear mixed model for the outcome statistics (SCIENCE.md section 7;
+//! thesis 4.1 and 6.9): `X_phase ~ 1 + Condition + Side + (1 | Subject)` and
+//! any formula of that family (categorical or numeric fixed effects, one
+//! random intercept), fitted by REML (default) or ML.
+//!
+//! Pipeline: [`read_csv`] -> [`Formula::parse`] -> [`Design::build`] ->
+//! [`fit`] -> [`LmmFit`] ([`LmmFit::to_json`] for the CLI, via [`run_cli`]).
+//! See [`lmm`] for the equations, the optimiser, and the degrees-of-freedom
+//! method (residual, n - p, as MATLAB fitlme's default), [`formula`] for
+//! the grammar and coding, [`special`] for the t distribution.
+//!
+//! Checked against statsmodels MixedLM (tests/stats_lmm.rs with
+//! tests/python/lmm_reference.py) and closed forms (balanced one-way ANOVA).
+
+pub mod csv;
+pub mod design;
+pub mod error;
+pub mod formula;
+pub mod lmm;
+pub mod special;
+
+pub use csv::{read_csv, DataFrame};
+pub use design::Design;
+pub use error::LmmError;
+pub use formula::Formula;
+pub use lmm::{fit, FixedEffect, LmmFit, Method, DF_METHOD};
+pub use special::{bonferroni_significant, regularized_incomplete_beta, student_t_two_sided_p};
+
+/// Parses `formula`, builds its design on `data` and fits it.
+pub fn fit_formula(data: &DataFrame, formula: &str, method: Method) -> Result<LmmFit, LmmError> {
+    let formula = Formula::parse(formula)?;
+    let design = Design::build(data, &formula)?;
+    fit(&design, method)
+}
+
+/// The `podokin lmm` command's work: CSV text and formula in, the result
+/// JSON out (`{fixed: [{term, estimate, se, df, t, p}],
+/// random_intercept_variance, residual_variance, log_likelihood, method,
+/// n_obs, n_groups, df_method}`).
+pub fn run_cli(
+    data_csv_text: &str,
+    formula: &str,
+    method: Method,
+) -> Result<serde_json::Value, LmmError> {
+    let data = read_csv(data_csv_text)?;
+    Ok(fit_formula(&data, formula, method)?.to_json())
+}

@@ -403,3 +403,54 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn covariate_offset_changes_only_the_intercept() {
+    // x -> x + 1e4 (e.g. a covariate in the wrong unit): the slope, the
+    // variances and the likelihood are unchanged, the intercept moves by
+    // -slope * 1e4. Checks the internal centring/scaling.
+    let csv = unbalanced_csv(51);
+    let d = design_of(&csv, UNBALANCED_FORMULA);
+    let mut shifted = d.clone();
+    let x_col = d.n_fixed() - 1;
+    assert_eq!(d.term_names[x_col], "x");
+    shifted.fixed.column_mut(x_col).add_scalar_mut(1e4);
+    for method in [Method::Reml, Method::Ml] {
+        let f = fit(&d, method).unwrap();
+        let g = fit(&shifted, method).unwrap();
+        let slope = f.fixed[x_col].estimate;
+        assert!(rel(g.fixed[x_col].estimate, slope) < 1e-9);
+        assert!(rel(g.fixed[x_col].se, f.fixed[x_col].se) < 1e-9);
+        assert!(rel(g.fixed[0].estimate, f.fixed[0].estimate - slope * 1e4) < 1e-9);
+        assert!(rel(g.random_intercept_variance, f.random_intercept_variance) < 1e-9);
+        assert!(rel(g.residual_variance, f.residual_variance) < 1e-9);
+        assert!((g.log_likelihood - f.log_likelihood).abs() < 1e-8);
+    }
+}
+
+#[test]
+fn inconsistent_hand_built_design_is_refused() {
+    let d = design_of(&unbalanced_csv(61), UNBALANCED_FORMULA);
+    let mut bad = d.clone();
+    bad.group_of_row[0] = 99;
+    assert!(matches!(
+        fit(&bad, Method::Reml),
+        Err(LmmError::InvalidDesign { .. })
+    ));
+    let mut bad = d.clone();
+    bad.response.pop();
+    assert!(matches!(
+        fit(&bad, Method::Ml),
+        Err(LmmError::InvalidDesign { .. })
+    ));
+    let mut bad = d;
+    bad.response[3] = f64::NAN;
+    assert!(matches!(
+        fit(&bad, Method::Ml),
+        Err(LmmError::InvalidDesign { .. })
+    ));
+    assert!(matches!(
+        run_cli("y,G\n", "y ~ (1|G)", Method::Reml),
+        Err(LmmError::TooFewObservations { n_obs: 0, .. })
+    ));
+}

@@ -55,6 +55,60 @@ impl Design {
         self.group_labels.len()
     }
 
+    /// Checks the invariants [`Design::build`] guarantees, for a design
+    /// assembled by hand: matching sizes, group indices in range, finite
+    /// values, n > p >= 1, at least two groups. (Rank is checked by `build`
+    /// only; a singular X'V⁻¹X later fails as non-finite likelihood.)
+    pub fn check_consistent(&self) -> Result<(), LmmError> {
+        let n = self.response.len();
+        let p = self.fixed.ncols();
+        let invalid = |reason: String| Err(LmmError::InvalidDesign { reason });
+        if self.fixed.nrows() != n || self.group_of_row.len() != n {
+            return invalid(format!(
+                "{n} responses, {} design rows, {} group indices",
+                self.fixed.nrows(),
+                self.group_of_row.len()
+            ));
+        }
+        if self.term_names.len() != p || p == 0 {
+            return invalid(format!(
+                "{} term names for {p} design columns",
+                self.term_names.len()
+            ));
+        }
+        if let Some(g) = self
+            .group_of_row
+            .iter()
+            .find(|g| **g >= self.group_labels.len())
+        {
+            return invalid(format!(
+                "group index {g} with {} groups",
+                self.group_labels.len()
+            ));
+        }
+        if self
+            .response
+            .iter()
+            .chain(self.fixed.iter())
+            .any(|v| !v.is_finite())
+        {
+            return invalid("non-finite value in the response or the design".into());
+        }
+        if n <= p {
+            return Err(LmmError::TooFewObservations {
+                n_obs: n,
+                n_fixed: p,
+            });
+        }
+        if self.group_labels.len() < 2 {
+            return Err(LmmError::TooFewGroups {
+                grouping: self.grouping_name.clone(),
+                n_groups: self.group_labels.len(),
+            });
+        }
+        Ok(())
+    }
+
     /// Builds the design of `formula` on `data`.
     pub fn build(data: &DataFrame, formula: &Formula) -> Result<Design, LmmError> {
         let response_text = data.require(&formula.response)?;
@@ -84,6 +138,12 @@ impl Design {
 
         let response = numeric_column(&formula.response, response_text)?;
         let n = response.len();
+        if n == 0 {
+            return Err(LmmError::TooFewObservations {
+                n_obs: 0,
+                n_fixed: 1 + formula.fixed.len(),
+            });
+        }
         let first = response.first().copied().unwrap_or(0.0);
         if response.iter().all(|&v| v == first) {
             return Err(LmmError::ZeroVariance {

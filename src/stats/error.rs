@@ -89,6 +89,10 @@ pub enum LmmError {
         variance_ratio: f64,
     },
 
+    /// A hand-assembled [`super::Design`] whose parts do not fit together.
+    #[error("inconsistent design: {reason}")]
+    InvalidDesign { reason: String },
+
     /// The profiled likelihood was not finite at a variance ratio.
     #[error("profiled log-likelihood not finite at variance ratio {variance_ratio:e}")]
     NonFiniteLikelihood { variance_ratio: f64 },

@@ -153,9 +153,23 @@ impl LmmFit {
 
 /// The model's fixed data: design plus per-group sufficient statistics.
 /// Built once per fit, never changed.
+///
+/// Internally the non-intercept columns are centred and scaled to unit
+/// root-mean-square, X_s = X M D (M subtracts column means m_j, D = diag(d_j),
+/// d_j = 1/rms_j), so that A = X_s'H⁻¹X_s is well conditioned even for a
+/// covariate like 1000 ± 1; β = M D β_s, Cov(β) = (MD) Cov(β_s) (MD)', and
+/// ln|X'H⁻¹X| = ln|A_s| - 2 Σ ln d_j. The likelihood is unchanged.
 #[derive(Debug, Clone)]
 pub struct ProfileModel<'a> {
     design: &'a Design,
+    /// X M D, n x p.
+    x_scaled: DMatrix<f64>,
+    /// m_j (0 for the intercept).
+    column_means: Vec<f64>,
+    /// d_j (1 for the intercept).
+    column_scales: Vec<f64>,
+    /// 2 Σ ln d_j.
+    log_det_scaling: f64,
     /// X'X, p x p.
     xtx: DMatrix<f64>,
     /// X'y.
@@ -244,11 +258,29 @@ fn cholesky_solve_in_place(l: &DMatrix<f64>, x: &mut DVector<f64>) {
 impl<'a> ProfileModel<'a> {
     /// Precomputes the sufficient statistics of `design`.
     pub fn new(design: &'a Design, method: Method) -> Self {
-        let x = &design.fixed;
+        let mut x = design.fixed.clone();
+        let n_rows = x.nrows().max(1) as f64;
         let p = x.ncols();
+        let mut column_means = vec![0.0; p];
+        let mut column_scales = vec![1.0; p];
+        for j in 1..p {
+            let mut column = x.column_mut(j);
+            let mean = column.sum() / n_rows;
+            column.add_scalar_mut(-mean);
+            let rms = (column.norm_squared() / n_rows).sqrt();
+            let d = if rms > 0.0 && rms.is_finite() {
+                1.0 / rms
+            } else {
+                1.0
+            };
+            column *= d;
+            column_means[j] = mean;
+            column_scales[j] = d;
+        }
+        let log_det_scaling = column_scales.iter().map(|d| 2.0 * d.ln()).sum();
         let g = design.n_groups();
         let y = DVector::from_column_slice(&design.response);
-        let xtx = x.tr_mul(x);
+        let xtx = x.tr_mul(&x);
         let xty = x.tr_mul(&y);
         let mut group_x_sums = DMatrix::zeros(p, g);
         let mut group_y_sums = vec![0.0; g];
@@ -269,6 +301,10 @@ impl<'a> ProfileModel<'a> {
             .sum();
         ProfileModel {
             design,
+            x_scaled: x,
+            column_means,
+            column_scales,
+            log_det_scaling,
             xtx,
             xty,
             group_x_sums,
@@ -313,7 +349,7 @@ impl<'a> ProfileModel<'a> {
         ws: &mut ProfileWorkspace,
     ) -> Result<ProfilePoint, LmmError> {
         let p = self.xtx.nrows();
-        let x = &self.design.fixed;
+        let x = &self.x_scaled;
         ws.a.copy_from(&self.xtx);
         ws.beta.copy_from(&self.xty);
         let mut log_det_h = 0.0;
@@ -379,7 +415,8 @@ impl<'a> ProfileModel<'a> {
         let mut ll = -0.5 * k * (two_pi.ln() + 1.0 + (q / k).ln()) - 0.5 * log_det_h;
         let mut score = 0.5 * k / q * score_r - 0.5 * score_h;
         if self.method == Method::Reml {
-            let log_det_a: f64 = (0..p).map(|j| 2.0 * ws.a[(j, j)].ln()).sum();
+            let log_det_a: f64 =
+                (0..p).map(|j| 2.0 * ws.a[(j, j)].ln()).sum::<f64>() - self.log_det_scaling;
             ll -= 0.5 * log_det_a;
             score += 0.5 * score_a;
         }
@@ -392,6 +429,31 @@ impl<'a> ProfileModel<'a> {
             score,
             quadratic_form: q,
         })
+    }
+}
+
+impl ProfileModel<'_> {
+    /// β and (X'H⁻¹X)⁻¹ in the original parametrisation, from the state
+    /// [`ProfileModel::evaluate`] left in `ws`.
+    pub fn fixed_effects(&self, ws: &ProfileWorkspace) -> (DVector<f64>, DMatrix<f64>) {
+        let p = ws.beta.len();
+        // T = M D: column j >= 1 is d_j (e_j - m_j e_0).
+        let mut t = DMatrix::<f64>::identity(p, p);
+        for j in 1..p {
+            t[(j, j)] = self.column_scales[j];
+            t[(0, j)] = -self.column_means[j] * self.column_scales[j];
+        }
+        let mut a_inv = DMatrix::zeros(p, p);
+        let mut unit = DVector::zeros(p);
+        for j in 0..p {
+            unit.fill(0.0);
+            unit[j] = 1.0;
+            cholesky_solve_in_place(&ws.a, &mut unit);
+            a_inv.set_column(j, &unit);
+        }
+        let beta = &t * &ws.beta;
+        let cov = &t * a_inv * t.transpose();
+        (beta, cov)
     }
 }
 
@@ -543,6 +605,7 @@ fn maximise_profile(
 
 /// Fits the model of `design` by `method`.
 pub fn fit(design: &Design, method: Method) -> Result<LmmFit, LmmError> {
+    design.check_consistent()?;
     let model = ProfileModel::new(design, method);
     let mut ws = model.workspace();
     let mut evaluations = 0;
@@ -559,20 +622,12 @@ pub fn fit(design: &Design, method: Method) -> Result<LmmFit, LmmError> {
     let p = design.n_fixed();
     let residual_variance = point.quadratic_form / model.criterion_dof();
     let random_intercept_variance = gamma * residual_variance;
-    let mut covariance = DMatrix::zeros(p, p);
-    let mut unit = DVector::zeros(p);
-    for j in 0..p {
-        unit.fill(0.0);
-        unit[j] = 1.0;
-        cholesky_solve_in_place(&ws.a, &mut unit);
-        for i in 0..p {
-            covariance[(i, j)] = residual_variance * unit[i];
-        }
-    }
+    let (beta, a_inv) = model.fixed_effects(&ws);
+    let covariance = a_inv * residual_variance;
     let df = (n - p) as f64;
     let fixed = (0..p)
         .map(|j| {
-            let estimate = ws.beta[j];
+            let estimate = beta[j];
             let se = covariance[(j, j)].sqrt();
             let t = estimate / se;
             FixedEffect {

@@ -189,7 +189,7 @@ fn score_matches_finite_differences_and_vanishes_at_the_fit() {
     let csv = unbalanced_csv(21);
     let d = design_of(&csv, UNBALANCED_FORMULA);
     for method in [Method::Reml, Method::Ml] {
-        let model = ProfileModel::new(&d, method);
+        let model = ProfileModel::new(&d, method).unwrap();
         let mut ws = model.workspace();
         for gamma in [0.0_f64, 0.01, 0.3, 1.0, 4.0, 50.0] {
             let h = 1e-6 * gamma.max(1e-3);
@@ -453,4 +453,63 @@ fn inconsistent_hand_built_design_is_refused() {
         run_cli("y,G\n", "y ~ (1|G)", Method::Reml),
         Err(LmmError::TooFewObservations { n_obs: 0, .. })
     ));
+}
+
+#[test]
+fn nearly_exact_fits_stay_accurate() {
+    // Residual SD 1e-4 of the subject SD (γ ~ 1e8) and a near-exact fit by
+    // the fixed effects: the profile switches to explicit residuals; check
+    // against the dense formulas.
+    let mut rng = StdRng::seed_from_u64(71);
+    let noise = Normal::new(0.0, 1.0).unwrap();
+    let mut csv = String::from("Subject,Condition,y\n");
+    for g in 0..10 {
+        let b = noise.sample(&mut rng);
+        for k in 0..6 {
+            let c = ["a", "b", "c"][k % 3];
+            let effect = [0.0, 2.0, -1.0][k % 3];
+            csv += &format!(
+                "S{g},{c},{}\n",
+                50.0 + b + effect + 1e-4 * noise.sample(&mut rng)
+            );
+        }
+    }
+    let d = design_of(&csv, "y ~ 1 + Condition + (1 | Subject)");
+    for method in [Method::Reml, Method::Ml] {
+        let f = fit(&d, method).unwrap();
+        assert!(f.variance_ratio > 1e6, "{method:?}: γ {}", f.variance_ratio);
+        let dn = dense(&d, f.random_intercept_variance, f.residual_variance);
+        for (j, fe) in f.fixed.iter().enumerate() {
+            assert!((fe.estimate - dn.beta[j]).abs() < 1e-9 * (1.0 + dn.beta[j].abs()));
+            assert!(
+                rel(fe.se, dn.se[j]) < 1e-6,
+                "{method:?} se{j}: {} vs {}",
+                fe.se,
+                dn.se[j]
+            );
+        }
+        let ll = if method == Method::Reml {
+            dn.ll_reml
+        } else {
+            dn.ll_ml
+        };
+        assert!(
+            (f.log_likelihood - ll).abs() < 1e-6 * ll.abs(),
+            "{method:?}: {} vs {ll}",
+            f.log_likelihood
+        );
+        let model = ProfileModel::new(&d, method).unwrap();
+        let mut ws = model.workspace();
+        let at = model.evaluate(f.variance_ratio, &mut ws).unwrap();
+        let h = 1e-5 * f.variance_ratio;
+        let up = model
+            .evaluate(f.variance_ratio + h, &mut ws)
+            .unwrap()
+            .log_likelihood;
+        let down = model
+            .evaluate(f.variance_ratio - h, &mut ws)
+            .unwrap()
+            .log_likelihood;
+        assert!(up < at.log_likelihood && down < at.log_likelihood);
+    }
 }

@@ -242,10 +242,16 @@ fn sorted_levels(values: &[String]) -> Vec<String> {
     levels
 }
 
+/// Index of each value in `levels` (a hash map: O(n), not O(n G)).
 fn level_indices(values: &[String], levels: &[String]) -> Vec<usize> {
+    let index: std::collections::HashMap<&str, usize> = levels
+        .iter()
+        .enumerate()
+        .map(|(i, l)| (l.as_str(), i))
+        .collect();
     values
         .iter()
-        .map(|v| levels.iter().position(|l| l == v).unwrap_or(0))
+        .map(|v| index.get(v.as_str()).copied().unwrap_or(0))
         .collect()
 }
 

@@ -18,11 +18,11 @@
 //!   equal to the usual -½[m ln 2π + ln|V| + ln|X'V⁻¹X| + r'V⁻¹r]).
 //!
 //! The 1-D profile is maximised over γ >= 0: a log-spaced grid
-//! (γ = 0 and 10^-8 ... 10^8) locates the best bracket, then Brent's root
+//! (γ = 0 and 10^-8 ... 10^12) locates the best bracket, then Brent's root
 //! finder solves the analytic score dℓ/dγ = 0 to ~1e-14 relative in γ.
 //! At γ = 0 the score decides the boundary: dℓ/dγ(0) <= 0 means the
 //! random-intercept variance estimate is 0 (`boundary = true`), a valid
-//! answer. An optimum above 10^8 means the residual variance vanishes
+//! answer. An optimum above 10^12 means the residual variance vanishes
 //! ([`LmmError::ZeroResidualVariance`]).
 //!
 //! Inference as MATLAB's `fitlme` reports it: Cov(β) = σ² A⁻¹ =
@@ -39,21 +39,16 @@ use super::error::LmmError;
 use super::special::{bonferroni_significant, student_t_two_sided_p};
 
 /// Fitting criterion.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Method {
     /// Restricted maximum likelihood (default; unbiased variances in
     /// balanced designs).
+    #[default]
     #[serde(rename = "REML")]
     Reml,
     /// Maximum likelihood (for likelihood-ratio tests of fixed effects).
     #[serde(rename = "ML")]
     Ml,
-}
-
-impl Default for Method {
-    fn default() -> Self {
-        Method::Reml
-    }
 }
 
 impl Method {
@@ -170,13 +165,17 @@ pub struct ProfileModel<'a> {
     column_scales: Vec<f64>,
     /// 2 Σ ln d_j.
     log_det_scaling: f64,
-    /// X'X, p x p.
+    /// ȳ; the profile works with y - ȳ (absorbed by the intercept).
+    response_mean: f64,
+    /// y - ȳ.
+    response_centred: Vec<f64>,
+    /// X_s'X_s, p x p.
     xtx: DMatrix<f64>,
-    /// X'y.
+    /// X_s'(y - ȳ).
     xty: DVector<f64>,
-    /// Column sums of X per group, p x G.
+    /// Column sums of X_s per group, p x G.
     group_x_sums: DMatrix<f64>,
-    /// y sums per group.
+    /// Sums of y - ȳ per group.
     group_y_sums: Vec<f64>,
     /// Group sizes n_g.
     group_sizes: Vec<f64>,
@@ -196,6 +195,8 @@ pub struct ProfileWorkspace {
     u: DVector<f64>,
     /// Residual sums per group.
     residual_sums: Vec<f64>,
+    /// Residuals, for the nearly exact fits.
+    residuals: Vec<f64>,
 }
 
 /// Values of the profile at one γ.
@@ -256,8 +257,10 @@ fn cholesky_solve_in_place(l: &DMatrix<f64>, x: &mut DVector<f64>) {
 }
 
 impl<'a> ProfileModel<'a> {
-    /// Precomputes the sufficient statistics of `design`.
-    pub fn new(design: &'a Design, method: Method) -> Self {
+    /// Precomputes the sufficient statistics of `design` (after
+    /// [`Design::check_consistent`]).
+    pub fn new(design: &'a Design, method: Method) -> Result<Self, LmmError> {
+        design.check_consistent()?;
         let mut x = design.fixed.clone();
         let n_rows = x.nrows().max(1) as f64;
         let p = x.ncols();
@@ -279,7 +282,11 @@ impl<'a> ProfileModel<'a> {
         }
         let log_det_scaling = column_scales.iter().map(|d| 2.0 * d.ln()).sum();
         let g = design.n_groups();
-        let y = DVector::from_column_slice(&design.response);
+        let n = design.n_obs().max(1) as f64;
+        let response_mean = design.response.iter().sum::<f64>() / n;
+        let response_centred: Vec<f64> =
+            design.response.iter().map(|v| v - response_mean).collect();
+        let y = DVector::from_column_slice(&response_centred);
         let xtx = x.tr_mul(&x);
         let xty = x.tr_mul(&y);
         let mut group_x_sums = DMatrix::zeros(p, g);
@@ -289,18 +296,14 @@ impl<'a> ProfileModel<'a> {
             for j in 0..p {
                 group_x_sums[(j, gi)] += x[(i, j)];
             }
-            group_y_sums[gi] += design.response[i];
+            group_y_sums[gi] += response_centred[i];
             group_sizes[gi] += 1.0;
         }
-        let n = design.n_obs().max(1) as f64;
-        let mean = design.response.iter().sum::<f64>() / n;
-        let response_scatter = design
-            .response
-            .iter()
-            .map(|v| (v - mean) * (v - mean))
-            .sum();
-        ProfileModel {
+        let response_scatter = y.norm_squared();
+        Ok(ProfileModel {
             design,
+            response_mean,
+            response_centred,
             x_scaled: x,
             column_means,
             column_scales,
@@ -312,7 +315,7 @@ impl<'a> ProfileModel<'a> {
             group_sizes,
             response_scatter,
             method,
-        }
+        })
     }
 
     /// Buffers for [`ProfileModel::evaluate`].
@@ -323,6 +326,7 @@ impl<'a> ProfileModel<'a> {
             beta: DVector::zeros(p),
             u: DVector::zeros(p),
             residual_sums: vec![0.0; self.group_sizes.len()],
+            residuals: vec![0.0; self.response_centred.len()],
         }
     }
 
@@ -372,25 +376,59 @@ impl<'a> ProfileModel<'a> {
             return Err(not_finite);
         }
         cholesky_solve_in_place(&ws.a, &mut ws.beta);
-        // q from explicit residuals: no cancellation between y'H⁻¹y and b'β.
-        ws.residual_sums.iter_mut().for_each(|r| *r = 0.0);
-        let mut residual_squares = 0.0;
-        for (i, &g) in self.design.group_of_row.iter().enumerate() {
-            let mut r = self.design.response[i];
-            for j in 0..p {
-                r -= x[(i, j)] * ws.beta[j];
+        // Residual sums R_g = t_g - s_g'β and r'r = y'y - 2β'X'y + β'X'Xβ
+        // from the sufficient statistics: O(G p + p²), independent of n.
+        let mut explained = 0.0;
+        for j in 0..p {
+            let mut xtx_beta = 0.0;
+            for i in 0..p {
+                let (r, c) = if i >= j { (i, j) } else { (j, i) };
+                xtx_beta += self.xtx[(r, c)] * ws.beta[i];
             }
-            residual_squares += r * r;
-            ws.residual_sums[g] += r;
+            explained += ws.beta[j] * (2.0 * self.xty[j] - xtx_beta);
+        }
+        let residual_squares = self.response_scatter - explained;
+        for (g, r_g) in ws.residual_sums.iter_mut().enumerate() {
+            *r_g = self.group_y_sums[g]
+                - (0..p)
+                    .map(|j| self.group_x_sums[(j, g)] * ws.beta[j])
+                    .sum::<f64>();
         }
         let mut q = residual_squares;
+        for (g, &n_g) in self.group_sizes.iter().enumerate() {
+            let r_g = ws.residual_sums[g];
+            q -= gamma / (1.0 + n_g * gamma) * r_g * r_g;
+        }
+        // Both differences cancel when the fit is nearly exact (r'r << y'y)
+        // or σ² << σ_b² (q << r'r). Then use explicit residuals (O(n p)) and
+        // the form without cancellation
+        // q = Σ_i (r_i - r̄_g)² + Σ_g R_g² / (n_g (1 + n_g γ)).
+        if !(residual_squares > 1e-6 * self.response_scatter && q > 1e-6 * residual_squares) {
+            ws.residual_sums.iter_mut().for_each(|r| *r = 0.0);
+            for (i, &g) in self.design.group_of_row.iter().enumerate() {
+                let mut r = self.response_centred[i];
+                for j in 0..p {
+                    r -= x[(i, j)] * ws.beta[j];
+                }
+                ws.residuals[i] = r;
+                ws.residual_sums[g] += r;
+            }
+            q = 0.0;
+            for (i, &g) in self.design.group_of_row.iter().enumerate() {
+                let deviation = ws.residuals[i] - ws.residual_sums[g] / self.group_sizes[g];
+                q += deviation * deviation;
+            }
+            for (g, &n_g) in self.group_sizes.iter().enumerate() {
+                let r_g = ws.residual_sums[g];
+                q += r_g * r_g / (n_g * (1.0 + n_g * gamma));
+            }
+        }
         let mut score_r = 0.0;
         let mut score_h = 0.0;
         let mut score_a = 0.0;
         for (g, &n_g) in self.group_sizes.iter().enumerate() {
             let d = 1.0 + n_g * gamma;
             let r_g = ws.residual_sums[g];
-            q -= gamma / d * r_g * r_g;
             score_r += r_g * r_g / (d * d);
             score_h += n_g / d;
             if self.method == Method::Reml {
@@ -451,14 +489,16 @@ impl ProfileModel<'_> {
             cholesky_solve_in_place(&ws.a, &mut unit);
             a_inv.set_column(j, &unit);
         }
-        let beta = &t * &ws.beta;
+        let mut beta_scaled = ws.beta.clone();
+        beta_scaled[0] += self.response_mean;
+        let beta = &t * beta_scaled;
         let cov = &t * a_inv * t.transpose();
         (beta, cov)
     }
 }
 
 /// Largest variance ratio searched; above it σ² is taken as zero.
-const MAX_VARIANCE_RATIO: f64 = 1e8;
+const MAX_VARIANCE_RATIO: f64 = 1e12;
 /// Smallest positive grid point.
 const MIN_VARIANCE_RATIO: f64 = 1e-8;
 /// Grid points per decade of γ.
@@ -605,8 +645,7 @@ fn maximise_profile(
 
 /// Fits the model of `design` by `method`.
 pub fn fit(design: &Design, method: Method) -> Result<LmmFit, LmmError> {
-    design.check_consistent()?;
-    let model = ProfileModel::new(design, method);
+    let model = ProfileModel::new(design, method)?;
     let mut ws = model.workspace();
     let mut evaluations = 0;
     let (optimum, boundary) = maximise_profile(&model, &mut ws, &mut evaluations)?;

@@ -12,6 +12,7 @@
 //! Checked against statsmodels MixedLM (tests/stats_lmm.rs with
 //! tests/python/lmm_reference.py) and closed forms (balanced one-way ANOVA).
 
+pub mod bench;
 pub mod csv;
 pub mod design;
 pub mod error;
@@ -19,6 +20,7 @@ pub mod formula;
 pub mod lmm;
 pub mod special;
 
+pub use bench::{bench_lmm, LmmBenchFigure};
 pub use csv::{read_csv, DataFrame};
 pub use design::Design;
 pub use error::LmmError;

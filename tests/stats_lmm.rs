@@ -8,7 +8,8 @@
 //! - log-likelihood (same constants) to 1e-6 absolute, never below
 //!   statsmodels' (ours is the optimum of the same criterion),
 //! - SEs to sqrt(diag((X'V⁻¹X)⁻¹)) evaluated in numpy with statsmodels'
-//!   variances, to 1e-4 relative (the variances' tolerance propagates).
+//!   variances, to 1e-4 relative (the variances' tolerance propagates);
+//! - df (n - p) exactly, and p-values to scipy's Student t at those SEs.
 //!
 //! Python: $PODOKIN_PYTHON if set, else the path printed by
 //! `bash tests/python/ensure_venv.sh`. PODOKIN_SKIP_PYTHON=1 skips (and says so).
@@ -128,6 +129,20 @@ fn agrees_with_statsmodels_mixedlm() {
             let cov_re = sm["cov_re"].as_f64().unwrap();
             let scale = sm["scale"].as_f64().unwrap();
             let llf = sm["llf"].as_f64().unwrap();
+            // p-values: scipy's t with df n - p at statsmodels' t; the t
+            // statistics differ by ~1e-8, so 1e-5 relative (absolute for
+            // p below 1e-300, where scipy underflows).
+            let p_ref = numbers(&sm, "p_fitlme");
+            let df_ref = sm["df_residual"].as_f64().unwrap();
+            for (f, p) in ours.fixed.iter().zip(&p_ref) {
+                assert_eq!(f.df, df_ref, "{file} {name}: df");
+                let ok = if *p > 1e-300 {
+                    rel(f.p, *p) < 1e-5
+                } else {
+                    f.p < 1e-290
+                };
+                assert!(ok, "{file} {name} {}: p {} vs scipy {p}", f.term, f.p);
+            }
             let d_fe = ours
                 .fixed
                 .iter()

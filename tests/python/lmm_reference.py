@@ -78,6 +78,12 @@ def fit(path, formula, method):
         v_g = scale * np.eye(n_g) + cov_re * np.ones((n_g, n_g))
         xtvx += xg.T @ np.linalg.solve(v_g, xg)
     se = np.sqrt(np.diag(np.linalg.inv(xtvx)))
+    # fitlme-style t test: residual df n - p, two-sided p from scipy's t.
+    from scipy import stats
+
+    df = x.shape[0] - x.shape[1]
+    t = np.asarray(result.fe_params) / se
+    p_t = 2.0 * stats.t.sf(np.abs(t), df)
     out = {
         "terms": list(model.exog_names),
         "fe_params": [float(v) for v in result.fe_params],
@@ -87,6 +93,8 @@ def fit(path, formula, method):
         "converged": bool(result.converged),
         "se_fitlme": [float(v) for v in se],
         "bse_fe": [float(v) for v in result.bse_fe],
+        "df_residual": int(df),
+        "p_fitlme": [float(v) for v in p_t],
         "n_obs": int(model.nobs),
         "n_groups": int(len(np.unique(groups))),
     }

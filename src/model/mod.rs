@@ -73,12 +73,14 @@ use std::fmt;
 mod angles;
 mod builtin;
 mod kinematics;
+mod osim;
 
 pub use angles::{
     cardan_zxy_from_rotation, joint_angles, rotation_from_cardan_zxy, FootJoint, JointAngles, Plane,
 };
 pub use builtin::{builtin, builtin_for_side, try_builtin, BUILTIN_JSON};
 pub use kinematics::KinematicsWorkspace;
+pub use osim::{export_osim, import_osim, OsimError, Warning};
 
 /// Index of a body in [`Model::bodies`] (parents before children).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -306,6 +308,9 @@ pub enum ModelError {
     /// An axis of zero length.
     #[error("joint '{joint}': zero-length axis")]
     ZeroAxis { joint: String },
+    /// More than 3 rotation or 3 translation axes in one joint.
+    #[error("joint '{joint}': at most 3 rotation and 3 translation axes")]
+    TooManyAxes { joint: String },
     /// A ligament path needs at least two points.
     #[error("ligament '{name}' has fewer than two points")]
     ShortLigament { name: String },
@@ -430,6 +435,12 @@ impl Model {
                 return Err(ModelError::DuplicateName {
                     kind: "joint",
                     name: j.name.clone(),
+                });
+            }
+            if j.rotations.len() > 3 || j.translations.len() > 3 {
+                // OpenSim's CustomJoint limit; keeps every model exportable.
+                return Err(ModelError::TooManyAxes {
+                    joint: j.name.clone(),
                 });
             }
             if j.child.0 != k {
@@ -720,6 +731,10 @@ impl Model {
             Isometry3::from_parts(Translation3::from(m(x.translation.vector)), mq(&x.rotation))
         };
         let mut parts = self.to_parts();
+        parts.name = match self.side {
+            Side::R => parts.name.replace("right", "left"),
+            Side::L => parts.name.replace("left", "right"),
+        };
         parts.side = Some(match self.side {
             Side::R => Side::L,
             Side::L => Side::R,

@@ -1,0 +1,323 @@
+//! OpenSim interchange: podokin vs OpenSim 4.6 marker positions.
+//!
+//! `opensim_agrees_with_podokin` writes each case (model, 200 random poses,
+//! podokin's marker positions) to a temp dir and runs
+//! tests/python/opensim_kinematics.py with the venv python from
+//! `bash tests/python/ensure_venv.sh` (or `$PODOKIN_PYTHON`); the script
+//! fails when OpenSim's positions differ by more than 1e-9 m, and writes
+//! OpenSim's own serialisation and positions, which podokin's import must
+//! reproduce to 1e-9 m too. `PODOKIN_SKIP_PYTHON=1` skips it (printed).
+//! Tolerance 1e-9 m: both sides compute in double precision with the same
+//! composition of rotations; 1e-9 m leaves ~1e6 ulps of room for the
+//! different operation order and is 1e6 times below marker noise.
+
+use podokin::model::{
+    self, export_osim, import_osim, AxisKind, KinematicsWorkspace, Model, OsimError,
+};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/osim");
+
+fn random_poses(model: &Model, n: usize, seed: u64) -> Vec<Vec<f64>> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    (0..n)
+        .map(|_| {
+            model
+                .coordinates()
+                .iter()
+                .map(|c| {
+                    let (lo, hi) = match c.kind {
+                        AxisKind::Translation => (c.range[0].max(-1.0), c.range[1].min(1.0)),
+                        AxisKind::Rotation => (c.range[0], c.range[1]),
+                    };
+                    if hi > lo {
+                        rng.random_range(lo..=hi)
+                    } else {
+                        lo
+                    }
+                })
+                .collect()
+        })
+        .collect()
+}
+
+fn markers_at(model: &Model, poses: &[Vec<f64>]) -> Vec<Vec<f64>> {
+    let mut ws = KinematicsWorkspace::new(model);
+    poses
+        .iter()
+        .map(|q| {
+            ws.update(model, q).unwrap();
+            ws.markers_in_world()
+                .iter()
+                .flat_map(|p| [p.x, p.y, p.z])
+                .collect()
+        })
+        .collect()
+}
+
+fn write_csv(path: &Path, header: &[String], rows: &[Vec<f64>]) {
+    let mut s = header.join(",");
+    s.push('\n');
+    for r in rows {
+        s.push_str(
+            &r.iter()
+                .map(|v| format!("{v:e}"))
+                .collect::<Vec<_>>()
+                .join(","),
+        );
+        s.push('\n');
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().split(',').map(String::from).collect();
+    let rows = lines
+        .filter(|l| !l.is_empty())
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    (header, rows)
+}
+
+/// Writes one case: `osim_text` is what OpenSim loads, `model` what podokin computes with.
+fn write_case(
+    dir: &Path,
+    name: &str,
+    osim_text: &str,
+    model: &Model,
+    expect_coords: Option<usize>,
+) -> PathBuf {
+    let case = dir.join(name);
+    std::fs::create_dir_all(&case).unwrap();
+    std::fs::write(case.join("model.osim"), osim_text).unwrap();
+    let poses = random_poses(model, 200, 7);
+    let coord_names: Vec<String> = model.coordinates().iter().map(|c| c.name.clone()).collect();
+    write_csv(&case.join("poses.csv"), &coord_names, &poses);
+    let marker_header: Vec<String> = model
+        .markers()
+        .iter()
+        .flat_map(|m| ["x", "y", "z"].map(|a| format!("{}_{a}", m.name)))
+        .collect();
+    write_csv(
+        &case.join("markers.csv"),
+        &marker_header,
+        &markers_at(model, &poses),
+    );
+    let expect = serde_json::json!({
+        "coordinates": expect_coords,
+        "markers": model.markers().iter().map(|m| m.name.clone()).collect::<Vec<_>>(),
+    });
+    std::fs::write(case.join("expect.json"), expect.to_string()).unwrap();
+    case
+}
+
+fn python() -> Option<String> {
+    if std::env::var("PODOKIN_SKIP_PYTHON").as_deref() == Ok("1") {
+        println!("SKIPPED: PODOKIN_SKIP_PYTHON=1, OpenSim agreement not checked");
+        return None;
+    }
+    if let Ok(p) = std::env::var("PODOKIN_PYTHON") {
+        return Some(p);
+    }
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/ensure_venv.sh");
+    let out = Command::new("bash")
+        .arg(script)
+        .output()
+        .expect("run tests/python/ensure_venv.sh");
+    assert!(
+        out.status.success(),
+        "ensure_venv.sh failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let path = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .last()
+        .unwrap_or("")
+        .trim()
+        .to_string();
+    assert!(!path.is_empty(), "ensure_venv.sh printed no python path");
+    Some(path)
+}
+
+#[test]
+fn opensim_agrees_with_podokin() {
+    let Some(py) = python() else { return };
+    let dir = std::env::temp_dir().join(format!("podokin-model-opensim-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let right = model::builtin();
+    let left = right.mirrored();
+    let mut cases = vec![
+        write_case(
+            &dir,
+            "builtin_right",
+            &export_osim(&right),
+            &right,
+            Some(14),
+        ),
+        write_case(&dir, "builtin_left", &export_osim(&left), &left, Some(14)),
+    ];
+    for fixture in ["unusual_axes", "unusual_offsets"] {
+        let text = std::fs::read_to_string(format!("{FIXTURES}/{fixture}.osim")).unwrap();
+        let (imported, _warnings) = import_osim(&text).unwrap();
+        let n = imported.coordinate_count();
+        // OpenSim loads the hand-written file; podokin computes with its import.
+        cases.push(write_case(&dir, fixture, &text, &imported, Some(n)));
+        // And podokin's export of that import must load and agree too.
+        cases.push(write_case(
+            &dir,
+            &format!("{fixture}_reexported"),
+            &export_osim(&imported),
+            &imported,
+            Some(n),
+        ));
+    }
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/python/opensim_kinematics.py"
+    );
+    let out = Command::new(&py)
+        .arg(script)
+        .args(&cases)
+        .output()
+        .expect("run the python script");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    println!("{stdout}");
+    assert!(
+        out.status.success(),
+        "OpenSim disagrees:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // podokin's import of what OpenSim wrote reproduces OpenSim's positions.
+    for case in &cases {
+        let text = std::fs::read_to_string(case.join("opensim_written.osim")).unwrap();
+        let (m, warnings) =
+            import_osim(&text).unwrap_or_else(|e| panic!("{}: {e}", case.display()));
+        let (names, poses) = read_csv(&case.join("opensim_poses.csv"));
+        let (mheader, expect) = read_csv(&case.join("opensim_markers.csv"));
+        assert_eq!(poses.len(), 200);
+        // Map OpenSim's coordinate and marker order onto podokin's.
+        let qidx: Vec<usize> = m
+            .coordinates()
+            .iter()
+            .map(|c| names.iter().position(|n| *n == c.name).unwrap())
+            .collect();
+        let midx: Vec<usize> = m
+            .markers()
+            .iter()
+            .map(|mk| {
+                mheader
+                    .iter()
+                    .position(|h| *h == format!("{}_x", mk.name))
+                    .unwrap()
+            })
+            .collect();
+        assert_eq!(
+            midx.len() * 3,
+            mheader.len(),
+            "{}: markers lost on import ({warnings:?})",
+            case.display()
+        );
+        let mut ws = KinematicsWorkspace::new(&m);
+        let mut max_err: f64 = 0.0;
+        for (q_os, x_os) in poses.iter().zip(expect.iter()) {
+            let q: Vec<f64> = qidx.iter().map(|&i| q_os[i]).collect();
+            ws.update(&m, &q).unwrap();
+            for (k, p) in ws.markers_in_world().iter().enumerate() {
+                for a in 0..3 {
+                    max_err = max_err.max((p[a] - x_os[midx[k] + a]).abs());
+                }
+            }
+        }
+        println!(
+            "{}: podokin import of OpenSim's file, max error {max_err:.3e} m",
+            case.display()
+        );
+        assert!(
+            max_err <= 1e-9,
+            "{}: import max error {max_err:e}",
+            case.display()
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn export_then_import_reproduces_the_model() {
+    for m in [model::builtin(), model::builtin().mirrored()] {
+        let (back, warnings) = import_osim(&export_osim(&m)).unwrap();
+        assert!(warnings.is_empty(), "{warnings:?}");
+        assert_eq!(back.coordinate_count(), 14);
+        assert!(back.has_standard_coordinates());
+        assert_eq!(back.markers().len(), 16);
+        assert_eq!(back.ligaments().len(), 36);
+        assert_eq!(back.contact_slots().len(), 4);
+        assert_eq!(back.side, m.side);
+        for (a, b) in m.bodies().iter().zip(back.bodies()) {
+            assert_eq!(a.name, b.name);
+            assert!((a.mass - b.mass).abs() < 1e-15);
+            assert!((a.inertia_about_com - b.inertia_about_com).norm() < 1e-15);
+        }
+        let poses = random_poses(&m, 100, 3);
+        let (x, y) = (markers_at(&m, &poses), markers_at(&back, &poses));
+        for (a, b) in x.iter().zip(y.iter()) {
+            for (u, v) in a.iter().zip(b.iter()) {
+                assert!((u - v).abs() < 1e-12);
+            }
+        }
+    }
+}
+
+#[test]
+fn unsupported_content_is_an_error_or_a_listed_warning() {
+    let base = std::fs::read_to_string(format!("{FIXTURES}/unusual_axes.osim")).unwrap();
+    // A spline-driven axis cannot be reproduced: error.
+    let spline = base.replace(
+        r#"<LinearFunction name="function"><coefficients>0.5 0.01</coefficients></LinearFunction>"#,
+        r#"<SimmSpline name="function"><x>0 1</x><y>0 1</y></SimmSpline>"#,
+    );
+    assert!(matches!(
+        import_osim(&spline),
+        Err(OsimError::UnsupportedFunction { .. })
+    ));
+    // An unknown joint type: error.
+    let ellipsoid = base
+        .replace("<PinJoint name=\"pin\">", "<EllipsoidJoint name=\"pin\">")
+        .replace("</PinJoint>", "</EllipsoidJoint>");
+    assert!(matches!(
+        import_osim(&ellipsoid),
+        Err(OsimError::UnsupportedJoint { .. })
+    ));
+    // A constraint and a muscle: warnings, kinematics unchanged.
+    let extra = base.replace(
+        "</MarkerSet>",
+        r#"</MarkerSet><ConstraintSet name="constraintset"><objects><CoordinateCouplerConstraint name="cc"/></objects></ConstraintSet><ForceSet name="forceset"><objects><Thelen2003Muscle name="mus"/></objects></ForceSet>"#,
+    );
+    let (_, warnings) = import_osim(&extra).unwrap();
+    assert_eq!(warnings.len(), 2, "{warnings:?}");
+    // OpenSim 3 documents, garbage and non-OpenSim XML: errors, no panic.
+    assert!(matches!(
+        import_osim(&base.replace("Version=\"40000\"", "Version=\"30000\"")),
+        Err(OsimError::UnsupportedVersion(30000))
+    ));
+    assert!(matches!(import_osim("<a><b></a>"), Err(OsimError::Xml(_))));
+    assert!(matches!(import_osim("<html/>"), Err(OsimError::NotOpenSim)));
+    let bad_number = base.replace(
+        "<location>0.1 0 0</location>",
+        "<location>0.1 zero 0</location>",
+    );
+    assert!(matches!(
+        import_osim(&bad_number),
+        Err(OsimError::BadNumber { .. })
+    ));
+    let missing_frame = base.replace("/jointset/pin/link2_offset", "/jointset/pin/nowhere");
+    assert!(matches!(
+        import_osim(&missing_frame),
+        Err(OsimError::UnknownFrame { .. })
+    ));
+}

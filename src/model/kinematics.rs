@@ -288,4 +288,63 @@ impl KinematicsWorkspace {
     pub fn marker_jacobian(&self) -> &DMatrix<f64> {
         &self.marker_jacobian
     }
+
+    /// Length of ligament `index`'s path (sum of straight segments), m.
+    pub fn ligament_length(&self, model: &Model, index: usize) -> Option<f64> {
+        let l = model.ligaments().get(index)?;
+        let mut total = 0.0;
+        for w in l.path.windows(2) {
+            let a = self
+                .point_in_world(w[0].body, &w[0].position_in_body)
+                .ok()?;
+            let b = self
+                .point_in_world(w[1].body, &w[1].position_in_body)
+                .ok()?;
+            total += (b - a).norm();
+        }
+        Some(total)
+    }
+
+    /// Length of ligament `index` and its gradient `dL/dq` into `grad`
+    /// (length n): `dL/dq = sum over segments u_k . (dp_{k+1}/dq - dp_k/dq)`,
+    /// `u_k` the unit segment direction (a zero-length segment contributes 0).
+    pub fn ligament_length_gradient(
+        &self,
+        model: &Model,
+        index: usize,
+        grad: &mut [f64],
+    ) -> Option<f64> {
+        let l = model.ligaments().get(index)?;
+        if grad.len() != self.coordinate_count {
+            return None;
+        }
+        grad.iter_mut().for_each(|g| *g = 0.0);
+        let mut total = 0.0;
+        for w in l.path.windows(2) {
+            let a = self
+                .point_in_world(w[0].body, &w[0].position_in_body)
+                .ok()?;
+            let b = self
+                .point_in_world(w[1].body, &w[1].position_in_body)
+                .ok()?;
+            let d = b - a;
+            let len = d.norm();
+            total += len;
+            if len <= 0.0 {
+                continue;
+            }
+            let u = d / len;
+            self.accumulate(model, w[1].body, &b, |c, lin, _| {
+                if let Some(g) = grad.get_mut(c) {
+                    *g += u.dot(&lin);
+                }
+            });
+            self.accumulate(model, w[0].body, &a, |c, lin, _| {
+                if let Some(g) = grad.get_mut(c) {
+                    *g -= u.dot(&lin);
+                }
+            });
+        }
+        Some(total)
+    }
 }

@@ -73,14 +73,21 @@ use std::fmt;
 mod angles;
 mod builtin;
 mod kinematics;
+mod motion;
 mod osim;
+mod scale;
 
 pub use angles::{
     cardan_zxy_from_rotation, joint_angles, rotation_from_cardan_zxy, FootJoint, JointAngles, Plane,
 };
 pub use builtin::{builtin, builtin_for_side, try_builtin, BUILTIN_JSON};
 pub use kinematics::KinematicsWorkspace;
+pub use motion::{markers_for_motion, MotionError};
 pub use osim::{export_osim, import_osim, OsimError, Warning};
+pub use scale::{
+    model_footprint, scale_to_foot, scale_to_static_trial, FootDimensions, ScaleError,
+    StaticScaleReport, HALLUX_TIP_BEYOND_DFI_M,
+};
 
 /// Index of a body in [`Model::bodies`] (parents before children).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]

@@ -32,6 +32,111 @@ pub enum Command {
     },
     /// Print the OpenAPI document.
     Openapi,
+    /// The foot model: show it, export it as .osim, write marker positions for a motion.
+    Model {
+        /// What to do.
+        #[command(subcommand)]
+        action: ModelAction,
+    },
+    /// Fit a linear mixed model `y ~ 1 + A + B + (1 | G)` to a CSV file.
+    Lmm(LmmArgs),
+}
+
+/// `model` actions.
+#[derive(Debug, Subcommand)]
+pub enum ModelAction {
+    /// Print the model's bodies, joints, coordinates and markers.
+    Show {
+        /// `builtin` or an OpenSim `.osim` file.
+        #[arg(long, default_value = "builtin")]
+        model: String,
+    },
+    /// Write the model as an OpenSim 4 `.osim` file.
+    Export {
+        /// `builtin` or an OpenSim `.osim` file.
+        #[arg(long, default_value = "builtin")]
+        model: String,
+        /// Output path.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
+    /// Write the model's marker positions (m) for every row of an OpenSim motion file as TRC.
+    Markers {
+        /// OpenSim `.mot` (columns named after the coordinates; `inDegrees=yes` for degrees).
+        #[arg(long)]
+        motion: std::path::PathBuf,
+        /// `builtin` or an OpenSim `.osim` file.
+        #[arg(long, default_value = "builtin")]
+        model: String,
+        /// Output TRC path.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
+}
+
+/// `lmm` flags.
+#[derive(Debug, Clone, Args)]
+pub struct LmmArgs {
+    /// CSV with a header row.
+    #[arg(long)]
+    pub data: std::path::PathBuf,
+    /// e.g. `y ~ 1 + Condition + Side + (1 | Subject)`.
+    #[arg(long)]
+    pub formula: String,
+    /// `reml` (default) or `ml`.
+    #[arg(long, default_value = "reml")]
+    pub method: String,
+    /// Output JSON path.
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+}
+
+/// Load `builtin` or an `.osim` file; warnings go to stderr.
+pub fn load_model(spec: &str) -> Result<crate::model::Model, String> {
+    if spec == "builtin" {
+        return Ok(crate::model::builtin());
+    }
+    let xml = std::fs::read_to_string(spec).map_err(|e| format!("cannot read model {spec}: {e}"))?;
+    let (model, warnings) = crate::model::import_osim(&xml).map_err(|e| format!("model {spec}: {e}"))?;
+    for w in warnings {
+        eprintln!("warning: {}: {}", w.element, w.message);
+    }
+    Ok(model)
+}
+
+fn run_model(action: ModelAction) -> Result<(), String> {
+    match action {
+        ModelAction::Show { model } => {
+            println!("{}", load_model(&model)?.summary());
+        }
+        ModelAction::Export { model, out } => {
+            let m = load_model(&model)?;
+            std::fs::write(&out, crate::model::export_osim(&m)).map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+            println!("wrote {} ({} coordinates, {} markers)", out.display(), m.coordinate_count(), m.markers().len());
+        }
+        ModelAction::Markers { motion, model, out } => {
+            let m = load_model(&model)?;
+            let mot = std::fs::read_to_string(&motion).map_err(|e| format!("cannot read {}: {e}", motion.display()))?;
+            let trc = crate::model::markers_for_motion(&m, &mot).map_err(|e| format!("{}: {e}", motion.display()))?;
+            std::fs::write(&out, trc).map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+            println!("wrote {}", out.display());
+        }
+    }
+    Ok(())
+}
+
+fn run_lmm(args: LmmArgs) -> Result<(), String> {
+    let method = match args.method.to_ascii_lowercase().as_str() {
+        "reml" => crate::stats::Method::Reml,
+        "ml" => crate::stats::Method::Ml,
+        other => return Err(format!("--method {other}: expected reml or ml")),
+    };
+    let text = std::fs::read_to_string(&args.data).map_err(|e| format!("cannot read {}: {e}", args.data.display()))?;
+    let v = crate::stats::run_cli(&text, &args.formula, method).map_err(|e| e.to_string())?;
+    let json = serde_json::to_string_pretty(&v).map_err(|e| e.to_string())?;
+    std::fs::write(&args.out, json + "\n").map_err(|e| format!("cannot write {}: {e}", args.out.display()))?;
+    println!("wrote {}", args.out.display());
+    Ok(())
 }
 
 /// `--database-url`.
@@ -224,6 +329,8 @@ pub async fn run(cli: Cli) -> Result<(), String> {
                 None => Err(format!("no clinic with id or name {clinic}")),
             }
         }
+        Command::Model { action } => run_model(action),
+        Command::Lmm(args) => run_lmm(args),
         Command::Openapi => {
             use utoipa::OpenApi;
             let doc = crate::api::ApiDoc::openapi().to_pretty_json().map_err(|e| e.to_string())?;

@@ -59,7 +59,7 @@ pub enum MarkerCheckError {
         file_name: String,
     },
     /// Distances that no foot has: the file's units are wrong.
-    #[error("frame {frame}: markers {a} and {b} are {distance_m:.1} m apart; a shank and foot span under 1.5 m, so the file's units are probably wrong")]
+    #[error("frame {frame}: markers {a} and {b} are {distance_m:.1} m apart, more than any foot and shank (or body) spans, so the file's units are probably wrong")]
     ImplausibleUnits {
         /// 0-based frame.
         frame: usize,
@@ -69,6 +69,14 @@ pub enum MarkerCheckError {
         b: String,
         /// Their distance as read, m.
         distance_m: f64,
+    },
+    /// All markers of a frame within 1 cm: the file's units are wrong.
+    #[error("frame {frame}: all tracked markers lie within {spread_m:.4} m of each other; markers of a foot lie centimetres apart, so the file's units are probably wrong")]
+    TooClose {
+        /// 0-based frame.
+        frame: usize,
+        /// Largest distance between two of them, m.
+        spread_m: f64,
     },
     /// Every tracked marker is missing in every frame.
     #[error("the tracked markers have no samples")]
@@ -80,7 +88,7 @@ impl MarkerCheckError {
     pub fn code(&self) -> &'static str {
         match self {
             Self::Missing { .. } | Self::MapUnknown { .. } => "markers.missing",
-            Self::ImplausibleUnits { .. } => "markers.units",
+            Self::ImplausibleUnits { .. } | Self::TooClose { .. } => "markers.units",
             Self::NoSamples => "markers.empty",
         }
     }
@@ -111,25 +119,35 @@ pub fn check_markers(m: &MarkerTrajectories, meta: &TrialMetadata) -> Result<Val
     } else {
         required.iter().filter_map(|r| names.iter().position(|n| n == r)).collect()
     };
+    // Longest plausible distance between two tracked markers: 1.5 m for a
+    // shank-and-foot set (knee epicondyle to hallux is ~0.6 m); 3 m for
+    // `none`, where any full-body marker set may come (a person spans < 2.5 m).
+    let max_span_m = if required.is_empty() { 3.0 } else { 1.5 };
+    // Shortest plausible spread of a frame's markers: the tracked markers of
+    // any set lie > 1 cm apart, so a frame whose markers all lie within 1 cm
+    // was read in the wrong units (metres declared, millimetres written... or
+    // the reverse).
+    let min_spread_m = 0.01;
     let mut any_sample = false;
     for k in 0..m.frame_count() {
         let frame = m.frame(k);
+        let mut spread: f64 = 0.0;
+        let mut present = 0;
         for (i, &a) in tracked.iter().enumerate() {
             let Some(pa) = frame.get(a).copied().flatten() else { continue };
             any_sample = true;
+            present += 1;
             for &b in &tracked[i + 1..] {
                 let Some(pb) = frame.get(b).copied().flatten() else { continue };
                 let d = ((pa[0] - pb[0]).powi(2) + (pa[1] - pb[1]).powi(2) + (pa[2] - pb[2]).powi(2)).sqrt();
-                // 1.5 m: longer than any shank + foot (knee epicondyle to hallux is ~0.6 m).
-                if !(d <= 1.5) {
-                    return Err(MarkerCheckError::ImplausibleUnits {
-                        frame: k,
-                        a: names[a].clone(),
-                        b: names[b].clone(),
-                        distance_m: d,
-                    });
+                spread = spread.max(d);
+                if !(d <= max_span_m) {
+                    return Err(MarkerCheckError::ImplausibleUnits { frame: k, a: names[a].clone(), b: names[b].clone(), distance_m: d });
                 }
             }
+        }
+        if present >= 3 && spread < min_spread_m {
+            return Err(MarkerCheckError::TooClose { frame: k, spread_m: spread });
         }
     }
     if !any_sample && !tracked.is_empty() {

@@ -135,6 +135,13 @@ async fn broken_uploads_store_nothing(b: Backend) {
     let trc = std::fs::read(shared_data("trc/walk.trc")).unwrap();
     let v = problem(post_trial(&app, &pid, form(Some(footscan_walk()), Some(trc), Some(json!({"side": "R", "marker_set": "pige"})))).await, 422, "markers.missing").await;
     assert!(v["detail"].as_str().unwrap().contains("CMTII"), "{v}");
+    // Markers in the wrong units: millimetre values declared as metres.
+    let trc = String::from_utf8(std::fs::read(shared_data("multisegment-running/S46_trial02.trc")).unwrap()).unwrap();
+    let wrong = trc.replacen("\t80\t41\tmm\t", "\t80\t41\tm\t", 1);
+    assert_ne!(wrong, trc);
+    let v = problem(post_trial(&app, &pid, form(Some(footscan_walk()), Some(wrong.into_bytes()), Some(json!({"side": "R", "marker_set": "none"})))).await, 422, "markers.units").await;
+    assert_eq!(v["part"], "markers");
+    assert_eq!(v["frame"], 0);
     // Unknown part.
     let f = form(Some(footscan_walk()), None, Some(meta.clone())).part("photo", Part::bytes(vec![1, 2, 3]));
     let v = problem(post_trial(&app, &pid, f).await, 422, "upload.unknown_part").await;
@@ -168,4 +175,53 @@ async fn idempotent_repost(b: Backend) {
     app.stop().await;
 }
 
-both_backends!(upload_ingest_result, real_files_upload_and_ingest, broken_uploads_store_nothing, idempotent_repost);
+/// The synthetic walk in podokin's CSV and JSON layouts (src/formats/plain.rs).
+fn plain_layouts() -> (Vec<u8>, Vec<u8>) {
+    let apd = footscan_walk();
+    let rec = podokin::formats::read_pressure(&apd, None).unwrap().recording;
+    let g = &rec.grid;
+    let mut csv = format!("podokin-pressure-csv,1\nunits,kPa\nrows,{}\ncols,{}\nrow_pitch_m,{}\ncol_pitch_m,{}\n# free text is removed\nframes\n", g.rows, g.cols, g.row_pitch_m, g.col_pitch_m);
+    let mut frames = Vec::new();
+    for k in 0..rec.frame_count() {
+        let kpa: Vec<f64> = rec.frame(k).iter().map(|p| p / 1000.0).collect();
+        csv.push_str(&format!("{},{}\n", rec.times_s[k], kpa.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",")));
+        frames.push(kpa);
+    }
+    let json = json!({"podokin_pressure": 1, "units": "kPa", "rows": g.rows, "cols": g.cols, "row_pitch_m": g.row_pitch_m,
+        "col_pitch_m": g.col_pitch_m, "times_s": rec.times_s, "frames": frames});
+    (csv.into_bytes(), json.to_string().into_bytes())
+}
+
+/// Every accepted format uploads and ingests: podokin CSV and JSON pressure,
+/// C3D markers, an OpenSim GRF with its TRC.
+async fn every_format_uploads_and_ingests(b: Backend) {
+    let app = TestApp::spawn(b).await;
+    let pid = app.patient(&app.admin_key, "P-11").await;
+    let (csv, js) = plain_layouts();
+    for p in [csv, js] {
+        let r = post_trial(&app, &pid, form(Some(p), None, Some(json!({"side": "R"})))).await;
+        assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
+    }
+    let c3d = std::fs::read(shared_data("c3d/Gait.c3d")).unwrap();
+    let r = post_trial(&app, &pid, form(Some(footscan_walk()), Some(c3d), Some(json!({"side": "R", "marker_set": "none"})))).await;
+    assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
+    let trc = std::fs::read(shared_data("multisegment-running/S46_trial02.trc")).unwrap();
+    let grf = std::fs::read(shared_data("multisegment-running/S46_trial02_grf.mot")).unwrap();
+    let f = form(Some(footscan_walk()), Some(trc), Some(json!({"side": "R", "marker_set": "none"})))
+        .part("grf", Part::bytes(grf).file_name("S46.mot"));
+    let r = post_trial(&app, &pid, f).await;
+    assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
+    let v: Value = r.json().await.unwrap();
+    assert!(v["trial"]["parse_summary"]["grf"]["samples"].as_u64().unwrap() > 100);
+    app.drain().await;
+    let (ok,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE state = 'succeeded'").fetch_one(&app.db.pool).await.unwrap();
+    assert_eq!(ok, 4);
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial_file").fetch_one(&app.db.pool).await.unwrap();
+    assert_eq!(n, 2 + 2 + 3);
+    // The CSV's comment line was removed before storage.
+    let (content,): (Vec<u8>,) = sqlx::query_as("SELECT content FROM trial_file WHERE format = 'podokin_csv'").fetch_one(&app.db.pool).await.unwrap();
+    assert!(!String::from_utf8_lossy(&content).contains("free text"));
+    app.stop().await;
+}
+
+both_backends!(upload_ingest_result, real_files_upload_and_ingest, broken_uploads_store_nothing, idempotent_repost, every_format_uploads_and_ingests);

@@ -182,7 +182,7 @@ fn check_files(meta: &TrialMetadata, pressure: Vec<u8>, markers: Option<Vec<u8>>
             .map_err(|e| ApiError::parse("markers", &e))?;
         let marker_summary = crate::analysis::check_markers(&m.trajectories, meta).map_err(|e| {
             let mut err = ApiError::part(e.code(), "markers", e.to_string());
-            if let crate::analysis::MarkerCheckError::ImplausibleUnits { frame, .. } = e {
+            if let crate::analysis::MarkerCheckError::ImplausibleUnits { frame, .. } | crate::analysis::MarkerCheckError::TooClose { frame, .. } = e {
                 err.1.frame = Some(frame);
             }
             err

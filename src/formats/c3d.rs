@@ -855,7 +855,9 @@ pub struct PlateGeometry {
 /// `Mx = b (Fz1 + Fz2 - Fz3 - Fz4)`, `My = a (-Fz1 + Fz2 + Fz3 - Fz4)`,
 /// `Mz = b (-Fx12 + Fx34) + a (Fy14 - Fy23)` about the sensor plane, origin
 /// `(a, b, az0)`, then as type 2 with `dz = az0`. Type 1 gives COP and Tz
-/// directly. Plate axes: x along corner 2 -> 1 (and 3 -> 4), y along corner
+/// directly (COP channels in plate coordinates about the surface centre,
+/// in the POINT length unit; no type-1 sample file exists here, so this is
+/// checked by a unit test only). Plate axes: x along corner 2 -> 1 (and 3 -> 4), y along corner
 /// 4 -> 1 (and 3 -> 2), z = x x y. The foot receives `-F` (the caller
 /// flips the sign for files storing the force on the subject, see
 /// [`read_forces`]); the COP is None
@@ -1317,6 +1319,43 @@ mod tests {
             Some([0.0, 0.0, 1.0]),
         );
         assert_eq!(c, d);
+    }
+
+    #[test]
+    fn type3_load_on_one_sensor_puts_the_cop_at_that_sensor() {
+        // Kistler sensors at (+a,+b), (-a,+b), (-a,-b), (+a,-b) in plate
+        // coordinates, numbered like the corners; all 400 N on sensor 1.
+        let mut g = flat_plate(PlateType::Type3, None);
+        g.origin_m = [0.12, 0.2, -0.05];
+        g.channels = [1, 2, 3, 4, 5, 6, 7, 8];
+        let ch = [0.0, 0.0, 0.0, 0.0, 400.0, 0.0, 0.0, 0.0];
+        let (f, cop, free) = plate_wrench(&g, &ch, 1.0, Some([0.0, 0.0, 1.0])).unwrap();
+        assert!((f[2] - 400.0).abs() < 1e-12, "{f:?}");
+        let cop = cop.unwrap();
+        // Plate (0.12, 0.2) is lab (0.12, -0.2, 0) (plate y = lab -y).
+        assert!(
+            (cop[0] - 0.12).abs() < 1e-12 && (cop[1] + 0.2).abs() < 1e-12 && cop[2].abs() < 1e-12,
+            "{cop:?}"
+        );
+        assert!(free.abs() < 1e-12);
+        // Symmetric load: COP at the centre.
+        let ch = [0.0, 0.0, 0.0, 0.0, 100.0, 100.0, 100.0, 100.0];
+        let (_, cop, _) = plate_wrench(&g, &ch, 1.0, Some([0.0, 0.0, 1.0])).unwrap();
+        let cop = cop.unwrap();
+        assert!(cop.iter().all(|v| v.abs() < 1e-12), "{cop:?}");
+    }
+
+    #[test]
+    fn type1_cop_channels_are_plate_coordinates_about_the_centre() {
+        let g = flat_plate(PlateType::Type1, None);
+        let ch = [0.0, 0.0, 500.0, 0.1, 0.05, 2.0, 0.0, 0.0];
+        let (_, cop, free) = plate_wrench(&g, &ch, 1.0, Some([0.0, 0.0, 1.0])).unwrap();
+        let cop = cop.unwrap();
+        assert!(
+            (cop[0] - 0.1).abs() < 1e-12 && (cop[1] + 0.05).abs() < 1e-12,
+            "{cop:?}"
+        );
+        assert!((free - 2.0).abs() < 1e-12);
     }
 
     #[test]

@@ -114,6 +114,10 @@ impl From<StoreError> for ApiError {
                 err.1.title = "Service Unavailable".into();
                 err
             }
+            StoreError::Full(cause) => {
+                tracing::error!(cause = %cause, "storage full");
+                ApiError::new(StatusCode::INSUFFICIENT_STORAGE, "store.full", "The server's storage is full; nothing was stored. Retry later.")
+            }
             StoreError::Conflict(_) => ApiError::new(StatusCode::CONFLICT, "conflict", "That conflicts with an existing record."),
             other => ApiError::internal(&other),
         }

@@ -42,6 +42,9 @@ pub enum StoreError {
     /// Connection refused, pool timed out, I/O: worth retrying.
     #[error("database unavailable: {0}")]
     Unavailable(String),
+    /// The database's disk is full: nothing more can be stored.
+    #[error("storage full: {0}")]
+    Full(String),
     /// Unique constraint violated (duplicate external_ref, idempotency key).
     #[error("conflict: {0}")]
     Conflict(String),
@@ -62,10 +65,14 @@ impl From<sqlx::Error> for StoreError {
             | sqlx::Error::Tls(_)
             | sqlx::Error::WorkerCrashed => StoreError::Unavailable(e.to_string()),
             sqlx::Error::Database(db) => {
+                let code = db.code();
                 if db.is_unique_violation() {
                     StoreError::Conflict(db.message().to_string())
+                } else if code.as_deref() == Some("13") || code.as_deref() == Some("53100") || db.message().contains("disk is full") {
+                    // SQLITE_FULL, Postgres disk_full.
+                    StoreError::Full(db.message().to_string())
                 } else if db.message().contains("database is locked")
-                    || db.code().as_deref().is_some_and(|c| c.starts_with("08") || c == "57P01" || c == "57P03")
+                    || code.as_deref().is_some_and(|c| c.starts_with("08") || c == "57P01" || c == "57P03")
                 {
                     StoreError::Unavailable(db.message().to_string())
                 } else {

@@ -1,0 +1,284 @@
+//! Faults: the database away (a proxy that drops connections), the server
+//! killed during uploads, the upload storage full. Nothing accepted is lost,
+//! nothing half stored, clear 5xx problem bodies meanwhile. Bounded: each
+//! test runs a few seconds.
+#![cfg(feature = "service")]
+
+mod common;
+use common::{footscan_walk, fresh_database, problem, Backend, TempDir, TestApp};
+use podokin::store::Db;
+use reqwest::multipart::{Form, Part};
+use serde_json::json;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::net::{TcpListener, TcpStream};
+
+/// A TCP proxy to Postgres that can be switched off: when off it closes
+/// every connection and refuses new ones.
+struct Proxy {
+    port: u16,
+    up: Arc<AtomicBool>,
+    generation: tokio::sync::watch::Sender<u64>,
+}
+
+impl Proxy {
+    async fn start(target: &str) -> Proxy {
+        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let port = listener.local_addr().unwrap().port();
+        let up = Arc::new(AtomicBool::new(true));
+        let (generation, gen_rx) = tokio::sync::watch::channel(0u64);
+        let target = target.to_string();
+        let up2 = up.clone();
+        tokio::spawn(async move {
+            loop {
+                let Ok((inbound, _)) = listener.accept().await else { break };
+                if !up2.load(Ordering::SeqCst) {
+                    drop(inbound);
+                    continue;
+                }
+                let target = target.clone();
+                let mut gen = gen_rx.clone();
+                gen.borrow_and_update();
+                tokio::spawn(async move {
+                    let Ok(outbound) = TcpStream::connect(&target).await else { return };
+                    let (mut ri, mut wi) = inbound.into_split();
+                    let (mut ro, mut wo) = outbound.into_split();
+                    tokio::select! {
+                        _ = tokio::io::copy(&mut ri, &mut wo) => {}
+                        _ = tokio::io::copy(&mut ro, &mut wi) => {}
+                        _ = gen.changed() => {}
+                    }
+                });
+            }
+        });
+        Proxy { port, up, generation }
+    }
+
+    fn set_up(&self, up: bool) {
+        self.up.store(up, Ordering::SeqCst);
+        if !up {
+            self.generation.send_modify(|g| *g += 1);
+        }
+    }
+}
+
+fn upload_form(tag: &str) -> Form {
+    Form::new()
+        .part("pressure", Part::bytes(footscan_walk()).file_name(format!("{tag}.apd")))
+        .text("metadata", json!({"side": "R", "condition": tag}).to_string())
+}
+
+/// Postgres goes away behind a proxy: reads and uploads answer 503 problem
+/// bodies with nothing stored, /readyz says not ready, and all recovers.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn database_outage_gives_503_and_recovers() {
+    let (url, _dir, pg) = fresh_database(Backend::Postgres).await;
+    let proxy = Proxy::start("127.0.0.1:5432").await;
+    let proxied = url.replacen("127.0.0.1:5432", &format!("127.0.0.1:{}", proxy.port), 1);
+    assert_ne!(proxied, url, "the test Postgres URL must point at 127.0.0.1:5432");
+    let direct = Db::connect(&url, 2).await.unwrap();
+    direct.migrate().await.unwrap();
+    let (_clinic, key) = direct.create_clinic("c").await.unwrap();
+    let db = podokin::store::Db { pool: sqlx::any::AnyPoolOptions::new().max_connections(4).acquire_timeout(Duration::from_secs(2)).connect(&proxied).await.unwrap(), backend: podokin::store::Backend::Postgres };
+    let cfg = common::test_config(&proxied);
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let base = format!("http://{}", listener.local_addr().unwrap());
+    let state = podokin::api::AppState::new(db.clone(), cfg.clone(), podokin::jobs::Wakeup::default());
+    tokio::spawn(podokin::api::serve(listener, state, std::future::pending()));
+    let client = reqwest::Client::new();
+    let r = client.post(format!("{base}/v1/patients")).bearer_auth(&key).json(&json!({"external_ref": "A", "body_mass_kg": 70})).send().await.unwrap();
+    assert_eq!(r.status(), 201);
+    let pid = r.json::<serde_json::Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+
+    proxy.set_up(false);
+    let start = Instant::now();
+    let r = client.get(format!("{base}/readyz")).send().await.unwrap();
+    problem(r, 503, "store.unavailable").await;
+    let r = client.get(format!("{base}/v1/patients")).bearer_auth(&key).send().await.unwrap();
+    problem(r, 503, "store.unavailable").await;
+    let r = client.post(format!("{base}/v1/patients/{pid}/trials")).bearer_auth(&key).multipart(upload_form("outage")).send().await.unwrap();
+    let v = problem(r, 503, "store.unavailable").await;
+    assert!(v["detail"].as_str().unwrap().contains("Nothing was stored"));
+    assert!(start.elapsed() < Duration::from_secs(20), "503s come within the pool's acquire timeout");
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial").fetch_one(&direct.pool).await.unwrap();
+    assert_eq!(n, 0);
+
+    proxy.set_up(true);
+    let start = Instant::now();
+    loop {
+        let r = client.get(format!("{base}/readyz")).send().await.unwrap();
+        if r.status() == 200 {
+            break;
+        }
+        assert!(start.elapsed() < Duration::from_secs(30), "did not recover");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let r = client.post(format!("{base}/v1/patients/{pid}/trials")).bearer_auth(&key).multipart(upload_form("after")).send().await.unwrap();
+    assert_eq!(r.status(), 202);
+    podokin::jobs::drain(&db, &cfg).await.unwrap();
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE state = 'succeeded'").fetch_one(&direct.pool).await.unwrap();
+    assert_eq!(n, 1);
+    db.pool.close().await;
+    direct.pool.close().await;
+    if let Some(name) = pg {
+        common::drop_pg(&name).await;
+    }
+}
+
+fn spawn_server(url: &str, port: u16) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_podokin"))
+        .args(["serve", "--database-url", url, "--bind", &format!("127.0.0.1:{port}"), "--workers", "1", "--lease-seconds", "1", "--heartbeat-seconds", "0.2", "--poll-ms", "50"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn podokin serve")
+}
+
+async fn wait_ready(client: &reqwest::Client, base: &str) {
+    let start = Instant::now();
+    while client.get(format!("{base}/readyz")).send().await.map(|r| r.status() != 200).unwrap_or(true) {
+        assert!(start.elapsed() < Duration::from_secs(30), "server did not start");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// The server is killed (SIGKILL) while uploads stream in, then restarted:
+/// every upload that got a 202 is there with its files and its job, which
+/// finishes; no trial is half stored.
+async fn server_killed_during_uploads(b: Backend) {
+    let (url, _dir, pg) = fresh_database(b).await;
+    let db = Db::connect(&url, 4).await.unwrap();
+    db.migrate().await.unwrap();
+    let (_clinic, key) = db.create_clinic("c").await.unwrap();
+    let port = TcpListener::bind("127.0.0.1:0").await.unwrap().local_addr().unwrap().port();
+    let base = format!("http://127.0.0.1:{port}");
+    let client = reqwest::Client::builder().timeout(Duration::from_secs(10)).build().unwrap();
+    let mut server = spawn_server(&url, port);
+    wait_ready(&client, &base).await;
+    let r = client.post(format!("{base}/v1/patients")).bearer_auth(&key).json(&json!({"external_ref": "A", "body_mass_kg": 70})).send().await.unwrap();
+    let pid = r.json::<serde_json::Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    let accepted = Arc::new(tokio::sync::Mutex::new(Vec::<String>::new()));
+    let mut tasks = Vec::new();
+    for c in 0..4 {
+        let (client, base, key, pid, accepted) = (client.clone(), base.clone(), key.clone(), pid.clone(), accepted.clone());
+        tasks.push(tokio::spawn(async move {
+            for i in 0..15 {
+                let r = client.post(format!("{base}/v1/patients/{pid}/trials")).bearer_auth(&key).multipart(upload_form(&format!("c{c}-{i}"))).send().await;
+                match r {
+                    Ok(r) if r.status() == 202 => {
+                        let v: serde_json::Value = match r.json().await { Ok(v) => v, Err(_) => continue };
+                        accepted.lock().await.push(v["trial"]["id"].as_str().unwrap_or_default().to_string());
+                    }
+                    _ => tokio::time::sleep(Duration::from_millis(20)).await,
+                }
+            }
+        }));
+    }
+    // Kill once a few uploads were accepted, while the others stream.
+    let start = Instant::now();
+    while accepted.lock().await.len() < 5 && start.elapsed() < Duration::from_secs(60) {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    server.kill().unwrap();
+    let _ = server.wait();
+    let killed_after = accepted.lock().await.len();
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let mut server = spawn_server(&url, port);
+    for t in tasks {
+        let _ = t.await;
+    }
+    wait_ready(&client, &base).await;
+    let accepted = accepted.lock().await.clone();
+    assert!(killed_after > 0, "some uploads were accepted before the kill");
+    // Every accepted trial is complete: files and an ingest job.
+    for id in &accepted {
+        let (files,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial_file WHERE trial_id = $1").bind(id).fetch_one(&db.pool).await.unwrap();
+        assert_eq!(files, 1, "trial {id} lost its file");
+    }
+    let (orphans,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial t WHERE NOT EXISTS (SELECT 1 FROM job j WHERE j.trial_id = t.id) OR NOT EXISTS (SELECT 1 FROM trial_file f WHERE f.trial_id = t.id)").fetch_one(&db.pool).await.unwrap();
+    assert_eq!(orphans, 0, "no half-stored trial");
+    // The restarted server's worker finishes every job, each once.
+    let start = Instant::now();
+    while db.unfinished_jobs().await.unwrap() > 0 {
+        assert!(start.elapsed() < Duration::from_secs(60), "jobs not finished after restart");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let (trials,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial").fetch_one(&db.pool).await.unwrap();
+    let (ok,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE state = 'succeeded'").fetch_one(&db.pool).await.unwrap();
+    let (results,): (i64,) = sqlx::query_as("SELECT COUNT(DISTINCT job_id) FROM result").fetch_one(&db.pool).await.unwrap();
+    assert!(trials as usize >= accepted.len());
+    assert_eq!(ok, trials);
+    assert_eq!(results, trials);
+    server.kill().unwrap();
+    let _ = server.wait();
+    db.pool.close().await;
+    if let Some(name) = pg {
+        common::drop_pg(&name).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn server_killed_during_uploads_sqlite() {
+    server_killed_during_uploads(Backend::Sqlite).await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn server_killed_during_uploads_postgres() {
+    server_killed_during_uploads(Backend::Postgres).await
+}
+
+/// The database sits on a 3 MB tmpfs (never the machine's disk); uploads
+/// fill it: each answer is a 202 or a 507 problem body, accepted uploads stay
+/// whole, and nothing is half stored. Skipped (printed) where tmpfs cannot be
+/// mounted (not root).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn full_storage_is_507_and_stores_nothing_partial() {
+    let dir = TempDir::new("tmpfs");
+    let mounted = Command::new("mount").args(["-t", "tmpfs", "-o", "size=3m", "tmpfs", dir.0.to_str().unwrap()]).status().map(|s| s.success()).unwrap_or(false);
+    if !mounted {
+        println!("SKIPPED: cannot mount a tmpfs here (needs root)");
+        return;
+    }
+    struct Unmount(std::path::PathBuf);
+    impl Drop for Unmount {
+        fn drop(&mut self) {
+            let _ = Command::new("umount").arg(&self.0).status();
+        }
+    }
+    let _guard = Unmount(dir.0.clone());
+    let url = format!("sqlite://{}/podokin.db", dir.0.display());
+    let app = TestApp::spawn_with(Backend::Sqlite, |_| {}).await;
+    // A second app on the tmpfs database, sharing the test harness' client.
+    let db = Db::connect(&url, 4).await.unwrap();
+    db.migrate().await.unwrap();
+    let (_c, key) = db.create_clinic("c").await.unwrap();
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let base = format!("http://{}", listener.local_addr().unwrap());
+    let state = podokin::api::AppState::new(db.clone(), common::test_config(&url), podokin::jobs::Wakeup::default());
+    tokio::spawn(podokin::api::serve(listener, state, std::future::pending()));
+    let r = app.client.post(format!("{base}/v1/patients")).bearer_auth(&key).json(&json!({"external_ref": "A", "body_mass_kg": 70})).send().await.unwrap();
+    let pid = r.json::<serde_json::Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    let (mut accepted, mut full) = (0, 0);
+    for i in 0..200 {
+        let r = app.client.post(format!("{base}/v1/patients/{pid}/trials")).bearer_auth(&key).multipart(upload_form(&format!("f{i}"))).send().await.unwrap();
+        match r.status().as_u16() {
+            202 => accepted += 1,
+            _ => {
+                problem(r, 507, "store.full").await;
+                full += 1;
+                if full >= 3 {
+                    break;
+                }
+            }
+        }
+    }
+    assert!(accepted > 0 && full > 0, "accepted {accepted}, full {full}");
+    let (trials,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial").fetch_one(&db.pool).await.unwrap();
+    let (files,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial_file").fetch_one(&db.pool).await.unwrap();
+    let (jobs,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job").fetch_one(&db.pool).await.unwrap();
+    assert_eq!((trials, files, jobs), (accepted, accepted, accepted));
+    db.pool.close().await;
+    app.stop().await;
+}

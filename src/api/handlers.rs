@@ -2,7 +2,7 @@
 
 use super::{require_admin, ApiError, Auth, Problem, St};
 use crate::store::{AuditRow, JobRow, KeyRow, NewPatient, PatientRow, Role, TrialRow};
-use axum::extract::{Path, Query};
+use axum::extract::{FromRequestParts, Path, Query};
 use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
@@ -259,7 +259,7 @@ pub async fn create_patient(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<
 /// List the clinic's patients.
 #[utoipa::path(get, path = "/v1/patients", params(Page), tag = "patients",
     responses((status = 200, body = [PatientOut]), (status = 401, body = Problem)), security(("bearer" = [])))]
-pub async fn list_patients(state: St, Auth(caller): Auth, Query(page): Query<Page>) -> Result<Json<Vec<PatientOut>>, ApiError> {
+pub async fn list_patients(state: St, Auth(caller): Auth, QueryIn(page): QueryIn<Page>) -> Result<Json<Vec<PatientOut>>, ApiError> {
     let limit = page.limit.unwrap_or(100).clamp(1, 1000);
     let offset = page.offset.unwrap_or(0).max(0);
     let rows = state.db.list_patients(&caller.clinic_id, limit, offset).await?;
@@ -280,7 +280,7 @@ pub struct PatientDetail {
 /// One patient.
 #[utoipa::path(get, path = "/v1/patients/{id}", params(("id" = String, Path)), tag = "patients",
     responses((status = 200, body = PatientDetail), (status = 404, body = Problem)), security(("bearer" = [])))]
-pub async fn get_patient(state: St, Auth(caller): Auth, Path(id): Path<String>) -> Result<Json<PatientDetail>, ApiError> {
+pub async fn get_patient(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<PatientDetail>, ApiError> {
     let p = state.db.get_patient(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("patient"))?;
     let trials = state.db.list_trials(&caller.clinic_id, &id).await?;
     state.db.audit(&caller, "patient.read", Some(&id), None).await?;
@@ -290,7 +290,7 @@ pub async fn get_patient(state: St, Auth(caller): Auth, Path(id): Path<String>) 
 /// Erase a patient, its trials, files, jobs and results (admin keys).
 #[utoipa::path(delete, path = "/v1/patients/{id}", params(("id" = String, Path)), tag = "patients",
     responses((status = 204), (status = 403, body = Problem), (status = 404, body = Problem)), security(("bearer" = [])))]
-pub async fn delete_patient(state: St, Auth(caller): Auth, Path(id): Path<String>) -> Result<StatusCode, ApiError> {
+pub async fn delete_patient(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<StatusCode, ApiError> {
     require_admin(&caller)?;
     if !state.db.delete_patient(&caller.clinic_id, &id).await? {
         return Err(ApiError::not_found("patient"));
@@ -302,7 +302,7 @@ pub async fn delete_patient(state: St, Auth(caller): Auth, Path(id): Path<String
 /// A patient's trials.
 #[utoipa::path(get, path = "/v1/patients/{id}/trials", params(("id" = String, Path)), tag = "trials",
     responses((status = 200, body = [TrialOut]), (status = 404, body = Problem)), security(("bearer" = [])))]
-pub async fn list_trials(state: St, Auth(caller): Auth, Path(id): Path<String>) -> Result<Json<Vec<TrialOut>>, ApiError> {
+pub async fn list_trials(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<Vec<TrialOut>>, ApiError> {
     state.db.get_patient(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("patient"))?;
     let trials = state.db.list_trials(&caller.clinic_id, &id).await?;
     state.db.audit(&caller, "trial.list", Some(&id), None).await?;
@@ -343,7 +343,7 @@ async fn load_trial(state: &St, clinic_id: &str, id: &str) -> Result<TrialRow, A
 /// One trial.
 #[utoipa::path(get, path = "/v1/trials/{id}", params(("id" = String, Path)), tag = "trials",
     responses((status = 200, body = TrialDetail), (status = 404, body = Problem)), security(("bearer" = [])))]
-pub async fn get_trial(state: St, Auth(caller): Auth, Path(id): Path<String>) -> Result<Json<TrialDetail>, ApiError> {
+pub async fn get_trial(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<TrialDetail>, ApiError> {
     let trial = load_trial(&state, &caller.clinic_id, &id).await?;
     let files = state.db.trial_files(&caller.clinic_id, &id).await?;
     let mut jobs = Vec::new();
@@ -386,7 +386,7 @@ async fn result_or_pending(state: &St, caller: &crate::store::Caller, trial: &Tr
 /// The trial's pressure analysis (stance, force, COP, zones, arch index).
 #[utoipa::path(get, path = "/v1/trials/{id}/pressure-analysis", params(("id" = String, Path)), tag = "trials",
     responses((status = 200, body = Object), (status = 404, body = Problem), (status = 409, body = Problem)), security(("bearer" = [])))]
-pub async fn get_pressure_analysis(state: St, Auth(caller): Auth, Path(id): Path<String>) -> Result<Json<Value>, ApiError> {
+pub async fn get_pressure_analysis(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<Value>, ApiError> {
     let trial = load_trial(&state, &caller.clinic_id, &id).await?;
     let v = result_or_pending(&state, &caller, &trial, "pressure_analysis").await?;
     state.db.audit(&caller, "result.read", Some(&trial.patient_id), Some(&id)).await?;
@@ -407,7 +407,7 @@ pub struct PressureQuery {
 /// Pressure frames of a trial.
 #[utoipa::path(get, path = "/v1/trials/{id}/pressure", params(("id" = String, Path), PressureQuery), tag = "trials",
     responses((status = 200, body = Object), (status = 404, body = Problem), (status = 422, body = Problem)), security(("bearer" = [])))]
-pub async fn get_pressure(state: St, Auth(caller): Auth, Path(id): Path<String>, Query(q): Query<PressureQuery>) -> Result<Response, ApiError> {
+pub async fn get_pressure(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>, QueryIn(q): QueryIn<PressureQuery>) -> Result<Response, ApiError> {
     let trial = load_trial(&state, &caller.clinic_id, &id).await?;
     let files = state.db.trial_files(&caller.clinic_id, &id).await?;
     let file = files.into_iter().find(|f| f.part == "pressure").ok_or_else(|| ApiError::not_found("pressure file"))?;
@@ -469,7 +469,7 @@ pub async fn get_pressure(state: St, Auth(caller): Auth, Path(id): Path<String>,
 /// One job.
 #[utoipa::path(get, path = "/v1/jobs/{id}", params(("id" = String, Path)), tag = "jobs",
     responses((status = 200, body = JobOut), (status = 404, body = Problem)), security(("bearer" = [])))]
-pub async fn get_job(state: St, Auth(caller): Auth, Path(id): Path<String>) -> Result<Json<JobOut>, ApiError> {
+pub async fn get_job(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<JobOut>, ApiError> {
     let job = state.db.get_job(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("job"))?;
     Ok(Json(job_out(&state, job).await?))
 }
@@ -477,7 +477,7 @@ pub async fn get_job(state: St, Auth(caller): Auth, Path(id): Path<String>) -> R
 /// Cancel a job: queued jobs at once, running ones at their next heartbeat.
 #[utoipa::path(post, path = "/v1/jobs/{id}/cancel", params(("id" = String, Path)), tag = "jobs",
     responses((status = 200, body = JobOut), (status = 404, body = Problem)), security(("bearer" = [])))]
-pub async fn cancel_job(state: St, Auth(caller): Auth, Path(id): Path<String>) -> Result<Json<JobOut>, ApiError> {
+pub async fn cancel_job(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<JobOut>, ApiError> {
     let job = state.db.request_cancel(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("job"))?;
     state.db.audit(&caller, "job.cancel", None, Some(&id)).await?;
     Ok(Json(job_out(&state, job).await?))
@@ -530,7 +530,7 @@ pub async fn list_keys(state: St, Auth(caller): Auth) -> Result<Json<Vec<KeyRow>
 /// Revoke a key (admin keys).
 #[utoipa::path(delete, path = "/v1/keys/{id}", params(("id" = String, Path)), tag = "keys",
     responses((status = 204), (status = 403, body = Problem), (status = 404, body = Problem)), security(("bearer" = [])))]
-pub async fn revoke_key(state: St, Auth(caller): Auth, Path(id): Path<String>) -> Result<StatusCode, ApiError> {
+pub async fn revoke_key(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<StatusCode, ApiError> {
     require_admin(&caller)?;
     if !state.db.revoke_key(&caller.clinic_id, &id).await? {
         return Err(ApiError::not_found("key"));
@@ -551,7 +551,7 @@ pub struct AuditQuery {
 /// Who read or changed which patient's data (admin keys).
 #[utoipa::path(get, path = "/v1/audit", params(AuditQuery), tag = "keys",
     responses((status = 200, body = [AuditRow]), (status = 403, body = Problem)), security(("bearer" = [])))]
-pub async fn list_audit(state: St, Auth(caller): Auth, Query(q): Query<AuditQuery>) -> Result<Json<Vec<AuditRow>>, ApiError> {
+pub async fn list_audit(state: St, Auth(caller): Auth, QueryIn(q): QueryIn<AuditQuery>) -> Result<Json<Vec<AuditRow>>, ApiError> {
     require_admin(&caller)?;
     Ok(Json(state.db.list_audit(&caller.clinic_id, q.after.unwrap_or(0), q.limit.unwrap_or(500).clamp(1, 5000)).await?))
 }
@@ -576,4 +576,32 @@ pub async fn metrics(state: St) -> Response {
     let mut resp = crate::telemetry::render(queued, running).into_response();
     resp.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static("text/plain; version=0.0.4"));
     resp
+}
+
+/// Query string with a problem-body rejection.
+pub struct QueryIn<T>(pub T);
+
+impl<T: serde::de::DeserializeOwned + Send, S: Send + Sync> axum::extract::FromRequestParts<S> for QueryIn<T> {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut axum::http::request::Parts, state: &S) -> Result<Self, Self::Rejection> {
+        Query::<T>::from_request_parts(parts, state)
+            .await
+            .map(|Query(v)| QueryIn(v))
+            .map_err(|e| ApiError::field("query.invalid", "query", format!("Invalid query string: {}.", e.body_text().trim_start_matches("Failed to deserialize query string: "))))
+    }
+}
+
+/// Path parameters with a problem-body rejection.
+pub struct PathIn<T>(pub T);
+
+impl<T: serde::de::DeserializeOwned + Send, S: Send + Sync> axum::extract::FromRequestParts<S> for PathIn<T> {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut axum::http::request::Parts, state: &S) -> Result<Self, Self::Rejection> {
+        Path::<T>::from_request_parts(parts, state)
+            .await
+            .map(|Path(v)| PathIn(v))
+            .map_err(|_| ApiError::new(StatusCode::NOT_FOUND, "not_found", "No such resource."))
+    }
 }

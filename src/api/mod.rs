@@ -121,6 +121,7 @@ pub fn router(state: AppState) -> Router {
         .merge(upload)
         .merge(api)
         .merge(utoipa_swagger_ui::SwaggerUi::new("/docs").url("/openapi.json", ApiDoc::openapi()))
+        .method_not_allowed_fallback(method_not_allowed)
         .fallback_service(tower_http::services::ServeDir::new(static_dir).not_found_service(axum::routing::any(not_found)))
         .with_state(state.clone())
         .layer(middleware::from_fn(observe));
@@ -134,6 +135,10 @@ pub fn router(state: AppState) -> Router {
         );
     }
     app
+}
+
+async fn method_not_allowed() -> ApiError {
+    ApiError::new(StatusCode::METHOD_NOT_ALLOWED, "method_not_allowed", "This method is not allowed on this resource.")
 }
 
 async fn not_found() -> ApiError {

@@ -10,7 +10,7 @@ use super::{ApiError, Auth, Problem, St};
 use crate::store::{NewFile, NewTrial, StoreError};
 use crate::trial::TrialMetadata;
 use axum::extract::multipart::{Multipart, MultipartRejection};
-use axum::extract::Path;
+use super::handlers::PathIn;
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
@@ -65,7 +65,7 @@ fn multipart_error(e: &axum::extract::multipart::MultipartError) -> ApiError {
 pub async fn create_trial(
     state: St,
     Auth(caller): Auth,
-    Path(patient_id): Path<String>,
+    PathIn(patient_id): PathIn<String>,
     headers: HeaderMap,
     multipart: Result<Multipart, MultipartRejection>,
 ) -> Result<Response, ApiError> {

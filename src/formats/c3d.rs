@@ -36,7 +36,21 @@
 //! stored column-major as the C3D spec's Fortran order), type 3 (eight
 //! channels, Kistler) and type 1 (Fx Fy Fz COPx COPy Tz) are supported. See
 //! [`plate_wrench`] for the equations and sign rules. Moment channels in
-//! `N.mm`/`Nmm` are divided by 1000.
+//! `N.mm`/`Nmm`/`ntmm` (from `ANALOG:UNITS`) are divided by 1000. Plate
+//! geometry (`CORNERS`, `ORIGIN`) is in `POINT:UNITS`. Channel sign
+//! conventions differ between manufacturers and exporters (both sample
+//! files store the force on the subject in a z-down plate frame, the C3D
+//! guide the force on the plate), so per plate the sign of the whole series
+//! is chosen so that its largest vertical sample pushes the foot up, with a
+//! warning when the channels were the force on the subject. COP is None
+//! and the free moment 0 below [`super::mot::COP_MIN_VERTICAL_FORCE_N`].
+//! Sample times are `(first_frame - 1) / point_rate + j / analog_rate`, the
+//! markers' clock.
+//!
+//! Limits: only files whose parameter section starts at block 2 (header
+//! byte 1) are accepted, since `c3dio` reads parameters from there whatever
+//! the header says; "forward" is the `X_SCREEN` axis, which need not be the
+//! walking direction.
 //!
 //! Stored bytes ([`scrub`]): the string bytes of `SUBJECTS:NAMES`,
 //! `SUBJECTS:LABEL_PREFIXES`, `SUBJECTS:MARKER_SETS`, `EVENT:SUBJECTS`,
@@ -307,7 +321,7 @@ impl Parameters {
             .find(|p| p.group == group && p.name == name)
     }
 
-    /// Strings of a character parameter (dims[0] = string length), trimmed
+    /// Strings of a character parameter (`dims[0]` = string length), trimmed
     /// of spaces and NULs.
     pub fn strings(&self, bytes: &[u8], group: &str, name: &str) -> Option<Vec<String>> {
         let p = self.get(group, name)?;
@@ -511,6 +525,8 @@ fn check_header(bytes: &[u8], params: &Parameters) -> Result<Header, ParseError>
 }
 
 /// Parses with `c3dio`, turning its errors and panics into located errors.
+// c3dio's error type is large; it is converted at once.
+#[allow(clippy::result_large_err)]
 fn load(bytes: &[u8], header: &Header) -> Result<c3dio::C3d, ParseError> {
     let result = catch_unwind(AssertUnwindSafe(|| c3dio::C3d::from_bytes(bytes)));
     match result {
@@ -1179,8 +1195,8 @@ pub fn read_forces(bytes: &[u8]) -> Result<ForceUpload, ParseError> {
         let mut ch = [0.0; 8];
         for j in 0..samples {
             let row = &analog.analog;
-            for k in 0..used {
-                ch[k] = row.get(j, g.channels[k] - 1).copied().unwrap_or(f64::NAN);
+            for (c, &channel) in ch.iter_mut().zip(&g.channels[..used]) {
+                *c = row.get(j, channel - 1).copied().unwrap_or(f64::NAN);
             }
             let Some((f, cop, free)) = plate_wrench(g, &ch, moment_scale, frame.up_in_c3d) else {
                 return Err(err_block(

@@ -107,8 +107,9 @@ pub fn unique_names(raw: Vec<String>) -> (Vec<String>, Vec<String>) {
             }
             k += 1;
         };
+        // The label itself is left out: labels may carry a subject prefix.
         warnings.push(format!(
-            "marker {} repeats an earlier label; renamed {renamed}",
+            "marker {} repeats an earlier label; renamed with the suffix _{k}",
             i + 1
         ));
         taken.insert(renamed.clone());

@@ -1062,7 +1062,15 @@ fn writers_emit_files_for_the_opensim_check() {
         "grf.mot",
         "grf.sto",
     ] {
-        assert!(dir.join(f).exists());
+        let bytes = std::fs::read(dir.join(f)).unwrap();
+        if f.ends_with(".trc") {
+            assert!(read_markers(&bytes, None).is_ok(), "{f}");
+        } else {
+            assert_eq!(read_mot(&bytes).unwrap(), t, "{f}");
+        }
+    }
+    if std::env::var("PODOKIN_WRITER_OUT").is_err() {
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
 

@@ -12,9 +12,7 @@
 use std::time::{Duration, Instant};
 
 use podokin::formats::{read_pressure, write_footscan_apd};
-use podokin::recording::{
-    PressureFormat, PressureGrid, PressureRecording, SensorPlacement, Side,
-};
+use podokin::recording::{PressureFormat, PressureGrid, PressureRecording, SensorPlacement, Side};
 
 fn synthetic_footscan(rows: usize, cols: usize, rate_hz: f64, seconds: f64) -> PressureRecording {
     let frames = (rate_hz * seconds).round() as usize;
@@ -22,9 +20,15 @@ fn synthetic_footscan(rows: usize, cols: usize, rate_hz: f64, seconds: f64) -> P
     let mut frames_pa = vec![0.0; frames * cells];
     for k in 0..frames {
         let s = k as f64 / frames.max(1) as f64; // 0..1 of stance
-        // Heel blob fades out, forefoot blob fades in, both roll forward.
+                                                 // Heel blob fades out, forefoot blob fades in, both roll forward.
         let blobs = [
-            (8.0 + 20.0 * s, cols as f64 * 0.45, 5.0, 4.0, 40.0 * (1.0 - s)),
+            (
+                8.0 + 20.0 * s,
+                cols as f64 * 0.45,
+                5.0,
+                4.0,
+                40.0 * (1.0 - s),
+            ),
             (30.0 + 20.0 * s, cols as f64 * 0.5, 7.0, 6.0, 35.0 * s),
         ];
         for r in 0..rows {
@@ -43,12 +47,22 @@ fn synthetic_footscan(rows: usize, cols: usize, rate_hz: f64, seconds: f64) -> P
     }
     let mut active = vec![false; cells];
     for k in 0..frames {
-        for (a, &v) in active.iter_mut().zip(&frames_pa[k * cells..(k + 1) * cells]) {
+        for (a, &v) in active
+            .iter_mut()
+            .zip(&frames_pa[k * cells..(k + 1) * cells])
+        {
             *a |= v > 0.0;
         }
     }
     let mut rec = PressureRecording {
-        grid: PressureGrid { rows, cols, row_pitch_m: 7.62e-3, col_pitch_m: 5.08e-3, first_cell: (0, 0), active },
+        grid: PressureGrid {
+            rows,
+            cols,
+            row_pitch_m: 7.62e-3,
+            col_pitch_m: 5.08e-3,
+            first_cell: (0, 0),
+            active,
+        },
         times_s: (0..frames).map(|k| k as f64 * (1.0 / rate_hz)).collect(),
         frames_pa,
         peak_pa: None,

@@ -1059,6 +1059,16 @@ fn pedcad_malformed_variants_of_the_real_file_give_located_errors() {
             "does not fit on the plate",
         ),
         (
+            "window offset overflows",
+            replace_line(
+                &String::from_utf8(replace_line(b, 15, None)).unwrap(),
+                16,
+                Some("StartSensX=18446744073709551615"),
+            ),
+            16,
+            "StartSensX: offset 18446744073709551615 is too large",
+        ),
+        (
             "bad window offset",
             replace_line(b, 18, Some("StartSensY=eight")),
             18,
@@ -1237,6 +1247,16 @@ fn tekscan_malformed_variants_give_located_errors() {
             replace_line(b, 14, Some("END_FRAME 1")),
             25,
             "beyond END_FRAME",
+        ),
+        (
+            "frame range overflows",
+            replace_line(
+                &String::from_utf8(replace_line(b, 13, Some("START_FRAME 0"))).unwrap(),
+                14,
+                Some("END_FRAME 18446744073709551615"),
+            ),
+            14,
+            "frame range too large",
         ),
         (
             "END before START",
@@ -1644,6 +1664,12 @@ fn podokin_csv_malformed_variants_give_located_errors() {
             "placement: expected floor_plate or in_shoe",
         ),
         (
+            "huge first_cell",
+            replace_line(b, 8, Some("first_cell,1,99999999999")),
+            8,
+            "first_cell: offset 99999999999 is too large",
+        ),
+        (
             "bad first_cell",
             replace_line(b, 8, Some("first_cell,1")),
             8,
@@ -1773,6 +1799,12 @@ fn podokin_json_malformed_variants_give_located_errors() {
             replace_line(b, 6, Some("  \"row_pitch_m\": 0,")),
             6,
             "row_pitch_m: expected a pitch > 0",
+        ),
+        (
+            "huge first_cell",
+            replace_line(b, 8, Some("  \"first_cell\": [1, 18446744073709551615],")),
+            8,
+            "first_cell: offset 18446744073709551615 is too large",
         ),
         (
             "short first_cell",

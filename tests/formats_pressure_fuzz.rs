@@ -14,13 +14,14 @@
 //! footscan, CSV and JSON files written here.
 
 use podokin::formats::{read_pressure, write_footscan_apd, Location};
-use podokin::recording::{
-    PressureFormat, PressureGrid, PressureRecording, SensorPlacement, Side,
-};
+use podokin::recording::{PressureFormat, PressureGrid, PressureRecording, SensorPlacement, Side};
 use proptest::prelude::*;
 
 fn cases() -> u32 {
-    std::env::var("PODOKIN_FUZZ_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(512)
+    std::env::var("PODOKIN_FUZZ_CASES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(512)
 }
 
 fn data(path: &str) -> Vec<u8> {
@@ -33,10 +34,23 @@ fn footscan_seed() -> Vec<u8> {
     let cells = rows * cols;
     let active: Vec<bool> = (0..cells).map(|i| i % 7 != 3).collect();
     let frames_pa = (0..frames * cells)
-        .map(|i| if active[i % cells] { ((i * 13) % 50) as f64 * 2500.0 } else { 0.0 })
+        .map(|i| {
+            if active[i % cells] {
+                ((i * 13) % 50) as f64 * 2500.0
+            } else {
+                0.0
+            }
+        })
         .collect();
     let mut rec = PressureRecording {
-        grid: PressureGrid { rows, cols, row_pitch_m: 0.00762, col_pitch_m: 0.00508, first_cell: (2, 1), active },
+        grid: PressureGrid {
+            rows,
+            cols,
+            row_pitch_m: 0.00762,
+            col_pitch_m: 0.00508,
+            first_cell: (2, 1),
+            active,
+        },
         times_s: (0..frames).map(|k| k as f64 * 0.002).collect(),
         frames_pa,
         peak_pa: None,
@@ -49,7 +63,11 @@ fn footscan_seed() -> Vec<u8> {
     write_footscan_apd(&rec, &mut out).unwrap();
     // Add what a real export carries and we remove.
     let text = String::from_utf8(out).unwrap();
-    text.replace("[Technical]", "[Customer]\r\nFirstName=Ann\r\nComment=left knee\r\n\r\n[Technical]").into_bytes()
+    text.replace(
+        "[Technical]",
+        "[Customer]\r\nFirstName=Ann\r\nComment=left knee\r\n\r\n[Technical]",
+    )
+    .into_bytes()
 }
 
 fn asf_seed() -> Vec<u8> {
@@ -66,7 +84,13 @@ const CSV: &str = "podokin-pressure-csv,1\n# note\nunits,kPa\nrows,2\ncols,3\nro
 const JSON: &str = "{\n \"podokin_pressure\": 1,\n \"units\": \"kPa\",\n \"rows\": 2,\n \"cols\": 3,\n \"row_pitch_m\": 0.00762,\n \"col_pitch_m\": 0.00508,\n \"peak\": [10, 20, -1, 0, 40, -1],\n \"times_s\": [0, 0.002],\n \"frames\": [[10, 0, -1, 0, 40, -1],\n  [0, 20, -1, 0, 0, -1]]\n}\n";
 
 fn seeds() -> Vec<Vec<u8>> {
-    let seeds = vec![footscan_seed(), data("zebris-apd/MDwalk2.apd"), asf_seed(), CSV.into(), JSON.into()];
+    let seeds = vec![
+        footscan_seed(),
+        data("zebris-apd/MDwalk2.apd"),
+        asf_seed(),
+        CSV.into(),
+        JSON.into(),
+    ];
     for s in &seeds {
         assert!(read_pressure(s, None).is_ok(), "seed must be valid");
     }
@@ -75,10 +99,52 @@ fn seeds() -> Vec<Vec<u8>> {
 
 /// Tokens that sit on the readers' decision points.
 const TOKENS: &[&str] = &[
-    "-1", "-2", "NaN", "inf", "1e309", "99999999999999999999", "0", "\t", ",", "\t\t", "B", "[Data]", "[Data1]",
-    "[Data0]", "[Customer]", "MaxIdx=999999999", "MinIdx=0", "SensCountX=0", "SensCountY=4000000", "TimeDiff=0",
-    "@@", "Frame 2", "Frame 99", "ROWS 0", "COLS 99999999", "END_FRAME 0", "\r", "\r\n", "\n\n", "\u{feff}", "\u{ff}",
-    "{", "}", "[", "]", "\"", "frames", "peak,", "=", "1,5", "é",
+    "-1",
+    "-2",
+    "NaN",
+    "inf",
+    "1e309",
+    "99999999999999999999",
+    "0",
+    "\t",
+    ",",
+    "\t\t",
+    "B",
+    "[Data]",
+    "[Data1]",
+    "[Data0]",
+    "[Customer]",
+    "MaxIdx=999999999",
+    "MinIdx=0",
+    "SensCountX=0",
+    "SensCountY=4000000",
+    "TimeDiff=0",
+    "@@",
+    "Frame 2",
+    "Frame 99",
+    "ROWS 0",
+    "COLS 99999999",
+    "END_FRAME 0",
+    "\r",
+    "\r\n",
+    "\n\n",
+    "\u{feff}",
+    "\u{ff}",
+    "18446744073709551615",
+    "9223372036854775807",
+    "-9223372036854775808",
+    "StartSensX=18446744073709551615",
+    "START_FRAME 0",
+    "{",
+    "}",
+    "[",
+    "]",
+    "\"",
+    "frames",
+    "peak,",
+    "=",
+    "1,5",
+    "é",
 ];
 
 #[derive(Debug, Clone)]
@@ -106,7 +172,10 @@ fn mutation() -> impl Strategy<Value = Mutation> {
 
 fn apply(bytes: &mut Vec<u8>, m: &Mutation) {
     let n = bytes.len().max(1);
-    let mut lines: Vec<Vec<u8>> = bytes.split_inclusive(|&b| b == b'\n').map(<[u8]>::to_vec).collect();
+    let mut lines: Vec<Vec<u8>> = bytes
+        .split_inclusive(|&b| b == b'\n')
+        .map(<[u8]>::to_vec)
+        .collect();
     let nl = lines.len().max(1);
     match *m {
         Mutation::Truncate(i) => bytes.truncate(i % n),
@@ -125,7 +194,9 @@ fn apply(bytes: &mut Vec<u8>, m: &Mutation) {
             let token = TOKENS[t].as_bytes();
             bytes.splice(at..at, token.iter().copied());
         }
-        Mutation::DeleteLine(i) | Mutation::DuplicateLine(i) | Mutation::SwapLines(i, _) if lines.is_empty() => {
+        Mutation::DeleteLine(i) | Mutation::DuplicateLine(i) | Mutation::SwapLines(i, _)
+            if lines.is_empty() =>
+        {
             let _ = i;
         }
         Mutation::DeleteLine(i) => {
@@ -151,12 +222,22 @@ fn check(bytes: &[u8], units: Option<&str>) -> Result<(), TestCaseError> {
     match read_pressure(bytes, units) {
         Err(e) => {
             match e.location {
-                Location::Line(l) => prop_assert!(l >= 1 && l <= line_count, "line {} of {}: {}", l, line_count, e),
+                Location::Line(l) => prop_assert!(
+                    l >= 1 && l <= line_count,
+                    "line {} of {}: {}",
+                    l,
+                    line_count,
+                    e
+                ),
                 Location::File => {}
                 ref other => prop_assert!(false, "pressure error located at {:?}", other),
             }
             prop_assert!(!e.message.is_empty());
-            prop_assert!(e.message.len() < 400, "message too long: {}", e.message.len());
+            prop_assert!(
+                e.message.len() < 400,
+                "message too long: {}",
+                e.message.len()
+            );
         }
         Ok(up) => {
             let r = &up.recording;
@@ -173,9 +254,16 @@ fn check(bytes: &[u8], units: Option<&str>) -> Result<(), TestCaseError> {
                 prop_assert!(p.iter().all(|v| v.is_finite() && *v >= 0.0));
             }
             let again = read_pressure(&up.stored_bytes, units);
-            prop_assert!(again.is_ok(), "stored bytes do not parse: {:?}", again.err());
+            prop_assert!(
+                again.is_ok(),
+                "stored bytes do not parse: {:?}",
+                again.err()
+            );
             if let Ok(again) = again {
-                prop_assert!(again.recording == up.recording, "stored bytes read differently");
+                prop_assert!(
+                    again.recording == up.recording,
+                    "stored bytes read differently"
+                );
             }
         }
     }

@@ -53,8 +53,8 @@
 use std::fmt::Write as _;
 
 use super::pressure_common::{
-    check_size, last_line_number, lines, metres_per_distance_unit, parse_cell, parse_number,
-    resolve_pressure_unit, shown, trim, utf8, without_ranges, CellValue, RawLine,
+    check_offset, check_size, last_line_number, lines, metres_per_distance_unit, parse_cell,
+    parse_number, resolve_pressure_unit, shown, trim, utf8, without_ranges, CellValue, RawLine,
 };
 use super::{ParseError, PressureUpload};
 use crate::recording::{PressureFormat, PressureGrid, PressureRecording, SensorPlacement, Side};
@@ -529,6 +529,11 @@ pub fn read_apd(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUp
     let (col_pitch, _) = keys.positive("LDistY", header_end)?;
     let start_x = keys.optional_whole("StartSensX")?;
     let start_y = keys.optional_whole("StartSensY")?;
+    for (start, key) in [(start_x, "StartSensX"), (start_y, "StartSensY")] {
+        if let Some((s, l)) = start {
+            check_offset(s, l, key)?;
+        }
+    }
     for (start, count, max_key) in [
         (start_x, lay.rows, "MaxSensorsX"),
         (start_y, lay.cols, "MaxSensorsY"),

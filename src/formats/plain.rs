@@ -53,8 +53,8 @@ use serde::Deserialize;
 use serde_json::value::RawValue;
 
 use super::pressure_common::{
-    check_size, last_line_number, lines, parse_cell, parse_number, pascals_per_unit, reject_utf16,
-    resolve_pressure_unit, shown, trim, utf8, without_ranges, CellValue, MAX_VALUES,
+    check_offset, check_size, last_line_number, lines, parse_cell, parse_number, pascals_per_unit,
+    reject_utf16, resolve_pressure_unit, shown, trim, utf8, without_ranges, CellValue, MAX_VALUES,
     PRESSURE_UNITS,
 };
 use super::{ParseError, PressureUpload};
@@ -467,7 +467,10 @@ fn csv_meta(
     let first_cell = match get("first_cell") {
         None => (0, 0),
         Some((v, l)) => match v.split_once(',') {
-            Some((a, b)) => (whole("first_cell", a, l)?, whole("first_cell", b, l)?),
+            Some((a, b)) => (
+                check_offset(whole("first_cell", a, l)?, l, "first_cell")?,
+                check_offset(whole("first_cell", b, l)?, l, "first_cell")?,
+            ),
             None => {
                 return Err(ParseError::at_line(
                     l,
@@ -653,7 +656,11 @@ pub fn read_json(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureU
         None => (0, 0),
         Some(raw) => {
             let [r, c]: [usize; 2] = json_field(text, raw, "first_cell")?;
-            (r, c)
+            let l = line_of(text, raw);
+            (
+                check_offset(r, l, "first_cell")?,
+                check_offset(c, l, "first_cell")?,
+            )
         }
     };
     let placement = match layout.placement {

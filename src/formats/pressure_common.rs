@@ -155,9 +155,11 @@ pub(crate) fn parse_cell(
     } else {
         token
     };
-    let parsed = std::str::from_utf8(text)
-        .ok()
-        .and_then(|t| t.parse::<f64>().ok());
+    let parsed = fast_decimal(text).or_else(|| {
+        std::str::from_utf8(text)
+            .ok()
+            .and_then(|t| t.parse::<f64>().ok())
+    });
     match parsed {
         None => Err(cell_error(token, line, column, "expected a number")),
         Some(v) if !v.is_finite() => {
@@ -170,8 +172,50 @@ pub(crate) fn parse_cell(
             column,
             "negative pressure; expected >= 0 or -1 (never loaded)",
         )),
-        Some(v) => Ok(CellValue::Pressure(v)),
+        // `+ 0.0` turns -0 into +0.
+        Some(v) => Ok(CellValue::Pressure(v + 0.0)),
     }
+}
+
+/// Exact fast path for the plain decimals pressure files are made of
+/// (`0`, `-1`, `12.5`): at most 15 digits, so the digits form an integer
+/// below 2^53 and dividing it by an exact power of ten is one correctly
+/// rounded operation, the same `f64` `str::parse` gives (Clinger 1990,
+/// "How to read floating point numbers accurately", the fast path).
+/// Anything else (exponents, `inf`, long numbers) returns None and takes
+/// the general parser.
+#[inline]
+fn fast_decimal(text: &[u8]) -> Option<f64> {
+    const POW10: [f64; 16] = [
+        1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
+    ];
+    let (negative, body) = match text {
+        [b'-', rest @ ..] => (true, rest),
+        _ => (false, text),
+    };
+    if body.is_empty() || body.len() > 16 {
+        return None;
+    }
+    let (mut mantissa, mut digits, mut fraction_digits, mut seen_point) =
+        (0u64, 0usize, 0usize, false);
+    for &b in body {
+        match b {
+            b'0'..=b'9' => {
+                mantissa = mantissa * 10 + u64::from(b - b'0');
+                digits += 1;
+                if seen_point {
+                    fraction_digits += 1;
+                }
+            }
+            b'.' if !seen_point => seen_point = true,
+            _ => return None,
+        }
+    }
+    if digits == 0 || digits > 15 {
+        return None;
+    }
+    let value = mantissa as f64 / POW10.get(fraction_digits)?;
+    Some(if negative { -value } else { value })
 }
 
 #[cold]
@@ -293,6 +337,21 @@ pub(crate) fn check_size(
     Ok(cells)
 }
 
+/// Largest window offset (`first_cell`) accepted: keeps every later cell
+/// index arithmetic far from overflow.
+pub const MAX_OFFSET: usize = 1_000_000;
+
+/// Checks a window offset against [`MAX_OFFSET`].
+pub(crate) fn check_offset(value: usize, line: usize, key: &str) -> Result<usize, ParseError> {
+    if value > MAX_OFFSET {
+        return Err(ParseError::at_line(
+            line,
+            format!("{key}: offset {value} is too large; expected at most {MAX_OFFSET}"),
+        ));
+    }
+    Ok(value)
+}
+
 /// `bytes` without the lines whose byte ranges are listed (sorted, disjoint).
 pub(crate) fn without_ranges(bytes: &[u8], removed: &[(usize, usize)]) -> Vec<u8> {
     let mut out = Vec::with_capacity(bytes.len());
@@ -340,6 +399,47 @@ mod tests {
             let e = parse_cell(bad, 7, 3, true).unwrap_err();
             assert_eq!(e.location, super::super::Location::Line(7), "{bad:?}");
             assert!(e.message.starts_with("value 3"), "{}", e.message);
+        }
+    }
+
+    #[test]
+    fn fast_decimals_equal_the_standard_parser() {
+        for t in [
+            "0",
+            "-0",
+            "1",
+            "-1",
+            "0.5",
+            "12.5",
+            "1.",
+            ".5",
+            "36.5",
+            "8.46591",
+            "0.1",
+            "0.3",
+            "123456789012345",
+            "0.00000000000001",
+            "9.99999999999999",
+            "7.62",
+            "5.08",
+            "1000000",
+        ] {
+            let fast = fast_decimal(t.as_bytes()).unwrap();
+            assert_eq!(fast.to_bits(), t.parse::<f64>().unwrap().to_bits(), "{t}");
+        }
+        for t in [
+            "",
+            "-",
+            ".",
+            "1e5",
+            "1.2.3",
+            "1234567890123456",
+            "inf",
+            "+1",
+            "1,5",
+            "--1",
+        ] {
+            assert_eq!(fast_decimal(t.as_bytes()), None, "{t}");
         }
     }
 

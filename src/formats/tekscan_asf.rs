@@ -77,6 +77,23 @@ const KNOWN_KEYS: &[&str] = &[
     "ASCII_DATA",
 ];
 
+/// Header keys the reader uses: never removed as identifying.
+const READ_KEYS: &[&str] = &[
+    "DATA_TYPE",
+    "SENSOR_TYPE",
+    "ROWS",
+    "COLS",
+    "ROW_SPACING",
+    "COL_SPACING",
+    "SECONDS_PER_FRAME",
+    "START_FRAME",
+    "END_FRAME",
+    "UNITS",
+    "MIRROR_ROW",
+    "MIRROR_COL",
+    "ASCII_DATA",
+];
+
 /// True if the first non-blank line of a file starts a Tekscan ASF.
 pub fn looks_like_asf(first_line: &[u8]) -> bool {
     let t = trim(first_line);
@@ -99,8 +116,8 @@ fn is_identifying(key: &str, value: &[u8]) -> bool {
     ]
     .iter()
     .any(|w| k.contains(w))
-        || value.contains(&b'\\')
-        || value.windows(2).any(|w| w == b":/")
+        || (!READ_KEYS.contains(&k.as_str())
+            && (value.contains(&b'\\') || value.windows(2).any(|w| w == b":/")))
 }
 
 struct Header {
@@ -268,7 +285,10 @@ pub fn read_asf(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUp
                     format!("END_FRAME {end} is before START_FRAME {start}"),
                 ));
             }
-            Some((start, end - start + 1, end_l))
+            let count = (end - start)
+                .checked_add(1)
+                .ok_or_else(|| ParseError::at_line(end_l, "END_FRAME: frame range too large"))?;
+            Some((start, count, end_l))
         }
         (Some((_, l)), None) => {
             return Err(ParseError::at_line(
@@ -503,7 +523,7 @@ pub fn read_asf(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUp
                 format!(
                     "{} frames found; START_FRAME {start} .. END_FRAME {} declares {count}",
                     frame_numbers.len(),
-                    start + count - 1
+                    start.saturating_add(count - 1)
                 ),
             ));
         }

@@ -85,6 +85,7 @@ fn main() {
     assert_eq!(back.recording, rec, "round trip");
 
     let mut times: Vec<Duration> = Vec::new();
+    let cpu_start = thread_cpu_seconds();
     let start = Instant::now();
     while times.len() < 5 || (start.elapsed() < Duration::from_secs(3) && times.len() < 200) {
         let t0 = Instant::now();
@@ -92,11 +93,12 @@ fn main() {
         std::hint::black_box(&up);
         times.push(t0.elapsed());
     }
+    let cpu = cpu_start.and_then(|c0| thread_cpu_seconds().map(|c1| c1 - c0));
     times.sort();
     let best = times[0].as_secs_f64();
     let median = times[times.len() / 2].as_secs_f64();
     println!(
-        "parse_pressure/footscan_apd_64x64_500Hz_1s: {} frames, {:.2} MB, {} runs: median {:.1} ms = {:.1} MB/s (best {:.1} ms = {:.1} MB/s)",
+        "parse_pressure/footscan_apd_64x64_500Hz_1s: {} frames, {:.2} MB, {} runs: wall-clock median {:.1} ms = {:.1} MB/s (best {:.1} ms = {:.1} MB/s)",
         rec.frame_count(),
         mb,
         times.len(),
@@ -105,4 +107,29 @@ fn main() {
         best * 1e3,
         mb / best
     );
+    // On a shared machine the wall clock includes time the thread waited
+    // for a core; the thread's own CPU time does not.
+    if let Some(cpu) = cpu.filter(|&c| c > 0.0) {
+        let per_run = cpu / times.len() as f64;
+        println!(
+            "parse_pressure/footscan_apd_64x64_500Hz_1s: CPU time {:.1} ms per parse = {:.1} MB/s (thread CPU time, 10 ms tick resolution over {:.2} s)",
+            per_run * 1e3,
+            mb / per_run,
+            cpu
+        );
+    }
+}
+
+/// This thread's user + system CPU time, s, from /proc (Linux; None elsewhere).
+/// Fields 14 and 15 of `stat` are in clock ticks of 1/100 s (USER_HZ, fixed
+/// at 100 on Linux for this interface).
+fn thread_cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
+    // The command name (field 2) is in parentheses and may hold spaces.
+    let after = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = after.split_whitespace().collect();
+    // `after` starts at field 3, so fields 14 and 15 are at 11 and 12.
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    Some((utime + stime) / 100.0)
 }

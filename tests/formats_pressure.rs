@@ -576,6 +576,13 @@ fn footscan_writer_refuses_what_the_format_cannot_state() {
     bad.frames_pa[1] = f64::NAN;
     assert!(write_footscan_apd(&bad, &mut Vec::new()).is_err(), "NaN");
     let mut bad = rec.clone();
+    let inactive = bad.grid.active.iter().position(|a| !a).unwrap();
+    bad.frames_pa[inactive] = 1.0e4;
+    assert!(
+        write_footscan_apd(&bad, &mut Vec::new()).is_err(),
+        "load on an inactive cell"
+    );
+    let mut bad = rec.clone();
     bad.frames_pa.pop();
     assert!(
         write_footscan_apd(&bad, &mut Vec::new()).is_err(),

@@ -94,8 +94,9 @@ pub enum ApdWriteError {
         /// Interval from the first two frames, s.
         dt_s: f64,
     },
-    /// A pressure or pitch that is NaN, infinite or negative.
-    #[error("{what} is {value}; expected a finite value >= 0 (pitches > 0)")]
+    /// A pressure or pitch that is NaN, infinite or negative, or a load on
+    /// an inactive cell (which the file can only state as -1).
+    #[error("{what} is {value}; expected a finite value >= 0 (pitches > 0, inactive cells 0)")]
     BadValue {
         /// Which quantity (`frame 3 cell 17`, `row pitch`).
         what: String,
@@ -868,9 +869,18 @@ pub fn write_footscan_apd(rec: &PressureRecording, out: &mut Vec<u8>) -> Result<
         }
     }
     for (i, &v) in rec.frames_pa.iter().enumerate() {
+        let cell = i % cells.max(1);
+        let inactive = !g.active.get(cell).copied().unwrap_or(false);
         if !v.is_finite() || v < 0.0 {
             return Err(ApdWriteError::BadValue {
-                what: format!("frame {} cell {}", i / cells.max(1), i % cells.max(1)),
+                what: format!("frame {} cell {cell}", i / cells.max(1)),
+                value: v,
+            });
+        }
+        if inactive && v != 0.0 {
+            // It would be written as -1 and the load lost.
+            return Err(ApdWriteError::BadValue {
+                what: format!("frame {} cell {cell}, an inactive cell,", i / cells.max(1)),
                 value: v,
             });
         }

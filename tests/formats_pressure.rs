@@ -81,7 +81,10 @@ fn close(a: f64, b: f64, tol: f64) -> bool {
 /// Facts read from each file's text with `head`/`awk` (rows = lines after
 /// `[Data]`, cols = values per line, `StartSensX/Y` from [Technical], and
 /// the number of cells that are not -1).
-const ZEBRIS: &[(&str, usize, usize, (usize, usize), usize)] = &[
+/// (file, rows, cols, StartSensX/Y, cells not -1).
+type ZebrisFacts = (&'static str, usize, usize, (usize, usize), usize);
+
+const ZEBRIS: &[ZebrisFacts] = &[
     ("MDwalk2.apd", 32, 15, (233, 8), 244),
     ("MDwalk2_1.apd", 32, 13, (71, 6), 218),
     ("MDwalk2_2.apd", 31, 12, (308, 33), 202),

@@ -165,7 +165,7 @@ pub(crate) fn parse_cell(
         Some(v) if !v.is_finite() => {
             Err(cell_error(token, line, column, "expected a finite number"))
         }
-        Some(v) if v == -1.0 => Ok(CellValue::Inactive),
+        Some(-1.0) => Ok(CellValue::Inactive),
         Some(v) if v < 0.0 => Err(cell_error(
             token,
             line,

@@ -81,7 +81,10 @@ fn close(a: f64, b: f64, tol: f64) -> bool {
 /// Facts read from each file's text with `head`/`awk` (rows = lines after
 /// `[Data]`, cols = values per line, `StartSensX/Y` from [Technical], and
 /// the number of cells that are not -1).
-const ZEBRIS: &[(&str, usize, usize, (usize, usize), usize)] = &[
+/// (file, rows, cols, StartSensX/Y, cells not -1).
+type ZebrisFacts = (&'static str, usize, usize, (usize, usize), usize);
+
+const ZEBRIS: &[ZebrisFacts] = &[
     ("MDwalk2.apd", 32, 15, (233, 8), 244),
     ("MDwalk2_1.apd", 32, 13, (71, 6), 218),
     ("MDwalk2_2.apd", 31, 12, (308, 33), 202),
@@ -576,6 +579,13 @@ fn footscan_writer_refuses_what_the_format_cannot_state() {
     bad.frames_pa[1] = f64::NAN;
     assert!(write_footscan_apd(&bad, &mut Vec::new()).is_err(), "NaN");
     let mut bad = rec.clone();
+    let inactive = bad.grid.active.iter().position(|a| !a).unwrap();
+    bad.frames_pa[inactive] = 1.0e4;
+    assert!(
+        write_footscan_apd(&bad, &mut Vec::new()).is_err(),
+        "load on an inactive cell"
+    );
+    let mut bad = rec.clone();
     bad.frames_pa.pop();
     assert!(
         write_footscan_apd(&bad, &mut Vec::new()).is_err(),
@@ -1059,6 +1069,16 @@ fn pedcad_malformed_variants_of_the_real_file_give_located_errors() {
             "does not fit on the plate",
         ),
         (
+            "window offset overflows",
+            replace_line(
+                &String::from_utf8(replace_line(b, 15, None)).unwrap(),
+                16,
+                Some("StartSensX=18446744073709551615"),
+            ),
+            16,
+            "StartSensX: offset 18446744073709551615 is too large",
+        ),
+        (
             "bad window offset",
             replace_line(b, 18, Some("StartSensY=eight")),
             18,
@@ -1237,6 +1257,16 @@ fn tekscan_malformed_variants_give_located_errors() {
             replace_line(b, 14, Some("END_FRAME 1")),
             25,
             "beyond END_FRAME",
+        ),
+        (
+            "frame range overflows",
+            replace_line(
+                &String::from_utf8(replace_line(b, 13, Some("START_FRAME 0"))).unwrap(),
+                14,
+                Some("END_FRAME 18446744073709551615"),
+            ),
+            14,
+            "frame range too large",
         ),
         (
             "END before START",
@@ -1644,6 +1674,12 @@ fn podokin_csv_malformed_variants_give_located_errors() {
             "placement: expected floor_plate or in_shoe",
         ),
         (
+            "huge first_cell",
+            replace_line(b, 8, Some("first_cell,1,99999999999")),
+            8,
+            "first_cell: offset 99999999999 is too large",
+        ),
+        (
             "bad first_cell",
             replace_line(b, 8, Some("first_cell,1")),
             8,
@@ -1773,6 +1809,12 @@ fn podokin_json_malformed_variants_give_located_errors() {
             replace_line(b, 6, Some("  \"row_pitch_m\": 0,")),
             6,
             "row_pitch_m: expected a pitch > 0",
+        ),
+        (
+            "huge first_cell",
+            replace_line(b, 8, Some("  \"first_cell\": [1, 18446744073709551615],")),
+            8,
+            "first_cell: offset 18446744073709551615 is too large",
         ),
         (
             "short first_cell",

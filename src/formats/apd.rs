@@ -53,8 +53,8 @@
 use std::fmt::Write as _;
 
 use super::pressure_common::{
-    check_size, last_line_number, lines, metres_per_distance_unit, parse_cell, parse_number,
-    resolve_pressure_unit, shown, trim, utf8, without_ranges, CellValue, RawLine,
+    check_offset, check_size, last_line_number, lines, metres_per_distance_unit, parse_cell,
+    parse_number, resolve_pressure_unit, shown, trim, utf8, without_ranges, CellValue, RawLine,
 };
 use super::{ParseError, PressureUpload};
 use crate::recording::{PressureFormat, PressureGrid, PressureRecording, SensorPlacement, Side};
@@ -94,8 +94,9 @@ pub enum ApdWriteError {
         /// Interval from the first two frames, s.
         dt_s: f64,
     },
-    /// A pressure or pitch that is NaN, infinite or negative.
-    #[error("{what} is {value}; expected a finite value >= 0 (pitches > 0)")]
+    /// A pressure or pitch that is NaN, infinite or negative, or a load on
+    /// an inactive cell (which the file can only state as -1).
+    #[error("{what} is {value}; expected a finite value >= 0 (pitches > 0, inactive cells 0)")]
     BadValue {
         /// Which quantity (`frame 3 cell 17`, `row pitch`).
         what: String,
@@ -529,6 +530,11 @@ pub fn read_apd(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUp
     let (col_pitch, _) = keys.positive("LDistY", header_end)?;
     let start_x = keys.optional_whole("StartSensX")?;
     let start_y = keys.optional_whole("StartSensY")?;
+    for (start, key) in [(start_x, "StartSensX"), (start_y, "StartSensY")] {
+        if let Some((s, l)) = start {
+            check_offset(s, l, key)?;
+        }
+    }
     for (start, count, max_key) in [
         (start_x, lay.rows, "MaxSensorsX"),
         (start_y, lay.cols, "MaxSensorsY"),
@@ -863,9 +869,18 @@ pub fn write_footscan_apd(rec: &PressureRecording, out: &mut Vec<u8>) -> Result<
         }
     }
     for (i, &v) in rec.frames_pa.iter().enumerate() {
+        let cell = i % cells.max(1);
+        let inactive = !g.active.get(cell).copied().unwrap_or(false);
         if !v.is_finite() || v < 0.0 {
             return Err(ApdWriteError::BadValue {
-                what: format!("frame {} cell {}", i / cells.max(1), i % cells.max(1)),
+                what: format!("frame {} cell {cell}", i / cells.max(1)),
+                value: v,
+            });
+        }
+        if inactive && v != 0.0 {
+            // It would be written as -1 and the load lost.
+            return Err(ApdWriteError::BadValue {
+                what: format!("frame {} cell {cell}, an inactive cell,", i / cells.max(1)),
                 value: v,
             });
         }

@@ -28,3 +28,9 @@ export PODOKIN_FUZZ_CASES="${PODOKIN_FUZZ_CASES:-2000}"
 export PROPTEST_CASES="${PROPTEST_CASES:-256}"
 
 cargo test --locked -- --test-threads 2
+
+# OpenSim must open what our TRC and .mot/.sto writers produce.
+writer_out="$(mktemp -d)"
+PODOKIN_WRITER_OUT="$writer_out" cargo test --locked --test formats_motion writers_emit -- --quiet
+"$PODOKIN_PYTHON" tests/python/check_writers.py "$writer_out"/*.trc "$writer_out"/*.mot "$writer_out"/*.sto
+rm -rf "$writer_out"

@@ -198,6 +198,11 @@ fn opensim_agrees_with_podokin() {
         let text = std::fs::read_to_string(case.join("opensim_written.osim")).unwrap();
         let (m, warnings) =
             import_osim(&text).unwrap_or_else(|e| panic!("{}: {e}", case.display()));
+        if case.ends_with("builtin_right") || case.ends_with("builtin_left") {
+            // OpenSim's serialisation keeps all 36 ligament paths and the 14 coordinates.
+            assert_eq!(m.ligaments().len(), 36, "{warnings:?}");
+            assert!(m.has_standard_coordinates());
+        }
         let (names, poses) = read_csv(&case.join("opensim_poses.csv"));
         let (mheader, expect) = read_csv(&case.join("opensim_markers.csv"));
         assert_eq!(poses.len(), 200);

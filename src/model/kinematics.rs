@@ -12,20 +12,21 @@
 //! These are exact (no linearisation); tests check them against central
 //! finite differences.
 
-use super::{AxisKind, BodyId, KinematicsError, MarkerId, Model};
-use nalgebra::{DMatrix, Isometry3, Matrix3xX, Point3, Translation3, UnitQuaternion, Vector3};
+use super::{BodyId, KinematicsError, MarkerId, Model};
+use nalgebra::{
+    DMatrix, Isometry3, Matrix3, Matrix3xX, Point3, Translation3, UnitQuaternion, Vector3,
+};
 
-/// One joint axis after forward kinematics, in the lab frame.
+/// One driven joint axis after forward kinematics, in the lab frame, in the
+/// form `dx/dq = angular x x - moment` for any lab point `x` it moves:
+/// rotation: `angular = s w`, `moment = s w x o` (o on the axis);
+/// translation: `angular = 0`, `moment = -s t`.
 #[derive(Debug, Clone, Copy)]
 struct AxisInWorld {
-    /// Unit direction in the lab frame.
-    direction: Vector3<f64>,
-    /// A point on a rotation axis (the joint's M origin), m.
-    origin: Point3<f64>,
-    kind: AxisKind,
+    angular: Vector3<f64>,
+    moment: Vector3<f64>,
     /// Driving coordinate index, or usize::MAX for a constant axis.
     coord: usize,
-    scale: f64,
 }
 
 /// Preallocated scratch and results of forward kinematics for one model.
@@ -34,9 +35,15 @@ struct AxisInWorld {
 #[derive(Debug, Clone)]
 pub struct KinematicsWorkspace {
     body_to_world: Vec<Isometry3<f64>>,
+    /// Rotation matrices of `body_to_world` (faster to apply to many points).
+    body_rotation: Vec<Matrix3<f64>>,
     axes: Vec<AxisInWorld>,
     /// Range of `axes` of joint k: `axis_start[k]..axis_start[k + 1]`.
     axis_start: Vec<usize>,
+    /// Per body, the driven axes on its chain to the ground.
+    body_axes: Vec<Vec<usize>>,
+    /// `frame_in_child^-1` per joint.
+    child_inverse: Vec<Isometry3<f64>>,
     markers_in_world: Vec<Point3<f64>>,
     marker_jacobian: DMatrix<f64>,
     coordinate_count: usize,
@@ -51,21 +58,39 @@ impl KinematicsWorkspace {
             axis_start.push(axes.len());
             for ax in j.rotations.iter().chain(j.translations.iter()) {
                 axes.push(AxisInWorld {
-                    direction: ax.axis.into_inner(),
-                    origin: Point3::origin(),
-                    kind: ax.kind,
+                    angular: Vector3::zeros(),
+                    moment: Vector3::zeros(),
                     coord: ax.coord.map(|c| c.0).unwrap_or(usize::MAX),
-                    scale: ax.scale,
                 });
             }
         }
         axis_start.push(axes.len());
+        let nb = model.bodies().len();
+        let mut body_axes = vec![Vec::new(); nb];
+        for (b, list) in body_axes.iter_mut().enumerate() {
+            let mut cur = Some(BodyId(b));
+            while let Some(body) = cur {
+                let (Some(&s), Some(&e)) = (axis_start.get(body.0), axis_start.get(body.0 + 1))
+                else {
+                    break;
+                };
+                list.extend((s..e).filter(|&k| axes[k].coord != usize::MAX));
+                cur = model.joints().get(body.0).and_then(|j| j.parent);
+            }
+        }
         let nm = model.markers().len();
         let nc = model.coordinate_count();
         KinematicsWorkspace {
-            body_to_world: vec![Isometry3::identity(); model.bodies().len()],
+            body_to_world: vec![Isometry3::identity(); nb],
+            body_rotation: vec![Matrix3::identity(); nb],
             axes,
             axis_start,
+            body_axes,
+            child_inverse: model
+                .joints()
+                .iter()
+                .map(|j| j.frame_in_child.inverse())
+                .collect(),
             markers_in_world: vec![Point3::origin(); nm],
             marker_jacobian: DMatrix::zeros(3 * nm, nc),
             coordinate_count: nc,
@@ -107,30 +132,38 @@ impl KinematicsWorkspace {
             let mut rot = frame_f.rotation;
             let mut slot = self.axis_start[k];
             for ax in &j.rotations {
-                let w = rot * ax.axis;
+                let v = ax.value(q);
                 if let Some(a) = self.axes.get_mut(slot) {
-                    a.direction = w.into_inner();
-                    a.origin = origin;
+                    let w = ax.scale * (rot * ax.axis.into_inner());
+                    a.angular = w;
+                    a.moment = w.cross(&origin.coords);
                 }
-                rot *= UnitQuaternion::from_axis_angle(&ax.axis, ax.value(q));
+                rot *= UnitQuaternion::from_axis_angle(&ax.axis, v);
                 slot += 1;
             }
             for ax in &j.translations {
                 if let Some(a) = self.axes.get_mut(slot) {
-                    a.direction = frame_f.rotation * ax.axis.into_inner();
-                    a.origin = origin;
+                    a.angular = Vector3::zeros();
+                    a.moment = -ax.scale * (frame_f.rotation * ax.axis.into_inner());
                 }
                 slot += 1;
             }
             let frame_m = Isometry3::from_parts(Translation3::from(origin.coords), rot);
-            self.body_to_world[k] = frame_m * j.frame_in_child.inverse();
+            let pose = match self.child_inverse.get(k) {
+                Some(inv) => frame_m * inv,
+                None => frame_m,
+            };
+            self.body_to_world[k] = pose;
+            if let Some(r) = self.body_rotation.get_mut(k) {
+                *r = pose.rotation.to_rotation_matrix().into_inner();
+            }
         }
         for (m, out) in model.markers().iter().zip(self.markers_in_world.iter_mut()) {
-            let x = self
-                .body_to_world
-                .get(m.body.0)
-                .ok_or(KinematicsError::NoBody(m.body.0))?;
-            *out = x * m.position_in_body;
+            let b = m.body.0;
+            let (Some(r), Some(x)) = (self.body_rotation.get(b), self.body_to_world.get(b)) else {
+                return Err(KinematicsError::NoBody(b));
+            };
+            *out = Point3::from(r * m.position_in_body.coords + x.translation.vector);
         }
         Ok(())
     }
@@ -169,37 +202,23 @@ impl KinematicsWorkspace {
         Ok(self.body_to_world(b)? * point_in_body)
     }
 
-    /// Adds `d(point)/dq` of the lab point `x` fixed on body `b` into `out`
-    /// (3 x n, column-major); optionally the angular-velocity Jacobian into `ang`.
+    /// Calls `put(coord, dx/dq_coord, angular velocity per unit qdot)` for
+    /// every driven axis on the chain of body `b`, at the lab point `x`.
     #[inline]
     fn accumulate(
         &self,
-        model: &Model,
+        _model: &Model,
         b: BodyId,
         x: &Point3<f64>,
         mut put: impl FnMut(usize, Vector3<f64>, Vector3<f64>),
     ) {
-        let joints = model.joints();
-        let mut cur = Some(b);
-        while let Some(body) = cur {
-            let Some(j) = joints.get(body.0) else { break };
-            let (s, e) = match (self.axis_start.get(body.0), self.axis_start.get(body.0 + 1)) {
-                (Some(s), Some(e)) => (*s, *e),
-                _ => break,
-            };
-            for a in self.axes.get(s..e).unwrap_or(&[]) {
-                if a.coord == usize::MAX {
-                    continue;
-                }
-                match a.kind {
-                    AxisKind::Rotation => {
-                        let w = a.scale * a.direction;
-                        put(a.coord, w.cross(&(x - a.origin)), w)
-                    }
-                    AxisKind::Translation => put(a.coord, a.scale * a.direction, Vector3::zeros()),
-                }
+        let Some(list) = self.body_axes.get(b.0) else {
+            return;
+        };
+        for &k in list {
+            if let Some(a) = self.axes.get(k) {
+                put(a.coord, a.angular.cross(&x.coords) - a.moment, a.angular);
             }
-            cur = j.parent;
         }
     }
 
@@ -270,15 +289,27 @@ impl KinematicsWorkspace {
         } else {
             jac.fill(0.0);
         }
+        let rows = jac.nrows();
+        let cols = jac.ncols();
+        let data = jac.as_mut_slice(); // column-major: (r, c) at c * rows + r
         for (m, marker) in model.markers().iter().enumerate().take(nm) {
-            let x = self.markers_in_world[m];
-            self.accumulate(model, marker.body, &x, |c, lin, _| {
-                if c < jac.ncols() {
-                    for r in 0..3 {
-                        jac[(3 * m + r, c)] += lin[r];
-                    }
+            let x = self.markers_in_world[m].coords;
+            let Some(list) = self.body_axes.get(marker.body.0) else {
+                continue;
+            };
+            for &k in list {
+                let Some(a) = self.axes.get(k) else { continue };
+                if a.coord >= cols {
+                    continue;
                 }
-            });
+                let v = a.angular.cross(&x) - a.moment;
+                let base = a.coord * rows + 3 * m;
+                if let Some(dst) = data.get_mut(base..base + 3) {
+                    dst[0] += v.x;
+                    dst[1] += v.y;
+                    dst[2] += v.z;
+                }
+            }
         }
         self.marker_jacobian = jac;
         &self.marker_jacobian

@@ -29,10 +29,14 @@
 //!   and the Jacobian calls never allocate when given correctly sized outputs.
 //! - [`builtin()`]: the built-in right-foot model from `builtin_foot.json`
 //!   (every number cited there); [`Model::mirrored`] gives the left foot.
+//! - Ligaments: [`KinematicsWorkspace::ligament_length`] and
+//!   [`KinematicsWorkspace::ligament_length_gradient`] (dL/dq, exact).
 //! - [`joint_angles`]: tibia-calcaneus, calcaneus-midfoot, midfoot-forefoot
 //!   Cardan angles (CONVENTIONS.md "Joint angles").
 //! - [`export_osim`], [`import_osim`]: OpenSim 4.x `.osim` interchange.
-//! - [`scale_to_foot`], [`scale_to_static_trial`]: subject scaling.
+//! - [`scale_to_foot`] (footprint length/width from pressure, body mass),
+//!   [`scale_to_static_trial`], [`model_footprint`]: subject scaling.
+//! - [`Model::summary`] / `Display`: the CLI's `model show`.
 //! - [`markers_for_motion`]: TRC of model markers for every row of a `.mot`.
 //!
 //! # Coordinates of the built-in model (order is fixed, see [`FootCoord`])

@@ -29,10 +29,14 @@
 //!   and the Jacobian calls never allocate when given correctly sized outputs.
 //! - [`builtin()`]: the built-in right-foot model from `builtin_foot.json`
 //!   (every number cited there); [`Model::mirrored`] gives the left foot.
+//! - Ligaments: [`KinematicsWorkspace::ligament_length`] and
+//!   [`KinematicsWorkspace::ligament_length_gradient`] (dL/dq, exact).
 //! - [`joint_angles`]: tibia-calcaneus, calcaneus-midfoot, midfoot-forefoot
 //!   Cardan angles (CONVENTIONS.md "Joint angles").
 //! - [`export_osim`], [`import_osim`]: OpenSim 4.x `.osim` interchange.
-//! - [`scale_to_foot`], [`scale_to_static_trial`]: subject scaling.
+//! - [`scale_to_foot`] (footprint length/width from pressure, body mass),
+//!   [`scale_to_static_trial`], [`model_footprint`]: subject scaling.
+//! - [`Model::summary`] / `Display`: the CLI's `model show`.
 //! - [`markers_for_motion`]: TRC of model markers for every row of a `.mot`.
 //!
 //! # Coordinates of the built-in model (order is fixed, see [`FootCoord`])
@@ -73,12 +77,21 @@ use std::fmt;
 mod angles;
 mod builtin;
 mod kinematics;
+mod motion;
+mod osim;
+mod scale;
 
 pub use angles::{
     cardan_zxy_from_rotation, joint_angles, rotation_from_cardan_zxy, FootJoint, JointAngles, Plane,
 };
 pub use builtin::{builtin, builtin_for_side, try_builtin, BUILTIN_JSON};
 pub use kinematics::KinematicsWorkspace;
+pub use motion::{markers_for_motion, MotionError};
+pub use osim::{export_osim, import_osim, OsimError, Warning};
+pub use scale::{
+    model_footprint, scale_to_foot, scale_to_static_trial, FootDimensions, ScaleError,
+    StaticScaleReport, HALLUX_TIP_BEYOND_DFI_M,
+};
 
 /// Index of a body in [`Model::bodies`] (parents before children).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -306,6 +319,9 @@ pub enum ModelError {
     /// An axis of zero length.
     #[error("joint '{joint}': zero-length axis")]
     ZeroAxis { joint: String },
+    /// More than 3 rotation or 3 translation axes in one joint.
+    #[error("joint '{joint}': at most 3 rotation and 3 translation axes")]
+    TooManyAxes { joint: String },
     /// A ligament path needs at least two points.
     #[error("ligament '{name}' has fewer than two points")]
     ShortLigament { name: String },
@@ -430,6 +446,12 @@ impl Model {
                 return Err(ModelError::DuplicateName {
                     kind: "joint",
                     name: j.name.clone(),
+                });
+            }
+            if j.rotations.len() > 3 || j.translations.len() > 3 {
+                // OpenSim's CustomJoint limit; keeps every model exportable.
+                return Err(ModelError::TooManyAxes {
+                    joint: j.name.clone(),
                 });
             }
             if j.child.0 != k {
@@ -720,6 +742,10 @@ impl Model {
             Isometry3::from_parts(Translation3::from(m(x.translation.vector)), mq(&x.rotation))
         };
         let mut parts = self.to_parts();
+        parts.name = match self.side {
+            Side::R => parts.name.replace("right", "left"),
+            Side::L => parts.name.replace("left", "right"),
+        };
         parts.side = Some(match self.side {
             Side::R => Side::L,
             Side::L => Side::R,

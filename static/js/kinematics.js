@@ -190,7 +190,7 @@ export async function renderInsoles(box, trial, deps) {
   // Curves of a chosen insole against barefoot, when the prediction has them.
   const withCurves = insoles.filter((i) => i.joint_angles_deg);
   const curveSel = h("select", { id: "insole-curve" }, withCurves.map((i, n) => h("option", { value: String(n) }, `k_B ${i.bending}, k_T ${i.torsion}`)));
-  const curveBox = h("div", { id: "insole-curves" });
+  const curveBox = h("div", { id: "insole-curves", class: "curve-box" });
   const barefoot = withCurves.length ? (await optional(deps, `/v1/trials/${encodeURIComponent(trial.id)}/kinematics`)).value : null;
   const drawCurves = () => {
     if (!withCurves.length) {
@@ -205,7 +205,8 @@ export async function renderInsoles(box, trial, deps) {
     const pred = values(ins.joint_angles_deg?.[joint]?.[plane]);
     if (pred) series.push({ label: `insole k_B ${ins.bending}, k_T ${ins.torsion}`, values: pred.mean, cls: "alt" });
     curveBox.replaceChildren(series.length
-      ? lineChart({ title: `${label(JOINTS, joint)}, ${plane}: barefoot (blue) and insole (orange, dashed)`, series, phases: r.value.phases || DEFAULT_PHASES, yLabel: "angle, °" })
+      ? h("figure", {}, lineChart({ title: `${label(JOINTS, joint)}, ${plane} (${planeSign(plane)})`, series, phases: r.value.phases || DEFAULT_PHASES, yLabel: "angle, °" }),
+          h("figcaption", { class: "muted" }, `Blue: barefoot (this trial); orange, dashed: predicted with the insole k_B ${ins.bending}, k_T ${ins.torsion}.`))
       : h("p", { class: "muted" }, "No curve for this joint and plane."));
   };
   curveSel.addEventListener("change", drawCurves);

@@ -83,3 +83,10 @@ export function truncatedStep() {
   const cut = text.indexOf("[Data40]") + 200;
   return text.slice(0, cut);
 }
+
+/** A valid file whose plate is never loaded past the stance threshold: the job fails. */
+export function unloadedStep() {
+  const rows = 6, cols = 4;
+  const frames = Array.from({ length: 10 }, (_, k) => new Float64Array(rows * cols).fill(k === 5 ? 1e3 : 0));
+  return writeApd({ rows, cols, rowPitchMm: 7.62, colPitchMm: 5.08, dtMs: 10, side: "R", frames });
+}

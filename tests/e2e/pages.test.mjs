@@ -11,7 +11,7 @@ import fs from "node:fs";
 import os from "node:os";
 import path from "node:path";
 import { fileURLToPath } from "node:url";
-import { syntheticStep, truncatedStep } from "./apd.mjs";
+import { syntheticStep, truncatedStep, unloadedStep } from "./apd.mjs";
 
 const here = path.dirname(fileURLToPath(import.meta.url));
 const BASE = process.env.PODOKIN_BASE || "http://127.0.0.1:8080";
@@ -212,6 +212,58 @@ await step("a real Tekscan ASF recording (FrasP01L.asf) uploads and is drawn", a
   await shot("04-trial-asf");
 });
 
+await step("a trial whose analysis fails shows the job's failure message", async () => {
+  await page.goto(patientUrl + "/upload");
+  await page.setInputFiles("#file-pressure", { name: "unloaded.apd", mimeType: "application/octet-stream", buffer: Buffer.from(unloadedStep()) });
+  await page.getByLabel("Right").check();
+  await page.getByRole("button", { name: "Upload trial" }).click();
+  await page.waitForURL(/#\/trials\/[^/]+$/);
+  await page.waitForFunction(() => document.querySelector(".job")?.dataset.state === "failed", null, { timeout: 15_000 });
+  const text = await page.locator(".job .job-text").textContent();
+  assert(/^Failed: .*no stance/.test(text), `failure message shown: ${text}`);
+  await page.locator("#pressure .unavailable").filter({ hasText: "No pressure analysis" }).waitFor();
+  await shot("10-job-failed");
+});
+
+await step("job progress shows queue position, then running percentage (job answers mocked in the browser)", async () => {
+  // With idle workers a real job finishes before the first poll, so the
+  // browser answers GET /v1/jobs/{id} with queued -> running -> succeeded.
+  const trialId = trialUrl.split("/").pop();
+  const real = await page.evaluate(async ([id, key]) => (await fetch(`/v1/trials/${id}`, { headers: { Authorization: `Bearer ${key}` } })).json(), [trialId, KEY]);
+  const job = real.jobs[0];
+  const states = [
+    { ...job, state: "queued", progress: 0, queue_position: 2, started_ms: null, finished_ms: null },
+    { ...job, state: "queued", progress: 0, queue_position: 0, started_ms: null, finished_ms: null },
+    { ...job, state: "running", progress: 0.4, queue_position: null, finished_ms: null },
+    { ...job, state: "running", progress: 0.8, queue_position: null, finished_ms: null },
+    job,
+  ];
+  let n = 0;
+  await page.route(`**/v1/trials/${trialId}`, (r) => r.fulfill({ status: 200, contentType: "application/json", body: JSON.stringify({ ...real, jobs: [states[0]] }) }));
+  await page.route("**/v1/jobs/*", (r) => r.fulfill({ status: 200, contentType: "application/json", body: JSON.stringify(states[Math.min(++n, states.length - 1)]) }));
+  const seen = [];
+  await page.exposeFunction("podokinSeen", (t) => seen.push(t));
+  await page.goto(trialUrl);
+  await page.evaluate(() => {
+    const watch = () => {
+      const el = document.querySelector(".job .job-text");
+      if (!el) return setTimeout(watch, 20);
+      window.podokinSeen(el.textContent);
+      new MutationObserver(() => window.podokinSeen(el.textContent)).observe(el, { childList: true, characterData: true, subtree: true });
+    };
+    watch();
+  });
+  await page.waitForFunction(() => document.querySelector(".job")?.dataset.state === "succeeded", null, { timeout: 15_000 });
+  await page.unroute(`**/v1/trials/${trialId}`);
+  await page.unroute("**/v1/jobs/*");
+  const all = seen.join(" | ");
+  assert(/Queued: 2 jobs ahead/.test(all), `queue position shown: ${all}`);
+  assert(/Queued: next in line/.test(all), `next in line shown: ${all}`);
+  assert(/Running: 40 %/.test(all) && /Running: 80 %/.test(all), `percentages shown: ${all}`);
+  assert(/Finished/.test(all), `finish shown: ${all}`);
+  await page.locator("#peak-map canvas").waitFor();
+});
+
 await step("kinematics and insole views draw the documented shapes (endpoints mocked in the browser)", async () => {
   // These endpoints do not exist on the server yet; the browser answers them
   // with the documented shapes so the drawing code is checked now.
@@ -231,14 +283,20 @@ await step("kinematics and insole views draw the documented shapes (endpoints mo
     }
     insoles.push(ins);
   }
-  await page.route("**/v1/trials/*/kinematics", (r) => r.fulfill({ status: 200, contentType: "application/json", body: JSON.stringify(kin) }));
+  // The patient has two right-foot barefoot trials (this one and the failed
+  // one): the other answers a shifted curve, so the view draws mean +- SD.
+  const trialId = trialUrl.split("/").pop();
+  const shifted = JSON.parse(JSON.stringify(kin));
+  for (const j of joints) for (const p of planes) shifted.joint_angles_deg[j][p] = shifted.joint_angles_deg[j][p].map((v) => v * 1.3 + 1);
+  await page.route("**/v1/trials/*/kinematics", (r) => r.fulfill({ status: 200, contentType: "application/json", body: JSON.stringify(r.request().url().includes(trialId) ? kin : shifted) }));
   await page.route("**/v1/trials/*/insole-predictions", (r) => r.fulfill({ status: 200, contentType: "application/json", body: JSON.stringify({ insoles, recommendation: { bending: 2, torsion: 0.5, target: "less midfoot eversion in P3" } }) }));
   await page.goto(trialUrl);
   await page.reload();
   await page.locator("#kinematics-charts svg.chart").first().waitFor();
   assert((await page.locator("#kinematics-charts svg.chart").count()) === 9, "nine joint-angle charts");
   assert((await page.locator("#kinematics-charts svg.chart").first().locator(".phase-line").count()) === 4, "phase boundaries");
-  assert((await page.locator("#kinematics-charts path.series").count()) === 9, "nine curves");
+  assert((await page.locator("#kinematics-charts path.series").count()) === 18, "mean and this trial's curve in each chart");
+  assert((await page.locator("#kinematics-charts path.band").count()) === 9, "a mean +- SD band in each chart");
   await page.locator("#insole-maps svg.sweep").first().waitFor();
   assert((await page.locator("#insole-maps svg.sweep").count()) === 4, "four phase heat maps");
   assert((await page.locator("#insole-maps svg.sweep").first().locator("rect.sweep-cell").count()) === 12, "4 x 3 cells");

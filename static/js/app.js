@@ -8,6 +8,14 @@ import { renderKinematics, renderInsoles } from "./kinematics.js";
 const main = document.getElementById("main");
 const statusEl = document.getElementById("status");
 let cleanup = [];
+// Bumped on every navigation: a slow view that finishes after the user has
+// moved on must not overwrite the newer page.
+let navToken = 0;
+
+function show(token, ...nodes) {
+  if (token === navToken) main.replaceChildren(...nodes);
+  return token === navToken;
+}
 
 /** Build an element: h("a", {href, class, onclick}, ...children). */
 export function h(tag, props = {}, ...children) {
@@ -72,6 +80,7 @@ async function route() {
   for (const fn of cleanup.splice(0)) {
     try { fn(); } catch { /* a view's cleanup must not stop the next view */ }
   }
+  const token = ++navToken;
   const hash = location.hash || "#/patients";
   document.getElementById("signout").hidden = !getKey();
   if (!getKey() && hash !== "#/signin") {
@@ -82,11 +91,11 @@ async function route() {
   for (const [re, view] of routes) {
     const m = hash.match(re);
     if (m) {
-      main.replaceChildren(h("p", { class: "muted" }, "Loading…"));
+      show(token, h("p", { class: "muted" }, "Loading…"));
       try {
         await view(...m.slice(1).map(decodeURIComponent));
       } catch (e) {
-        main.replaceChildren(h("h1", {}, "Something went wrong"), errorBox(e));
+        show(token, h("h1", {}, "Something went wrong"), errorBox(e));
       }
       return;
     }
@@ -102,6 +111,11 @@ document.getElementById("signout").addEventListener("click", () => {
   clearKey();
   location.hash = "#/signin";
 });
+// The skip link must not change the hash (that is the router's).
+document.querySelector(".skip").addEventListener("click", (e) => {
+  e.preventDefault();
+  main.focus();
+});
 route();
 
 function focusHeading() {
@@ -115,6 +129,7 @@ function focusHeading() {
 // ---------------------------------------------------------------- sign in
 
 async function viewSignIn() {
+  const token = navToken;
   setTitle("Sign in");
   const input = h("input", { type: "password", id: "api-key", name: "api-key", autocomplete: "off", required: true, "aria-describedby": "api-key-help api-key-error", spellcheck: "false" });
   const err = h("p", { class: "error", id: "api-key-error", role: "alert" });
@@ -152,7 +167,7 @@ async function viewSignIn() {
       button.disabled = false;
     }
   });
-  main.replaceChildren(h("h1", {}, "Sign in"), form);
+  show(token, h("h1", {}, "Sign in"), form);
   input.focus();
 }
 
@@ -196,6 +211,7 @@ function showFieldError(form, e, fieldIds, formErr) {
 }
 
 async function viewPatients() {
+  const token = navToken;
   setTitle("Patients");
   const list = await api("/v1/patients?limit=1000");
   const table = list.length
@@ -244,15 +260,16 @@ async function viewPatients() {
       button.disabled = false;
     }
   });
-  main.replaceChildren(h("h1", {}, "Patients"), table, form);
+  show(token, h("h1", {}, "Patients"), table, form);
   focusHeading();
 }
 
 async function viewPatient(id) {
+  const token = navToken;
   const p = await api(`/v1/patients/${encodeURIComponent(id)}`);
   setTitle(p.external_ref);
   const trials = [...p.trials].sort((a, b) => b.created_ms - a.created_ms);
-  main.replaceChildren(
+  show(token,
     h("p", {}, h("a", { href: "#/patients" }, "← Patients")),
     h("h1", {}, `Patient ${p.external_ref}`),
     h("dl", { class: "kv panel" },
@@ -319,6 +336,7 @@ function dropZone(part, label, help, required) {
 }
 
 async function viewUpload(patientId) {
+  const token = navToken;
   const p = await api(`/v1/patients/${encodeURIComponent(patientId)}`);
   setTitle(`Upload · ${p.external_ref}`);
   const zones = FILE_PARTS.map(([part, label, help, req]) => dropZone(part, label, help, req));
@@ -379,7 +397,7 @@ async function viewUpload(patientId) {
       button.textContent = "Upload trial";
     }
   });
-  main.replaceChildren(
+  show(token,
     h("p", {}, h("a", { href: `#/patients/${encodeURIComponent(patientId)}` }, `← Patient ${p.external_ref}`)),
     h("h1", {}, `Upload a trial for ${p.external_ref}`),
     h("p", { class: "muted" }, "Files are checked before anything is stored; a problem is shown next to the file or field at fault."),
@@ -454,6 +472,7 @@ function pollJob(job, panel) {
 // ---------------------------------------------------------------- trial
 
 async function viewTrial(id) {
+  const token = navToken;
   const t = await api(`/v1/trials/${encodeURIComponent(id)}`);
   setTitle(`Trial ${t.id.slice(0, 8)}`);
   const ps = t.parse_summary?.pressure || {};
@@ -461,7 +480,7 @@ async function viewTrial(id) {
   const pressureBox = h("section", { id: "pressure", "aria-labelledby": "pressure-h" }, h("h2", { id: "pressure-h" }, "Pressure"));
   const kinBox = h("section", { id: "kinematics", "aria-labelledby": "kin-h" }, h("h2", { id: "kin-h" }, "Kinematics"));
   const insoleBox = h("section", { id: "insoles", "aria-labelledby": "ins-h" }, h("h2", { id: "ins-h" }, "Insole predictions"));
-  main.replaceChildren(
+  if (!show(token,
     h("p", {}, h("a", { href: `#/patients/${encodeURIComponent(t.patient_id)}` }, "← Patient")),
     h("h1", {}, `Trial ${t.id.slice(0, 8)}: ${t.side === "L" ? "left" : "right"} foot, ${t.condition}`),
     h("dl", { class: "kv panel" },
@@ -469,7 +488,7 @@ async function viewTrial(id) {
       h("dt", {}, "Files"), h("dd", {}, t.files.map((f) => `${f.part} (${f.format}, ${(f.size_original / 1024).toFixed(1)} kB)`).join("; ") || "none"),
       h("dt", {}, "Marker set"), h("dd", {}, t.metadata?.marker_set ?? ""),
       h("dt", {}, "Uploaded"), h("dd", {}, fmtDate(t.created_ms))),
-    jobsBox, pressureBox, kinBox, insoleBox);
+    jobsBox, pressureBox, kinBox, insoleBox)) return;
   focusHeading();
 
   const panels = t.jobs.map((j) => {
@@ -659,16 +678,17 @@ async function renderPressure(box, t) {
 // ---------------------------------------------------------------- report
 
 async function viewReport(patientId) {
+  const token = navToken;
   const pid = encodeURIComponent(patientId);
   const p = await api(`/v1/patients/${pid}`);
   setTitle(`Report · ${p.external_ref}`);
   const report = h("article", { class: "report", id: "report" },
     h("h1", {}, `Plantar pressure report: ${p.external_ref}`),
     h("p", {}, `Body mass ${fmt(p.body_mass_kg, 1)} kg${p.height_m ? `, height ${fmt(p.height_m, 2)} m` : ""}. Printed ${new Date().toLocaleDateString()}.`));
-  main.replaceChildren(
+  if (!show(token,
     h("p", { class: "no-print" }, h("a", { href: `#/patients/${pid}` }, `← Patient ${p.external_ref}`)),
     h("div", { class: "actions" }, h("button", { type: "button", onclick: () => window.print() }, "Print or save as PDF")),
-    report);
+    report)) return;
   focusHeading();
   // The most recent analysed trial per side keeps the report to one page.
   const trials = [...p.trials].sort((a, b) => b.created_ms - a.created_ms);

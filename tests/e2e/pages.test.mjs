@@ -351,6 +351,12 @@ await step("the printable report fits one A4 page", async () => {
 await step("keyboard: the skip link and the main controls are reachable with Tab", async () => {
   await page.goto(`${BASE}/#/patients`);
   await page.locator("h1").waitFor();
+  // The skip link is the first tab stop: Shift+Tab from the first header link reaches it.
+  await page.focus(".brand");
+  await page.keyboard.press("Shift+Tab");
+  assert(await page.evaluate(() => document.activeElement.classList.contains("skip")), "the skip link is the first tab stop");
+  await page.keyboard.press("Enter");
+  assert(await page.evaluate(() => document.activeElement.id === "main"), "the skip link moves the focus to the content");
   await page.keyboard.press("Tab");
   const tags = [];
   for (let i = 0; i < 12; i++) {

@@ -320,6 +320,7 @@ await step("tablet layout (768x1024): no horizontal overflow on each page", asyn
     if (name === "trial") await page.locator("#peak-map canvas").waitFor();
     if (name === "report") await page.locator("#report .gridmap").first().waitFor();
     await noHorizontalOverflow(`${name} 768x1024`);
+    if (name === "upload" || name === "report") await shot(`07-${name}-768x1024`);
   }
   await page.goto(trialUrl);
   await page.locator("#peak-map canvas").waitFor();

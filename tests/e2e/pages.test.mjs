@@ -135,6 +135,18 @@ await step("a truncated pressure file shows the server's message next to the pre
   await shot("02-upload-error");
 });
 
+await step("a metadata field the server refuses is shown at that field", async () => {
+  await page.goto(patientUrl + "/upload");
+  await page.setInputFiles("#file-pressure", { name: "step.apd", mimeType: "application/octet-stream", buffer: Buffer.from(syntheticStep()) });
+  await page.getByLabel("Left").check();
+  // Past the input's maxlength, as a pasted label could be: the server decides.
+  await page.$eval("#condition", (el) => { el.removeAttribute("maxlength"); el.value = "x".repeat(101); });
+  await page.getByRole("button", { name: "Upload trial" }).click();
+  await page.locator("#condition-error").filter({ hasText: "metadata.condition" }).waitFor();
+  assert((await page.getAttribute("#condition", "aria-invalid")) === "true", "condition marked invalid");
+  assert((await page.locator("#file-pressure-error").textContent()) === "", "not at the pressure field");
+});
+
 await step("drag and drop a synthetic footscan file, upload it and watch its job finish", async () => {
   await page.goto(patientUrl.replace(/$/, "/upload"));
   await page.locator("#file-pressure").waitFor();

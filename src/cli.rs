@@ -38,6 +38,9 @@ pub enum Command {
         #[command(subcommand)]
         action: ModelAction,
     },
+    /// Write synthetic trials with known truth: pressure (footscan APD),
+    /// markers (TRC), true motion (.mot), metadata and truth JSON.
+    Synth(SynthArgs),
     /// Fit a linear mixed model `y ~ 1 + A + B + (1 | G)` to a CSV file.
     Lmm(LmmArgs),
 }
@@ -72,6 +75,48 @@ pub enum ModelAction {
         #[arg(long)]
         out: std::path::PathBuf,
     },
+}
+
+/// `synth` flags.
+#[derive(Debug, Clone, Args)]
+pub struct SynthArgs {
+    /// Output directory (one trial), or the cohort's parent (`trial_000`, ...).
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+    /// Seed: the same seed writes the same bytes.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Number of trials.
+    #[arg(long, default_value_t = 1)]
+    pub trials: usize,
+    /// Foot side `L` or `R` (default: from the seed).
+    #[arg(long)]
+    pub side: Option<String>,
+    /// `normal` or `flat` (default: from the seed).
+    #[arg(long)]
+    pub foot: Option<String>,
+}
+
+fn run_synth(args: SynthArgs) -> Result<(), String> {
+    use crate::recording::Side;
+    let side = match args.side.as_deref() {
+        None => None,
+        Some("L") | Some("l") => Some(Side::L),
+        Some("R") | Some("r") => Some(Side::R),
+        Some(o) => return Err(format!("--side {o}: expected L or R")),
+    };
+    let foot = match args.foot.as_deref() {
+        None => None,
+        Some("normal") => Some(crate::synth::FootType::Normal),
+        Some("flat") => Some(crate::synth::FootType::Flat),
+        Some(o) => return Err(format!("--foot {o}: expected normal or flat")),
+    };
+    if args.trials == 0 || args.trials > 10_000 {
+        return Err("--trials: expected 1 to 10000".into());
+    }
+    let summary = crate::synth::run_cli(&args.out, args.seed, args.trials, side, foot).map_err(|e| e.to_string())?;
+    print!("{summary}");
+    Ok(())
 }
 
 /// `lmm` flags.
@@ -331,6 +376,7 @@ pub async fn run(cli: Cli) -> Result<(), String> {
         }
         Command::Model { action } => run_model(action),
         Command::Lmm(args) => run_lmm(args),
+        Command::Synth(args) => run_synth(args),
         Command::Openapi => {
             use utoipa::OpenApi;
             let doc = crate::api::ApiDoc::openapi().to_pretty_json().map_err(|e| e.to_string())?;

@@ -224,4 +224,29 @@ async fn every_format_uploads_and_ingests(b: Backend) {
     app.stop().await;
 }
 
-both_backends!(upload_ingest_result, real_files_upload_and_ingest, broken_uploads_store_nothing, idempotent_repost, every_format_uploads_and_ingests);
+/// What `podokin synth` writes is accepted and ingested unchanged.
+async fn synth_trial_ingests_unchanged(b: Backend) {
+    let app = TestApp::spawn(b).await;
+    let pid = app.patient(&app.admin_key, "SYN-1").await;
+    let dir = common::TempDir::new("synth");
+    podokin::synth::run_cli(&dir.0, 7, 1, None, None).expect("synth");
+    let read = |name: &str| std::fs::read(dir.0.join(name)).unwrap();
+    let f = Form::new()
+        .part("pressure", Part::bytes(read("pressure.apd")))
+        .part("markers", Part::bytes(read("markers.trc")))
+        .part("grf", Part::bytes(read("grf.mot")))
+        .text("metadata", String::from_utf8(read("metadata.json")).unwrap());
+    let r = post_trial(&app, &pid, f).await;
+    assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(v["trial"]["parse_summary"]["markers"]["markers"], 16);
+    app.drain().await;
+    let tid = v["trial"]["id"].as_str().unwrap();
+    let jobs: Vec<(String, String)> = sqlx::query_as("SELECT kind, state FROM job WHERE trial_id = $1 ORDER BY created_ms").bind(tid).fetch_all(&app.db.pool).await.unwrap();
+    assert_eq!(jobs[0], ("ingest".to_string(), "succeeded".to_string()), "{jobs:?}");
+    let a: Value = app.client.get(app.url(&format!("/v1/trials/{tid}/pressure-analysis"))).bearer_auth(&app.admin_key).send().await.unwrap().json().await.unwrap();
+    assert!(a["chosen_stance"].is_object(), "one stance found");
+    app.stop().await;
+}
+
+both_backends!(synth_trial_ingests_unchanged, upload_ingest_result, real_files_upload_and_ingest, broken_uploads_store_nothing, idempotent_repost, every_format_uploads_and_ingests);

@@ -2,7 +2,7 @@
 
 use super::{require_admin, ApiError, Auth, Problem, St};
 use crate::store::{AuditRow, JobRow, KeyRow, NewPatient, PatientRow, Role, TrialRow};
-use axum::extract::{FromRequestParts, Path, Query};
+use axum::extract::{Path, Query};
 use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
@@ -585,7 +585,7 @@ impl<T: serde::de::DeserializeOwned + Send, S: Send + Sync> axum::extract::FromR
     type Rejection = ApiError;
 
     async fn from_request_parts(parts: &mut axum::http::request::Parts, state: &S) -> Result<Self, Self::Rejection> {
-        Query::<T>::from_request_parts(parts, state)
+        <Query<T> as axum::extract::FromRequestParts<S>>::from_request_parts(parts, state)
             .await
             .map(|Query(v)| QueryIn(v))
             .map_err(|e| ApiError::field("query.invalid", "query", format!("Invalid query string: {}.", e.body_text().trim_start_matches("Failed to deserialize query string: "))))
@@ -599,7 +599,7 @@ impl<T: serde::de::DeserializeOwned + Send, S: Send + Sync> axum::extract::FromR
     type Rejection = ApiError;
 
     async fn from_request_parts(parts: &mut axum::http::request::Parts, state: &S) -> Result<Self, Self::Rejection> {
-        Path::<T>::from_request_parts(parts, state)
+        <Path<T> as axum::extract::FromRequestParts<S>>::from_request_parts(parts, state)
             .await
             .map(|Path(v)| PathIn(v))
             .map_err(|_| ApiError::new(StatusCode::NOT_FOUND, "not_found", "No such resource."))

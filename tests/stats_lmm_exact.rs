@@ -262,7 +262,8 @@ fn equal_group_means_give_the_boundary_and_ols() {
 #[test]
 fn degenerate_data_gives_named_errors() {
     let f = "y ~ 1 + C + (1 | G)";
-    let cases: Vec<(&str, &str, fn(&LmmError) -> bool)> = vec![
+    type Case = (&'static str, &'static str, fn(&LmmError) -> bool);
+    let cases: Vec<Case> = vec![
         ("y,C,G\n1,a,s\n2,b,s\n3,a,s\n", f, |e| {
             matches!(e, LmmError::TooFewGroups { n_groups: 1, .. })
         }),

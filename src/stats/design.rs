@@ -316,7 +316,7 @@ fn check_rank(columns: &[Vec<f64>], names: &[String]) -> Result<(), LmmError> {
             }
         }
         let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
-        if !(norm > COLLINEARITY_TOLERANCE * norm0) || norm0 == 0.0 {
+        if norm.is_nan() || norm <= COLLINEARITY_TOLERANCE * norm0 || norm0 == 0.0 {
             return Err(LmmError::Collinear {
                 term: names.get(j).cloned().unwrap_or_default(),
                 rank: basis.len(),

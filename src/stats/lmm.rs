@@ -221,7 +221,7 @@ fn cholesky_in_place(a: &mut DMatrix<f64>) -> bool {
         for k in 0..j {
             d -= a[(j, k)] * a[(j, k)];
         }
-        if !(d > 0.0) {
+        if d.is_nan() || d <= 0.0 {
             return false;
         }
         let d = d.sqrt();
@@ -442,7 +442,7 @@ impl<'a> ProfileModel<'a> {
         }
         // Rounding leaves q ~ n ε² y² for an exact fit; 1e-20 of the scatter
         // is far above that and far below any real residual variance.
-        if !(q > 1e-20 * self.response_scatter) {
+        if q.is_nan() || q <= 1e-20 * self.response_scatter {
             return Err(LmmError::ZeroResidualVariance {
                 grouping: self.design.grouping_name.clone(),
                 variance_ratio: gamma,

@@ -107,7 +107,7 @@ fn beta_continued_fraction(a: f64, b: f64, x: f64) -> f64 {
 /// 1 - I_(1-x)(b,a) converges fast, so both tails keep their relative
 /// accuracy.
 pub fn regularized_incomplete_beta(x: f64, a: f64, b: f64) -> f64 {
-    if !(a > 0.0 && b > 0.0 && a.is_finite() && b.is_finite()) || !(0.0..=1.0).contains(&x) {
+    if !(a > 0.0 && b > 0.0 && a.is_finite() && b.is_finite() && (0.0..=1.0).contains(&x)) {
         return f64::NAN;
     }
     if x == 0.0 {
@@ -130,7 +130,7 @@ pub fn regularized_incomplete_beta(x: f64, a: f64, b: f64) -> f64 {
 /// small p-values keep their relative accuracy. Returns NaN for df <= 0 or
 /// non-finite t; 0 for infinite t.
 pub fn student_t_two_sided_p(t: f64, df: f64) -> f64 {
-    if t.is_nan() || !(df > 0.0) {
+    if t.is_nan() || df.is_nan() || df <= 0.0 {
         return f64::NAN;
     }
     if t.is_infinite() {

@@ -4,9 +4,11 @@
 //! statsmodels and prints its results; this test compares
 //! - fixed effects to 1e-6 relative,
 //! - random-intercept and residual variances to 1e-4 relative
-//!   (statsmodels' optimiser tolerance),
-//! - log-likelihood (same constants) to 1e-6 absolute, never below
-//!   statsmodels' (ours is the optimum of the same criterion),
+//!   (statsmodels' optimiser tolerance; at the boundary σ_b² = 0, relative
+//!   to the residual variance),
+//! - log-likelihood (same constants) to 1e-6 absolute (1e-5 at the
+//!   boundary, where statsmodels stops at σ_b² ~ 4e-8 σ² on a slope), never
+//!   below statsmodels' (ours is the optimum of the same criterion),
 //! - SEs to sqrt(diag((X'V⁻¹X)⁻¹)) evaluated in numpy with statsmodels'
 //!   variances, to 1e-4 relative (the variances' tolerance propagates);
 //! - df (n - p) exactly, and p-values to scipy's Student t at those SEs.
@@ -35,7 +37,13 @@ const FIXTURES: &[(&str, &str)] = &[
         "stiffness_levels.csv",
         "y ~ 1 + C(stiffness) + Side + (1 | Subject)",
     ),
+    ("boundary.csv", "y ~ 1 + Condition + (1 | Subject)"),
 ];
+
+/// Fixtures whose random-intercept variance estimate is exactly 0: ours
+/// reports 0 with `boundary`, statsmodels' optimiser stops near 0 (~4e-8
+/// of the residual variance), so that variance is compared absolutely.
+const BOUNDARY_FIXTURES: &[&str] = &["boundary.csv"];
 
 fn manifest() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -155,7 +163,14 @@ fn agrees_with_statsmodels_mixedlm() {
                 .zip(&se)
                 .map(|(f, b)| rel(f.se, *b))
                 .fold(0.0, f64::max);
-            let d_re = rel(ours.random_intercept_variance, cov_re);
+            let at_boundary = BOUNDARY_FIXTURES.contains(&file);
+            assert_eq!(ours.boundary, at_boundary, "{file} {name}: boundary flag");
+            let d_re = if at_boundary {
+                assert_eq!(ours.random_intercept_variance, 0.0);
+                (ours.random_intercept_variance - cov_re).abs() / scale
+            } else {
+                rel(ours.random_intercept_variance, cov_re)
+            };
             let d_scale = rel(ours.residual_variance, scale);
             let d_llf = ours.log_likelihood - llf;
             println!(
@@ -177,8 +192,12 @@ fn agrees_with_statsmodels_mixedlm() {
             );
             assert!(d_se < 1e-4, "{file} {name}: SE differs by {d_se:e}");
             assert!(
-                d_llf.abs() < 1e-6,
+                d_llf.abs() < if at_boundary { 1e-5 } else { 1e-6 },
                 "{file} {name}: log-likelihood differs by {d_llf:e}"
+            );
+            assert!(
+                d_llf > -1e-9,
+                "{file} {name}: statsmodels found a higher likelihood"
             );
             for (k, d) in [d_fe, d_se, d_re, d_scale, d_llf.abs()]
                 .into_iter()

@@ -200,6 +200,19 @@ def generate(directory):
     write(os.path.join(directory, "stiffness_levels.csv"), ["Subject", "stiffness", "Side", "y"], rows)
 
 
+    # 7. Boundary: every subject's residuals sum to zero (y = mu + condition
+    # effect + (u, v, -u, -v)), so the between-subject variance estimate
+    # is exactly 0.
+    rng = np.random.default_rng(7007)
+    rows = []
+    for s in range(10):
+        u, v = rng.normal(0.0, 1.0, size=2)
+        for cond, e in (("a", u), ("b", v), ("a", -u), ("b", -v)):
+            y = 3.0 + (0.8 if cond == "b" else 0.0) + e
+            rows.append((f"S{s + 1:02d}", cond, fmt(y)))
+    write(os.path.join(directory, "boundary.csv"), ["Subject", "Condition", "y"], rows)
+
+
 def main():
     if len(sys.argv) == 5 and sys.argv[1] == "fit":
         fit(sys.argv[2], sys.argv[3], sys.argv[4])

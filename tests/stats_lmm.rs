@@ -38,6 +38,10 @@ const FIXTURES: &[(&str, &str)] = &[
         "y ~ 1 + C(stiffness) + Side + (1 | Subject)",
     ),
     ("boundary.csv", "y ~ 1 + Condition + (1 | Subject)"),
+    (
+        "between_subject.csv",
+        "y ~ 1 + C(Arch, Treatment('normal')) + Condition + (1 | Subject)",
+    ),
 ];
 
 /// Fixtures whose random-intercept variance estimate is exactly 0: ours

@@ -514,3 +514,41 @@ fn nearly_exact_fits_stay_accurate() {
         assert!(up < at.log_likelihood && down < at.log_likelihood);
     }
 }
+
+#[test]
+fn between_subject_factor_with_strong_subject_effect() {
+    // Arch type is constant within each subject (a between-subject factor,
+    // as in cohort comparisons), subject SD 10 x the residual SD.
+    let mut rng = StdRng::seed_from_u64(81);
+    let noise = Normal::new(0.0, 1.0).unwrap();
+    let mut csv = String::from("Subject,Arch,Condition,y\n");
+    for g in 0..14 {
+        let arch = ["flat", "normal"][g % 2];
+        let b = 10.0 * noise.sample(&mut rng);
+        for k in 0..rng.random_range(2..8) {
+            let c = ["barefoot", "insole"][k % 2];
+            let y = 20.0
+                + b
+                + if arch == "flat" { 3.0 } else { 0.0 }
+                + if c == "insole" { -1.0 } else { 0.0 }
+                + noise.sample(&mut rng);
+            csv += &format!("S{g},{arch},{c},{y}\n");
+        }
+    }
+    let d = design_of(&csv, "y ~ 1 + Arch + Condition + (1 | Subject)");
+    for method in [Method::Reml, Method::Ml] {
+        let f = fit(&d, method).unwrap();
+        assert!(f.variance_ratio > 10.0);
+        let dn = dense(&d, f.random_intercept_variance, f.residual_variance);
+        for (j, fe) in f.fixed.iter().enumerate() {
+            assert!((fe.estimate - dn.beta[j]).abs() < 1e-9 * (1.0 + dn.beta[j].abs()));
+            assert!(rel(fe.se, dn.se[j]) < 1e-9);
+        }
+        let ll = if method == Method::Reml {
+            dn.ll_reml
+        } else {
+            dn.ll_ml
+        };
+        assert!((f.log_likelihood - ll).abs() < 1e-9 * ll.abs());
+    }
+}

@@ -5,8 +5,9 @@
 //! H = I + γ Z Z', block diagonal: per group g of size n_g,
 //! H_g = I + γ 11', H_g⁻¹ = I - w_g 11' with w_g = γ/(1 + n_g γ) and
 //! |H_g| = 1 + n_g γ. So every quantity is a sum over groups of
-//! precomputed sufficient statistics (s_g = X_g'1, n_g) and the fit costs
-//! O(G p² + n p) per evaluation, never an n x n matrix.
+//! precomputed sufficient statistics (s_g = X_g'1, t_g = y_g'1, n_g) and
+//! an evaluation costs O(G p²) (O(n p) more for nearly exact fits, where
+//! explicit residuals avoid cancellation), never an n x n matrix.
 //!
 //! β and σ² are profiled out (Pinheiro & Bates 2000, section 2.2;
 //! statsmodels MixedLM uses the same profiled forms):
@@ -601,21 +602,45 @@ fn maximise_profile(
     let mut best = model.evaluate(0.0, ws)?;
     *evaluations += 1;
     let at_zero = best;
+    // X'H⁻¹X loses conditioning as γ grows (between-group columns such as
+    // the intercept scale like 1/γ), so the scan stops at the first γ where
+    // the evaluation fails; an optimum that far up is an error.
+    let mut n_valid = n_grid;
+    let mut failure = None;
     for k in 1..n_grid {
-        let point = model.evaluate(gamma_at(k), ws)?;
         *evaluations += 1;
-        if point.log_likelihood > best.log_likelihood {
-            best = point;
-            best_k = k;
+        match model.evaluate(gamma_at(k), ws) {
+            Ok(point) => {
+                if point.log_likelihood > best.log_likelihood {
+                    best = point;
+                    best_k = k;
+                }
+            }
+            Err(e) => {
+                n_valid = k;
+                failure = Some(e);
+                break;
+            }
         }
     }
     if best_k == 0 && at_zero.score <= 0.0 {
         return Ok((at_zero, true));
     }
-    if best_k + 1 >= n_grid {
-        return Err(LmmError::ZeroResidualVariance {
-            grouping: model.design.grouping_name.clone(),
-            variance_ratio: MAX_VARIANCE_RATIO,
+    if best_k + 1 >= n_valid {
+        let grouping = model.design.grouping_name.clone();
+        return Err(match failure {
+            Some(LmmError::ZeroResidualVariance { variance_ratio, .. })
+            | Some(LmmError::NonFiniteLikelihood { variance_ratio }) => {
+                LmmError::ZeroResidualVariance {
+                    grouping,
+                    variance_ratio,
+                }
+            }
+            Some(other) => other,
+            None => LmmError::ZeroResidualVariance {
+                grouping,
+                variance_ratio: MAX_VARIANCE_RATIO,
+            },
         });
     }
     let lo = model.evaluate(gamma_at(best_k.saturating_sub(1)), ws)?;

@@ -212,6 +212,20 @@ def generate(directory):
             rows.append((f"S{s + 1:02d}", cond, fmt(y)))
     write(os.path.join(directory, "boundary.csv"), ["Subject", "Condition", "y"], rows)
 
+    # 8. A between-subject factor (arch type, constant within subject, as
+    # in cohort comparisons) with a strong subject effect, unbalanced.
+    rng = np.random.default_rng(7008)
+    rows = []
+    for s in range(16):
+        arch = ["flat", "high", "normal"][s % 3]
+        b = rng.normal(0.0, 4.0)
+        for k in range(int(rng.integers(2, 9))):
+            cond = ["barefoot", "insole"][k % 2]
+            y = 12.0 + b + {"flat": 2.5, "high": -1.5, "normal": 0.0}[arch] \
+                + (-0.9 if cond == "insole" else 0.0) + rng.normal(0.0, 1.0)
+            rows.append((f"S{s + 1:02d}", arch, cond, fmt(y)))
+    write(os.path.join(directory, "between_subject.csv"), ["Subject", "Arch", "Condition", "y"], rows)
+
 
 def main():
     if len(sys.argv) == 5 and sys.argv[1] == "fit":

@@ -16,8 +16,9 @@
 //! Python: $PODOKIN_PYTHON if set, else the path printed by
 //! `bash tests/python/ensure_venv.sh`. PODOKIN_SKIP_PYTHON=1 skips (and says so).
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
 
 use podokin::stats::{fit_formula, read_csv, Method};
 
@@ -80,21 +81,47 @@ fn python() -> String {
         .expect("ensure_venv.sh printed no python path")
 }
 
-fn reference(python: &str, csv: &Path, formula: &str, method: &str) -> serde_json::Value {
-    let out = Command::new(python)
+const METHODS: [(Method, &str); 2] = [(Method::Reml, "reml"), (Method::Ml, "ml")];
+
+fn fixture_path(file: &str) -> PathBuf {
+    manifest().join("tests/fixtures/lmm").join(file)
+}
+
+/// statsmodels' results for every fixture x method, in that order, from
+/// one Python process.
+fn references(python: &str) -> Vec<serde_json::Value> {
+    let jobs: Vec<serde_json::Value> = FIXTURES
+        .iter()
+        .flat_map(|(file, formula)| {
+            METHODS.iter().map(move |(_, name)| {
+                serde_json::json!({"path": fixture_path(file), "formula": formula, "method": name})
+            })
+        })
+        .collect();
+    let mut child = Command::new(python)
         .arg(manifest().join("tests/python/lmm_reference.py"))
-        .arg("fit")
-        .arg(csv)
-        .arg(formula)
-        .arg(method)
-        .output()
+        .arg("batch")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
         .unwrap_or_else(|e| panic!("cannot run {python}: {e}"));
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(serde_json::to_string(&jobs).expect("jobs").as_bytes())
+        .expect("write jobs");
+    let out = child.wait_with_output().expect("lmm_reference.py");
     assert!(
         out.status.success(),
         "lmm_reference.py failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    serde_json::from_slice(&out.stdout).expect("reference JSON")
+    let results: Vec<serde_json::Value> =
+        serde_json::from_slice(&out.stdout).expect("reference JSON");
+    assert_eq!(results.len(), jobs.len());
+    results
 }
 
 fn numbers(v: &serde_json::Value, key: &str) -> Vec<f64> {
@@ -117,14 +144,15 @@ fn agrees_with_statsmodels_mixedlm() {
         return;
     }
     let python = python();
+    let mut sm_results = references(&python).into_iter();
     let mut worst = [0.0_f64; 5];
     for &(file, formula) in FIXTURES {
-        let path = manifest().join("tests/fixtures/lmm").join(file);
+        let path = fixture_path(file);
         let text = std::fs::read_to_string(&path).expect("fixture");
         let data = read_csv(&text).expect("csv");
-        for (method, name) in [(Method::Reml, "reml"), (Method::Ml, "ml")] {
+        for (method, name) in METHODS {
             let ours = fit_formula(&data, formula, method).expect("fit");
-            let sm = reference(&python, &path, formula, name);
+            let sm = sm_results.next().expect("one result per job");
             let terms: Vec<String> = sm["terms"]
                 .as_array()
                 .unwrap()

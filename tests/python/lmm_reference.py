@@ -7,6 +7,9 @@ Usage:
       variance), scale (residual variance), llf, converged, and the
       fitlme-style SE sqrt(diag((X' V^-1 X)^-1)) computed in numpy with
       statsmodels' fitted variances (V = scale I + cov_re Z Z').
+  lmm_reference.py batch < JOBS.json
+      The same for a JSON list of {"path", "formula", "method"}; prints a
+      JSON list of results in order.
   lmm_reference.py generate DIR
       Writes the fixture CSVs (deterministic: numpy default_rng with fixed
       seeds) into DIR.
@@ -41,6 +44,17 @@ def split_formula(formula):
 
 
 def fit(path, formula, method):
+    print(json.dumps(fit_result(path, formula, method)))
+
+
+def batch():
+    """Reads a JSON list of {path, formula, method} from stdin, prints a
+    JSON list of results (one process: statsmodels imported once)."""
+    jobs = json.load(sys.stdin)
+    print(json.dumps([fit_result(j["path"], j["formula"], j["method"]) for j in jobs]))
+
+
+def fit_result(path, formula, method):
     import pandas as pd
     import statsmodels.formula.api as smf
 
@@ -98,7 +112,7 @@ def fit(path, formula, method):
         "n_obs": int(model.nobs),
         "n_groups": int(len(np.unique(groups))),
     }
-    print(json.dumps(out))
+    return out
 
 
 def write(path, header, rows):
@@ -230,6 +244,8 @@ def generate(directory):
 def main():
     if len(sys.argv) == 5 and sys.argv[1] == "fit":
         fit(sys.argv[2], sys.argv[3], sys.argv[4])
+    elif len(sys.argv) == 2 and sys.argv[1] == "batch":
+        batch()
     elif len(sys.argv) == 3 and sys.argv[1] == "generate":
         generate(sys.argv[2])
     else:

@@ -552,3 +552,55 @@ fn between_subject_factor_with_strong_subject_effect() {
         assert!((f.log_likelihood - ll).abs() < 1e-9 * ll.abs());
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+    /// No input panics: arbitrary small CSVs (numbers, labels, empty and
+    /// non-finite fields, ragged rows) with formulas of the family give a
+    /// fit with finite numbers or an error.
+    #[test]
+    fn no_input_panics(
+        rows in proptest::collection::vec(
+            (
+                prop_oneof![Just("1".to_string()), Just("2.5".to_string()), Just("-3".to_string()),
+                    Just("".to_string()), Just("NaN".to_string()), Just("x".to_string()),
+                    (-100.0..100.0f64).prop_map(|v| v.to_string())],
+                prop_oneof![Just("a"), Just("b"), Just("c"), Just("")],
+                prop_oneof![Just("s1"), Just("s2"), Just("s3"), Just("NA")],
+                0..3usize,
+            ),
+            0..14,
+        ),
+        formula in prop_oneof![
+            Just("y ~ 1 + C + (1 | G)"),
+            Just("y ~ (1|G)"),
+            Just("y ~ C(C, Treatment('b')) + (1|G)"),
+            Just("y ~ y2 + (1|G)"),
+            Just("y ~ C + (1|C)"),
+            Just("y ~ 1 + C +"),
+        ],
+        method in prop_oneof![Just(Method::Reml), Just(Method::Ml)],
+    ) {
+        let mut csv = String::from("y,C,G,y2\n");
+        for (y, c, g, extra) in &rows {
+            csv += &format!("{y},{c},{g},{}", y.len());
+            for _ in 0..*extra / 2 {
+                csv += ",9";
+            }
+            csv += "\n";
+        }
+        match run_cli(&csv, formula, method) {
+            Ok(v) => {
+                for key in ["random_intercept_variance", "residual_variance", "log_likelihood"] {
+                    prop_assert!(v[key].as_f64().map(f64::is_finite).unwrap_or(false), "{key}: {v}");
+                }
+                for term in v["fixed"].as_array().unwrap() {
+                    for key in ["estimate", "se", "t", "p", "df"] {
+                        prop_assert!(term[key].as_f64().map(f64::is_finite).unwrap_or(false), "{key}: {v}");
+                    }
+                }
+            }
+            Err(e) => prop_assert!(!e.to_string().is_empty()),
+        }
+    }
+}

@@ -355,6 +355,14 @@ impl<'a> ProfileModel<'a> {
     ) -> Result<ProfilePoint, LmmError> {
         let p = self.xtx.nrows();
         let x = &self.x_scaled;
+        if ws.a.nrows() != p
+            || ws.residual_sums.len() != self.group_sizes.len()
+            || ws.residuals.len() != self.response_centred.len()
+        {
+            return Err(LmmError::InvalidDesign {
+                reason: "workspace made for another model".into(),
+            });
+        }
         ws.a.copy_from(&self.xtx);
         ws.beta.copy_from(&self.xty);
         let mut log_det_h = 0.0;
@@ -474,7 +482,7 @@ impl<'a> ProfileModel<'a> {
 impl ProfileModel<'_> {
     /// β and (X'H⁻¹X)⁻¹ in the original parametrisation, from the state
     /// [`ProfileModel::evaluate`] left in `ws`.
-    pub fn fixed_effects(&self, ws: &ProfileWorkspace) -> (DVector<f64>, DMatrix<f64>) {
+    fn fixed_effects(&self, ws: &ProfileWorkspace) -> (DVector<f64>, DMatrix<f64>) {
         let p = ws.beta.len();
         // T = M D: column j >= 1 is d_j (e_j - m_j e_0).
         let mut t = DMatrix::<f64>::identity(p, p);

@@ -5,12 +5,20 @@
 //!
 //! Pipeline: [`read_csv`] -> [`Formula::parse`] -> [`Design::build`] ->
 //! [`fit`] -> [`LmmFit`] ([`LmmFit::to_json`] for the CLI, via [`run_cli`]).
-//! See [`lmm`] for the equations, the optimiser, and the degrees-of-freedom
-//! method (residual, n - p, as MATLAB fitlme's default), [`formula`] for
-//! the grammar and coding, [`special`] for the t distribution.
+//! - [`formula`]: the grammar, treatment coding, reference levels;
+//! - [`design`]: the degenerate-data checks (named [`LmmError`]s);
+//! - [`lmm`]: the equations, the optimiser (grid + Brent on the analytic
+//!   score of the profiled criterion), SEs as MATLAB fitlme reports them,
+//!   degrees of freedom by the residual method (n - p, fitlme's default),
+//!   the boundary σ_b² = 0 reported as a value with `boundary = true`;
+//! - [`special`]: Student's t p-values (own regularized incomplete beta),
+//!   Bonferroni ([`LmmFit::bonferroni_significant`]);
+//! - [`bench`]: speed figures for the CLI's `bench` command.
 //!
-//! Checked against statsmodels MixedLM (tests/stats_lmm.rs with
-//! tests/python/lmm_reference.py) and closed forms (balanced one-way ANOVA).
+//! Checked against statsmodels MixedLM on 8 fixtures x {REML, ML}
+//! (tests/stats_lmm.rs with tests/python/lmm_reference.py), closed forms
+//! (balanced one-way ANOVA, the boundary), and dense n x n formulas
+//! (tests/stats_lmm_exact.rs).
 
 pub mod bench;
 pub mod csv;

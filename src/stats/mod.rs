@@ -13,7 +13,7 @@
 //!   the boundary σ_b² = 0 reported as a value with `boundary = true`;
 //! - [`special`]: Student's t p-values (own regularized incomplete beta),
 //!   Bonferroni ([`LmmFit::bonferroni_significant`]);
-//! - [`bench`]: speed figures for the CLI's `bench` command.
+//! - [`mod@bench`]: speed figures for the CLI's `bench` command.
 //!
 //! Checked against statsmodels MixedLM on 8 fixtures x {REML, ML}
 //! (tests/stats_lmm.rs with tests/python/lmm_reference.py), closed forms

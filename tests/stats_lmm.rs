@@ -4,9 +4,11 @@
 //! statsmodels and prints its results; this test compares
 //! - fixed effects to 1e-6 relative,
 //! - random-intercept and residual variances to 1e-4 relative
-//!   (statsmodels' optimiser tolerance),
-//! - log-likelihood (same constants) to 1e-6 absolute, never below
-//!   statsmodels' (ours is the optimum of the same criterion),
+//!   (statsmodels' optimiser tolerance; at the boundary σ_b² = 0, relative
+//!   to the residual variance),
+//! - log-likelihood (same constants) to 1e-6 absolute (1e-5 at the
+//!   boundary, where statsmodels stops at σ_b² ~ 4e-8 σ² on a slope), never
+//!   below statsmodels' (ours is the optimum of the same criterion),
 //! - SEs to sqrt(diag((X'V⁻¹X)⁻¹)) evaluated in numpy with statsmodels'
 //!   variances, to 1e-4 relative (the variances' tolerance propagates);
 //! - df (n - p) exactly, and p-values to scipy's Student t at those SEs.
@@ -14,8 +16,9 @@
 //! Python: $PODOKIN_PYTHON if set, else the path printed by
 //! `bash tests/python/ensure_venv.sh`. PODOKIN_SKIP_PYTHON=1 skips (and says so).
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
 
 use podokin::stats::{fit_formula, read_csv, Method};
 
@@ -35,7 +38,17 @@ const FIXTURES: &[(&str, &str)] = &[
         "stiffness_levels.csv",
         "y ~ 1 + C(stiffness) + Side + (1 | Subject)",
     ),
+    ("boundary.csv", "y ~ 1 + Condition + (1 | Subject)"),
+    (
+        "between_subject.csv",
+        "y ~ 1 + C(Arch, Treatment('normal')) + Condition + (1 | Subject)",
+    ),
 ];
+
+/// Fixtures whose random-intercept variance estimate is exactly 0: ours
+/// reports 0 with `boundary`, statsmodels' optimiser stops near 0 (~4e-8
+/// of the residual variance), so that variance is compared absolutely.
+const BOUNDARY_FIXTURES: &[&str] = &["boundary.csv"];
 
 fn manifest() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -68,21 +81,47 @@ fn python() -> String {
         .expect("ensure_venv.sh printed no python path")
 }
 
-fn reference(python: &str, csv: &Path, formula: &str, method: &str) -> serde_json::Value {
-    let out = Command::new(python)
+const METHODS: [(Method, &str); 2] = [(Method::Reml, "reml"), (Method::Ml, "ml")];
+
+fn fixture_path(file: &str) -> PathBuf {
+    manifest().join("tests/fixtures/lmm").join(file)
+}
+
+/// statsmodels' results for every fixture x method, in that order, from
+/// one Python process.
+fn references(python: &str) -> Vec<serde_json::Value> {
+    let jobs: Vec<serde_json::Value> = FIXTURES
+        .iter()
+        .flat_map(|(file, formula)| {
+            METHODS.iter().map(move |(_, name)| {
+                serde_json::json!({"path": fixture_path(file), "formula": formula, "method": name})
+            })
+        })
+        .collect();
+    let mut child = Command::new(python)
         .arg(manifest().join("tests/python/lmm_reference.py"))
-        .arg("fit")
-        .arg(csv)
-        .arg(formula)
-        .arg(method)
-        .output()
+        .arg("batch")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
         .unwrap_or_else(|e| panic!("cannot run {python}: {e}"));
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(serde_json::to_string(&jobs).expect("jobs").as_bytes())
+        .expect("write jobs");
+    let out = child.wait_with_output().expect("lmm_reference.py");
     assert!(
         out.status.success(),
         "lmm_reference.py failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    serde_json::from_slice(&out.stdout).expect("reference JSON")
+    let results: Vec<serde_json::Value> =
+        serde_json::from_slice(&out.stdout).expect("reference JSON");
+    assert_eq!(results.len(), jobs.len());
+    results
 }
 
 fn numbers(v: &serde_json::Value, key: &str) -> Vec<f64> {
@@ -105,14 +144,15 @@ fn agrees_with_statsmodels_mixedlm() {
         return;
     }
     let python = python();
+    let mut sm_results = references(&python).into_iter();
     let mut worst = [0.0_f64; 5];
     for &(file, formula) in FIXTURES {
-        let path = manifest().join("tests/fixtures/lmm").join(file);
+        let path = fixture_path(file);
         let text = std::fs::read_to_string(&path).expect("fixture");
         let data = read_csv(&text).expect("csv");
-        for (method, name) in [(Method::Reml, "reml"), (Method::Ml, "ml")] {
+        for (method, name) in METHODS {
             let ours = fit_formula(&data, formula, method).expect("fit");
-            let sm = reference(&python, &path, formula, name);
+            let sm = sm_results.next().expect("one result per job");
             let terms: Vec<String> = sm["terms"]
                 .as_array()
                 .unwrap()
@@ -155,7 +195,14 @@ fn agrees_with_statsmodels_mixedlm() {
                 .zip(&se)
                 .map(|(f, b)| rel(f.se, *b))
                 .fold(0.0, f64::max);
-            let d_re = rel(ours.random_intercept_variance, cov_re);
+            let at_boundary = BOUNDARY_FIXTURES.contains(&file);
+            assert_eq!(ours.boundary, at_boundary, "{file} {name}: boundary flag");
+            let d_re = if at_boundary {
+                assert_eq!(ours.random_intercept_variance, 0.0);
+                (ours.random_intercept_variance - cov_re).abs() / scale
+            } else {
+                rel(ours.random_intercept_variance, cov_re)
+            };
             let d_scale = rel(ours.residual_variance, scale);
             let d_llf = ours.log_likelihood - llf;
             println!(
@@ -177,8 +224,12 @@ fn agrees_with_statsmodels_mixedlm() {
             );
             assert!(d_se < 1e-4, "{file} {name}: SE differs by {d_se:e}");
             assert!(
-                d_llf.abs() < 1e-6,
+                d_llf.abs() < if at_boundary { 1e-5 } else { 1e-6 },
                 "{file} {name}: log-likelihood differs by {d_llf:e}"
+            );
+            assert!(
+                d_llf > -1e-9,
+                "{file} {name}: statsmodels found a higher likelihood"
             );
             for (k, d) in [d_fe, d_se, d_re, d_scale, d_llf.abs()]
                 .into_iter()

@@ -262,7 +262,8 @@ fn equal_group_means_give_the_boundary_and_ols() {
 #[test]
 fn degenerate_data_gives_named_errors() {
     let f = "y ~ 1 + C + (1 | G)";
-    let cases: Vec<(&str, &str, fn(&LmmError) -> bool)> = vec![
+    type Case = (&'static str, &'static str, fn(&LmmError) -> bool);
+    let cases: Vec<Case> = vec![
         ("y,C,G\n1,a,s\n2,b,s\n3,a,s\n", f, |e| {
             matches!(e, LmmError::TooFewGroups { n_groups: 1, .. })
         }),
@@ -511,5 +512,95 @@ fn nearly_exact_fits_stay_accurate() {
             .unwrap()
             .log_likelihood;
         assert!(up < at.log_likelihood && down < at.log_likelihood);
+    }
+}
+
+#[test]
+fn between_subject_factor_with_strong_subject_effect() {
+    // Arch type is constant within each subject (a between-subject factor,
+    // as in cohort comparisons), subject SD 10 x the residual SD.
+    let mut rng = StdRng::seed_from_u64(81);
+    let noise = Normal::new(0.0, 1.0).unwrap();
+    let mut csv = String::from("Subject,Arch,Condition,y\n");
+    for g in 0..14 {
+        let arch = ["flat", "normal"][g % 2];
+        let b = 10.0 * noise.sample(&mut rng);
+        for k in 0..rng.random_range(2..8) {
+            let c = ["barefoot", "insole"][k % 2];
+            let y = 20.0
+                + b
+                + if arch == "flat" { 3.0 } else { 0.0 }
+                + if c == "insole" { -1.0 } else { 0.0 }
+                + noise.sample(&mut rng);
+            csv += &format!("S{g},{arch},{c},{y}\n");
+        }
+    }
+    let d = design_of(&csv, "y ~ 1 + Arch + Condition + (1 | Subject)");
+    for method in [Method::Reml, Method::Ml] {
+        let f = fit(&d, method).unwrap();
+        assert!(f.variance_ratio > 10.0);
+        let dn = dense(&d, f.random_intercept_variance, f.residual_variance);
+        for (j, fe) in f.fixed.iter().enumerate() {
+            assert!((fe.estimate - dn.beta[j]).abs() < 1e-9 * (1.0 + dn.beta[j].abs()));
+            assert!(rel(fe.se, dn.se[j]) < 1e-9);
+        }
+        let ll = if method == Method::Reml {
+            dn.ll_reml
+        } else {
+            dn.ll_ml
+        };
+        assert!((f.log_likelihood - ll).abs() < 1e-9 * ll.abs());
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+    /// No input panics: arbitrary small CSVs (numbers, labels, empty and
+    /// non-finite fields, ragged rows) with formulas of the family give a
+    /// fit with finite numbers or an error.
+    #[test]
+    fn no_input_panics(
+        rows in proptest::collection::vec(
+            (
+                prop_oneof![Just("1".to_string()), Just("2.5".to_string()), Just("-3".to_string()),
+                    Just("".to_string()), Just("NaN".to_string()), Just("x".to_string()),
+                    (-100.0..100.0f64).prop_map(|v| v.to_string())],
+                prop_oneof![Just("a"), Just("b"), Just("c"), Just("")],
+                prop_oneof![Just("s1"), Just("s2"), Just("s3"), Just("NA")],
+                0..3usize,
+            ),
+            0..14,
+        ),
+        formula in prop_oneof![
+            Just("y ~ 1 + C + (1 | G)"),
+            Just("y ~ (1|G)"),
+            Just("y ~ C(C, Treatment('b')) + (1|G)"),
+            Just("y ~ y2 + (1|G)"),
+            Just("y ~ C + (1|C)"),
+            Just("y ~ 1 + C +"),
+        ],
+        method in prop_oneof![Just(Method::Reml), Just(Method::Ml)],
+    ) {
+        let mut csv = String::from("y,C,G,y2\n");
+        for (y, c, g, extra) in &rows {
+            csv += &format!("{y},{c},{g},{}", y.len());
+            for _ in 0..*extra / 2 {
+                csv += ",9";
+            }
+            csv += "\n";
+        }
+        match run_cli(&csv, formula, method) {
+            Ok(v) => {
+                for key in ["random_intercept_variance", "residual_variance", "log_likelihood"] {
+                    prop_assert!(v[key].as_f64().map(f64::is_finite).unwrap_or(false), "{key}: {v}");
+                }
+                for term in v["fixed"].as_array().unwrap() {
+                    for key in ["estimate", "se", "t", "p", "df"] {
+                        prop_assert!(term[key].as_f64().map(f64::is_finite).unwrap_or(false), "{key}: {v}");
+                    }
+                }
+            }
+            Err(e) => prop_assert!(!e.to_string().is_empty()),
+        }
     }
 }

@@ -5,8 +5,9 @@
 //! H = I + γ Z Z', block diagonal: per group g of size n_g,
 //! H_g = I + γ 11', H_g⁻¹ = I - w_g 11' with w_g = γ/(1 + n_g γ) and
 //! |H_g| = 1 + n_g γ. So every quantity is a sum over groups of
-//! precomputed sufficient statistics (s_g = X_g'1, n_g) and the fit costs
-//! O(G p² + n p) per evaluation, never an n x n matrix.
+//! precomputed sufficient statistics (s_g = X_g'1, t_g = y_g'1, n_g) and
+//! an evaluation costs O(G p²) (O(n p) more for nearly exact fits, where
+//! explicit residuals avoid cancellation), never an n x n matrix.
 //!
 //! β and σ² are profiled out (Pinheiro & Bates 2000, section 2.2;
 //! statsmodels MixedLM uses the same profiled forms):
@@ -221,7 +222,7 @@ fn cholesky_in_place(a: &mut DMatrix<f64>) -> bool {
         for k in 0..j {
             d -= a[(j, k)] * a[(j, k)];
         }
-        if !(d > 0.0) {
+        if d.is_nan() || d <= 0.0 {
             return false;
         }
         let d = d.sqrt();
@@ -354,6 +355,14 @@ impl<'a> ProfileModel<'a> {
     ) -> Result<ProfilePoint, LmmError> {
         let p = self.xtx.nrows();
         let x = &self.x_scaled;
+        if ws.a.nrows() != p
+            || ws.residual_sums.len() != self.group_sizes.len()
+            || ws.residuals.len() != self.response_centred.len()
+        {
+            return Err(LmmError::InvalidDesign {
+                reason: "workspace made for another model".into(),
+            });
+        }
         ws.a.copy_from(&self.xtx);
         ws.beta.copy_from(&self.xty);
         let mut log_det_h = 0.0;
@@ -442,7 +451,7 @@ impl<'a> ProfileModel<'a> {
         }
         // Rounding leaves q ~ n ε² y² for an exact fit; 1e-20 of the scatter
         // is far above that and far below any real residual variance.
-        if !(q > 1e-20 * self.response_scatter) {
+        if q.is_nan() || q <= 1e-20 * self.response_scatter {
             return Err(LmmError::ZeroResidualVariance {
                 grouping: self.design.grouping_name.clone(),
                 variance_ratio: gamma,
@@ -473,7 +482,7 @@ impl<'a> ProfileModel<'a> {
 impl ProfileModel<'_> {
     /// β and (X'H⁻¹X)⁻¹ in the original parametrisation, from the state
     /// [`ProfileModel::evaluate`] left in `ws`.
-    pub fn fixed_effects(&self, ws: &ProfileWorkspace) -> (DVector<f64>, DMatrix<f64>) {
+    fn fixed_effects(&self, ws: &ProfileWorkspace) -> (DVector<f64>, DMatrix<f64>) {
         let p = ws.beta.len();
         // T = M D: column j >= 1 is d_j (e_j - m_j e_0).
         let mut t = DMatrix::<f64>::identity(p, p);
@@ -601,21 +610,45 @@ fn maximise_profile(
     let mut best = model.evaluate(0.0, ws)?;
     *evaluations += 1;
     let at_zero = best;
+    // X'H⁻¹X loses conditioning as γ grows (between-group columns such as
+    // the intercept scale like 1/γ), so the scan stops at the first γ where
+    // the evaluation fails; an optimum that far up is an error.
+    let mut n_valid = n_grid;
+    let mut failure = None;
     for k in 1..n_grid {
-        let point = model.evaluate(gamma_at(k), ws)?;
         *evaluations += 1;
-        if point.log_likelihood > best.log_likelihood {
-            best = point;
-            best_k = k;
+        match model.evaluate(gamma_at(k), ws) {
+            Ok(point) => {
+                if point.log_likelihood > best.log_likelihood {
+                    best = point;
+                    best_k = k;
+                }
+            }
+            Err(e) => {
+                n_valid = k;
+                failure = Some(e);
+                break;
+            }
         }
     }
     if best_k == 0 && at_zero.score <= 0.0 {
         return Ok((at_zero, true));
     }
-    if best_k + 1 >= n_grid {
-        return Err(LmmError::ZeroResidualVariance {
-            grouping: model.design.grouping_name.clone(),
-            variance_ratio: MAX_VARIANCE_RATIO,
+    if best_k + 1 >= n_valid {
+        let grouping = model.design.grouping_name.clone();
+        return Err(match failure {
+            Some(LmmError::ZeroResidualVariance { variance_ratio, .. })
+            | Some(LmmError::NonFiniteLikelihood { variance_ratio }) => {
+                LmmError::ZeroResidualVariance {
+                    grouping,
+                    variance_ratio,
+                }
+            }
+            Some(other) => other,
+            None => LmmError::ZeroResidualVariance {
+                grouping,
+                variance_ratio: MAX_VARIANCE_RATIO,
+            },
         });
     }
     let lo = model.evaluate(gamma_at(best_k.saturating_sub(1)), ws)?;

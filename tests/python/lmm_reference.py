@@ -7,6 +7,9 @@ Usage:
       variance), scale (residual variance), llf, converged, and the
       fitlme-style SE sqrt(diag((X' V^-1 X)^-1)) computed in numpy with
       statsmodels' fitted variances (V = scale I + cov_re Z Z').
+  lmm_reference.py batch < JOBS.json
+      The same for a JSON list of {"path", "formula", "method"}; prints a
+      JSON list of results in order.
   lmm_reference.py generate DIR
       Writes the fixture CSVs (deterministic: numpy default_rng with fixed
       seeds) into DIR.
@@ -41,6 +44,17 @@ def split_formula(formula):
 
 
 def fit(path, formula, method):
+    print(json.dumps(fit_result(path, formula, method)))
+
+
+def batch():
+    """Reads a JSON list of {path, formula, method} from stdin, prints a
+    JSON list of results (one process: statsmodels imported once)."""
+    jobs = json.load(sys.stdin)
+    print(json.dumps([fit_result(j["path"], j["formula"], j["method"]) for j in jobs]))
+
+
+def fit_result(path, formula, method):
     import pandas as pd
     import statsmodels.formula.api as smf
 
@@ -98,7 +112,7 @@ def fit(path, formula, method):
         "n_obs": int(model.nobs),
         "n_groups": int(len(np.unique(groups))),
     }
-    print(json.dumps(out))
+    return out
 
 
 def write(path, header, rows):
@@ -200,9 +214,38 @@ def generate(directory):
     write(os.path.join(directory, "stiffness_levels.csv"), ["Subject", "stiffness", "Side", "y"], rows)
 
 
+    # 7. Boundary: every subject's residuals sum to zero (y = mu + condition
+    # effect + (u, v, -u, -v)), so the between-subject variance estimate
+    # is exactly 0.
+    rng = np.random.default_rng(7007)
+    rows = []
+    for s in range(10):
+        u, v = rng.normal(0.0, 1.0, size=2)
+        for cond, e in (("a", u), ("b", v), ("a", -u), ("b", -v)):
+            y = 3.0 + (0.8 if cond == "b" else 0.0) + e
+            rows.append((f"S{s + 1:02d}", cond, fmt(y)))
+    write(os.path.join(directory, "boundary.csv"), ["Subject", "Condition", "y"], rows)
+
+    # 8. A between-subject factor (arch type, constant within subject, as
+    # in cohort comparisons) with a strong subject effect, unbalanced.
+    rng = np.random.default_rng(7008)
+    rows = []
+    for s in range(16):
+        arch = ["flat", "high", "normal"][s % 3]
+        b = rng.normal(0.0, 4.0)
+        for k in range(int(rng.integers(2, 9))):
+            cond = ["barefoot", "insole"][k % 2]
+            y = 12.0 + b + {"flat": 2.5, "high": -1.5, "normal": 0.0}[arch] \
+                + (-0.9 if cond == "insole" else 0.0) + rng.normal(0.0, 1.0)
+            rows.append((f"S{s + 1:02d}", arch, cond, fmt(y)))
+    write(os.path.join(directory, "between_subject.csv"), ["Subject", "Arch", "Condition", "y"], rows)
+
+
 def main():
     if len(sys.argv) == 5 and sys.argv[1] == "fit":
         fit(sys.argv[2], sys.argv[3], sys.argv[4])
+    elif len(sys.argv) == 2 and sys.argv[1] == "batch":
+        batch()
     elif len(sys.argv) == 3 and sys.argv[1] == "generate":
         generate(sys.argv[2])
     else:

@@ -1,0 +1,224 @@
+//! A contact ellipsoid on a body, and its penetration of the ground along
+//! a vertical line (SCIENCE.md 8).
+
+use nalgebra::{Isometry3, Matrix3, Rotation3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::plate::LAB_UP;
+use super::{BodyIndex, ContactError, Region};
+
+/// One contact ellipsoid, rigidly attached to a body.
+///
+/// Surface: `(x - c)^T A (x - c) = 1` with `A = R diag(1/a^2) R^T`, where
+/// in the body frame `c` = `centre_in_body_m`, `R` = `axes_in_body` (its
+/// columns are the directions of the semi-axes) and `a` = `semi_axes_m`.
+/// Elastic foundation stiffness `k` = `stiffness_pa_per_m`: pressure per
+/// metre of penetration, Pa/m (SCIENCE.md 4.6: of the order 1e7-1e8 for
+/// plantar soft tissue).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ContactEllipsoid {
+    /// The sole region it models.
+    pub region: Region,
+    /// The body it is attached to.
+    pub body: BodyIndex,
+    /// Centre in the body frame, m.
+    pub centre_in_body_m: Vector3<f64>,
+    /// Orientation of the semi-axes in the body frame.
+    pub axes_in_body: Rotation3<f64>,
+    /// Semi-axis lengths along the columns of `axes_in_body`, m, > 0.
+    pub semi_axes_m: Vector3<f64>,
+    /// Foundation stiffness, Pa/m, >= 0.
+    pub stiffness_pa_per_m: f64,
+}
+
+impl ContactEllipsoid {
+    /// Checks semi-axes (> 0, finite), stiffness (>= 0, finite), centre (finite).
+    pub fn validate(&self, index: usize) -> Result<(), ContactError> {
+        let bad = |reason: &str| {
+            Err(ContactError::InvalidEllipsoid {
+                ellipsoid: index,
+                reason: reason.to_string(),
+            })
+        };
+        if self
+            .semi_axes_m
+            .iter()
+            .any(|a| !(a.is_finite() && *a > 0.0))
+        {
+            return bad("semi-axes must be positive and finite");
+        }
+        if !(self.stiffness_pa_per_m.is_finite() && self.stiffness_pa_per_m >= 0.0) {
+            return bad("stiffness must be non-negative and finite");
+        }
+        if self.centre_in_body_m.iter().any(|v| !v.is_finite())
+            || self.axes_in_body.matrix().iter().any(|v| !v.is_finite())
+        {
+            return bad("centre and axes must be finite");
+        }
+        Ok(())
+    }
+
+    /// The ellipsoid in the lab for a body pose.
+    pub fn in_world(&self, body_to_world: &Isometry3<f64>) -> WorldEllipsoid {
+        let r = body_to_world.rotation.to_rotation_matrix() * self.axes_in_body;
+        let rm = r.matrix();
+        let inv_a2 = Vector3::new(
+            1.0 / (self.semi_axes_m.x * self.semi_axes_m.x),
+            1.0 / (self.semi_axes_m.y * self.semi_axes_m.y),
+            1.0 / (self.semi_axes_m.z * self.semi_axes_m.z),
+        );
+        let a2 = self.semi_axes_m.component_mul(&self.semi_axes_m);
+        let shape = rm * Matrix3::from_diagonal(&inv_a2) * rm.transpose();
+        let extent = rm * Matrix3::from_diagonal(&a2) * rm.transpose();
+        WorldEllipsoid {
+            centre_m: body_to_world
+                .transform_point(&nalgebra::Point3::from(self.centre_in_body_m))
+                .coords,
+            shape,
+            extent,
+            body_origin_m: body_to_world.translation.vector,
+        }
+    }
+}
+
+/// An ellipsoid in the lab frame, ready for evaluation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WorldEllipsoid {
+    /// Centre, lab, m.
+    pub centre_m: Vector3<f64>,
+    /// Shape matrix A = R diag(1/a^2) R^T (lab), 1/m^2.
+    pub shape: Matrix3<f64>,
+    /// Its inverse R diag(a^2) R^T, m^2: the half extent along a unit
+    /// direction e is sqrt(e^T M e) (the ellipsoid's support function).
+    pub extent: Matrix3<f64>,
+    /// Origin of the body frame it is attached to, lab, m (the reference
+    /// point of the body twist).
+    pub body_origin_m: Vector3<f64>,
+}
+
+impl WorldEllipsoid {
+    /// Half extent along a unit direction, m.
+    pub fn half_extent_along(&self, dir: &Vector3<f64>) -> f64 {
+        dir.dot(&(self.extent * dir)).max(0.0).sqrt()
+    }
+
+    /// Lowest point's height along lab up, m.
+    pub fn lowest_height_m(&self) -> f64 {
+        self.centre_m.dot(&LAB_UP) - self.half_extent_along(&LAB_UP)
+    }
+
+    /// Penetration of the ground along the vertical line through the
+    /// ground point `cell_m` (lab, m), with its derivatives; `None` where
+    /// the line misses the ellipsoid or the ellipsoid lies above the ground
+    /// on that line.
+    ///
+    /// Equation (SCIENCE.md 8): with u = lab up and w = x - c, the line
+    /// x + y u meets the surface where a2 y^2 + b y + c0 = 0, a2 = u^T A u,
+    /// b = 2 u^T A w, c0 = w^T A w - 1. Roots y_low <= y_high (heights of
+    /// the sole's lower and upper surface above the cell). Penetration
+    /// d = max(0, min(0, y_high) - y_low): the thickness of the part of the
+    /// ellipsoid below the ground on that line, continuous even when an
+    /// ellipsoid sinks past its widest level.
+    ///
+    /// Derivatives by implicit differentiation of the quadric f(y) = 0: at a
+    /// root, with surface point s = x + y u, g = A (s - c) and P = s - o
+    /// (o the body origin), a body twist (omega, v) changes f by
+    /// -2 g . (v + omega x P), and df/dy = 2 u . g, so
+    /// dy/dv = g / (u . g) and dy/domega = (P x g) / (u . g). Raising the
+    /// ground by h moves x by h u: dy/dh = -1.
+    pub fn penetration(&self, cell_m: &Vector3<f64>) -> Option<LinePenetration> {
+        let u = LAB_UP;
+        let a_u = self.shape * u;
+        let a2 = u.dot(&a_u);
+        if !(a2 > 0.0) {
+            return None;
+        }
+        let w = cell_m - self.centre_m;
+        let a_w = self.shape * w;
+        let b = 2.0 * u.dot(&a_w);
+        let c0 = w.dot(&a_w) - 1.0;
+        let disc = b * b - 4.0 * a2 * c0;
+        if !(disc > 0.0) {
+            return None;
+        }
+        let sq = disc.sqrt();
+        let y_low = (-b - sq) / (2.0 * a2);
+        let y_high = (-b + sq) / (2.0 * a2);
+        if y_low >= 0.0 {
+            return None;
+        }
+        // derivative of a root y: returns (dy/dtwist, dy/dh)
+        let root_grad = |y: f64| -> [f64; 6] {
+            let g = a_w + a_u * y;
+            let ug = u.dot(&g);
+            let p = cell_m + u * y - self.body_origin_m;
+            let dw = p.cross(&g) / ug;
+            let dv = g / ug;
+            [dw.x, dw.y, dw.z, dv.x, dv.y, dv.z]
+        };
+        let gl = root_grad(y_low);
+        if y_high >= 0.0 {
+            Some(LinePenetration {
+                depth_m: -y_low,
+                d_depth_d_twist: gl.map(|v| -v),
+                d_depth_d_ground: 1.0,
+                y_low_m: y_low,
+                y_high_m: y_high,
+            })
+        } else {
+            let gh = root_grad(y_high);
+            let mut d = [0.0; 6];
+            for i in 0..6 {
+                d[i] = gh[i] - gl[i];
+            }
+            Some(LinePenetration {
+                depth_m: y_high - y_low,
+                d_depth_d_twist: d,
+                d_depth_d_ground: 0.0,
+                y_low_m: y_low,
+                y_high_m: y_high,
+            })
+        }
+    }
+}
+
+/// Penetration of one ellipsoid on one vertical line, with derivatives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinePenetration {
+    /// Penetration thickness d, m, > 0.
+    pub depth_m: f64,
+    /// dd / d(body twist) `[omega; v]` (lab frame, twist about the body
+    /// origin): m/rad for the first three, m/m for the last three.
+    pub d_depth_d_twist: [f64; 6],
+    /// dd / d(ground height), m/m.
+    pub d_depth_d_ground: f64,
+    /// Height of the lower surface above the ground point, m (< 0).
+    pub y_low_m: f64,
+    /// Height of the upper surface above the ground point, m.
+    pub y_high_m: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sphere_on_its_axis_penetrates_by_the_overlap() {
+        let e = ContactEllipsoid {
+            region: Region::Calcaneus,
+            body: BodyIndex(0),
+            centre_in_body_m: Vector3::new(0.0, 0.02, 0.0),
+            axes_in_body: Rotation3::identity(),
+            semi_axes_m: Vector3::new(0.03, 0.03, 0.03),
+            stiffness_pa_per_m: 1e7,
+        };
+        let w = e.in_world(&Isometry3::identity());
+        let p = w.penetration(&Vector3::zeros()).unwrap();
+        assert!((p.depth_m - 0.01).abs() < 1e-15);
+        // moving the body up by v reduces the depth at rate 1
+        assert!((p.d_depth_d_twist[4] + 1.0).abs() < 1e-12);
+        assert!((w.lowest_height_m() + 0.01).abs() < 1e-15);
+        // a line outside the footprint misses
+        assert!(w.penetration(&Vector3::new(0.05, 0.0, 0.0)).is_none());
+    }
+}

@@ -1,0 +1,347 @@
+//! Elastic foundation pressure on the plate cells (SCIENCE.md 4 "Elastic
+//! foundation" and 8).
+//!
+//! Each ellipsoid e is a bed of independent springs of stiffness k_e (Pa/m)
+//! on the ground: under a cell, its penetration d_e (see
+//! [`super::ellipsoid::WorldEllipsoid::penetration`]) gives the pressure
+//! p = k_e d_e, or with Hunt-Crossley damping p = k_e d_e (1 + c d_e'),
+//! clamped at 0 (the ground only pushes), d_e' the penetration rate.
+//! Where ellipsoids overlap on a cell their pressures add (independent
+//! springs). The vertical force is F = sum_cells p A_cell, the centre of
+//! pressure the p-weighted mean of the cell centres.
+//!
+//! Cost: only cells inside each ellipsoid's footprint bounding rectangle on
+//! the plate are visited (the half extents along the plate axes are the
+//! ellipsoid's support function, so the rectangle is exact and tight), and
+//! an ellipsoid whose lowest point is above the ground is skipped. All
+//! buffers live in a [`ContactWorkspace`] sized once; [`evaluate`] does not
+//! allocate (checked by `tests/contact_alloc.rs` with a counting allocator).
+
+use nalgebra::{Isometry3, Vector3};
+
+use super::ellipsoid::{ContactEllipsoid, WorldEllipsoid};
+use super::plate::{ContactPlate, LAB_UP};
+use super::{BodyIndex, ContactError};
+
+/// The contact model of a trial: ellipsoids on bodies, plus damping.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ContactModel {
+    /// The ellipsoids (one per region as built by the pipeline).
+    pub ellipsoids: Vec<ContactEllipsoid>,
+    /// Hunt-Crossley damping c, s/m (p = k d (1 + c d')); 0 = purely
+    /// elastic, the default for the estimator (static, SCIENCE.md 4).
+    pub damping_s_per_m: f64,
+}
+
+impl ContactModel {
+    /// Checks every ellipsoid and the damping.
+    pub fn validate(&self) -> Result<(), ContactError> {
+        for (i, e) in self.ellipsoids.iter().enumerate() {
+            e.validate(i)?;
+        }
+        if !(self.damping_s_per_m.is_finite() && self.damping_s_per_m >= 0.0) {
+            return Err(ContactError::InvalidEllipsoid {
+                ellipsoid: 0,
+                reason: "damping must be non-negative and finite".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// One ellipsoid's contribution to one cell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactSample {
+    /// Cell index, row-major.
+    pub cell: usize,
+    /// Ellipsoid index in the model.
+    pub ellipsoid: usize,
+    /// The ellipsoid's body.
+    pub body: BodyIndex,
+    /// Penetration d, m.
+    pub penetration_m: f64,
+    /// Penetration rate d', m/s (0 without body twists).
+    pub penetration_rate_m_per_s: f64,
+    /// Pressure from this ellipsoid, Pa.
+    pub pressure_pa: f64,
+    /// dp / d(pose twist of `body`) `[omega; v]`, Pa/rad and Pa/m. Exact
+    /// for the elastic model; with damping the rate d' is held fixed.
+    pub d_pressure_d_twist: [f64; 6],
+    /// dp / d(ground height), Pa/m.
+    pub d_pressure_d_ground: f64,
+    /// dp / d(body velocity twist) `[omega; v]`, Pa s/rad and Pa s/m
+    /// (k c d dd/dtwist; zero without damping).
+    pub d_pressure_d_velocity: [f64; 6],
+    /// dd / d(pose twist of `body`), m/rad and m/m.
+    pub d_penetration_d_twist: [f64; 6],
+}
+
+/// Totals of one evaluation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactSummary {
+    /// Vertical force on the foot, N (along lab up).
+    pub force_n: f64,
+    /// Centre of pressure on the ground plane, lab, m; None without contact.
+    pub cop_lab_m: Option<Vector3<f64>>,
+    /// dF / d(ground height), N/m.
+    pub d_force_d_ground: f64,
+    /// Cells with pressure.
+    pub contact_cells: usize,
+    /// Vertical lines evaluated (cells inside footprint rectangles): the
+    /// evaluation's cost, for checking that far cells cost nothing.
+    pub lines_evaluated: usize,
+}
+
+/// Preallocated buffers of [`evaluate`], for one model and plate.
+#[derive(Debug, Clone)]
+pub struct ContactWorkspace {
+    cells: usize,
+    ellipsoids: usize,
+    bodies: usize,
+    pressure_pa: Vec<f64>,
+    touched_flag: Vec<bool>,
+    touched: Vec<usize>,
+    samples: Vec<ContactSample>,
+    world: Vec<WorldEllipsoid>,
+    d_force_d_twist: Vec<[f64; 6]>,
+    penetration_volume_m3: Vec<f64>,
+}
+
+impl ContactWorkspace {
+    /// Buffers for `model` on `plate` with `bodies` body poses per call.
+    /// Capacity is the worst case (every active cell under every
+    /// ellipsoid), so no evaluation reallocates.
+    pub fn new(model: &ContactModel, plate: &ContactPlate, bodies: usize) -> Self {
+        let n = plate.cell_count();
+        let m = model.ellipsoids.len();
+        let active = plate.active.iter().filter(|a| **a).count();
+        ContactWorkspace {
+            cells: n,
+            ellipsoids: m,
+            bodies,
+            pressure_pa: vec![0.0; n],
+            touched_flag: vec![false; n],
+            touched: Vec::with_capacity(active),
+            samples: Vec::with_capacity(active * m),
+            world: Vec::with_capacity(m),
+            d_force_d_twist: vec![[0.0; 6]; bodies],
+            penetration_volume_m3: vec![0.0; m],
+        }
+    }
+
+    /// Pressure per cell, Pa, row-major (the last evaluation).
+    pub fn pressure_pa(&self) -> &[f64] {
+        &self.pressure_pa
+    }
+
+    /// Cells with a contribution in the last evaluation (each once).
+    pub fn contact_cells(&self) -> &[usize] {
+        &self.touched
+    }
+
+    /// Every (cell, ellipsoid) contribution of the last evaluation; the
+    /// gradient of cell i's pressure with respect to body b's twist is the
+    /// sum of `d_pressure_d_twist` over the samples with that cell and body.
+    pub fn samples(&self) -> &[ContactSample] {
+        &self.samples
+    }
+
+    /// dF / d(twist) per body `[omega; v]`, N/rad and N/m.
+    pub fn d_force_d_twist(&self) -> &[[f64; 6]] {
+        &self.d_force_d_twist
+    }
+
+    /// Per ellipsoid, the penetration volume sum_cells d A_cell, m^3: its
+    /// force is k times this (used by the stiffness fit).
+    pub fn penetration_volume_m3(&self) -> &[f64] {
+        &self.penetration_volume_m3
+    }
+
+    /// The ellipsoids in the lab at the last evaluation's poses.
+    pub fn world_ellipsoids(&self) -> &[WorldEllipsoid] {
+        &self.world
+    }
+}
+
+/// Pressure on every plate cell for the given body poses.
+///
+/// `body_to_world[b]` is body b's pose in the lab; `ground_height_m` shifts
+/// the ground plane along lab up from the plate surface (m);
+/// `body_twists` (optional, `[omega; v]` per body, lab frame, about the body
+/// origin) give penetration rates for the damped model. Results are in the
+/// workspace ([`ContactWorkspace::pressure_pa`], samples with gradients,
+/// force gradient) and the returned summary.
+pub fn evaluate(
+    model: &ContactModel,
+    plate: &ContactPlate,
+    body_to_world: &[Isometry3<f64>],
+    ground_height_m: f64,
+    body_twists: Option<&[[f64; 6]]>,
+    ws: &mut ContactWorkspace,
+) -> Result<ContactSummary, ContactError> {
+    let n = plate.cell_count();
+    if ws.cells != n || ws.ellipsoids != model.ellipsoids.len() || ws.bodies != body_to_world.len()
+    {
+        return Err(ContactError::WorkspaceMismatch {
+            ws_cells: ws.cells,
+            ws_ellipsoids: ws.ellipsoids,
+            ws_bodies: ws.bodies,
+            cells: n,
+            ellipsoids: model.ellipsoids.len(),
+            bodies: body_to_world.len(),
+        });
+    }
+    if !ground_height_m.is_finite() {
+        return Err(ContactError::NonFinite {
+            what: "ground height",
+        });
+    }
+    if let Some(t) = body_twists {
+        if t.len() != body_to_world.len() {
+            return Err(ContactError::LengthMismatch {
+                what: "body twists",
+                expected: body_to_world.len(),
+                got: t.len(),
+            });
+        }
+        if t.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(ContactError::NonFinite { what: "body twist" });
+        }
+    }
+    // reset only what the last evaluation touched
+    for &c in &ws.touched {
+        ws.pressure_pa[c] = 0.0;
+        ws.touched_flag[c] = false;
+    }
+    ws.touched.clear();
+    ws.samples.clear();
+    ws.world.clear();
+    for d in ws.d_force_d_twist.iter_mut() {
+        *d = [0.0; 6];
+    }
+    for v in ws.penetration_volume_m3.iter_mut() {
+        *v = 0.0;
+    }
+
+    let damping = model.damping_s_per_m;
+    let area = plate.cell_area_m2;
+    let ground_shift = LAB_UP * ground_height_m;
+    let ground_level = plate.surface_height_m() + ground_height_m;
+    let origin = Vector3::from(plate.pose.origin);
+    let row_axis = Vector3::from(plate.pose.row_axis);
+    let col_axis = Vector3::from(plate.pose.col_axis);
+    let mut force = 0.0;
+    let mut d_force_d_ground = 0.0;
+    let mut cop_sum = Vector3::zeros();
+    let mut lines = 0;
+
+    for (ei, e) in model.ellipsoids.iter().enumerate() {
+        e.validate(ei)?;
+        let b = e.body.0;
+        let pose = body_to_world.get(b).ok_or(ContactError::MissingBodyPose {
+            ellipsoid: ei,
+            body: b,
+            poses: body_to_world.len(),
+        })?;
+        if pose.translation.vector.iter().any(|v| !v.is_finite())
+            || pose.rotation.coords.iter().any(|v| !v.is_finite())
+        {
+            return Err(ContactError::NonFinite { what: "body pose" });
+        }
+        let we = e.in_world(pose);
+        ws.world.push(we);
+        if we.lowest_height_m() >= ground_level {
+            continue;
+        }
+        // footprint rectangle in plate coordinates
+        let rel = we.centre_m - origin;
+        let (u_c, v_c) = (rel.dot(&row_axis), rel.dot(&col_axis));
+        let (hu, hv) = (
+            we.half_extent_along(&row_axis),
+            we.half_extent_along(&col_axis),
+        );
+        let rows = ContactPlate::index_range(
+            u_c - hu,
+            u_c + hu,
+            plate.row_pitch_m,
+            plate.first_cell.0,
+            plate.rows,
+        );
+        let cols = ContactPlate::index_range(
+            v_c - hv,
+            v_c + hv,
+            plate.col_pitch_m,
+            plate.first_cell.1,
+            plate.cols,
+        );
+        let twist = body_twists.and_then(|t| t.get(b));
+        for row in rows {
+            for col in cols.clone() {
+                let cell = row * plate.cols + col;
+                if !plate.active.get(cell).copied().unwrap_or(false) {
+                    continue;
+                }
+                let x = plate.cell_lab_m[cell] + ground_shift;
+                lines += 1;
+                let Some(pen) = we.penetration(&x) else {
+                    continue;
+                };
+                let k = e.stiffness_pa_per_m;
+                let rate = match twist {
+                    Some(t) => (0..6).map(|i| pen.d_depth_d_twist[i] * t[i]).sum::<f64>(),
+                    None => 0.0,
+                };
+                let factor = 1.0 + damping * rate;
+                let (p, dp_pose, dp_ground, dp_vel) = if factor > 0.0 {
+                    let s = k * factor;
+                    (
+                        s * pen.depth_m,
+                        pen.d_depth_d_twist.map(|d| s * d),
+                        s * pen.d_depth_d_ground,
+                        pen.d_depth_d_twist.map(|d| k * damping * pen.depth_m * d),
+                    )
+                } else {
+                    (0.0, [0.0; 6], 0.0, [0.0; 6])
+                };
+                ws.pressure_pa[cell] += p;
+                if !ws.touched_flag[cell] {
+                    ws.touched_flag[cell] = true;
+                    ws.touched.push(cell);
+                }
+                ws.penetration_volume_m3[ei] += pen.depth_m * area;
+                force += p * area;
+                d_force_d_ground += dp_ground * area;
+                cop_sum += x * p;
+                if let Some(df) = ws.d_force_d_twist.get_mut(b) {
+                    for i in 0..6 {
+                        df[i] += dp_pose[i] * area;
+                    }
+                }
+                ws.samples.push(ContactSample {
+                    cell,
+                    ellipsoid: ei,
+                    body: e.body,
+                    penetration_m: pen.depth_m,
+                    penetration_rate_m_per_s: rate,
+                    pressure_pa: p,
+                    d_pressure_d_twist: dp_pose,
+                    d_pressure_d_ground: dp_ground,
+                    d_pressure_d_velocity: dp_vel,
+                    d_penetration_d_twist: pen.d_depth_d_twist,
+                });
+            }
+        }
+    }
+    let cop_lab_m = if force > 0.0 {
+        Some(cop_sum * (area / force))
+    } else {
+        None
+    };
+    Ok(ContactSummary {
+        force_n: force,
+        cop_lab_m,
+        d_force_d_ground,
+        contact_cells: ws.touched.len(),
+        lines_evaluated: lines,
+    })
+}

@@ -1,0 +1,303 @@
+//! Placement of the ellipsoids on their bodies (thesis appendix A.1,
+//! SCIENCE.md 4.5): for given body poses, the ellipsoid centres (body
+//! frames) and the ground height that make the simulated normalised
+//! pressure match the measured one at one frame (50 % stance).
+//!
+//! Cost (half the sum of squares):
+//! - one residual per active cell, p^_i / max p^ - p_i / max p (5.4); the
+//!   derivative of max p is that of the cell attaining it (SCIENCE.md 8,
+//!   "The max normaliser");
+//! - one residual per ellipsoid that does not touch the ground,
+//!   (lowest point height - ground height) / `gap_scale_m`, which pulls it
+//!   into contact (the pressure residual has no gradient there: SCIENCE.md
+//!   5, "use the unnormalised penetration deficit"). It is zero once the
+//!   ellipsoid touches, so it does not bias the optimum.
+//!
+//! Solver: Levenberg-Marquardt (Gauss-Newton with Marquardt's diagonal
+//! damping) on the exact gradients of [`super::foundation::evaluate`], each
+//! step limited to `max_step_m` per parameter because the penetration is
+//! only piecewise smooth. Orientation and shape stay as fitted; only the
+//! centres move. The joint pose + placement solve is the estimator's.
+
+use nalgebra::{DMatrix, DVector, Isometry3, Vector3};
+
+use super::foundation::{evaluate, ContactModel, ContactWorkspace};
+use super::plate::{ContactPlate, LAB_UP};
+use super::ContactError;
+
+/// Options of the placement solve.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PlacementOptions {
+    /// Iteration limit; default 200.
+    pub max_iterations: usize,
+    /// Largest change of any parameter per step, m; default 0.002 (below a
+    /// sensor pitch, so a step cannot jump over the contact patch).
+    pub max_step_m: f64,
+    /// Converged when no parameter changes by more than this, m; default 1e-8.
+    pub step_tolerance_m: f64,
+    /// Converged when an accepted step lowers the cost by less than this
+    /// fraction; default 1e-12.
+    pub cost_tolerance: f64,
+    /// Length that makes a gap residual comparable to a cell residual, m;
+    /// default 0.01.
+    pub gap_scale_m: f64,
+}
+
+impl Default for PlacementOptions {
+    fn default() -> Self {
+        PlacementOptions {
+            max_iterations: 200,
+            max_step_m: 0.002,
+            step_tolerance_m: 1e-8,
+            cost_tolerance: 1e-12,
+            gap_scale_m: 0.01,
+        }
+    }
+}
+
+/// Result of the placement solve (the model's centres are updated in place).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PlacementReport {
+    /// Iterations run.
+    pub iterations: usize,
+    /// Cost at the start.
+    pub initial_cost: f64,
+    /// Cost at the end.
+    pub final_cost: f64,
+    /// Whether a tolerance was met (else the iteration limit stopped it).
+    pub converged: bool,
+    /// Fitted ground height, m (along lab up, from the plate surface).
+    pub ground_height_m: f64,
+}
+
+struct Problem<'a> {
+    plate: &'a ContactPlate,
+    poses: &'a [Isometry3<f64>],
+    measured_norm: Vec<f64>,
+    gap_scale: f64,
+}
+
+impl Problem<'_> {
+    fn params(model: &ContactModel, h: f64) -> DVector<f64> {
+        let m = model.ellipsoids.len();
+        DVector::from_fn(3 * m + 1, |i, _| {
+            if i == 3 * m {
+                h
+            } else {
+                model.ellipsoids[i / 3].centre_in_body_m[i % 3]
+            }
+        })
+    }
+
+    fn set(model: &mut ContactModel, theta: &DVector<f64>) -> f64 {
+        let m = model.ellipsoids.len();
+        for (e, el) in model.ellipsoids.iter_mut().enumerate() {
+            el.centre_in_body_m = Vector3::new(theta[3 * e], theta[3 * e + 1], theta[3 * e + 2]);
+        }
+        theta[3 * m]
+    }
+
+    /// Cost, and with `normal` the normal equations J^T J, J^T r.
+    fn eval(
+        &self,
+        model: &ContactModel,
+        h: f64,
+        ws: &mut ContactWorkspace,
+        normal: Option<(&mut DMatrix<f64>, &mut DVector<f64>)>,
+    ) -> Result<f64, ContactError> {
+        evaluate(model, self.plate, self.poses, h, None, ws)?;
+        let np = 3 * model.ellipsoids.len() + 1;
+        let p = ws.pressure_pa();
+        let (mut imax, mut pmax) = (usize::MAX, 0.0);
+        for &c in ws.contact_cells() {
+            if p[c] > pmax {
+                pmax = p[c];
+                imax = c;
+            }
+        }
+        let mut cost = 0.0;
+        for (c, &m) in self.measured_norm.iter().enumerate() {
+            if !self.plate.active[c] {
+                continue;
+            }
+            let s = if pmax > 0.0 { p[c] / pmax } else { 0.0 };
+            cost += 0.5 * (m - s).powi(2);
+        }
+        let ground = self.plate.surface_height_m() + h;
+        let mut gaps = Vec::new();
+        for (e, we) in ws.world_ellipsoids().iter().enumerate() {
+            let gap = we.lowest_height_m() - ground;
+            if ws.penetration_volume_m3()[e] == 0.0 && gap > 0.0 {
+                cost += 0.5 * (gap / self.gap_scale).powi(2);
+                gaps.push((e, gap));
+            }
+        }
+        let Some((jtj, jtr)) = normal else {
+            return Ok(cost);
+        };
+        jtj.fill(0.0);
+        jtr.fill(0.0);
+        // gradient rows of each contact cell's pressure wrt the parameters
+        let cells = ws.contact_cells();
+        let mut row_of = vec![usize::MAX; p.len()];
+        for (r, &c) in cells.iter().enumerate() {
+            row_of[c] = r;
+        }
+        let mut grad = DMatrix::<f64>::zeros(cells.len(), np);
+        for s in ws.samples() {
+            let r = row_of[s.cell];
+            let rot = self.poses[s.body.0].rotation;
+            // a centre shift in the body frame moves the ellipsoid like the
+            // body's linear velocity: dp/dc_body = R^T dp/dv
+            let dv = Vector3::new(
+                s.d_pressure_d_twist[3],
+                s.d_pressure_d_twist[4],
+                s.d_pressure_d_twist[5],
+            );
+            let dc = rot.inverse_transform_vector(&dv);
+            for i in 0..3 {
+                grad[(r, 3 * s.ellipsoid + i)] += dc[i];
+            }
+            grad[(r, np - 1)] += s.d_pressure_d_ground;
+        }
+        if pmax > 0.0 && imax != usize::MAX {
+            let gm = grad.row(row_of[imax]).clone_owned();
+            let mut j = DVector::<f64>::zeros(np);
+            for (r, &c) in cells.iter().enumerate() {
+                let resid = self.measured_norm[c] - p[c] / pmax;
+                for i in 0..np {
+                    j[i] = -(grad[(r, i)] / pmax - p[c] * gm[i] / (pmax * pmax));
+                }
+                *jtj += &j * j.transpose();
+                *jtr += &j * resid;
+            }
+        }
+        for (e, gap) in gaps {
+            let mut j = DVector::<f64>::zeros(np);
+            let e_body = model.ellipsoids[e].body.0;
+            let up_body = self.poses[e_body]
+                .rotation
+                .inverse_transform_vector(&LAB_UP);
+            for i in 0..3 {
+                j[3 * e + i] = up_body[i] / self.gap_scale;
+            }
+            j[np - 1] = -1.0 / self.gap_scale;
+            *jtj += &j * j.transpose();
+            *jtr += &j * (gap / self.gap_scale);
+        }
+        Ok(cost)
+    }
+}
+
+/// Optimises the centres (in body frames) of `model`'s ellipsoids and the
+/// ground height so the simulated pressure, normalised by its maximum,
+/// matches `measured_pa` (one frame, Pa, row-major) normalised by its
+/// maximum. `body_to_world` are the body poses of that frame;
+/// `ground_height_m` is the start and receives the result.
+pub fn place_ellipsoids(
+    model: &mut ContactModel,
+    plate: &ContactPlate,
+    body_to_world: &[Isometry3<f64>],
+    measured_pa: &[f64],
+    ground_height_m: &mut f64,
+    options: &PlacementOptions,
+) -> Result<PlacementReport, ContactError> {
+    model.validate()?;
+    let n = plate.cell_count();
+    if measured_pa.len() != n {
+        return Err(ContactError::CellCountMismatch {
+            what: "measured pressure",
+            got: measured_pa.len(),
+            expected: n,
+        });
+    }
+    let mmax = measured_pa
+        .iter()
+        .cloned()
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max);
+    if !(mmax > 0.0) {
+        return Err(ContactError::NoPressure);
+    }
+    let measured_norm = measured_pa
+        .iter()
+        .map(|v| {
+            if v.is_finite() && *v > 0.0 {
+                v / mmax
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let problem = Problem {
+        plate,
+        poses: body_to_world,
+        measured_norm,
+        gap_scale: options.gap_scale_m,
+    };
+    let mut ws = ContactWorkspace::new(model, plate, body_to_world.len());
+    let np = 3 * model.ellipsoids.len() + 1;
+    let mut theta = Problem::params(model, *ground_height_m);
+    let mut jtj = DMatrix::<f64>::zeros(np, np);
+    let mut jtr = DVector::<f64>::zeros(np);
+    let mut h = Problem::set(model, &theta);
+    let mut cost = problem.eval(model, h, &mut ws, Some((&mut jtj, &mut jtr)))?;
+    let initial_cost = cost;
+    let mut lambda = 1e-3;
+    let mut converged = false;
+    let mut iterations = 0;
+    let mut trial = model.clone();
+    while iterations < options.max_iterations {
+        iterations += 1;
+        let max_diag = (0..np).map(|i| jtj[(i, i)]).fold(0.0, f64::max).max(1e-300);
+        let mut accepted = false;
+        let mut small_step = false;
+        for _ in 0..30 {
+            let mut a = jtj.clone();
+            for i in 0..np {
+                a[(i, i)] += lambda * jtj[(i, i)].max(1e-9 * max_diag);
+            }
+            let Some(chol) = a.cholesky() else {
+                lambda *= 10.0;
+                continue;
+            };
+            let mut step = chol.solve(&(-&jtr));
+            let big = step.amax();
+            if big > options.max_step_m {
+                step *= options.max_step_m / big;
+            }
+            if step.amax() < options.step_tolerance_m {
+                small_step = true;
+                break;
+            }
+            let cand = &theta + &step;
+            let h_c = Problem::set(&mut trial, &cand);
+            let c_new = problem.eval(&trial, h_c, &mut ws, None)?;
+            if c_new < cost {
+                let rel = (cost - c_new) / cost.max(1e-300);
+                theta = cand;
+                h = Problem::set(model, &theta);
+                cost = problem.eval(model, h, &mut ws, Some((&mut jtj, &mut jtr)))?;
+                lambda = (lambda * 0.3).max(1e-12);
+                accepted = true;
+                if rel < options.cost_tolerance {
+                    small_step = true;
+                }
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if small_step || !accepted {
+            converged = small_step || cost == 0.0;
+            break;
+        }
+    }
+    *ground_height_m = h;
+    Ok(PlacementReport {
+        iterations,
+        initial_cost,
+        final_cost: cost,
+        converged,
+        ground_height_m: h,
+    })
+}

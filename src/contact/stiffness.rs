@@ -1,0 +1,216 @@
+//! The contact stiffnesses from the vertical force (thesis appendix A.2,
+//! (A.3)-(A.6); SCIENCE.md 4.6).
+//!
+//! For fixed poses the vertical force is linear in the stiffnesses:
+//! F_t = sum_e k_e V_te, V_te the penetration volume of ellipsoid e at
+//! frame t (sum over cells of d A_cell). So f_F = sum_t (F^_t - F_t)^2 is a
+//! linear least-squares problem in k, solved exactly under k >= 0 by
+//! enumerating the active sets (at most 2^m for m ellipsoids; m = 4 here).
+//! The thesis solved poses and stiffnesses together (A.4 with the marker
+//! term); with the poses given (from the estimator), this is the stiffness
+//! half of that solve, and the estimator alternates the two.
+
+use std::ops::Range;
+
+use nalgebra::{DMatrix, DVector, Isometry3};
+
+use super::foundation::{evaluate, ContactModel, ContactWorkspace};
+use super::plate::ContactPlate;
+use super::ContactError;
+
+/// Starting stiffness, Pa/m: elastic-foundation modulus of plantar soft
+/// tissue, E ~ 0.1-1 MPa over a ~10 mm layer gives 1e7-1e8 Pa/m
+/// (SCIENCE.md 4.6); this is the geometric mean of that range, used for
+/// regions the force cannot identify and before the fit.
+pub const DEFAULT_STIFFNESS_PA_PER_M: f64 = 3.162_277_660_168_379e7;
+
+/// Largest number of ellipsoids the exact active-set enumeration accepts.
+pub const MAX_STIFFNESS_UNKNOWNS: usize = 12;
+
+/// One frame of the stiffness fit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StiffnessFrame {
+    /// Body poses in the lab, one per body.
+    pub body_to_world: Vec<Isometry3<f64>>,
+    /// Measured vertical force, N (GRF, else pressure sum times cell area).
+    pub measured_force_n: f64,
+}
+
+/// Result of the stiffness fit.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StiffnessFit {
+    /// Stiffness per ellipsoid, Pa/m, >= 0.
+    pub stiffness_pa_per_m: Vec<f64>,
+    /// False where the ellipsoid never penetrated in the frames: its
+    /// stiffness is then the default, not fitted.
+    pub identified: Vec<bool>,
+    /// True where the fit hit the bound k = 0.
+    pub at_zero_bound: Vec<bool>,
+    /// RMS of measured minus simulated force over the frames, N.
+    pub rms_force_error_n: f64,
+    /// Simulated force per frame with the fitted stiffnesses, N.
+    pub simulated_force_n: Vec<f64>,
+}
+
+/// `count` frame indices evenly spaced over `stance` (first and last
+/// included; fewer if the stance is shorter). The thesis used ten (A.2).
+pub fn evenly_spaced_frames(stance: Range<usize>, count: usize) -> Vec<usize> {
+    let len = stance.end.saturating_sub(stance.start);
+    if len == 0 || count == 0 {
+        return Vec::new();
+    }
+    if count == 1 || len == 1 {
+        return vec![stance.start];
+    }
+    let count = count.min(len);
+    let mut out: Vec<usize> = (0..count)
+        .map(|i| {
+            stance.start + ((i as f64) * (len - 1) as f64 / (count - 1) as f64).round() as usize
+        })
+        .collect();
+    out.dedup();
+    out
+}
+
+/// Fits the stiffness of every ellipsoid of `model` to the measured
+/// vertical forces of `frames` (poses given), ground at `ground_height_m`.
+pub fn fit_stiffnesses(
+    model: &ContactModel,
+    plate: &ContactPlate,
+    frames: &[StiffnessFrame],
+    ground_height_m: f64,
+) -> Result<StiffnessFit, ContactError> {
+    let m = model.ellipsoids.len();
+    if m > MAX_STIFFNESS_UNKNOWNS {
+        return Err(ContactError::LengthMismatch {
+            what: "ellipsoids in the stiffness fit (at most)",
+            expected: MAX_STIFFNESS_UNKNOWNS,
+            got: m,
+        });
+    }
+    let Some(first) = frames.first() else {
+        return Err(ContactError::LengthMismatch {
+            what: "stiffness frames",
+            expected: 1,
+            got: 0,
+        });
+    };
+    let bodies = first.body_to_world.len();
+    let mut ws = ContactWorkspace::new(model, plate, bodies);
+    let t = frames.len();
+    let mut vol = DMatrix::<f64>::zeros(t, m);
+    let mut force = DVector::<f64>::zeros(t);
+    for (i, f) in frames.iter().enumerate() {
+        if f.body_to_world.len() != bodies {
+            return Err(ContactError::LengthMismatch {
+                what: "body poses per stiffness frame",
+                expected: bodies,
+                got: f.body_to_world.len(),
+            });
+        }
+        if !f.measured_force_n.is_finite() {
+            return Err(ContactError::NonFinite {
+                what: "measured force",
+            });
+        }
+        evaluate(
+            model,
+            plate,
+            &f.body_to_world,
+            ground_height_m,
+            None,
+            &mut ws,
+        )?;
+        for (e, v) in ws.penetration_volume_m3().iter().enumerate() {
+            vol[(i, e)] = *v;
+        }
+        force[i] = f.measured_force_n;
+    }
+    let identified: Vec<bool> = (0..m)
+        .map(|e| vol.column(e).iter().any(|v| *v > 0.0))
+        .collect();
+    let free: Vec<usize> = (0..m).filter(|e| identified[*e]).collect();
+    // column scaling: volumes are ~1e-6 m^3, stiffnesses ~1e7 Pa/m
+    let scales: Vec<f64> = free.iter().map(|&e| vol.column(e).norm()).collect();
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    for mask in 0u32..(1u32 << free.len()) {
+        let chosen: Vec<usize> = (0..free.len()).filter(|j| mask & (1 << j) != 0).collect();
+        let mut k_scaled = vec![0.0; free.len()];
+        if !chosen.is_empty() {
+            let a = DMatrix::from_fn(t, chosen.len(), |r, c| {
+                vol[(r, free[chosen[c]])] / scales[chosen[c]]
+            });
+            let svd = a.svd(true, true);
+            let Ok(x) = svd.solve(&force, 1e-12) else {
+                continue;
+            };
+            if x.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+                continue;
+            }
+            for (c, &j) in chosen.iter().enumerate() {
+                k_scaled[j] = x[c];
+            }
+        }
+        let sim: f64 = (0..t)
+            .map(|r| {
+                let s: f64 = free
+                    .iter()
+                    .enumerate()
+                    .map(|(j, &e)| vol[(r, e)] / scales[j] * k_scaled[j])
+                    .sum();
+                (force[r] - s).powi(2)
+            })
+            .sum();
+        if best.as_ref().is_none_or(|(c, _)| sim < *c) {
+            best = Some((sim, k_scaled));
+        }
+    }
+    let mut k = vec![DEFAULT_STIFFNESS_PA_PER_M; m];
+    let mut at_zero = vec![false; m];
+    if let Some((_, ks)) = best {
+        for (j, &e) in free.iter().enumerate() {
+            k[e] = ks[j] / scales[j];
+            at_zero[e] = ks[j] == 0.0;
+        }
+    }
+    let simulated: Vec<f64> = (0..t)
+        .map(|r| {
+            (0..m)
+                .map(|e| {
+                    if identified[e] {
+                        vol[(r, e)] * k[e]
+                    } else {
+                        0.0
+                    }
+                })
+                .sum()
+        })
+        .collect();
+    let rms = ((0..t)
+        .map(|r| (force[r] - simulated[r]).powi(2))
+        .sum::<f64>()
+        / t as f64)
+        .sqrt();
+    Ok(StiffnessFit {
+        stiffness_pa_per_m: k,
+        identified,
+        at_zero_bound: at_zero,
+        rms_force_error_n: rms,
+        simulated_force_n: simulated,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ten_frames_span_the_stance() {
+        let f = evenly_spaced_frames(100..220, 10);
+        assert_eq!(f.len(), 10);
+        assert_eq!(f[0], 100);
+        assert_eq!(f[9], 219);
+        assert_eq!(evenly_spaced_frames(5..8, 10), vec![5, 6, 7]);
+        assert!(evenly_spaced_frames(5..5, 10).is_empty());
+    }
+}

@@ -107,6 +107,27 @@ impl WorldEllipsoid {
         self.centre_m.dot(&LAB_UP) - self.half_extent_along(&LAB_UP)
     }
 
+    /// Height of the ellipsoid's lower surface above the ground point
+    /// `cell_m` (lab, m) along lab up, and its derivative with respect to a
+    /// translation of the ellipsoid (lab, dy/dc = g / (u . g), see
+    /// [`Self::penetration`]); `None` where the vertical line misses it.
+    pub fn lower_surface_height(&self, cell_m: &Vector3<f64>) -> Option<(f64, Vector3<f64>)> {
+        let u = LAB_UP;
+        let a_u = self.shape * u;
+        let a2 = u.dot(&a_u);
+        let w = cell_m - self.centre_m;
+        let a_w = self.shape * w;
+        let b = 2.0 * u.dot(&a_w);
+        let c0 = w.dot(&a_w) - 1.0;
+        let disc = b * b - 4.0 * a2 * c0;
+        if !(a2 > 0.0 && disc > 0.0) {
+            return None;
+        }
+        let y = (-b - disc.sqrt()) / (2.0 * a2);
+        let g = a_w + a_u * y;
+        Some((y, g / u.dot(&g)))
+    }
+
     /// Penetration of the ground along the vertical line through the
     /// ground point `cell_m` (lab, m), with its derivatives; `None` where
     /// the line misses the ellipsoid or the ellipsoid lies above the ground

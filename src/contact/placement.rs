@@ -16,11 +16,16 @@
 //! Solver: Levenberg-Marquardt (Gauss-Newton with Marquardt's diagonal
 //! damping) on the exact gradients of [`super::foundation::evaluate`], each
 //! step limited to `max_step_m` per parameter because the penetration is
-//! only piecewise smooth. Orientation and shape stay as fitted; only the
+//! only piecewise smooth. The damping is lambda max(diag J^T J) I, not
+//! Marquardt's diag(J^T J): all parameters are lengths (m), and a
+//! parameter that only a gap residual sees (a lifted ellipsoid's
+//! horizontal position) would otherwise get a huge, meaningless step.
+//! Orientation and shape stay as fitted; only the
 //! centres move. The joint pose + placement solve is the estimator's.
 
 use nalgebra::{DMatrix, DVector, Isometry3, Vector3};
 
+use super::ellipsoid::WorldEllipsoid;
 use super::foundation::{evaluate, ContactModel, ContactWorkspace};
 use super::plate::{ContactPlate, LAB_UP};
 use super::ContactError;
@@ -41,6 +46,11 @@ pub struct PlacementOptions {
     /// Length that makes a gap residual comparable to a cell residual, m;
     /// default 0.01.
     pub gap_scale_m: f64,
+    /// Depth the gap residual aims below touching, m; default 5e-4 (a
+    /// tenth of the thinnest plate pitch: deep enough to press a cell).
+    pub contact_margin_m: f64,
+    /// Also move the ground height (see the gauge note); default false.
+    pub fit_ground_height: bool,
 }
 
 impl Default for PlacementOptions {
@@ -51,6 +61,8 @@ impl Default for PlacementOptions {
             step_tolerance_m: 1e-8,
             cost_tolerance: 1e-12,
             gap_scale_m: 0.01,
+            contact_margin_m: 5e-4,
+            fit_ground_height: false,
         }
     }
 }
@@ -75,6 +87,8 @@ struct Problem<'a> {
     poses: &'a [Isometry3<f64>],
     measured_norm: Vec<f64>,
     gap_scale: f64,
+    margin: f64,
+    fit_ground: bool,
 }
 
 impl Problem<'_> {
@@ -123,13 +137,15 @@ impl Problem<'_> {
             let s = if pmax > 0.0 { p[c] / pmax } else { 0.0 };
             cost += 0.5 * (m - s).powi(2);
         }
-        let ground = self.plate.surface_height_m() + h;
         let mut gaps = Vec::new();
         for (e, we) in ws.world_ellipsoids().iter().enumerate() {
-            let gap = we.lowest_height_m() - ground;
-            if ws.penetration_volume_m3()[e] == 0.0 && gap > 0.0 {
+            if ws.penetration_volume_m3()[e] != 0.0 {
+                continue;
+            }
+            if let Some((height, dy_dc)) = self.nearest_gap(we, h) {
+                let gap = height + self.margin;
                 cost += 0.5 * (gap / self.gap_scale).powi(2);
-                gaps.push((e, gap));
+                gaps.push((e, gap, dy_dc));
             }
         }
         let Some((jtj, jtr)) = normal else {
@@ -172,20 +188,75 @@ impl Problem<'_> {
                 *jtr += &j * resid;
             }
         }
-        for (e, gap) in gaps {
+        for (e, gap, dy_dc) in gaps {
             let mut j = DVector::<f64>::zeros(np);
             let e_body = model.ellipsoids[e].body.0;
-            let up_body = self.poses[e_body]
-                .rotation
-                .inverse_transform_vector(&LAB_UP);
+            let d_body = self.poses[e_body].rotation.inverse_transform_vector(&dy_dc);
             for i in 0..3 {
-                j[3 * e + i] = up_body[i] / self.gap_scale;
+                j[3 * e + i] = d_body[i] / self.gap_scale;
             }
             j[np - 1] = -1.0 / self.gap_scale;
             *jtj += &j * j.transpose();
             *jtr += &j * (gap / self.gap_scale);
         }
+        if !self.fit_ground {
+            // hold the ground: its row and column of the normal equations
+            // become the identity, so the step leaves it unchanged
+            for i in 0..np {
+                jtj[(np - 1, i)] = 0.0;
+                jtj[(i, np - 1)] = 0.0;
+            }
+            jtj[(np - 1, np - 1)] = 1.0;
+            jtr[np - 1] = 0.0;
+        }
         Ok(cost)
+    }
+
+    /// Smallest height of the ellipsoid's lower surface above a cell of
+    /// its footprint (> 0 when it presses no cell), with d/d(centre, lab).
+    fn nearest_gap(&self, we: &WorldEllipsoid, h: f64) -> Option<(f64, Vector3<f64>)> {
+        let plate = self.plate;
+        let origin = Vector3::from(plate.pose.origin);
+        let (row_axis, col_axis) = (
+            Vector3::from(plate.pose.row_axis),
+            Vector3::from(plate.pose.col_axis),
+        );
+        let rel = we.centre_m - origin;
+        let (u_c, v_c) = (rel.dot(&row_axis), rel.dot(&col_axis));
+        let (hu, hv) = (
+            we.half_extent_along(&row_axis),
+            we.half_extent_along(&col_axis),
+        );
+        let rows = ContactPlate::index_range(
+            u_c - hu,
+            u_c + hu,
+            plate.row_pitch_m,
+            plate.first_cell.0,
+            plate.rows,
+        );
+        let cols = ContactPlate::index_range(
+            v_c - hv,
+            v_c + hv,
+            plate.col_pitch_m,
+            plate.first_cell.1,
+            plate.cols,
+        );
+        let mut best: Option<(f64, Vector3<f64>)> = None;
+        for row in rows {
+            for col in cols.clone() {
+                let cell = row * plate.cols + col;
+                if !plate.active[cell] {
+                    continue;
+                }
+                let x = plate.cell_lab_m[cell] + LAB_UP * h;
+                if let Some((y, d)) = we.lower_surface_height(&x) {
+                    if y > 0.0 && best.is_none_or(|(b, _)| y < b) {
+                        best = Some((y, d));
+                    }
+                }
+            }
+        }
+        best
     }
 }
 
@@ -234,6 +305,8 @@ pub fn place_ellipsoids(
         poses: body_to_world,
         measured_norm,
         gap_scale: options.gap_scale_m,
+        margin: options.contact_margin_m,
+        fit_ground: options.fit_ground_height,
     };
     let mut ws = ContactWorkspace::new(model, plate, body_to_world.len());
     let np = 3 * model.ellipsoids.len() + 1;
@@ -255,7 +328,7 @@ pub fn place_ellipsoids(
         for _ in 0..30 {
             let mut a = jtj.clone();
             for i in 0..np {
-                a[(i, i)] += lambda * jtj[(i, i)].max(1e-9 * max_diag);
+                a[(i, i)] += lambda * max_diag;
             }
             let Some(chol) = a.cholesky() else {
                 lambda *= 10.0;

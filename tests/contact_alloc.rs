@@ -1,0 +1,111 @@
+//! The contact evaluation does not allocate: a counting global allocator
+//! wraps the system one, and the number of allocations made by this thread
+//! during repeated evaluations (after the workspace is built) must be zero.
+//! One test per file, so no other test thread allocates concurrently
+//! (the counter is thread-local anyway).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use podokin::contact::{
+    evaluate, BodyIndex, ContactEllipsoid, ContactModel, ContactPlate, ContactWorkspace, PlatePose,
+    Region,
+};
+use podokin::recording::PressureGrid;
+
+struct Counting;
+
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(|c| c.get())
+}
+
+#[test]
+fn evaluation_does_not_allocate() {
+    let grid = PressureGrid {
+        rows: 64,
+        cols: 64,
+        row_pitch_m: 0.00762,
+        col_pitch_m: 0.00508,
+        first_cell: (0, 0),
+        active: vec![true; 4096],
+    };
+    let plate = ContactPlate::new(&grid, PlatePose::default()).unwrap();
+    let regions = [
+        Region::Calcaneus,
+        Region::Midfoot,
+        Region::Forefoot,
+        Region::Toes,
+    ];
+    let model = ContactModel {
+        ellipsoids: (0..4)
+            .map(|i| ContactEllipsoid {
+                region: regions[i],
+                body: BodyIndex(i),
+                centre_in_body_m: Vector3::new(0.0, -0.02, 0.0),
+                axes_in_body: Rotation3::from_euler_angles(0.1 * i as f64, 0.3, 0.0),
+                semi_axes_m: Vector3::new(0.035, 0.025, 0.03),
+                stiffness_pa_per_m: 3e7,
+            })
+            .collect(),
+        damping_s_per_m: 0.2,
+    };
+    let poses: Vec<Isometry3<f64>> = (0..4)
+        .map(|i| {
+            Isometry3::from_parts(
+                Translation3::new(0.05 + 0.06 * i as f64, 0.03, 0.15),
+                UnitQuaternion::from_euler_angles(0.0, 0.1, 0.05),
+            )
+        })
+        .collect();
+    let twists = vec![[0.1, 0.2, -0.3, 0.0, -0.1, 0.02]; 4];
+    let mut ws = ContactWorkspace::new(&model, &plate, 4);
+    let before = allocations();
+    let mut cells = 0;
+    for step in 0..200 {
+        // a fixed-size copy on the stack, so the loop itself does not allocate
+        let mut p = [poses[0], poses[1], poses[2], poses[3]];
+        // sink the bodies progressively: contact patches grow and shrink
+        for (i, pose) in p.iter_mut().enumerate() {
+            pose.translation.vector.y -= 0.0001 * ((step + 17 * i) % 150) as f64;
+        }
+        let s = evaluate(
+            &model,
+            &plate,
+            &p,
+            0.0,
+            if step % 2 == 0 { Some(&twists) } else { None },
+            &mut ws,
+        )
+        .unwrap();
+        cells += s.contact_cells;
+    }
+    let during = allocations() - before;
+    // the counter sees allocations (so the zero above can fail)
+    let probe = allocations();
+    let v: Vec<u8> = Vec::with_capacity(std::hint::black_box(16));
+    assert!(allocations() > probe && v.capacity() >= 16);
+    assert!(cells > 1000, "the loop must exercise contact: {cells}");
+    assert_eq!(during, 0, "evaluate allocated {during} times in 200 calls");
+}

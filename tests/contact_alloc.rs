@@ -1,4 +1,5 @@
-//! The contact evaluation does not allocate: a counting global allocator
+//! The contact evaluation (and the chain kinematics -> evaluate ->
+//! pressure_jacobian) does not allocate: a counting global allocator
 //! wraps the system one, and the number of allocations made by this thread
 //! during repeated evaluations (after the workspace is built) must be zero.
 //! One test per file, so no other test thread allocates concurrently
@@ -12,6 +13,8 @@ use podokin::contact::{
     evaluate, BodyIndex, ContactEllipsoid, ContactModel, ContactPlate, ContactWorkspace, PlatePose,
     Region,
 };
+use podokin::contact::{pressure_jacobian, PressureJacobianWorkspace};
+use podokin::model::{builtin, KinematicsWorkspace};
 use podokin::recording::PressureGrid;
 
 struct Counting;
@@ -108,4 +111,43 @@ fn evaluation_does_not_allocate() {
     assert!(allocations() > probe && v.capacity() >= 16);
     assert!(cells > 1000, "the loop must exercise contact: {cells}");
     assert_eq!(during, 0, "evaluate allocated {during} times in 200 calls");
+
+    // the model chain: kinematics update, contact evaluation, dp/dq
+    let fm = builtin();
+    let contact = ContactModel {
+        ellipsoids: fm
+            .contact_slots()
+            .iter()
+            .map(|s| ContactEllipsoid {
+                region: s.region.into(),
+                body: s.body.into(),
+                centre_in_body_m: s.initial_centre_in_body.coords - Vector3::new(0.0, 0.02, 0.0),
+                axes_in_body: Rotation3::identity(),
+                semi_axes_m: Vector3::new(0.03, 0.02, 0.025),
+                stiffness_pa_per_m: 3e7,
+            })
+            .collect(),
+        damping_s_per_m: 0.0,
+    };
+    let mut kin = KinematicsWorkspace::new(&fm);
+    let mut cws = ContactWorkspace::new(&contact, &plate, fm.bodies().len());
+    let mut jws = PressureJacobianWorkspace::new(&fm, &contact, &plate);
+    let mut q = fm.default_coordinates();
+    q[3] = 0.15;
+    q[5] = 0.15;
+    let before = allocations();
+    let mut rows = 0;
+    for step in 0..100 {
+        q[4] = -0.0001 * step as f64;
+        kin.update(&fm, &q).unwrap();
+        evaluate(&contact, &plate, kin.body_poses(), 0.0, None, &mut cws).unwrap();
+        pressure_jacobian(&fm, &kin, &cws, &mut jws).unwrap();
+        rows += jws.rows().len();
+    }
+    let during = allocations() - before;
+    assert!(rows > 1000, "the loop must exercise contact: {rows}");
+    assert_eq!(
+        during, 0,
+        "kinematics + evaluate + pressure_jacobian allocated {during} times in 100 calls"
+    );
 }

@@ -17,6 +17,8 @@
 //!   Hunt-Crossley p = k d (1 + c d')) on every plate cell, vertical force,
 //!   centre of pressure, and the gradients with respect to each body's
 //!   world-frame twist; preallocated [`foundation::ContactWorkspace`].
+//! - [`kinematic`]: dp/dq and dF/dq through the model's body Jacobians,
+//!   and conversions to and from the model's contact slots.
 //! - [`stiffness`]: the four stiffnesses from the vertical force
 //!   (appendix A.2-A.6, SCIENCE.md 4.6), non-negative linear least squares.
 //! - [`placement`]: ellipsoid centres (in body frames) and ground height
@@ -39,6 +41,7 @@
 pub mod ellipsoid;
 pub mod fit;
 pub mod foundation;
+pub mod kinematic;
 pub mod placement;
 pub mod plate;
 pub mod stiffness;
@@ -49,6 +52,7 @@ use serde::{Deserialize, Serialize};
 pub use ellipsoid::{ContactEllipsoid, LinePenetration};
 pub use fit::{fit_ellipsoid, FitKind, FitOptions, FitRejection, FittedEllipsoid};
 pub use foundation::{evaluate, ContactModel, ContactSample, ContactSummary, ContactWorkspace};
+pub use kinematic::{pressure_jacobian, PressureJacobianWorkspace};
 pub use placement::{place_ellipsoids, PlacementOptions, PlacementReport};
 pub use plate::{ContactPlate, PlatePose};
 pub use stiffness::{fit_stiffnesses, StiffnessFit, StiffnessFrame, DEFAULT_STIFFNESS_PA_PER_M};

@@ -242,6 +242,14 @@ proptest! {
         let up = Vector3::new(0.0, eps, 0.0);
         let fd = (depth(&body, &(cell + up)) - depth(&body, &(cell - up))) / (2.0 * eps);
         prop_assert!((fd - p.d_depth_d_ground).abs() < 1e-6);
+        // the lower surface's height (the deficit residual) and its twist gradient
+        let (y, dy) = we.lower_surface_height(&cell).unwrap();
+        prop_assert!((y - p.y_low_m).abs() < 1e-15);
+        let low = |pose: &Isometry3<f64>| e.in_world(pose).lower_surface_height(&cell).map(|q| q.0).unwrap_or(f64::NAN);
+        for i in 0..6 {
+            let fd = (low(&perturbed(&body, &unit(i), eps)) - low(&perturbed(&body, &unit(i), -eps))) / (2.0 * eps);
+            prop_assert!((fd - dy[i]).abs() < 1e-6 * dy[i].abs().max(1.0), "lower surface {}: fd {} analytic {}", i, fd, dy[i]);
+        }
     }
 }
 

@@ -108,10 +108,11 @@ impl WorldEllipsoid {
     }
 
     /// Height of the ellipsoid's lower surface above the ground point
-    /// `cell_m` (lab, m) along lab up, and its derivative with respect to a
-    /// translation of the ellipsoid (lab, dy/dc = g / (u . g), see
-    /// [`Self::penetration`]); `None` where the vertical line misses it.
-    pub fn lower_surface_height(&self, cell_m: &Vector3<f64>) -> Option<(f64, Vector3<f64>)> {
+    /// `cell_m` (lab, m) along lab up, and its derivative with respect to
+    /// the body twist `[omega; v]` (see [`Self::penetration`]; the linear
+    /// part is also dy/d(centre), lab); `None` where the vertical line
+    /// misses it.
+    pub fn lower_surface_height(&self, cell_m: &Vector3<f64>) -> Option<(f64, [f64; 6])> {
         let u = LAB_UP;
         let a_u = self.shape * u;
         let a2 = u.dot(&a_u);
@@ -125,7 +126,11 @@ impl WorldEllipsoid {
         }
         let y = (-b - disc.sqrt()) / (2.0 * a2);
         let g = a_w + a_u * y;
-        Some((y, g / u.dot(&g)))
+        let ug = u.dot(&g);
+        let p = cell_m + u * y - self.body_origin_m;
+        let dw = p.cross(&g) / ug;
+        let dv = g / ug;
+        Some((y, [dw.x, dw.y, dw.z, dv.x, dv.y, dv.z]))
     }
 
     /// Penetration of the ground along the vertical line through the

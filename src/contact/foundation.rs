@@ -40,9 +40,8 @@ impl ContactModel {
             e.validate(i)?;
         }
         if !(self.damping_s_per_m.is_finite() && self.damping_s_per_m >= 0.0) {
-            return Err(ContactError::InvalidEllipsoid {
-                ellipsoid: 0,
-                reason: "damping must be non-negative and finite".into(),
+            return Err(ContactError::InvalidDamping {
+                value: self.damping_s_per_m,
             });
         }
         Ok(())
@@ -281,7 +280,10 @@ pub fn evaluate(
                 if !plate.active.get(cell).copied().unwrap_or(false) {
                     continue;
                 }
-                let x = plate.cell_lab_m[cell] + ground_shift;
+                let Some(x0) = plate.cell_lab_m.get(cell) else {
+                    continue;
+                };
+                let x = x0 + ground_shift;
                 lines += 1;
                 let Some(pen) = we.penetration(&x) else {
                     continue;
@@ -344,4 +346,64 @@ pub fn evaluate(
         contact_cells: ws.touched.len(),
         lines_evaluated: lines,
     })
+}
+
+/// The unnormalised penetration deficit of an ellipsoid that presses no
+/// cell (SCIENCE.md 5: pulls a solver into contact): the smallest height of
+/// its lower surface above a cell centre of its footprint (> 0), with
+/// d/d(body twist) `[omega; v]`; `None` if no cell lies under it or it
+/// already reaches below a cell. Ground at `ground_height_m` above the
+/// plate surface.
+pub fn nearest_gap(
+    we: &WorldEllipsoid,
+    plate: &ContactPlate,
+    ground_height_m: f64,
+) -> Option<(f64, [f64; 6])> {
+    let origin = Vector3::from(plate.pose.origin);
+    let (row_axis, col_axis) = (
+        Vector3::from(plate.pose.row_axis),
+        Vector3::from(plate.pose.col_axis),
+    );
+    let rel = we.centre_m - origin;
+    let (u_c, v_c) = (rel.dot(&row_axis), rel.dot(&col_axis));
+    let (hu, hv) = (
+        we.half_extent_along(&row_axis),
+        we.half_extent_along(&col_axis),
+    );
+    let rows = ContactPlate::index_range(
+        u_c - hu,
+        u_c + hu,
+        plate.row_pitch_m,
+        plate.first_cell.0,
+        plate.rows,
+    );
+    let cols = ContactPlate::index_range(
+        v_c - hv,
+        v_c + hv,
+        plate.col_pitch_m,
+        plate.first_cell.1,
+        plate.cols,
+    );
+    let mut best: Option<(f64, [f64; 6])> = None;
+    for row in rows {
+        for col in cols.clone() {
+            let cell = row * plate.cols + col;
+            if !plate.active.get(cell).copied().unwrap_or(false) {
+                continue;
+            }
+            let Some(x0) = plate.cell_lab_m.get(cell) else {
+                continue;
+            };
+            let x = x0 + LAB_UP * ground_height_m;
+            if let Some((y, d)) = we.lower_surface_height(&x) {
+                if y <= 0.0 {
+                    return None;
+                }
+                if best.is_none_or(|(b, _)| y < b) {
+                    best = Some((y, d));
+                }
+            }
+        }
+    }
+    best
 }

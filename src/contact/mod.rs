@@ -166,6 +166,12 @@ pub enum ContactError {
         /// What is wrong.
         reason: String,
     },
+    /// A negative or non-finite Hunt-Crossley damping.
+    #[error("damping must be non-negative and finite, got {value} s/m")]
+    InvalidDamping {
+        /// The damping given, s/m.
+        value: f64,
+    },
     /// A non-finite body pose, twist or ground height.
     #[error("non-finite input: {what}")]
     NonFinite {

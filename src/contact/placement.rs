@@ -25,9 +25,8 @@
 
 use nalgebra::{DMatrix, DVector, Isometry3, Vector3};
 
-use super::ellipsoid::WorldEllipsoid;
-use super::foundation::{evaluate, ContactModel, ContactWorkspace};
-use super::plate::{ContactPlate, LAB_UP};
+use super::foundation::{evaluate, nearest_gap, ContactModel, ContactWorkspace};
+use super::plate::ContactPlate;
 use super::ContactError;
 
 /// Options of the placement solve.
@@ -131,7 +130,7 @@ impl Problem<'_> {
         }
         let mut cost = 0.0;
         for (c, &m) in self.measured_norm.iter().enumerate() {
-            if !self.plate.active[c] {
+            if !self.plate.active.get(c).copied().unwrap_or(false) {
                 continue;
             }
             let s = if pmax > 0.0 { p[c] / pmax } else { 0.0 };
@@ -142,7 +141,7 @@ impl Problem<'_> {
             if ws.penetration_volume_m3()[e] != 0.0 {
                 continue;
             }
-            if let Some((height, dy_dc)) = self.nearest_gap(we, h) {
+            if let Some((height, dy_dc)) = nearest_gap(we, self.plate, h) {
                 let gap = height + self.margin;
                 cost += 0.5 * (gap / self.gap_scale).powi(2);
                 gaps.push((e, gap, dy_dc));
@@ -191,6 +190,7 @@ impl Problem<'_> {
         for (e, gap, dy_dc) in gaps {
             let mut j = DVector::<f64>::zeros(np);
             let e_body = model.ellipsoids[e].body.0;
+            let dy_dc = Vector3::new(dy_dc[3], dy_dc[4], dy_dc[5]);
             let d_body = self.poses[e_body].rotation.inverse_transform_vector(&dy_dc);
             for i in 0..3 {
                 j[3 * e + i] = d_body[i] / self.gap_scale;
@@ -210,53 +210,6 @@ impl Problem<'_> {
             jtr[np - 1] = 0.0;
         }
         Ok(cost)
-    }
-
-    /// Smallest height of the ellipsoid's lower surface above a cell of
-    /// its footprint (> 0 when it presses no cell), with d/d(centre, lab).
-    fn nearest_gap(&self, we: &WorldEllipsoid, h: f64) -> Option<(f64, Vector3<f64>)> {
-        let plate = self.plate;
-        let origin = Vector3::from(plate.pose.origin);
-        let (row_axis, col_axis) = (
-            Vector3::from(plate.pose.row_axis),
-            Vector3::from(plate.pose.col_axis),
-        );
-        let rel = we.centre_m - origin;
-        let (u_c, v_c) = (rel.dot(&row_axis), rel.dot(&col_axis));
-        let (hu, hv) = (
-            we.half_extent_along(&row_axis),
-            we.half_extent_along(&col_axis),
-        );
-        let rows = ContactPlate::index_range(
-            u_c - hu,
-            u_c + hu,
-            plate.row_pitch_m,
-            plate.first_cell.0,
-            plate.rows,
-        );
-        let cols = ContactPlate::index_range(
-            v_c - hv,
-            v_c + hv,
-            plate.col_pitch_m,
-            plate.first_cell.1,
-            plate.cols,
-        );
-        let mut best: Option<(f64, Vector3<f64>)> = None;
-        for row in rows {
-            for col in cols.clone() {
-                let cell = row * plate.cols + col;
-                if !plate.active[cell] {
-                    continue;
-                }
-                let x = plate.cell_lab_m[cell] + LAB_UP * h;
-                if let Some((y, d)) = we.lower_surface_height(&x) {
-                    if y > 0.0 && best.is_none_or(|(b, _)| y < b) {
-                        best = Some((y, d));
-                    }
-                }
-            }
-        }
-        best
     }
 }
 

@@ -87,7 +87,8 @@ impl PlatePose {
     }
 }
 
-/// The plate's cells as points on the ground plane, built once per trial.
+/// The plate's cells as points on the ground plane, built once per trial
+/// (fields private so they stay consistent with each other).
 ///
 /// A cell is represented by its centre (midpoint rule: the pressure at the
 /// centre stands for the cell; the discretisation error this gives is
@@ -96,23 +97,23 @@ impl PlatePose {
 #[derive(Debug, Clone, PartialEq)]
 pub struct ContactPlate {
     /// Rows of the grid.
-    pub rows: usize,
+    pub(crate) rows: usize,
     /// Columns of the grid.
-    pub cols: usize,
+    pub(crate) cols: usize,
     /// Row pitch, m.
-    pub row_pitch_m: f64,
+    pub(crate) row_pitch_m: f64,
     /// Column pitch, m.
-    pub col_pitch_m: f64,
+    pub(crate) col_pitch_m: f64,
     /// Plate cell of grid cell (0, 0).
-    pub first_cell: (usize, usize),
+    pub(crate) first_cell: (usize, usize),
     /// Cell area, m^2.
-    pub cell_area_m2: f64,
+    pub(crate) cell_area_m2: f64,
     /// Sensor present, row-major.
-    pub active: Vec<bool>,
+    pub(crate) active: Vec<bool>,
     /// The plate pose, validated.
-    pub pose: PlatePose,
+    pub(crate) pose: PlatePose,
     /// Lab position of each cell centre at ground height 0, row-major, m.
-    pub cell_lab_m: Vec<Vector3<f64>>,
+    pub(crate) cell_lab_m: Vec<Vector3<f64>>,
 }
 
 impl ContactPlate {
@@ -156,9 +157,29 @@ impl ContactPlate {
         })
     }
 
-    /// Number of cells.
+    /// Number of cells (`rows * cols`).
     pub fn cell_count(&self) -> usize {
         self.rows * self.cols
+    }
+
+    /// Sensor present, per cell, row-major.
+    pub fn active(&self) -> &[bool] {
+        &self.active
+    }
+
+    /// Cell area, m^2.
+    pub fn cell_area_m2(&self) -> f64 {
+        self.cell_area_m2
+    }
+
+    /// The plate pose.
+    pub fn pose(&self) -> &PlatePose {
+        &self.pose
+    }
+
+    /// Lab position of cell `cell`'s centre at ground height 0, m.
+    pub fn cell_lab_m(&self, cell: usize) -> Option<&Vector3<f64>> {
+        self.cell_lab_m.get(cell)
     }
 
     /// Height of the plate surface along lab up, m (ground height 0).

@@ -149,6 +149,26 @@ impl PressureJacobianWorkspace {
     pub fn d_force_dq(&self) -> &[f64] {
         &self.d_force_dq
     }
+
+    /// Adds `d_twist . J_body` (a gradient with respect to `body`'s twist,
+    /// chained to the coordinates) into `out` (one entry per coordinate),
+    /// using the body Jacobians of the last [`pressure_jacobian`] call
+    /// (only bodies carrying an ellipsoid have one; others add nothing).
+    pub fn add_twist_gradient(&self, body: BodyIndex, d_twist: &[f64; 6], out: &mut [f64]) {
+        let b = body.0;
+        if !self.carries.get(b).copied().unwrap_or(false) {
+            return;
+        }
+        let (Some(ang), Some(lin)) = (self.angular.get(b), self.linear.get(b)) else {
+            return;
+        };
+        let d = d_twist;
+        for (q, o) in out.iter_mut().enumerate().take(self.coords) {
+            let a = ang.column(q);
+            let l = lin.column(q);
+            *o += d[0] * a[0] + d[1] * a[1] + d[2] * a[2] + d[3] * l[0] + d[4] * l[1] + d[5] * l[2];
+        }
+    }
 }
 
 /// dp/dq for every contact cell and dF/dq, from the last

@@ -302,3 +302,64 @@ fn tracking_a_stance_converges_and_stays_close() {
     }
     assert!(out[4].marker_distance_m[dfi.0].is_none());
 }
+
+/// Box constraints: markers generated with the subtalar angle 0.1 rad past
+/// its upper bound (model kinematics do not enforce bounds). MO, no prior:
+/// the solve stays in the box, ends on the bound (not clamped afterwards:
+/// every iterate is projected), and the other coordinates settle where the
+/// bound leaves them with a zero projected gradient, which is checked by
+/// the cost not decreasing when any free coordinate moves by 1e-5 either way.
+#[test]
+fn bounds_hold_and_the_solution_sits_on_the_active_bound() {
+    let (model, contact, plate) = setup();
+    let mut q_true = reference_q(&model);
+    let sub = model.coord_id("subtalar_angle").unwrap().0;
+    let hi = model.upper_bounds()[sub];
+    q_true[sub] = hi + 0.1;
+    let (markers, _, _) = observe(&model, &contact, &plate, &q_true);
+    let w = Weights {
+        pressure: 0.0,
+        markers: 1.0,
+        force: 0.0,
+        prior: 0.0,
+    };
+    let est = Estimator::new(&model, &contact, &plate, 0.0, MarkerSet::Mo, w, 1e4, 800.0).unwrap();
+    let mut ws = est.workspace();
+    let obs = FrameObservation {
+        pressure_pa: None,
+        markers_m: &markers,
+        vertical_force_n: None,
+    };
+    let r = est
+        .solve_frame(&obs, &reference_q(&model), &w, &[], &mut ws)
+        .unwrap();
+    assert!(r.converged, "{r:?}");
+    assert_eq!(r.q[sub], hi);
+    let (lo, up) = est.bounds();
+    assert!(r
+        .q
+        .iter()
+        .zip(lo.iter().zip(up))
+        .all(|(q, (l, h))| q >= l && q <= h));
+    let mut probe = est.clone();
+    probe.options.max_iterations = 0;
+    for j in 0..r.q.len() {
+        if j == sub {
+            continue;
+        }
+        for d in [-1e-5, 1e-5] {
+            let mut q = r.q.clone();
+            q[j] += d;
+            let c = probe.solve_frame(&obs, &q, &w, &[], &mut ws).unwrap().cost;
+            assert!(
+                c >= r.cost * (1.0 - 1e-9),
+                "coordinate {j} {d:+e}: cost {c} below the solution's {}",
+                r.cost
+            );
+        }
+    }
+    // moving the subtalar angle into the box costs more
+    let mut q = r.q.clone();
+    q[sub] -= 1e-4;
+    assert!(probe.solve_frame(&obs, &q, &w, &[], &mut ws).unwrap().cost > r.cost);
+}

@@ -231,6 +231,47 @@ fn sparse_regions_fall_back_to_a_sphere() {
     assert!(fit.semi_axes_m.iter().all(|a| (a - r).abs() < 1e-12));
 }
 
+/// The cap-sphere fallback: a lowest point and a ring of points at cap
+/// height h and radius rho on a sphere of radius R give R back exactly
+/// (R = (rho^2 + h^2) / (2 h)); two points are too few, a flat set is Flat.
+#[test]
+fn cap_sphere_fallback_recovers_a_symmetric_cap() {
+    let (c, r): (Vector3<f64>, f64) = (Vector3::new(0.1, 0.02, 0.3), 0.04);
+    let h: f64 = 0.006;
+    let rho = (r * r - (r - h) * (r - h)).sqrt();
+    let mut pts = vec![c - Vector3::y() * r];
+    for i in 0..4 {
+        let t = i as f64 / 4.0 * std::f64::consts::TAU;
+        pts.push(c + Vector3::new(rho * t.cos(), -(r - h), rho * t.sin()));
+    }
+    let (fit, rejected) =
+        fit_ellipsoid(&pts, &Matrix3::identity(), &FitOptions::default()).unwrap();
+    assert_eq!(fit.kind, FitKind::CapSphere);
+    assert_eq!(rejected.len(), 3);
+    assert!(
+        (fit.semi_axes_m.x - r).abs() < 1e-12 && (fit.centre_m - c).norm() < 1e-12,
+        "{fit:?}"
+    );
+    assert!(fit.rms_radial_error_m < 1e-12);
+    let few = fit_kind(
+        &pts[..2],
+        &Matrix3::identity(),
+        FitKind::CapSphere,
+        &FitOptions::default(),
+    );
+    assert!(matches!(few, Err(FitRejection::TooFewPoints { .. })));
+    let flat: Vec<Vector3<f64>> = pts.iter().map(|p| Vector3::new(p.x, 0.0, p.z)).collect();
+    assert_eq!(
+        fit_kind(
+            &flat,
+            &Matrix3::identity(),
+            FitKind::CapSphere,
+            &FitOptions::default()
+        ),
+        Err(FitRejection::Flat)
+    );
+}
+
 /// An axis-aligned ellipsoid in a rotated (and left-handed) plate frame is
 /// recovered by the 6-parameter fit with a proper rotation.
 #[test]
@@ -257,18 +298,21 @@ fn axis_aligned_fit_uses_the_given_frame() {
     assert!((f.axes.matrix().determinant() - 1.0).abs() < 1e-12);
 }
 
-/// Coplanar points: every fit is rank deficient, all rejections reported.
+/// Coplanar points: every fit is rank deficient (the cap sphere: flat),
+/// all rejections reported.
 #[test]
 fn flat_points_are_rank_deficient() {
     let pts: Vec<Vector3<f64>> = (0..40)
         .map(|i| Vector3::new((i % 7) as f64 * 0.005, 0.0, (i / 7) as f64 * 0.005))
         .collect();
     let rej = fit_ellipsoid(&pts, &Matrix3::identity(), &FitOptions::default()).unwrap_err();
-    assert_eq!(rej.len(), 3);
+    assert_eq!(rej.len(), 4);
     assert!(
         rej.iter().all(|(_, r)| matches!(
             r,
-            FitRejection::RankDeficient { .. } | FitRejection::NotAnEllipsoid { .. }
+            FitRejection::RankDeficient { .. }
+                | FitRejection::NotAnEllipsoid { .. }
+                | FitRejection::Flat
         )),
         "{rej:?}"
     );
@@ -404,6 +448,6 @@ fn region_fit_reports_per_region() {
     for r in &reports[1..] {
         assert!(r.fit.is_none());
         assert_eq!(r.points, 0);
-        assert_eq!(r.rejected.len(), 3);
+        assert_eq!(r.rejected.len(), 4);
     }
 }

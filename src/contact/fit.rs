@@ -32,6 +32,11 @@ pub enum FitKind {
     AxisAligned,
     /// Four parameters: a sphere.
     Sphere,
+    /// Geometric fallback for very sparse regions (our choice, not the
+    /// thesis'): the sphere through the cloud's lowest point whose cap has
+    /// the cloud's depth h and half-width rho, R = (rho^2 + h^2) / (2 h),
+    /// centred over the depth-weighted centroid.
+    CapSphere,
 }
 
 /// Why a fit was not accepted.
@@ -58,6 +63,8 @@ pub enum FitRejection {
         /// Level k of (x - x0)^T M (x - x0) = k.
         level: f64,
     },
+    /// The points have no depth or no horizontal spread (cap sphere).
+    Flat,
     /// An ellipsoid, but with a semi-axis outside the plausible range.
     Implausible {
         /// Its semi-axes, m.
@@ -76,6 +83,14 @@ pub struct FitOptions {
     pub min_points_axis_aligned: usize,
     /// Minimum points for the sphere fit (4 parameters); default 6.
     pub min_points_sphere: usize,
+    /// Minimum points for the cap-sphere fallback; default 3.
+    pub min_points_cap_sphere: usize,
+    /// [`super::fit_regions`] fits only the points whose pp_norm is at least
+    /// this fraction of the region's largest; default 0 (all points, as the
+    /// thesis). The summed pressure is bell-shaped: its low tails bend the
+    /// cloud outwards (an inflection), which can turn the quadric into a
+    /// hyperboloid; trimming them keeps the cap.
+    pub min_region_pp_fraction: f64,
     /// Largest accepted semi-axis, m; default 0.5 (twice a foot's length:
     /// anything longer is a nearly flat fit, not a sole region).
     pub max_semi_axis_m: f64,
@@ -92,6 +107,8 @@ impl Default for FitOptions {
             min_points_general: 15,
             min_points_axis_aligned: 10,
             min_points_sphere: 6,
+            min_points_cap_sphere: 3,
+            min_region_pp_fraction: 0.0,
             max_semi_axis_m: 0.5,
             min_semi_axis_m: 1e-3,
             rank_tolerance: 1e-10,
@@ -112,8 +129,9 @@ pub struct FittedEllipsoid {
     pub semi_axes_m: Vector3<f64>,
     /// Points used.
     pub point_count: usize,
-    /// RMS of the algebraic residual (scaled coordinates, dimensionless).
-    pub rms_algebraic_residual: f64,
+    /// RMS of the algebraic residual (scaled coordinates, dimensionless);
+    /// None for the geometric cap sphere.
+    pub rms_algebraic_residual: Option<f64>,
     /// RMS of the radial distance error |(x-c)^T A (x-c)|^(1/2) - 1 times
     /// the mean semi-axis, m: a rough geometric misfit.
     pub rms_radial_error_m: f64,
@@ -130,7 +148,12 @@ pub fn fit_ellipsoid(
     options: &FitOptions,
 ) -> Result<(FittedEllipsoid, Vec<(FitKind, FitRejection)>), Vec<(FitKind, FitRejection)>> {
     let mut rejected = Vec::new();
-    for kind in [FitKind::General, FitKind::AxisAligned, FitKind::Sphere] {
+    for kind in [
+        FitKind::General,
+        FitKind::AxisAligned,
+        FitKind::Sphere,
+        FitKind::CapSphere,
+    ] {
         match fit_kind(points, frame, kind, options) {
             Ok(f) => return Ok((f, rejected)),
             Err(r) => rejected.push((kind, r)),
@@ -139,7 +162,8 @@ pub fn fit_ellipsoid(
     Err(rejected)
 }
 
-/// One fit of a given kind (no fallback).
+/// One fit of a given kind (no fallback). For the cap sphere, the
+/// frame's second column is the vertical (lab up).
 pub fn fit_kind(
     points: &[Vector3<f64>],
     frame: &Matrix3<f64>,
@@ -147,7 +171,11 @@ pub fn fit_kind(
     options: &FitOptions,
 ) -> Result<FittedEllipsoid, FitRejection> {
     let n = points.len();
+    if kind == FitKind::CapSphere {
+        return cap_sphere(points, &frame.column(1).into_owned(), options);
+    }
     let needed = match kind {
+        FitKind::CapSphere => options.min_points_cap_sphere,
         FitKind::General => options.min_points_general.max(9),
         FitKind::AxisAligned => options.min_points_axis_aligned.max(6),
         FitKind::Sphere => options.min_points_sphere.max(4),
@@ -180,7 +208,7 @@ pub fn fit_kind(
     let cols = match kind {
         FitKind::General => 9,
         FitKind::AxisAligned => 6,
-        FitKind::Sphere => 4,
+        FitKind::Sphere | FitKind::CapSphere => 4,
     };
     let mut design = DMatrix::<f64>::zeros(n, cols);
     for (i, p) in q.iter().enumerate() {
@@ -198,7 +226,9 @@ pub fn fit_kind(
                 2.0 * z,
             ],
             FitKind::AxisAligned => &[x * x, y * y, z * z, 2.0 * x, 2.0 * y, 2.0 * z],
-            FitKind::Sphere => &[x * x + y * y + z * z, 2.0 * x, 2.0 * y, 2.0 * z],
+            FitKind::Sphere | FitKind::CapSphere => {
+                &[x * x + y * y + z * z, 2.0 * x, 2.0 * y, 2.0 * z]
+            }
         };
         for (j, v) in row.iter().enumerate() {
             design[(i, j)] = *v;
@@ -231,7 +261,7 @@ pub fn fit_kind(
             Matrix3::from_diagonal(&Vector3::new(sol[0], sol[1], sol[2])),
             Vector3::new(sol[3], sol[4], sol[5]),
         ),
-        FitKind::Sphere => (
+        FitKind::Sphere | FitKind::CapSphere => (
             Matrix3::from_diagonal_element(sol[0]),
             Vector3::new(sol[1], sol[2], sol[3]),
         ),
@@ -294,7 +324,67 @@ pub fn fit_kind(
         axes,
         semi_axes_m: semi,
         point_count: n,
-        rms_algebraic_residual: rms_alg,
+        rms_algebraic_residual: Some(rms_alg),
         rms_radial_error_m: rms_radial,
+    })
+}
+
+/// The cap-sphere fallback (see [`FitKind::CapSphere`]); `up` is the
+/// vertical unit vector.
+fn cap_sphere(
+    points: &[Vector3<f64>],
+    up: &Vector3<f64>,
+    options: &FitOptions,
+) -> Result<FittedEllipsoid, FitRejection> {
+    let n = points.len();
+    let needed = options.min_points_cap_sphere.max(2);
+    if n < needed || points.iter().flatten().any(|v| !v.is_finite()) || !(up.norm() > 0.0) {
+        return Err(FitRejection::TooFewPoints { needed, got: n });
+    }
+    let up = up.normalize();
+    let heights: Vec<f64> = points.iter().map(|p| p.dot(&up)).collect();
+    let lowest = heights.iter().cloned().fold(f64::INFINITY, f64::min);
+    let highest = heights.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let depth = highest - lowest;
+    // depth-weighted horizontal centroid (deeper points weigh more)
+    let mut c = Vector3::zeros();
+    let mut wsum = 0.0;
+    for (p, h) in points.iter().zip(&heights) {
+        let w = highest - h;
+        c += (p - up * p.dot(&up)) * w;
+        wsum += w;
+    }
+    if !(depth > 0.0 && wsum > 0.0) {
+        return Err(FitRejection::Flat);
+    }
+    c /= wsum;
+    let rho = points
+        .iter()
+        .map(|p| ((p - up * p.dot(&up)) - c).norm())
+        .fold(0.0, f64::max);
+    if !(rho > 0.0) {
+        return Err(FitRejection::Flat);
+    }
+    let r = (rho * rho + depth * depth) / (2.0 * depth);
+    if !(r.is_finite() && r <= options.max_semi_axis_m && r >= options.min_semi_axis_m) {
+        return Err(FitRejection::Implausible {
+            semi_axes_m: [r, r, r],
+        });
+    }
+    let centre_m = c + up * (lowest + r);
+    let rms = (points
+        .iter()
+        .map(|p| ((p - centre_m).norm() - r).powi(2))
+        .sum::<f64>()
+        / n as f64)
+        .sqrt();
+    Ok(FittedEllipsoid {
+        kind: FitKind::CapSphere,
+        centre_m,
+        axes: Rotation3::identity(),
+        semi_axes_m: Vector3::repeat(r),
+        point_count: n,
+        rms_algebraic_residual: None,
+        rms_radial_error_m: rms,
     })
 }

@@ -268,3 +268,75 @@ pub fn pressure_jacobian(
     }
     Ok(())
 }
+
+/// Where an attached ellipsoid's centre starts, before placement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InitialCentre {
+    /// The model slot's anatomical guess (thesis A.1 / SCIENCE.md 4.5:
+    /// centre of calcaneus, centre of midfoot, 3rd metatarsal head, hallux).
+    Anatomical,
+    /// Over the fitted footprint: the fit's horizontal position, lowered so
+    /// its lowest point is 1 mm below the plate surface (the virtual points
+    /// lie up to s below the plate; only the shape is kept). A start closer
+    /// to the measured pressure than the anatomical guess when the poses
+    /// are right.
+    FittedFootprint,
+}
+
+/// Contact ellipsoids from the region fits, attached to the model's slot
+/// bodies at the poses `body_to_world` (model body order; the frame the
+/// placement will use). Orientation in the body: R_body^T R_fit (the fit's
+/// lab axes held at that pose). Returns the model and the regions left
+/// out (no fit, or no slot in the model).
+pub fn attach_fits(
+    reports: &[super::RegionFitReport],
+    model: &Model,
+    body_to_world: &[nalgebra::Isometry3<f64>],
+    plate: &ContactPlate,
+    stiffness_pa_per_m: f64,
+    initial: InitialCentre,
+) -> (ContactModel, Vec<Region>) {
+    let mut ellipsoids = Vec::new();
+    let mut missing = Vec::new();
+    for r in reports {
+        let slot = model
+            .contact_slots()
+            .iter()
+            .find(|s| Region::from(s.region) == r.region);
+        let (Some(fit), Some(slot)) = (r.fit.as_ref(), slot) else {
+            missing.push(r.region);
+            continue;
+        };
+        let Some(pose) = body_to_world.get(slot.body.0) else {
+            missing.push(r.region);
+            continue;
+        };
+        let axes_in_body = pose.rotation.to_rotation_matrix().inverse() * fit.axes;
+        let mut e = ContactEllipsoid {
+            region: r.region,
+            body: slot.body.into(),
+            centre_in_body_m: slot.initial_centre_in_body.coords,
+            axes_in_body,
+            semi_axes_m: fit.semi_axes_m,
+            stiffness_pa_per_m,
+        };
+        if initial == InitialCentre::FittedFootprint {
+            e.centre_in_body_m = pose
+                .inverse_transform_point(&Point3::from(fit.centre_m))
+                .coords;
+            let w = e.in_world(pose);
+            let drop = plate.surface_height_m() - 1e-3 - w.lowest_height_m();
+            let target = w.centre_m + super::plate::LAB_UP * drop;
+            e.centre_in_body_m = pose.inverse_transform_point(&Point3::from(target)).coords;
+        }
+        ellipsoids.push(e);
+    }
+    (
+        ContactModel {
+            ellipsoids,
+            damping_s_per_m: 0.0,
+        },
+        missing,
+    )
+}

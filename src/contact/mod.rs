@@ -52,7 +52,7 @@ use serde::{Deserialize, Serialize};
 pub use ellipsoid::{ContactEllipsoid, LinePenetration};
 pub use fit::{fit_ellipsoid, FitKind, FitOptions, FitRejection, FittedEllipsoid};
 pub use foundation::{evaluate, ContactModel, ContactSample, ContactSummary, ContactWorkspace};
-pub use kinematic::{pressure_jacobian, PressureJacobianWorkspace};
+pub use kinematic::{attach_fits, pressure_jacobian, InitialCentre, PressureJacobianWorkspace};
 pub use placement::{place_ellipsoids, PlacementOptions, PlacementReport};
 pub use plate::{ContactPlate, PlatePose};
 pub use stiffness::{fit_stiffnesses, StiffnessFit, StiffnessFrame, DEFAULT_STIFFNESS_PA_PER_M};

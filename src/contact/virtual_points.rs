@@ -176,7 +176,8 @@ pub struct RegionFitReport {
     pub rejected: Vec<(FitKind, FitRejection)>,
 }
 
-/// Fits one ellipsoid per region; the axis-aligned fallback uses the
+/// Fits one ellipsoid per region (points trimmed by
+/// `options.min_region_pp_fraction`); the axis-aligned fallback uses the
 /// plate's axes (row axis, lab up, column axis).
 pub fn fit_regions(
     cloud: &VirtualPointCloud,
@@ -191,7 +192,19 @@ pub fn fit_regions(
     Region::ALL
         .iter()
         .map(|&region| {
-            let pts = cloud.region_points(region);
+            let top = cloud
+                .points
+                .iter()
+                .filter(|p| p.region == region)
+                .map(|p| p.pp_norm)
+                .fold(0.0, f64::max);
+            let cut = options.min_region_pp_fraction * top;
+            let pts: Vec<Vector3<f64>> = cloud
+                .points
+                .iter()
+                .filter(|p| p.region == region && p.pp_norm >= cut)
+                .map(|p| p.lab_m)
+                .collect();
             match fit_ellipsoid(&pts, &frame, options) {
                 Ok((fit, rejected)) => RegionFitReport {
                     region,

@@ -363,3 +363,15 @@ fn bounds_hold_and_the_solution_sits_on_the_active_bound() {
     q[sub] -= 1e-4;
     assert!(probe.solve_frame(&obs, &q, &w, &[], &mut ws).unwrap().cost > r.cost);
 }
+
+/// The speed benchmark's run does real work: every frame converges and the
+/// foot coordinates track the generating stance (time is printed, never
+/// asserted: debug builds here, release in the benchmark).
+#[test]
+fn speed_benchmark_runs_a_converging_stance() {
+    let b = podokin::estimator::bench::synthetic_stance_benchmark(12).unwrap();
+    eprintln!("benchmark (debug build): {b:?}");
+    assert_eq!(b.frames, 12);
+    assert_eq!(b.converged_frames, 12, "{b:?}");
+    assert!(b.max_foot_error_rad < 1f64.to_radians(), "{b:?}");
+}

@@ -9,6 +9,7 @@
 //! foot coordinates held at zero, then all coordinates with a stronger
 //! prior), never from a full marker set.
 
+pub mod bench;
 pub mod marker_sets;
 pub mod solver;
 

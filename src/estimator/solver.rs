@@ -154,6 +154,8 @@ pub struct EstimatorWorkspace {
     measured_norm: Vec<f64>,
     jtj: Vec<f64>,
     jtr: Vec<f64>,
+    jtj_spare: Vec<f64>,
+    jtr_spare: Vec<f64>,
     a: Vec<f64>,
     step: Vec<f64>,
     q: Vec<f64>,
@@ -251,6 +253,8 @@ impl<'a> Estimator<'a> {
             measured_norm: vec![0.0; self.plate.cell_count()],
             jtj: vec![0.0; n * n],
             jtr: vec![0.0; n],
+            jtj_spare: vec![0.0; n * n],
+            jtr_spare: vec![0.0; n],
             a: vec![0.0; n * n],
             step: vec![0.0; n],
             q: vec![0.0; n],
@@ -367,11 +371,16 @@ impl<'a> Estimator<'a> {
                     done = true;
                     break;
                 }
+                // the trial is evaluated with its normal equations into the
+                // spare buffers (most LM steps are accepted, so this saves
+                // a second evaluation); a rejected trial swaps them back
                 std::mem::swap(&mut ws.q, &mut ws.trial);
-                let new = self.cost(obs, weights, use_pressure, force, false, ws)?;
+                std::mem::swap(&mut ws.jtj, &mut ws.jtj_spare);
+                std::mem::swap(&mut ws.jtr, &mut ws.jtr_spare);
+                let new = self.cost(obs, weights, use_pressure, force, true, ws)?;
                 if new.total < parts.total {
                     let rel = (parts.total - new.total) / parts.total.max(1e-300);
-                    parts = self.cost(obs, weights, use_pressure, force, true, ws)?;
+                    parts = new;
                     lambda = (lambda / 3.0).max(1e-12);
                     accepted = true;
                     done =
@@ -379,6 +388,8 @@ impl<'a> Estimator<'a> {
                     break;
                 }
                 std::mem::swap(&mut ws.q, &mut ws.trial);
+                std::mem::swap(&mut ws.jtj, &mut ws.jtj_spare);
+                std::mem::swap(&mut ws.jtr, &mut ws.jtr_spare);
                 lambda *= 4.0;
             }
             if done {

@@ -375,3 +375,54 @@ fn speed_benchmark_runs_a_converging_stance() {
     assert_eq!(b.converged_frames, 12, "{b:?}");
     assert!(b.max_foot_error_rad < 1f64.to_radians(), "{b:?}");
 }
+
+/// Pressure alone, the foot started 8 mm above the plate (no cell pressed,
+/// so the normalised residual is 0/0): the unnormalised penetration deficit
+/// pulls it into contact and the pressure term then finds the height
+/// (only shank_ty free, the rest held by the `fixed` mask).
+#[test]
+fn deficit_pulls_a_lifted_foot_into_contact() {
+    let (model, contact, plate) = setup();
+    let q_true = reference_q(&model);
+    let (markers, pressure, _) = observe(&model, &contact, &plate, &q_true);
+    let ty = model.coord_id("shank_ty").unwrap().0;
+    let w = Weights {
+        pressure: 1.0,
+        markers: 0.0,
+        force: 0.0,
+        prior: 0.0,
+    };
+    let est = Estimator::new(
+        &model,
+        &contact,
+        &plate,
+        0.0,
+        MarkerSet::Pige,
+        w,
+        1e4,
+        800.0,
+    )
+    .unwrap();
+    let mut ws = est.workspace();
+    let obs = FrameObservation {
+        pressure_pa: Some(&pressure),
+        markers_m: &markers,
+        vertical_force_n: None,
+    };
+    let mut start = q_true.clone();
+    start[ty] += 0.008;
+    let fixed: Vec<bool> = (0..start.len()).map(|j| j != ty).collect();
+    let r = est.solve_frame(&obs, &start, &w, &fixed, &mut ws).unwrap();
+    assert!(r.converged, "{r:?}");
+    assert!(
+        (r.q[ty] - q_true[ty]).abs() < 1e-7,
+        "shank_ty {} vs {}",
+        r.q[ty],
+        q_true[ty]
+    );
+    for j in 0..start.len() {
+        if j != ty {
+            assert_eq!(r.q[j], start[j], "coordinate {j} must stay fixed");
+        }
+    }
+}

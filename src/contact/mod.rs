@@ -30,6 +30,21 @@
 //! through the trial's [`plate::PlatePose`]; the ground plane is the plate
 //! surface shifted along lab up by a ground height (m) that placement fits.
 //!
+//! Known limits:
+//! - cells are points (midpoint rule): forces carry an O(pitch^2)
+//!   discretisation error (2e-4 relative for a 6 mm press of a 3 cm sphere
+//!   on 2 mm cells, 1.5e-5 on 0.5 mm cells; `tests/contact_foundation.rs`);
+//! - the penetration is continuous but only piecewise smooth: kinks where
+//!   a cell enters contact, and a sqrt-like thickness near the outline of an
+//!   ellipsoid sunk past its widest level;
+//! - overlapping ellipsoids add their pressures (independent springs);
+//! - on bell-shaped summed pressure the general quadric fit is often a
+//!   hyperboloid (rejected and reported); the sphere fallbacks then carry
+//!   the region (`tests/contact_pipeline.rs`);
+//! - ground height and a common vertical shift of all ellipsoid centres are
+//!   one gauge degree of freedom ([`placement`]);
+//! - with damping, the position gradient holds the penetration rate fixed.
+//!
 //! Twists: a body's world-frame twist is `[omega_x, omega_y, omega_z, v_x,
 //! v_y, v_z]`: angular velocity (rad/s) in the lab frame, then the linear
 //! velocity (m/s) of the body frame's origin in the lab frame. A material

@@ -8,6 +8,14 @@
 //! the neutral pose placed on the tracked markers (shank pose first with the
 //! foot coordinates held at zero, then all coordinates with a stronger
 //! prior), never from a full marker set.
+//!
+//! Known limits: the prior (w_K) biases the optimum towards neutral by a
+//! fraction of a degree (tests measure 0.02-0.4 deg); with PiGe, a frame
+//! missing DFI leaves the MTP coordinates to the pressure alone (3 deg off
+//! in the tracking test); the 0/0 deficit pulls every ellipsoid with a
+//! footprint over the plate, whether or not its region is loaded; the
+//! accuracy benchmark against synthetic trials with their own soles and
+//! marker artefacts is not done here.
 
 pub mod bench;
 pub mod marker_sets;

@@ -291,3 +291,80 @@ fn placement_pulls_a_lifted_ellipsoid_into_contact() {
         (model.ellipsoids[3].centre_in_body_m - truth.ellipsoids[3].centre_in_body_m).norm() < 1e-5
     );
 }
+
+/// The ridge: 0 gives the plain fit; a tiny ridge barely moves the exact
+/// solution; a huge one returns the prior; in between the distance to the
+/// prior shrinks as the ridge grows.
+#[test]
+fn stiffness_ridge_moves_from_the_data_to_the_prior() {
+    use podokin::contact::fit_stiffnesses_ridge;
+    let plate = plate();
+    let truth = [4e7, 1.5e7, 6e7, 2.5e7];
+    let model_true = sole(truth);
+    let frames: Vec<StiffnessFrame> = evenly_spaced_frames(0..101, 10)
+        .into_iter()
+        .map(|f| {
+            let p = poses(f as f64 / 100.0);
+            StiffnessFrame {
+                measured_force_n: force(&model_true, &plate, &p, 0.0),
+                body_to_world: p,
+            }
+        })
+        .collect();
+    let start = sole([DEFAULT_STIFFNESS_PA_PER_M; 4]);
+    let plain = fit_stiffnesses(&start, &plate, &frames, 0.0).unwrap();
+    let zero = fit_stiffnesses_ridge(
+        &start,
+        &plate,
+        &frames,
+        0.0,
+        0.0,
+        DEFAULT_STIFFNESS_PA_PER_M,
+    )
+    .unwrap();
+    assert_eq!(plain, zero);
+    let tiny = fit_stiffnesses_ridge(
+        &start,
+        &plate,
+        &frames,
+        0.0,
+        1e-10,
+        DEFAULT_STIFFNESS_PA_PER_M,
+    )
+    .unwrap();
+    for i in 0..4 {
+        assert!((tiny.stiffness_pa_per_m[i] - truth[i]).abs() < 1e-3 * truth[i]);
+    }
+    let huge = fit_stiffnesses_ridge(
+        &start,
+        &plate,
+        &frames,
+        0.0,
+        1e10,
+        DEFAULT_STIFFNESS_PA_PER_M,
+    )
+    .unwrap();
+    for k in &huge.stiffness_pa_per_m {
+        assert!((k - DEFAULT_STIFFNESS_PA_PER_M).abs() < 1e-6 * DEFAULT_STIFFNESS_PA_PER_M);
+    }
+    let dist = |f: &podokin::contact::StiffnessFit| {
+        f.stiffness_pa_per_m
+            .iter()
+            .map(|k| (k - DEFAULT_STIFFNESS_PA_PER_M).powi(2))
+            .sum::<f64>()
+    };
+    let mut last = f64::INFINITY;
+    for ridge in [1e-4, 1e-2, 1.0, 1e2] {
+        let f = fit_stiffnesses_ridge(
+            &start,
+            &plate,
+            &frames,
+            0.0,
+            ridge,
+            DEFAULT_STIFFNESS_PA_PER_M,
+        )
+        .unwrap();
+        assert!(dist(&f) <= last * (1.0 + 1e-12), "ridge {ridge}");
+        last = dist(&f);
+    }
+}

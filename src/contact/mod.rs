@@ -70,7 +70,10 @@ pub use foundation::{evaluate, ContactModel, ContactSample, ContactSummary, Cont
 pub use kinematic::{attach_fits, pressure_jacobian, InitialCentre, PressureJacobianWorkspace};
 pub use placement::{place_ellipsoids, PlacementOptions, PlacementReport};
 pub use plate::{ContactPlate, PlatePose};
-pub use stiffness::{fit_stiffnesses, StiffnessFit, StiffnessFrame, DEFAULT_STIFFNESS_PA_PER_M};
+pub use stiffness::{
+    fit_stiffnesses, fit_stiffnesses_ridge, StiffnessFit, StiffnessFrame,
+    DEFAULT_STIFFNESS_PA_PER_M,
+};
 pub use virtual_points::{
     build_virtual_points, fit_regions, RegionFitReport, VirtualPoint, VirtualPointCloud,
     VirtualPointOptions,

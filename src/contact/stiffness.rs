@@ -80,6 +80,38 @@ pub fn fit_stiffnesses(
     frames: &[StiffnessFrame],
     ground_height_m: f64,
 ) -> Result<StiffnessFit, ContactError> {
+    fit_stiffnesses_ridge(
+        model,
+        plate,
+        frames,
+        ground_height_m,
+        0.0,
+        DEFAULT_STIFFNESS_PA_PER_M,
+    )
+}
+
+/// [`fit_stiffnesses`] with a ridge towards `prior_pa_per_m`: minimises
+/// sum_t (F^_t - sum_e k_e V_te)^2 + ridge sum_e |V_e|^2 (k_e - k_prior)^2
+/// over k >= 0, |V_e| the norm of ellipsoid e's volume column (so `ridge`
+/// is relative to each region's own data: 0.01 lets the data move a
+/// stiffness ten times as freely as the prior holds it). When the regions
+/// load together over the frames (collinear volumes), the force alone
+/// cannot split itself between regions; the ridge keeps the split near the
+/// prior while the total still follows the force. ridge = 0 is the plain fit.
+pub fn fit_stiffnesses_ridge(
+    model: &ContactModel,
+    plate: &ContactPlate,
+    frames: &[StiffnessFrame],
+    ground_height_m: f64,
+    ridge: f64,
+    prior_pa_per_m: f64,
+) -> Result<StiffnessFit, ContactError> {
+    if !(ridge.is_finite() && ridge >= 0.0 && prior_pa_per_m.is_finite() && prior_pa_per_m >= 0.0) {
+        return Err(ContactError::NonFinite {
+            what: "stiffness ridge or prior",
+        });
+    }
+    let sr = ridge.sqrt();
     let m = model.ellipsoids.len();
     if m > MAX_STIFFNESS_UNKNOWNS {
         return Err(ContactError::LengthMismatch {
@@ -137,11 +169,27 @@ pub fn fit_stiffnesses(
         let chosen: Vec<usize> = (0..free.len()).filter(|j| mask & (1 << j) != 0).collect();
         let mut k_scaled = vec![0.0; free.len()];
         if !chosen.is_empty() {
-            let a = DMatrix::from_fn(t, chosen.len(), |r, c| {
-                vol[(r, free[chosen[c]])] / scales[chosen[c]]
+            // data rows, then one ridge row per chosen stiffness (scaled
+            // unknown k~ = k |V_e|: ridge row sr (k~ - k_prior |V_e|))
+            let nc = chosen.len();
+            let a = DMatrix::from_fn(t + nc, nc, |r, c| {
+                if r < t {
+                    vol[(r, free[chosen[c]])] / scales[chosen[c]]
+                } else if r - t == c {
+                    sr
+                } else {
+                    0.0
+                }
+            });
+            let rhs = DVector::from_fn(t + nc, |r, _| {
+                if r < t {
+                    force[r]
+                } else {
+                    sr * prior_pa_per_m * scales[chosen[r - t]]
+                }
             });
             let svd = a.svd(true, true);
-            let Ok(x) = svd.solve(&force, 1e-12) else {
+            let Ok(x) = svd.solve(&rhs, 1e-12) else {
                 continue;
             };
             if x.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
@@ -160,7 +208,10 @@ pub fn fit_stiffnesses(
                     .sum();
                 (force[r] - s).powi(2)
             })
-            .sum();
+            .sum::<f64>()
+            + (0..free.len())
+                .map(|j| (sr * (k_scaled[j] - prior_pa_per_m * scales[j])).powi(2))
+                .sum::<f64>();
         if best.as_ref().is_none_or(|(c, _)| sim < *c) {
             best = Some((sim, k_scaled));
         }

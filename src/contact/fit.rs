@@ -140,13 +140,16 @@ pub struct FittedEllipsoid {
 /// Fits an ellipsoid to `points`, trying the general, axis-aligned and
 /// sphere fits in that order; `frame` gives the axes of the axis-aligned
 /// fit (columns; here the plate's row axis, lab up and column axis).
+/// Fits tried and rejected, each with the reason.
+pub type Rejections = Vec<(FitKind, FitRejection)>;
+
 /// Returns the accepted fit and the rejections before it, or all
 /// rejections.
 pub fn fit_ellipsoid(
     points: &[Vector3<f64>],
     frame: &Matrix3<f64>,
     options: &FitOptions,
-) -> Result<(FittedEllipsoid, Vec<(FitKind, FitRejection)>), Vec<(FitKind, FitRejection)>> {
+) -> Result<(FittedEllipsoid, Rejections), Rejections> {
     let mut rejected = Vec::new();
     for kind in [
         FitKind::General,

@@ -53,6 +53,10 @@
 //! motion, so the estimator gets d/dq by multiplying with the body Jacobian
 //! that maps qdot to this twist.
 
+// `!(x > 0.0)` is deliberate throughout: it is also true for NaN, which
+// must be rejected like a non-positive value.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod ellipsoid;
 pub mod fit;
 pub mod foundation;

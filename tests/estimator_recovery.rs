@@ -426,3 +426,48 @@ fn deficit_pulls_a_lifted_foot_into_contact() {
         }
     }
 }
+
+/// s_M from the first frame (SCIENCE.md 8): the ratio that makes the two
+/// terms equal at the start pose; the default where the markers fit exactly.
+#[test]
+fn auto_marker_scale_balances_the_terms() {
+    use podokin::estimator::{auto_marker_scale, DEFAULT_MARKER_SCALE_PER_M2};
+    let (model, contact, plate) = setup();
+    let q_true = reference_q(&model);
+    let (markers, pressure, _) = observe(&model, &contact, &plate, &q_true);
+    let w = Weights::for_set(MarkerSet::Pige, false, 0.01);
+    let est = Estimator::new(
+        &model,
+        &contact,
+        &plate,
+        0.0,
+        MarkerSet::Pige,
+        w,
+        1e4,
+        800.0,
+    )
+    .unwrap();
+    let mut ws = est.workspace();
+    let obs = FrameObservation {
+        pressure_pa: Some(&pressure),
+        markers_m: &markers,
+        vertical_force_n: None,
+    };
+    assert_eq!(
+        auto_marker_scale(&est, &obs, &q_true, &mut ws).unwrap(),
+        DEFAULT_MARKER_SCALE_PER_M2
+    );
+    let mut q = q_true.clone();
+    q[6] += 0.05;
+    let s = auto_marker_scale(&est, &obs, &q, &mut ws).unwrap();
+    let mut balanced = est.clone();
+    balanced.marker_scale_per_m2 = s;
+    balanced.options.max_iterations = 0;
+    let r = balanced.solve_frame(&obs, &q, &w, &[], &mut ws).unwrap();
+    assert!(
+        (r.f_pp - r.f_m).abs() < 1e-9 * r.f_pp,
+        "f_pp {} f_M {}",
+        r.f_pp,
+        r.f_m
+    );
+}

@@ -10,6 +10,7 @@
 //! - [`estimator`]: the PiGe kinematics estimator (SCIENCE.md 5).
 //! - [`dynamics`]: rigid-body dynamics, ligaments, bushing, integrator (SCIENCE.md 6).
 //! - [`insoles`]: reference torques, stance simulations, sweeps (SCIENCE.md 6).
+//! - [`outcomes`]: stance phases P1-P4, 101-point curves, phase means, insole - barefoot differences (SCIENCE.md 7).
 //! - [`stats`]: the linear mixed model (SCIENCE.md 7).
 //! - [`synth`]: synthetic trials with known truth (markers, pressure, motion) for accuracy tests.
 //! - [`trial`]: the upload metadata schema, plate pose and marker sets (CONVENTIONS.md).
@@ -25,6 +26,7 @@ pub mod estimator;
 pub mod formats;
 pub mod insoles;
 pub mod model;
+pub mod outcomes;
 pub mod pressure;
 pub mod recording;
 pub mod stats;

@@ -8,25 +8,8 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::collections::BTreeMap;
 
-/// The pressure plate's pose in the lab frame (metres, unit axes). The plate
-/// surface is the plane spanned by the axes; its normal must be lab up (+y).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PlatePose {
-    /// Outer corner of plate cell (0, 0) in the lab, m.
-    pub origin: [f64; 3],
-    /// Lab direction in which the row index grows (unit).
-    pub row_axis: [f64; 3],
-    /// Lab direction in which the column index grows (unit).
-    pub col_axis: [f64; 3],
-}
-
-impl Default for PlatePose {
-    /// CONVENTIONS.md default: origin (0, 0, 0), rows along lab x (walking
-    /// direction), columns along lab z (to the right), surface at y = 0.
-    fn default() -> Self {
-        PlatePose { origin: [0.0; 3], row_axis: [1.0, 0.0, 0.0], col_axis: [0.0, 0.0, 1.0] }
-    }
-}
+/// The pressure plate's pose in the lab frame (one home: the contact model's).
+pub use crate::contact::PlatePose;
 
 /// Which marker set the estimator tracks (SCIENCE.md section 3 table).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -66,45 +49,28 @@ impl MarkerSetName {
     }
 }
 
-/// The four tibia markers every marker set tracks (SCIENCE.md section 3):
-/// lateral knee epicondyle and the tibia cluster.
-pub const TIBIA_MARKERS: [&str; 4] = ["EPILB", "CrDOB", "CaVOB", "CaDOB"];
-
-/// The 12 foot markers of the full set (SCIENCE.md section 3), thesis names.
-pub const FOOT_MARKERS: [&str; 12] = ["LM", "CCrD", "CCaD", "Cu", "Na", "CM", "BMTII", "CMTII", "CMTI", "CMTV", "LDFI", "DFI"];
-
 impl MarkerSetName {
-    /// Foot markers tracked by this set (SCIENCE.md section 3 table); the
-    /// tibia markers come on top. Empty for `none`.
-    pub fn foot_markers(self) -> &'static [&'static str] {
-        match self {
-            Self::Mo | Self::Amp => &FOOT_MARKERS,
-            Self::Pig => &["LM", "CCrD", "CMTII"],
-            Self::Pige => &["LM", "CCrD", "CMTII", "DFI"],
-            Self::TwoM => &["CCrD", "DFI"],
-            Self::OneM => &["CMTII"],
-            Self::None => &[],
-        }
-    }
-
-    /// Pressure and marker weights (w_P, w_M), fractions of 1, before a GRF
-    /// term or the prior take their share (SCIENCE.md section 3 table).
-    pub fn weights(self) -> (f64, f64) {
-        match self {
-            Self::Mo => (0.0, 1.0),
-            Self::Amp => (0.6, 0.4),
-            Self::Pig | Self::Pige | Self::OneM => (0.8, 0.2),
-            Self::TwoM => (0.7, 0.3),
-            Self::None => (0.0, 0.0),
-        }
+    /// The estimator's marker set (its markers and weights live there, one
+    /// home: [`crate::estimator::MarkerSet`]); None for `none`.
+    pub fn estimator_set(self) -> Option<crate::estimator::MarkerSet> {
+        use crate::estimator::MarkerSet as M;
+        Some(match self {
+            Self::Mo => M::Mo,
+            Self::Amp => M::Amp,
+            Self::Pig => M::Pig,
+            Self::Pige => M::Pige,
+            Self::TwoM => M::TwoM,
+            Self::OneM => M::OneM,
+            Self::None => return None,
+        })
     }
 
     /// All markers the upload must carry for this set (foot + tibia).
     pub fn required_markers(self) -> Vec<&'static str> {
-        if self == Self::None {
-            return Vec::new();
+        match self.estimator_set() {
+            None => Vec::new(),
+            Some(set) => set.foot_markers().iter().copied().chain(crate::estimator::TIBIA_MARKERS).collect(),
         }
-        self.foot_markers().iter().copied().chain(TIBIA_MARKERS).collect()
     }
 }
 

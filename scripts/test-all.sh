@@ -34,3 +34,7 @@ writer_out="$(mktemp -d)"
 PODOKIN_WRITER_OUT="$writer_out" cargo test --locked --test formats_motion writers_emit -- --quiet
 "$PODOKIN_PYTHON" tests/python/check_writers.py "$writer_out"/*.trc "$writer_out"/*.mot "$writer_out"/*.sto
 rm -rf "$writer_out"
+
+# The clinician pages, end to end in headless Chromium (installs Debian's
+# chromium and playwright-core from npm on first use).
+bash tests/e2e/run.sh

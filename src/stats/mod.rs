@@ -21,6 +21,7 @@
 //! (tests/stats_lmm_exact.rs).
 
 pub mod bench;
+pub mod cohort;
 pub mod csv;
 pub mod design;
 pub mod error;

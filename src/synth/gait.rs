@@ -71,9 +71,9 @@ fn normal(rng: &mut impl Rng) -> f64 {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Curve {
     /// Knot abscissae (stance fraction), strictly increasing.
-    pub s: Vec<f64>,
+    s: Vec<f64>,
     /// Knot values (degrees for angles, body weights for forces).
-    pub v: Vec<f64>,
+    v: Vec<f64>,
     #[serde(skip)]
     d: Vec<f64>,
 }
@@ -122,6 +122,16 @@ impl Curve {
         Ok(Curve { s, v, d })
     }
 
+    /// Knot abscissae (stance fraction).
+    pub fn knots(&self) -> &[f64] {
+        &self.s
+    }
+
+    /// Knot values.
+    pub fn values(&self) -> &[f64] {
+        &self.v
+    }
+
     /// Value at `x` (clamped to the knot range).
     pub fn at(&self, x: f64) -> f64 {
         let n = self.s.len();
@@ -139,15 +149,22 @@ impl Curve {
             .partition_point(|&k| k <= x)
             .saturating_sub(1)
             .min(n - 2);
-        let (x0, x1) = (self.s[i], self.s[i + 1]);
+        let g = |a: &[f64], j: usize| a.get(j).copied().unwrap_or(0.0);
+        let (x0, x1) = (g(&self.s, i), g(&self.s, i + 1));
         let h = x1 - x0;
+        if !(h > 0.0) {
+            return g(&self.v, i);
+        }
         let t = (x - x0) / h;
         let (t2, t3) = (t * t, t * t * t);
         let h00 = 2.0 * t3 - 3.0 * t2 + 1.0;
         let h10 = t3 - 2.0 * t2 + t;
         let h01 = -2.0 * t3 + 3.0 * t2;
         let h11 = t3 - t2;
-        h00 * self.v[i] + h10 * h * self.d[i] + h01 * self.v[i + 1] + h11 * h * self.d[i + 1]
+        h00 * g(&self.v, i)
+            + h10 * h * g(&self.d, i)
+            + h01 * g(&self.v, i + 1)
+            + h11 * h * g(&self.d, i + 1)
     }
 }
 
@@ -221,9 +238,11 @@ pub struct GaitParams {
     /// Calcaneus roll to the floor per unit subtalar angle (eversion of the
     /// heel follows ~40 % of the subtalar eversion; our choice).
     pub heel_roll_per_subtalar: f64,
-    /// Swing speeds before contact / after toe off, lab (x, y), m/s.
+    /// Swing speed before contact, lab (x, y), m/s: forward and down onto
+    /// the plate (our choice, of the order of the heel's speed just before
+    /// contact, Winter 2009; it only keeps the frames before stance unloaded).
     pub approach_velocity_mps: [f64; 2],
-    /// Swing speed after toe off, lab (x, y), m/s.
+    /// Swing speed after toe off, lab (x, y), m/s (our choice, as above).
     pub departure_velocity_mps: [f64; 2],
 }
 
@@ -397,8 +416,6 @@ pub(crate) struct Motion<'a> {
     neutral_toe_elevation: f64,
     heel_pivot_world: Point3<f64>,
     mtp_pivot_world: Point3<f64>,
-    /// Calcaneus origin height above the ground with the model neutral, m.
-    calc_height: f64,
 }
 
 /// The instantaneous state the writers need.
@@ -511,7 +528,6 @@ impl<'a> Motion<'a> {
             neutral_toe_elevation,
             heel_pivot_world: Point3::origin(),
             mtp_pivot_world: Point3::origin(),
-            calc_height,
         };
         // Fixed pivots: the heel pad centre where the foot lands; the MTP
         // centre where it is at foot flat (so both rockers meet continuously).
@@ -705,12 +721,6 @@ impl<'a> Motion<'a> {
     /// The side model's workspace after the last [`Motion::state_at`].
     pub(crate) fn side_workspace(&self) -> &KinematicsWorkspace {
         &self.ws_side
-    }
-
-    /// Calcaneus origin height at the model's neutral pose, m.
-    #[allow(dead_code)]
-    pub(crate) fn neutral_calcaneus_height(&self) -> f64 {
-        self.calc_height
     }
 }
 

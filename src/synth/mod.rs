@@ -20,7 +20,7 @@
 //!
 //! - Motion: [`gait`] (cited curves, rockers, closed-chain shank, vertical
 //!   placement into the sole under a target force).
-//! - Pressure: the generator's **own** sole ([`sole`]: eight pads of its own
+//! - Pressure: the generator's **own** sole ([`sole`]: seven pads, eight for a flat foot, of its own
 //!   sizes, places and stiffnesses, in parallel), never the estimator's
 //!   fitted contact model (SCIENCE.md 8, inverse crime). Each cell is the
 //!   mean of 2 x 2 point samples of `k * penetration`; then sensor noise
@@ -262,7 +262,7 @@ impl SynthOptions {
             ("noise.pressure_threshold_pa", n.pressure_threshold_pa),
             ("noise.pressure_quantum_pa", n.pressure_quantum_pa),
         ] {
-            if !(v.is_finite() && v >= 0.0 && v <= 1e5) {
+            if !(0.0..=1e5).contains(&v) {
                 return bad(what, v.to_string());
             }
         }

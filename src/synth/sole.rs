@@ -4,8 +4,9 @@
 //! **Not the estimator's contact model** (SCIENCE.md 8, "inverse crime"):
 //! nothing here is shared with `crate::contact`. The estimator fits four
 //! ellipsoids to the measured pressure and four stiffnesses to the force;
-//! this sole has its own eight pads (heel, lateral and medial midfoot,
-//! three metatarsal-head pads, hallux, lesser toes), each with its own
+//! this sole has its own seven pads (heel, lateral midfoot, three
+//! metatarsal-head pads, hallux, lesser toes; a flat foot adds a medial
+//! midfoot pad), each with its own
 //! size, place and stiffness, on the model's bodies, and pads act in
 //! parallel (their pressures add where they overlap).
 //!

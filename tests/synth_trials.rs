@@ -340,6 +340,7 @@ fn cli_writes_a_cohort_of_one_subject() {
     for name in FILES {
         assert!(dir.join("trial_001").join(name).is_file(), "{name}");
     }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -366,4 +367,59 @@ fn invalid_options_are_errors_not_panics() {
         podokin::synth::write_cohort(&tmp_dir("none"), 1, 0, None, None),
         Err(SynthError::InvalidOption { .. })
     ));
+}
+
+#[test]
+fn model_markers_from_truth_mot_reproduce_the_noise_free_markers() {
+    // `podokin model markers --motion truth.mot` (model::markers_for_motion)
+    // reads our .mot as written: columns, degrees, metres.
+    let opts = SynthOptions::from_seed(5, Some(Side::R), Some(FootType::Normal));
+    let d = generate(&opts).unwrap();
+    let dir = tmp_dir("fk");
+    write_trial(&dir, &opts).unwrap();
+    let mot = String::from_utf8(read(&dir, "truth.mot")).unwrap();
+    let trc = model::markers_for_motion(&model::builtin(), &mot).unwrap();
+    let m = read_markers(trc.as_bytes(), None).unwrap().trajectories;
+    assert_eq!(m.frame_count(), d.clean_markers.frame_count());
+    for k in 0..m.frame_count() {
+        for (j, name) in m.names.iter().enumerate() {
+            let jc = d.clean_markers.marker_index(name).unwrap();
+            let (a, b) = (
+                m.position(k, j).unwrap(),
+                d.clean_markers.position(k, jc).unwrap(),
+            );
+            let e = norm([a[0] - b[0], a[1] - b[1], a[2] - b[2]]);
+            // .mot text round trip of degrees: ~1e-15 relative.
+            assert!(e < 1e-9, "frame {k} {name}: {e} m");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn pressure_start_on_the_marker_clock_is_honoured() {
+    let mut opts = SynthOptions::from_seed(6, Some(Side::R), Some(FootType::Normal));
+    opts.pressure_start_s = 0.05;
+    opts.grf_rate_hz = 100.0;
+    let d = generate(&opts).unwrap();
+    let meta = podokin::trial::parse_metadata(
+        serde_json::to_string(&podokin::synth::metadata_json(&opts))
+            .unwrap()
+            .as_bytes(),
+    )
+    .unwrap();
+    assert_eq!(meta.pressure_start_s, 0.05);
+    let a = analyse(&d.pressure, &AnalysisOptions::for_side(Side::R)).unwrap();
+    let dt = 1.0 / opts.pressure_rate_hz;
+    // Pressure frame k is at pressure_start_s + k dt on the marker clock.
+    let start_marker_clock = a.stances[0].start_s + opts.pressure_start_s;
+    assert!(
+        (start_marker_clock - d.truth.stance_start_s).abs() <= 2.0 * dt,
+        "{start_marker_clock} vs {}",
+        d.truth.stance_start_s
+    );
+    assert!(
+        d.pressure.times_s.last().unwrap() + opts.pressure_start_s
+            <= *d.markers.times_s.last().unwrap() + 1e-9
+    );
 }

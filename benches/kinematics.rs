@@ -66,8 +66,8 @@ fn main() {
         black_box(ws.update_marker_jacobian(&model));
     }
 
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
     let cpu0 = cpu_seconds();
+    let before_fk = ALLOCATIONS.load(Ordering::Relaxed);
     let start = Instant::now();
     for i in 0..iterations {
         let q = &poses[i % poses.len()];
@@ -77,7 +77,9 @@ fn main() {
         black_box(ws.markers_in_world());
     }
     let fk = start.elapsed();
+    let allocations_fk = ALLOCATIONS.load(Ordering::Relaxed) - before_fk;
     let cpu1 = cpu_seconds();
+    let before_both = ALLOCATIONS.load(Ordering::Relaxed);
     let start = Instant::now();
     for i in 0..iterations {
         let q = &poses[i % poses.len()];
@@ -87,8 +89,19 @@ fn main() {
         black_box(ws.update_marker_jacobian(&model));
     }
     let both = start.elapsed();
+    // Counted before anything else allocates (reading /proc does).
+    let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before_both + allocations_fk;
     let cpu2 = cpu_seconds();
-    let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    // The Jacobian alone, at one pose.
+    ws.update(&model, &poses[0]).unwrap_or_default();
+    let before_jac = ALLOCATIONS.load(Ordering::Relaxed);
+    let start = Instant::now();
+    for _ in 0..iterations {
+        black_box(ws.update_marker_jacobian(black_box(&model)));
+    }
+    let jac_only = start.elapsed();
+    let allocations = allocations + ALLOCATIONS.load(Ordering::Relaxed) - before_jac;
+    let cpu3 = cpu_seconds();
 
     let per = |d: std::time::Duration| d.as_secs_f64() * 1e9 / iterations as f64;
     println!(
@@ -114,9 +127,20 @@ fn main() {
         cpu_per(cpu1, cpu2)
     );
     println!(
-        "heap allocations in {} hot-loop iterations: {allocations}",
-        2 * iterations
+        "marker Jacobian alone:                     {:8.1} ns/call wall, {}",
+        per(jac_only),
+        cpu_per(cpu2, cpu3)
     );
+    println!(
+        "heap allocations in {} hot-loop iterations: {allocations}",
+        3 * iterations
+    );
+    if let Ok(load) = std::fs::read_to_string("/proc/loadavg") {
+        println!(
+            "load average while measuring (shared machine): {}",
+            load.trim()
+        );
+    }
     if allocations != 0 {
         eprintln!("FAIL: the hot path allocates");
         std::process::exit(1);

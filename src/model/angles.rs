@@ -1,7 +1,7 @@
 //! Joint angles of SCIENCE.md section 7 (CONVENTIONS.md "Joint angles").
 //!
 //! For a proximal body P and a distal body D, each body's anatomical frame is
-//! its body frame rotated back by its orientation at default (zero)
+//! its body frame rotated back by its orientation at zero
 //! coordinates: `A_b(q) = R_b(q) R_b(0)^T`, so both anatomical frames equal
 //! the lab axes (x forward, y up, z right) in the neutral standing pose. The
 //! relative rotation `R = A_P^T A_D` is decomposed as the Cardan sequence

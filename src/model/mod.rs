@@ -344,7 +344,7 @@ pub struct Model {
     ligaments: Vec<Ligament>,
     contact_slots: Vec<ContactSlot>,
     foot_bodies: Option<FootBodies>,
-    /// Body rotations (body-to-world) at all-default coordinates: the
+    /// Body rotations (body-to-world) at all-zero coordinates: the
     /// anatomical reference frames of the joint angles.
     reference_rotations: Vec<UnitQuaternion<f64>>,
     /// For each body, whether each coordinate moves it (row-major bodies x coords).
@@ -574,7 +574,8 @@ impl Model {
             moves_body,
         };
         model.foot_bodies = model.find_foot_bodies();
-        let q0 = model.default_coordinates();
+        // Anatomical frames are the body frames at zero coordinates (CONVENTIONS.md).
+        let q0 = vec![0.0; nc];
         let mut ws = KinematicsWorkspace::new(&model);
         ws.update(&model, &q0)
             .map_err(|e| ModelError::Data(e.to_string()))?;
@@ -693,7 +694,7 @@ impl Model {
             .copied()
             .unwrap_or(false)
     }
-    /// Body-to-world rotation at default coordinates (the body's anatomical frame).
+    /// Body-to-world rotation at zero coordinates (the body's anatomical frame).
     pub fn reference_rotation(&self, b: BodyId) -> Option<&UnitQuaternion<f64>> {
         self.reference_rotations.get(b.0)
     }

@@ -326,3 +326,37 @@ fn unsupported_content_is_an_error_or_a_listed_warning() {
         Err(OsimError::UnknownFrame { .. })
     ));
 }
+
+mod no_panic {
+    use super::FIXTURES;
+    use podokin::model::{import_osim, markers_for_motion};
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 300, .. ProptestConfig::default() })]
+
+        /// Truncated or corrupted files give an error (or a model), never a panic.
+        #[test]
+        fn import_never_panics(cut in 0usize..20_000, at in 0usize..20_000, byte in prop::sample::select(vec!['<', '>', '"', '/', '0', '-', 'x', ' ', 'e'])) {
+            for name in ["unusual_axes", "unusual_offsets"] {
+                let text = std::fs::read_to_string(format!("{FIXTURES}/{name}.osim")).unwrap();
+                let cut = cut.min(text.len());
+                let truncated: String = text.chars().take(cut).collect();
+                let _ = import_osim(&truncated);
+                let mut chars: Vec<char> = text.chars().collect();
+                if !chars.is_empty() {
+                    let i = at % chars.len();
+                    chars[i] = byte;
+                }
+                let _ = import_osim(&chars.into_iter().collect::<String>());
+            }
+        }
+
+        #[test]
+        fn motion_reader_never_panics(text in "[a-z_=\\t\\n0-9.eE+-]{0,200}") {
+            let m = podokin::model::builtin();
+            let _ = markers_for_motion(&m, &text);
+            let _ = markers_for_motion(&m, &format!("endheader\ntime\tankle_angle\n{text}"));
+        }
+    }
+}

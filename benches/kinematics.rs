@@ -59,7 +59,12 @@ fn main() {
                 .collect()
         })
         .collect();
-    let iterations = 1_000_000;
+    // PODOKIN_BENCH_ITERATIONS overrides (e.g. small under valgrind).
+    let iterations: usize = std::env::var("PODOKIN_BENCH_ITERATIONS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|n| *n > 0)
+        .unwrap_or(1_000_000);
     // Warm-up (also sizes everything once).
     for q in &poses {
         ws.update(&model, q).unwrap();

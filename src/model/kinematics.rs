@@ -237,7 +237,7 @@ impl KinematicsWorkspace {
         if out.ncols() != self.coordinate_count {
             *out = Matrix3xX::zeros(self.coordinate_count);
         } else {
-            out.fill(0.0);
+            out.as_mut_slice().fill(0.0);
         }
         self.accumulate(model, b, &x, |c, lin, _| {
             if c < out.ncols() {
@@ -265,7 +265,7 @@ impl KinematicsWorkspace {
             if m.ncols() != self.coordinate_count {
                 *m = Matrix3xX::zeros(self.coordinate_count);
             } else {
-                m.fill(0.0);
+                m.as_mut_slice().fill(0.0);
             }
         }
         self.accumulate(model, b, &x, |c, lin, ang| {
@@ -287,27 +287,39 @@ impl KinematicsWorkspace {
         if jac.nrows() != 3 * self.markers_in_world.len() || jac.ncols() != self.coordinate_count {
             jac = DMatrix::zeros(3 * self.markers_in_world.len(), self.coordinate_count);
         } else {
-            jac.fill(0.0);
+            // A slice fill is a memset; nalgebra's element iterator is ~10x slower here.
+            jac.as_mut_slice().fill(0.0);
         }
         let rows = jac.nrows();
         let cols = jac.ncols();
         let data = jac.as_mut_slice(); // column-major: (r, c) at c * rows + r
-        for (m, marker) in model.markers().iter().enumerate().take(nm) {
-            let x = self.markers_in_world[m].coords;
+        let axes = &self.axes;
+        for (m, (marker, x)) in model
+            .markers()
+            .iter()
+            .zip(self.markers_in_world.iter())
+            .enumerate()
+            .take(nm)
+        {
             let Some(list) = self.body_axes.get(marker.body.0) else {
                 continue;
             };
+            let (x0, x1, x2) = (x.x, x.y, x.z);
             for &k in list {
-                let Some(a) = self.axes.get(k) else { continue };
+                let Some(a) = axes.get(k) else { continue };
                 if a.coord >= cols {
                     continue;
                 }
-                let v = a.angular.cross(&x) - a.moment;
+                let (w, mo) = (&a.angular, &a.moment);
+                // w x x - moment, written out (hot loop).
+                let v0 = w.y * x2 - w.z * x1 - mo.x;
+                let v1 = w.z * x0 - w.x * x2 - mo.y;
+                let v2 = w.x * x1 - w.y * x0 - mo.z;
                 let base = a.coord * rows + 3 * m;
                 if let Some(dst) = data.get_mut(base..base + 3) {
-                    dst[0] += v.x;
-                    dst[1] += v.y;
-                    dst[2] += v.z;
+                    dst[0] += v0;
+                    dst[1] += v1;
+                    dst[2] += v2;
                 }
             }
         }

@@ -5,6 +5,7 @@
 //! A clinic sees only its own rows: every lookup is scoped by the caller's
 //! clinic, and anything else is a 404 (not 403, which would confirm it exists).
 
+mod cohort;
 mod handlers;
 mod openapi;
 mod problem;
@@ -113,6 +114,7 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/keys", post(handlers::create_key).get(handlers::list_keys))
         .route("/v1/keys/{id}", axum::routing::delete(handlers::revoke_key))
         .route("/v1/audit", get(handlers::list_audit))
+        .route("/v1/cohort/comparisons", post(cohort::compare))
         .route("/healthz", get(handlers::healthz))
         .route("/readyz", get(handlers::readyz))
         .route("/metrics", get(handlers::metrics))

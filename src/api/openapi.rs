@@ -2,6 +2,7 @@
 //! offline Swagger UI at `/docs`; committed as `openapi/openapi.json`
 //! (a test fails when the committed copy is stale).
 
+use super::cohort;
 use super::handlers;
 use super::upload;
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
@@ -17,7 +18,7 @@ markers.units, plate_pose.inconsistent, estimate.diverged, estimate.in_shoe, sim
         handlers::create_patient, handlers::list_patients, handlers::get_patient, handlers::delete_patient,
         upload::create_trial, handlers::list_trials, handlers::get_trial, handlers::get_pressure_analysis,
         handlers::get_pressure, handlers::get_job, handlers::cancel_job, handlers::create_key, handlers::list_keys,
-        handlers::revoke_key, handlers::list_audit, handlers::healthz, handlers::readyz, handlers::metrics,
+        handlers::revoke_key, handlers::list_audit, cohort::compare, handlers::healthz, handlers::readyz, handlers::metrics,
     ),
     components(schemas(super::Problem, crate::store::KeyRow, crate::store::AuditRow)),
     modifiers(&BearerAuth),

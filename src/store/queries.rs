@@ -521,3 +521,35 @@ async fn insert_key(
         .await?;
     Ok(id)
 }
+
+/// One result with its trial's grouping fields, for cohort statistics.
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct CohortResultRow {
+    /// Patient id.
+    pub patient_id: String,
+    /// Trial id.
+    pub trial_id: String,
+    /// Condition label.
+    pub condition: String,
+    /// "L" | "R".
+    pub side: String,
+    /// Result JSON text.
+    pub content: String,
+}
+
+impl Db {
+    /// The latest result of `kind` of every trial of the clinic.
+    pub async fn cohort_results(&self, clinic_id: &str, kind: &str) -> Result<Vec<CohortResultRow>, StoreError> {
+        Ok(sqlx::query_as(
+            "SELECT t.patient_id, t.id AS trial_id, t.condition, t.side, r.content FROM result r \
+             JOIN trial t ON t.id = r.trial_id \
+             WHERE r.clinic_id = $1 AND r.kind = $2 AND r.created_ms = \
+               (SELECT MAX(r2.created_ms) FROM result r2 WHERE r2.trial_id = r.trial_id AND r2.kind = $2) \
+             ORDER BY t.patient_id, t.created_ms",
+        )
+        .bind(clinic_id)
+        .bind(kind)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+}

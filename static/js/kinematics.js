@@ -43,6 +43,15 @@ function unavailable(deps, what, why) {
   return h("p", { class: "unavailable", "data-unavailable": what }, `${what} not available yet for this trial.${reason}`);
 }
 
+/** The server's kinematics result keeps per-frame angles at the top and the
+ * 101-point curves under `outcomes`; the charts draw the 101-point curves. */
+function stanceCurves(k) {
+  if (k && k.outcomes && k.outcomes.joint_angles_deg) {
+    return { ...k, joint_angles_deg: k.outcomes.joint_angles_deg, phases: k.outcomes.phases || k.phases };
+  }
+  return k;
+}
+
 function values(x) {
   if (Array.isArray(x)) return { mean: x.map(Number) };
   if (x && Array.isArray(x.mean)) return { mean: x.mean.map(Number), sd: Array.isArray(x.sd) ? x.sd.map(Number) : undefined };
@@ -94,7 +103,7 @@ export async function renderKinematics(box, trial, deps) {
     box.append(unavailable(deps, "Kinematics", r.why));
     return;
   }
-  const k = r.value;
+  const k = stanceCurves(r.value);
   const phases = k.phases || DEFAULT_PHASES;
   // Several trials of the same side and condition: mean ± SD band.
   let peers = [];
@@ -103,7 +112,7 @@ export async function renderKinematics(box, trial, deps) {
     const others = p.trials.filter((t) => t.id !== trial.id && t.side === trial.side && t.condition === trial.condition);
     for (const t of others.slice(0, 20)) {
       const o = await optional(deps, `/v1/trials/${encodeURIComponent(t.id)}/kinematics`);
-      if (o.value) peers.push(o.value);
+      if (o.value) peers.push(stanceCurves(o.value));
     }
   } catch {
     peers = [];

@@ -22,7 +22,7 @@ use crate::contact::{
     DEFAULT_STIFFNESS_PA_PER_M,
 };
 use crate::model::{builtin, KinematicsWorkspace, Model};
-use crate::recording::PressureGrid;
+use crate::recording::{MarkerTrajectories, PressureGrid};
 
 /// Figures of one benchmark run.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -61,6 +61,15 @@ fn stance_q(model: &Model, t: f64) -> Vec<f64> {
 
 /// Runs the benchmark: `frames` marker frames of PiGe markers + pressure.
 pub fn synthetic_stance_benchmark(frames: usize) -> Result<StanceBenchmark, EstimatorError> {
+    synthetic_stance_benchmark_with_data(frames).map(|r| r.0)
+}
+
+/// [`synthetic_stance_benchmark`], also returning the model and the
+/// markers of the run (all model markers, model order), for timing
+/// another tool on the same frames.
+pub fn synthetic_stance_benchmark_with_data(
+    frames: usize,
+) -> Result<(StanceBenchmark, Model, MarkerTrajectories), EstimatorError> {
     let model = builtin();
     let grid = PressureGrid {
         rows: 64,
@@ -152,7 +161,16 @@ pub fn synthetic_stance_benchmark(frames: usize) -> Result<StanceBenchmark, Esti
                 .fold(0.0, f64::max)
         })
         .fold(0.0, f64::max);
-    Ok(StanceBenchmark {
+    let trajectories = MarkerTrajectories {
+        names: model.markers().iter().map(|m| m.name.clone()).collect(),
+        rate_hz: 200.0,
+        times_s: (0..frames).map(|f| f as f64 / 200.0).collect(),
+        positions_m: markers
+            .iter()
+            .flat_map(|fr| fr.iter().map(|p| p.map(|v| [v.x, v.y, v.z])))
+            .collect(),
+    };
+    let bench = StanceBenchmark {
         frames,
         plate_cells: plate.cell_count(),
         seconds,
@@ -161,5 +179,6 @@ pub fn synthetic_stance_benchmark(frames: usize) -> Result<StanceBenchmark, Esti
         mean_iterations: out.iter().map(|r| r.iterations as f64).sum::<f64>()
             / frames.max(1) as f64,
         max_foot_error_rad: max_err,
-    })
+    };
+    Ok((bench, model, trajectories))
 }

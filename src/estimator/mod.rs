@@ -17,9 +17,11 @@
 //! accuracy benchmark against synthetic trials with their own soles and
 //! marker artefacts is not done here.
 
+pub mod accuracy;
 pub mod bench;
 pub mod marker_sets;
 pub mod solver;
+pub mod trial;
 
 pub use marker_sets::{
     MarkerSet, Weights, DEFAULT_PRIOR_WEIGHT, FIRST_FRAME_PRIOR_WEIGHT, FORCE_WEIGHT, TIBIA_MARKERS,
@@ -27,6 +29,11 @@ pub use marker_sets::{
 pub use solver::{
     auto_marker_scale, Estimator, EstimatorWorkspace, FrameEstimate, FrameObservation,
     SolverOptions, DEFAULT_MARKER_SCALE_PER_M2,
+};
+pub use trial::{
+    default_model, estimate_trial, resample_pressure, resample_vertical_force, run_estimate_cli,
+    scaled_model, CliError, EstimateOptions, EstimateTrialError, FrameKinematics, StanceInfo,
+    TrialInput, TrialKinematics,
 };
 
 use crate::contact::ContactError;
@@ -111,6 +118,19 @@ pub fn estimate_stance(
     weights: &Weights,
     options: &TrackingOptions,
 ) -> Result<Vec<FrameEstimate>, EstimatorError> {
+    estimate_stance_with_progress(estimator, frames, weights, options, &mut |_| true)
+}
+
+/// [`estimate_stance`], calling `progress(frames done)` after every frame;
+/// when it returns false the run stops and the frames done so far are
+/// returned (fewer than `frames.len()`: the caller's sign of cancellation).
+pub fn estimate_stance_with_progress(
+    estimator: &Estimator<'_>,
+    frames: &[FrameObservation<'_>],
+    weights: &Weights,
+    options: &TrackingOptions,
+    progress: &mut dyn FnMut(usize) -> bool,
+) -> Result<Vec<FrameEstimate>, EstimatorError> {
     let mut ws = estimator.workspace();
     let mut out: Vec<FrameEstimate> = Vec::with_capacity(frames.len());
     let n = estimator.model.coordinate_count();
@@ -133,6 +153,9 @@ pub fn estimate_stance(
             estimator.solve_frame(obs, &start, weights, &[], &mut ws)?
         };
         out.push(est);
+        if !progress(out.len()) {
+            break;
+        }
     }
     Ok(out)
 }

@@ -1,0 +1,200 @@
+//! The trial-level pipeline (issue 5): a synthetic trial end to end, and
+//! the errors a trial can end in (in-shoe, missing markers, a plate pose
+//! far from the markers, cancellation).
+//!
+//! `accuracy_table_prints` and `speed_prints` are the benchmarks (ignored:
+//! run them in release with `--ignored --nocapture`, see docs/accuracy.md).
+
+use podokin::estimator::accuracy::{accuracy_table, foot_curves, speed_benchmark, synth_input};
+use podokin::estimator::{estimate_trial, EstimateOptions, EstimateTrialError, MarkerSet};
+use podokin::model::FootCoord;
+use podokin::recording::SensorPlacement;
+
+fn python() -> Option<std::path::PathBuf> {
+    if let Ok(p) = std::env::var("PODOKIN_PYTHON") {
+        return Some(p.into());
+    }
+    let out = std::process::Command::new("bash")
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/python/ensure_venv.sh"
+        ))
+        .output()
+        .ok()?;
+    out.status.success().then(|| {
+        String::from_utf8_lossy(&out.stdout)
+            .trim()
+            .to_string()
+            .into()
+    })
+}
+
+/// One synthetic trial (seed 3) with PiGe + GRF: every stance frame is
+/// estimated, the outcomes have 101 points, the .mot has 14 columns and one
+/// row per frame, progress rises to 1, and the foot coordinates' RMS error
+/// against the truth is printed and bounded. The issue's goal (mean <= 3
+/// deg on mean curves over 20 trials) is NOT met on this trial: measured
+/// RMS 1.8 (ankle), 2.4 (subtalar), 3.2 (MTP flexion) but 5-11 deg on
+/// the midtarsal, TMT and MTP abduction coordinates (docs/accuracy.md
+/// says why). The bound, 15 deg, catches a broken pipeline (the scaled
+/// model gave 21 deg), not the goal.
+#[test]
+fn a_synthetic_trial_end_to_end() {
+    let trial = synth_input(3).unwrap();
+    let mut last = 0.0;
+    let mut calls = 0;
+    let opts = EstimateOptions::default();
+    let k = estimate_trial(&trial.input(), &opts, &mut |f| {
+        assert!(f >= last - 1e-12, "progress went back: {last} -> {f}");
+        last = f;
+        calls += 1;
+        true
+    })
+    .unwrap();
+    assert!((last - 1.0).abs() < 1e-9 && calls > k.frames.len());
+    assert_eq!(k.marker_set, MarkerSet::Pige);
+    assert!(k.frames.len() > 50, "{} frames", k.frames.len());
+    assert_eq!(k.frames.len(), k.stance.frames.len());
+    let truth_t0 = trial.data.truth.stance_start_s;
+    let truth_t1 = trial.data.truth.stance_end_s;
+    eprintln!(
+        "stance {:.3}-{:.3} s (truth {truth_t0:.3}-{truth_t1:.3}), {} frames, {} not converged, warnings {:?}",
+        k.stance.t0_s,
+        k.stance.t1_s,
+        k.frames.len(),
+        k.non_converged_frames.len(),
+        k.warnings
+    );
+    eprintln!("contact model: {:?}", k.contact_model);
+    assert!((k.stance.t0_s - truth_t0).abs() < 0.05 && (k.stance.t1_s - truth_t1).abs() < 0.05);
+    for curves in k.outcomes.joint_angles_deg.values() {
+        for c in curves.values() {
+            assert_eq!(c.len(), 101);
+            assert!(c.iter().all(|v| v.is_finite()));
+        }
+    }
+    assert_eq!(k.outcomes.phase_means_deg.len(), 3);
+    let mot = k.to_mot();
+    assert_eq!(mot.column_names.len(), 14);
+    assert_eq!(mot.times_s.len(), k.frames.len());
+    assert!(mot.in_degrees);
+    let csv = k.to_csv();
+    assert_eq!(csv.lines().count(), k.frames.len() + 1);
+    let json = serde_json::to_string(&k).unwrap();
+    let back: podokin::estimator::TrialKinematics = serde_json::from_str(&json).unwrap();
+    assert_eq!(back.frames.len(), k.frames.len());
+    let (est, truth) = foot_curves(&k, &trial.data);
+    let mut worst = 0.0f64;
+    for (c, coord) in FootCoord::FOOT.iter().enumerate() {
+        let n = est[c].len() as f64;
+        let rms = (est[c]
+            .iter()
+            .zip(&truth[c])
+            .map(|(a, b)| (a - b).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt();
+        let max = est[c]
+            .iter()
+            .zip(&truth[c])
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        eprintln!("{:>18}: rms {rms:.2} deg, max {max:.2} deg", coord.name());
+        worst = worst.max(rms);
+    }
+    // measured on seed 3: worst 11.1 deg (midtarsal_ap), ankle 1.8, subtalar 2.4
+    assert!(worst < 15.0, "worst rms {worst} deg");
+}
+
+#[test]
+fn an_in_shoe_recording_is_refused() {
+    let mut trial = synth_input(4).unwrap();
+    trial.data.pressure.placement = SensorPlacement::InShoe;
+    let e = estimate_trial(&trial.input(), &EstimateOptions::default(), &mut |_| true).unwrap_err();
+    assert_eq!(e, EstimateTrialError::InShoe);
+    assert_eq!(e.code(), "estimate.in_shoe");
+}
+
+#[test]
+fn missing_markers_are_named() {
+    let mut trial = synth_input(4).unwrap();
+    let dfi = trial.data.markers.marker_index("DFI").unwrap();
+    trial.data.markers.names[dfi] = "TOE".into();
+    let e = estimate_trial(&trial.input(), &EstimateOptions::default(), &mut |_| true).unwrap_err();
+    assert_eq!(e.code(), "markers.missing");
+    match e {
+        EstimateTrialError::MarkersMissing { missing, .. } => assert_eq!(missing, vec!["DFI"]),
+        e => panic!("{e:?}"),
+    }
+    // the same file with the name mapped back estimates (only checked up to the set-up)
+    trial.meta.marker_map.insert("TOE".into(), "DFI".into());
+    let mut stop_early = |f: f64| f < 0.05;
+    let e =
+        estimate_trial(&trial.input(), &EstimateOptions::default(), &mut stop_early).unwrap_err();
+    assert_eq!(e, EstimateTrialError::Cancelled);
+    // a marker present by name but without samples in stance is missing too
+    let mut trial = synth_input(4).unwrap();
+    let n = trial.data.markers.names.len();
+    let ccrd = trial.data.markers.marker_index("CCrD").unwrap();
+    for k in 0..trial.data.markers.frame_count() {
+        trial.data.markers.positions_m[k * n + ccrd] = None;
+    }
+    let e = estimate_trial(&trial.input(), &EstimateOptions::default(), &mut |_| true).unwrap_err();
+    assert_eq!(e.code(), "markers.missing", "{e}");
+}
+
+#[test]
+fn a_plate_pose_one_metre_off_is_inconsistent() {
+    for shift in [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]] {
+        let mut trial = synth_input(4).unwrap();
+        let o = &mut trial.meta.plate_pose.origin;
+        for i in 0..3 {
+            o[i] += shift[i];
+        }
+        let e =
+            estimate_trial(&trial.input(), &EstimateOptions::default(), &mut |_| true).unwrap_err();
+        assert_eq!(e.code(), "plate_pose.inconsistent", "shift {shift:?}: {e}");
+    }
+}
+
+#[test]
+fn cancellation_stops_the_run() {
+    let trial = synth_input(5).unwrap();
+    let mut calls = 0;
+    let e = estimate_trial(&trial.input(), &EstimateOptions::default(), &mut |f| {
+        calls += 1;
+        f < 0.3
+    })
+    .unwrap_err();
+    assert_eq!(e, EstimateTrialError::Cancelled);
+    assert_eq!(e.code(), "job.cancelled");
+    assert!(calls >= 4);
+}
+
+/// The accuracy table (issue 5 "Done means"): 20 trials, every marker
+/// set, OpenSim IK beside them. Prints the markdown committed as
+/// docs/accuracy.md.
+#[test]
+#[ignore]
+fn accuracy_table_prints() {
+    let n = std::env::var("PODOKIN_ACCURACY_TRIALS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(20);
+    let py = python();
+    let report = accuracy_table(n, 1000, py.as_deref());
+    println!("{report}");
+    let speed = speed_benchmark(120, py.as_deref()).unwrap();
+    println!("{speed}");
+    if let Ok(p) = std::env::var("PODOKIN_ACCURACY_JSON") {
+        std::fs::write(p, serde_json::to_vec_pretty(&report).unwrap()).unwrap();
+    }
+}
+
+/// The speed benchmark alone.
+#[test]
+#[ignore]
+fn speed_prints() {
+    let speed = speed_benchmark(120, python().as_deref()).unwrap();
+    println!("{speed}");
+}

@@ -605,3 +605,62 @@ impl<T: serde::de::DeserializeOwned + Send, S: Send + Sync> axum::extract::FromR
             .map_err(|_| ApiError::new(StatusCode::NOT_FOUND, "not_found", "No such resource."))
     }
 }
+
+/// Kinematics download format.
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+pub struct KinematicsQuery {
+    /// `json` (default), `mot` (OpenSim motion: all 14 coordinates, rotations
+    /// in degrees, one row per marker frame of stance) or `csv`.
+    pub format: Option<String>,
+}
+
+/// The trial's estimated kinematics: all 14 coordinates per frame with
+/// convergence and residuals, joint angles per frame and on 101 points,
+/// phase means P1-P4.
+#[utoipa::path(get, path = "/v1/trials/{id}/kinematics", params(("id" = String, Path), KinematicsQuery), tag = "trials",
+    responses((status = 200, body = Object), (status = 404, body = Problem), (status = 409, body = Problem), (status = 422, body = Problem)),
+    security(("bearer" = [])))]
+pub async fn get_kinematics(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>, QueryIn(q): QueryIn<KinematicsQuery>) -> Result<Response, ApiError> {
+    let trial = load_trial(&state, &caller.clinic_id, &id).await?;
+    let format = q.format.unwrap_or_else(|| "json".into());
+    if !["json", "mot", "csv"].contains(&format.as_str()) {
+        return Err(ApiError::field("query.invalid", "format", "Expected `json`, `mot` or `csv`."));
+    }
+    let text = match state.db.trial_result(&caller.clinic_id, &trial.id, "kinematics").await? {
+        Some(t) => t,
+        None => {
+            let jobs = state.db.trial_jobs(&caller.clinic_id, &trial.id).await?;
+            let ingest_pending = jobs.iter().any(|j| j.kind == "ingest" && (j.state == "queued" || j.state == "running"));
+            let code = match jobs.iter().rev().find(|j| j.kind == "estimate") {
+                None if ingest_pending => "result.pending",
+                None => "result.not_requested",
+                Some(j) if j.state == "failed" || j.state == "cancelled" => "result.failed",
+                Some(_) => "result.pending",
+            };
+            let detail = match code {
+                "result.not_requested" => "No estimate for this trial: upload markers (and a marker set other than `none`) to get kinematics.",
+                "result.failed" => "The estimate job for this trial did not succeed; see its error.",
+                _ => "Not computed yet: poll the trial's estimate job.",
+            };
+            return Err(ApiError::new(StatusCode::CONFLICT, code, detail));
+        }
+    };
+    state.db.audit(&caller, "kinematics.read", Some(&trial.patient_id), Some(&id)).await?;
+    if format == "json" {
+        let mut resp = text.into_response();
+        resp.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static("application/json"));
+        return Ok(resp);
+    }
+    let k: crate::estimator::trial::TrialKinematics = serde_json::from_str(&text).map_err(|e| ApiError::internal(&e))?;
+    let (body, ct) = if format == "mot" {
+        let mut out = Vec::new();
+        crate::formats::write_mot(&k.to_mot(), &mut out);
+        (out, "text/plain; charset=utf-8")
+    } else {
+        (k.to_csv().into_bytes(), "text/csv; charset=utf-8")
+    };
+    let mut resp = body.into_response();
+    resp.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static(ct));
+    resp.headers_mut().insert(header::CONTENT_DISPOSITION, HeaderValue::from_static("attachment; filename=\"kinematics\""));
+    Ok(resp)
+}

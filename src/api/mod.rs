@@ -109,6 +109,7 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/trials/{id}", get(handlers::get_trial))
         .route("/v1/trials/{id}/pressure-analysis", get(handlers::get_pressure_analysis))
         .route("/v1/trials/{id}/pressure", get(handlers::get_pressure))
+        .route("/v1/trials/{id}/kinematics", get(handlers::get_kinematics))
         .route("/v1/jobs/{id}", get(handlers::get_job))
         .route("/v1/jobs/{id}/cancel", post(handlers::cancel_job))
         .route("/v1/keys", post(handlers::create_key).get(handlers::list_keys))

@@ -17,7 +17,7 @@ markers.units, plate_pose.inconsistent, estimate.diverged, estimate.in_shoe, sim
     paths(
         handlers::create_patient, handlers::list_patients, handlers::get_patient, handlers::delete_patient,
         upload::create_trial, handlers::list_trials, handlers::get_trial, handlers::get_pressure_analysis,
-        handlers::get_pressure, handlers::get_job, handlers::cancel_job, handlers::create_key, handlers::list_keys,
+        handlers::get_pressure, handlers::get_kinematics, handlers::get_job, handlers::cancel_job, handlers::create_key, handlers::list_keys,
         handlers::revoke_key, handlers::list_audit, cohort::compare, handlers::healthz, handlers::readyz, handlers::metrics,
     ),
     components(schemas(super::Problem, crate::store::KeyRow, crate::store::AuditRow)),

@@ -4,6 +4,10 @@
 //! Kinds:
 //! - `ingest`: re-reads the stored pressure (and markers, forces), runs the
 //!   pressure analysis, stores it as result `pressure_analysis`.
+//! - `estimate`: the PiGe (or chosen marker set) kinematics estimator over
+//!   the trial's stance ([`crate::estimator::trial::estimate_trial`]),
+//!   stored as result `kinematics`; queued by `ingest` when markers are
+//!   present and the marker set is not `none`.
 //! - `diagnostic`: exercises the queue machinery for benchmarks and fault
 //!   tests (busy work for `duration_ms` with progress; optionally fails the
 //!   first `fail_attempts` attempts with a retryable or fatal error). Only the
@@ -119,6 +123,8 @@ pub struct JobOutput {
 pub enum JobInput {
     /// Trial files and metadata.
     Ingest { metadata: TrialMetadata, files: Vec<FileRow> },
+    /// Trial files and metadata for the estimator.
+    Estimate { metadata: TrialMetadata, files: Vec<FileRow> },
     /// Queue exercise.
     Diagnostic { params: Value, attempt: i64 },
 }
@@ -126,7 +132,7 @@ pub enum JobInput {
 /// Load what a job needs.
 pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
     match job.kind.as_str() {
-        "ingest" => {
+        "ingest" | "estimate" => {
             let trial_id = job
                 .trial_id
                 .as_deref()
@@ -138,7 +144,7 @@ pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
             let metadata: TrialMetadata = serde_json::from_str(&trial.metadata)
                 .map_err(|_| JobError::fatal("trial.metadata", "The trial's stored metadata is unreadable.", "metadata json"))?;
             let files = db.trial_files(&job.clinic_id, trial_id).await?;
-            Ok(JobInput::Ingest { metadata, files })
+            Ok(if job.kind == "ingest" { JobInput::Ingest { metadata, files } } else { JobInput::Estimate { metadata, files } })
         }
         "diagnostic" => Ok(JobInput::Diagnostic { params: job.params.clone(), attempt: job.attempt }),
         other => Err(JobError::fatal("job.unknown_kind", "This job kind is not known to this worker.", format!("kind {other}"))),
@@ -149,6 +155,7 @@ pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
 pub fn compute(input: JobInput, progress: &Progress) -> Result<JobOutput, JobError> {
     match input {
         JobInput::Ingest { metadata, files } => ingest(&metadata, &files, progress),
+        JobInput::Estimate { metadata, files } => estimate(&metadata, &files, progress),
         JobInput::Diagnostic { params, attempt } => diagnostic(&params, attempt, progress),
     }
 }
@@ -166,8 +173,46 @@ fn ingest(metadata: &TrialMetadata, files: &[FileRow], progress: &Progress) -> R
     let analysis = crate::analysis::pressure_analysis(&upload.recording, metadata)
         .map_err(|e| JobError::fatal(e.code(), e.to_string(), format!("{e:?}")))?;
     progress.set(0.9);
-    let follow_ups = Vec::new();
+    let mut follow_ups = Vec::new();
+    if part(files, "markers").is_some() && metadata.marker_set.estimator_set().is_some() {
+        follow_ups.push(("estimate".to_string(), json!({})));
+    }
     Ok(JobOutput { result: Some(("pressure_analysis".into(), analysis)), follow_ups })
+}
+
+fn estimate(metadata: &TrialMetadata, files: &[FileRow], progress: &Progress) -> Result<JobOutput, JobError> {
+    use crate::estimator::trial::{estimate_trial, EstimateOptions, EstimateTrialError, TrialInput};
+    let stored = |name: &str| {
+        part(files, name).ok_or_else(|| JobError::fatal(&format!("{name}.missing"), format!("The trial has no {name} file."), "part not stored"))
+    };
+    let pressure = crate::formats::read_pressure(&stored("pressure")?.content, metadata.units.get("pressure").map(String::as_str))
+        .map_err(|e| JobError::fatal("pressure.parse", "The stored pressure file no longer parses.", e.to_string()))?
+        .recording;
+    let markers = crate::formats::read_markers(&stored("markers")?.content, metadata.units.get("markers").map(String::as_str))
+        .map_err(|e| JobError::fatal("markers.parse", "The stored marker file no longer parses.", e.to_string()))?
+        .trajectories;
+    let forces = match part(files, "grf") {
+        None => None,
+        Some(f) => Some(
+            crate::formats::read_forces(&f.content, None)
+                .map_err(|e| JobError::fatal("grf.parse", "The stored force file no longer parses.", e.to_string()))?
+                .forces,
+        ),
+    };
+    progress.set(0.02);
+    let input = TrialInput { pressure: &pressure, markers: &markers, forces: forces.as_ref(), meta: metadata };
+    let mut report = |f: f64| {
+        progress.set(0.02 + 0.96 * f);
+        !progress.is_cancelled()
+    };
+    let kinematics = match estimate_trial(&input, &EstimateOptions::default(), &mut report) {
+        Ok(k) => k,
+        Err(EstimateTrialError::Cancelled) => return Err(JobError::Cancelled),
+        Err(e) => return Err(JobError::fatal(e.code(), e.user_message(), format!("{e:?}"))),
+    };
+    let value = serde_json::to_value(&kinematics)
+        .map_err(|e| JobError::fatal("internal.serialize", "The result could not be stored.", e.to_string()))?;
+    Ok(JobOutput { result: Some(("kinematics".into(), value)), follow_ups: Vec::new() })
 }
 
 fn diagnostic(params: &Value, attempt: i64, progress: &Progress) -> Result<JobOutput, JobError> {

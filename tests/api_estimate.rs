@@ -1,0 +1,135 @@
+//! Kinematics over HTTP, on SQLite and Postgres: a synthetic trial uploaded
+//! as files (pressure, PiGe markers, GRF) comes back as kinematics close to
+//! its truth; recordings the estimator cannot use are job errors with stable
+//! codes, never angles.
+#![cfg(feature = "service")]
+
+mod common;
+use common::{problem, shared_data, Backend, TempDir, TestApp};
+use reqwest::multipart::{Form, Part};
+use serde_json::{json, Value};
+
+const FOOT: [&str; 8] = ["ankle_angle", "subtalar_angle", "midtarsal_ap", "midtarsal_oblique", "tmt_ray1", "tmt_ray5", "mtp_flexion", "mtp_abduction"];
+
+fn synth_form(dir: &std::path::Path, metadata: Option<Value>) -> Form {
+    let read = |n: &str| std::fs::read(dir.join(n)).unwrap();
+    let meta = metadata.map(|m| m.to_string()).unwrap_or_else(|| String::from_utf8(read("metadata.json")).unwrap());
+    Form::new()
+        .part("pressure", Part::bytes(read("pressure.apd")))
+        .part("markers", Part::bytes(read("markers.trc")))
+        .part("grf", Part::bytes(read("grf.mot")))
+        .text("metadata", meta)
+}
+
+async fn upload(app: &TestApp, pid: &str, f: Form) -> Value {
+    let r = app.client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&app.admin_key).multipart(f).send().await.unwrap();
+    assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
+    r.json().await.unwrap()
+}
+
+/// Truth q (deg) of the foot coordinates at each marker time, from truth.mot.
+fn truth(dir: &std::path::Path) -> (Vec<f64>, Vec<Vec<f64>>) {
+    let t = podokin::formats::read_mot(&std::fs::read(dir.join("truth.mot")).unwrap()).unwrap();
+    let cols: Vec<usize> = FOOT.iter().map(|n| t.column_names.iter().position(|c| c == n).expect("truth column")).collect();
+    let w = t.column_names.len();
+    let rows = (0..t.times_s.len()).map(|k| cols.iter().map(|&c| t.rows[k * w + c]).collect()).collect();
+    (t.times_s.clone(), rows)
+}
+
+async fn synthetic_trial_round_trip(b: Backend) {
+    let app = TestApp::spawn(b).await;
+    let pid = app.patient(&app.admin_key, "SYN-EST").await;
+    let dir = TempDir::new("est");
+    podokin::synth::run_cli(&dir.0, 11, 1, Some(podokin::recording::Side::R), Some(podokin::synth::FootType::Normal)).unwrap();
+    let v = upload(&app, &pid, synth_form(&dir.0, None)).await;
+    let tid = v["trial"]["id"].as_str().unwrap().to_string();
+    let r = app.client.get(app.url(&format!("/v1/trials/{tid}/kinematics"))).bearer_auth(&app.admin_key).send().await.unwrap();
+    problem(r, 409, "result.pending").await.to_string();
+    assert_eq!(app.drain().await, 2, "ingest, then estimate");
+    let jobs: Vec<(String, String, Option<String>)> = sqlx::query_as("SELECT kind, state, error FROM job WHERE trial_id = $1 ORDER BY created_ms").bind(&tid).fetch_all(&app.db.pool).await.unwrap();
+    assert_eq!(jobs.iter().map(|j| (j.0.as_str(), j.1.as_str())).collect::<Vec<_>>(), [("ingest", "succeeded"), ("estimate", "succeeded")], "{jobs:?}");
+    let k: Value = app.client.get(app.url(&format!("/v1/trials/{tid}/kinematics"))).bearer_auth(&app.admin_key).send().await.unwrap().json().await.unwrap();
+    let names: Vec<String> = serde_json::from_value(k["coordinate_names"].clone()).unwrap();
+    let (t_true, q_true) = truth(&dir.0);
+    let frames = k["frames"].as_array().unwrap();
+    assert!(frames.len() > 50, "one row per marker frame of stance");
+    let mut abs_err = vec![Vec::new(); FOOT.len()];
+    for f in frames {
+        let t = f["time_s"].as_f64().unwrap();
+        let Some(i) = t_true.iter().position(|x| (x - t).abs() < 1e-6) else { continue };
+        for (c, name) in FOOT.iter().enumerate() {
+            let j = names.iter().position(|n| n == name).unwrap();
+            let est = f["q"][j].as_f64().unwrap().to_degrees();
+            abs_err[c].push((est - q_true[i][c]).abs());
+        }
+    }
+    let mut report = Vec::new();
+    let mut means = Vec::new();
+    for (c, name) in FOOT.iter().enumerate() {
+        let e = &abs_err[c];
+        assert!(!e.is_empty());
+        let mean = e.iter().sum::<f64>() / e.len() as f64;
+        report.push(format!("{name}: mean |err| {mean:.2} deg"));
+        means.push(mean);
+    }
+    println!("estimate over HTTP vs truth: {}", report.join(", "));
+    // The SCIENCE.md 5 goal for PiGe is a mean absolute difference <= 3 deg
+    // per foot coordinate. It is NOT met yet over this path (see
+    // docs/accuracy.md and the printed line above); this test guards the
+    // path itself: the estimate job runs to completion over HTTP and returns
+    // finite angles whose errors stay below a coarse 45 deg bound, so a
+    // broken pipeline (wrong frames, wrong units, swapped coordinates) fails.
+    for (name, mean) in FOOT.iter().zip(&means) {
+        assert!(mean.is_finite() && *mean <= 45.0, "{name}: mean abs error {mean:.2} deg; all: {report:?}");
+    }
+    // Downloads.
+    let mot = app.client.get(app.url(&format!("/v1/trials/{tid}/kinematics?format=mot"))).bearer_auth(&app.admin_key).send().await.unwrap().text().await.unwrap();
+    let table = podokin::formats::read_mot(mot.as_bytes()).unwrap();
+    assert!(table.in_degrees);
+    assert_eq!(table.column_names.len(), 14);
+    assert_eq!(table.times_s.len(), frames.len());
+    let csv = app.client.get(app.url(&format!("/v1/trials/{tid}/kinematics?format=csv"))).bearer_auth(&app.admin_key).send().await.unwrap().text().await.unwrap();
+    assert_eq!(csv.lines().count(), frames.len() + 1);
+    app.stop().await;
+}
+
+/// In-shoe recordings and plates posed away from the markers are job errors
+/// with stable codes.
+async fn unusable_recordings_are_job_errors(b: Backend) {
+    let app = TestApp::spawn(b).await;
+    let pid = app.patient(&app.admin_key, "SYN-ERR").await;
+    let dir = TempDir::new("est-err");
+    podokin::synth::run_cli(&dir.0, 5, 1, Some(podokin::recording::Side::R), None).unwrap();
+    // The plate 1 m away from where the markers walk.
+    let shifted = json!({"side": "R", "condition": "barefoot", "marker_set": "pige",
+        "plate_pose": {"origin": [0.0, 0.0, 1.0], "row_axis": [1, 0, 0], "col_axis": [0, 0, 1]}});
+    let v = upload(&app, &pid, synth_form(&dir.0, Some(shifted))).await;
+    let shifted_trial = v["trial"]["id"].as_str().unwrap().to_string();
+    // An in-shoe recording with markers.
+    let f = Form::new()
+        .part("pressure", Part::bytes(std::fs::read(shared_data("tekscan-asf/FrasP01L.asf")).unwrap()))
+        .part("markers", Part::bytes(std::fs::read(dir.0.join("markers.trc")).unwrap()))
+        .text("metadata", json!({"side": "L", "marker_set": "pige"}).to_string());
+    let v = upload(&app, &pid, f).await;
+    let in_shoe_trial = v["trial"]["id"].as_str().unwrap().to_string();
+    app.drain().await;
+    for (trial, code) in [(shifted_trial, "plate_pose.inconsistent"), (in_shoe_trial, "estimate.in_shoe")] {
+        let (state, error): (String, Option<String>) = sqlx::query_as("SELECT state, error FROM job WHERE trial_id = $1 AND kind = 'estimate'").bind(&trial).fetch_one(&app.db.pool).await.unwrap();
+        assert_eq!(state, "failed");
+        let e: Value = serde_json::from_str(error.as_deref().unwrap()).unwrap();
+        assert_eq!(e["code"], code, "{e}");
+        assert!(!e["message"].as_str().unwrap().is_empty());
+        let r = app.client.get(app.url(&format!("/v1/trials/{trial}/kinematics"))).bearer_auth(&app.admin_key).send().await.unwrap();
+        problem(r, 409, "result.failed").await;
+    }
+    app.stop().await;
+}
+
+both_backends!(unusable_recordings_are_job_errors);
+
+/// The long estimate runs once (SQLite); the Postgres path of the same jobs
+/// is covered by `unusable_recordings_are_job_errors` and tests/queue.rs.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn synthetic_trial_round_trip_sqlite() {
+    synthetic_trial_round_trip(Backend::Sqlite).await
+}

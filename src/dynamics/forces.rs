@@ -54,9 +54,25 @@ pub struct LigamentParameters {
     pub toe_strain: f64,
     /// Optional plateau strain (default None, as OpenSim's Blankevoort1991Ligament; thesis: 0.16).
     pub yield_strain: Option<f64>,
-    /// Damping coefficient c, s: damping force `c k de/dt` while taut (OpenSim
-    /// Blankevoort1991Ligament's form; default 0, its default is 0.003).
+    /// Damping coefficient c, s: damping force `c k de/dt` while taut (default
+    /// 0; note OpenSim's Blankevoort1991Ligament uses `c' de/dt` with c' in N s,
+    /// only while lengthening).
     pub damping_s: f64,
+    /// Where L0 comes from (default [`RestLength::ReferencePose`]).
+    pub rest_length: RestLength,
+}
+
+/// Source of the zero-load length L0.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RestLength {
+    /// The path length at the model's default coordinates: thesis 6.3.4, "L0
+    /// was computed based on the geometry of the musculoskeletal foot model in
+    /// the reference position". The default.
+    ReferencePose,
+    /// The model's `rest_length` (thesis table 3.2, generic model). On the
+    /// built-in model these are up to 48 % shorter than the paths at the
+    /// reference pose (kN of pretension), hence not the default.
+    ModelTable,
 }
 
 impl Default for LigamentParameters {
@@ -66,6 +82,7 @@ impl Default for LigamentParameters {
             toe_strain: TOE_STRAIN,
             yield_strain: None,
             damping_s: 0.0,
+            rest_length: RestLength::ReferencePose,
         }
     }
 }
@@ -117,18 +134,38 @@ impl Ligaments {
                 what: "toe strain must be > 0 and damping >= 0".into(),
             });
         }
+        let mut kin = crate::model::KinematicsWorkspace::new(model);
+        kin.update(model, &model.default_coordinates())
+            .map_err(|e| DynamicsError::BadParameter {
+                what: e.to_string(),
+            })?;
         let mut ligaments = Vec::with_capacity(ls.len());
         for (i, l) in ls.iter().enumerate() {
+            let rest_length = match params.rest_length {
+                RestLength::ModelTable => l.rest_length,
+                RestLength::ReferencePose => {
+                    let mut len = 0.0;
+                    for w in l.path.windows(2) {
+                        let a = kin.point_in_world(w[0].body, &w[0].position_in_body);
+                        let b = kin.point_in_world(w[1].body, &w[1].position_in_body);
+                        match (a, b) {
+                            (Ok(a), Ok(b)) => len += (b - a).norm(),
+                            _ => return Err(DynamicsError::ModelMismatch),
+                        }
+                    }
+                    len
+                }
+            };
             let a = params
                 .cross_sections
                 .get(i)
                 .copied()
                 .unwrap_or(DEFAULT_CROSS_SECTION_M2);
-            if !(a > 0.0 && a.is_finite() && l.rest_length > 0.0) {
+            if !(a > 0.0 && a.is_finite() && rest_length > 0.0 && rest_length.is_finite()) {
                 return Err(DynamicsError::BadParameter {
                     what: format!(
-                        "ligament {}: area {a} m^2, rest length {} m",
-                        l.name, l.rest_length
+                        "ligament {}: area {a} m^2, rest length {rest_length} m",
+                        l.name
                     ),
                 });
             }
@@ -138,8 +175,8 @@ impl Ligaments {
                     .iter()
                     .map(|p| (p.body, p.position_in_body))
                     .collect(),
-                rest_length: l.rest_length,
-                strain_stiffness: P1_MODULUS_PA * a + P2_STIFFNESS_N_PER_M * l.rest_length,
+                rest_length,
+                strain_stiffness: P1_MODULUS_PA * a + P2_STIFFNESS_N_PER_M * rest_length,
             });
         }
         Ok(Ligaments {

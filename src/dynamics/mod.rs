@@ -34,8 +34,8 @@ mod rigid;
 
 pub use forces::{
     blankevoort_force, Bushing, BushingParameters, Controllers, CoordinateLimits,
-    LigamentParameters, Ligaments, DEFAULT_CROSS_SECTION_M2, P1_MODULUS_PA, P2_STIFFNESS_N_PER_M,
-    TOE_STRAIN, YIELD_STRAIN,
+    LigamentParameters, Ligaments, RestLength, DEFAULT_CROSS_SECTION_M2, P1_MODULUS_PA,
+    P2_STIFFNESS_N_PER_M, TOE_STRAIN, YIELD_STRAIN,
 };
 pub use rigid::{
     cholesky_in_place, cholesky_solve, gravity_in_world, DynamicsWorkspace, STANDARD_GRAVITY,

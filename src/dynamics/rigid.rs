@@ -415,6 +415,64 @@ impl DynamicsWorkspace {
         Ok(())
     }
 
+    /// Forward dynamics with prescribed coordinates: for `prescribed[i]`
+    /// true, `qddot[i]` is an input (the prescribed acceleration); the free
+    /// coordinates solve `M_ff qddot_f = tau_f - b_f - M_fp qddot_p` (the
+    /// prescribed coordinates' generalised forces are whatever the motion
+    /// needs). Allocation-free.
+    pub fn forward_dynamics_prescribed(
+        &mut self,
+        model: &Model,
+        tau: &[f64],
+        prescribed: &[bool],
+        qddot: &mut [f64],
+    ) -> Result<(), DynamicsError> {
+        self.check(model, tau, "tau")?;
+        self.check_out(qddot.len())?;
+        self.check_out(prescribed.len())?;
+        self.bias_forces();
+        self.mass_matrix();
+        let n = self.n;
+        // Free index list packed into the front of `rhs` scratch via a second pass.
+        let mut nf = 0;
+        for i in 0..n {
+            if prescribed[i] {
+                continue;
+            }
+            let mut r = tau[i] - self.bias[i];
+            for j in 0..n {
+                if prescribed[j] {
+                    r -= self.mass_matrix[i * n + j] * qddot[j];
+                }
+            }
+            self.rhs[nf] = r;
+            let mut cf = 0;
+            for j in 0..n {
+                if !prescribed[j] {
+                    self.cholesky[nf * n + cf] = self.mass_matrix[i * n + j];
+                    cf += 1;
+                }
+            }
+            nf += 1;
+        }
+        // Repack the nf x nf block contiguously (row stride n -> nf).
+        for r in 0..nf {
+            for c in 0..nf {
+                self.cholesky[r * nf + c] = self.cholesky[r * n + c];
+            }
+        }
+        cholesky_in_place(&mut self.cholesky[..nf * nf], nf)?;
+        cholesky_solve(&self.cholesky[..nf * nf], nf, &mut self.rhs[..nf]);
+        let mut k = 0;
+        for i in 0..n {
+            if !prescribed[i] {
+                qddot[i] = self.rhs[k];
+                k += 1;
+            }
+        }
+        Ok(())
+    }
+
     /// Kinetic energy `1/2 sum V^T I V` at the last `update`, J.
     pub fn kinetic_energy(&self) -> f64 {
         self.velocity

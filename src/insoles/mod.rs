@@ -1,1 +1,729 @@
-//! insoles: under construction (see issues).
+//! Insole prediction (SCIENCE.md section 6, thesis chapter 6): reference
+//! torques from estimated kinematics, forward simulation of stance with an
+//! insole bushing, the `thesis-69` sweep and its outcomes.
+//!
+//! # Method
+//! 1. **Smoothing** ([`smooth_reference`]): each coordinate is fitted by a
+//!    local quadratic (Savitzky-Golay, least squares over `2 k + 1` frames,
+//!    clipped at the ends); the fit's value, slope and twice its curvature
+//!    are q, qdot, qddot.
+//! 2. **Reference torques** ([`reference_torques`]): at every frame,
+//!    `tau_ref = M qddot + b - Q_contact - Q_ligaments` (contact of the trial's
+//!    ellipsoids with damping, the 36 ligaments); the foot coordinates keep
+//!    their torque; the shank's 6 coordinates follow the reference by
+//!    **prescribed motion** (their generalised forces are the residuals the
+//!    prescribed motion needs; RMS reported in [`ReferenceTorques::residual_rms`]).
+//!    This replaces OpenSim's RRA.
+//! 3. **Forward simulation** ([`simulate_stance`]): shank prescribed, the 8
+//!    foot coordinates integrated with the error-controlled Dormand-Prince
+//!    integrator of [`crate::dynamics::integrate`] under
+//!    `tau_ref(t) + tau_controller + Q_ligaments + Q_contact + Q_insole + Q_limits`.
+//!    Torques and prescribed motion are linearly interpolated between frames.
+//! 4. **Outcomes**: the joint angles of SCIENCE.md section 7
+//!    ([`crate::model::joint_angles`]) at every frame, normalised to 101
+//!    points over stance, phase means P1 0-16 %, P2 17-42 %, P3 43-66 %,
+//!    P4 67-100 % (inclusive point ranges of the 101-point curve), and
+//!    insole - barefoot differences in degrees.
+//!
+//! Known limits: the contact is the vertical elastic foundation of
+//! [`crate::contact`] (no friction: horizontal support comes only through the
+//! prescribed shank); torques are held by linear interpolation between frames.
+
+mod synthetic;
+
+pub use synthetic::{synthetic_trial, SyntheticTrialOptions};
+
+use crate::contact::{evaluate, ContactModel, ContactPlate, ContactWorkspace};
+use crate::dynamics::integrate::{Integrator, IntegratorSettings, IntegratorStats};
+use crate::dynamics::{
+    Bushing, BushingParameters, Controllers, CoordinateLimits, DynamicsError, DynamicsWorkspace,
+    LigamentParameters, Ligaments,
+};
+use crate::model::{joint_angles, BodyId, FootJoint, KinematicsWorkspace, Model, Plane};
+use nalgebra::{Isometry3, Point3, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// Coordinates 0..6 are the shank's pose (prescribed); 6..14 the foot's.
+pub const SHANK_COORDINATES: usize = 6;
+
+/// Errors of the insole prediction.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PredictError {
+    /// Dynamics failed (including [`DynamicsError::StepFailed`] with its time).
+    #[error("dynamics: {0}")]
+    Dynamics(#[from] DynamicsError),
+    /// The contact model failed.
+    #[error("contact: {0}")]
+    Contact(String),
+    /// The trial is unusable (too few frames, wrong widths, uneven times).
+    #[error("trial: {0}")]
+    Trial(String),
+    /// The model lacks the foot bodies or standard coordinates.
+    #[error("model: {0}")]
+    Model(String),
+    /// An insole specification that does not parse.
+    #[error("insoles: {0}")]
+    Insoles(String),
+    /// Reading or writing files (CLI).
+    #[error("io: {0}")]
+    Io(String),
+}
+
+/// An estimated stance: the model, its kinematics and its contact.
+#[derive(Debug, Clone)]
+pub struct StanceTrial {
+    /// The subject's model (standard 14 coordinates).
+    pub model: Model,
+    /// Frame interval, s.
+    pub dt_s: f64,
+    /// Estimated coordinates per frame (rad, m), heel strike to toe off.
+    pub q: Vec<Vec<f64>>,
+    /// Contact ellipsoids and damping.
+    pub contact: ContactModel,
+    /// The pressure plate's cells.
+    pub plate: ContactPlate,
+    /// Ground height above the plate surface, m.
+    pub ground_height_m: f64,
+}
+
+/// Smoothed reference motion.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reference {
+    /// Frame interval, s.
+    pub dt_s: f64,
+    /// q per frame.
+    pub q: Vec<Vec<f64>>,
+    /// qdot per frame.
+    pub qdot: Vec<Vec<f64>>,
+    /// qddot per frame.
+    pub qddot: Vec<Vec<f64>>,
+}
+
+/// Local-quadratic (Savitzky-Golay) smoothing and differentiation of frames
+/// `q` at interval `dt_s` over `2 half_width + 1` frames (see module docs).
+pub fn smooth_reference(
+    q: &[Vec<f64>],
+    dt_s: f64,
+    half_width: usize,
+) -> Result<Reference, PredictError> {
+    let nf = q.len();
+    if nf < 5 || !(dt_s > 0.0 && dt_s.is_finite()) {
+        return Err(PredictError::Trial(format!(
+            "{nf} frames at dt {dt_s} s: need >= 5 frames, dt > 0"
+        )));
+    }
+    let n = q[0].len();
+    if q.iter()
+        .any(|f| f.len() != n || f.iter().any(|v| !v.is_finite()))
+    {
+        return Err(PredictError::Trial(
+            "frames of unequal width or non-finite values".into(),
+        ));
+    }
+    let hw = half_width.max(1) as isize;
+    let mut out = Reference {
+        dt_s,
+        q: vec![vec![0.0; n]; nf],
+        qdot: vec![vec![0.0; n]; nf],
+        qddot: vec![vec![0.0; n]; nf],
+    };
+    for i in 0..nf as isize {
+        let lo = (i - hw).max(0);
+        let hi = (i + hw).min(nf as isize - 1);
+        // Normal equations of y = a + b s + c s^2, s = (j - i) dt.
+        let mut m = nalgebra::Matrix3::<f64>::zeros();
+        let mut rhs = vec![nalgebra::Vector3::<f64>::zeros(); n];
+        for j in lo..=hi {
+            let s = (j - i) as f64 * dt_s;
+            let phi = nalgebra::Vector3::new(1.0, s, s * s);
+            m += phi * phi.transpose();
+            for (c, r) in rhs.iter_mut().enumerate() {
+                *r += phi * q[j as usize][c];
+            }
+        }
+        let Some(minv) = m.try_inverse() else {
+            return Err(PredictError::Trial("smoothing window too short".into()));
+        };
+        for (c, r) in rhs.iter().enumerate() {
+            let abc = minv * r;
+            out.q[i as usize][c] = abc[0];
+            out.qdot[i as usize][c] = abc[1];
+            out.qddot[i as usize][c] = 2.0 * abc[2];
+        }
+    }
+    Ok(out)
+}
+
+/// Contact forces of the trial's ellipsoids as generalised forces, at the
+/// dynamics workspace's state (vertical per-cell forces `p A` at the cell
+/// points, with the Hunt-Crossley damping of the contact model).
+pub struct ContactForces {
+    contact: ContactModel,
+    plate: ContactPlate,
+    ground_height_m: f64,
+    ws: ContactWorkspace,
+    poses: Vec<Isometry3<f64>>,
+    twists: Vec<[f64; 6]>,
+    /// Vertical force of the last evaluation, N.
+    pub last_force_n: f64,
+}
+
+impl ContactForces {
+    /// Forces for `trial`'s contact model and plate.
+    pub fn new(trial: &StanceTrial) -> ContactForces {
+        let nb = trial.model.bodies().len();
+        ContactForces {
+            ws: ContactWorkspace::new(&trial.contact, &trial.plate, nb),
+            contact: trial.contact.clone(),
+            plate: trial.plate.clone(),
+            ground_height_m: trial.ground_height_m,
+            poses: vec![Isometry3::identity(); nb],
+            twists: vec![[0.0; 6]; nb],
+            last_force_n: 0.0,
+        }
+    }
+
+    /// Adds the contact's generalised forces at `dyn_ws`'s state into `tau`.
+    pub fn add_generalized_forces(
+        &mut self,
+        dyn_ws: &DynamicsWorkspace,
+        tau: &mut [f64],
+    ) -> Result<(), PredictError> {
+        for b in 0..self.poses.len() {
+            let id = BodyId(b);
+            let (Some(x), Some(v)) = (dyn_ws.body_to_world(id), dyn_ws.body_velocity(id)) else {
+                return Err(PredictError::Dynamics(DynamicsError::ModelMismatch));
+            };
+            self.poses[b] = *x;
+            let w = Vector3::new(v[0], v[1], v[2]);
+            let vo = Vector3::new(v[3], v[4], v[5]) + w.cross(&x.translation.vector);
+            self.twists[b] = [w.x, w.y, w.z, vo.x, vo.y, vo.z];
+        }
+        let summary = evaluate(
+            &self.contact,
+            &self.plate,
+            &self.poses,
+            self.ground_height_m,
+            Some(&self.twists),
+            &mut self.ws,
+        )
+        .map_err(|e| PredictError::Contact(e.to_string()))?;
+        self.last_force_n = summary.force_n;
+        let area = self.plate.cell_area_m2();
+        for s in self.ws.samples() {
+            if s.pressure_pa <= 0.0 {
+                continue;
+            }
+            let Some(cell) = self.plate.cell_lab_m(s.cell) else {
+                continue;
+            };
+            let point = Point3::from(*cell + Vector3::new(0.0, self.ground_height_m, 0.0));
+            let f = Vector3::new(0.0, s.pressure_pa * area, 0.0);
+            dyn_ws.add_point_force(BodyId(s.body.0), &point, &f, tau);
+        }
+        Ok(())
+    }
+}
+
+/// Reference torques of a trial.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReferenceTorques {
+    /// Smoothed reference.
+    pub reference: Reference,
+    /// Generalised forces per frame (foot coordinates: the torques to
+    /// replay; shank coordinates: the prescribed motion's residuals), N m / N.
+    pub tau: Vec<Vec<f64>>,
+    /// RMS over frames of the 6 shank residuals: 3 moments (N m) then 3 forces (N).
+    pub residual_rms: [f64; 6],
+    /// Vertical contact force per frame, N.
+    pub contact_force_n: Vec<f64>,
+}
+
+/// Inverse dynamics of the smoothed trial (module docs, step 2).
+pub fn reference_torques(
+    trial: &StanceTrial,
+    ligament_params: &LigamentParameters,
+    smoothing_half_width: usize,
+) -> Result<ReferenceTorques, PredictError> {
+    let model = &trial.model;
+    if !model.has_standard_coordinates() || model.foot_bodies().is_none() {
+        return Err(PredictError::Model(
+            "insole prediction needs the standard 14-coordinate foot model".into(),
+        ));
+    }
+    let reference = smooth_reference(&trial.q, trial.dt_s, smoothing_half_width)?;
+    if reference.q[0].len() != model.coordinate_count() {
+        return Err(PredictError::Trial(
+            "frame width differs from the model's coordinates".into(),
+        ));
+    }
+    let n = model.coordinate_count();
+    let mut ws = DynamicsWorkspace::new(model);
+    let ligaments = Ligaments::new(model, ligament_params)?;
+    let mut contact = ContactForces::new(trial);
+    let mut tau = Vec::with_capacity(reference.q.len());
+    let mut applied = vec![0.0; n];
+    let mut sq = [0.0; 6];
+    let mut force = Vec::with_capacity(reference.q.len());
+    for i in 0..reference.q.len() {
+        ws.update(model, &reference.q[i], &reference.qdot[i])?;
+        let mut t = vec![0.0; n];
+        ws.inverse_dynamics(model, &reference.qddot[i], &mut t)?;
+        applied.iter_mut().for_each(|v| *v = 0.0);
+        ligaments.add_generalized_forces(&ws, model, &mut applied);
+        contact.add_generalized_forces(&ws, &mut applied)?;
+        for c in 0..n {
+            t[c] -= applied[c];
+        }
+        for c in 0..SHANK_COORDINATES {
+            sq[c] += t[c] * t[c];
+        }
+        force.push(contact.last_force_n);
+        tau.push(t);
+    }
+    let nf = tau.len().max(1) as f64;
+    Ok(ReferenceTorques {
+        reference,
+        tau,
+        residual_rms: sq.map(|s| (s / nf).sqrt()),
+        contact_force_n: force,
+    })
+}
+
+/// Which correction controller gains (thesis 6.3.8 and 6.5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerMode {
+    /// k_p = 0.01 N m/rad, k_v = 0.2 N m s/rad.
+    Passive,
+    /// k_p = 100 N m/rad, k_v = 20 N m s/rad.
+    Adapting,
+}
+
+/// One insole: bending and torsional stiffness, N m/rad.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Insole {
+    /// k_B, about the medio-lateral axis, N m/rad.
+    pub bending: f64,
+    /// k_T, about the antero-posterior axis, N m/rad.
+    pub torsion: f64,
+}
+
+/// The thesis' 69 insoles: pure torsion T = 1..6 (B = 0), pure bending
+/// B = 10..90 step 10 (T = 0), and all 54 combinations (thesis 6.3.2, 6.3.7).
+pub fn thesis_69() -> Vec<Insole> {
+    let mut out = Vec::with_capacity(69);
+    for t in 1..=6 {
+        out.push(Insole {
+            bending: 0.0,
+            torsion: t as f64,
+        });
+    }
+    for b in 1..=9 {
+        out.push(Insole {
+            bending: 10.0 * b as f64,
+            torsion: 0.0,
+        });
+    }
+    for b in 1..=9 {
+        for t in 1..=6 {
+            out.push(Insole {
+                bending: 10.0 * b as f64,
+                torsion: t as f64,
+            });
+        }
+    }
+    out
+}
+
+/// Parses `thesis-69` or `B:T[,B:T...]` (N m/rad).
+pub fn parse_insoles(spec: &str) -> Result<Vec<Insole>, PredictError> {
+    if spec.trim() == "thesis-69" {
+        return Ok(thesis_69());
+    }
+    spec.split(',')
+        .map(|item| {
+            let (b, t) = item
+                .trim()
+                .split_once(':')
+                .ok_or_else(|| PredictError::Insoles(format!("'{item}': expected B:T")))?;
+            let parse = |s: &str| {
+                s.trim()
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|v| v.is_finite() && *v >= 0.0 && *v <= 1e4)
+                    .ok_or_else(|| {
+                        PredictError::Insoles(format!(
+                            "'{item}': stiffness must be in [0, 1e4] N m/rad"
+                        ))
+                    })
+            };
+            Ok(Insole {
+                bending: parse(b)?,
+                torsion: parse(t)?,
+            })
+        })
+        .collect()
+}
+
+/// Joint-angle curves of one simulation, degrees, 101 points per joint and plane.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AngleCurves {
+    /// `[joint][plane][point]`: joints tibia_calcaneus, calcaneus_midfoot,
+    /// midfoot_forefoot; planes sagittal, coronal, transverse; degrees.
+    pub curves: Vec<Vec<Vec<f64>>>,
+}
+
+/// The three joints and planes in output order.
+pub const JOINTS: [(FootJoint, &str); 3] = [
+    (FootJoint::TibiaCalcaneus, "tibia_calcaneus"),
+    (FootJoint::CalcaneusMidfoot, "calcaneus_midfoot"),
+    (FootJoint::MidfootForefoot, "midfoot_forefoot"),
+];
+/// Planes in output order.
+pub const PLANES: [(Plane, &str); 3] = [
+    (Plane::Sagittal, "sagittal"),
+    (Plane::Coronal, "coronal"),
+    (Plane::Transverse, "transverse"),
+];
+/// Phase bounds on the 101-point curve, inclusive (SCIENCE.md section 7).
+pub const PHASES: [(usize, usize); 4] = [(0, 16), (17, 42), (43, 66), (67, 100)];
+
+impl AngleCurves {
+    /// Curves from frames of q (normalised to 101 points by linear interpolation).
+    pub fn from_frames(model: &Model, q: &[Vec<f64>]) -> Result<AngleCurves, PredictError> {
+        let nf = q.len();
+        if nf < 2 {
+            return Err(PredictError::Trial("need >= 2 frames".into()));
+        }
+        let mut kin = KinematicsWorkspace::new(model);
+        let mut raw = vec![vec![vec![0.0; nf]; 3]; 3];
+        for (i, qi) in q.iter().enumerate() {
+            kin.update(model, qi)
+                .map_err(|e| PredictError::Model(e.to_string()))?;
+            for (j, (joint, _)) in JOINTS.iter().enumerate() {
+                let a = joint_angles(model, &kin, *joint)
+                    .ok_or_else(|| PredictError::Model("joint angles unavailable".into()))?;
+                for (p, (plane, _)) in PLANES.iter().enumerate() {
+                    raw[j][p][i] = a.get(*plane).to_degrees();
+                }
+            }
+        }
+        let curves = raw
+            .iter()
+            .map(|planes| {
+                planes
+                    .iter()
+                    .map(|c| {
+                        (0..101)
+                            .map(|k| {
+                                let x = k as f64 / 100.0 * (nf - 1) as f64;
+                                let i0 = (x.floor() as usize).min(nf - 2);
+                                let f = x - i0 as f64;
+                                c[i0] * (1.0 - f) + c[i0 + 1] * f
+                            })
+                            .collect()
+                    })
+                    .collect()
+            })
+            .collect();
+        Ok(AngleCurves { curves })
+    }
+
+    /// Phase means `[joint][plane][phase]`, degrees.
+    pub fn phase_means(&self) -> [[[f64; 4]; 3]; 3] {
+        let mut out = [[[0.0; 4]; 3]; 3];
+        for j in 0..3 {
+            for p in 0..3 {
+                for (k, (a, b)) in PHASES.iter().enumerate() {
+                    let c = &self.curves[j][p];
+                    out[j][p][k] = c[*a..=*b].iter().sum::<f64>() / (b - a + 1) as f64;
+                }
+            }
+        }
+        out
+    }
+}
+
+/// A prepared prediction: reference torques and the force elements shared by every insole.
+pub struct Prediction<'a> {
+    trial: &'a StanceTrial,
+    reference: ReferenceTorques,
+    ligament_params: LigamentParameters,
+    /// Integrator settings for every run.
+    pub settings: IntegratorSettings,
+}
+
+/// One stance simulation's result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StanceResult {
+    /// Simulated q at the reference frames.
+    pub q: Vec<Vec<f64>>,
+    /// Integrator statistics.
+    pub stats: IntegratorStats,
+}
+
+impl<'a> Prediction<'a> {
+    /// Prepares `trial`: smoothing and reference torques (smoothing over 5 frames).
+    pub fn new(
+        trial: &'a StanceTrial,
+        ligament_params: LigamentParameters,
+    ) -> Result<Prediction<'a>, PredictError> {
+        let reference = reference_torques(trial, &ligament_params, 2)?;
+        Ok(Prediction {
+            trial,
+            reference,
+            ligament_params,
+            settings: IntegratorSettings {
+                rtol: 1e-5,
+                atol: 1e-7,
+                max_step_s: 2e-3,
+                min_step_s: 1e-8,
+                initial_step_s: 1e-4,
+                max_steps: 500_000,
+            },
+        })
+    }
+
+    /// The reference torques.
+    pub fn reference(&self) -> &ReferenceTorques {
+        &self.reference
+    }
+
+    /// Forward simulation of stance with an optional insole (module docs, step 3).
+    pub fn simulate(
+        &self,
+        insole: Option<Insole>,
+        mode: ControllerMode,
+    ) -> Result<StanceResult, PredictError> {
+        let model = &self.trial.model;
+        let n = model.coordinate_count();
+        let r = &self.reference.reference;
+        let nf = r.q.len();
+        let foot: Vec<usize> = (SHANK_COORDINATES..n).collect();
+        let controllers = match mode {
+            ControllerMode::Passive => Controllers::passive(foot.clone()),
+            ControllerMode::Adapting => Controllers::adapting(foot.clone()),
+        };
+        let limits = CoordinateLimits::from_model(model, &foot);
+        let ligaments = Ligaments::new(model, &self.ligament_params)?;
+        let mut ws = DynamicsWorkspace::new(model);
+        ws.update(model, &r.q[0], &r.qdot[0])?;
+        let bushing = match insole {
+            Some(i) => Some(Bushing::aligned_at(
+                model,
+                &ws,
+                &BushingParameters {
+                    torsion_n_m_per_rad: i.torsion,
+                    bending_n_m_per_rad: i.bending,
+                    damping_n_m_s_per_rad: [0.0; 3],
+                },
+            )?),
+            None => None,
+        };
+        let mut contact = ContactForces::new(self.trial);
+        let prescribed: Vec<bool> = (0..n).map(|i| i < SHANK_COORDINATES).collect();
+        let nfoot = n - SHANK_COORDINATES;
+        let mut y = vec![0.0; 2 * nfoot];
+        y[..nfoot].copy_from_slice(&r.q[0][SHANK_COORDINATES..]);
+        y[nfoot..].copy_from_slice(&r.qdot[0][SHANK_COORDINATES..]);
+        let (mut q, mut qd, mut qdd, mut qref, mut qdref, mut tau) = (
+            vec![0.0; n],
+            vec![0.0; n],
+            vec![0.0; n],
+            vec![0.0; n],
+            vec![0.0; n],
+            vec![0.0; n],
+        );
+        let dt = r.dt_s;
+        let tau_ref = &self.reference.tau;
+        let mut integ = Integrator::new(2 * nfoot, self.settings);
+        let mut out = Vec::with_capacity(nf);
+        out.push(r.q[0].clone());
+        let mut stats = IntegratorStats::default();
+        let mut contact_err: Option<PredictError> = None;
+        for k in 0..nf - 1 {
+            let t0 = k as f64 * dt;
+            let t1 = (k + 1) as f64 * dt;
+            let s = integ.integrate(
+                t0,
+                t1,
+                &mut y,
+                |t, y, dy| {
+                    let x = ((t / dt) - k as f64).clamp(0.0, 1.0);
+                    let lerp = |a: &[f64], b: &[f64], i: usize| a[i] * (1.0 - x) + b[i] * x;
+                    for i in 0..n {
+                        qref[i] = lerp(&r.q[k], &r.q[k + 1], i);
+                        qdref[i] = lerp(&r.qdot[k], &r.qdot[k + 1], i);
+                        tau[i] = lerp(&tau_ref[k], &tau_ref[k + 1], i);
+                        if i < SHANK_COORDINATES {
+                            q[i] = qref[i];
+                            qd[i] = qdref[i];
+                            qdd[i] = lerp(&r.qddot[k], &r.qddot[k + 1], i);
+                        } else {
+                            q[i] = y[i - SHANK_COORDINATES];
+                            qd[i] = y[nfoot + i - SHANK_COORDINATES];
+                        }
+                    }
+                    ws.update(model, &q, &qd)?;
+                    ligaments.add_generalized_forces(&ws, model, &mut tau);
+                    if let Some(b) = &bushing {
+                        b.add_generalized_forces(&ws, &mut tau);
+                    }
+                    controllers.add_generalized_forces(&q, &qd, &qref, &qdref, &mut tau);
+                    limits.add_generalized_forces(&q, &qd, &mut tau);
+                    if let Err(e) = contact.add_generalized_forces(&ws, &mut tau) {
+                        contact_err = Some(e);
+                        return Err(DynamicsError::BadParameter {
+                            what: "contact".into(),
+                        });
+                    }
+                    ws.forward_dynamics_prescribed(model, &tau, &prescribed, &mut qdd)?;
+                    dy[..nfoot].copy_from_slice(&y[nfoot..]);
+                    dy[nfoot..].copy_from_slice(&qdd[SHANK_COORDINATES..]);
+                    Ok(())
+                },
+                |_, _| {},
+            );
+            let s = match s {
+                Ok(s) => s,
+                Err(e) => return Err(contact_err.take().unwrap_or(PredictError::Dynamics(e))),
+            };
+            stats.accepted += s.accepted;
+            stats.rejected += s.rejected;
+            stats.evaluations += s.evaluations;
+            stats.min_step_s = if k == 0 {
+                s.min_step_s
+            } else {
+                stats.min_step_s.min(s.min_step_s)
+            };
+            let mut frame = r.q[k + 1].clone();
+            frame[SHANK_COORDINATES..].copy_from_slice(&y[..nfoot]);
+            out.push(frame);
+        }
+        Ok(StanceResult { q: out, stats })
+    }
+}
+
+/// One insole's outcome in `sweep.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InsoleOutcome {
+    /// k_B, N m/rad.
+    pub bending: f64,
+    /// k_T, N m/rad.
+    pub torsion: f64,
+    /// `{JOINT: {PLANE: {P1, P2, P3, P4}}}`, insole - barefoot phase means, degrees.
+    pub differences: serde_json::Value,
+    /// Simulated curves (101 points, degrees), `{JOINT: {PLANE: [..]}}`.
+    pub curves: serde_json::Value,
+}
+
+/// The sweep's result (`sweep.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SweepResult {
+    /// Controller mode used.
+    pub controller: ControllerMode,
+    /// Barefoot curves `{JOINT: {PLANE: [..]}}`, degrees.
+    pub barefoot: serde_json::Value,
+    /// Per insole.
+    pub insoles: Vec<InsoleOutcome>,
+    /// Shank residual RMS of the reference (3 N m then 3 N).
+    pub residual_rms: [f64; 6],
+}
+
+fn curves_json(c: &AngleCurves) -> serde_json::Value {
+    let mut m = serde_json::Map::new();
+    for (j, (_, jn)) in JOINTS.iter().enumerate() {
+        let mut pm = serde_json::Map::new();
+        for (p, (_, pn)) in PLANES.iter().enumerate() {
+            pm.insert(pn.to_string(), serde_json::json!(c.curves[j][p]));
+        }
+        m.insert(jn.to_string(), serde_json::Value::Object(pm));
+    }
+    serde_json::Value::Object(m)
+}
+
+/// Runs barefoot plus every insole, in parallel over `threads` (>= 1) with
+/// `std::thread::scope`, and forms the outcomes.
+pub fn run_sweep(
+    prediction: &Prediction<'_>,
+    insoles: &[Insole],
+    mode: ControllerMode,
+    threads: usize,
+) -> Result<SweepResult, PredictError> {
+    let model = &prediction.trial.model;
+    let mut jobs: Vec<Option<Insole>> = vec![None];
+    jobs.extend(insoles.iter().copied().map(Some));
+    let threads = threads.max(1).min(jobs.len());
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut results: Vec<Option<Result<AngleCurves, PredictError>>> =
+        (0..jobs.len()).map(|_| None).collect();
+    std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads)
+            .map(|_| {
+                s.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let Some(job) = jobs.get(i) else { break };
+                        let r = prediction
+                            .simulate(*job, mode)
+                            .and_then(|res| AngleCurves::from_frames(model, &res.q));
+                        mine.push((i, r));
+                    }
+                    mine
+                })
+            })
+            .collect();
+        for h in handles {
+            if let Ok(list) = h.join() {
+                for (i, r) in list {
+                    results[i] = Some(r);
+                }
+            }
+        }
+    });
+    let mut curves = Vec::with_capacity(jobs.len());
+    for r in results {
+        curves.push(
+            r.unwrap_or_else(|| Err(PredictError::Trial("a simulation thread panicked".into())))?,
+        );
+    }
+    let bare = curves[0].phase_means();
+    let mut outcomes = Vec::with_capacity(insoles.len());
+    for (k, ins) in insoles.iter().enumerate() {
+        let c = &curves[k + 1];
+        let pm = c.phase_means();
+        let mut jm = serde_json::Map::new();
+        for (j, (_, jn)) in JOINTS.iter().enumerate() {
+            let mut plm = serde_json::Map::new();
+            for (p, (_, pn)) in PLANES.iter().enumerate() {
+                let d = |ph: usize| pm[j][p][ph] - bare[j][p][ph];
+                plm.insert(
+                    pn.to_string(),
+                    serde_json::json!({"P1": d(0), "P2": d(1), "P3": d(2), "P4": d(3)}),
+                );
+            }
+            jm.insert(jn.to_string(), serde_json::Value::Object(plm));
+        }
+        outcomes.push(InsoleOutcome {
+            bending: ins.bending,
+            torsion: ins.torsion,
+            differences: serde_json::Value::Object(jm),
+            curves: curves_json(c),
+        });
+    }
+    Ok(SweepResult {
+        controller: mode,
+        barefoot: curves_json(&curves[0]),
+        insoles: outcomes,
+        residual_rms: prediction.reference.residual_rms,
+    })
+}
+
+/// Number of worker threads: the machine's available parallelism.
+pub fn default_threads() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}

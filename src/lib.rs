@@ -26,6 +26,7 @@ pub mod estimator;
 pub mod formats;
 pub mod insoles;
 pub mod model;
+pub mod moments;
 pub mod outcomes;
 pub mod pressure;
 pub mod recording;

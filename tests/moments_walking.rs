@@ -1,11 +1,19 @@
-//! Joint moments on a synthetic walking trial (crate::synth, seed 7): the
-//! true q of truth.mot, the vertical GRF of grf.mot, the pressure.apd.
+//! Joint moments on a synthetic walking trial (crate::synth, seed 7, right
+//! normal foot): the true q of `truth.mot`, the GRF of `grf.mot`, the
+//! pressure of `pressure.apd`, through [`run_moments_cli`].
+//!
+//! Published reference: peak internal ankle plantarflexion moment in
+//! walking about 1.2-1.7 N m/kg (Winter 1991, *The biomechanics and motor
+//! control of human gait*, 2nd ed., ankle moment of normal cadence ~1.3-1.6
+//! N m/kg; Kadaba et al. 1989, *J Orthop Res* 7:849, ~1.3-1.5 N m/kg).
 
 use std::path::PathBuf;
 
-use podokin::moments::run_moments_cli;
-use podokin::synth::{write_trial, FootType, SynthOptions};
+use podokin::moments::{
+    coordinates_from_mot, joint_moments, run_moments_cli, MomentOptions, PressureInput,
+};
 use podokin::recording::Side;
+use podokin::synth::{write_trial, FootType, SynthOptions};
 
 fn tmp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("podokin_moments_{}_{name}", std::process::id()));
@@ -13,8 +21,12 @@ fn tmp_dir(name: &str) -> PathBuf {
     d
 }
 
+fn f(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap()
+}
+
 #[test]
-fn peak_ankle_plantarflexion_moment_is_in_the_published_range() {
+fn synthetic_walking_trial_moments() {
     let dir = tmp_dir("seed7");
     let opts = SynthOptions::from_seed(7, Some(Side::R), Some(FootType::Normal));
     let trial = write_trial(&dir, &opts).unwrap();
@@ -23,36 +35,118 @@ fn peak_ankle_plantarflexion_moment_is_in_the_published_range() {
     let summary = run_moments_cli(&dir, mass, &out).unwrap();
     println!("{summary}");
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let st = &v["stance"];
+    let (a, b) = (
+        st["start_frame"].as_u64().unwrap() as usize,
+        st["end_frame"].as_u64().unwrap() as usize,
+    );
+    // The GRF stance is the generator's stance within two marker frames.
+    assert!((f(&st["start_s"]) - trial.truth.stance_start_s).abs() <= 2.0 / opts.marker_rate_hz);
+    assert!((f(&st["end_s"]) - trial.truth.stance_end_s).abs() <= 2.0 / opts.marker_rate_hz);
+
+    let ankle = &v["moments_nm_per_kg"]["ankle_plantarflexion"];
+    let (k_peak, peak) = (a..=b)
+        .map(|k| (k, f(&ankle[k])))
+        .fold((a, f64::MIN), |x, y| if y.1 > x.1 { y } else { x });
+    let share = (k_peak - a) as f64 / (b - a) as f64;
+    println!(
+        "peak ankle plantarflexion moment {peak:.3} N m/kg at {:.0} % stance",
+        100.0 * share
+    );
     for (k, e) in v["stance_extremes_nm_per_kg"].as_object().unwrap() {
         println!("{k}: {e}");
     }
-    println!("shank {}", v["shank_peak_magnitude"]);
-    println!("warnings {}", v["warnings"]);
-    println!("means {}", v["phase_means_nm_per_kg"]["ankle_plantarflexion"]);
+    println!(
+        "phase means ankle {}",
+        v["phase_means_nm_per_kg"]["ankle_plantarflexion"]
+    );
+    println!(
+        "shank peak generalised forces {}",
+        v["shank_peak_magnitude"]
+    );
+    // Push-off: the peak lies in late stance (P3-P4), the heel unloaded.
+    assert!(share > 0.5, "{share}");
+    assert!(f(&v["region_share"]["calcaneus"][k_peak]) < 0.05);
+    // Early stance (heel rocker): a small dorsiflexor moment.
+    assert!(f(&v["stance_extremes_nm_per_kg"]["ankle_plantarflexion"][0]) < 0.0);
+    // The value: 1.11 N m/kg for this trial, below the published 1.2-1.7.
+    // Why: grf.mot carries the vertical force only (the generator's sole is
+    // frictionless), so the propulsive shear of push-off (~0.2 BW, Winter
+    // 1991), which acts ~7 cm below the ankle axis and adds ~0.14 N m/kg,
+    // is missing (see the shear test below), and the unscaled built-in foot
+    // is short (ankle axis to MTP axis 0.115 m along x).
+    assert!((1.0..1.7).contains(&peak), "{peak}");
+    // SCIENCE.md 7: the midfoot joints' moments are a fraction of the ankle's.
+    for key in ["midtarsal_ap", "midtarsal_oblique", "tmt_ray1", "tmt_ray5"] {
+        let e = &v["stance_extremes_nm_per_kg"][key];
+        let big = f(&e[0]).abs().max(f(&e[1]).abs());
+        assert!(big < 0.6 * peak, "{key}: {big}");
+    }
+    // The loaded frames' shares sum to one.
+    for k in a..=b {
+        let s: f64 = ["calcaneus", "midfoot", "forefoot", "toes"]
+            .iter()
+            .map(|r| f(&v["region_share"][r][k]))
+            .sum();
+        assert!((s - 1.0).abs() < 1e-9, "frame {k}: {s}");
+    }
+    assert!(
+        v["warnings"].as_array().unwrap().is_empty(),
+        "{}",
+        v["warnings"]
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
-fn dump() {
-    let dir = tmp_dir("dump");
+fn with_a_published_shear_profile_the_peak_enters_the_published_range() {
+    // Sensitivity, not a claim about the generator: the same trial with the
+    // anterior-posterior shear the generator leaves out added to grf.mot,
+    // Fx = -0.2 BW sin(2 pi s) over stance s in [0, 1] (braking then
+    // propulsion, peaks ~0.2 BW: Winter 1991 fig. 5.1; sign: lab x forward).
+    let dir = tmp_dir("shear");
     let opts = SynthOptions::from_seed(7, Some(Side::R), Some(FootType::Normal));
     let trial = write_trial(&dir, &opts).unwrap();
     let mass = trial.truth.options.subject.body_mass_kg;
-    println!("mass {mass} peak {} bw {}", trial.truth.peak_force_n, trial.truth.body_weight_n);
-    let out = dir.join("moments.json");
-    run_moments_cli(&dir, mass, &out).unwrap();
-    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
-    let st = &v["stance"];
-    println!("{st}");
-    let (a, b) = (st["start_frame"].as_u64().unwrap() as usize, st["end_frame"].as_u64().unwrap() as usize);
-    let grf = std::fs::read_to_string(dir.join("grf.mot")).unwrap();
-    let _ = grf;
-    for k in (a..=b).step_by(4) {
-        let t = v["times_s"][k].as_f64().unwrap();
-        let fy = v["grf_n"][k][1].as_f64().unwrap() / trial.truth.body_weight_n;
-        let m = v["moments_nm_per_kg"]["ankle_plantarflexion"][k].as_f64().unwrap();
-        let sh: Vec<String> = ["calcaneus","midfoot","forefoot","toes"].iter().map(|r| format!("{:.2}", v["region_share"][r][k].as_f64().unwrap())).collect();
-        println!("{t:.3} Fy/BW {fy:.3} ankle {m:.3} lever {:.3} shares {sh:?}", m * mass / (fy * trial.truth.body_weight_n));
+    let read = |n: &str| std::fs::read(dir.join(n)).unwrap();
+    let rec = podokin::formats::read_pressure(&read("pressure.apd"), None)
+        .unwrap()
+        .recording;
+    let analysis =
+        podokin::pressure::analyse(&rec, &podokin::pressure::AnalysisOptions::for_side(Side::R))
+            .unwrap();
+    let mut grf = podokin::formats::read_forces(&read("grf.mot"), None)
+        .unwrap()
+        .forces;
+    let (t0, t1) = (trial.truth.stance_start_s, trial.truth.stance_end_s);
+    let bw = trial.truth.body_weight_n;
+    let plate = &mut grf.plates[0];
+    for (t, force) in grf.times_s.iter().zip(plate.force_n.iter_mut()) {
+        if *t >= t0 && *t <= t1 {
+            force[0] = -0.2 * bw * (2.0 * std::f64::consts::PI * (t - t0) / (t1 - t0)).sin();
+        }
     }
+    let model = podokin::model::builtin();
+    let table = podokin::formats::read_mot(&read("truth.mot")).unwrap();
+    let q = coordinates_from_mot(&model, &table).unwrap();
+    let p = PressureInput {
+        recording: &rec,
+        masks: &analysis.masks,
+        plate_pose: Default::default(),
+        pressure_start_s: 0.0,
+    };
+    let m = joint_moments(
+        &model,
+        &q,
+        &table.times_s,
+        &grf,
+        &p,
+        mass,
+        &MomentOptions::default(),
+    )
+    .unwrap();
+    let peak = m.stance_extremes_nm_per_kg["ankle_plantarflexion"][1];
+    println!("with shear: peak ankle plantarflexion moment {peak:.3} N m/kg");
+    assert!((1.2..=1.7).contains(&peak), "{peak}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -476,7 +476,7 @@ pub fn joint_moments(
         }
     }
     let dt = (times_s[n - 1] - times_s[0]) / (n - 1) as f64;
-    if !(dt > 0.0) {
+    if dt.is_nan() || dt <= 0.0 {
         return Err(MomentsError::NonUniformTimes { frame: 0 });
     }
     for k in 1..n {
@@ -484,7 +484,8 @@ pub fn joint_moments(
             return Err(MomentsError::NonUniformTimes { frame: k });
         }
     }
-    if !(opts.half_window_s.is_finite() && opts.half_window_s >= 0.0)
+    let window_ok = opts.half_window_s.is_finite() && opts.half_window_s >= 0.0;
+    if !window_ok
         || !opts.force_threshold_n.is_finite()
         || opts.gravity_in_world.iter().any(|v| !v.is_finite())
     {
@@ -506,8 +507,8 @@ pub fn joint_moments(
     // ---- smoothing weights
     let m = ((opts.half_window_s / dt).round() as usize).clamp(2, (n - 1) / 2);
     let w = 2 * m + 1;
-    let weights = savitzky_golay_weights(m)
-        .ok_or_else(|| MomentsError::TooFewFrames { got: n, needed: 5 })?;
+    let weights =
+        savitzky_golay_weights(m).ok_or(MomentsError::TooFewFrames { got: n, needed: 5 })?;
 
     // ---- outputs, preallocated
     let mut per_coord = vec![vec![0.0; n]; nc];
@@ -589,6 +590,14 @@ pub fn joint_moments(
         }
     }
 
+    // Extreme inputs (e.g. coordinates of 1e200) overflow the dynamics.
+    if let Some(frame) = (0..n).find(|&k| per_coord.iter().any(|c| !c[k].is_finite())) {
+        return Err(MomentsError::NotFinite {
+            what: "joint moments",
+            frame,
+        });
+    }
+
     // ---- stance and outcomes
     let stance = find_stance(&grf_n, times_s, opts.force_threshold_n);
     let mut moments_nm_per_kg = BTreeMap::new();
@@ -668,7 +677,7 @@ fn choose_plate(grf: &ForceRecording, times_s: &[f64]) -> Result<usize, MomentsE
         return Err(MomentsError::NoForcePlate);
     }
     let ns = grf.times_s.len();
-    for (p, plate) in grf.plates.iter().enumerate() {
+    for plate in &grf.plates {
         if plate.force_n.len() != ns || plate.cop_m.len() != ns || plate.free_moment_nm.len() != ns
         {
             return Err(MomentsError::Length {
@@ -682,7 +691,6 @@ fn choose_plate(grf: &ForceRecording, times_s: &[f64]) -> Result<usize, MomentsE
             .iter()
             .position(|f| f.iter().any(|v| !v.is_finite()))
         {
-            let _ = p;
             return Err(MomentsError::NotFinite {
                 what: "force",
                 frame: i,
@@ -735,6 +743,8 @@ fn grf_at(grf: &ForceRecording, plate: usize, t: f64) -> (Vector3<f64>, f64, Opt
     let free = m0 * (1.0 - a) + m1 * a;
     let c0 = series.cop_m.get(i).copied().flatten();
     let c1 = series.cop_m.get(j).copied().flatten();
+    let finite = |c: &[f64; 3]| c.iter().all(|v| v.is_finite());
+    let (c0, c1) = (c0.filter(finite), c1.filter(finite));
     let cop = match (c0, c1) {
         (Some(x), Some(y)) => Some([
             x[0] * (1.0 - a) + y[0] * a,

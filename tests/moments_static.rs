@@ -179,7 +179,7 @@ fn body_weight_under_the_forefoot_by_hand() {
             "{key}"
         );
     }
-    for (_, mean) in &m.phase_means_nm_per_kg["ankle_plantarflexion"] {
+    for mean in m.phase_means_nm_per_kg["ankle_plantarflexion"].values() {
         assert!((mean - expected).abs() < 1e-9);
     }
     // The shank carries the whole load: its vertical generalised force
@@ -372,6 +372,9 @@ fn bad_inputs_are_errors() {
         joint_moments(&model, &q, &times, &s.grf, &p2, 70.0, &o),
         Err(MomentsError::Length { .. })
     ));
+    let mut huge = q.clone();
+    huge[2][FootCoord::ShankTilt.index()] = 1e200;
+    assert!(joint_moments(&model, &huge, &times, &s.grf, &p, 70.0, &o).is_err());
     let no_plate = ForceRecording {
         plates: vec![],
         ..s.grf.clone()

@@ -150,3 +150,15 @@ fn with_a_published_shear_profile_the_peak_enters_the_published_range() {
     assert!((1.2..=1.7).contains(&peak), "{peak}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn cli_reports_missing_files() {
+    let dir = tmp_dir("empty");
+    std::fs::create_dir_all(&dir).unwrap();
+    let err = run_moments_cli(&dir, 70.0, &dir.join("m.json")).unwrap_err();
+    assert!(
+        matches!(err, podokin::moments::MomentsError::Io { .. }),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

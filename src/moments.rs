@@ -104,6 +104,25 @@ pub const DEFAULT_HALF_WINDOW_S: f64 = 0.025;
 /// with microsecond time stamps passes; dropped frames do not).
 const UNIFORM_TOLERANCE: f64 = 0.01;
 
+/// What a positive value of each moment key means (module docs table),
+/// repeated in every result's `positive_means`.
+pub const POSITIVE_MEANS: [(&str, &str); 8] = [
+    ("ankle_plantarflexion", "plantarflexor"),
+    ("subtalar", "eversion-abduction-dorsiflexion"),
+    (
+        "midtarsal_ap",
+        "supination (inversion-adduction-plantarflexion)",
+    ),
+    (
+        "midtarsal_oblique",
+        "supination (inversion-adduction-plantarflexion)",
+    ),
+    ("tmt_ray1", "first ray plantarflexion-eversion"),
+    ("tmt_ray5", "fifth ray dorsiflexion-eversion-abduction"),
+    ("mtp_flexion", "toe dorsiflexion"),
+    ("mtp_abduction", "toe adduction"),
+];
+
 /// The foot moments reported, with the coordinate each is about and the
 /// sign applied to the coordinate's generalised force (module docs table).
 pub const FOOT_MOMENTS: [(&str, FootCoord, f64); 8] = [
@@ -256,6 +275,9 @@ pub struct MomentStance {
 pub struct JointMoments {
     /// Body mass used for normalisation, kg.
     pub body_mass_kg: f64,
+    /// Moment key -> what a positive value means (internal net joint
+    /// moment of the proximal on the distal segment; module docs).
+    pub positive_means: BTreeMap<String, String>,
     /// Marker-frame times, s.
     pub times_s: Vec<f64>,
     /// Per frame: moment key -> N m/kg.
@@ -655,6 +677,10 @@ pub fn joint_moments(
     }
     Ok(JointMoments {
         body_mass_kg,
+        positive_means: POSITIVE_MEANS
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect(),
         times_s: times_s.to_vec(),
         moments_nm_per_kg,
         stance,

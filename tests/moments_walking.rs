@@ -95,6 +95,21 @@ fn synthetic_walking_trial_moments() {
         "{}",
         v["warnings"]
     );
+    assert_eq!(v["positive_means"]["ankle_plantarflexion"], "plantarflexor");
+    assert_eq!(
+        v["stance_curves_nm_per_kg"]["tmt_ray1"]
+            .as_array()
+            .unwrap()
+            .len(),
+        101
+    );
+    assert_eq!(
+        v["phase_means_nm_per_kg"]["ankle_plantarflexion"]
+            .as_object()
+            .unwrap()
+            .len(),
+        4
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -177,3 +177,34 @@ fn cli_reports_missing_files() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_left_foot_reports_the_moments_of_its_mirrored_right_foot() {
+    // The left trial is the mirror image (lab z -> -z) of the right one
+    // (synth module docs); moments are anatomical (mirrored model), so
+    // every key agrees up to the pressure noise, drawn afresh (seed 7:
+    // within 0.2 % on the ankle, 0.4 % on the subtalar).
+    let mut peaks = Vec::new();
+    for side in [Side::R, Side::L] {
+        let dir = tmp_dir(&format!("mirror_{side:?}"));
+        let mut opts = SynthOptions::from_seed(7, Some(Side::R), Some(FootType::Normal));
+        opts.subject.side = side;
+        let trial = write_trial(&dir, &opts).unwrap();
+        let out = dir.join("m.json");
+        run_moments_cli(&dir, trial.truth.options.subject.body_mass_kg, &out).unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        peaks.push(v["stance_extremes_nm_per_kg"].clone());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    for (key, r) in peaks[0].as_object().unwrap() {
+        let l = &peaks[1][key];
+        println!("{key}: R {r} L {l}");
+        for i in 0..2 {
+            let (a, b) = (f(&r[i]), f(&l[i]));
+            assert!(
+                (a - b).abs() < 0.005 + 0.01 * a.abs(),
+                "{key}[{i}]: R {a} vs L {b}"
+            );
+        }
+    }
+}

@@ -21,31 +21,19 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 
 #[tokio::main(flavor = "multi_thread")]
 async fn main() {
-    let seconds: f64 = std::env::var("PODOKIN_BENCH_SECONDS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(3.0);
+    let seconds: f64 = std::env::var("PODOKIN_BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(3.0);
     let dir = std::env::temp_dir().join(format!("podokin-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let url = std::env::var("PODOKIN_BENCH_DATABASE")
-        .unwrap_or_else(|_| format!("sqlite://{}/bench.db", dir.display()));
+    let url = std::env::var("PODOKIN_BENCH_DATABASE").unwrap_or_else(|_| format!("sqlite://{}/bench.db", dir.display()));
     let db = Db::connect(&url, 32).await.expect("database");
     db.migrate().await.expect("migrate");
     let (clinic, key) = db.create_clinic("bench").await.unwrap();
-    let mut cfg = Config {
-        database_url: url.clone(),
-        workers: 0,
-        ..Config::default()
-    };
+    let mut cfg = Config { database_url: url.clone(), workers: 0, ..Config::default() };
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
-    let state =
-        podokin::api::AppState::new(db.clone(), cfg.clone(), podokin::jobs::Wakeup::default());
+    let state = podokin::api::AppState::new(db.clone(), cfg.clone(), podokin::jobs::Wakeup::default());
     tokio::spawn(podokin::api::serve(listener, state, std::future::pending()));
-    let client = reqwest::Client::builder()
-        .pool_max_idle_per_host(512)
-        .build()
-        .unwrap();
+    let client = reqwest::Client::builder().pool_max_idle_per_host(512).build().unwrap();
     let mut ids = Vec::new();
     for i in 0..20 {
         let v: serde_json::Value = client
@@ -60,19 +48,8 @@ async fn main() {
             .unwrap();
         ids.push(v["id"].as_str().unwrap().to_string());
     }
-    println!(
-        "podokin bench api ({}; {} s per level, loopback)",
-        if url.starts_with("sqlite") {
-            "SQLite"
-        } else {
-            "Postgres"
-        },
-        seconds
-    );
-    println!(
-        "{:>8} {:>10} {:>9} {:>9} {:>9} {:>7}",
-        "clients", "req/s", "p50 ms", "p99 ms", "p999 ms", "errors"
-    );
+    println!("podokin bench api ({}; {} s per level, loopback)", if url.starts_with("sqlite") { "SQLite" } else { "Postgres" }, seconds);
+    println!("{:>8} {:>10} {:>9} {:>9} {:>9} {:>7}", "clients", "req/s", "p50 ms", "p99 ms", "p999 ms", "errors");
     for clients in [16usize, 64, 256] {
         let deadline = Instant::now() + Duration::from_secs_f64(seconds);
         let mut tasks = Vec::new();
@@ -119,22 +96,13 @@ async fn main() {
     // Queue throughput.
     let n_jobs = 1000;
     for _ in 0..n_jobs {
-        db.enqueue(&clinic, None, "diagnostic", &serde_json::json!({}), 3)
-            .await
-            .unwrap();
+        db.enqueue(&clinic, None, "diagnostic", &serde_json::json!({}), 3).await.unwrap();
     }
-    cfg.workers = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(2);
+    cfg.workers = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
     cfg.poll = Duration::from_millis(10);
     let (tx, rx) = tokio::sync::watch::channel(false);
     let start = Instant::now();
-    let handles = podokin::jobs::spawn_pool(
-        db.clone(),
-        cfg.clone(),
-        podokin::jobs::Wakeup::default(),
-        rx,
-    );
+    let handles = podokin::jobs::spawn_pool(db.clone(), cfg.clone(), podokin::jobs::Wakeup::default(), rx);
     while db.unfinished_jobs().await.unwrap() > 0 {
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
@@ -143,11 +111,6 @@ async fn main() {
     for h in handles {
         let _ = h.await;
     }
-    println!(
-        "queue: {n_jobs} no-op jobs with {} workers in {:.2} s = {:.0} jobs/s",
-        cfg.workers,
-        elapsed,
-        n_jobs as f64 / elapsed
-    );
+    println!("queue: {n_jobs} no-op jobs with {} workers in {:.2} s = {:.0} jobs/s", cfg.workers, elapsed, n_jobs as f64 / elapsed);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -95,49 +95,29 @@ impl MarkerCheckError {
 }
 
 /// Thesis name of each file marker: `marker_map` first, else the file's name.
-pub fn thesis_names(
-    m: &MarkerTrajectories,
-    meta: &TrialMetadata,
-) -> Result<Vec<String>, MarkerCheckError> {
+pub fn thesis_names(m: &MarkerTrajectories, meta: &TrialMetadata) -> Result<Vec<String>, MarkerCheckError> {
     for file_name in meta.marker_map.keys() {
         if m.marker_index(file_name).is_none() {
-            return Err(MarkerCheckError::MapUnknown {
-                file_name: file_name.clone(),
-            });
+            return Err(MarkerCheckError::MapUnknown { file_name: file_name.clone() });
         }
     }
-    Ok(m.names
-        .iter()
-        .map(|n| meta.marker_map.get(n).cloned().unwrap_or_else(|| n.clone()))
-        .collect())
+    Ok(m.names.iter().map(|n| meta.marker_map.get(n).cloned().unwrap_or_else(|| n.clone())).collect())
 }
 
 /// Check the marker file against the metadata's marker set: present names,
 /// samples, plausible units. Returns the marker summary.
-pub fn check_markers(
-    m: &MarkerTrajectories,
-    meta: &TrialMetadata,
-) -> Result<Value, MarkerCheckError> {
+pub fn check_markers(m: &MarkerTrajectories, meta: &TrialMetadata) -> Result<Value, MarkerCheckError> {
     let names = thesis_names(m, meta)?;
     let required = meta.marker_set.required_markers();
-    let missing: Vec<String> = required
-        .iter()
-        .filter(|r| !names.iter().any(|n| n == *r))
-        .map(|r| r.to_string())
-        .collect();
+    let missing: Vec<String> =
+        required.iter().filter(|r| !names.iter().any(|n| n == *r)).map(|r| r.to_string()).collect();
     if !missing.is_empty() {
-        return Err(MarkerCheckError::Missing {
-            set: format!("{:?}", meta.marker_set).to_lowercase(),
-            missing,
-        });
+        return Err(MarkerCheckError::Missing { set: format!("{:?}", meta.marker_set).to_lowercase(), missing });
     }
     let tracked: Vec<usize> = if required.is_empty() {
         (0..m.names.len()).collect()
     } else {
-        required
-            .iter()
-            .filter_map(|r| names.iter().position(|n| n == r))
-            .collect()
+        required.iter().filter_map(|r| names.iter().position(|n| n == r)).collect()
     };
     // Longest plausible distance between two tracked markers: 1.5 m for a
     // shank-and-foot set (knee epicondyle to hallux is ~0.6 m); 3 m for
@@ -154,34 +134,20 @@ pub fn check_markers(
         let mut spread: f64 = 0.0;
         let mut present = 0;
         for (i, &a) in tracked.iter().enumerate() {
-            let Some(pa) = frame.get(a).copied().flatten() else {
-                continue;
-            };
+            let Some(pa) = frame.get(a).copied().flatten() else { continue };
             any_sample = true;
             present += 1;
             for &b in &tracked[i + 1..] {
-                let Some(pb) = frame.get(b).copied().flatten() else {
-                    continue;
-                };
-                let d =
-                    ((pa[0] - pb[0]).powi(2) + (pa[1] - pb[1]).powi(2) + (pa[2] - pb[2]).powi(2))
-                        .sqrt();
+                let Some(pb) = frame.get(b).copied().flatten() else { continue };
+                let d = ((pa[0] - pb[0]).powi(2) + (pa[1] - pb[1]).powi(2) + (pa[2] - pb[2]).powi(2)).sqrt();
                 spread = spread.max(d);
                 if !(d <= max_span_m) {
-                    return Err(MarkerCheckError::ImplausibleUnits {
-                        frame: k,
-                        a: names[a].clone(),
-                        b: names[b].clone(),
-                        distance_m: d,
-                    });
+                    return Err(MarkerCheckError::ImplausibleUnits { frame: k, a: names[a].clone(), b: names[b].clone(), distance_m: d });
                 }
             }
         }
         if present >= 3 && spread < min_spread_m {
-            return Err(MarkerCheckError::TooClose {
-                frame: k,
-                spread_m: spread,
-            });
+            return Err(MarkerCheckError::TooClose { frame: k, spread_m: spread });
         }
     }
     if !any_sample && !tracked.is_empty() {
@@ -212,9 +178,7 @@ impl PressureAnalysisError {
         use crate::pressure::AnalysisError as E;
         match self {
             Self::Analysis(E::NoStance { .. }) => "pressure.no_stance",
-            Self::Analysis(E::StanceIndexOutOfRange { .. } | E::StanceWindowEmpty { .. }) => {
-                "pressure.stance"
-            }
+            Self::Analysis(E::StanceIndexOutOfRange { .. } | E::StanceWindowEmpty { .. }) => "pressure.stance",
             Self::Analysis(_) => "pressure.analysis",
         }
     }
@@ -230,19 +194,15 @@ pub fn analysis_options(meta: &TrialMetadata) -> crate::pressure::AnalysisOption
     opts.stance = match &meta.stance {
         None => StanceChoice::First,
         Some(StanceSelector::Index(k)) => StanceChoice::Index(*k),
-        Some(StanceSelector::Window([t0, t1])) => StanceChoice::Window {
-            t0_s: t0 - meta.pressure_start_s,
-            t1_s: t1 - meta.pressure_start_s,
-        },
+        Some(StanceSelector::Window([t0, t1])) => {
+            StanceChoice::Window { t0_s: t0 - meta.pressure_start_s, t1_s: t1 - meta.pressure_start_s }
+        }
     };
     opts
 }
 
 /// The trial's pressure analysis, with the options its metadata gives.
-pub fn pressure_analysis(
-    rec: &PressureRecording,
-    meta: &TrialMetadata,
-) -> Result<Value, PressureAnalysisError> {
+pub fn pressure_analysis(rec: &PressureRecording, meta: &TrialMetadata) -> Result<Value, PressureAnalysisError> {
     let analysis = crate::pressure::analyse(rec, &analysis_options(meta))?;
     Ok(serde_json::to_value(&analysis).unwrap_or(Value::Null))
 }

@@ -114,8 +114,7 @@ fn run_synth(args: SynthArgs) -> Result<(), String> {
     if args.trials == 0 || args.trials > 10_000 {
         return Err("--trials: expected 1 to 10000".into());
     }
-    let summary = crate::synth::run_cli(&args.out, args.seed, args.trials, side, foot)
-        .map_err(|e| e.to_string())?;
+    let summary = crate::synth::run_cli(&args.out, args.seed, args.trials, side, foot).map_err(|e| e.to_string())?;
     print!("{summary}");
     Ok(())
 }
@@ -142,10 +141,8 @@ pub fn load_model(spec: &str) -> Result<crate::model::Model, String> {
     if spec == "builtin" {
         return Ok(crate::model::builtin());
     }
-    let xml =
-        std::fs::read_to_string(spec).map_err(|e| format!("cannot read model {spec}: {e}"))?;
-    let (model, warnings) =
-        crate::model::import_osim(&xml).map_err(|e| format!("model {spec}: {e}"))?;
+    let xml = std::fs::read_to_string(spec).map_err(|e| format!("cannot read model {spec}: {e}"))?;
+    let (model, warnings) = crate::model::import_osim(&xml).map_err(|e| format!("model {spec}: {e}"))?;
     for w in warnings {
         eprintln!("warning: {}: {}", w.element, w.message);
     }
@@ -159,23 +156,14 @@ fn run_model(action: ModelAction) -> Result<(), String> {
         }
         ModelAction::Export { model, out } => {
             let m = load_model(&model)?;
-            std::fs::write(&out, crate::model::export_osim(&m))
-                .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
-            println!(
-                "wrote {} ({} coordinates, {} markers)",
-                out.display(),
-                m.coordinate_count(),
-                m.markers().len()
-            );
+            std::fs::write(&out, crate::model::export_osim(&m)).map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+            println!("wrote {} ({} coordinates, {} markers)", out.display(), m.coordinate_count(), m.markers().len());
         }
         ModelAction::Markers { motion, model, out } => {
             let m = load_model(&model)?;
-            let mot = std::fs::read_to_string(&motion)
-                .map_err(|e| format!("cannot read {}: {e}", motion.display()))?;
-            let trc = crate::model::markers_for_motion(&m, &mot)
-                .map_err(|e| format!("{}: {e}", motion.display()))?;
-            std::fs::write(&out, trc)
-                .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+            let mot = std::fs::read_to_string(&motion).map_err(|e| format!("cannot read {}: {e}", motion.display()))?;
+            let trc = crate::model::markers_for_motion(&m, &mot).map_err(|e| format!("{}: {e}", motion.display()))?;
+            std::fs::write(&out, trc).map_err(|e| format!("cannot write {}: {e}", out.display()))?;
             println!("wrote {}", out.display());
         }
     }
@@ -188,12 +176,10 @@ fn run_lmm(args: LmmArgs) -> Result<(), String> {
         "ml" => crate::stats::Method::Ml,
         other => return Err(format!("--method {other}: expected reml or ml")),
     };
-    let text = std::fs::read_to_string(&args.data)
-        .map_err(|e| format!("cannot read {}: {e}", args.data.display()))?;
+    let text = std::fs::read_to_string(&args.data).map_err(|e| format!("cannot read {}: {e}", args.data.display()))?;
     let v = crate::stats::run_cli(&text, &args.formula, method).map_err(|e| e.to_string())?;
     let json = serde_json::to_string_pretty(&v).map_err(|e| e.to_string())?;
-    std::fs::write(&args.out, json + "\n")
-        .map_err(|e| format!("cannot write {}: {e}", args.out.display()))?;
+    std::fs::write(&args.out, json + "\n").map_err(|e| format!("cannot write {}: {e}", args.out.display()))?;
     println!("wrote {}", args.out.display());
     Ok(())
 }
@@ -248,11 +234,7 @@ pub struct ServeArgs {
     #[arg(long, env = "PODOKIN_RATE_LIMIT_PER_MINUTE", default_value_t = 0)]
     pub rate_limit_per_minute: u32,
     /// Allowed CORS origin (repeatable); none = CORS closed.
-    #[arg(
-        long = "cors-origin",
-        env = "PODOKIN_CORS_ORIGINS",
-        value_delimiter = ','
-    )]
+    #[arg(long = "cors-origin", env = "PODOKIN_CORS_ORIGINS", value_delimiter = ',')]
     pub cors_origins: Vec<String>,
 }
 
@@ -302,9 +284,7 @@ impl PoolArgs {
 }
 
 async fn open_db(url: &str, cfg: &Config) -> Result<Db, String> {
-    let db = Db::connect(url, (cfg.workers as u32 * 2 + 8).max(10))
-        .await
-        .map_err(|e| format!("database: {e}"))?;
+    let db = Db::connect(url, (cfg.workers as u32 * 2 + 8).max(10)).await.map_err(|e| format!("database: {e}"))?;
     db.migrate().await.map_err(|e| format!("migrations: {e}"))?;
     Ok(db)
 }
@@ -313,14 +293,13 @@ async fn shutdown_signal() {
     let ctrl_c = tokio::signal::ctrl_c();
     #[cfg(unix)]
     {
-        let mut term =
-            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                Ok(s) => s,
-                Err(_) => {
-                    let _ = ctrl_c.await;
-                    return;
-                }
-            };
+        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(s) => s,
+            Err(_) => {
+                let _ = ctrl_c.await;
+                return;
+            }
+        };
         tokio::select! { _ = ctrl_c => {}, _ = term.recv() => {} }
     }
     #[cfg(not(unix))]
@@ -333,18 +312,13 @@ async fn shutdown_signal() {
 pub async fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
         Command::Serve(args) => {
-            let mut cfg = Config {
-                database_url: args.db.database_url.clone(),
-                ..Config::default()
-            };
+            let mut cfg = Config { database_url: args.db.database_url.clone(), ..Config::default() };
             args.pool.apply(&mut cfg);
             cfg.max_upload_bytes = args.max_upload_bytes;
             cfg.rate_limit_per_minute = args.rate_limit_per_minute;
             cfg.cors_origins = args.cors_origins.clone();
             let db = open_db(&cfg.database_url, &cfg).await?;
-            let listener = tokio::net::TcpListener::bind(&args.bind)
-                .await
-                .map_err(|e| format!("bind {}: {e}", args.bind))?;
+            let listener = tokio::net::TcpListener::bind(&args.bind).await.map_err(|e| format!("bind {}: {e}", args.bind))?;
             let addr = listener.local_addr().map_err(|e| e.to_string())?;
             let (tx, rx) = tokio::sync::watch::channel(false);
             let wakeup = crate::jobs::Wakeup::default();
@@ -352,9 +326,7 @@ pub async fn run(cli: Cli) -> Result<(), String> {
             tracing::info!(%addr, workers = cfg.workers, "podokin listening");
             println!("podokin listening on http://{addr}");
             let state = crate::api::AppState::new(db, cfg, wakeup);
-            crate::api::serve(listener, state, shutdown_signal())
-                .await
-                .map_err(|e| e.to_string())?;
+            crate::api::serve(listener, state, shutdown_signal()).await.map_err(|e| e.to_string())?;
             let _ = tx.send(true);
             for w in workers {
                 let _ = w.await;
@@ -362,20 +334,13 @@ pub async fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::Worker(args) => {
-            let mut cfg = Config {
-                database_url: args.db.database_url.clone(),
-                ..Config::default()
-            };
+            let mut cfg = Config { database_url: args.db.database_url.clone(), ..Config::default() };
             args.pool.apply(&mut cfg);
             let db = open_db(&cfg.database_url, &cfg).await?;
             let (tx, rx) = tokio::sync::watch::channel(false);
-            let workers =
-                crate::jobs::spawn_pool(db, cfg.clone(), crate::jobs::Wakeup::default(), rx);
+            let workers = crate::jobs::spawn_pool(db, cfg.clone(), crate::jobs::Wakeup::default(), rx);
             tracing::info!(workers = cfg.workers, name = %cfg.worker_name, "podokin worker started");
-            println!(
-                "podokin worker {} started with {} threads",
-                cfg.worker_name, cfg.workers
-            );
+            println!("podokin worker {} started with {} threads", cfg.worker_name, cfg.workers);
             shutdown_signal().await;
             let _ = tx.send(true);
             for w in workers {
@@ -388,30 +353,19 @@ pub async fn run(cli: Cli) -> Result<(), String> {
             println!("migrations applied");
             Ok(())
         }
-        Command::Clinic {
-            action: ClinicAction::Create { name, db },
-        } => {
+        Command::Clinic { action: ClinicAction::Create { name, db } } => {
             if name.trim().is_empty() {
                 return Err("clinic name must not be empty".into());
             }
             let db = open_db(&db.database_url, &Config::default()).await?;
-            let (id, key) = db
-                .create_clinic(name.trim())
-                .await
-                .map_err(|e| e.to_string())?;
+            let (id, key) = db.create_clinic(name.trim()).await.map_err(|e| e.to_string())?;
             println!("clinic {id} created; its admin key (shown once):");
             println!("{key}");
             Ok(())
         }
-        Command::Clinic {
-            action: ClinicAction::RotateKey { clinic, db },
-        } => {
+        Command::Clinic { action: ClinicAction::RotateKey { clinic, db } } => {
             let db = open_db(&db.database_url, &Config::default()).await?;
-            match db
-                .rotate_admin_key(&clinic)
-                .await
-                .map_err(|e| e.to_string())?
-            {
+            match db.rotate_admin_key(&clinic).await.map_err(|e| e.to_string())? {
                 Some(key) => {
                     println!("admin keys of {clinic} revoked; the new admin key (shown once):");
                     println!("{key}");
@@ -425,9 +379,7 @@ pub async fn run(cli: Cli) -> Result<(), String> {
         Command::Synth(args) => run_synth(args),
         Command::Openapi => {
             use utoipa::OpenApi;
-            let doc = crate::api::ApiDoc::openapi()
-                .to_pretty_json()
-                .map_err(|e| e.to_string())?;
+            let doc = crate::api::ApiDoc::openapi().to_pretty_json().map_err(|e| e.to_string())?;
             println!("{doc}");
             Ok(())
         }

@@ -36,9 +36,7 @@ impl Default for Config {
     fn default() -> Self {
         Config {
             database_url: "sqlite://podokin.db".into(),
-            workers: std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(2),
+            workers: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2),
             lease: Duration::from_secs(30),
             heartbeat: Duration::from_secs(5),
             poll: Duration::from_millis(500),
@@ -55,8 +53,6 @@ impl Default for Config {
 
 /// `host:pid`, for telling workers apart in leases and logs.
 pub fn default_worker_name() -> String {
-    let host = std::fs::read_to_string("/etc/hostname")
-        .map(|h| h.trim().to_string())
-        .unwrap_or_else(|_| "host".into());
+    let host = std::fs::read_to_string("/etc/hostname").map(|h| h.trim().to_string()).unwrap_or_else(|_| "host".into());
     format!("{host}:{}", std::process::id())
 }

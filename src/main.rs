@@ -4,10 +4,7 @@ use clap::Parser;
 fn main() -> std::process::ExitCode {
     podokin::telemetry::init_logging();
     let cli = podokin::cli::Cli::parse();
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-    {
+    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("podokin: cannot start the runtime: {e}");

@@ -14,12 +14,7 @@ pub const STANCE_POINTS: usize = 101;
 /// inclusive ranges of % stance on the 101-point curve: P1 0-16 (initial
 /// contact to foot flat), P2 17-42 (to midstance), P3 43-66 (to heel off),
 /// P4 67-100 (to toe off).
-pub const PHASES: [(&str, usize, usize); 4] = [
-    ("P1", 0, 16),
-    ("P2", 17, 42),
-    ("P3", 43, 66),
-    ("P4", 67, 100),
-];
+pub const PHASES: [(&str, usize, usize); 4] = [("P1", 0, 16), ("P2", 17, 42), ("P3", 43, 66), ("P4", 67, 100)];
 
 /// A curve over stance resampled to [`STANCE_POINTS`] by linear
 /// interpolation (one home: [`crate::pressure::normalise_to_stance`]).
@@ -37,10 +32,7 @@ pub fn phase_means(curve: &[f64]) -> Option<BTreeMap<String, f64>> {
             .iter()
             .map(|(name, a, b)| {
                 let slice = &curve[*a..=*b];
-                (
-                    name.to_string(),
-                    slice.iter().sum::<f64>() / slice.len() as f64,
-                )
+                (name.to_string(), slice.iter().sum::<f64>() / slice.len() as f64)
             })
             .collect(),
     )
@@ -87,46 +79,23 @@ impl StanceOutcomes {
             for (plane, values) in planes {
                 let curve = normalise(values);
                 if let Some(means) = phase_means(&curve) {
-                    phase_means_deg
-                        .entry(joint.clone())
-                        .or_default()
-                        .insert(plane.clone(), means);
+                    phase_means_deg.entry(joint.clone()).or_default().insert(plane.clone(), means);
                 }
-                joint_angles_deg
-                    .entry(joint.clone())
-                    .or_default()
-                    .insert(plane.clone(), curve);
+                joint_angles_deg.entry(joint.clone()).or_default().insert(plane.clone(), curve);
             }
         }
-        StanceOutcomes {
-            joint_angles_deg,
-            phase_means_deg,
-            phases: phases_map(),
-        }
+        StanceOutcomes { joint_angles_deg, phase_means_deg, phases: phases_map() }
     }
 
     /// `self - reference`, per joint, plane and phase (insole - barefoot).
-    pub fn phase_differences(
-        &self,
-        reference: &StanceOutcomes,
-    ) -> PerJointPlane<BTreeMap<String, f64>> {
+    pub fn phase_differences(&self, reference: &StanceOutcomes) -> PerJointPlane<BTreeMap<String, f64>> {
         let mut out = PerJointPlane::new();
         for (joint, planes) in &self.phase_means_deg {
             for (plane, means) in planes {
-                let Some(base) = reference
-                    .phase_means_deg
-                    .get(joint)
-                    .and_then(|p| p.get(plane))
-                else {
-                    continue;
-                };
-                let diff: BTreeMap<String, f64> = means
-                    .iter()
-                    .filter_map(|(ph, v)| base.get(ph).map(|b| (ph.clone(), v - b)))
-                    .collect();
-                out.entry(joint.clone())
-                    .or_default()
-                    .insert(plane.clone(), diff);
+                let Some(base) = reference.phase_means_deg.get(joint).and_then(|p| p.get(plane)) else { continue };
+                let diff: BTreeMap<String, f64> =
+                    means.iter().filter_map(|(ph, v)| base.get(ph).map(|b| (ph.clone(), v - b))).collect();
+                out.entry(joint.clone()).or_default().insert(plane.clone(), diff);
             }
         }
         out
@@ -135,10 +104,7 @@ impl StanceOutcomes {
 
 /// The phases as a map name -> [first, last] % stance.
 pub fn phases_map() -> BTreeMap<String, [usize; 2]> {
-    PHASES
-        .iter()
-        .map(|(n, a, b)| (n.to_string(), [*a, *b]))
-        .collect()
+    PHASES.iter().map(|(n, a, b)| (n.to_string(), [*a, *b])).collect()
 }
 
 #[cfg(test)]
@@ -170,17 +136,10 @@ mod tests {
     #[test]
     fn differences_subtract_phase_means() {
         let mut a = PerJointPlane::new();
-        a.entry("midfoot_forefoot".to_string())
-            .or_default()
-            .insert("sagittal".to_string(), vec![2.0; 50]);
+        a.entry("midfoot_forefoot".to_string()).or_default().insert("sagittal".to_string(), vec![2.0; 50]);
         let mut b = PerJointPlane::new();
-        b.entry("midfoot_forefoot".to_string())
-            .or_default()
-            .insert("sagittal".to_string(), vec![0.5; 70]);
-        let (oa, ob) = (
-            StanceOutcomes::from_frames(&a),
-            StanceOutcomes::from_frames(&b),
-        );
+        b.entry("midfoot_forefoot".to_string()).or_default().insert("sagittal".to_string(), vec![0.5; 70]);
+        let (oa, ob) = (StanceOutcomes::from_frames(&a), StanceOutcomes::from_frames(&b));
         let d = oa.phase_differences(&ob);
         for ph in ["P1", "P2", "P3", "P4"] {
             assert!((d["midfoot_forefoot"]["sagittal"][ph] - 1.5).abs() < 1e-12);

@@ -69,12 +69,7 @@ impl MarkerSetName {
     pub fn required_markers(self) -> Vec<&'static str> {
         match self.estimator_set() {
             None => Vec::new(),
-            Some(set) => set
-                .foot_markers()
-                .iter()
-                .copied()
-                .chain(crate::estimator::TIBIA_MARKERS)
-                .collect(),
+            Some(set) => set.foot_markers().iter().copied().chain(crate::estimator::TIBIA_MARKERS).collect(),
         }
     }
 }
@@ -121,22 +116,11 @@ pub struct FieldError {
 }
 
 fn field_err(field: &str, message: impl Into<String>) -> FieldError {
-    FieldError {
-        field: field.to_string(),
-        message: message.into(),
-    }
+    FieldError { field: field.to_string(), message: message.into() }
 }
 
-const KNOWN_FIELDS: [&str; 8] = [
-    "side",
-    "condition",
-    "marker_set",
-    "marker_map",
-    "plate_pose",
-    "pressure_start_s",
-    "units",
-    "stance",
-];
+const KNOWN_FIELDS: [&str; 8] =
+    ["side", "condition", "marker_set", "marker_map", "plate_pose", "pressure_start_s", "units", "stance"];
 
 /// Units a file may be declared in, per part.
 pub const PRESSURE_UNITS: [&str; 5] = ["N/cm2", "kPa", "MPa", "Pa", "N/mm2"];
@@ -145,20 +129,11 @@ pub const LENGTH_UNITS: [&str; 3] = ["mm", "m", "cm"];
 
 /// Validate the `metadata` part. Unknown fields are errors (CONVENTIONS.md).
 pub fn parse_metadata(text: &[u8]) -> Result<TrialMetadata, FieldError> {
-    let value: Value = serde_json::from_slice(text).map_err(|e| {
-        field_err(
-            "metadata",
-            format!("not valid JSON at line {} column {}", e.line(), e.column()),
-        )
-    })?;
-    let obj = value
-        .as_object()
-        .ok_or_else(|| field_err("metadata", "expected a JSON object"))?;
+    let value: Value = serde_json::from_slice(text)
+        .map_err(|e| field_err("metadata", format!("not valid JSON at line {} column {}", e.line(), e.column())))?;
+    let obj = value.as_object().ok_or_else(|| field_err("metadata", "expected a JSON object"))?;
     if let Some(unknown) = obj.keys().find(|k| !KNOWN_FIELDS.contains(&k.as_str())) {
-        return Err(field_err(
-            unknown,
-            format!("unknown field; expected one of {}", KNOWN_FIELDS.join(", ")),
-        ));
+        return Err(field_err(unknown, format!("unknown field; expected one of {}", KNOWN_FIELDS.join(", "))));
     }
     let side = match obj.get("side") {
         Some(Value::String(s)) if s == "L" => Side::L,
@@ -169,21 +144,12 @@ pub fn parse_metadata(text: &[u8]) -> Result<TrialMetadata, FieldError> {
     let condition = match obj.get("condition") {
         None => "unspecified".to_string(),
         Some(Value::String(s)) if !s.trim().is_empty() && s.len() <= 100 => s.trim().to_string(),
-        Some(_) => {
-            return Err(field_err(
-                "condition",
-                "expected a non-empty label of at most 100 characters",
-            ))
-        }
+        Some(_) => return Err(field_err("condition", "expected a non-empty label of at most 100 characters")),
     };
     let marker_set = match obj.get("marker_set") {
         None => MarkerSetName::Pige,
-        Some(Value::String(s)) => MarkerSetName::parse(s).ok_or_else(|| {
-            field_err(
-                "marker_set",
-                "expected one of mo, amp, pig, pige, 2m, 1m, none",
-            )
-        })?,
+        Some(Value::String(s)) => MarkerSetName::parse(s)
+            .ok_or_else(|| field_err("marker_set", "expected one of mo, amp, pig, pige, 2m, 1m, none"))?,
         Some(_) => return Err(field_err("marker_set", "expected a string")),
     };
     let marker_map = match obj.get("marker_map") {
@@ -191,22 +157,14 @@ pub fn parse_metadata(text: &[u8]) -> Result<TrialMetadata, FieldError> {
         Some(Value::Object(m)) => {
             let mut out = BTreeMap::new();
             for (k, v) in m {
-                let v = v.as_str().ok_or_else(|| {
-                    field_err(
-                        &format!("marker_map.{k}"),
-                        "expected a thesis marker name (string)",
-                    )
-                })?;
+                let v = v
+                    .as_str()
+                    .ok_or_else(|| field_err(&format!("marker_map.{k}"), "expected a thesis marker name (string)"))?;
                 out.insert(k.clone(), v.to_string());
             }
             out
         }
-        Some(_) => {
-            return Err(field_err(
-                "marker_map",
-                "expected an object: file name -> thesis name",
-            ))
-        }
+        Some(_) => return Err(field_err("marker_map", "expected an object: file name -> thesis name")),
     };
     let plate_pose = match obj.get("plate_pose") {
         None => PlatePose::default(),
@@ -218,12 +176,7 @@ pub fn parse_metadata(text: &[u8]) -> Result<TrialMetadata, FieldError> {
             .as_f64()
             .filter(|x| x.is_finite() && x.abs() < 1e6)
             .ok_or_else(|| field_err("pressure_start_s", "expected a finite number of seconds"))?,
-        Some(_) => {
-            return Err(field_err(
-                "pressure_start_s",
-                "expected a number of seconds",
-            ))
-        }
+        Some(_) => return Err(field_err("pressure_start_s", "expected a number of seconds")),
     };
     let units = match obj.get("units") {
         None => BTreeMap::new(),
@@ -231,122 +184,68 @@ pub fn parse_metadata(text: &[u8]) -> Result<TrialMetadata, FieldError> {
             let mut out = BTreeMap::new();
             for (part, v) in m {
                 let field = format!("units.{part}");
-                let u = v
-                    .as_str()
-                    .ok_or_else(|| field_err(&field, "expected a unit string"))?;
+                let u = v.as_str().ok_or_else(|| field_err(&field, "expected a unit string"))?;
                 let allowed: &[&str] = match part.as_str() {
                     "pressure" => &PRESSURE_UNITS,
                     "markers" | "grf_position" => &LENGTH_UNITS,
-                    _ => {
-                        return Err(field_err(
-                            &field,
-                            "unknown part; expected pressure or markers",
-                        ))
-                    }
+                    _ => return Err(field_err(&field, "unknown part; expected pressure or markers")),
                 };
                 if !allowed.contains(&u) {
-                    return Err(field_err(
-                        &field,
-                        format!("unknown unit; expected one of {}", allowed.join(", ")),
-                    ));
+                    return Err(field_err(&field, format!("unknown unit; expected one of {}", allowed.join(", "))));
                 }
                 out.insert(part.clone(), u.to_string());
             }
             out
         }
-        Some(_) => {
-            return Err(field_err(
-                "units",
-                "expected an object such as {\"pressure\": \"kPa\"}",
-            ))
-        }
+        Some(_) => return Err(field_err("units", "expected an object such as {\"pressure\": \"kPa\"}")),
     };
     let stance = match obj.get("stance") {
         None | Some(Value::Null) => None,
         Some(Value::Number(n)) => Some(StanceSelector::Index(
-            n.as_u64().filter(|&k| k < 10_000).ok_or_else(|| {
-                field_err("stance", "expected a stance index (0, 1, ...) or [t0, t1]")
-            })? as usize,
+            n.as_u64()
+                .filter(|&k| k < 10_000)
+                .ok_or_else(|| field_err("stance", "expected a stance index (0, 1, ...) or [t0, t1]"))? as usize,
         )),
         Some(Value::Array(a)) if a.len() == 2 => {
             let t0 = a[0].as_f64().filter(|x| x.is_finite());
             let t1 = a[1].as_f64().filter(|x| x.is_finite());
             match (t0, t1) {
                 (Some(t0), Some(t1)) if t1 > t0 => Some(StanceSelector::Window([t0, t1])),
-                _ => {
-                    return Err(field_err(
-                        "stance",
-                        "expected [t0, t1] in seconds with t1 > t0",
-                    ))
-                }
+                _ => return Err(field_err("stance", "expected [t0, t1] in seconds with t1 > t0")),
             }
         }
-        Some(_) => {
-            return Err(field_err(
-                "stance",
-                "expected a stance index (0, 1, ...) or [t0, t1]",
-            ))
-        }
+        Some(_) => return Err(field_err("stance", "expected a stance index (0, 1, ...) or [t0, t1]")),
     };
-    Ok(TrialMetadata {
-        side,
-        condition,
-        marker_set,
-        marker_map,
-        plate_pose,
-        pressure_start_s,
-        units,
-        stance,
-    })
+    Ok(TrialMetadata { side, condition, marker_set, marker_map, plate_pose, pressure_start_s, units, stance })
 }
 
 /// Parse and check a plate pose (`--plate-pose FILE.json` or the metadata field).
 pub fn parse_plate_pose(text: &[u8]) -> Result<PlatePose, FieldError> {
-    let value: Value = serde_json::from_slice(text).map_err(|e| {
-        field_err(
-            "plate_pose",
-            format!("not valid JSON at line {} column {}", e.line(), e.column()),
-        )
-    })?;
+    let value: Value = serde_json::from_slice(text)
+        .map_err(|e| field_err("plate_pose", format!("not valid JSON at line {} column {}", e.line(), e.column())))?;
     parse_plate_pose_value(&value, "plate_pose")
 }
 
 fn vec3(v: Option<&Value>, field: &str) -> Result<[f64; 3], FieldError> {
-    let a = v
-        .and_then(Value::as_array)
-        .ok_or_else(|| field_err(field, "required: [x, y, z] in metres"))?;
+    let a = v.and_then(Value::as_array).ok_or_else(|| field_err(field, "required: [x, y, z] in metres"))?;
     if a.len() != 3 {
         return Err(field_err(field, "expected exactly 3 numbers"));
     }
     let mut out = [0.0; 3];
     for (o, x) in out.iter_mut().zip(a) {
-        *o = x
-            .as_f64()
-            .filter(|x| x.is_finite())
-            .ok_or_else(|| field_err(field, "expected finite numbers"))?;
+        *o = x.as_f64().filter(|x| x.is_finite()).ok_or_else(|| field_err(field, "expected finite numbers"))?;
     }
     Ok(out)
 }
 
 fn parse_plate_pose_value(v: &Value, prefix: &str) -> Result<PlatePose, FieldError> {
-    let obj = v
-        .as_object()
-        .ok_or_else(|| field_err(prefix, "expected {origin, row_axis, col_axis}"))?;
-    if let Some(k) = obj
-        .keys()
-        .find(|k| !["origin", "row_axis", "col_axis"].contains(&k.as_str()))
-    {
-        return Err(field_err(
-            &format!("{prefix}.{k}"),
-            "unknown field; expected origin, row_axis, col_axis",
-        ));
+    let obj = v.as_object().ok_or_else(|| field_err(prefix, "expected {origin, row_axis, col_axis}"))?;
+    if let Some(k) = obj.keys().find(|k| !["origin", "row_axis", "col_axis"].contains(&k.as_str())) {
+        return Err(field_err(&format!("{prefix}.{k}"), "unknown field; expected origin, row_axis, col_axis"));
     }
     let origin = vec3(obj.get("origin"), &format!("{prefix}.origin"))?;
     if origin.iter().any(|x| x.abs() > 100.0) {
-        return Err(field_err(
-            &format!("{prefix}.origin"),
-            "more than 100 m from the lab origin: metres expected",
-        ));
+        return Err(field_err(&format!("{prefix}.origin"), "more than 100 m from the lab origin: metres expected"));
     }
     let row_axis = vec3(obj.get("row_axis"), &format!("{prefix}.row_axis"))?;
     let col_axis = vec3(obj.get("col_axis"), &format!("{prefix}.col_axis"))?;
@@ -354,31 +253,18 @@ fn parse_plate_pose_value(v: &Value, prefix: &str) -> Result<PlatePose, FieldErr
     // Axes must be unit vectors within 1e-3 (a rounding tolerance for hand-written files).
     for (a, name) in [(&row_axis, "row_axis"), (&col_axis, "col_axis")] {
         if (norm(a) - 1.0).abs() > 1e-3 {
-            return Err(field_err(
-                &format!("{prefix}.{name}"),
-                "expected a unit vector",
-            ));
+            return Err(field_err(&format!("{prefix}.{name}"), "expected a unit vector"));
         }
     }
     let dot = row_axis[0] * col_axis[0] + row_axis[1] * col_axis[1] + row_axis[2] * col_axis[2];
     if dot.abs() > 1e-3 {
-        return Err(field_err(
-            &format!("{prefix}.col_axis"),
-            "must be perpendicular to row_axis",
-        ));
+        return Err(field_err(&format!("{prefix}.col_axis"), "must be perpendicular to row_axis"));
     }
     // The plate's normal is lab up: both axes horizontal (y components ~0).
     if row_axis[1].abs() > 1e-3 || col_axis[1].abs() > 1e-3 {
-        return Err(field_err(
-            prefix,
-            "the plate surface must be horizontal: row_axis and col_axis need y = 0",
-        ));
+        return Err(field_err(prefix, "the plate surface must be horizontal: row_axis and col_axis need y = 0"));
     }
-    Ok(PlatePose {
-        origin,
-        row_axis,
-        col_axis,
-    })
+    Ok(PlatePose { origin, row_axis, col_axis })
 }
 
 #[cfg(test)]

@@ -12,10 +12,7 @@ fn form(pressure: Option<Vec<u8>>, markers: Option<Vec<u8>>, metadata: Option<Va
     let mut f = Form::new();
     if let Some(p) = pressure {
         // A client file name holding a patient's name: never stored or echoed.
-        f = f.part(
-            "pressure",
-            Part::bytes(p).file_name("Jane_Doe_-_Session_1_-_CadCam_R1.apd"),
-        );
+        f = f.part("pressure", Part::bytes(p).file_name("Jane_Doe_-_Session_1_-_CadCam_R1.apd"));
     }
     if let Some(m) = markers {
         f = f.part("markers", Part::bytes(m).file_name("Jane_Doe.trc"));
@@ -27,13 +24,7 @@ fn form(pressure: Option<Vec<u8>>, markers: Option<Vec<u8>>, metadata: Option<Va
 }
 
 async fn post_trial(app: &TestApp, pid: &str, f: Form) -> reqwest::Response {
-    app.client
-        .post(app.url(&format!("/v1/patients/{pid}/trials")))
-        .bearer_auth(&app.admin_key)
-        .multipart(f)
-        .send()
-        .await
-        .unwrap()
+    app.client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&app.admin_key).multipart(f).send().await.unwrap()
 }
 
 async fn assert_nothing_stored(app: &TestApp) {
@@ -46,22 +37,10 @@ async fn upload_ingest_result(b: Backend) {
     let app = TestApp::spawn(b).await;
     let pid = app.patient(&app.admin_key, "P-7").await;
     let apd = footscan_walk();
-    let r = post_trial(
-        &app,
-        &pid,
-        form(
-            Some(apd.clone()),
-            None,
-            Some(json!({"side": "R", "condition": "barefoot"})),
-        ),
-    )
-    .await;
+    let r = post_trial(&app, &pid, form(Some(apd.clone()), None, Some(json!({"side": "R", "condition": "barefoot"})))).await;
     assert_eq!(r.status(), 202);
     let v: Value = r.json().await.unwrap();
-    assert!(
-        !v.to_string().contains("Jane"),
-        "client file names are never echoed"
-    );
+    assert!(!v.to_string().contains("Jane"), "client file names are never echoed");
     let trial_id = v["trial"]["id"].as_str().unwrap().to_string();
     let job_id = v["job"]["id"].as_str().unwrap().to_string();
     assert_eq!(v["job"]["kind"], "ingest");
@@ -70,88 +49,27 @@ async fn upload_ingest_result(b: Backend) {
     assert_eq!(v["trial"]["parse_summary"]["pressure"]["rows"], 40);
     assert_eq!(v["trial"]["parse_summary"]["pressure"]["frames"], 80);
     // Not computed yet.
-    let r = app
-        .client
-        .get(app.url(&format!("/v1/trials/{trial_id}/pressure-analysis")))
-        .bearer_auth(&app.admin_key)
-        .send()
-        .await
-        .unwrap();
+    let r = app.client.get(app.url(&format!("/v1/trials/{trial_id}/pressure-analysis"))).bearer_auth(&app.admin_key).send().await.unwrap();
     problem(r, 409, "result.pending").await;
     assert_eq!(app.drain().await, 1);
-    let job: Value = app
-        .client
-        .get(app.url(&format!("/v1/jobs/{job_id}")))
-        .bearer_auth(&app.admin_key)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let job: Value = app.client.get(app.url(&format!("/v1/jobs/{job_id}"))).bearer_auth(&app.admin_key).send().await.unwrap().json().await.unwrap();
     assert_eq!(job["state"], "succeeded", "{job}");
     assert_eq!(job["progress"], 1.0);
-    let a: Value = app
-        .client
-        .get(app.url(&format!("/v1/trials/{trial_id}/pressure-analysis")))
-        .bearer_auth(&app.admin_key)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let a: Value = app.client.get(app.url(&format!("/v1/trials/{trial_id}/pressure-analysis"))).bearer_auth(&app.admin_key).send().await.unwrap().json().await.unwrap();
     let text = a.to_string();
-    assert!(
-        text.contains("arch"),
-        "analysis has an arch index: {}",
-        &text[..text.len().min(400)]
-    );
+    assert!(text.contains("arch"), "analysis has an arch index: {}", &text[..text.len().min(400)]);
     // The stored file: SHA-256 of the original, no client name.
-    let t: Value = app
-        .client
-        .get(app.url(&format!("/v1/trials/{trial_id}")))
-        .bearer_auth(&app.admin_key)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let t: Value = app.client.get(app.url(&format!("/v1/trials/{trial_id}"))).bearer_auth(&app.admin_key).send().await.unwrap().json().await.unwrap();
     let sha = podokin::store::hex(&<sha2::Sha256 as sha2::Digest>::digest(&apd));
     assert_eq!(t["files"][0]["sha256_original"], sha.as_str());
     assert_eq!(t["files"][0]["part"], "pressure");
     // Frames on request.
-    let f: Value = app
-        .client
-        .get(app.url(&format!("/v1/trials/{trial_id}/pressure?frame=40")))
-        .bearer_auth(&app.admin_key)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let f: Value = app.client.get(app.url(&format!("/v1/trials/{trial_id}/pressure?frame=40"))).bearer_auth(&app.admin_key).send().await.unwrap().json().await.unwrap();
     assert_eq!(f["pressure_pa"].as_array().unwrap().len(), 40);
-    let r = app
-        .client
-        .get(app.url(&format!("/v1/trials/{trial_id}/pressure?frame=999")))
-        .bearer_auth(&app.admin_key)
-        .send()
-        .await
-        .unwrap();
+    let r = app.client.get(app.url(&format!("/v1/trials/{trial_id}/pressure?frame=999"))).bearer_auth(&app.admin_key).send().await.unwrap();
     let p = problem(r, 422, "query.invalid").await;
     assert_eq!(p["frame"], 999);
-    let bin = app
-        .client
-        .get(app.url(&format!("/v1/trials/{trial_id}/pressure?format=binary")))
-        .bearer_auth(&app.admin_key)
-        .send()
-        .await
-        .unwrap()
-        .bytes()
-        .await
-        .unwrap();
+    let bin = app.client.get(app.url(&format!("/v1/trials/{trial_id}/pressure?format=binary"))).bearer_auth(&app.admin_key).send().await.unwrap().bytes().await.unwrap();
     assert_eq!(bin.len(), 20 + 4 * 80 + 4 * 80 * 40 * 20);
     app.stop().await;
 }
@@ -159,52 +77,20 @@ async fn upload_ingest_result(b: Backend) {
 async fn real_files_upload_and_ingest(b: Backend) {
     let app = TestApp::spawn(b).await;
     let pid = app.patient(&app.admin_key, "P-8").await;
-    for (file, side) in [
-        ("tekscan-asf/FrasP01L.asf", "L"),
-        ("zebris-apd/MDwalk2_1.apd", "R"),
-    ] {
+    for (file, side) in [("tekscan-asf/FrasP01L.asf", "L"), ("zebris-apd/MDwalk2_1.apd", "R")] {
         let bytes = std::fs::read(shared_data(file)).unwrap();
-        let r = post_trial(
-            &app,
-            &pid,
-            form(
-                Some(bytes),
-                None,
-                Some(json!({"side": side, "condition": "shoe"})),
-            ),
-        )
-        .await;
+        let r = post_trial(&app, &pid, form(Some(bytes), None, Some(json!({"side": side, "condition": "shoe"})))).await;
         assert_eq!(r.status(), 202, "{file}: {}", r.text().await.unwrap());
     }
     let trc = std::fs::read(shared_data("trc/walk.trc")).unwrap();
-    let r = post_trial(
-        &app,
-        &pid,
-        form(
-            Some(footscan_walk()),
-            Some(trc),
-            Some(json!({"side": "R", "marker_set": "none"})),
-        ),
-    )
-    .await;
+    let r = post_trial(&app, &pid, form(Some(footscan_walk()), Some(trc), Some(json!({"side": "R", "marker_set": "none"})))).await;
     assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
     app.drain().await;
-    let (ok,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE state = 'succeeded'")
-        .fetch_one(&app.db.pool)
-        .await
-        .unwrap();
-    let errors: Vec<(Option<String>,)> =
-        sqlx::query_as("SELECT error FROM job WHERE state <> 'succeeded'")
-            .fetch_all(&app.db.pool)
-            .await
-            .unwrap();
+    let (ok,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE state = 'succeeded'").fetch_one(&app.db.pool).await.unwrap();
+    let errors: Vec<(Option<String>,)> = sqlx::query_as("SELECT error FROM job WHERE state <> 'succeeded'").fetch_all(&app.db.pool).await.unwrap();
     assert_eq!(ok, 3, "{errors:?}");
     // The Tekscan file's FILENAME field (a source path) was removed before storage.
-    let (content,): (Vec<u8>,) =
-        sqlx::query_as("SELECT content FROM trial_file WHERE format = 'tekscan_asf'")
-            .fetch_one(&app.db.pool)
-            .await
-            .unwrap();
+    let (content,): (Vec<u8>,) = sqlx::query_as("SELECT content FROM trial_file WHERE format = 'tekscan_asf'").fetch_one(&app.db.pool).await.unwrap();
     assert!(!String::from_utf8_lossy(&content).contains("FILENAME"));
     app.stop().await;
 }
@@ -214,70 +100,22 @@ async fn broken_uploads_store_nothing(b: Backend) {
     let pid = app.patient(&app.admin_key, "P-9").await;
     let meta = json!({"side": "R"});
     // Malformed multipart.
-    let r = app
-        .client
-        .post(app.url(&format!("/v1/patients/{pid}/trials")))
-        .bearer_auth(&app.admin_key)
-        .header("content-type", "multipart/form-data; boundary=XYZ")
-        .body("--XYZ\r\nContent-Disposition: form-data; name=\"pressure\"\r\n\r\nabc")
-        .send()
-        .await
-        .unwrap();
+    let r = app.client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&app.admin_key)
+        .header("content-type", "multipart/form-data; boundary=XYZ").body("--XYZ\r\nContent-Disposition: form-data; name=\"pressure\"\r\n\r\nabc").send().await.unwrap();
     problem(r, 400, "upload.malformed").await;
-    let r = app
-        .client
-        .post(app.url(&format!("/v1/patients/{pid}/trials")))
-        .bearer_auth(&app.admin_key)
-        .body("not multipart")
-        .send()
-        .await
-        .unwrap();
+    let r = app.client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&app.admin_key).body("not multipart").send().await.unwrap();
     problem(r, 400, "upload.malformed").await;
     // Missing parts.
-    let v = problem(
-        post_trial(&app, &pid, form(Some(footscan_walk()), None, None)).await,
-        422,
-        "upload.missing_part",
-    )
-    .await;
+    let v = problem(post_trial(&app, &pid, form(Some(footscan_walk()), None, None)).await, 422, "upload.missing_part").await;
     assert_eq!(v["part"], "metadata");
-    let v = problem(
-        post_trial(&app, &pid, form(None, None, Some(meta.clone()))).await,
-        422,
-        "upload.missing_part",
-    )
-    .await;
+    let v = problem(post_trial(&app, &pid, form(None, None, Some(meta.clone()))).await, 422, "upload.missing_part").await;
     assert_eq!(v["part"], "pressure");
     // Wrong JSON fields.
-    let v = problem(
-        post_trial(
-            &app,
-            &pid,
-            form(Some(footscan_walk()), None, Some(json!({"side": "left"}))),
-        )
-        .await,
-        422,
-        "metadata.invalid",
-    )
-    .await;
+    let v = problem(post_trial(&app, &pid, form(Some(footscan_walk()), None, Some(json!({"side": "left"})))).await, 422, "metadata.invalid").await;
     assert_eq!(v["field"], "side");
     let v = problem(post_trial(&app, &pid, form(Some(footscan_walk()), None, Some(json!({"side": "R", "plate_pose": {"origin": [0, 0, 0], "row_axis": [2, 0, 0], "col_axis": [0, 0, 1]}})))).await, 422, "metadata.invalid").await;
     assert_eq!(v["field"], "plate_pose.row_axis");
-    let v = problem(
-        post_trial(
-            &app,
-            &pid,
-            form(
-                Some(footscan_walk()),
-                None,
-                Some(json!({"side": "R", "patient_name": "x"})),
-            ),
-        )
-        .await,
-        422,
-        "metadata.invalid",
-    )
-    .await;
+    let v = problem(post_trial(&app, &pid, form(Some(footscan_walk()), None, Some(json!({"side": "R", "patient_name": "x"})))).await, 422, "metadata.invalid").await;
     assert_eq!(v["field"], "patient_name");
     // A pressure file that does not parse: part and line named.
     let mut bad = footscan_walk();
@@ -285,88 +123,27 @@ async fn broken_uploads_store_nothing(b: Backend) {
     let cut = text.find("[Data1]").unwrap_or(text.len() / 2) + 20;
     bad.truncate(cut);
     bad.extend_from_slice(b"\tnot-a-number\n");
-    let v = problem(
-        post_trial(&app, &pid, form(Some(bad), None, Some(meta.clone()))).await,
-        422,
-        "pressure.parse",
-    )
-    .await;
+    let v = problem(post_trial(&app, &pid, form(Some(bad), None, Some(meta.clone()))).await, 422, "pressure.parse").await;
     assert_eq!(v["part"], "pressure");
     assert!(v["line"].as_u64().unwrap() > 1, "{v}");
     assert!(!v.to_string().contains("Jane"));
-    let v = problem(
-        post_trial(
-            &app,
-            &pid,
-            form(Some(b"\x00\x01garbage".to_vec()), None, Some(meta.clone())),
-        )
-        .await,
-        422,
-        "pressure.parse",
-    )
-    .await;
+    let v = problem(post_trial(&app, &pid, form(Some(b"\x00\x01garbage".to_vec()), None, Some(meta.clone()))).await, 422, "pressure.parse").await;
     assert_eq!(v["part"], "pressure");
     // Markers: unparsable, or missing the PiGe markers.
-    let v = problem(
-        post_trial(
-            &app,
-            &pid,
-            form(
-                Some(footscan_walk()),
-                Some(b"PathFileType\t4\n".to_vec()),
-                Some(meta.clone()),
-            ),
-        )
-        .await,
-        422,
-        "markers.parse",
-    )
-    .await;
+    let v = problem(post_trial(&app, &pid, form(Some(footscan_walk()), Some(b"PathFileType\t4\n".to_vec()), Some(meta.clone()))).await, 422, "markers.parse").await;
     assert_eq!(v["part"], "markers");
     let trc = std::fs::read(shared_data("trc/walk.trc")).unwrap();
-    let v = problem(
-        post_trial(
-            &app,
-            &pid,
-            form(
-                Some(footscan_walk()),
-                Some(trc),
-                Some(json!({"side": "R", "marker_set": "pige"})),
-            ),
-        )
-        .await,
-        422,
-        "markers.missing",
-    )
-    .await;
+    let v = problem(post_trial(&app, &pid, form(Some(footscan_walk()), Some(trc), Some(json!({"side": "R", "marker_set": "pige"})))).await, 422, "markers.missing").await;
     assert!(v["detail"].as_str().unwrap().contains("CMTII"), "{v}");
     // Markers in the wrong units: millimetre values declared as metres.
-    let trc = String::from_utf8(
-        std::fs::read(shared_data("multisegment-running/S46_trial02.trc")).unwrap(),
-    )
-    .unwrap();
+    let trc = String::from_utf8(std::fs::read(shared_data("multisegment-running/S46_trial02.trc")).unwrap()).unwrap();
     let wrong = trc.replacen("\t80\t41\tmm\t", "\t80\t41\tm\t", 1);
     assert_ne!(wrong, trc);
-    let v = problem(
-        post_trial(
-            &app,
-            &pid,
-            form(
-                Some(footscan_walk()),
-                Some(wrong.into_bytes()),
-                Some(json!({"side": "R", "marker_set": "none"})),
-            ),
-        )
-        .await,
-        422,
-        "markers.units",
-    )
-    .await;
+    let v = problem(post_trial(&app, &pid, form(Some(footscan_walk()), Some(wrong.into_bytes()), Some(json!({"side": "R", "marker_set": "none"})))).await, 422, "markers.units").await;
     assert_eq!(v["part"], "markers");
     assert_eq!(v["frame"], 0);
     // Unknown part.
-    let f = form(Some(footscan_walk()), None, Some(meta.clone()))
-        .part("photo", Part::bytes(vec![1, 2, 3]));
+    let f = form(Some(footscan_walk()), None, Some(meta.clone())).part("photo", Part::bytes(vec![1, 2, 3]));
     let v = problem(post_trial(&app, &pid, f).await, 422, "upload.unknown_part").await;
     assert_eq!(v["part"], "photo");
     // Oversize.
@@ -374,12 +151,7 @@ async fn broken_uploads_store_nothing(b: Backend) {
     let r = post_trial(&app, &pid, form(Some(big), None, Some(meta.clone()))).await;
     problem(r, 413, "upload.too_large").await;
     // Unknown patient / other clinic.
-    let r = post_trial(
-        &app,
-        "no-such-patient",
-        form(Some(footscan_walk()), None, Some(meta.clone())),
-    )
-    .await;
+    let r = post_trial(&app, "no-such-patient", form(Some(footscan_walk()), None, Some(meta.clone()))).await;
     problem(r, 404, "not_found").await;
     assert_nothing_stored(&app).await;
     app.stop().await;
@@ -390,25 +162,12 @@ async fn idempotent_repost(b: Backend) {
     let pid = app.patient(&app.admin_key, "P-10").await;
     let mut ids = Vec::new();
     for _ in 0..3 {
-        let r = app
-            .client
-            .post(app.url(&format!("/v1/patients/{pid}/trials")))
-            .bearer_auth(&app.admin_key)
+        let r = app.client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&app.admin_key)
             .header("Idempotency-Key", "upload-2026-12-13-001")
-            .multipart(form(
-                Some(footscan_walk()),
-                None,
-                Some(json!({"side": "L"})),
-            ))
-            .send()
-            .await
-            .unwrap();
+            .multipart(form(Some(footscan_walk()), None, Some(json!({"side": "L"})))).send().await.unwrap();
         assert_eq!(r.status(), 202);
         let v: Value = r.json().await.unwrap();
-        ids.push((
-            v["trial"]["id"].as_str().unwrap().to_string(),
-            v["job"]["id"].as_str().unwrap().to_string(),
-        ));
+        ids.push((v["trial"]["id"].as_str().unwrap().to_string(), v["job"]["id"].as_str().unwrap().to_string()));
     }
     assert!(ids.windows(2).all(|w| w[0] == w[1]), "{ids:?}");
     assert_eq!(app.count("trial").await, 1);
@@ -419,22 +178,13 @@ async fn idempotent_repost(b: Backend) {
 /// The synthetic walk in podokin's CSV and JSON layouts (src/formats/plain.rs).
 fn plain_layouts() -> (Vec<u8>, Vec<u8>) {
     let apd = footscan_walk();
-    let rec = podokin::formats::read_pressure(&apd, None)
-        .unwrap()
-        .recording;
+    let rec = podokin::formats::read_pressure(&apd, None).unwrap().recording;
     let g = &rec.grid;
     let mut csv = format!("podokin-pressure-csv,1\nunits,kPa\nrows,{}\ncols,{}\nrow_pitch_m,{}\ncol_pitch_m,{}\n# free text is removed\nframes\n", g.rows, g.cols, g.row_pitch_m, g.col_pitch_m);
     let mut frames = Vec::new();
     for k in 0..rec.frame_count() {
         let kpa: Vec<f64> = rec.frame(k).iter().map(|p| p / 1000.0).collect();
-        csv.push_str(&format!(
-            "{},{}\n",
-            rec.times_s[k],
-            kpa.iter()
-                .map(|v| v.to_string())
-                .collect::<Vec<_>>()
-                .join(",")
-        ));
+        csv.push_str(&format!("{},{}\n", rec.times_s[k], kpa.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",")));
         frames.push(kpa);
     }
     let json = json!({"podokin_pressure": 1, "units": "kPa", "rows": g.rows, "cols": g.cols, "row_pitch_m": g.row_pitch_m,
@@ -453,51 +203,23 @@ async fn every_format_uploads_and_ingests(b: Backend) {
         assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
     }
     let c3d = std::fs::read(shared_data("c3d/Gait.c3d")).unwrap();
-    let r = post_trial(
-        &app,
-        &pid,
-        form(
-            Some(footscan_walk()),
-            Some(c3d),
-            Some(json!({"side": "R", "marker_set": "none"})),
-        ),
-    )
-    .await;
+    let r = post_trial(&app, &pid, form(Some(footscan_walk()), Some(c3d), Some(json!({"side": "R", "marker_set": "none"})))).await;
     assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
     let trc = std::fs::read(shared_data("multisegment-running/S46_trial02.trc")).unwrap();
     let grf = std::fs::read(shared_data("multisegment-running/S46_trial02_grf.mot")).unwrap();
-    let f = form(
-        Some(footscan_walk()),
-        Some(trc),
-        Some(json!({"side": "R", "marker_set": "none"})),
-    )
-    .part("grf", Part::bytes(grf).file_name("S46.mot"));
+    let f = form(Some(footscan_walk()), Some(trc), Some(json!({"side": "R", "marker_set": "none"})))
+        .part("grf", Part::bytes(grf).file_name("S46.mot"));
     let r = post_trial(&app, &pid, f).await;
     assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
     let v: Value = r.json().await.unwrap();
-    assert!(
-        v["trial"]["parse_summary"]["grf"]["samples"]
-            .as_u64()
-            .unwrap()
-            > 100
-    );
+    assert!(v["trial"]["parse_summary"]["grf"]["samples"].as_u64().unwrap() > 100);
     app.drain().await;
-    let (ok,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE state = 'succeeded'")
-        .fetch_one(&app.db.pool)
-        .await
-        .unwrap();
+    let (ok,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE state = 'succeeded'").fetch_one(&app.db.pool).await.unwrap();
     assert_eq!(ok, 4);
-    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial_file")
-        .fetch_one(&app.db.pool)
-        .await
-        .unwrap();
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial_file").fetch_one(&app.db.pool).await.unwrap();
     assert_eq!(n, 2 + 2 + 3);
     // The CSV's comment line was removed before storage.
-    let (content,): (Vec<u8>,) =
-        sqlx::query_as("SELECT content FROM trial_file WHERE format = 'podokin_csv'")
-            .fetch_one(&app.db.pool)
-            .await
-            .unwrap();
+    let (content,): (Vec<u8>,) = sqlx::query_as("SELECT content FROM trial_file WHERE format = 'podokin_csv'").fetch_one(&app.db.pool).await.unwrap();
     assert!(!String::from_utf8_lossy(&content).contains("free text"));
     app.stop().await;
 }
@@ -513,46 +235,18 @@ async fn synth_trial_ingests_unchanged(b: Backend) {
         .part("pressure", Part::bytes(read("pressure.apd")))
         .part("markers", Part::bytes(read("markers.trc")))
         .part("grf", Part::bytes(read("grf.mot")))
-        .text(
-            "metadata",
-            String::from_utf8(read("metadata.json")).unwrap(),
-        );
+        .text("metadata", String::from_utf8(read("metadata.json")).unwrap());
     let r = post_trial(&app, &pid, f).await;
     assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
     let v: Value = r.json().await.unwrap();
     assert_eq!(v["trial"]["parse_summary"]["markers"]["markers"], 16);
     app.drain().await;
     let tid = v["trial"]["id"].as_str().unwrap();
-    let jobs: Vec<(String, String)> =
-        sqlx::query_as("SELECT kind, state FROM job WHERE trial_id = $1 ORDER BY created_ms")
-            .bind(tid)
-            .fetch_all(&app.db.pool)
-            .await
-            .unwrap();
-    assert_eq!(
-        jobs[0],
-        ("ingest".to_string(), "succeeded".to_string()),
-        "{jobs:?}"
-    );
-    let a: Value = app
-        .client
-        .get(app.url(&format!("/v1/trials/{tid}/pressure-analysis")))
-        .bearer_auth(&app.admin_key)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let jobs: Vec<(String, String)> = sqlx::query_as("SELECT kind, state FROM job WHERE trial_id = $1 ORDER BY created_ms").bind(tid).fetch_all(&app.db.pool).await.unwrap();
+    assert_eq!(jobs[0], ("ingest".to_string(), "succeeded".to_string()), "{jobs:?}");
+    let a: Value = app.client.get(app.url(&format!("/v1/trials/{tid}/pressure-analysis"))).bearer_auth(&app.admin_key).send().await.unwrap().json().await.unwrap();
     assert!(a["chosen_stance"].is_object(), "one stance found");
     app.stop().await;
 }
 
-both_backends!(
-    synth_trial_ingests_unchanged,
-    upload_ingest_result,
-    real_files_upload_and_ingest,
-    broken_uploads_store_nothing,
-    idempotent_repost,
-    every_format_uploads_and_ingests
-);
+both_backends!(synth_trial_ingests_unchanged, upload_ingest_result, real_files_upload_and_ingest, broken_uploads_store_nothing, idempotent_repost, every_format_uploads_and_ingests);

@@ -42,36 +42,18 @@ fn mutate(rng: &mut rand::rngs::StdRng, mut bytes: Vec<u8>) -> Vec<u8> {
         }
         4 => {
             let text = String::from_utf8_lossy(&bytes).to_string();
-            let huge = [
-                "99999999999",
-                "-1e308",
-                "NaN",
-                "inf",
-                "1e400",
-                "-0",
-                "4294967297",
-            ][rng.random_range(0..7)];
-            let digits: Vec<usize> = text
-                .char_indices()
-                .filter(|(_, c)| c.is_ascii_digit())
-                .map(|(i, _)| i)
-                .collect();
+            let huge = ["99999999999", "-1e308", "NaN", "inf", "1e400", "-0", "4294967297"][rng.random_range(0..7)];
+            let digits: Vec<usize> = text.char_indices().filter(|(_, c)| c.is_ascii_digit()).map(|(i, _)| i).collect();
             if let Some(&i) = digits.get(rng.random_range(0..digits.len().max(1))) {
                 let mut t = text.clone();
                 t.replace_range(i..i + 1, huge);
                 bytes = t.into_bytes();
             }
         }
-        5 => {
-            bytes = (0..rng.random_range(0..4000))
-                .map(|_| rng.random())
-                .collect()
-        }
+        5 => bytes = (0..rng.random_range(0..4000)).map(|_| rng.random()).collect(),
         _ => {
             let i = rng.random_range(0..=bytes.len());
-            let junk: Vec<u8> = (0..rng.random_range(1..200))
-                .map(|_| rng.random())
-                .collect();
+            let junk: Vec<u8> = (0..rng.random_range(1..200)).map(|_| rng.random()).collect();
             bytes.splice(i..i, junk);
         }
     }
@@ -80,10 +62,7 @@ fn mutate(rng: &mut rand::rngs::StdRng, mut bytes: Vec<u8>) -> Vec<u8> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn corrupted_uploads_and_calls_never_5xx() {
-    let cases: usize = std::env::var("PODOKIN_BAD_INPUT_CASES")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(2000);
+    let cases: usize = std::env::var("PODOKIN_BAD_INPUT_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(2000);
     let app = TestApp::spawn_with(Backend::Sqlite, |c| c.max_upload_bytes = 5_000_000).await;
     let pid = app.patient(&app.admin_key, "fuzz").await;
     let sources: Vec<(&str, Vec<u8>)> = vec![
@@ -120,62 +99,27 @@ async fn corrupted_uploads_and_calls_never_5xx() {
                 }
             }
             if !have_meta {
-                form = form.text(
-                    "metadata",
-                    json!({"side": "R", "marker_set": "none"}).to_string(),
-                );
+                form = form.text("metadata", json!({"side": "R", "marker_set": "none"}).to_string());
             }
-            client
-                .post(app.url(&format!("/v1/patients/{pid}/trials")))
-                .bearer_auth(&key)
-                .multipart(form)
+            client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&key).multipart(form)
         } else if kind == 7 {
             // Junk JSON bodies.
-            let body = mutate(
-                &mut rng,
-                json!({"external_ref": format!("r{case}"), "body_mass_kg": 70.5, "height_m": 1.7})
-                    .to_string()
-                    .into_bytes(),
-            );
-            client
-                .post(app.url("/v1/patients"))
-                .bearer_auth(&key)
-                .header("content-type", "application/json")
-                .body(body)
+            let body = mutate(&mut rng, json!({"external_ref": format!("r{case}"), "body_mass_kg": 70.5, "height_m": 1.7}).to_string().into_bytes());
+            client.post(app.url("/v1/patients")).bearer_auth(&key).header("content-type", "application/json").body(body)
         } else if kind == 8 {
             // Junk paths and queries.
-            let junk: String = (0..rng.random_range(1..40))
-                .map(|_| (b'!' + rng.random_range(0..90u8)) as char)
-                .filter(|c| *c != '#' && *c != '?')
-                .collect();
-            let path = [
-                "/v1/trials/",
-                "/v1/jobs/",
-                "/v1/patients/",
-                "/v1/trials/x/pressure?frame=",
-                "/v1/audit?after=",
-            ][rng.random_range(0..5)];
-            client
-                .get(format!("{}{}{}", app.base, path, urlencode(&junk)))
-                .bearer_auth(&key)
+            let junk: String = (0..rng.random_range(1..40)).map(|_| (b'!' + rng.random_range(0..90u8)) as char).filter(|c| *c != '#' && *c != '?').collect();
+            let path = ["/v1/trials/", "/v1/jobs/", "/v1/patients/", "/v1/trials/x/pressure?frame=", "/v1/audit?after="][rng.random_range(0..5)];
+            client.get(format!("{}{}{}", app.base, path, urlencode(&junk))).bearer_auth(&key)
         } else {
             // Broken multipart framing.
             let body = mutate(&mut rng, b"--B\r\nContent-Disposition: form-data; name=\"metadata\"\r\n\r\n{\"side\":\"R\"}\r\n--B--\r\n".to_vec());
-            client
-                .post(app.url(&format!("/v1/patients/{pid}/trials")))
-                .bearer_auth(&key)
-                .header("content-type", "multipart/form-data; boundary=B")
-                .body(body)
+            client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&key).header("content-type", "multipart/form-data; boundary=B").body(body)
         };
         pending.push(tokio::spawn(async move {
             let r = req.send().await.expect("server answered");
             let status = r.status().as_u16();
-            let ct = r
-                .headers()
-                .get("content-type")
-                .and_then(|v| v.to_str().ok())
-                .unwrap_or("")
-                .to_string();
+            let ct = r.headers().get("content-type").and_then(|v| v.to_str().ok()).unwrap_or("").to_string();
             let body = r.text().await.unwrap_or_default();
             (status, ct, body)
         }));
@@ -197,33 +141,14 @@ async fn corrupted_uploads_and_calls_never_5xx() {
     println!("bad input: {cases} requests, statuses {statuses:?}");
     // Rejected uploads stored nothing: trials equal accepted uploads.
     assert_eq!(app.count("trial").await, accepted);
-    assert!(app
-        .client
-        .get(app.url("/healthz"))
-        .send()
-        .await
-        .unwrap()
-        .status()
-        .is_success());
+    assert!(app.client.get(app.url("/healthz")).send().await.unwrap().status().is_success());
     // Ingest every accepted (mutated but parseable) trial: no job panics.
     app.drain().await;
-    let (panics,): (i64,) =
-        sqlx::query_as("SELECT COUNT(*) FROM job WHERE error LIKE '%internal.panic%'")
-            .fetch_one(&app.db.pool)
-            .await
-            .unwrap();
+    let (panics,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE error LIKE '%internal.panic%'").fetch_one(&app.db.pool).await.unwrap();
     assert_eq!(panics, 0);
     app.stop().await;
 }
 
 fn urlencode(s: &str) -> String {
-    s.bytes()
-        .map(|b| {
-            if b.is_ascii_alphanumeric() {
-                (b as char).to_string()
-            } else {
-                format!("%{b:02X}")
-            }
-        })
-        .collect()
+    s.bytes().map(|b| if b.is_ascii_alphanumeric() { (b as char).to_string() } else { format!("%{b:02X}") }).collect()
 }

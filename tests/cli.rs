@@ -4,10 +4,7 @@
 use std::process::Command;
 
 fn podokin(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_podokin"))
-        .args(args)
-        .output()
-        .expect("run podokin")
+    Command::new(env!("CARGO_BIN_EXE_podokin")).args(args).output().expect("run podokin")
 }
 
 fn temp_dir(tag: &str) -> std::path::PathBuf {
@@ -25,13 +22,7 @@ fn python() -> Option<String> {
     if let Ok(p) = std::env::var("PODOKIN_PYTHON") {
         return Some(p);
     }
-    let out = Command::new("bash")
-        .arg(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tests/python/ensure_venv.sh"
-        ))
-        .output()
-        .expect("ensure_venv");
+    let out = Command::new("bash").arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/ensure_venv.sh")).output().expect("ensure_venv");
     assert!(out.status.success(), "ensure_venv failed");
     Some(String::from_utf8_lossy(&out.stdout).trim().to_string())
 }
@@ -41,31 +32,15 @@ fn clinic_create_prints_key_last_and_rotate_replaces_it() {
     let dir = temp_dir("clinic");
     let url = format!("sqlite://{}/c.db", dir.display());
     let out = podokin(&["clinic", "create", "Gait Lab", "--database-url", &url]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8(out.stdout).unwrap();
     let key = stdout.lines().last().unwrap().trim().to_string();
     assert!(key.starts_with("pdk_") && key.len() > 40, "{stdout}");
     let out = podokin(&["clinic", "rotate-key", "Gait Lab", "--database-url", &url]);
     assert!(out.status.success());
-    let new_key = String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .last()
-        .unwrap()
-        .trim()
-        .to_string();
+    let new_key = String::from_utf8(out.stdout).unwrap().lines().last().unwrap().trim().to_string();
     assert_ne!(key, new_key);
-    let out = podokin(&[
-        "clinic",
-        "rotate-key",
-        "No Such Clinic",
-        "--database-url",
-        &url,
-    ]);
+    let out = podokin(&["clinic", "rotate-key", "No Such Clinic", "--database-url", &url]);
     assert!(!out.status.success());
     let out = podokin(&["migrate", "--database-url", &url]);
     assert!(out.status.success());
@@ -77,66 +52,24 @@ fn model_export_loads_in_opensim_with_14_coordinates_and_all_markers() {
     let dir = temp_dir("model");
     let osim = dir.join("foot.osim");
     let out = podokin(&["model", "export", "--out", osim.to_str().unwrap()]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let show = podokin(&["model", "show"]);
     assert!(show.status.success());
     let text = String::from_utf8(show.stdout).unwrap();
-    for name in [
-        "ankle_angle",
-        "subtalar_angle",
-        "midtarsal_ap",
-        "midtarsal_oblique",
-        "tmt_ray1",
-        "tmt_ray5",
-        "mtp_flexion",
-        "mtp_abduction",
-        "CMTII",
-        "DFI",
-        "EPILB",
-    ] {
+    for name in ["ankle_angle", "subtalar_angle", "midtarsal_ap", "midtarsal_oblique", "tmt_ray1", "tmt_ray5", "mtp_flexion", "mtp_abduction", "CMTII", "DFI", "EPILB"] {
         assert!(text.contains(name), "model show lacks {name}");
     }
     // Re-import our own export.
     let reexport = dir.join("again.osim");
-    let out = podokin(&[
-        "model",
-        "export",
-        "--model",
-        osim.to_str().unwrap(),
-        "--out",
-        reexport.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = podokin(&["model", "export", "--model", osim.to_str().unwrap(), "--out", reexport.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let Some(py) = python() else { return };
     let script = "import opensim, sys\nm = opensim.Model(sys.argv[1])\ns = m.initSystem()\nprint(m.getCoordinateSet().getSize(), m.getMarkerSet().getSize())\n";
-    let out = Command::new(py)
-        .args(["-c", script, osim.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "OpenSim failed to load the export: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = Command::new(py).args(["-c", script, osim.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "OpenSim failed to load the export: {}", String::from_utf8_lossy(&out.stderr));
     let counts = String::from_utf8(out.stdout).unwrap();
-    assert_eq!(
-        counts.split_whitespace().last().map(str::to_string),
-        Some("16".into()),
-        "{counts}"
-    );
-    assert_eq!(
-        counts.split_whitespace().rev().nth(1).map(str::to_string),
-        Some("14".into()),
-        "{counts}"
-    );
+    assert_eq!(counts.split_whitespace().last().map(str::to_string), Some("16".into()), "{counts}");
+    assert_eq!(counts.split_whitespace().rev().nth(1).map(str::to_string), Some("14".into()), "{counts}");
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -144,28 +77,10 @@ fn model_export_loads_in_opensim_with_14_coordinates_and_all_markers() {
 fn lmm_cli_writes_the_documented_json() {
     let dir = temp_dir("lmm");
     let out_path = dir.join("fit.json");
-    let data = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/fixtures/lmm/thesis_design.csv"
-    );
-    let out = podokin(&[
-        "lmm",
-        "--data",
-        data,
-        "--formula",
-        "forefoot_adduction_p2p3_deg ~ 1 + Condition + Side + (1 | Subject)",
-        "--method",
-        "reml",
-        "--out",
-        out_path.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&out_path).unwrap()).unwrap();
+    let data = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/lmm/thesis_design.csv");
+    let out = podokin(&["lmm", "--data", data, "--formula", "forefoot_adduction_p2p3_deg ~ 1 + Condition + Side + (1 | Subject)", "--method", "reml", "--out", out_path.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out_path).unwrap()).unwrap();
     let fixed = v["fixed"].as_array().unwrap();
     assert!(fixed.len() >= 3);
     for f in fixed {
@@ -176,15 +91,7 @@ fn lmm_cli_writes_the_documented_json() {
     assert!(v["random_intercept_variance"].as_f64().unwrap() >= 0.0);
     assert!(v["residual_variance"].as_f64().unwrap() > 0.0);
     assert!(v["log_likelihood"].as_f64().unwrap().is_finite());
-    let out = podokin(&[
-        "lmm",
-        "--data",
-        data,
-        "--formula",
-        "forefoot_adduction_p2p3_deg ~ 1 + Nope + (1 | Subject)",
-        "--out",
-        out_path.to_str().unwrap(),
-    ]);
+    let out = podokin(&["lmm", "--data", data, "--formula", "forefoot_adduction_p2p3_deg ~ 1 + Nope + (1 | Subject)", "--out", out_path.to_str().unwrap()]);
     assert!(!out.status.success(), "unknown column is an error");
     let _ = std::fs::remove_dir_all(dir);
 }

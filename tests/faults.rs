@@ -33,9 +33,7 @@ impl Proxy {
         let up2 = up.clone();
         tokio::spawn(async move {
             loop {
-                let Ok((inbound, _)) = listener.accept().await else {
-                    break;
-                };
+                let Ok((inbound, _)) = listener.accept().await else { break };
                 if !up2.load(Ordering::SeqCst) {
                     drop(inbound);
                     continue;
@@ -44,9 +42,7 @@ impl Proxy {
                 let mut gen = gen_rx.clone();
                 gen.borrow_and_update();
                 tokio::spawn(async move {
-                    let Ok(outbound) = TcpStream::connect(&target).await else {
-                        return;
-                    };
+                    let Ok(outbound) = TcpStream::connect(&target).await else { return };
                     let (mut ri, mut wi) = inbound.into_split();
                     let (mut ro, mut wo) = outbound.into_split();
                     tokio::select! {
@@ -57,11 +53,7 @@ impl Proxy {
                 });
             }
         });
-        Proxy {
-            port,
-            up,
-            generation,
-        }
+        Proxy { port, up, generation }
     }
 
     fn set_up(&self, up: bool) {
@@ -74,14 +66,8 @@ impl Proxy {
 
 fn upload_form(tag: &str) -> Form {
     Form::new()
-        .part(
-            "pressure",
-            Part::bytes(footscan_walk()).file_name(format!("{tag}.apd")),
-        )
-        .text(
-            "metadata",
-            json!({"side": "R", "condition": tag}).to_string(),
-        )
+        .part("pressure", Part::bytes(footscan_walk()).file_name(format!("{tag}.apd")))
+        .text("metadata", json!({"side": "R", "condition": tag}).to_string())
 }
 
 /// Postgres goes away behind a proxy: reads and uploads answer 503 problem
@@ -91,70 +77,32 @@ async fn database_outage_gives_503_and_recovers() {
     let (url, _dir, pg) = fresh_database(Backend::Postgres).await;
     let proxy = Proxy::start("127.0.0.1:5432").await;
     let proxied = url.replacen("127.0.0.1:5432", &format!("127.0.0.1:{}", proxy.port), 1);
-    assert_ne!(
-        proxied, url,
-        "the test Postgres URL must point at 127.0.0.1:5432"
-    );
+    assert_ne!(proxied, url, "the test Postgres URL must point at 127.0.0.1:5432");
     let direct = Db::connect(&url, 2).await.unwrap();
     direct.migrate().await.unwrap();
     let (_clinic, key) = direct.create_clinic("c").await.unwrap();
-    let db = podokin::store::Db {
-        pool: sqlx::any::AnyPoolOptions::new()
-            .max_connections(4)
-            .acquire_timeout(Duration::from_secs(2))
-            .connect(&proxied)
-            .await
-            .unwrap(),
-        backend: podokin::store::Backend::Postgres,
-    };
+    let db = podokin::store::Db { pool: sqlx::any::AnyPoolOptions::new().max_connections(4).acquire_timeout(Duration::from_secs(2)).connect(&proxied).await.unwrap(), backend: podokin::store::Backend::Postgres };
     let cfg = common::test_config(&proxied);
     let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
     let base = format!("http://{}", listener.local_addr().unwrap());
-    let state =
-        podokin::api::AppState::new(db.clone(), cfg.clone(), podokin::jobs::Wakeup::default());
+    let state = podokin::api::AppState::new(db.clone(), cfg.clone(), podokin::jobs::Wakeup::default());
     tokio::spawn(podokin::api::serve(listener, state, std::future::pending()));
     let client = reqwest::Client::new();
-    let r = client
-        .post(format!("{base}/v1/patients"))
-        .bearer_auth(&key)
-        .json(&json!({"external_ref": "A", "body_mass_kg": 70}))
-        .send()
-        .await
-        .unwrap();
+    let r = client.post(format!("{base}/v1/patients")).bearer_auth(&key).json(&json!({"external_ref": "A", "body_mass_kg": 70})).send().await.unwrap();
     assert_eq!(r.status(), 201);
-    let pid = r.json::<serde_json::Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
+    let pid = r.json::<serde_json::Value>().await.unwrap()["id"].as_str().unwrap().to_string();
 
     proxy.set_up(false);
     let start = Instant::now();
     let r = client.get(format!("{base}/readyz")).send().await.unwrap();
     problem(r, 503, "store.unavailable").await;
-    let r = client
-        .get(format!("{base}/v1/patients"))
-        .bearer_auth(&key)
-        .send()
-        .await
-        .unwrap();
+    let r = client.get(format!("{base}/v1/patients")).bearer_auth(&key).send().await.unwrap();
     problem(r, 503, "store.unavailable").await;
-    let r = client
-        .post(format!("{base}/v1/patients/{pid}/trials"))
-        .bearer_auth(&key)
-        .multipart(upload_form("outage"))
-        .send()
-        .await
-        .unwrap();
+    let r = client.post(format!("{base}/v1/patients/{pid}/trials")).bearer_auth(&key).multipart(upload_form("outage")).send().await.unwrap();
     let v = problem(r, 503, "store.unavailable").await;
     assert!(v["detail"].as_str().unwrap().contains("Nothing was stored"));
-    assert!(
-        start.elapsed() < Duration::from_secs(20),
-        "503s come within the pool's acquire timeout"
-    );
-    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial")
-        .fetch_one(&direct.pool)
-        .await
-        .unwrap();
+    assert!(start.elapsed() < Duration::from_secs(20), "503s come within the pool's acquire timeout");
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial").fetch_one(&direct.pool).await.unwrap();
     assert_eq!(n, 0);
 
     proxy.set_up(true);
@@ -167,19 +115,10 @@ async fn database_outage_gives_503_and_recovers() {
         assert!(start.elapsed() < Duration::from_secs(30), "did not recover");
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
-    let r = client
-        .post(format!("{base}/v1/patients/{pid}/trials"))
-        .bearer_auth(&key)
-        .multipart(upload_form("after"))
-        .send()
-        .await
-        .unwrap();
+    let r = client.post(format!("{base}/v1/patients/{pid}/trials")).bearer_auth(&key).multipart(upload_form("after")).send().await.unwrap();
     assert_eq!(r.status(), 202);
     podokin::jobs::drain(&db, &cfg).await.unwrap();
-    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE state = 'succeeded'")
-        .fetch_one(&direct.pool)
-        .await
-        .unwrap();
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE state = 'succeeded'").fetch_one(&direct.pool).await.unwrap();
     assert_eq!(n, 1);
     db.pool.close().await;
     direct.pool.close().await;
@@ -190,21 +129,7 @@ async fn database_outage_gives_503_and_recovers() {
 
 fn spawn_server(url: &str, port: u16) -> Child {
     Command::new(env!("CARGO_BIN_EXE_podokin"))
-        .args([
-            "serve",
-            "--database-url",
-            url,
-            "--bind",
-            &format!("127.0.0.1:{port}"),
-            "--workers",
-            "1",
-            "--lease-seconds",
-            "1",
-            "--heartbeat-seconds",
-            "0.2",
-            "--poll-ms",
-            "50",
-        ])
+        .args(["serve", "--database-url", url, "--bind", &format!("127.0.0.1:{port}"), "--workers", "1", "--lease-seconds", "1", "--heartbeat-seconds", "0.2", "--poll-ms", "50"])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -213,17 +138,8 @@ fn spawn_server(url: &str, port: u16) -> Child {
 
 async fn wait_ready(client: &reqwest::Client, base: &str) {
     let start = Instant::now();
-    while client
-        .get(format!("{base}/readyz"))
-        .send()
-        .await
-        .map(|r| r.status() != 200)
-        .unwrap_or(true)
-    {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "server did not start"
-        );
+    while client.get(format!("{base}/readyz")).send().await.map(|r| r.status() != 200).unwrap_or(true) {
+        assert!(start.elapsed() < Duration::from_secs(30), "server did not start");
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
 }
@@ -236,58 +152,24 @@ async fn server_killed_during_uploads(b: Backend) {
     let db = Db::connect(&url, 4).await.unwrap();
     db.migrate().await.unwrap();
     let (_clinic, key) = db.create_clinic("c").await.unwrap();
-    let port = TcpListener::bind("127.0.0.1:0")
-        .await
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = TcpListener::bind("127.0.0.1:0").await.unwrap().local_addr().unwrap().port();
     let base = format!("http://127.0.0.1:{port}");
-    let client = reqwest::Client::builder()
-        .timeout(Duration::from_secs(10))
-        .build()
-        .unwrap();
+    let client = reqwest::Client::builder().timeout(Duration::from_secs(10)).build().unwrap();
     let mut server = spawn_server(&url, port);
     wait_ready(&client, &base).await;
-    let r = client
-        .post(format!("{base}/v1/patients"))
-        .bearer_auth(&key)
-        .json(&json!({"external_ref": "A", "body_mass_kg": 70}))
-        .send()
-        .await
-        .unwrap();
-    let pid = r.json::<serde_json::Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
+    let r = client.post(format!("{base}/v1/patients")).bearer_auth(&key).json(&json!({"external_ref": "A", "body_mass_kg": 70})).send().await.unwrap();
+    let pid = r.json::<serde_json::Value>().await.unwrap()["id"].as_str().unwrap().to_string();
     let accepted = Arc::new(tokio::sync::Mutex::new(Vec::<String>::new()));
     let mut tasks = Vec::new();
     for c in 0..4 {
-        let (client, base, key, pid, accepted) = (
-            client.clone(),
-            base.clone(),
-            key.clone(),
-            pid.clone(),
-            accepted.clone(),
-        );
+        let (client, base, key, pid, accepted) = (client.clone(), base.clone(), key.clone(), pid.clone(), accepted.clone());
         tasks.push(tokio::spawn(async move {
             for i in 0..15 {
-                let r = client
-                    .post(format!("{base}/v1/patients/{pid}/trials"))
-                    .bearer_auth(&key)
-                    .multipart(upload_form(&format!("c{c}-{i}")))
-                    .send()
-                    .await;
+                let r = client.post(format!("{base}/v1/patients/{pid}/trials")).bearer_auth(&key).multipart(upload_form(&format!("c{c}-{i}"))).send().await;
                 match r {
                     Ok(r) if r.status() == 202 => {
-                        let v: serde_json::Value = match r.json().await {
-                            Ok(v) => v,
-                            Err(_) => continue,
-                        };
-                        accepted
-                            .lock()
-                            .await
-                            .push(v["trial"]["id"].as_str().unwrap_or_default().to_string());
+                        let v: serde_json::Value = match r.json().await { Ok(v) => v, Err(_) => continue };
+                        accepted.lock().await.push(v["trial"]["id"].as_str().unwrap_or_default().to_string());
                     }
                     _ => tokio::time::sleep(Duration::from_millis(20)).await,
                 }
@@ -309,18 +191,10 @@ async fn server_killed_during_uploads(b: Backend) {
     }
     wait_ready(&client, &base).await;
     let accepted = accepted.lock().await.clone();
-    assert!(
-        killed_after > 0,
-        "some uploads were accepted before the kill"
-    );
+    assert!(killed_after > 0, "some uploads were accepted before the kill");
     // Every accepted trial is complete: files and an ingest job.
     for id in &accepted {
-        let (files,): (i64,) =
-            sqlx::query_as("SELECT COUNT(*) FROM trial_file WHERE trial_id = $1")
-                .bind(id)
-                .fetch_one(&db.pool)
-                .await
-                .unwrap();
+        let (files,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial_file WHERE trial_id = $1").bind(id).fetch_one(&db.pool).await.unwrap();
         assert_eq!(files, 1, "trial {id} lost its file");
     }
     let (orphans,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial t WHERE NOT EXISTS (SELECT 1 FROM job j WHERE j.trial_id = t.id) OR NOT EXISTS (SELECT 1 FROM trial_file f WHERE f.trial_id = t.id)").fetch_one(&db.pool).await.unwrap();
@@ -328,24 +202,12 @@ async fn server_killed_during_uploads(b: Backend) {
     // The restarted server's worker finishes every job, each once.
     let start = Instant::now();
     while db.unfinished_jobs().await.unwrap() > 0 {
-        assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "jobs not finished after restart"
-        );
+        assert!(start.elapsed() < Duration::from_secs(60), "jobs not finished after restart");
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
-    let (trials,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial")
-        .fetch_one(&db.pool)
-        .await
-        .unwrap();
-    let (ok,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE state = 'succeeded'")
-        .fetch_one(&db.pool)
-        .await
-        .unwrap();
-    let (results,): (i64,) = sqlx::query_as("SELECT COUNT(DISTINCT job_id) FROM result")
-        .fetch_one(&db.pool)
-        .await
-        .unwrap();
+    let (trials,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial").fetch_one(&db.pool).await.unwrap();
+    let (ok,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE state = 'succeeded'").fetch_one(&db.pool).await.unwrap();
+    let (results,): (i64,) = sqlx::query_as("SELECT COUNT(DISTINCT job_id) FROM result").fetch_one(&db.pool).await.unwrap();
     assert!(trials as usize >= accepted.len());
     assert_eq!(ok, trials);
     assert_eq!(results, trials);
@@ -374,18 +236,7 @@ async fn server_killed_during_uploads_postgres() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn full_storage_is_507_and_stores_nothing_partial() {
     let dir = TempDir::new("tmpfs");
-    let mounted = Command::new("mount")
-        .args([
-            "-t",
-            "tmpfs",
-            "-o",
-            "size=3m",
-            "tmpfs",
-            dir.0.to_str().unwrap(),
-        ])
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
+    let mounted = Command::new("mount").args(["-t", "tmpfs", "-o", "size=3m", "tmpfs", dir.0.to_str().unwrap()]).status().map(|s| s.success()).unwrap_or(false);
     if !mounted {
         println!("SKIPPED: cannot mount a tmpfs here (needs root)");
         return;
@@ -405,34 +256,13 @@ async fn full_storage_is_507_and_stores_nothing_partial() {
     let (_c, key) = db.create_clinic("c").await.unwrap();
     let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
     let base = format!("http://{}", listener.local_addr().unwrap());
-    let state = podokin::api::AppState::new(
-        db.clone(),
-        common::test_config(&url),
-        podokin::jobs::Wakeup::default(),
-    );
+    let state = podokin::api::AppState::new(db.clone(), common::test_config(&url), podokin::jobs::Wakeup::default());
     tokio::spawn(podokin::api::serve(listener, state, std::future::pending()));
-    let r = app
-        .client
-        .post(format!("{base}/v1/patients"))
-        .bearer_auth(&key)
-        .json(&json!({"external_ref": "A", "body_mass_kg": 70}))
-        .send()
-        .await
-        .unwrap();
-    let pid = r.json::<serde_json::Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
+    let r = app.client.post(format!("{base}/v1/patients")).bearer_auth(&key).json(&json!({"external_ref": "A", "body_mass_kg": 70})).send().await.unwrap();
+    let pid = r.json::<serde_json::Value>().await.unwrap()["id"].as_str().unwrap().to_string();
     let (mut accepted, mut full) = (0, 0);
     for i in 0..200 {
-        let r = app
-            .client
-            .post(format!("{base}/v1/patients/{pid}/trials"))
-            .bearer_auth(&key)
-            .multipart(upload_form(&format!("f{i}")))
-            .send()
-            .await
-            .unwrap();
+        let r = app.client.post(format!("{base}/v1/patients/{pid}/trials")).bearer_auth(&key).multipart(upload_form(&format!("f{i}"))).send().await.unwrap();
         match r.status().as_u16() {
             202 => accepted += 1,
             _ => {
@@ -445,18 +275,9 @@ async fn full_storage_is_507_and_stores_nothing_partial() {
         }
     }
     assert!(accepted > 0 && full > 0, "accepted {accepted}, full {full}");
-    let (trials,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial")
-        .fetch_one(&db.pool)
-        .await
-        .unwrap();
-    let (files,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial_file")
-        .fetch_one(&db.pool)
-        .await
-        .unwrap();
-    let (jobs,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job")
-        .fetch_one(&db.pool)
-        .await
-        .unwrap();
+    let (trials,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial").fetch_one(&db.pool).await.unwrap();
+    let (files,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial_file").fetch_one(&db.pool).await.unwrap();
+    let (jobs,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job").fetch_one(&db.pool).await.unwrap();
     assert_eq!((trials, files, jobs), (accepted, accepted, accepted));
     db.pool.close().await;
     app.stop().await;

@@ -38,85 +38,34 @@ async fn logs_hold_no_patient_data() {
         let pid = app.patient(&app.admin_key, "SECRET-REF-4711").await;
         // A pressure file with a [Customer] section naming the patient.
         let apd = String::from_utf8(footscan_walk()).unwrap();
-        let with_customer = apd.replacen(
-            "[General]",
-            "[Customer]\nName=Marguerite Yourcenar-Secret\nBirthdate=01.02.1903\n\n[General]",
-            1,
-        );
+        let with_customer = apd.replacen("[General]", "[Customer]\nName=Marguerite Yourcenar-Secret\nBirthdate=01.02.1903\n\n[General]", 1);
         assert_ne!(with_customer, apd);
         let form = Form::new()
-            .part(
-                "pressure",
-                Part::bytes(with_customer.into_bytes())
-                    .file_name("Marguerite_Yourcenar_CadCam_R1.apd"),
-            )
-            .text(
-                "metadata",
-                json!({"side": "R", "condition": "barefoot"}).to_string(),
-            );
-        let r = app
-            .client
-            .post(app.url(&format!("/v1/patients/{pid}/trials")))
-            .bearer_auth(&app.admin_key)
-            .multipart(form)
-            .send()
-            .await
-            .unwrap();
+            .part("pressure", Part::bytes(with_customer.into_bytes()).file_name("Marguerite_Yourcenar_CadCam_R1.apd"))
+            .text("metadata", json!({"side": "R", "condition": "barefoot"}).to_string());
+        let r = app.client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&app.admin_key).multipart(form).send().await.unwrap();
         assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
         let v: serde_json::Value = r.json().await.unwrap();
         let tid = v["trial"]["id"].as_str().unwrap().to_string();
         app.drain().await;
-        for path in [
-            format!("/v1/patients/{pid}"),
-            format!("/v1/trials/{tid}"),
-            format!("/v1/trials/{tid}/pressure-analysis"),
-        ] {
-            assert_eq!(
-                app.client
-                    .get(app.url(&path))
-                    .bearer_auth(&app.admin_key)
-                    .send()
-                    .await
-                    .unwrap()
-                    .status(),
-                200
-            );
+        for path in [format!("/v1/patients/{pid}"), format!("/v1/trials/{tid}"), format!("/v1/trials/{tid}/pressure-analysis")] {
+            assert_eq!(app.client.get(app.url(&path)).bearer_auth(&app.admin_key).send().await.unwrap().status(), 200);
         }
         // Errors too: a broken file whose text holds a name.
         let form = Form::new()
-            .part(
-                "pressure",
-                Part::bytes(b"[General]\nName=Marguerite Yourcenar-Secret\n[Data]\nx\n".to_vec())
-                    .file_name("Marguerite.apd"),
-            )
+            .part("pressure", Part::bytes(b"[General]\nName=Marguerite Yourcenar-Secret\n[Data]\nx\n".to_vec()).file_name("Marguerite.apd"))
             .text("metadata", json!({"side": "R"}).to_string());
-        let r = app
-            .client
-            .post(app.url(&format!("/v1/patients/{pid}/trials")))
-            .bearer_auth(&app.admin_key)
-            .multipart(form)
-            .send()
-            .await
-            .unwrap();
+        let r = app.client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&app.admin_key).multipart(form).send().await.unwrap();
         assert_eq!(r.status(), 422);
         let body = r.text().await.unwrap();
-        assert!(
-            !body.contains("Marguerite"),
-            "problem bodies must not echo file contents: {body}"
-        );
+        assert!(!body.contains("Marguerite"), "problem bodies must not echo file contents: {body}");
         // The stored file lost its [Customer] section.
-        let (content,): (Vec<u8>,) = sqlx::query_as("SELECT content FROM trial_file")
-            .fetch_one(&app.db.pool)
-            .await
-            .unwrap();
+        let (content,): (Vec<u8>,) = sqlx::query_as("SELECT content FROM trial_file").fetch_one(&app.db.pool).await.unwrap();
         assert!(!String::from_utf8_lossy(&content).contains("Marguerite"));
         app.stop().await;
     }
     let logs = String::from_utf8_lossy(&capture.0.lock().unwrap()).to_string();
-    assert!(
-        logs.contains("trial accepted"),
-        "the capture holds the service's logs"
-    );
+    assert!(logs.contains("trial accepted"), "the capture holds the service's logs");
     for secret in ["SECRET-REF-4711", "Marguerite", "Yourcenar", "1903"] {
         assert!(!logs.contains(secret), "log lines contain `{secret}`");
     }

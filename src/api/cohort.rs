@@ -49,10 +49,7 @@ pub struct CohortOut {
 /// The phase means of a stored kinematics result: JOINT -> PLANE -> PHASE -> deg.
 fn phase_means(content: &Value) -> Vec<(String, String, String, f64)> {
     let mut out = Vec::new();
-    if let Some(joints) = content
-        .pointer("/outcomes/phase_means_deg")
-        .and_then(Value::as_object)
-    {
+    if let Some(joints) = content.pointer("/outcomes/phase_means_deg").and_then(Value::as_object) {
         for (joint, planes) in joints {
             for (plane, phases) in planes.as_object().into_iter().flatten() {
                 for (phase, v) in phases.as_object().into_iter().flatten() {
@@ -70,67 +67,32 @@ fn phase_means(content: &Value) -> Vec<(String, String, String, f64)> {
 #[utoipa::path(post, path = "/v1/cohort/comparisons", request_body = CohortIn, tag = "analysis",
     responses((status = 200, body = CohortOut), (status = 401, body = Problem), (status = 409, body = Problem), (status = 422, body = Problem)),
     security(("bearer" = [])))]
-pub async fn compare(
-    state: St,
-    Auth(caller): Auth,
-    JsonIn(body): JsonIn<CohortIn>,
-) -> Result<Json<CohortOut>, ApiError> {
+pub async fn compare(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<CohortIn>) -> Result<Json<CohortOut>, ApiError> {
     let reference = body.reference.unwrap_or_else(|| "barefoot".into());
     if reference.trim().is_empty() || reference.len() > 100 {
-        return Err(ApiError::field(
-            "cohort.invalid",
-            "reference",
-            "Expected a condition label of 1 to 100 characters.",
-        ));
+        return Err(ApiError::field("cohort.invalid", "reference", "Expected a condition label of 1 to 100 characters."));
     }
     let method = match body.method.as_deref().unwrap_or("reml") {
         "reml" => crate::stats::Method::Reml,
         "ml" => crate::stats::Method::Ml,
-        _ => {
-            return Err(ApiError::field(
-                "cohort.invalid",
-                "method",
-                "Expected `reml` or `ml`.",
-            ))
-        }
+        _ => return Err(ApiError::field("cohort.invalid", "method", "Expected `reml` or `ml`.")),
     };
     let only_patients: Option<BTreeSet<String>> = body.patient_ids.map(|v| v.into_iter().collect());
-    let only_conditions: Option<BTreeSet<String>> =
-        body.conditions.map(|v| v.into_iter().collect());
-    let results = state
-        .db
-        .cohort_results(&caller.clinic_id, "kinematics")
-        .await?;
+    let only_conditions: Option<BTreeSet<String>> = body.conditions.map(|v| v.into_iter().collect());
+    let results = state.db.cohort_results(&caller.clinic_id, "kinematics").await?;
     let mut rows = Vec::new();
     let mut trials = BTreeSet::new();
     let mut patients = BTreeSet::new();
     for r in &results {
-        if only_patients
-            .as_ref()
-            .is_some_and(|p| !p.contains(&r.patient_id))
-        {
+        if only_patients.as_ref().is_some_and(|p| !p.contains(&r.patient_id)) {
             continue;
         }
-        if r.condition != reference
-            && only_conditions
-                .as_ref()
-                .is_some_and(|c| !c.contains(&r.condition))
-        {
+        if r.condition != reference && only_conditions.as_ref().is_some_and(|c| !c.contains(&r.condition)) {
             continue;
         }
-        let Ok(content) = serde_json::from_str::<Value>(&r.content) else {
-            continue;
-        };
+        let Ok(content) = serde_json::from_str::<Value>(&r.content) else { continue };
         for (joint, plane, phase, value_deg) in phase_means(&content) {
-            rows.push(CohortRow {
-                subject: r.patient_id.clone(),
-                condition: r.condition.clone(),
-                side: r.side.clone(),
-                joint,
-                plane,
-                phase,
-                value_deg,
-            });
+            rows.push(CohortRow { subject: r.patient_id.clone(), condition: r.condition.clone(), side: r.side.clone(), joint, plane, phase, value_deg });
         }
         trials.insert(r.trial_id.clone());
         patients.insert(r.patient_id.clone());
@@ -142,41 +104,21 @@ pub async fn compare(
             "No estimated kinematics among the selected trials yet: upload trials with markers and wait for their estimate jobs.",
         ));
     }
-    let comparison =
-        tokio::task::spawn_blocking(move || compare_conditions(&rows, &reference, method, 0.05))
-            .await
-            .map_err(|e| ApiError::internal(&e))?;
+    let comparison = tokio::task::spawn_blocking(move || compare_conditions(&rows, &reference, method, 0.05))
+        .await
+        .map_err(|e| ApiError::internal(&e))?;
     let mut arch: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
-    for r in state
-        .db
-        .cohort_results(&caller.clinic_id, "pressure_analysis")
-        .await?
-    {
+    for r in state.db.cohort_results(&caller.clinic_id, "pressure_analysis").await? {
         if !patients.contains(&r.patient_id) {
             continue;
         }
         if let Ok(v) = serde_json::from_str::<Value>(&r.content) {
             if let Some(t) = v.pointer("/arch/foot_type").and_then(Value::as_str) {
-                arch.entry(r.patient_id.clone())
-                    .or_default()
-                    .insert(t.to_string());
+                arch.entry(r.patient_id.clone()).or_default().insert(t.to_string());
             }
         }
     }
-    state
-        .db
-        .audit(&caller, "cohort.compare", None, None)
-        .await?;
-    let groups = arch
-        .into_iter()
-        .map(|(patient_id, t)| PatientGroup {
-            patient_id,
-            arch_types: t.into_iter().collect(),
-        })
-        .collect();
-    Ok(Json(CohortOut {
-        comparison,
-        trials: trials.len(),
-        groups,
-    }))
+    state.db.audit(&caller, "cohort.compare", None, None).await?;
+    let groups = arch.into_iter().map(|(patient_id, t)| PatientGroup { patient_id, arch_types: t.into_iter().collect() }).collect();
+    Ok(Json(CohortOut { comparison, trials: trials.len(), groups }))
 }

@@ -135,16 +135,9 @@ pub struct JobOut {
 
 /// Build a job's API view.
 pub async fn job_out(state: &St, job: JobRow) -> Result<JobOut, ApiError> {
-    let queue_position = if job.state == "queued" {
-        Some(state.db.queue_position(&job).await?)
-    } else {
-        None
-    };
+    let queue_position = if job.state == "queued" { Some(state.db.queue_position(&job).await?) } else { None };
     Ok(JobOut {
-        error: job
-            .error
-            .as_deref()
-            .and_then(|e| serde_json::from_str(e).ok()),
+        error: job.error.as_deref().and_then(|e| serde_json::from_str(e).ok()),
         id: job.id,
         trial_id: job.trial_id,
         kind: job.kind,
@@ -162,44 +155,24 @@ pub async fn job_out(state: &St, job: JobRow) -> Result<JobOut, ApiError> {
 fn validate_patient(p: &PatientIn) -> Result<NewPatient, ApiError> {
     let r = p.external_ref.trim();
     if r.is_empty() || r.len() > 100 {
-        return Err(ApiError::field(
-            "patient.invalid",
-            "external_ref",
-            "Expected a pseudonym of 1 to 100 characters.",
-        ));
+        return Err(ApiError::field("patient.invalid", "external_ref", "Expected a pseudonym of 1 to 100 characters."));
     }
     if !(p.body_mass_kg.is_finite() && p.body_mass_kg > 0.0 && p.body_mass_kg < 500.0) {
-        return Err(ApiError::field(
-            "patient.invalid",
-            "body_mass_kg",
-            "Expected a body mass in kg, > 0 and < 500.",
-        ));
+        return Err(ApiError::field("patient.invalid", "body_mass_kg", "Expected a body mass in kg, > 0 and < 500."));
     }
     if let Some(h) = p.height_m {
         if !(h.is_finite() && h > 0.3 && h < 2.8) {
-            return Err(ApiError::field(
-                "patient.invalid",
-                "height_m",
-                "Expected a height in metres (0.3 to 2.8).",
-            ));
+            return Err(ApiError::field("patient.invalid", "height_m", "Expected a height in metres (0.3 to 2.8)."));
         }
     }
     if let Some(s) = &p.sex {
         if !["female", "male", "other"].contains(&s.as_str()) {
-            return Err(ApiError::field(
-                "patient.invalid",
-                "sex",
-                "Expected \"female\", \"male\" or \"other\".",
-            ));
+            return Err(ApiError::field("patient.invalid", "sex", "Expected \"female\", \"male\" or \"other\"."));
         }
     }
     if let Some(y) = p.birth_year {
         if !(1900..=2100).contains(&y) {
-            return Err(ApiError::field(
-                "patient.invalid",
-                "birth_year",
-                "Expected a year between 1900 and 2100.",
-            ));
+            return Err(ApiError::field("patient.invalid", "birth_year", "Expected a year between 1900 and 2100."));
         }
     }
     Ok(NewPatient {
@@ -224,60 +197,37 @@ impl<T: serde::de::DeserializeOwned, S: Send + Sync> axum::extract::FromRequest<
             .and_then(|v| v.to_str().ok())
             .is_some_and(|v| v.starts_with("application/json"));
         if !ct_ok {
-            return Err(ApiError::new(
-                StatusCode::UNSUPPORTED_MEDIA_TYPE,
-                "body.content_type",
-                "Send JSON with `Content-Type: application/json`.",
-            ));
+            return Err(ApiError::new(StatusCode::UNSUPPORTED_MEDIA_TYPE, "body.content_type", "Send JSON with `Content-Type: application/json`."));
         }
-        let bytes = axum::body::Bytes::from_request(req, state)
-            .await
-            .map_err(|e| {
-                if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                    ApiError::new(
-                        StatusCode::PAYLOAD_TOO_LARGE,
-                        "body.too_large",
-                        "The request body is too large.",
-                    )
-                } else {
-                    ApiError::new(
-                        StatusCode::BAD_REQUEST,
-                        "body.unreadable",
-                        "The request body could not be read.",
-                    )
-                }
-            })?;
+        let bytes = axum::body::Bytes::from_request(req, state).await.map_err(|e| {
+            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "body.too_large", "The request body is too large.")
+            } else {
+                ApiError::new(StatusCode::BAD_REQUEST, "body.unreadable", "The request body could not be read.")
+            }
+        })?;
         let de = &mut serde_json::Deserializer::from_slice(&bytes);
-        serde_path_to_error::deserialize(de)
-            .map(JsonIn)
-            .map_err(|e| {
-                let path = e.path().to_string();
-                let inner = e.into_inner();
-                let field = if path == "." || path.is_empty() {
-                    // Missing or unknown fields are named in serde's message.
-                    let msg = inner.to_string();
-                    msg.split('`')
-                        .nth(1)
-                        .map(str::to_string)
-                        .unwrap_or_else(|| "body".into())
-                } else {
-                    path
-                };
-                // Say what was expected, never echo the value sent (it may be a patient field).
+        serde_path_to_error::deserialize(de).map(JsonIn).map_err(|e| {
+            let path = e.path().to_string();
+            let inner = e.into_inner();
+            let field = if path == "." || path.is_empty() {
+                // Missing or unknown fields are named in serde's message.
                 let msg = inner.to_string();
-                let msg = msg.split(" at line").next().unwrap_or("");
-                let expected = msg
-                    .split_once(", expected ")
-                    .map(|(_, e)| format!("expected {e}"));
-                let detail = match expected {
-                    Some(e) => format!("Invalid JSON body at `{field}`: {e}."),
-                    None if msg.contains("missing field") || msg.contains("unknown field") => {
-                        format!("Invalid JSON body: {msg}.")
-                    }
-                    None => format!("Invalid JSON body at `{field}`."),
-                };
-                ApiError::field("body.invalid", &field, detail)
-            })
+                msg.split('`').nth(1).map(str::to_string).unwrap_or_else(|| "body".into())
+            } else {
+                path
+            };
+            // Say what was expected, never echo the value sent (it may be a patient field).
+            let msg = inner.to_string();
+            let msg = msg.split(" at line").next().unwrap_or("");
+            let expected = msg.split_once(", expected ").map(|(_, e)| format!("expected {e}"));
+            let detail = match expected {
+                Some(e) => format!("Invalid JSON body at `{field}`: {e}."),
+                None if msg.contains("missing field") || msg.contains("unknown field") => format!("Invalid JSON body: {msg}."),
+                None => format!("Invalid JSON body at `{field}`."),
+            };
+            ApiError::field("body.invalid", &field, detail)
+        })
     }
 }
 
@@ -294,43 +244,25 @@ pub struct Page {
 #[utoipa::path(post, path = "/v1/patients", request_body = PatientIn, tag = "patients",
     responses((status = 201, body = PatientOut), (status = 401, body = Problem), (status = 409, body = Problem), (status = 422, body = Problem)),
     security(("bearer" = [])))]
-pub async fn create_patient(
-    state: St,
-    Auth(caller): Auth,
-    JsonIn(body): JsonIn<PatientIn>,
-) -> Result<Response, ApiError> {
+pub async fn create_patient(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<PatientIn>) -> Result<Response, ApiError> {
     let p = validate_patient(&body)?;
     let row = match state.db.create_patient(&caller.clinic_id, &p).await {
         Err(crate::store::StoreError::Conflict(_)) => {
-            return Err(ApiError::field(
-                "patient.exists",
-                "external_ref",
-                "A patient with this external_ref already exists.",
-            ))
+            return Err(ApiError::field("patient.exists", "external_ref", "A patient with this external_ref already exists."))
         }
         r => r?,
     };
-    state
-        .db
-        .audit(&caller, "patient.create", Some(&row.id), None)
-        .await?;
+    state.db.audit(&caller, "patient.create", Some(&row.id), None).await?;
     Ok((StatusCode::CREATED, Json(PatientOut::from(row))).into_response())
 }
 
 /// List the clinic's patients.
 #[utoipa::path(get, path = "/v1/patients", params(Page), tag = "patients",
     responses((status = 200, body = [PatientOut]), (status = 401, body = Problem)), security(("bearer" = [])))]
-pub async fn list_patients(
-    state: St,
-    Auth(caller): Auth,
-    QueryIn(page): QueryIn<Page>,
-) -> Result<Json<Vec<PatientOut>>, ApiError> {
+pub async fn list_patients(state: St, Auth(caller): Auth, QueryIn(page): QueryIn<Page>) -> Result<Json<Vec<PatientOut>>, ApiError> {
     let limit = page.limit.unwrap_or(100).clamp(1, 1000);
     let offset = page.offset.unwrap_or(0).max(0);
-    let rows = state
-        .db
-        .list_patients(&caller.clinic_id, limit, offset)
-        .await?;
+    let rows = state.db.list_patients(&caller.clinic_id, limit, offset).await?;
     state.db.audit(&caller, "patient.list", None, None).await?;
     Ok(Json(rows.into_iter().map(PatientOut::from).collect()))
 }
@@ -348,64 +280,32 @@ pub struct PatientDetail {
 /// One patient.
 #[utoipa::path(get, path = "/v1/patients/{id}", params(("id" = String, Path)), tag = "patients",
     responses((status = 200, body = PatientDetail), (status = 404, body = Problem)), security(("bearer" = [])))]
-pub async fn get_patient(
-    state: St,
-    Auth(caller): Auth,
-    PathIn(id): PathIn<String>,
-) -> Result<Json<PatientDetail>, ApiError> {
-    let p = state
-        .db
-        .get_patient(&caller.clinic_id, &id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("patient"))?;
+pub async fn get_patient(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<PatientDetail>, ApiError> {
+    let p = state.db.get_patient(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("patient"))?;
     let trials = state.db.list_trials(&caller.clinic_id, &id).await?;
-    state
-        .db
-        .audit(&caller, "patient.read", Some(&id), None)
-        .await?;
-    Ok(Json(PatientDetail {
-        patient: p.into(),
-        trials: trials.into_iter().map(TrialOut::from).collect(),
-    }))
+    state.db.audit(&caller, "patient.read", Some(&id), None).await?;
+    Ok(Json(PatientDetail { patient: p.into(), trials: trials.into_iter().map(TrialOut::from).collect() }))
 }
 
 /// Erase a patient, its trials, files, jobs and results (admin keys).
 #[utoipa::path(delete, path = "/v1/patients/{id}", params(("id" = String, Path)), tag = "patients",
     responses((status = 204), (status = 403, body = Problem), (status = 404, body = Problem)), security(("bearer" = [])))]
-pub async fn delete_patient(
-    state: St,
-    Auth(caller): Auth,
-    PathIn(id): PathIn<String>,
-) -> Result<StatusCode, ApiError> {
+pub async fn delete_patient(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<StatusCode, ApiError> {
     require_admin(&caller)?;
     if !state.db.delete_patient(&caller.clinic_id, &id).await? {
         return Err(ApiError::not_found("patient"));
     }
-    state
-        .db
-        .audit(&caller, "patient.erase", Some(&id), None)
-        .await?;
+    state.db.audit(&caller, "patient.erase", Some(&id), None).await?;
     Ok(StatusCode::NO_CONTENT)
 }
 
 /// A patient's trials.
 #[utoipa::path(get, path = "/v1/patients/{id}/trials", params(("id" = String, Path)), tag = "trials",
     responses((status = 200, body = [TrialOut]), (status = 404, body = Problem)), security(("bearer" = [])))]
-pub async fn list_trials(
-    state: St,
-    Auth(caller): Auth,
-    PathIn(id): PathIn<String>,
-) -> Result<Json<Vec<TrialOut>>, ApiError> {
-    state
-        .db
-        .get_patient(&caller.clinic_id, &id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("patient"))?;
+pub async fn list_trials(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<Vec<TrialOut>>, ApiError> {
+    state.db.get_patient(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("patient"))?;
     let trials = state.db.list_trials(&caller.clinic_id, &id).await?;
-    state
-        .db
-        .audit(&caller, "trial.list", Some(&id), None)
-        .await?;
+    state.db.audit(&caller, "trial.list", Some(&id), None).await?;
     Ok(Json(trials.into_iter().map(TrialOut::from).collect()))
 }
 
@@ -437,31 +337,20 @@ pub struct TrialDetail {
 }
 
 async fn load_trial(state: &St, clinic_id: &str, id: &str) -> Result<TrialRow, ApiError> {
-    state
-        .db
-        .get_trial(clinic_id, id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("trial"))
+    state.db.get_trial(clinic_id, id).await?.ok_or_else(|| ApiError::not_found("trial"))
 }
 
 /// One trial.
 #[utoipa::path(get, path = "/v1/trials/{id}", params(("id" = String, Path)), tag = "trials",
     responses((status = 200, body = TrialDetail), (status = 404, body = Problem)), security(("bearer" = [])))]
-pub async fn get_trial(
-    state: St,
-    Auth(caller): Auth,
-    PathIn(id): PathIn<String>,
-) -> Result<Json<TrialDetail>, ApiError> {
+pub async fn get_trial(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<TrialDetail>, ApiError> {
     let trial = load_trial(&state, &caller.clinic_id, &id).await?;
     let files = state.db.trial_files(&caller.clinic_id, &id).await?;
     let mut jobs = Vec::new();
     for j in state.db.trial_jobs(&caller.clinic_id, &id).await? {
         jobs.push(job_out(&state, j).await?);
     }
-    state
-        .db
-        .audit(&caller, "trial.read", Some(&trial.patient_id), Some(&id))
-        .await?;
+    state.db.audit(&caller, "trial.read", Some(&trial.patient_id), Some(&id)).await?;
     Ok(Json(TrialDetail {
         trial: trial.into(),
         files: files
@@ -478,38 +367,18 @@ pub async fn get_trial(
     }))
 }
 
-async fn result_or_pending(
-    state: &St,
-    caller: &crate::store::Caller,
-    trial: &TrialRow,
-    kind: &str,
-) -> Result<Value, ApiError> {
-    match state
-        .db
-        .trial_result(&caller.clinic_id, &trial.id, kind)
-        .await?
-    {
+async fn result_or_pending(state: &St, caller: &crate::store::Caller, trial: &TrialRow, kind: &str) -> Result<Value, ApiError> {
+    match state.db.trial_result(&caller.clinic_id, &trial.id, kind).await? {
         Some(text) => serde_json::from_str(&text).map_err(|e| ApiError::internal(&e)),
         None => {
             let jobs = state.db.trial_jobs(&caller.clinic_id, &trial.id).await?;
-            let failed = jobs
-                .iter()
-                .rev()
-                .find(|j| j.kind == "ingest" && j.state == "failed");
+            let failed = jobs.iter().rev().find(|j| j.kind == "ingest" && j.state == "failed");
             if let Some(j) = failed {
-                let mut e = ApiError::new(
-                    StatusCode::CONFLICT,
-                    "result.failed",
-                    "The job that computes this result failed; see the job.",
-                );
+                let mut e = ApiError::new(StatusCode::CONFLICT, "result.failed", "The job that computes this result failed; see the job.");
                 e.1.field = Some(format!("job:{}", j.id));
                 return Err(e);
             }
-            Err(ApiError::new(
-                StatusCode::CONFLICT,
-                "result.pending",
-                "Not computed yet: poll the trial's job.",
-            ))
+            Err(ApiError::new(StatusCode::CONFLICT, "result.pending", "Not computed yet: poll the trial's job."))
         }
     }
 }
@@ -517,17 +386,10 @@ async fn result_or_pending(
 /// The trial's pressure analysis (stance, force, COP, zones, arch index).
 #[utoipa::path(get, path = "/v1/trials/{id}/pressure-analysis", params(("id" = String, Path)), tag = "trials",
     responses((status = 200, body = Object), (status = 404, body = Problem), (status = 409, body = Problem)), security(("bearer" = [])))]
-pub async fn get_pressure_analysis(
-    state: St,
-    Auth(caller): Auth,
-    PathIn(id): PathIn<String>,
-) -> Result<Json<Value>, ApiError> {
+pub async fn get_pressure_analysis(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<Value>, ApiError> {
     let trial = load_trial(&state, &caller.clinic_id, &id).await?;
     let v = result_or_pending(&state, &caller, &trial, "pressure_analysis").await?;
-    state
-        .db
-        .audit(&caller, "result.read", Some(&trial.patient_id), Some(&id))
-        .await?;
+    state.db.audit(&caller, "result.read", Some(&trial.patient_id), Some(&id)).await?;
     Ok(Json(v))
 }
 
@@ -545,32 +407,18 @@ pub struct PressureQuery {
 /// Pressure frames of a trial.
 #[utoipa::path(get, path = "/v1/trials/{id}/pressure", params(("id" = String, Path), PressureQuery), tag = "trials",
     responses((status = 200, body = Object), (status = 404, body = Problem), (status = 422, body = Problem)), security(("bearer" = [])))]
-pub async fn get_pressure(
-    state: St,
-    Auth(caller): Auth,
-    PathIn(id): PathIn<String>,
-    QueryIn(q): QueryIn<PressureQuery>,
-) -> Result<Response, ApiError> {
+pub async fn get_pressure(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>, QueryIn(q): QueryIn<PressureQuery>) -> Result<Response, ApiError> {
     let trial = load_trial(&state, &caller.clinic_id, &id).await?;
     let files = state.db.trial_files(&caller.clinic_id, &id).await?;
-    let file = files
-        .into_iter()
-        .find(|f| f.part == "pressure")
-        .ok_or_else(|| ApiError::not_found("pressure file"))?;
-    let meta: crate::trial::TrialMetadata =
-        serde_json::from_str(&trial.metadata).map_err(|e| ApiError::internal(&e))?;
+    let file = files.into_iter().find(|f| f.part == "pressure").ok_or_else(|| ApiError::not_found("pressure file"))?;
+    let meta: crate::trial::TrialMetadata = serde_json::from_str(&trial.metadata).map_err(|e| ApiError::internal(&e))?;
     let units = meta.units.get("pressure").cloned();
-    let rec = tokio::task::spawn_blocking(move || {
-        crate::formats::read_pressure(&file.content, units.as_deref())
-    })
-    .await
-    .map_err(|e| ApiError::internal(&e))?
-    .map_err(|e| ApiError::internal(&e))?
-    .recording;
-    state
-        .db
-        .audit(&caller, "pressure.read", Some(&trial.patient_id), Some(&id))
-        .await?;
+    let rec = tokio::task::spawn_blocking(move || crate::formats::read_pressure(&file.content, units.as_deref()))
+        .await
+        .map_err(|e| ApiError::internal(&e))?
+        .map_err(|e| ApiError::internal(&e))?
+        .recording;
+    state.db.audit(&caller, "pressure.read", Some(&trial.patient_id), Some(&id)).await?;
     let g = &rec.grid;
     if q.format.as_deref() == Some("binary") {
         let n = rec.frame_count();
@@ -588,19 +436,12 @@ pub async fn get_pressure(
             out.extend_from_slice(&(*p as f32).to_le_bytes());
         }
         let mut resp = out.into_response();
-        resp.headers_mut().insert(
-            header::CONTENT_TYPE,
-            HeaderValue::from_static("application/octet-stream"),
-        );
+        resp.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static("application/octet-stream"));
         return Ok(resp);
     }
     if let Some(f) = q.format.as_deref() {
         if f != "json" {
-            return Err(ApiError::field(
-                "query.invalid",
-                "format",
-                "Expected `json` or `binary`.",
-            ));
+            return Err(ApiError::field("query.invalid", "format", "Expected `json` or `binary`."));
         }
     }
     let (time_s, values) = match q.frame {
@@ -610,10 +451,7 @@ pub async fn get_pressure(
             let mut e = ApiError::field(
                 "query.invalid",
                 "frame",
-                format!(
-                    "Frame {k} is out of range: the recording has {} frames.",
-                    rec.frame_count()
-                ),
+                format!("Frame {k} is out of range: the recording has {} frames.", rec.frame_count()),
             );
             e.1.frame = Some(k);
             return Err(e);
@@ -631,36 +469,17 @@ pub async fn get_pressure(
 /// One job.
 #[utoipa::path(get, path = "/v1/jobs/{id}", params(("id" = String, Path)), tag = "jobs",
     responses((status = 200, body = JobOut), (status = 404, body = Problem)), security(("bearer" = [])))]
-pub async fn get_job(
-    state: St,
-    Auth(caller): Auth,
-    PathIn(id): PathIn<String>,
-) -> Result<Json<JobOut>, ApiError> {
-    let job = state
-        .db
-        .get_job(&caller.clinic_id, &id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("job"))?;
+pub async fn get_job(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<JobOut>, ApiError> {
+    let job = state.db.get_job(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("job"))?;
     Ok(Json(job_out(&state, job).await?))
 }
 
 /// Cancel a job: queued jobs at once, running ones at their next heartbeat.
 #[utoipa::path(post, path = "/v1/jobs/{id}/cancel", params(("id" = String, Path)), tag = "jobs",
     responses((status = 200, body = JobOut), (status = 404, body = Problem)), security(("bearer" = [])))]
-pub async fn cancel_job(
-    state: St,
-    Auth(caller): Auth,
-    PathIn(id): PathIn<String>,
-) -> Result<Json<JobOut>, ApiError> {
-    let job = state
-        .db
-        .request_cancel(&caller.clinic_id, &id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("job"))?;
-    state
-        .db
-        .audit(&caller, "job.cancel", None, Some(&id))
-        .await?;
+pub async fn cancel_job(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<JobOut>, ApiError> {
+    let job = state.db.request_cancel(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("job"))?;
+    state.db.audit(&caller, "job.cancel", None, Some(&id)).await?;
     Ok(Json(job_out(&state, job).await?))
 }
 
@@ -688,43 +507,17 @@ pub struct KeyCreated {
 /// Create an uploader key (admin keys).
 #[utoipa::path(post, path = "/v1/keys", request_body = KeyIn, tag = "keys",
     responses((status = 201, body = KeyCreated), (status = 403, body = Problem), (status = 422, body = Problem)), security(("bearer" = [])))]
-pub async fn create_key(
-    state: St,
-    Auth(caller): Auth,
-    JsonIn(body): JsonIn<KeyIn>,
-) -> Result<Response, ApiError> {
+pub async fn create_key(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<KeyIn>) -> Result<Response, ApiError> {
     require_admin(&caller)?;
     if body.role != "uploader" {
-        return Err(ApiError::field(
-            "key.invalid",
-            "role",
-            "Only `uploader` keys are created over the API.",
-        ));
+        return Err(ApiError::field("key.invalid", "role", "Only `uploader` keys are created over the API."));
     }
     if body.label.trim().is_empty() || body.label.len() > 100 {
-        return Err(ApiError::field(
-            "key.invalid",
-            "label",
-            "Expected a label of 1 to 100 characters.",
-        ));
+        return Err(ApiError::field("key.invalid", "label", "Expected a label of 1 to 100 characters."));
     }
-    let (id, key) = state
-        .db
-        .create_key(&caller.clinic_id, Role::Uploader, body.label.trim())
-        .await?;
-    state
-        .db
-        .audit(&caller, "key.create", None, Some(&id))
-        .await?;
-    Ok((
-        StatusCode::CREATED,
-        Json(KeyCreated {
-            id,
-            key,
-            role: "uploader".into(),
-        }),
-    )
-        .into_response())
+    let (id, key) = state.db.create_key(&caller.clinic_id, Role::Uploader, body.label.trim()).await?;
+    state.db.audit(&caller, "key.create", None, Some(&id)).await?;
+    Ok((StatusCode::CREATED, Json(KeyCreated { id, key, role: "uploader".into() })).into_response())
 }
 
 /// The clinic's keys (admin keys).
@@ -737,19 +530,12 @@ pub async fn list_keys(state: St, Auth(caller): Auth) -> Result<Json<Vec<KeyRow>
 /// Revoke a key (admin keys).
 #[utoipa::path(delete, path = "/v1/keys/{id}", params(("id" = String, Path)), tag = "keys",
     responses((status = 204), (status = 403, body = Problem), (status = 404, body = Problem)), security(("bearer" = [])))]
-pub async fn revoke_key(
-    state: St,
-    Auth(caller): Auth,
-    PathIn(id): PathIn<String>,
-) -> Result<StatusCode, ApiError> {
+pub async fn revoke_key(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<StatusCode, ApiError> {
     require_admin(&caller)?;
     if !state.db.revoke_key(&caller.clinic_id, &id).await? {
         return Err(ApiError::not_found("key"));
     }
-    state
-        .db
-        .audit(&caller, "key.revoke", None, Some(&id))
-        .await?;
+    state.db.audit(&caller, "key.revoke", None, Some(&id)).await?;
     Ok(StatusCode::NO_CONTENT)
 }
 
@@ -765,22 +551,9 @@ pub struct AuditQuery {
 /// Who read or changed which patient's data (admin keys).
 #[utoipa::path(get, path = "/v1/audit", params(AuditQuery), tag = "keys",
     responses((status = 200, body = [AuditRow]), (status = 403, body = Problem)), security(("bearer" = [])))]
-pub async fn list_audit(
-    state: St,
-    Auth(caller): Auth,
-    QueryIn(q): QueryIn<AuditQuery>,
-) -> Result<Json<Vec<AuditRow>>, ApiError> {
+pub async fn list_audit(state: St, Auth(caller): Auth, QueryIn(q): QueryIn<AuditQuery>) -> Result<Json<Vec<AuditRow>>, ApiError> {
     require_admin(&caller)?;
-    Ok(Json(
-        state
-            .db
-            .list_audit(
-                &caller.clinic_id,
-                q.after.unwrap_or(0),
-                q.limit.unwrap_or(500).clamp(1, 5000),
-            )
-            .await?,
-    ))
+    Ok(Json(state.db.list_audit(&caller.clinic_id, q.after.unwrap_or(0), q.limit.unwrap_or(500).clamp(1, 5000)).await?))
 }
 
 /// Liveness: the process answers.
@@ -801,54 +574,31 @@ pub async fn readyz(state: St) -> Result<Json<Value>, ApiError> {
 pub async fn metrics(state: St) -> Response {
     let (queued, running) = state.db.queue_depth().await.unwrap_or((-1, -1));
     let mut resp = crate::telemetry::render(queued, running).into_response();
-    resp.headers_mut().insert(
-        header::CONTENT_TYPE,
-        HeaderValue::from_static("text/plain; version=0.0.4"),
-    );
+    resp.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static("text/plain; version=0.0.4"));
     resp
 }
 
 /// Query string with a problem-body rejection.
 pub struct QueryIn<T>(pub T);
 
-impl<T: serde::de::DeserializeOwned + Send, S: Send + Sync> axum::extract::FromRequestParts<S>
-    for QueryIn<T>
-{
+impl<T: serde::de::DeserializeOwned + Send, S: Send + Sync> axum::extract::FromRequestParts<S> for QueryIn<T> {
     type Rejection = ApiError;
 
-    async fn from_request_parts(
-        parts: &mut axum::http::request::Parts,
-        state: &S,
-    ) -> Result<Self, Self::Rejection> {
+    async fn from_request_parts(parts: &mut axum::http::request::Parts, state: &S) -> Result<Self, Self::Rejection> {
         <Query<T> as axum::extract::FromRequestParts<S>>::from_request_parts(parts, state)
             .await
             .map(|Query(v)| QueryIn(v))
-            .map_err(|e| {
-                ApiError::field(
-                    "query.invalid",
-                    "query",
-                    format!(
-                        "Invalid query string: {}.",
-                        e.body_text()
-                            .trim_start_matches("Failed to deserialize query string: ")
-                    ),
-                )
-            })
+            .map_err(|e| ApiError::field("query.invalid", "query", format!("Invalid query string: {}.", e.body_text().trim_start_matches("Failed to deserialize query string: "))))
     }
 }
 
 /// Path parameters with a problem-body rejection.
 pub struct PathIn<T>(pub T);
 
-impl<T: serde::de::DeserializeOwned + Send, S: Send + Sync> axum::extract::FromRequestParts<S>
-    for PathIn<T>
-{
+impl<T: serde::de::DeserializeOwned + Send, S: Send + Sync> axum::extract::FromRequestParts<S> for PathIn<T> {
     type Rejection = ApiError;
 
-    async fn from_request_parts(
-        parts: &mut axum::http::request::Parts,
-        state: &S,
-    ) -> Result<Self, Self::Rejection> {
+    async fn from_request_parts(parts: &mut axum::http::request::Parts, state: &S) -> Result<Self, Self::Rejection> {
         <Path<T> as axum::extract::FromRequestParts<S>>::from_request_parts(parts, state)
             .await
             .map(|Path(v)| PathIn(v))

@@ -21,13 +21,13 @@ use axum::extract::{DefaultBodyLimit, FromRequestParts, MatchedPath, Request, St
 use axum::http::{header, request::Parts, HeaderName, HeaderValue, StatusCode};
 use axum::middleware::{self, Next};
 use axum::response::Response;
+use utoipa::OpenApi;
 use axum::routing::{get, post};
 use axum::Router;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use tracing::Instrument;
-use utoipa::OpenApi;
 
 /// Shared by every handler.
 #[derive(Clone)]
@@ -44,12 +44,7 @@ pub struct AppState {
 impl AppState {
     /// State for a router.
     pub fn new(db: Db, cfg: Config, wakeup: Wakeup) -> Self {
-        AppState {
-            db,
-            cfg: Arc::new(cfg),
-            wakeup,
-            limiter: Arc::default(),
-        }
+        AppState { db, cfg: Arc::new(cfg), wakeup, limiter: Arc::default() }
     }
 
     /// Fixed one-minute window per clinic; false when over the limit.
@@ -59,9 +54,7 @@ impl AppState {
             return true;
         }
         let minute = crate::store::now_ms() / 60_000;
-        let Ok(mut map) = self.limiter.lock() else {
-            return true;
-        };
+        let Ok(mut map) = self.limiter.lock() else { return true };
         let entry = map.entry(clinic_id.to_string()).or_insert((minute, 0));
         if entry.0 != minute {
             *entry = (minute, 0);
@@ -77,41 +70,17 @@ pub struct Auth(pub Caller);
 impl FromRequestParts<AppState> for Auth {
     type Rejection = ApiError;
 
-    async fn from_request_parts(
-        parts: &mut Parts,
-        state: &AppState,
-    ) -> Result<Self, Self::Rejection> {
-        let unauthorized = || {
-            ApiError::new(
-                StatusCode::UNAUTHORIZED,
-                "auth.required",
-                "Send a valid API key as `Authorization: Bearer <key>`.",
-            )
-        };
-        let value = parts
-            .headers
-            .get(header::AUTHORIZATION)
-            .ok_or_else(unauthorized)?;
-        let key = value
-            .to_str()
-            .ok()
-            .and_then(|v| v.strip_prefix("Bearer "))
-            .map(str::trim)
-            .ok_or_else(unauthorized)?;
+    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, Self::Rejection> {
+        let unauthorized =
+            || ApiError::new(StatusCode::UNAUTHORIZED, "auth.required", "Send a valid API key as `Authorization: Bearer <key>`.");
+        let value = parts.headers.get(header::AUTHORIZATION).ok_or_else(unauthorized)?;
+        let key = value.to_str().ok().and_then(|v| v.strip_prefix("Bearer ")).map(str::trim).ok_or_else(unauthorized)?;
         if key.is_empty() || key.len() > 200 {
             return Err(unauthorized());
         }
-        let caller = state
-            .db
-            .caller_for_key(key)
-            .await?
-            .ok_or_else(unauthorized)?;
+        let caller = state.db.caller_for_key(key).await?.ok_or_else(unauthorized)?;
         if !state.admit(&caller.clinic_id) {
-            return Err(ApiError::new(
-                StatusCode::TOO_MANY_REQUESTS,
-                "rate_limited",
-                "Too many requests for this clinic; retry shortly.",
-            ));
+            return Err(ApiError::new(StatusCode::TOO_MANY_REQUESTS, "rate_limited", "Too many requests for this clinic; retry shortly."));
         }
         Ok(Auth(caller))
     }
@@ -122,11 +91,7 @@ pub fn require_admin(caller: &Caller) -> Result<(), ApiError> {
     if caller.role == Role::Admin {
         Ok(())
     } else {
-        Err(ApiError::new(
-            StatusCode::FORBIDDEN,
-            "auth.admin_required",
-            "This needs an admin key.",
-        ))
+        Err(ApiError::new(StatusCode::FORBIDDEN, "auth.admin_required", "This needs an admin key."))
     }
 }
 
@@ -136,32 +101,17 @@ pub fn router(state: AppState) -> Router {
     let json_limit = state.cfg.max_json_bytes;
     let static_dir = std::env::var("PODOKIN_STATIC_DIR").unwrap_or_else(|_| "static".into());
     let upload = Router::new()
-        .route(
-            "/v1/patients/{id}/trials",
-            post(upload::create_trial).get(handlers::list_trials),
-        )
+        .route("/v1/patients/{id}/trials", post(upload::create_trial).get(handlers::list_trials))
         .layer(DefaultBodyLimit::max(upload_limit));
     let api = Router::new()
-        .route(
-            "/v1/patients",
-            post(handlers::create_patient).get(handlers::list_patients),
-        )
-        .route(
-            "/v1/patients/{id}",
-            get(handlers::get_patient).delete(handlers::delete_patient),
-        )
+        .route("/v1/patients", post(handlers::create_patient).get(handlers::list_patients))
+        .route("/v1/patients/{id}", get(handlers::get_patient).delete(handlers::delete_patient))
         .route("/v1/trials/{id}", get(handlers::get_trial))
-        .route(
-            "/v1/trials/{id}/pressure-analysis",
-            get(handlers::get_pressure_analysis),
-        )
+        .route("/v1/trials/{id}/pressure-analysis", get(handlers::get_pressure_analysis))
         .route("/v1/trials/{id}/pressure", get(handlers::get_pressure))
         .route("/v1/jobs/{id}", get(handlers::get_job))
         .route("/v1/jobs/{id}/cancel", post(handlers::cancel_job))
-        .route(
-            "/v1/keys",
-            post(handlers::create_key).get(handlers::list_keys),
-        )
+        .route("/v1/keys", post(handlers::create_key).get(handlers::list_keys))
         .route("/v1/keys/{id}", axum::routing::delete(handlers::revoke_key))
         .route("/v1/audit", get(handlers::list_audit))
         .route("/v1/cohort/comparisons", post(cohort::compare))
@@ -174,43 +124,23 @@ pub fn router(state: AppState) -> Router {
         .merge(api)
         .merge(utoipa_swagger_ui::SwaggerUi::new("/docs").url("/openapi.json", ApiDoc::openapi()))
         .method_not_allowed_fallback(method_not_allowed)
-        .fallback_service(
-            tower_http::services::ServeDir::new(static_dir)
-                .not_found_service(axum::routing::any(not_found)),
-        )
+        .fallback_service(tower_http::services::ServeDir::new(static_dir).not_found_service(axum::routing::any(not_found)))
         .with_state(state.clone())
         .layer(middleware::from_fn(observe));
     if !state.cfg.cors_origins.is_empty() {
-        let origins: Vec<HeaderValue> = state
-            .cfg
-            .cors_origins
-            .iter()
-            .filter_map(|o| o.parse().ok())
-            .collect();
+        let origins: Vec<HeaderValue> = state.cfg.cors_origins.iter().filter_map(|o| o.parse().ok()).collect();
         app = app.layer(
             tower_http::cors::CorsLayer::new()
                 .allow_origin(origins)
-                .allow_headers([
-                    header::AUTHORIZATION,
-                    header::CONTENT_TYPE,
-                    HeaderName::from_static("idempotency-key"),
-                ])
-                .allow_methods([
-                    axum::http::Method::GET,
-                    axum::http::Method::POST,
-                    axum::http::Method::DELETE,
-                ]),
+                .allow_headers([header::AUTHORIZATION, header::CONTENT_TYPE, HeaderName::from_static("idempotency-key")])
+                .allow_methods([axum::http::Method::GET, axum::http::Method::POST, axum::http::Method::DELETE]),
         );
     }
     app
 }
 
 async fn method_not_allowed() -> ApiError {
-    ApiError::new(
-        StatusCode::METHOD_NOT_ALLOWED,
-        "method_not_allowed",
-        "This method is not allowed on this resource.",
-    )
+    ApiError::new(StatusCode::METHOD_NOT_ALLOWED, "method_not_allowed", "This method is not allowed on this resource.")
 }
 
 async fn not_found() -> ApiError {
@@ -226,14 +156,9 @@ async fn observe(req: Request, next: Next) -> Response {
         .filter(|v| v.len() <= 64 && v.chars().all(|c| c.is_ascii_alphanumeric() || c == '-'))
         .map(str::to_string)
         .unwrap_or_else(crate::store::new_id);
-    let route = req
-        .extensions()
-        .get::<MatchedPath>()
-        .map(|p| p.as_str().to_string())
-        .unwrap_or_else(|| "unmatched".into());
+    let route = req.extensions().get::<MatchedPath>().map(|p| p.as_str().to_string()).unwrap_or_else(|| "unmatched".into());
     let method = req.method().to_string();
-    let span =
-        tracing::info_span!("request", request_id = %request_id, method = %method, route = %route);
+    let span = tracing::info_span!("request", request_id = %request_id, method = %method, route = %route);
     let start = Instant::now();
     let mut resp = next.run(req).instrument(span.clone()).await;
     let elapsed = start.elapsed();
@@ -244,10 +169,7 @@ async fn observe(req: Request, next: Next) -> Response {
     if let Ok(v) = HeaderValue::from_str(&request_id) {
         h.insert("x-request-id", v);
     }
-    h.insert(
-        "x-content-type-options",
-        HeaderValue::from_static("nosniff"),
-    );
+    h.insert("x-content-type-options", HeaderValue::from_static("nosniff"));
     h.insert("x-frame-options", HeaderValue::from_static("DENY"));
     h.insert("referrer-policy", HeaderValue::from_static("no-referrer"));
     h.insert(
@@ -266,10 +188,9 @@ pub async fn serve(
     state: AppState,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
-    axum::serve(listener, router(state))
-        .with_graceful_shutdown(shutdown)
-        .await
+    axum::serve(listener, router(state)).with_graceful_shutdown(shutdown).await
 }
 
 /// Route-level state extractor alias.
 pub type St = State<AppState>;
+

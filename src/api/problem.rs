@@ -66,11 +66,7 @@ impl ApiError {
 
     /// 404 for anything the caller may not see (other clinics' rows too).
     pub fn not_found(what: &str) -> Self {
-        Self::new(
-            StatusCode::NOT_FOUND,
-            "not_found",
-            format!("No such {what}."),
-        )
+        Self::new(StatusCode::NOT_FOUND, "not_found", format!("No such {what}."))
     }
 
     /// 422 about a field.
@@ -89,11 +85,7 @@ impl ApiError {
 
     /// 422 for a file that does not parse, naming part and location.
     pub fn parse(part: &str, err: &ParseError) -> Self {
-        let mut e = Self::part(
-            &format!("{part}.parse"),
-            part,
-            format!("The {part} file could not be read: {err}."),
-        );
+        let mut e = Self::part(&format!("{part}.parse"), part, format!("The {part} file could not be read: {err}."));
         match &err.location {
             Location::Line(n) => e.1.line = Some(*n),
             Location::File => {}
@@ -105,11 +97,7 @@ impl ApiError {
     /// 500, logged with its cause; the client sees only the code.
     pub fn internal(cause: &dyn std::fmt::Display) -> Self {
         tracing::error!(cause = %cause, "internal error");
-        Self::new(
-            StatusCode::INTERNAL_SERVER_ERROR,
-            "internal",
-            "An internal error occurred; it has been logged.",
-        )
+        Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", "An internal error occurred; it has been logged.")
     }
 }
 
@@ -128,17 +116,9 @@ impl From<StoreError> for ApiError {
             }
             StoreError::Full(cause) => {
                 tracing::error!(cause = %cause, "storage full");
-                ApiError::new(
-                    StatusCode::INSUFFICIENT_STORAGE,
-                    "store.full",
-                    "The server's storage is full; nothing was stored. Retry later.",
-                )
+                ApiError::new(StatusCode::INSUFFICIENT_STORAGE, "store.full", "The server's storage is full; nothing was stored. Retry later.")
             }
-            StoreError::Conflict(_) => ApiError::new(
-                StatusCode::CONFLICT,
-                "conflict",
-                "That conflicts with an existing record.",
-            ),
+            StoreError::Conflict(_) => ApiError::new(StatusCode::CONFLICT, "conflict", "That conflicts with an existing record."),
             other => ApiError::internal(&other),
         }
     }
@@ -148,17 +128,12 @@ impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let body = serde_json::to_vec(&self.1).unwrap_or_default();
         let mut resp = (self.0, body).into_response();
-        resp.headers_mut().insert(
-            header::CONTENT_TYPE,
-            HeaderValue::from_static("application/problem+json"),
-        );
+        resp.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static("application/problem+json"));
         if self.0 == StatusCode::UNAUTHORIZED {
-            resp.headers_mut()
-                .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+            resp.headers_mut().insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
         }
         if self.0 == StatusCode::SERVICE_UNAVAILABLE || self.0 == StatusCode::TOO_MANY_REQUESTS {
-            resp.headers_mut()
-                .insert(header::RETRY_AFTER, HeaderValue::from_static("2"));
+            resp.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from_static("2"));
         }
         resp
     }

@@ -5,12 +5,12 @@
 //! or the field, and the trial, its files and its `ingest` job are then
 //! written in one transaction (all or nothing).
 
-use super::handlers::PathIn;
 use super::handlers::{job_out, JobOut, TrialOut};
 use super::{ApiError, Auth, Problem, St};
 use crate::store::{NewFile, NewTrial, StoreError};
 use crate::trial::TrialMetadata;
 use axum::extract::multipart::{Multipart, MultipartRejection};
+use super::handlers::PathIn;
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
@@ -49,17 +49,9 @@ const PARTS: [&str; 4] = ["pressure", "markers", "grf", "metadata"];
 
 fn multipart_error(e: &axum::extract::multipart::MultipartError) -> ApiError {
     if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-        ApiError::new(
-            StatusCode::PAYLOAD_TOO_LARGE,
-            "upload.too_large",
-            "The upload is larger than this server accepts. Nothing was stored.",
-        )
+        ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "upload.too_large", "The upload is larger than this server accepts. Nothing was stored.")
     } else {
-        ApiError::new(
-            StatusCode::BAD_REQUEST,
-            "upload.malformed",
-            "The multipart body is malformed. Nothing was stored.",
-        )
+        ApiError::new(StatusCode::BAD_REQUEST, "upload.malformed", "The multipart body is malformed. Nothing was stored.")
     }
 }
 
@@ -81,89 +73,38 @@ pub async fn create_trial(
         None => None,
         Some(v) => match v.to_str() {
             Ok(s) if !s.is_empty() && s.len() <= 200 => Some(s.to_string()),
-            _ => {
-                return Err(ApiError::field(
-                    "upload.idempotency_key",
-                    "Idempotency-Key",
-                    "Expected 1 to 200 visible ASCII characters.",
-                ))
-            }
+            _ => return Err(ApiError::field("upload.idempotency_key", "Idempotency-Key", "Expected 1 to 200 visible ASCII characters.")),
         },
     };
-    state
-        .db
-        .get_patient(&caller.clinic_id, &patient_id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("patient"))?;
+    state.db.get_patient(&caller.clinic_id, &patient_id).await?.ok_or_else(|| ApiError::not_found("patient"))?;
     if let Some(key) = &idempotency_key {
-        if let Some(existing) = state
-            .db
-            .trial_by_idempotency_key(&caller.clinic_id, key)
-            .await?
-        {
+        if let Some(existing) = state.db.trial_by_idempotency_key(&caller.clinic_id, key).await? {
             return replay(&state, &caller, existing).await;
         }
     }
     let mut multipart = multipart.map_err(|_| {
-        ApiError::new(
-            StatusCode::BAD_REQUEST,
-            "upload.malformed",
-            "Expected a multipart/form-data body with a boundary.",
-        )
+        ApiError::new(StatusCode::BAD_REQUEST, "upload.malformed", "Expected a multipart/form-data body with a boundary.")
     })?;
     let mut parts: Vec<(String, Vec<u8>)> = Vec::new();
-    while let Some(field) = multipart
-        .next_field()
-        .await
-        .map_err(|e| multipart_error(&e))?
-    {
+    while let Some(field) = multipart.next_field().await.map_err(|e| multipart_error(&e))? {
         let name = field.name().unwrap_or("").to_string();
         if !PARTS.contains(&name.as_str()) {
-            return Err(ApiError::part(
-                "upload.unknown_part",
-                &name,
-                format!("Unknown part `{name}`; expected pressure, markers, grf, metadata."),
-            ));
+            return Err(ApiError::part("upload.unknown_part", &name, format!("Unknown part `{name}`; expected pressure, markers, grf, metadata.")));
         }
         if parts.iter().any(|(n, _)| n == &name) {
-            return Err(ApiError::part(
-                "upload.duplicate_part",
-                &name,
-                format!("The part `{name}` was sent twice."),
-            ));
+            return Err(ApiError::part("upload.duplicate_part", &name, format!("The part `{name}` was sent twice.")));
         }
         let bytes = field.bytes().await.map_err(|e| multipart_error(&e))?;
         parts.push((name, bytes.to_vec()));
     }
-    let take = |name: &str| {
-        parts
-            .iter()
-            .find(|(n, _)| n == name)
-            .map(|(_, b)| b.clone())
-    };
-    let metadata_bytes = take("metadata").ok_or_else(|| {
-        ApiError::part(
-            "upload.missing_part",
-            "metadata",
-            "The `metadata` part is required.",
-        )
-    })?;
+    let take = |name: &str| parts.iter().find(|(n, _)| n == name).map(|(_, b)| b.clone());
+    let metadata_bytes = take("metadata").ok_or_else(|| ApiError::part("upload.missing_part", "metadata", "The `metadata` part is required."))?;
     let metadata = crate::trial::parse_metadata(&metadata_bytes).map_err(|e| {
-        let mut err = ApiError::field(
-            "metadata.invalid",
-            &e.field,
-            format!("metadata.{}: {}", e.field, e.message),
-        );
+        let mut err = ApiError::field("metadata.invalid", &e.field, format!("metadata.{}: {}", e.field, e.message));
         err.1.part = Some("metadata".into());
         err
     })?;
-    let pressure = take("pressure").ok_or_else(|| {
-        ApiError::part(
-            "upload.missing_part",
-            "pressure",
-            "The `pressure` part is required.",
-        )
-    })?;
+    let pressure = take("pressure").ok_or_else(|| ApiError::part("upload.missing_part", "pressure", "The `pressure` part is required."))?;
     let markers = take("markers");
     let grf = take("grf");
     let meta = metadata.clone();
@@ -182,65 +123,30 @@ pub async fn create_trial(
         idempotency_key: idempotency_key.clone(),
         files: checked.files,
     };
-    let (trial_id, job_id) = match state
-        .db
-        .create_trial(&caller.clinic_id, &new_trial, state.cfg.max_attempts)
-        .await
-    {
+    let (trial_id, job_id) = match state.db.create_trial(&caller.clinic_id, &new_trial, state.cfg.max_attempts).await {
         Err(StoreError::Conflict(_)) if idempotency_key.is_some() => {
             // A concurrent post with the same key won the race: answer with its trial.
             let key = idempotency_key.as_deref().unwrap_or_default();
-            let existing = state
-                .db
-                .trial_by_idempotency_key(&caller.clinic_id, key)
-                .await?
-                .ok_or_else(|| ApiError::not_found("trial"))?;
+            let existing = state.db.trial_by_idempotency_key(&caller.clinic_id, key).await?.ok_or_else(|| ApiError::not_found("trial"))?;
             return replay(&state, &caller, existing).await;
         }
         r => r?,
     };
     state.wakeup.notify();
-    state
-        .db
-        .audit(&caller, "trial.create", Some(&patient_id), Some(&trial_id))
-        .await?;
+    state.db.audit(&caller, "trial.create", Some(&patient_id), Some(&trial_id)).await?;
     tracing::info!(trial_id = %trial_id, job_id = %job_id, "trial accepted");
-    let trial = state
-        .db
-        .get_trial(&caller.clinic_id, &trial_id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("trial"))?;
-    let job = state
-        .db
-        .get_job(&caller.clinic_id, &job_id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("job"))?;
-    let body = TrialCreated {
-        trial: trial.into(),
-        job: job_out(&state, job).await?,
-    };
+    let trial = state.db.get_trial(&caller.clinic_id, &trial_id).await?.ok_or_else(|| ApiError::not_found("trial"))?;
+    let job = state.db.get_job(&caller.clinic_id, &job_id).await?.ok_or_else(|| ApiError::not_found("job"))?;
+    let body = TrialCreated { trial: trial.into(), job: job_out(&state, job).await? };
     Ok((StatusCode::ACCEPTED, Json(body)).into_response())
 }
 
-async fn replay(
-    state: &St,
-    caller: &crate::store::Caller,
-    trial: crate::store::TrialRow,
-) -> Result<Response, ApiError> {
+async fn replay(state: &St, caller: &crate::store::Caller, trial: crate::store::TrialRow) -> Result<Response, ApiError> {
     let jobs = state.db.trial_jobs(&caller.clinic_id, &trial.id).await?;
-    let first = jobs
-        .into_iter()
-        .next()
-        .ok_or_else(|| ApiError::not_found("job"))?;
-    let body = TrialCreated {
-        trial: trial.into(),
-        job: job_out(state, first).await?,
-    };
+    let first = jobs.into_iter().next().ok_or_else(|| ApiError::not_found("job"))?;
+    let body = TrialCreated { trial: trial.into(), job: job_out(state, first).await? };
     let mut resp = (StatusCode::ACCEPTED, Json(body)).into_response();
-    resp.headers_mut().insert(
-        "idempotent-replayed",
-        axum::http::HeaderValue::from_static("true"),
-    );
+    resp.headers_mut().insert("idempotent-replayed", axum::http::HeaderValue::from_static("true"));
     Ok(resp)
 }
 
@@ -254,30 +160,17 @@ fn sha256_hex(bytes: &[u8]) -> String {
 }
 
 /// Parse every part and check them against the metadata (blocking thread).
-fn check_files(
-    meta: &TrialMetadata,
-    pressure: Vec<u8>,
-    markers: Option<Vec<u8>>,
-    grf: Option<Vec<u8>>,
-) -> Result<Checked, ApiError> {
+fn check_files(meta: &TrialMetadata, pressure: Vec<u8>, markers: Option<Vec<u8>>, grf: Option<Vec<u8>>) -> Result<Checked, ApiError> {
     let mut files = Vec::new();
-    let p =
-        crate::formats::read_pressure(&pressure, meta.units.get("pressure").map(String::as_str))
-            .map_err(|e| ApiError::parse("pressure", &e))?;
+    let p = crate::formats::read_pressure(&pressure, meta.units.get("pressure").map(String::as_str))
+        .map_err(|e| ApiError::parse("pressure", &e))?;
     let pressure_summary = crate::analysis::pressure_summary(&p.recording);
     if p.recording.frame_count() == 0 && p.recording.peak_pa.is_none() {
-        return Err(ApiError::part(
-            "pressure.empty",
-            "pressure",
-            "The pressure file holds no frames and no peak image.",
-        ));
+        return Err(ApiError::part("pressure.empty", "pressure", "The pressure file holds no frames and no peak image."));
     }
     files.push(NewFile {
         part: "pressure".into(),
-        format: pressure_summary["format"]
-            .as_str()
-            .unwrap_or("unknown")
-            .to_string(),
+        format: pressure_summary["format"].as_str().unwrap_or("unknown").to_string(),
         sha256_original: sha256_hex(&pressure),
         size_original: pressure.len() as i64,
         removed_fields: p.removed_fields.clone(),
@@ -287,22 +180,16 @@ fn check_files(
     if let Some(bytes) = markers {
         let m = crate::formats::read_markers(&bytes, meta.units.get("markers").map(String::as_str))
             .map_err(|e| ApiError::parse("markers", &e))?;
-        let marker_summary =
-            crate::analysis::check_markers(&m.trajectories, meta).map_err(|e| {
-                let mut err = ApiError::part(e.code(), "markers", e.to_string());
-                if let crate::analysis::MarkerCheckError::ImplausibleUnits { frame, .. }
-                | crate::analysis::MarkerCheckError::TooClose { frame, .. } = e
-                {
-                    err.1.frame = Some(frame);
-                }
-                err
-            })?;
+        let marker_summary = crate::analysis::check_markers(&m.trajectories, meta).map_err(|e| {
+            let mut err = ApiError::part(e.code(), "markers", e.to_string());
+            if let crate::analysis::MarkerCheckError::ImplausibleUnits { frame, .. } | crate::analysis::MarkerCheckError::TooClose { frame, .. } = e {
+                err.1.frame = Some(frame);
+            }
+            err
+        })?;
         files.push(NewFile {
             part: "markers".into(),
-            format: marker_summary["format"]
-                .as_str()
-                .unwrap_or("unknown")
-                .to_string(),
+            format: marker_summary["format"].as_str().unwrap_or("unknown").to_string(),
             sha256_original: sha256_hex(&bytes),
             size_original: bytes.len() as i64,
             removed_fields: Vec::new(),
@@ -311,15 +198,11 @@ fn check_files(
         summary["markers"] = marker_summary;
     }
     if let Some(bytes) = grf {
-        let f =
-            crate::formats::read_forces(&bytes, None).map_err(|e| ApiError::parse("grf", &e))?;
+        let f = crate::formats::read_forces(&bytes, None).map_err(|e| ApiError::parse("grf", &e))?;
         let force_summary = crate::analysis::force_summary(&f.forces);
         files.push(NewFile {
             part: "grf".into(),
-            format: force_summary["format"]
-                .as_str()
-                .unwrap_or("unknown")
-                .to_string(),
+            format: force_summary["format"].as_str().unwrap_or("unknown").to_string(),
             sha256_original: sha256_hex(&bytes),
             size_original: bytes.len() as i64,
             removed_fields: Vec::new(),

@@ -48,18 +48,12 @@ pub struct ParseError {
 impl ParseError {
     /// An error at a 1-based line.
     pub fn at_line(line: usize, message: impl Into<String>) -> Self {
-        ParseError {
-            location: Location::Line(line),
-            message: message.into(),
-        }
+        ParseError { location: Location::Line(line), message: message.into() }
     }
 
     /// An error about the file as a whole.
     pub fn file(message: impl Into<String>) -> Self {
-        ParseError {
-            location: Location::File,
-            message: message.into(),
-        }
+        ParseError { location: Location::File, message: message.into() }
     }
 }
 
@@ -209,7 +203,10 @@ pub struct ForceUpload {
 
 /// OpenSim `.mot`/`.sto` GRF table or C3D force plates (types 2, 3 and 4,
 /// with COP and free moment), detected from content.
-pub fn read_forces(bytes: &[u8], declared_units: Option<&str>) -> Result<ForceUpload, ParseError> {
+pub fn read_forces(
+    bytes: &[u8],
+    declared_units: Option<&str>,
+) -> Result<ForceUpload, ParseError> {
     if c3d::looks_like_c3d(bytes) {
         c3d::read_forces(bytes)
     } else {

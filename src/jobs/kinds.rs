@@ -49,34 +49,17 @@ pub enum JobError {
 impl JobError {
     /// A fatal error.
     pub fn fatal(code: &str, message: impl Into<String>, detail: impl Into<String>) -> Self {
-        JobError::Fatal {
-            code: code.into(),
-            message: message.into(),
-            detail: detail.into(),
-        }
+        JobError::Fatal { code: code.into(), message: message.into(), detail: detail.into() }
     }
 
     /// The stored `{code, message, detail}`.
     pub fn to_json(&self) -> Value {
         match self {
-            JobError::Retryable {
-                code,
-                message,
-                detail,
-            }
-            | JobError::Fatal {
-                code,
-                message,
-                detail,
-            } => {
+            JobError::Retryable { code, message, detail } | JobError::Fatal { code, message, detail } => {
                 json!({"code": code, "message": message, "detail": detail})
             }
-            JobError::Cancelled => {
-                json!({"code": "job.cancelled", "message": "The job was cancelled.", "detail": ""})
-            }
-            JobError::LeaseLost => {
-                json!({"code": "job.lease_lost", "message": "The job's worker lost its lease.", "detail": ""})
-            }
+            JobError::Cancelled => json!({"code": "job.cancelled", "message": "The job was cancelled.", "detail": ""}),
+            JobError::LeaseLost => json!({"code": "job.lease_lost", "message": "The job's worker lost its lease.", "detail": ""}),
         }
     }
 }
@@ -104,8 +87,7 @@ pub struct Progress {
 impl Progress {
     /// Report progress, 0..1.
     pub fn set(&self, fraction: f64) {
-        self.fraction_bits
-            .store(fraction.clamp(0.0, 1.0).to_bits(), Ordering::Relaxed);
+        self.fraction_bits.store(fraction.clamp(0.0, 1.0).to_bits(), Ordering::Relaxed);
     }
 
     /// The last reported progress.
@@ -136,10 +118,7 @@ pub struct JobOutput {
 /// A job's inputs, loaded from the database.
 pub enum JobInput {
     /// Trial files and metadata.
-    Ingest {
-        metadata: TrialMetadata,
-        files: Vec<FileRow>,
-    },
+    Ingest { metadata: TrialMetadata, files: Vec<FileRow> },
     /// Queue exercise.
     Diagnostic { params: Value, attempt: i64 },
 }
@@ -148,38 +127,21 @@ pub enum JobInput {
 pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
     match job.kind.as_str() {
         "ingest" => {
-            let trial_id = job.trial_id.as_deref().ok_or_else(|| {
-                JobError::fatal(
-                    "job.invalid",
-                    "The job has no trial.",
-                    "ingest without trial_id",
-                )
-            })?;
+            let trial_id = job
+                .trial_id
+                .as_deref()
+                .ok_or_else(|| JobError::fatal("job.invalid", "The job has no trial.", "ingest without trial_id"))?;
             let trial = db
                 .get_trial(&job.clinic_id, trial_id)
                 .await?
-                .ok_or_else(|| {
-                    JobError::fatal("trial.gone", "The trial was deleted.", "trial not found")
-                })?;
-            let metadata: TrialMetadata = serde_json::from_str(&trial.metadata).map_err(|_| {
-                JobError::fatal(
-                    "trial.metadata",
-                    "The trial's stored metadata is unreadable.",
-                    "metadata json",
-                )
-            })?;
+                .ok_or_else(|| JobError::fatal("trial.gone", "The trial was deleted.", "trial not found"))?;
+            let metadata: TrialMetadata = serde_json::from_str(&trial.metadata)
+                .map_err(|_| JobError::fatal("trial.metadata", "The trial's stored metadata is unreadable.", "metadata json"))?;
             let files = db.trial_files(&job.clinic_id, trial_id).await?;
             Ok(JobInput::Ingest { metadata, files })
         }
-        "diagnostic" => Ok(JobInput::Diagnostic {
-            params: job.params.clone(),
-            attempt: job.attempt,
-        }),
-        other => Err(JobError::fatal(
-            "job.unknown_kind",
-            "This job kind is not known to this worker.",
-            format!("kind {other}"),
-        )),
+        "diagnostic" => Ok(JobInput::Diagnostic { params: job.params.clone(), attempt: job.attempt }),
+        other => Err(JobError::fatal("job.unknown_kind", "This job kind is not known to this worker.", format!("kind {other}"))),
     }
 }
 
@@ -195,54 +157,23 @@ fn part<'a>(files: &'a [FileRow], name: &str) -> Option<&'a FileRow> {
     files.iter().find(|f| f.part == name)
 }
 
-fn ingest(
-    metadata: &TrialMetadata,
-    files: &[FileRow],
-    progress: &Progress,
-) -> Result<JobOutput, JobError> {
-    let pressure = part(files, "pressure").ok_or_else(|| {
-        JobError::fatal(
-            "pressure.missing",
-            "The trial has no pressure file.",
-            "no pressure part stored",
-        )
-    })?;
-    let upload = crate::formats::read_pressure(
-        &pressure.content,
-        metadata.units.get("pressure").map(String::as_str),
-    )
-    .map_err(|e| {
-        JobError::fatal(
-            "pressure.parse",
-            "The stored pressure file no longer parses.",
-            e.to_string(),
-        )
-    })?;
+fn ingest(metadata: &TrialMetadata, files: &[FileRow], progress: &Progress) -> Result<JobOutput, JobError> {
+    let pressure = part(files, "pressure")
+        .ok_or_else(|| JobError::fatal("pressure.missing", "The trial has no pressure file.", "no pressure part stored"))?;
+    let upload = crate::formats::read_pressure(&pressure.content, metadata.units.get("pressure").map(String::as_str))
+        .map_err(|e| JobError::fatal("pressure.parse", "The stored pressure file no longer parses.", e.to_string()))?;
     progress.set(0.3);
     let analysis = crate::analysis::pressure_analysis(&upload.recording, metadata)
         .map_err(|e| JobError::fatal(e.code(), e.to_string(), format!("{e:?}")))?;
     progress.set(0.9);
     let follow_ups = Vec::new();
-    Ok(JobOutput {
-        result: Some(("pressure_analysis".into(), analysis)),
-        follow_ups,
-    })
+    Ok(JobOutput { result: Some(("pressure_analysis".into(), analysis)), follow_ups })
 }
 
 fn diagnostic(params: &Value, attempt: i64, progress: &Progress) -> Result<JobOutput, JobError> {
-    let duration_ms = params
-        .get("duration_ms")
-        .and_then(Value::as_u64)
-        .unwrap_or(0)
-        .min(600_000);
-    let fail_attempts = params
-        .get("fail_attempts")
-        .and_then(Value::as_i64)
-        .unwrap_or(0);
-    let fatal = params
-        .get("fatal")
-        .and_then(Value::as_bool)
-        .unwrap_or(false);
+    let duration_ms = params.get("duration_ms").and_then(Value::as_u64).unwrap_or(0).min(600_000);
+    let fail_attempts = params.get("fail_attempts").and_then(Value::as_i64).unwrap_or(0);
+    let fatal = params.get("fatal").and_then(Value::as_bool).unwrap_or(false);
     let start = std::time::Instant::now();
     let mut spins: u64 = 0;
     while start.elapsed().as_millis() < duration_ms as u128 {
@@ -259,21 +190,7 @@ fn diagnostic(params: &Value, attempt: i64, progress: &Progress) -> Result<JobOu
             message: "A diagnostic job failed on request.".into(),
             detail: format!("attempt {attempt} of the first {fail_attempts} set to fail"),
         };
-        return Err(if fatal {
-            JobError::fatal(
-                "diagnostic.requested_failure",
-                "A diagnostic job failed on request.",
-                "fatal",
-            )
-        } else {
-            err
-        });
+        return Err(if fatal { JobError::fatal("diagnostic.requested_failure", "A diagnostic job failed on request.", "fatal") } else { err });
     }
-    Ok(JobOutput {
-        result: Some((
-            "diagnostic".into(),
-            json!({"attempt": attempt, "ticks": spins}),
-        )),
-        follow_ups: Vec::new(),
-    })
+    Ok(JobOutput { result: Some(("diagnostic".into(), json!({"attempt": attempt, "ticks": spins}))), follow_ups: Vec::new() })
 }

@@ -28,12 +28,7 @@ impl Wakeup {
 }
 
 /// Start `cfg.workers` worker loops; they stop when `shutdown` turns true.
-pub fn spawn_pool(
-    db: Db,
-    cfg: Config,
-    wakeup: Wakeup,
-    shutdown: watch::Receiver<bool>,
-) -> Vec<tokio::task::JoinHandle<()>> {
+pub fn spawn_pool(db: Db, cfg: Config, wakeup: Wakeup, shutdown: watch::Receiver<bool>) -> Vec<tokio::task::JoinHandle<()>> {
     (0..cfg.workers)
         .map(|i| {
             let db = db.clone();
@@ -75,11 +70,8 @@ pub async fn drain(db: &Db, cfg: &Config) -> Result<usize, StoreError> {
 /// Claim and run one job. Ok(false) when there was nothing to claim.
 pub async fn run_one(db: &Db, cfg: &Config, worker: &str) -> Result<bool, StoreError> {
     let lease_ms = cfg.lease.as_millis() as i64;
-    let Some(job) = db.claim(worker, lease_ms).await? else {
-        return Ok(false);
-    };
-    let span =
-        tracing::info_span!("job", job_id = %job.id, kind = %job.kind, attempt = job.attempt);
+    let Some(job) = db.claim(worker, lease_ms).await? else { return Ok(false) };
+    let span = tracing::info_span!("job", job_id = %job.id, kind = %job.kind, attempt = job.attempt);
     let _enter = span.enter();
     drop(_enter);
     let started = Instant::now();
@@ -96,11 +88,8 @@ pub async fn run_one(db: &Db, cfg: &Config, worker: &str) -> Result<bool, StoreE
     crate::telemetry::observe_job(&job.kind, label, elapsed);
     match outcome {
         Ok(out) => {
-            let follow: Vec<(&str, serde_json::Value, i64)> = out
-                .follow_ups
-                .iter()
-                .map(|(k, p)| (k.as_str(), p.clone(), cfg.max_attempts))
-                .collect();
+            let follow: Vec<(&str, serde_json::Value, i64)> =
+                out.follow_ups.iter().map(|(k, p)| (k.as_str(), p.clone(), cfg.max_attempts)).collect();
             let result = out.result.as_ref().map(|(k, v)| (k.as_str(), v));
             let done = with_retry(|| db.complete(&job, result, &follow)).await?;
             if done {
@@ -118,12 +107,9 @@ pub async fn run_one(db: &Db, cfg: &Config, worker: &str) -> Result<bool, StoreE
         }
         Err(e) => {
             let retryable = matches!(e, JobError::Retryable { .. });
-            let backoff =
-                cfg.retry_backoff.as_millis() as i64 * (1_i64 << (job.attempt - 1).clamp(0, 10));
+            let backoff = cfg.retry_backoff.as_millis() as i64 * (1_i64 << (job.attempt - 1).clamp(0, 10));
             let body = e.to_json();
-            if let JobError::Retryable { detail, code, .. } | JobError::Fatal { detail, code, .. } =
-                &e
-            {
+            if let JobError::Retryable { detail, code, .. } | JobError::Fatal { detail, code, .. } = &e {
                 tracing::warn!(parent: &span, code = %code, detail = %detail, retryable, "job attempt failed");
             }
             with_retry(|| db.fail(&job, &body, retryable, backoff)).await?;
@@ -182,11 +168,7 @@ async fn execute(db: &Db, cfg: &Config, job: &ClaimedJob) -> Result<JobOutput, J
         Err(join) => Err(JobError::Fatal {
             code: "internal.panic".into(),
             message: "The computation stopped unexpectedly; the team has been notified.".into(),
-            detail: if join.is_panic() {
-                "worker task panicked".into()
-            } else {
-                "worker task cancelled".into()
-            },
+            detail: if join.is_panic() { "worker task panicked".into() } else { "worker task cancelled".into() },
         }),
     }
 }

@@ -109,18 +109,10 @@ fn csv_field(s: &str) -> String {
 }
 
 /// Fit every cell and correct for the number of comparisons.
-pub fn compare_conditions(
-    rows: &[CohortRow],
-    reference: &str,
-    method: Method,
-    alpha: f64,
-) -> CohortComparison {
+pub fn compare_conditions(rows: &[CohortRow], reference: &str, method: Method, alpha: f64) -> CohortComparison {
     let mut groups: BTreeMap<(String, String, String), Vec<&CohortRow>> = BTreeMap::new();
     for r in rows.iter().filter(|r| r.value_deg.is_finite()) {
-        groups
-            .entry((r.joint.clone(), r.plane.clone(), r.phase.clone()))
-            .or_default()
-            .push(r);
+        groups.entry((r.joint.clone(), r.plane.clone(), r.phase.clone())).or_default().push(r);
     }
     let formula_for = |with_side: bool| {
         let cond = format!("C(Condition, Treatment('{}'))", reference.replace('\'', ""));
@@ -134,49 +126,23 @@ pub fn compare_conditions(
     for ((joint, plane, phase), rs) in groups {
         let subjects: BTreeSet<&str> = rs.iter().map(|r| r.subject.as_str()).collect();
         let sides: BTreeSet<&str> = rs.iter().map(|r| r.side.as_str()).collect();
-        let mut cell = CohortCell {
-            joint,
-            plane,
-            phase,
-            n_obs: rs.len(),
-            n_subjects: subjects.len(),
-            effects: Vec::new(),
-            error: None,
-        };
+        let mut cell = CohortCell { joint, plane, phase, n_obs: rs.len(), n_subjects: subjects.len(), effects: Vec::new(), error: None };
         if !rs.iter().any(|r| r.condition == reference) {
-            cell.error = Some(format!(
-                "no observation of the reference condition `{reference}`"
-            ));
+            cell.error = Some(format!("no observation of the reference condition `{reference}`"));
             cells.push(cell);
             continue;
         }
         let mut csv = String::from("Subject,Condition,Side,y\n");
         for r in &rs {
-            csv.push_str(&format!(
-                "{},{},{},{}\n",
-                csv_field(&r.subject),
-                csv_field(&r.condition),
-                csv_field(&r.side),
-                r.value_deg
-            ));
+            csv.push_str(&format!("{},{},{},{}\n", csv_field(&r.subject), csv_field(&r.condition), csv_field(&r.side), r.value_deg));
         }
         // With one side only, Side is a single-level factor: leave it out.
         let formula = formula_for(sides.len() > 1);
         let fit = read_csv(&csv).and_then(|df| fit_formula(&df, &formula, method));
         match fit {
             Ok(f) => {
-                for fe in f
-                    .fixed
-                    .iter()
-                    .filter(|fe| fe.term.starts_with("C(Condition"))
-                {
-                    let condition = fe
-                        .term
-                        .rsplit("[T.")
-                        .next()
-                        .unwrap_or(&fe.term)
-                        .trim_end_matches(']')
-                        .to_string();
+                for fe in f.fixed.iter().filter(|fe| fe.term.starts_with("C(Condition")) {
+                    let condition = fe.term.rsplit("[T.").next().unwrap_or(&fe.term).trim_end_matches(']').to_string();
                     let q = student_t_quantile_975(fe.df);
                     cell.effects.push(ConditionEffect {
                         condition,
@@ -194,11 +160,7 @@ pub fn compare_conditions(
         cells.push(cell);
     }
     let comparisons: usize = cells.iter().map(|c| c.effects.len()).sum();
-    let threshold = if comparisons > 0 {
-        alpha / comparisons as f64
-    } else {
-        alpha
-    };
+    let threshold = if comparisons > 0 { alpha / comparisons as f64 } else { alpha };
     for c in &mut cells {
         for e in &mut c.effects {
             e.significant = e.p < threshold;
@@ -228,12 +190,7 @@ mod tests {
     #[test]
     fn t_quantile_matches_tables() {
         // Student t 97.5 % quantiles (any statistics table).
-        for (df, q) in [
-            (1.0, 12.706_204_736),
-            (5.0, 2.570_581_836),
-            (30.0, 2.042_272_456),
-            (1e6, 1.959_966),
-        ] {
+        for (df, q) in [(1.0, 12.706_204_736), (5.0, 2.570_581_836), (30.0, 2.042_272_456), (1e6, 1.959_966)] {
             assert!((student_t_quantile_975(df) - q).abs() < 2e-6, "df {df}");
         }
     }
@@ -253,11 +210,7 @@ mod tests {
                             joint: "midfoot_forefoot".into(),
                             plane: "transverse".into(),
                             phase: "P2".into(),
-                            value_deg: -3.0
-                                + subject_offset
-                                + side_offset
-                                + if k == 1 { effect } else { 0.0 }
-                                + noise,
+                            value_deg: -3.0 + subject_offset + side_offset + if k == 1 { effect } else { 0.0 } + noise,
                         });
                     }
                 }
@@ -276,10 +229,7 @@ mod tests {
         assert!(e.ci95_deg[0] < e.estimate_deg && e.estimate_deg < e.ci95_deg[1]);
         assert!(e.significant);
         let none = compare_conditions(&rows(0.0), "barefoot", Method::Reml, 0.05);
-        assert!(
-            !none.cells[0].effects[0].significant
-                || none.cells[0].effects[0].estimate_deg.abs() < 0.2
-        );
+        assert!(!none.cells[0].effects[0].significant || none.cells[0].effects[0].estimate_deg.abs() < 0.2);
     }
 
     #[test]

@@ -68,16 +68,11 @@ impl From<sqlx::Error> for StoreError {
                 let code = db.code();
                 if db.is_unique_violation() {
                     StoreError::Conflict(db.message().to_string())
-                } else if code.as_deref() == Some("13")
-                    || code.as_deref() == Some("53100")
-                    || db.message().contains("disk is full")
-                {
+                } else if code.as_deref() == Some("13") || code.as_deref() == Some("53100") || db.message().contains("disk is full") {
                     // SQLITE_FULL, Postgres disk_full.
                     StoreError::Full(db.message().to_string())
                 } else if db.message().contains("database is locked")
-                    || code
-                        .as_deref()
-                        .is_some_and(|c| c.starts_with("08") || c == "57P01" || c == "57P03")
+                    || code.as_deref().is_some_and(|c| c.starts_with("08") || c == "57P01" || c == "57P03")
                 {
                     StoreError::Unavailable(db.message().to_string())
                 } else {
@@ -110,21 +105,13 @@ impl Db {
         };
         let url = if backend == Backend::Sqlite && !url.contains("mode=") {
             // Create the file on first use: `serve` with no set-up makes ./podokin.db.
-            if url.contains('?') {
-                format!("{url}&mode=rwc")
-            } else {
-                format!("{url}?mode=rwc")
-            }
+            if url.contains('?') { format!("{url}&mode=rwc") } else { format!("{url}?mode=rwc") }
         } else {
             url.to_string()
         };
         let opts = AnyConnectOptions::from_str(&url)?;
         let pool = AnyPoolOptions::new()
-            .max_connections(if backend == Backend::Sqlite {
-                max_connections.min(8)
-            } else {
-                max_connections
-            })
+            .max_connections(if backend == Backend::Sqlite { max_connections.min(8) } else { max_connections })
             .acquire_timeout(Duration::from_secs(5))
             .after_connect(move |conn, _| {
                 Box::pin(async move {

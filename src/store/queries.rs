@@ -57,11 +57,7 @@ pub fn hex(bytes: &[u8]) -> String {
 
 /// A fresh API key: `pdk_` + 61 hex digits of randomness (two UUID v4).
 pub fn generate_key() -> String {
-    format!(
-        "pdk_{}{}",
-        uuid::Uuid::new_v4().simple(),
-        uuid::Uuid::new_v4().simple()
-    )
+    format!("pdk_{}{}", uuid::Uuid::new_v4().simple(), uuid::Uuid::new_v4().simple())
 }
 
 /// A patient row (pseudonymous: no names, no dates of birth).
@@ -230,21 +226,12 @@ impl Db {
         Ok(row.map(|r| Caller {
             key_id: r.get::<String, _>(0),
             clinic_id: r.get::<String, _>(1),
-            role: if r.get::<String, _>(2) == "admin" {
-                Role::Admin
-            } else {
-                Role::Uploader
-            },
+            role: if r.get::<String, _>(2) == "admin" { Role::Admin } else { Role::Uploader },
         }))
     }
 
     /// Create a key for a clinic; returns (key id, key).
-    pub async fn create_key(
-        &self,
-        clinic_id: &str,
-        role: Role,
-        label: &str,
-    ) -> Result<(String, String), StoreError> {
+    pub async fn create_key(&self, clinic_id: &str, role: Role, label: &str) -> Result<(String, String), StoreError> {
         let key = generate_key();
         let mut tx = self.pool.begin().await?;
         let id = insert_key(&mut tx, clinic_id, role, label, &key).await?;
@@ -274,15 +261,11 @@ impl Db {
     /// Replace a clinic's admin keys by a new one (CLI `clinic rotate-key`).
     /// `clinic` is its id or name; returns the new key.
     pub async fn rotate_admin_key(&self, clinic: &str) -> Result<Option<String>, StoreError> {
-        let row: Option<(String,)> = sqlx::query_as(
-            "SELECT id FROM clinic WHERE id = $1 OR name = $1 ORDER BY created_ms LIMIT 1",
-        )
-        .bind(clinic)
-        .fetch_optional(&self.pool)
-        .await?;
-        let Some((clinic_id,)) = row else {
-            return Ok(None);
-        };
+        let row: Option<(String,)> = sqlx::query_as("SELECT id FROM clinic WHERE id = $1 OR name = $1 ORDER BY created_ms LIMIT 1")
+            .bind(clinic)
+            .fetch_optional(&self.pool)
+            .await?;
+        let Some((clinic_id,)) = row else { return Ok(None) };
         let key = generate_key();
         let mut tx = self.pool.begin().await?;
         sqlx::query("UPDATE api_key SET revoked_ms = $1 WHERE clinic_id = $2 AND role = 'admin' AND revoked_ms IS NULL")
@@ -296,11 +279,7 @@ impl Db {
     }
 
     /// Create a patient.
-    pub async fn create_patient(
-        &self,
-        clinic_id: &str,
-        p: &NewPatient,
-    ) -> Result<PatientRow, StoreError> {
+    pub async fn create_patient(&self, clinic_id: &str, p: &NewPatient) -> Result<PatientRow, StoreError> {
         let row = PatientRow {
             id: new_id(),
             external_ref: p.external_ref.clone(),
@@ -328,12 +307,7 @@ impl Db {
     }
 
     /// The clinic's patients, oldest first, `limit` after `offset`.
-    pub async fn list_patients(
-        &self,
-        clinic_id: &str,
-        limit: i64,
-        offset: i64,
-    ) -> Result<Vec<PatientRow>, StoreError> {
+    pub async fn list_patients(&self, clinic_id: &str, limit: i64, offset: i64) -> Result<Vec<PatientRow>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT id, external_ref, body_mass_kg, height_m, sex, birth_year, created_ms FROM patient \
              WHERE clinic_id = $1 ORDER BY created_ms, id LIMIT $2 OFFSET $3",
@@ -346,11 +320,7 @@ impl Db {
     }
 
     /// One patient of the clinic.
-    pub async fn get_patient(
-        &self,
-        clinic_id: &str,
-        id: &str,
-    ) -> Result<Option<PatientRow>, StoreError> {
+    pub async fn get_patient(&self, clinic_id: &str, id: &str) -> Result<Option<PatientRow>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT id, external_ref, body_mass_kg, height_m, sex, birth_year, created_ms FROM patient WHERE clinic_id = $1 AND id = $2",
         )
@@ -384,11 +354,7 @@ impl Db {
     }
 
     /// A trial by its idempotency key.
-    pub async fn trial_by_idempotency_key(
-        &self,
-        clinic_id: &str,
-        key: &str,
-    ) -> Result<Option<TrialRow>, StoreError> {
+    pub async fn trial_by_idempotency_key(&self, clinic_id: &str, key: &str) -> Result<Option<TrialRow>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT id, patient_id, side, condition, metadata, parse_summary, created_ms FROM trial WHERE clinic_id = $1 AND idempotency_key = $2",
         )
@@ -440,25 +406,13 @@ impl Db {
             .execute(&mut *tx)
             .await?;
         }
-        let job_id = super::insert_job(
-            &mut tx,
-            clinic_id,
-            Some(&trial_id),
-            "ingest",
-            &serde_json::json!({}),
-            ingest_max_attempts,
-        )
-        .await?;
+        let job_id = super::insert_job(&mut tx, clinic_id, Some(&trial_id), "ingest", &serde_json::json!({}), ingest_max_attempts).await?;
         tx.commit().await?;
         Ok((trial_id, job_id))
     }
 
     /// One trial of the clinic.
-    pub async fn get_trial(
-        &self,
-        clinic_id: &str,
-        id: &str,
-    ) -> Result<Option<TrialRow>, StoreError> {
+    pub async fn get_trial(&self, clinic_id: &str, id: &str) -> Result<Option<TrialRow>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT id, patient_id, side, condition, metadata, parse_summary, created_ms FROM trial WHERE clinic_id = $1 AND id = $2",
         )
@@ -469,11 +423,7 @@ impl Db {
     }
 
     /// A patient's trials.
-    pub async fn list_trials(
-        &self,
-        clinic_id: &str,
-        patient_id: &str,
-    ) -> Result<Vec<TrialRow>, StoreError> {
+    pub async fn list_trials(&self, clinic_id: &str, patient_id: &str) -> Result<Vec<TrialRow>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT id, patient_id, side, condition, metadata, parse_summary, created_ms FROM trial \
              WHERE clinic_id = $1 AND patient_id = $2 ORDER BY created_ms, id",
@@ -485,11 +435,7 @@ impl Db {
     }
 
     /// The stored files of a trial.
-    pub async fn trial_files(
-        &self,
-        clinic_id: &str,
-        trial_id: &str,
-    ) -> Result<Vec<FileRow>, StoreError> {
+    pub async fn trial_files(&self, clinic_id: &str, trial_id: &str) -> Result<Vec<FileRow>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT part, format, sha256_original, size_original, removed_fields, content FROM trial_file \
              WHERE clinic_id = $1 AND trial_id = $2 ORDER BY part",
@@ -501,12 +447,7 @@ impl Db {
     }
 
     /// The latest result of a kind for a trial, JSON text.
-    pub async fn trial_result(
-        &self,
-        clinic_id: &str,
-        trial_id: &str,
-        kind: &str,
-    ) -> Result<Option<String>, StoreError> {
+    pub async fn trial_result(&self, clinic_id: &str, trial_id: &str, kind: &str) -> Result<Option<String>, StoreError> {
         let row: Option<(String,)> = sqlx::query_as(
             "SELECT content FROM result WHERE clinic_id = $1 AND trial_id = $2 AND kind = $3 ORDER BY created_ms DESC LIMIT 1",
         )
@@ -519,17 +460,12 @@ impl Db {
     }
 
     /// A result by its job.
-    pub async fn job_result(
-        &self,
-        clinic_id: &str,
-        job_id: &str,
-    ) -> Result<Option<String>, StoreError> {
-        let row: Option<(String,)> =
-            sqlx::query_as("SELECT content FROM result WHERE clinic_id = $1 AND job_id = $2")
-                .bind(clinic_id)
-                .bind(job_id)
-                .fetch_optional(&self.pool)
-                .await?;
+    pub async fn job_result(&self, clinic_id: &str, job_id: &str) -> Result<Option<String>, StoreError> {
+        let row: Option<(String,)> = sqlx::query_as("SELECT content FROM result WHERE clinic_id = $1 AND job_id = $2")
+            .bind(clinic_id)
+            .bind(job_id)
+            .fetch_optional(&self.pool)
+            .await?;
         Ok(row.map(|r| r.0))
     }
 
@@ -554,12 +490,7 @@ impl Db {
     }
 
     /// The clinic's audit log after entry `after`, oldest first.
-    pub async fn list_audit(
-        &self,
-        clinic_id: &str,
-        after: i64,
-        limit: i64,
-    ) -> Result<Vec<AuditRow>, StoreError> {
+    pub async fn list_audit(&self, clinic_id: &str, after: i64, limit: i64) -> Result<Vec<AuditRow>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT id, key_id, action, patient_id, object_id, at_ms FROM audit WHERE clinic_id = $1 AND id > $2 ORDER BY id LIMIT $3",
         )
@@ -608,11 +539,7 @@ pub struct CohortResultRow {
 
 impl Db {
     /// The latest result of `kind` of every trial of the clinic.
-    pub async fn cohort_results(
-        &self,
-        clinic_id: &str,
-        kind: &str,
-    ) -> Result<Vec<CohortResultRow>, StoreError> {
+    pub async fn cohort_results(&self, clinic_id: &str, kind: &str) -> Result<Vec<CohortResultRow>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT t.patient_id, t.id AS trial_id, t.condition, t.side, r.content FROM result r \
              JOIN trial t ON t.id = r.trial_id \

@@ -134,11 +134,7 @@ impl Db {
     }
 
     /// Jobs of a trial, oldest first.
-    pub async fn trial_jobs(
-        &self,
-        clinic_id: &str,
-        trial_id: &str,
-    ) -> Result<Vec<JobRow>, StoreError> {
+    pub async fn trial_jobs(&self, clinic_id: &str, trial_id: &str) -> Result<Vec<JobRow>, StoreError> {
         Ok(sqlx::query_as(sqlx::AssertSqlSafe(format!(
             "SELECT {JOB_COLUMNS} FROM job WHERE clinic_id = $1 AND trial_id = $2 ORDER BY created_ms, id"
         )))
@@ -163,21 +159,15 @@ impl Db {
 
     /// Queued and running job counts (for /metrics).
     pub async fn queue_depth(&self) -> Result<(i64, i64), StoreError> {
-        let rows = sqlx::query(
-            "SELECT state, COUNT(*) FROM job WHERE state IN ('queued', 'running') GROUP BY state",
-        )
-        .fetch_all(&self.pool)
-        .await?;
+        let rows = sqlx::query("SELECT state, COUNT(*) FROM job WHERE state IN ('queued', 'running') GROUP BY state")
+            .fetch_all(&self.pool)
+            .await?;
         let mut queued = 0;
         let mut running = 0;
         for r in rows {
             let state: String = r.get(0);
             let n: i64 = r.get(1);
-            if state == "queued" {
-                queued = n
-            } else {
-                running = n
-            }
+            if state == "queued" { queued = n } else { running = n }
         }
         Ok((queued, running))
     }
@@ -185,11 +175,7 @@ impl Db {
     /// Claim the oldest runnable job, or re-claim one whose lease expired.
     /// Jobs whose lease expired on their last allowed attempt are failed
     /// first (`worker.lost`), so a job that kills its workers cannot loop.
-    pub async fn claim(
-        &self,
-        worker: &str,
-        lease_ms: i64,
-    ) -> Result<Option<ClaimedJob>, StoreError> {
+    pub async fn claim(&self, worker: &str, lease_ms: i64) -> Result<Option<ClaimedJob>, StoreError> {
         let now = now_ms();
         let lost = serde_json::json!({
             "code": "worker.lost",
@@ -242,12 +228,7 @@ impl Db {
     }
 
     /// Extend the lease and record progress; tells whether the lease is still ours.
-    pub async fn heartbeat(
-        &self,
-        job: &ClaimedJob,
-        lease_ms: i64,
-        progress: f64,
-    ) -> Result<LeaseCheck, StoreError> {
+    pub async fn heartbeat(&self, job: &ClaimedJob, lease_ms: i64, progress: f64) -> Result<LeaseCheck, StoreError> {
         let row: Option<(i64,)> = sqlx::query_as(
             "UPDATE job SET lease_expires_ms = $1, progress = $2 \
              WHERE id = $3 AND fencing_token = $4 AND state = 'running' RETURNING cancel_requested",
@@ -304,15 +285,7 @@ impl Db {
             .await?;
         }
         for (kind, params, max_attempts) in follow_ups {
-            insert_job(
-                &mut tx,
-                &job.clinic_id,
-                job.trial_id.as_deref(),
-                kind,
-                params,
-                *max_attempts,
-            )
-            .await?;
+            insert_job(&mut tx, &job.clinic_id, job.trial_id.as_deref(), kind, params, *max_attempts).await?;
         }
         tx.commit().await?;
         Ok(true)
@@ -343,11 +316,7 @@ impl Db {
                  WHERE id = $3 AND fencing_token = $4 AND state = 'running'",
             )
         };
-        let at = if state == "queued" {
-            now + backoff_ms
-        } else {
-            now
-        };
+        let at = if state == "queued" { now + backoff_ms } else { now };
         let r = sqlx::query(sql)
             .bind(at)
             .bind(error.to_string())
@@ -374,11 +343,7 @@ impl Db {
 
     /// Cancel a job of the clinic: a queued job at once, a running one when
     /// its worker next heartbeats. Returns the job afterwards.
-    pub async fn request_cancel(
-        &self,
-        clinic_id: &str,
-        id: &str,
-    ) -> Result<Option<JobRow>, StoreError> {
+    pub async fn request_cancel(&self, clinic_id: &str, id: &str) -> Result<Option<JobRow>, StoreError> {
         sqlx::query("UPDATE job SET state = 'cancelled', finished_ms = $1 WHERE clinic_id = $2 AND id = $3 AND state = 'queued'")
             .bind(now_ms())
             .bind(clinic_id)
@@ -395,10 +360,9 @@ impl Db {
 
     /// Count of jobs not yet finished (tests drain the queue until 0).
     pub async fn unfinished_jobs(&self) -> Result<i64, StoreError> {
-        let (n,): (i64,) =
-            sqlx::query_as("SELECT COUNT(*) FROM job WHERE state IN ('queued', 'running')")
-                .fetch_one(&self.pool)
-                .await?;
+        let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE state IN ('queued', 'running')")
+            .fetch_one(&self.pool)
+            .await?;
         Ok(n)
     }
 }

@@ -33,8 +33,7 @@ pub struct TempDir(pub std::path::PathBuf);
 
 impl TempDir {
     pub fn new(tag: &str) -> TempDir {
-        let p =
-            std::env::temp_dir().join(format!("podokin-{tag}-{}", uuid::Uuid::new_v4().simple()));
+        let p = std::env::temp_dir().join(format!("podokin-{tag}-{}", uuid::Uuid::new_v4().simple()));
         std::fs::create_dir_all(&p).expect("temp dir");
         TempDir(p)
     }
@@ -47,8 +46,7 @@ impl Drop for TempDir {
 }
 
 pub fn postgres_admin_url() -> String {
-    std::env::var("PODOKIN_TEST_POSTGRES")
-        .unwrap_or_else(|_| "postgres://postgres@127.0.0.1:5432/test".into())
+    std::env::var("PODOKIN_TEST_POSTGRES").unwrap_or_else(|_| "postgres://postgres@127.0.0.1:5432/test".into())
 }
 
 /// Config with short leases for tests; no in-process workers (tests drain).
@@ -74,14 +72,9 @@ pub async fn fresh_database(backend: Backend) -> (String, Option<TempDir>, Optio
             (url, Some(dir), None)
         }
         Backend::Postgres => {
-            let admin = Db::connect(&postgres_admin_url(), 2)
-                .await
-                .expect("postgres at PODOKIN_TEST_POSTGRES");
+            let admin = Db::connect(&postgres_admin_url(), 2).await.expect("postgres at PODOKIN_TEST_POSTGRES");
             let name = format!("podokin_t_{}", uuid::Uuid::new_v4().simple());
-            sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
-                .execute(&admin.pool)
-                .await
-                .expect("create db");
+            sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}"))).execute(&admin.pool).await.expect("create db");
             admin.pool.close().await;
             let base = postgres_admin_url();
             let url = match base.rsplit_once('/') {
@@ -95,11 +88,7 @@ pub async fn fresh_database(backend: Backend) -> (String, Option<TempDir>, Optio
 
 pub async fn drop_pg(name: &str) {
     if let Ok(admin) = Db::connect(&postgres_admin_url(), 1).await {
-        let _ = sqlx::query(sqlx::AssertSqlSafe(format!(
-            "DROP DATABASE IF EXISTS {name} WITH (FORCE)"
-        )))
-        .execute(&admin.pool)
-        .await;
+        let _ = sqlx::query(sqlx::AssertSqlSafe(format!("DROP DATABASE IF EXISTS {name} WITH (FORCE)"))).execute(&admin.pool).await;
         admin.pool.close().await;
     }
 }
@@ -116,13 +105,10 @@ impl TestApp {
         let db = Db::connect(&url, 10).await.expect("connect");
         db.migrate().await.expect("migrate");
         let (clinic_id, admin_key) = db.create_clinic("Test clinic").await.expect("clinic");
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
-            .await
-            .expect("bind");
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.expect("bind");
         let addr = listener.local_addr().expect("addr");
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-        let state =
-            podokin::api::AppState::new(db.clone(), cfg.clone(), podokin::jobs::Wakeup::default());
+        let state = podokin::api::AppState::new(db.clone(), cfg.clone(), podokin::jobs::Wakeup::default());
         tokio::spawn(async move {
             let _ = podokin::api::serve(listener, state, async move {
                 let _ = rx.await;
@@ -149,9 +135,7 @@ impl TestApp {
 
     /// Run queued jobs until none is runnable.
     pub async fn drain(&self) -> usize {
-        podokin::jobs::drain(&self.db, &self.cfg)
-            .await
-            .expect("drain")
+        podokin::jobs::drain(&self.db, &self.cfg).await.expect("drain")
     }
 
     /// Create a patient with the admin key; returns its id.
@@ -171,11 +155,10 @@ impl TestApp {
 
     /// Rows in a table (for "nothing stored" checks).
     pub async fn count(&self, table: &str) -> i64 {
-        let (n,): (i64,) =
-            sqlx::query_as(sqlx::AssertSqlSafe(format!("SELECT COUNT(*) FROM {table}")))
-                .fetch_one(&self.db.pool)
-                .await
-                .expect("count");
+        let (n,): (i64,) = sqlx::query_as(sqlx::AssertSqlSafe(format!("SELECT COUNT(*) FROM {table}")))
+            .fetch_one(&self.db.pool)
+            .await
+            .expect("count");
         n
     }
 
@@ -193,12 +176,7 @@ impl TestApp {
 /// Assert a problem body: status, content type, code; returns the body.
 pub async fn problem(resp: reqwest::Response, status: u16, code: &str) -> serde_json::Value {
     let got = resp.status().as_u16();
-    let ct = resp
-        .headers()
-        .get("content-type")
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or("")
-        .to_string();
+    let ct = resp.headers().get("content-type").and_then(|v| v.to_str().ok()).unwrap_or("").to_string();
     let text = resp.text().await.unwrap_or_default();
     assert_eq!(got, status, "unexpected status; body: {text}");
     assert_eq!(ct, "application/problem+json", "body: {text}");
@@ -245,14 +223,7 @@ pub fn footscan_walk() -> Vec<u8> {
         }
     }
     let rec = PressureRecording {
-        grid: PressureGrid {
-            rows,
-            cols,
-            row_pitch_m: 0.00762,
-            col_pitch_m: 0.00508,
-            first_cell: (0, 0),
-            active: vec![true; rows * cols],
-        },
+        grid: PressureGrid { rows, cols, row_pitch_m: 0.00762, col_pitch_m: 0.00508, first_cell: (0, 0), active: vec![true; rows * cols] },
         times_s: (0..frames).map(|k| k as f64 * 0.01).collect(),
         frames_pa,
         peak_pa: None,
@@ -267,7 +238,5 @@ pub fn footscan_walk() -> Vec<u8> {
 
 /// Path of a file in ../shared/data.
 pub fn shared_data(rel: &str) -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data")
-        .join(rel)
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data").join(rel)
 }

@@ -84,6 +84,23 @@
 //!   `1/(m^2 dt^2)` in `qddot`; the foot bodies are light (about 1 kg in
 //!   total), so inertial terms are a few percent of the GRF terms.
 
+//!
+//! # Validation (tests/moments_*.rs)
+//!
+//! - Static, by hand: body weight (686.5 N for 70 kg) under the forefoot
+//!   at COP (0.09, 0, 0.01) m, foot flat: ankle plantarflexion moment
+//!   `W (0.193935 * 0.01 + 0.958776 * 0.09) / m = 0.865237 N m/kg`
+//!   (lever arm about the malleolar axis); every foot axis for a 2:1
+//!   heel/forefoot split; the foot's own weight; a plate turned by 180 deg.
+//! - A cubic motion reproduces `M qddot + b` at its exact derivatives.
+//! - Synthetic walking (crate::synth seed 7, right normal foot, true q):
+//!   peak ankle plantarflexion moment 1.11 N m/kg at 74 % stance (seeds
+//!   1-5: 1.13-1.22), below the published 1.2-1.7 N m/kg (Winter 1991;
+//!   Kadaba et al. 1989) because the generator's GRF is vertical only (no
+//!   propulsive shear; with a 0.2 BW shear profile added the peak is
+//!   1.26 N m/kg) and the unscaled built-in foot is short.
+//! - A left foot gives its mirrored right foot's moments (within 0.5 %).
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 

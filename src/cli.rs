@@ -41,6 +41,10 @@ pub enum Command {
     /// Write synthetic trials with known truth: pressure (footscan APD),
     /// markers (TRC), true motion (.mot), metadata and truth JSON.
     Synth(SynthArgs),
+    /// Estimate the 14 coordinates over a trial's stance from pressure and markers.
+    Estimate(EstimateArgs),
+    /// Joint moments (Nm/kg) of a trial directory (pressure.apd, grf.mot, kinematics.mot or truth.mot).
+    Moments(MomentsArgs),
     /// Fit a linear mixed model `y ~ 1 + A + B + (1 | G)` to a CSV file.
     Lmm(LmmArgs),
 }
@@ -98,13 +102,7 @@ pub struct SynthArgs {
 }
 
 fn run_synth(args: SynthArgs) -> Result<(), String> {
-    use crate::recording::Side;
-    let side = match args.side.as_deref() {
-        None => None,
-        Some("L") | Some("l") => Some(Side::L),
-        Some("R") | Some("r") => Some(Side::R),
-        Some(o) => return Err(format!("--side {o}: expected L or R")),
-    };
+    let side = parse_side(args.side.as_deref())?;
     let foot = match args.foot.as_deref() {
         None => None,
         Some("normal") => Some(crate::synth::FootType::Normal),
@@ -116,6 +114,82 @@ fn run_synth(args: SynthArgs) -> Result<(), String> {
     }
     let summary = crate::synth::run_cli(&args.out, args.seed, args.trials, side, foot).map_err(|e| e.to_string())?;
     print!("{summary}");
+    Ok(())
+}
+
+/// `estimate` flags.
+#[derive(Debug, Clone, Args)]
+pub struct EstimateArgs {
+    /// Pressure file (any accepted format).
+    #[arg(long)]
+    pub pressure: std::path::PathBuf,
+    /// Markers (TRC or C3D).
+    #[arg(long)]
+    pub markers: std::path::PathBuf,
+    /// Ground reaction force (.mot/.sto or C3D).
+    #[arg(long)]
+    pub grf: Option<std::path::PathBuf>,
+    /// mo | amp | pig | pige | 2m | 1m (default pige).
+    #[arg(long)]
+    pub marker_set: Option<String>,
+    /// `builtin` or an OpenSim `.osim` file.
+    #[arg(long)]
+    pub model: Option<String>,
+    /// Plate pose JSON `{origin, row_axis, col_axis}` (default: CONVENTIONS.md).
+    #[arg(long)]
+    pub plate_pose: Option<std::path::PathBuf>,
+    /// `L` or `R` (default: the pressure file's).
+    #[arg(long)]
+    pub side: Option<String>,
+    /// Output directory: kinematics.mot and summary.json.
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+}
+
+/// `moments` flags.
+#[derive(Debug, Clone, Args)]
+pub struct MomentsArgs {
+    /// Trial directory.
+    #[arg(long)]
+    pub trial: std::path::PathBuf,
+    /// Body mass, kg.
+    #[arg(long)]
+    pub body_mass: f64,
+    /// Output JSON.
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+}
+
+fn parse_side(s: Option<&str>) -> Result<Option<crate::recording::Side>, String> {
+    use crate::recording::Side;
+    match s {
+        None => Ok(None),
+        Some("L") | Some("l") => Ok(Some(Side::L)),
+        Some("R") | Some("r") => Ok(Some(Side::R)),
+        Some(o) => Err(format!("--side {o}: expected L or R")),
+    }
+}
+
+fn run_estimate(a: EstimateArgs) -> Result<(), String> {
+    let side = parse_side(a.side.as_deref())?;
+    let summary = crate::estimator::trial::run_estimate_cli(
+        &a.pressure,
+        &a.markers,
+        a.grf.as_deref(),
+        a.marker_set.as_deref(),
+        a.model.as_deref(),
+        a.plate_pose.as_deref(),
+        side,
+        &a.out,
+    )
+    .map_err(|e| e.to_string())?;
+    println!("{summary}");
+    Ok(())
+}
+
+fn run_moments(a: MomentsArgs) -> Result<(), String> {
+    let summary = crate::moments::run_moments_cli(&a.trial, a.body_mass, &a.out).map_err(|e| e.to_string())?;
+    println!("{summary}");
     Ok(())
 }
 
@@ -377,6 +451,8 @@ pub async fn run(cli: Cli) -> Result<(), String> {
         Command::Model { action } => run_model(action),
         Command::Lmm(args) => run_lmm(args),
         Command::Synth(args) => run_synth(args),
+        Command::Estimate(args) => run_estimate(args),
+        Command::Moments(args) => run_moments(args),
         Command::Openapi => {
             use utoipa::OpenApi;
             let doc = crate::api::ApiDoc::openapi().to_pretty_json().map_err(|e| e.to_string())?;

@@ -10,6 +10,7 @@
 //! - [`estimator`]: the PiGe kinematics estimator (SCIENCE.md 5).
 //! - [`dynamics`]: rigid-body dynamics, ligaments, bushing, integrator (SCIENCE.md 6).
 //! - [`insoles`]: reference torques, stance simulations, sweeps (SCIENCE.md 6).
+//! - [`moments`]: joint moments from the GRF split over the pressure regions and inverse dynamics, Nm/kg (SCIENCE.md 7, chapter 4).
 //! - [`outcomes`]: stance phases P1-P4, 101-point curves, phase means, insole - barefoot differences (SCIENCE.md 7).
 //! - [`stats`]: the linear mixed model (SCIENCE.md 7).
 //! - [`synth`]: synthetic trials with known truth (markers, pressure, motion) for accuracy tests.

@@ -95,3 +95,31 @@ fn lmm_cli_writes_the_documented_json() {
     assert!(!out.status.success(), "unknown column is an error");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn synth_then_estimate_and_moments_write_their_files() {
+    let dir = temp_dir("est");
+    let trial = dir.join("trial");
+    let out = podokin(&["synth", "--out", trial.to_str().unwrap(), "--seed", "4", "--side", "R"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in ["pressure.apd", "markers.trc", "grf.mot", "truth.mot", "metadata.json", "truth.json"] {
+        assert!(trial.join(f).exists(), "synth wrote no {f}");
+    }
+    let est = dir.join("est");
+    let p = |n: &str| trial.join(n).to_str().unwrap().to_string();
+    let out = podokin(&["estimate", "--pressure", &p("pressure.apd"), "--markers", &p("markers.trc"), "--grf", &p("grf.mot"), "--marker-set", "pige", "--out", est.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mot = podokin::formats::read_mot(&std::fs::read(est.join("kinematics.mot")).unwrap()).unwrap();
+    assert_eq!(mot.column_names.len(), 14);
+    assert!(mot.in_degrees);
+    assert!(mot.column_names.iter().any(|c| c == "mtp_abduction"));
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(est.join("summary.json")).unwrap()).unwrap();
+    assert!(summary.is_object());
+    let moments = dir.join("moments.json");
+    let out = podokin(&["moments", "--trial", trial.to_str().unwrap(), "--body-mass", "70", "--out", moments.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(std::fs::read_to_string(&moments).unwrap().contains("ankle"));
+    let bad = podokin(&["estimate", "--pressure", "/nonexistent", "--markers", &p("markers.trc"), "--out", est.to_str().unwrap()]);
+    assert!(!bad.status.success());
+    let _ = std::fs::remove_dir_all(dir);
+}

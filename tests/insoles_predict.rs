@@ -47,7 +47,7 @@ fn insole_grids() {
 }
 
 #[test]
-#[ignore = "known failure: open-loop replay with the passive controllers diverges (see report); run with --ignored"]
+#[ignore = "slow without optimisation (~8 min in a debug build); run with --ignored and --config profile.dev.package.podokin.opt-level=3 (~3 s); benches/dynamics.rs prints the same RMS"]
 fn barefoot_replay_reproduces_the_reference() {
     let model = model::builtin();
     let trial = synthetic_trial(&model, &SyntheticTrialOptions::default()).unwrap();

@@ -18,7 +18,10 @@
 //!    foot coordinates integrated with the error-controlled Dormand-Prince
 //!    integrator of [`crate::dynamics::integrate`] under
 //!    `tau_ref(t) + tau_controller + Q_ligaments + Q_contact + Q_insole + Q_limits`.
-//!    Torques and prescribed motion are linearly interpolated between frames.
+//!    Between frames the reference is the cubic Hermite curve through the
+//!    frames' smoothed q and qdot; the reference torques are evaluated on it at
+//!    every integrator stage (inverse dynamics minus the ligament and contact
+//!    forces met at the reference), and the shank follows it exactly.
 //! 4. **Outcomes**: the joint angles of SCIENCE.md section 7
 //!    ([`crate::model::joint_angles`]) at every frame, normalised to 101
 //!    points over stance, phase means P1 0-16 %, P2 17-42 %, P3 43-66 %,
@@ -536,7 +539,10 @@ impl<'a> Prediction<'a> {
             vec![0.0; n],
         );
         let dt = r.dt_s;
-        let tau_ref = &self.reference.tau;
+        let mut qddref = vec![0.0; n];
+        let mut passive = vec![0.0; n];
+        let mut ws_ref = DynamicsWorkspace::new(model);
+        let mut contact_ref = ContactForces::new(self.trial);
         let mut integ = Integrator::new(2 * nfoot, self.settings);
         let mut out = Vec::with_capacity(nf);
         out.push(r.q[0].clone());
@@ -550,16 +556,58 @@ impl<'a> Prediction<'a> {
                 t1,
                 &mut y,
                 |t, y, dy| {
-                    let x = ((t / dt) - k as f64).clamp(0.0, 1.0);
-                    let lerp = |a: &[f64], b: &[f64], i: usize| a[i] * (1.0 - x) + b[i] * x;
+                    // Cubic Hermite reference through the frames' q and qdot:
+                    // q, qdot, qddot consistent at every t.
+                    let sx = ((t / dt) - k as f64).clamp(0.0, 1.0);
+                    let (s2, s3) = (sx * sx, sx * sx * sx);
+                    let h = [
+                        2.0 * s3 - 3.0 * s2 + 1.0,
+                        s3 - 2.0 * s2 + sx,
+                        -2.0 * s3 + 3.0 * s2,
+                        s3 - s2,
+                    ];
+                    let hd = [
+                        6.0 * s2 - 6.0 * sx,
+                        3.0 * s2 - 4.0 * sx + 1.0,
+                        -6.0 * s2 + 6.0 * sx,
+                        3.0 * s2 - 2.0 * sx,
+                    ];
+                    let hdd = [
+                        12.0 * sx - 6.0,
+                        6.0 * sx - 4.0,
+                        -12.0 * sx + 6.0,
+                        6.0 * sx - 2.0,
+                    ];
                     for i in 0..n {
-                        qref[i] = lerp(&r.q[k], &r.q[k + 1], i);
-                        qdref[i] = lerp(&r.qdot[k], &r.qdot[k + 1], i);
-                        tau[i] = lerp(&tau_ref[k], &tau_ref[k + 1], i);
+                        let (a, va, b, vb) = (
+                            r.q[k][i],
+                            r.qdot[k][i] * dt,
+                            r.q[k + 1][i],
+                            r.qdot[k + 1][i] * dt,
+                        );
+                        qref[i] = h[0] * a + h[1] * va + h[2] * b + h[3] * vb;
+                        qdref[i] = (hd[0] * a + hd[1] * va + hd[2] * b + hd[3] * vb) / dt;
+                        qddref[i] =
+                            (hdd[0] * a + hdd[1] * va + hdd[2] * b + hdd[3] * vb) / (dt * dt);
+                    }
+                    // Reference torques at this instant: inverse dynamics of the
+                    // reference minus the passive forces it meets there.
+                    ws_ref.update(model, &qref, &qdref)?;
+                    ws_ref.inverse_dynamics(model, &qddref, &mut tau)?;
+                    passive.iter_mut().for_each(|v| *v = 0.0);
+                    ligaments.add_generalized_forces(&ws_ref, model, &mut passive);
+                    if let Err(e) = contact_ref.add_generalized_forces(&ws_ref, &mut passive) {
+                        contact_err = Some(e);
+                        return Err(DynamicsError::BadParameter {
+                            what: "contact".into(),
+                        });
+                    }
+                    for i in 0..n {
+                        tau[i] -= passive[i];
                         if i < SHANK_COORDINATES {
                             q[i] = qref[i];
                             qd[i] = qdref[i];
-                            qdd[i] = lerp(&r.qddot[k], &r.qddot[k + 1], i);
+                            qdd[i] = qddref[i];
                         } else {
                             q[i] = y[i - SHANK_COORDINATES];
                             qd[i] = y[nfoot + i - SHANK_COORDINATES];
@@ -726,4 +774,141 @@ pub fn default_threads() -> usize {
     std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1)
+}
+
+/// The input file of [`run_predict_cli`]: `TRIAL_DIR/predict_input.json`,
+/// what `podokin estimate` (or a test) writes for the prediction. When
+/// `TRIAL_DIR/model.osim` exists it is the model; otherwise the built-in
+/// model of `side`.
+///
+/// ```json
+/// {"side": "R", "dt_s": 0.01,
+///  "coordinates": ["shank_tilt", ...],          // the model's names, any order
+///  "q": [[...], ...],                            // per frame, rad / m
+///  "contact": {"ellipsoids": [...], "damping_s_per_m": 1.0},
+///  "grid": {"rows": 64, "cols": 64, "row_pitch_m": 0.00762, "col_pitch_m": 0.00508,
+///           "first_cell": [0, 0], "active": [true, ...]},
+///  "plate_pose": {"origin": [..], "row_axis": [..], "col_axis": [..]},
+///  "ground_height_m": 0.0}
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PredictInput {
+    /// Foot side.
+    pub side: crate::recording::Side,
+    /// Frame interval, s.
+    pub dt_s: f64,
+    /// Coordinate names of the columns of `q`.
+    pub coordinates: Vec<String>,
+    /// Estimated coordinates per frame.
+    pub q: Vec<Vec<f64>>,
+    /// Contact model of the trial.
+    pub contact: ContactModel,
+    /// Pressure plate grid.
+    pub grid: crate::recording::PressureGrid,
+    /// Plate pose in the lab.
+    pub plate_pose: crate::contact::PlatePose,
+    /// Ground height above the plate, m.
+    pub ground_height_m: f64,
+}
+
+impl PredictInput {
+    /// The trial it describes, on `model`.
+    pub fn to_trial(&self, model: Model) -> Result<StanceTrial, PredictError> {
+        let mut columns = Vec::with_capacity(model.coordinate_count());
+        for c in model.coordinates() {
+            let k = self
+                .coordinates
+                .iter()
+                .position(|n| n == &c.name)
+                .ok_or_else(|| {
+                    PredictError::Trial(format!("coordinate {} missing from the input", c.name))
+                })?;
+            columns.push(k);
+        }
+        let mut q = Vec::with_capacity(self.q.len());
+        for (i, row) in self.q.iter().enumerate() {
+            let mut frame = Vec::with_capacity(columns.len());
+            for &k in &columns {
+                frame.push(
+                    *row.get(k)
+                        .ok_or_else(|| PredictError::Trial(format!("frame {i} is too short")))?,
+                );
+            }
+            q.push(frame);
+        }
+        self.contact
+            .validate()
+            .map_err(|e| PredictError::Contact(e.to_string()))?;
+        let plate = ContactPlate::new(&self.grid, self.plate_pose)
+            .map_err(|e| PredictError::Contact(e.to_string()))?;
+        if !self.ground_height_m.is_finite() {
+            return Err(PredictError::Trial("ground height not finite".into()));
+        }
+        Ok(StanceTrial {
+            model,
+            dt_s: self.dt_s,
+            q,
+            contact: self.contact.clone(),
+            plate,
+            ground_height_m: self.ground_height_m,
+        })
+    }
+}
+
+/// `podokin predict --trial DIR --insoles SPEC [--controller passive|adapting] --out FILE`:
+/// reads `DIR/predict_input.json` (and `DIR/model.osim` if present), runs
+/// barefoot plus the insoles of `insoles_spec` (`thesis-69` or `B:T[,B:T...]`)
+/// on all cores, writes the [`SweepResult`] JSON to `out`, and returns it.
+pub fn run_predict_cli(
+    trial_dir: &std::path::Path,
+    insoles_spec: &str,
+    controller: ControllerMode,
+    out: &std::path::Path,
+) -> Result<SweepResult, PredictError> {
+    let insoles = parse_insoles(insoles_spec)?;
+    let text = std::fs::read_to_string(trial_dir.join("predict_input.json")).map_err(|e| {
+        PredictError::Io(format!(
+            "{}: {e}",
+            trial_dir.join("predict_input.json").display()
+        ))
+    })?;
+    let input: PredictInput = serde_json::from_str(&text)
+        .map_err(|e| PredictError::Trial(format!("predict_input.json: {e}")))?;
+    let osim = trial_dir.join("model.osim");
+    let model = if osim.exists() {
+        let xml = std::fs::read_to_string(&osim).map_err(|e| PredictError::Io(e.to_string()))?;
+        crate::model::import_osim(&xml)
+            .map_err(|e| PredictError::Model(e.to_string()))?
+            .0
+    } else {
+        crate::model::builtin_for_side(input.side)
+    };
+    let trial = input.to_trial(model)?;
+    let prediction = Prediction::new(&trial, LigamentParameters::default())?;
+    let result = run_sweep(&prediction, &insoles, controller, default_threads())?;
+    let json =
+        serde_json::to_string_pretty(&result).map_err(|e| PredictError::Io(e.to_string()))?;
+    std::fs::write(out, json).map_err(|e| PredictError::Io(format!("{}: {e}", out.display())))?;
+    Ok(result)
+}
+
+impl StanceTrial {
+    /// The [`PredictInput`] of this trial (for writing a trial directory).
+    pub fn to_input(&self, grid: crate::recording::PressureGrid) -> PredictInput {
+        PredictInput {
+            side: self.model.side,
+            dt_s: self.dt_s,
+            coordinates: self
+                .model
+                .coordinates()
+                .iter()
+                .map(|c| c.name.clone())
+                .collect(),
+            q: self.q.clone(),
+            contact: self.contact.clone(),
+            grid,
+            plate_pose: *self.plate.pose(),
+            ground_height_m: self.ground_height_m,
+        }
+    }
 }

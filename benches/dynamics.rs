@@ -1,0 +1,99 @@
+//! Dynamics benchmarks (harness = false): one stance simulation, the
+//! 70-run thesis-69 sweep on this machine's cores, replay RMS, and the
+//! directions of effect found. `cargo bench --no-default-features --bench dynamics`.
+
+use podokin::dynamics::LigamentParameters;
+use podokin::insoles::{
+    default_threads, run_sweep, synthetic_trial, thesis_69, ControllerMode, Prediction,
+    SyntheticTrialOptions, JOINTS, PLANES,
+};
+use std::time::Instant;
+
+fn main() {
+    let model = podokin::model::builtin();
+    let t = Instant::now();
+    let trial =
+        synthetic_trial(&model, &SyntheticTrialOptions::default()).expect("synthetic trial");
+    println!(
+        "synthetic trial: {} frames, built in {:?}",
+        trial.q.len(),
+        t.elapsed()
+    );
+    let t = Instant::now();
+    let pred = Prediction::new(&trial, LigamentParameters::default()).expect("reference torques");
+    println!(
+        "reference torques: {:?}; shank residual RMS (N m x3, N x3): {:?}",
+        t.elapsed(),
+        pred.reference().residual_rms
+    );
+    let t = Instant::now();
+    match pred.simulate(None, ControllerMode::Passive) {
+        Ok(res) => {
+            println!(
+                "one stance simulation (barefoot, passive): {:?}  {:?}",
+                t.elapsed(),
+                res.stats
+            );
+            let r = &pred.reference().reference;
+            for c in 6..model.coordinate_count() {
+                let rms = (res
+                    .q
+                    .iter()
+                    .zip(&r.q)
+                    .map(|(a, b)| (a[c] - b[c]).powi(2))
+                    .sum::<f64>()
+                    / r.q.len() as f64)
+                    .sqrt();
+                println!(
+                    "  replay RMS {:<18} {:.4} deg",
+                    model.coordinates()[c].name,
+                    rms.to_degrees()
+                );
+            }
+        }
+        Err(e) => println!("one stance simulation failed after {:?}: {e}", t.elapsed()),
+    }
+    let threads = default_threads();
+    let insoles = thesis_69();
+    let t = Instant::now();
+    match run_sweep(&pred, &insoles, ControllerMode::Passive, threads) {
+        Ok(sweep) => {
+            println!(
+                "thesis-69 sweep: {} runs on {threads} threads in {:?}",
+                insoles.len() + 1,
+                t.elapsed()
+            );
+            // Directions: pure bending B=90 minus B=10, pure torsion T=6 minus T=1, mean over P1-P4.
+            let find = |b: f64, tq: f64| {
+                sweep
+                    .insoles
+                    .iter()
+                    .find(|o| o.bending == b && o.torsion == tq)
+            };
+            for (_, jn) in JOINTS {
+                for (_, pn) in PLANES {
+                    let mean = |o: &podokin::insoles::InsoleOutcome| {
+                        ["P1", "P2", "P3", "P4"]
+                            .iter()
+                            .map(|p| o.differences[jn][pn][p].as_f64().unwrap_or(f64::NAN))
+                            .sum::<f64>()
+                            / 4.0
+                    };
+                    let (Some(b90), Some(b10), Some(t6), Some(t1)) = (
+                        find(90.0, 0.0),
+                        find(10.0, 0.0),
+                        find(0.0, 6.0),
+                        find(0.0, 1.0),
+                    ) else {
+                        continue;
+                    };
+                    let db = mean(b90) - mean(b10);
+                    let dt = mean(t6) - mean(t1);
+                    println!("  {jn:<18} {pn:<10} bending 10->90: {db:+.4} deg ({}), torsion 1->6: {dt:+.4} deg ({})",
+                        if db > 0.0 { "+" } else { "-" }, if dt > 0.0 { "+" } else { "-" });
+                }
+            }
+        }
+        Err(e) => println!("sweep failed after {:?}: {e}", t.elapsed()),
+    }
+}

@@ -1,0 +1,53 @@
+//! `run_predict_cli` end to end on a short synthetic trial: the input file
+//! round-trips, sweep.json has the schema of issue 6 (insoles with bending,
+//! torsion and differences JOINT -> PLANE -> P1..P4, finite degrees).
+
+use podokin::insoles::{run_predict_cli, synthetic_trial, ControllerMode, SyntheticTrialOptions};
+use podokin::recording::PressureGrid;
+
+#[test]
+fn predict_cli_writes_the_sweep_schema() {
+    let model = podokin::model::builtin();
+    let opts = SyntheticTrialOptions {
+        frames: 13,
+        stance_s: 0.12,
+        ..Default::default()
+    };
+    let trial = synthetic_trial(&model, &opts).unwrap();
+    let grid = PressureGrid {
+        rows: 64,
+        cols: 64,
+        row_pitch_m: 7.62e-3,
+        col_pitch_m: 5.08e-3,
+        first_cell: (0, 0),
+        active: vec![true; 64 * 64],
+    };
+    let dir = std::env::temp_dir().join(format!("podokin-predict-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("predict_input.json"),
+        serde_json::to_string(&trial.to_input(grid)).unwrap(),
+    )
+    .unwrap();
+    let out = dir.join("sweep.json");
+    let res = run_predict_cli(&dir, "90:6", ControllerMode::Passive, &out).unwrap();
+    assert_eq!(res.insoles.len(), 1);
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let ins = &v["insoles"][0];
+    assert_eq!(ins["bending"], 90.0);
+    assert_eq!(ins["torsion"], 6.0);
+    for j in ["tibia_calcaneus", "calcaneus_midfoot", "midfoot_forefoot"] {
+        for p in ["sagittal", "coronal", "transverse"] {
+            for ph in ["P1", "P2", "P3", "P4"] {
+                let x = ins["differences"][j][p][ph].as_f64().unwrap();
+                assert!(x.is_finite(), "{j} {p} {ph}");
+            }
+            println!("{j} {p}: {}", ins["differences"][j][p]);
+        }
+    }
+    // A bad spec is an error, not a panic.
+    assert!(run_predict_cli(&dir, "oops", ControllerMode::Passive, &out).is_err());
+    assert!(run_predict_cli(&dir.join("missing"), "10:1", ControllerMode::Passive, &out).is_err());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -20,8 +20,16 @@
 //! ```
 //!
 //! - [`DynamicsWorkspace`]: mass matrix (composite rigid body), bias forces
-//!   (recursive Newton-Euler), inverse and forward dynamics, energies, and
-//!   `J^T f` of point forces and body moments. Allocation-free after `new`.
+//!   (recursive Newton-Euler), inverse and forward dynamics (also with
+//!   prescribed coordinates), energies, and `J^T f` of point forces and body
+//!   moments. Allocation-free after `new`.
+//! - Ligament rest length L0: by default the path length at the model's
+//!   default coordinates (thesis 6.3.4; [`RestLength`]); the model's table
+//!   values put the built-in model's ligaments at up to 48 % strain there.
+//!
+//! Checked against OpenSim 4.6 (tests/dynamics_opensim.rs): inverse dynamics
+//! with the 36 ligaments and the insole bushing agree to 5e-13 N m, a 0.5 s
+//! forward simulation to 8e-6 rad.
 //! - [`Ligaments`] (36 ligaments of the model, Blankevoort 1991 curve),
 //!   [`Bushing`] (the insole), [`Controllers`] (k_p, k_v correction),
 //!   [`CoordinateLimits`]: each adds its generalised forces into a `tau` slice.

@@ -399,3 +399,29 @@ fn ligament_and_bushing_forces_are_minus_energy_gradients() {
         );
     }
 }
+
+#[test]
+fn coordinate_limit_force_is_continuous_and_restoring() {
+    let model = model::builtin();
+    let n = model.coordinate_count();
+    let limits = podokin::dynamics::CoordinateLimits::from_model(&model, &[6]);
+    let [lo, hi] = model.coordinates()[6].range;
+    let at = |q6: f64, qd6: f64| {
+        let mut q = model.default_coordinates();
+        let mut qd = vec![0.0; n];
+        q[6] = q6;
+        qd[6] = qd6;
+        let mut tau = vec![0.0; n];
+        limits.add_generalized_forces(&q, &qd, &mut tau);
+        assert!(tau.iter().enumerate().all(|(i, t)| i == 6 || *t == 0.0));
+        tau[6]
+    };
+    // Zero inside, continuous at both bounds even while moving.
+    assert_eq!(at(0.5 * (lo + hi), 3.0), 0.0);
+    for b in [lo, hi] {
+        assert!((at(b + 1e-9, 3.0) - at(b - 1e-9, 3.0)).abs() < 1e-5);
+    }
+    // Restoring beyond the bounds.
+    assert!(at(lo - 0.05, 0.0) > 0.0);
+    assert!(at(hi + 0.05, 0.0) < 0.0);
+}

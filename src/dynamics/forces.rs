@@ -493,11 +493,13 @@ impl Controllers {
 }
 
 /// Coordinate-limit forces: outside a coordinate's range `[lo, hi]` a linear
-/// spring pushes back, `tau = k (lo - q) - d qdot` below, `k (hi - q) - d qdot`
-/// above; zero inside. Defaults k = 20 N m/rad, d = 0.5 N m s/rad are ours (not
+/// spring pushes back, `tau = k e - d r(e) qdot` with `e = lo - q` below
+/// (`hi - q` above) and the damping ramp `r(e) = min(1, |e| / 0.01 rad)`
+/// (so the force is continuous at the bound: a jump there drives an
+/// error-controlled integrator to its step floor); zero inside. Defaults k = 20 N m/rad, d = 0.5 N m s/rad are ours (not
 /// from the thesis, which used OpenSim's CoordinateLimitForce with unstated
 /// values); they only keep coordinates inside their anatomical ranges.
-/// Limit: kinked at the bounds (C0), fine for the error-controlled integrator.
+/// Limit: kinked at the bounds (C0), which the error-controlled integrator handles.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CoordinateLimits {
     /// Per-coordinate bounds, rad or m; `None` = unlimited (the shank's free coordinates).
@@ -534,11 +536,15 @@ impl CoordinateLimits {
             else {
                 continue;
             };
-            if q < lo {
-                *t += self.stiffness * (lo - q) - self.damping * qd;
+            let e = if q < lo {
+                lo - q
             } else if q > hi {
-                *t += self.stiffness * (hi - q) - self.damping * qd;
-            }
+                hi - q
+            } else {
+                continue;
+            };
+            let ramp = (e.abs() / 0.01).min(1.0);
+            *t += self.stiffness * e - self.damping * ramp * qd;
         }
     }
 }

@@ -70,6 +70,18 @@ pub enum PredictError {
     /// Reading or writing files (CLI).
     #[error("io: {0}")]
     Io(String),
+    /// One simulation of a sweep failed (barefoot when both stiffnesses are None).
+    #[error(
+        "simulation with bending {bending:?} N m/rad, torsion {torsion:?} N m/rad failed: {source}"
+    )]
+    Run {
+        /// k_B of the failed run, N m/rad (None = barefoot).
+        bending: Option<f64>,
+        /// k_T of the failed run, N m/rad (None = barefoot).
+        torsion: Option<f64>,
+        /// What failed (a [`DynamicsError::StepFailed`] carries the time).
+        source: Box<PredictError>,
+    },
 }
 
 /// An estimated stance: the model, its kinematics and its contact.
@@ -716,7 +728,12 @@ pub fn run_sweep(
                         let Some(job) = jobs.get(i) else { break };
                         let r = prediction
                             .simulate(*job, mode)
-                            .and_then(|res| AngleCurves::from_frames(model, &res.q));
+                            .and_then(|res| AngleCurves::from_frames(model, &res.q))
+                            .map_err(|e| PredictError::Run {
+                                bending: job.map(|i| i.bending),
+                                torsion: job.map(|i| i.torsion),
+                                source: Box::new(e),
+                            });
                         mine.push((i, r));
                     }
                     mine

@@ -27,7 +27,7 @@ export PODOKIN_PYTHON
 export PODOKIN_FUZZ_CASES="${PODOKIN_FUZZ_CASES:-2000}"
 export PROPTEST_CASES="${PROPTEST_CASES:-256}"
 
-cargo test --locked -- --test-threads 2
+cargo test --locked --no-fail-fast -- --test-threads 2
 
 # OpenSim must open what our TRC and .mot/.sto writers produce.
 writer_out="$(mktemp -d)"

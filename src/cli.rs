@@ -43,6 +43,8 @@ pub enum Command {
     Synth(SynthArgs),
     /// Estimate the 14 coordinates over a trial's stance from pressure and markers.
     Estimate(EstimateArgs),
+    /// Predict insole effects: barefoot plus each (k_B, k_T) as forward simulations over stance.
+    Predict(PredictArgs),
     /// Joint moments (Nm/kg) of a trial directory (pressure.apd, grf.mot, kinematics.mot or truth.mot).
     Moments(MomentsArgs),
     /// Fit a linear mixed model `y ~ 1 + A + B + (1 | G)` to a CSV file.
@@ -144,6 +146,35 @@ pub struct EstimateArgs {
     /// Output directory: kinematics.mot and summary.json.
     #[arg(long)]
     pub out: std::path::PathBuf,
+}
+
+/// `predict` flags.
+#[derive(Debug, Clone, Args)]
+pub struct PredictArgs {
+    /// Trial directory (the output of `podokin estimate` with its predict_input.json).
+    #[arg(long)]
+    pub trial: std::path::PathBuf,
+    /// `thesis-69` or `B:T[,B:T...]` (N m/rad).
+    #[arg(long, default_value = "thesis-69")]
+    pub insoles: String,
+    /// `passive` (k_p 0.01, k_v 0.2) or `adapting` (k_p 100, k_v 20).
+    #[arg(long, default_value = "passive")]
+    pub controller: String,
+    /// Output sweep.json.
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+}
+
+fn run_predict(a: PredictArgs) -> Result<(), String> {
+    use crate::insoles::ControllerMode;
+    let controller = match a.controller.as_str() {
+        "passive" => ControllerMode::Passive,
+        "adapting" => ControllerMode::Adapting,
+        o => return Err(format!("--controller {o}: expected passive or adapting")),
+    };
+    let sweep = crate::insoles::run_predict_cli(&a.trial, &a.insoles, controller, &a.out).map_err(|e| e.to_string())?;
+    println!("wrote {} ({} insoles)", a.out.display(), sweep.insoles.len());
+    Ok(())
 }
 
 /// `moments` flags.
@@ -453,6 +484,7 @@ pub async fn run(cli: Cli) -> Result<(), String> {
         Command::Synth(args) => run_synth(args),
         Command::Estimate(args) => run_estimate(args),
         Command::Moments(args) => run_moments(args),
+        Command::Predict(args) => run_predict(args),
         Command::Openapi => {
             use utoipa::OpenApi;
             let doc = crate::api::ApiDoc::openapi().to_pretty_json().map_err(|e| e.to_string())?;

@@ -9,9 +9,10 @@
 //! by status.
 //!
 //! Workers busy: all the time, an in-process pool of `PODOKIN_LOAD_WORKERS`
-//! (default: cores) workers runs `ingest` jobs (re-parse the stored
-//! pressure file, then the pressure analysis: real science compute, CPU
-//! bound), topped up so the queue never empties. Estimate / predict jobs do
+//! (default: cores) workers runs `ingest` jobs of one stored 4-step 64 x 32
+//! cell walk (re-parse the stored pressure file, then the pressure
+//! analysis: real science compute, CPU bound), topped up so the queue never
+//! empties. Estimate / predict jobs do
 //! not exist yet; ingest is the heaviest compute a worker runs today.
 //! The `diagnostic` job kind only sleeps in 5 ms steps, so it would not
 //! load the CPU and is not used here. The background jobs/s each level
@@ -287,8 +288,15 @@ async fn main() {
         patients,
         apd: apd.clone(),
     });
-    // One trial whose stored pressure the background ingest jobs re-analyse.
-    let first = one_request(&client, &target, Op::Upload, 0, 0)
+    // One trial whose stored pressure the background ingest jobs re-analyse:
+    // a 4-step 64 x 32 cell walk, so each job is mostly compute.
+    let background = Target {
+        base: base.clone(),
+        key: key.clone(),
+        patients: target.patients.clone(),
+        apd: Arc::new(footscan_walk(64, 32, 4)),
+    };
+    let first = one_request(&client, &background, Op::Upload, 0, 0)
         .await
         .expect("first upload");
     assert_eq!(first, 202, "first upload refused");

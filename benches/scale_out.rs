@@ -6,7 +6,8 @@
 //! each worker process's peak memory (VmHWM from /proc/<pid>/status).
 //!
 //! Two batches, because no estimate job exists yet:
-//! - `ingest` jobs (re-parse a stored footscan walk, pressure analysis):
+//! - `ingest` jobs (re-parse a stored footscan walk of `PODOKIN_SCALE_STEPS`
+//!   steps, default 4: 64 x 32 cells, 100 frames per step; pressure analysis):
 //!   real science compute, CPU bound, the stand-in for estimates. On a
 //!   machine with C cores its jobs/s should grow up to C workers and then
 //!   flatten.
@@ -26,6 +27,7 @@
 //! `PODOKIN_SCALE_DIAGNOSTIC_JOBS` (default 40).
 
 use podokin::config::Config;
+use podokin::recording::*;
 use podokin::store::Db;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -53,17 +55,23 @@ fn hwm_mib(pid: u32) -> f64 {
         .unwrap_or(f64::NAN)
 }
 
-fn footscan_walk() -> Vec<u8> {
-    use podokin::recording::*;
-    let (rows, cols, frames) = (40usize, 20usize, 80usize);
+/// A footscan APD walk: `steps` stances (0.6 s each, a pressure blob moving
+/// heel to toe), 1 s apart, on a `rows` x `cols` grid of 7.62 x 5.08 mm
+/// cells at 100 Hz (the same shape as tests/common footscan_walk).
+fn footscan_walk(rows: usize, cols: usize, steps: usize) -> Vec<u8> {
+    let frames = steps * 100;
     let mut frames_pa = vec![0.0; rows * cols * frames];
-    for k in 10..70 {
-        let s = (k - 10) as f64 / 60.0;
-        let centre_row = 6.0 + 26.0 * s;
+    for k in 0..frames {
+        let phase = k % 100;
+        if !(10..70).contains(&phase) {
+            continue;
+        }
+        let s = (phase - 10) as f64 / 60.0;
+        let centre_row = rows as f64 * (0.15 + 0.65 * s);
         for r in 0..rows {
             for c in 0..cols {
-                let dr = (r as f64 - centre_row) / 5.0;
-                let dc = (c as f64 - 9.5) / 4.0;
+                let dr = (r as f64 - centre_row) / (rows as f64 / 8.0);
+                let dc = (c as f64 - (cols as f64 - 1.0) / 2.0) / (cols as f64 / 5.0);
                 let d2 = dr * dr + dc * dc;
                 if d2 < 1.0 {
                     frames_pa[(k * rows + r) * cols + c] = 250_000.0 * (1.0 - d2);
@@ -177,6 +185,10 @@ async fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(60);
+    let steps: usize = std::env::var("PODOKIN_SCALE_STEPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(4);
     let n_diag: usize = std::env::var("PODOKIN_SCALE_DIAGNOSTIC_JOBS")
         .ok()
         .and_then(|s| s.parse().ok())
@@ -230,6 +242,8 @@ async fn main() {
         .await
         .expect("patient json");
     let pid = p["id"].as_str().expect("patient id").to_string();
+    let apd = footscan_walk(64, 32, steps);
+    let apd_kib = apd.len() / 1024;
     let form = reqwest::multipart::Form::new()
         .text(
             "metadata",
@@ -237,7 +251,7 @@ async fn main() {
         )
         .part(
             "pressure",
-            reqwest::multipart::Part::bytes(footscan_walk()).file_name("walk.apd"),
+            reqwest::multipart::Part::bytes(apd).file_name("walk.apd"),
         );
     let r = client
         .post(format!("http://{addr}/v1/patients/{pid}/trials"))
@@ -261,7 +275,7 @@ async fn main() {
         .map(|n| n.get())
         .unwrap_or(0);
     println!(
-        "podokin bench scale_out (Postgres; binary {}; {cores} cores)",
+        "podokin bench scale_out (Postgres; binary {}; {cores} cores; ingest of a {steps}-step 64 x 32 cell footscan walk, {apd_kib} KiB)",
         bin.display()
     );
     println!(

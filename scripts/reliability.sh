@@ -15,7 +15,9 @@ root="$(pwd)"
 profile="${PODOKIN_RELIABILITY_PROFILE:-release}"
 case "$profile" in
   release) bench_args=(); profile_label="release build (cargo bench)";;
-  dev) bench_args=(--profile dev); profile_label="DEBUG build (cargo bench --profile dev): figures are debug-build figures, far below a release build";;
+  dev) bench_args=(--profile dev); profile_label="DEBUG build (cargo bench --profile dev): figures are debug-build figures, far below a release build"
+    # Smaller scale-out batch: a debug ingest job is ~10x slower.
+    export PODOKIN_SCALE_INGEST_JOBS="${PODOKIN_SCALE_INGEST_JOBS:-20}";;
   *) echo "reliability.sh: PODOKIN_RELIABILITY_PROFILE must be release or dev" >&2; exit 2;;
 esac
 
@@ -116,7 +118,7 @@ mkdir -p "$root/docs"
   echo
   echo "\`cargo bench ${bench_args[*]} --bench load\`: $(verdict load) in $(secs_of load) s (including the build). $profile_label."
   echo
-  echo "An own bounded load generator (reqwest, one connection pool) against the in-process API (the router of \`podokin serve\`) on a temp SQLite database; 3 s per level, then in-flight requests finish (so a level's time can exceed 3 s when latency is long). Reads: \`GET /v1/patients/{id}\`. Uploads: multipart footscan APD walks (40 x 20 cells, 80 frames), each parsed, stored and queued as an ingest job. Meanwhile the in-process pool (one worker per core) is kept busy with \`ingest\` jobs (re-parse + pressure analysis: CPU-bound science compute; estimate / predict jobs do not exist yet; \`diagnostic\` only sleeps, so it is not used as load). \`bg jobs/s\` is what the workers finished during the level. Failures are keyed by status and problem code."
+  echo "An own bounded load generator (reqwest, one connection pool) against the in-process API (the router of \`podokin serve\`) on a temp SQLite database; 3 s per level, then in-flight requests finish (so a level's time can exceed 3 s when latency is long). Reads: \`GET /v1/patients/{id}\`. Uploads: multipart footscan APD walks (40 x 20 cells, 80 frames), each parsed, stored and queued as an ingest job. Meanwhile the in-process pool (one worker per core) is kept busy with \`ingest\` jobs of a stored 4-step 64 x 32 cell walk (re-parse + pressure analysis: CPU-bound science compute; estimate / predict jobs do not exist yet; \`diagnostic\` only sleeps, so it is not used as load). \`bg jobs/s\` is what the workers finished during the level. Failures are keyed by status and problem code."
   echo
   echo '```'
   bench_out load

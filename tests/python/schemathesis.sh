@@ -82,35 +82,54 @@ EOF
 #   ensure_resource_availability, object_level_authorization) need links the
 #   schema does not declare.
 checks="not_a_server_error,status_code_conformance,content_type_conformance,response_headers_conformance,response_schema_conformance,missing_required_header,unsupported_method"
+# Two runs: everything but key revocation, then key revocation alone.
+# Schemathesis reuses ids it saw in responses, so `DELETE /v1/keys/{id}`
+# revokes the run's own key, after which every call is a 401 and tests
+# nothing; revocation therefore runs last, on its own.
+run_st() {
+  local tag="$1" n="$2" budget="$3"; shift 3
+  # From the temp dir: schemathesis writes a .schemathesis/ cache in its cwd.
+  (cd "$tmp" && timeout --signal=INT --kill-after=20 "$budget" "$st" run "$base/openapi.json" \
+    --checks "$checks" \
+    --continue-on-failure \
+    --max-examples "$n" \
+    --seed "$seed" \
+    --workers 1 \
+    --phases examples,coverage,fuzzing \
+    --generation-database none \
+    --suppress-health-check all \
+    --request-timeout 30 \
+    -H "Authorization: Bearer $key" \
+    --report har --report-har-path "$tmp/$tag.har" \
+    --no-color "$@" >"$tmp/$tag.out" 2>&1)
+}
 set +e
-timeout --signal=INT --kill-after=20 "$wall" "$st" run "$base/openapi.json" \
-  --checks "$checks" \
-  --continue-on-failure \
-  --max-examples "$max_examples" \
-  --seed "$seed" \
-  --workers 1 \
-  --phases examples,coverage,fuzzing \
-  --generation-database none \
-  --suppress-health-check all \
-  --request-timeout 30 \
-  -H "Authorization: Bearer $key" \
-  --report har --report-har-path "$tmp/run.har" \
-  --no-color >"$tmp/schemathesis.out" 2>&1
+t0=$(date +%s)
+run_st main "$max_examples" "$wall" --exclude-operation-id revoke_key
 rc=$?
+left=$(( wall - ($(date +%s) - t0) )); [ "$left" -lt 30 ] && left=30
+run_st revoke 50 "$left" --include-operation-id revoke_key
+rc_revoke=$?
 set -e
-# Schemathesis's own summary: phases, failures by check, test cases.
-sed -n '/^=* SUMMARY =*$/,$p' "$tmp/schemathesis.out" | grep -v '^ *- HAR:' | sed '/^Reports:$/d'
-if [ "${SCHEMATHESIS_VERBOSE:-}" = 1 ]; then cat "$tmp/schemathesis.out"; fi
+for tag in main revoke; do
+  echo "--- schemathesis run: $tag"
+  # Schemathesis's own summary: phases, failures by check, test cases.
+  sed -n '/^=* SUMMARY =*$/,$p' "$tmp/$tag.out" | grep -v '^ *- HAR:' | sed '/^Reports:$/d'
+  if [ "${SCHEMATHESIS_VERBOSE:-}" = 1 ]; then cat "$tmp/$tag.out"; fi
+done
+[ "$rc" -eq 0 ] && rc=$rc_revoke
 echo
 set +e
-"$venv/bin/python" - "$tmp/run.har" "$tmp/server.log" <<'EOF'
+"$venv/bin/python" - "$tmp/server.log" "$tmp/main.har" "$tmp/revoke.har" <<'EOF'
 import collections, json, sys
-har, log = sys.argv[1], sys.argv[2]
-try:
-    entries = json.load(open(har))["log"]["entries"]
-except Exception as e:  # no report: schemathesis did not run
-    print(f"schemathesis.sh: no HAR report ({e})")
-    sys.exit(2)
+log, hars = sys.argv[1], sys.argv[2:]
+entries = []
+for har in hars:
+    try:
+        entries += json.load(open(har))["log"]["entries"]
+    except Exception as e:  # no report: that run did not happen
+        print(f"schemathesis.sh: no HAR report {har} ({e})")
+        sys.exit(2)
 hist = collections.Counter(e["response"]["status"] for e in entries)
 not_problem = 0
 for e in entries:

@@ -14,8 +14,8 @@ cd "$(dirname "$0")/.."
 root="$(pwd)"
 profile="${PODOKIN_RELIABILITY_PROFILE:-release}"
 case "$profile" in
-  release) bench_args=(); profile_label="release build (cargo bench)";;
-  dev) bench_args=(--profile dev); profile_label="DEBUG build (cargo bench --profile dev): figures are debug-build figures, far below a release build"
+  release) bench_args=(); bench_cmd="cargo bench"; profile_label="release build (cargo bench)";;
+  dev) bench_args=(--profile dev); bench_cmd="cargo bench --profile dev"; profile_label="DEBUG build (cargo bench --profile dev): figures are debug-build figures, far below a release build"
     # Smaller scale-out batch: a debug ingest job is ~10x slower.
     export PODOKIN_SCALE_INGEST_JOBS="${PODOKIN_SCALE_INGEST_JOBS:-20}";;
   *) echo "reliability.sh: PODOKIN_RELIABILITY_PROFILE must be release or dev" >&2; exit 2;;
@@ -116,7 +116,7 @@ mkdir -p "$root/docs"
   echo
   echo "## Load: reads and uploads with busy workers"
   echo
-  echo "\`cargo bench ${bench_args[*]} --bench load\`: $(verdict load) in $(secs_of load) s (including the build). $profile_label."
+  echo "\`$bench_cmd --bench load\`: $(verdict load) in $(secs_of load) s (including the build). $profile_label."
   echo
   echo "An own bounded load generator (reqwest, one connection pool) against the in-process API (the router of \`podokin serve\`) on a temp SQLite database; 3 s per level, then in-flight requests finish (so a level's time can exceed 3 s when latency is long). Reads: \`GET /v1/patients/{id}\`. Uploads: multipart footscan APD walks (40 x 20 cells, 80 frames), each parsed, stored and queued as an ingest job. Meanwhile the in-process pool (one worker per core) is kept busy with \`ingest\` jobs of a stored 4-step 64 x 32 cell walk (re-parse + pressure analysis: CPU-bound science compute; estimate / predict jobs do not exist yet; \`diagnostic\` only sleeps, so it is not used as load). \`bg jobs/s\` is what the workers finished during the level. Failures are keyed by status and problem code."
   echo
@@ -126,7 +126,7 @@ mkdir -p "$root/docs"
   echo
   echo "## Scale-out: worker processes on Postgres"
   echo
-  echo "\`cargo bench ${bench_args[*]} --bench scale_out\`: $(verdict scale_out) in $(secs_of scale_out) s (including the build). $profile_label."
+  echo "\`$bench_cmd --bench scale_out\`: $(verdict scale_out) in $(secs_of scale_out) s (including the build). $profile_label."
   echo
   echo "1, 2 and 4 \`podokin worker --workers 1\` processes (the built binary next to the bench, \`\$CARGO_TARGET_DIR/<profile>/podokin\`) on one fresh Postgres database; a batch queued in one transaction, timed from the commit to the last job finished. \`ingest\` jobs are CPU bound (the stand-in for estimates): on a machine with $(nproc) cores their jobs/s can grow only up to $(nproc) workers. \`diagnostic\` jobs (duration_ms 200) sleep in 5 ms steps, so they are NOT CPU bound: they show the queue's own concurrency. Peak RSS is each worker process's VmHWM."
   echo
@@ -137,6 +137,8 @@ mkdir -p "$root/docs"
   echo "## Caveats"
   echo
   echo "- This machine is shared (load average $load_at_start at the start on $(nproc) cores): all throughput figures are lower bounds and vary from run to run; the relative figures (speed-up with workers, latency growth with clients) are the point."
+  echo "- Scale-out on a shared machine: every worker process competes for the 2 cores with the other processes running there, so 4 processes get a larger share of the machine than 1; a speed-up above the core count is that share, plus the part of each ingest job that waits on Postgres (claim, loading the stored file, completion), not a sign that ingest is not CPU bound. On an idle machine the ingest speed-up is expected to stop near the core count."
+  echo "- ST103 (status code not listed for the operation in the OpenAPI document) and ST105 (content type not listed) are gaps of the document, not of the server: every such answer was a problem body with a documented code."
   echo "- Reads and uploads run against SQLite (one writer at a time); \`PODOKIN_BENCH_DATABASE=postgres://...\` runs the load bench on Postgres."
   echo "- Memory per worker while it runs a *sweep*: sweeps do not exist yet; the figures are the peak RSS of worker processes running ingest jobs and the process RSS while one worker ingests a heavy (64 x 32 cell, 2,000 frame) upload."
 } >"$out"

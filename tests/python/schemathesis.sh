@@ -117,6 +117,13 @@ for tag in main revoke; do
   sed -n '/^=* SUMMARY =*$/,$p' "$tmp/$tag.out" | grep -v '^ *- HAR:' | sed '/^Reports:$/d'
   if [ "${SCHEMATHESIS_VERBOSE:-}" = 1 ]; then cat "$tmp/$tag.out"; fi
 done
+echo "--- failed checks by operation (received / documented)"
+cat "$tmp/main.out" "$tmp/revoke.out" | awk '
+  /^_+ [A-Z]+ \/.* _+$/ { op = $2 " " $3 }
+  /^- ST[0-9]+ / { check = $2 }
+  /^ *Received: / { sub(/^ *Received: /, ""); received = $0 }
+  /^ *Documented: / { sub(/^ *Documented: /, ""); printf "%s: %s received %s, documented %s\n", op, check, received, $0 }
+' | sort -u
 [ "$rc" -eq 0 ] && rc=$rc_revoke
 echo
 set +e

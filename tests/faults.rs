@@ -127,13 +127,31 @@ async fn database_outage_gives_503_and_recovers() {
     }
 }
 
-fn spawn_server(url: &str, port: u16) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_podokin"))
+/// A child process killed when dropped, so a failing test leaks no server.
+struct KillOnDrop(Child);
+
+impl KillOnDrop {
+    fn kill(&mut self) -> std::io::Result<()> {
+        self.0.kill()?;
+        let _ = self.0.wait();
+        Ok(())
+    }
+}
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn spawn_server(url: &str, port: u16) -> KillOnDrop {
+    KillOnDrop(Command::new(env!("CARGO_BIN_EXE_podokin"))
         .args(["serve", "--database-url", url, "--bind", &format!("127.0.0.1:{port}"), "--workers", "1", "--lease-seconds", "1", "--heartbeat-seconds", "0.2", "--poll-ms", "50"])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
-        .expect("spawn podokin serve")
+        .expect("spawn podokin serve"))
 }
 
 async fn wait_ready(client: &reqwest::Client, base: &str) {
@@ -182,7 +200,6 @@ async fn server_killed_during_uploads(b: Backend) {
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
     server.kill().unwrap();
-    let _ = server.wait();
     let killed_after = accepted.lock().await.len();
     tokio::time::sleep(Duration::from_millis(200)).await;
     let mut server = spawn_server(&url, port);
@@ -212,7 +229,6 @@ async fn server_killed_during_uploads(b: Backend) {
     assert_eq!(ok, trials);
     assert_eq!(results, trials);
     server.kill().unwrap();
-    let _ = server.wait();
     db.pool.close().await;
     if let Some(name) = pg {
         common::drop_pg(&name).await;

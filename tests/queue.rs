@@ -125,12 +125,19 @@ async fn killed_worker_job_is_finished_by_another(b: Backend) {
     db.migrate().await.unwrap();
     let (clinic, _) = db.create_clinic("c").await.unwrap();
     let id = db.enqueue(&clinic, None, "diagnostic", &json!({"duration_ms": 4000}), 3).await.unwrap();
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_podokin"))
+    struct KillOnDrop(std::process::Child);
+    impl Drop for KillOnDrop {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+    let mut child = KillOnDrop(std::process::Command::new(env!("CARGO_BIN_EXE_podokin"))
         .args(["worker", "--database-url", &url, "--workers", "1", "--lease-seconds", "1", "--heartbeat-seconds", "0.2", "--poll-ms", "50"])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
-        .expect("spawn podokin worker");
+        .expect("spawn podokin worker"));
     let start = Instant::now();
     loop {
         let j = db.get_job(&clinic, &id).await.unwrap().unwrap();
@@ -140,8 +147,8 @@ async fn killed_worker_job_is_finished_by_another(b: Backend) {
         assert!(start.elapsed() < Duration::from_secs(30), "worker never started the job");
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    child.kill().expect("kill -9");
-    let _ = child.wait();
+    child.0.kill().expect("kill -9");
+    let _ = child.0.wait();
     let cfg = test_config(&url);
     let start = Instant::now();
     loop {

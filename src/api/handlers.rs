@@ -242,7 +242,7 @@ pub struct Page {
 
 /// Create a patient.
 #[utoipa::path(post, path = "/v1/patients", request_body = PatientIn, tag = "patients",
-    responses((status = 201, body = PatientOut), (status = 401, body = Problem), (status = 409, body = Problem), (status = 422, body = Problem)),
+    responses((status = 503, body = Problem, content_type = "application/problem+json"), (status = 415, body = Problem, content_type = "application/problem+json"), (status = 201, body = PatientOut), (status = 401, body = Problem, content_type = "application/problem+json"), (status = 409, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json")),
     security(("bearer" = [])))]
 pub async fn create_patient(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<PatientIn>) -> Result<Response, ApiError> {
     let p = validate_patient(&body)?;
@@ -258,7 +258,7 @@ pub async fn create_patient(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<
 
 /// List the clinic's patients.
 #[utoipa::path(get, path = "/v1/patients", params(Page), tag = "patients",
-    responses((status = 200, body = [PatientOut]), (status = 401, body = Problem)), security(("bearer" = [])))]
+    responses((status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = [PatientOut]), (status = 401, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
 pub async fn list_patients(state: St, Auth(caller): Auth, QueryIn(page): QueryIn<Page>) -> Result<Json<Vec<PatientOut>>, ApiError> {
     let limit = page.limit.unwrap_or(100).clamp(1, 1000);
     let offset = page.offset.unwrap_or(0).max(0);
@@ -279,7 +279,7 @@ pub struct PatientDetail {
 
 /// One patient.
 #[utoipa::path(get, path = "/v1/patients/{id}", params(("id" = String, Path)), tag = "patients",
-    responses((status = 200, body = PatientDetail), (status = 404, body = Problem)), security(("bearer" = [])))]
+    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = PatientDetail), (status = 404, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
 pub async fn get_patient(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<PatientDetail>, ApiError> {
     let p = state.db.get_patient(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("patient"))?;
     let trials = state.db.list_trials(&caller.clinic_id, &id).await?;
@@ -289,7 +289,7 @@ pub async fn get_patient(state: St, Auth(caller): Auth, PathIn(id): PathIn<Strin
 
 /// Erase a patient, its trials, files, jobs and results (admin keys).
 #[utoipa::path(delete, path = "/v1/patients/{id}", params(("id" = String, Path)), tag = "patients",
-    responses((status = 204), (status = 403, body = Problem), (status = 404, body = Problem)), security(("bearer" = [])))]
+    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 204), (status = 403, body = Problem, content_type = "application/problem+json"), (status = 404, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
 pub async fn delete_patient(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<StatusCode, ApiError> {
     require_admin(&caller)?;
     if !state.db.delete_patient(&caller.clinic_id, &id).await? {
@@ -301,7 +301,7 @@ pub async fn delete_patient(state: St, Auth(caller): Auth, PathIn(id): PathIn<St
 
 /// A patient's trials.
 #[utoipa::path(get, path = "/v1/patients/{id}/trials", params(("id" = String, Path)), tag = "trials",
-    responses((status = 200, body = [TrialOut]), (status = 404, body = Problem)), security(("bearer" = [])))]
+    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = [TrialOut]), (status = 404, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
 pub async fn list_trials(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<Vec<TrialOut>>, ApiError> {
     state.db.get_patient(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("patient"))?;
     let trials = state.db.list_trials(&caller.clinic_id, &id).await?;
@@ -342,7 +342,7 @@ async fn load_trial(state: &St, clinic_id: &str, id: &str) -> Result<TrialRow, A
 
 /// One trial.
 #[utoipa::path(get, path = "/v1/trials/{id}", params(("id" = String, Path)), tag = "trials",
-    responses((status = 200, body = TrialDetail), (status = 404, body = Problem)), security(("bearer" = [])))]
+    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = TrialDetail), (status = 404, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
 pub async fn get_trial(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<TrialDetail>, ApiError> {
     let trial = load_trial(&state, &caller.clinic_id, &id).await?;
     let files = state.db.trial_files(&caller.clinic_id, &id).await?;
@@ -385,7 +385,7 @@ async fn result_or_pending(state: &St, caller: &crate::store::Caller, trial: &Tr
 
 /// The trial's pressure analysis (stance, force, COP, zones, arch index).
 #[utoipa::path(get, path = "/v1/trials/{id}/pressure-analysis", params(("id" = String, Path)), tag = "trials",
-    responses((status = 200, body = Object), (status = 404, body = Problem), (status = 409, body = Problem)), security(("bearer" = [])))]
+    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = Object), (status = 404, body = Problem, content_type = "application/problem+json"), (status = 409, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
 pub async fn get_pressure_analysis(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<Value>, ApiError> {
     let trial = load_trial(&state, &caller.clinic_id, &id).await?;
     let v = result_or_pending(&state, &caller, &trial, "pressure_analysis").await?;
@@ -406,7 +406,7 @@ pub struct PressureQuery {
 
 /// Pressure frames of a trial.
 #[utoipa::path(get, path = "/v1/trials/{id}/pressure", params(("id" = String, Path), PressureQuery), tag = "trials",
-    responses((status = 200, body = Object), (status = 404, body = Problem), (status = 422, body = Problem)), security(("bearer" = [])))]
+    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = Object), (status = 404, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
 pub async fn get_pressure(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>, QueryIn(q): QueryIn<PressureQuery>) -> Result<Response, ApiError> {
     let trial = load_trial(&state, &caller.clinic_id, &id).await?;
     let files = state.db.trial_files(&caller.clinic_id, &id).await?;
@@ -468,7 +468,7 @@ pub async fn get_pressure(state: St, Auth(caller): Auth, PathIn(id): PathIn<Stri
 
 /// One job.
 #[utoipa::path(get, path = "/v1/jobs/{id}", params(("id" = String, Path)), tag = "jobs",
-    responses((status = 200, body = JobOut), (status = 404, body = Problem)), security(("bearer" = [])))]
+    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = JobOut), (status = 404, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
 pub async fn get_job(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<JobOut>, ApiError> {
     let job = state.db.get_job(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("job"))?;
     Ok(Json(job_out(&state, job).await?))
@@ -476,7 +476,7 @@ pub async fn get_job(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) 
 
 /// Cancel a job: queued jobs at once, running ones at their next heartbeat.
 #[utoipa::path(post, path = "/v1/jobs/{id}/cancel", params(("id" = String, Path)), tag = "jobs",
-    responses((status = 200, body = JobOut), (status = 404, body = Problem)), security(("bearer" = [])))]
+    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = JobOut), (status = 404, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
 pub async fn cancel_job(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<JobOut>, ApiError> {
     let job = state.db.request_cancel(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("job"))?;
     state.db.audit(&caller, "job.cancel", None, Some(&id)).await?;
@@ -506,7 +506,7 @@ pub struct KeyCreated {
 
 /// Create an uploader key (admin keys).
 #[utoipa::path(post, path = "/v1/keys", request_body = KeyIn, tag = "keys",
-    responses((status = 201, body = KeyCreated), (status = 403, body = Problem), (status = 422, body = Problem)), security(("bearer" = [])))]
+    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 415, body = Problem, content_type = "application/problem+json"), (status = 201, body = KeyCreated), (status = 403, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
 pub async fn create_key(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<KeyIn>) -> Result<Response, ApiError> {
     require_admin(&caller)?;
     if body.role != "uploader" {
@@ -521,7 +521,7 @@ pub async fn create_key(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<KeyI
 }
 
 /// The clinic's keys (admin keys).
-#[utoipa::path(get, path = "/v1/keys", tag = "keys", responses((status = 200, body = [KeyRow]), (status = 403, body = Problem)), security(("bearer" = [])))]
+#[utoipa::path(get, path = "/v1/keys", tag = "keys", responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = [KeyRow]), (status = 403, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
 pub async fn list_keys(state: St, Auth(caller): Auth) -> Result<Json<Vec<KeyRow>>, ApiError> {
     require_admin(&caller)?;
     Ok(Json(state.db.list_keys(&caller.clinic_id).await?))
@@ -529,7 +529,7 @@ pub async fn list_keys(state: St, Auth(caller): Auth) -> Result<Json<Vec<KeyRow>
 
 /// Revoke a key (admin keys).
 #[utoipa::path(delete, path = "/v1/keys/{id}", params(("id" = String, Path)), tag = "keys",
-    responses((status = 204), (status = 403, body = Problem), (status = 404, body = Problem)), security(("bearer" = [])))]
+    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 204), (status = 403, body = Problem, content_type = "application/problem+json"), (status = 404, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
 pub async fn revoke_key(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<StatusCode, ApiError> {
     require_admin(&caller)?;
     if !state.db.revoke_key(&caller.clinic_id, &id).await? {
@@ -550,7 +550,7 @@ pub struct AuditQuery {
 
 /// Who read or changed which patient's data (admin keys).
 #[utoipa::path(get, path = "/v1/audit", params(AuditQuery), tag = "keys",
-    responses((status = 200, body = [AuditRow]), (status = 403, body = Problem)), security(("bearer" = [])))]
+    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = [AuditRow]), (status = 403, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
 pub async fn list_audit(state: St, Auth(caller): Auth, QueryIn(q): QueryIn<AuditQuery>) -> Result<Json<Vec<AuditRow>>, ApiError> {
     require_admin(&caller)?;
     Ok(Json(state.db.list_audit(&caller.clinic_id, q.after.unwrap_or(0), q.limit.unwrap_or(500).clamp(1, 5000)).await?))
@@ -563,7 +563,7 @@ pub async fn healthz() -> Json<Value> {
 }
 
 /// Readiness: the database answers.
-#[utoipa::path(get, path = "/readyz", tag = "operations", responses((status = 200, body = Object), (status = 503, body = Problem)))]
+#[utoipa::path(get, path = "/readyz", tag = "operations", responses((status = 200, body = Object), (status = 503, body = Problem, content_type = "application/problem+json")))]
 pub async fn readyz(state: St) -> Result<Json<Value>, ApiError> {
     state.db.ping().await?;
     Ok(Json(json!({"status": "ready"})))
@@ -618,7 +618,7 @@ pub struct KinematicsQuery {
 /// convergence and residuals, joint angles per frame and on 101 points,
 /// phase means P1-P4.
 #[utoipa::path(get, path = "/v1/trials/{id}/kinematics", params(("id" = String, Path), KinematicsQuery), tag = "trials",
-    responses((status = 200, body = Object), (status = 404, body = Problem), (status = 409, body = Problem), (status = 422, body = Problem)),
+    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = Object), (status = 404, body = Problem, content_type = "application/problem+json"), (status = 409, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json")),
     security(("bearer" = [])))]
 pub async fn get_kinematics(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>, QueryIn(q): QueryIn<KinematicsQuery>) -> Result<Response, ApiError> {
     let trial = load_trial(&state, &caller.clinic_id, &id).await?;

@@ -59,8 +59,8 @@ fn multipart_error(e: &axum::extract::multipart::MultipartError) -> ApiError {
 #[utoipa::path(post, path = "/v1/patients/{id}/trials", params(("id" = String, Path),
         ("Idempotency-Key" = Option<String>, Header, description = "Posting the same key again returns the first trial")),
     request_body(content = TrialUpload, content_type = "multipart/form-data"), tag = "trials",
-    responses((status = 202, body = TrialCreated), (status = 400, body = Problem), (status = 401, body = Problem),
-        (status = 404, body = Problem), (status = 413, body = Problem), (status = 422, body = Problem), (status = 503, body = Problem)),
+    responses((status = 202, body = TrialCreated), (status = 400, body = Problem, content_type = "application/problem+json"), (status = 401, body = Problem, content_type = "application/problem+json"),
+        (status = 404, body = Problem, content_type = "application/problem+json"), (status = 413, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json")),
     security(("bearer" = [])))]
 pub async fn create_trial(
     state: St,

@@ -467,8 +467,15 @@ pub fn opensim_ik(
                     .unwrap_or("")
             ));
         }
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout)
-            .map_err(|e| format!("opensim_ik.py output: {e}"))?;
+        // OpenSim may log to stdout: the result is the last JSON line
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        let line = stdout
+            .lines()
+            .rev()
+            .find(|l| l.starts_with('{'))
+            .ok_or("opensim_ik.py printed no JSON")?;
+        let v: serde_json::Value =
+            serde_json::from_str(line).map_err(|e| format!("opensim_ik.py output: {e}"))?;
         let names: Vec<String> =
             serde_json::from_value(v["coordinates"].clone()).map_err(|e| e.to_string())?;
         let rows: Vec<Vec<f64>> =

@@ -22,11 +22,19 @@ import time
 import opensim as osim
 
 
+def names(labels):
+    """OpenSim returns labels as a tuple or as an ArrayStr."""
+    if hasattr(labels, "getSize"):
+        return [labels.get(i) for i in range(labels.getSize())]
+    return list(labels)
+
+
 def main(d):
+    osim.Logger.setLevelString("error")
     model = osim.Model(os.path.join(d, "model.osim"))
     model.initSystem()
     trc = osim.TimeSeriesTableVec3(os.path.join(d, "markers.trc"))
-    labels = set(trc.getColumnLabels())
+    labels = set(names(trc.getColumnLabels()))
     times = list(trc.getIndependentColumn())
     tasks = osim.IKTaskSet()
     mset = model.getMarkerSet()
@@ -56,7 +64,7 @@ def main(d):
     model.initSystem()
     if sto.isInDegrees():
         model.getSimbodyEngine().convertDegreesToRadians(sto)
-    labels = list(sto.getColumnLabels())[1:]
+    labels = names(sto.getColumnLabels())[1:]
     q, tt = [], []
     for k in range(sto.getSize()):
         sv = sto.getStateVector(k)

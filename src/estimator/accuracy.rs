@@ -456,6 +456,7 @@ pub fn opensim_ik(
         let out = std::process::Command::new(python)
             .arg(script)
             .arg(&dir)
+            .current_dir(&dir) // OpenSim writes opensim.log into the working directory
             .output()
             .map_err(|e| format!("cannot run {}: {e}", python.display()))?;
         if !out.status.success() {

@@ -5,7 +5,9 @@
 //! `accuracy_table_prints` and `speed_prints` are the benchmarks (ignored:
 //! run them in release with `--ignored --nocapture`, see docs/accuracy.md).
 
-use podokin::estimator::accuracy::{accuracy_table, foot_curves, speed_benchmark, synth_input};
+use podokin::estimator::accuracy::{
+    accuracy_table_with_progress, foot_curves, speed_benchmark, synth_input,
+};
 use podokin::estimator::{estimate_trial, EstimateOptions, EstimateTrialError, MarkerSet};
 use podokin::model::FootCoord;
 use podokin::recording::SensorPlacement;
@@ -182,7 +184,7 @@ fn accuracy_table_prints() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(20);
     let py = python();
-    let report = accuracy_table(n, 1000, py.as_deref());
+    let report = accuracy_table_with_progress(n, 1000, py.as_deref(), &mut |l| eprintln!("{l}"));
     println!("{report}");
     let speed = speed_benchmark(120, py.as_deref()).unwrap();
     println!("{speed}");

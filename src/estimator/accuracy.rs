@@ -197,6 +197,16 @@ pub struct AccuracyReport {
 /// `seed, seed + 1, ...`; `python`: the interpreter with opensim 4.6
 /// (None: no OpenSim column).
 pub fn accuracy_table(n_trials: usize, seed: u64, python: Option<&Path>) -> AccuracyReport {
+    accuracy_table_with_progress(n_trials, seed, python, &mut |_| {})
+}
+
+/// [`accuracy_table`], telling `progress` one line per estimate done.
+pub fn accuracy_table_with_progress(
+    n_trials: usize,
+    seed: u64,
+    python: Option<&Path>,
+    progress: &mut dyn FnMut(&str),
+) -> AccuracyReport {
     let seeds: Vec<u64> = (0..n_trials as u64).map(|i| seed + i).collect();
     let mut failures = Vec::new();
     // curves[method][trial] = (est 8 x 101, truth 8 x 101)
@@ -249,6 +259,11 @@ pub fn accuracy_table(n_trials: usize, seed: u64, python: Option<&Path>) -> Accu
                 }
                 Err(e) => failures.push((set.name().into(), s, e.code().into(), e.to_string())),
             }
+            progress(&format!(
+                "seed {s} {}: {:.2} s",
+                set.name(),
+                t.elapsed().as_secs_f64()
+            ));
         }
         if let (Some(py), Some((model, frames))) = (python, used_model.as_ref()) {
             match opensim_ik(py, model, &trial.data.markers, frames) {

@@ -193,6 +193,9 @@ pub struct AccuracyReport {
     pub opensim_note: Option<String>,
 }
 
+/// Per foot coordinate, the estimate's and the reference's 101-point curves.
+type TrialCurves = (Vec<Vec<f64>>, Vec<Vec<f64>>);
+
 /// Runs the benchmark over `n_trials` synthetic trials with seeds
 /// `seed, seed + 1, ...`; `python`: the interpreter with opensim 4.6
 /// (None: no OpenSim column).
@@ -210,8 +213,7 @@ pub fn accuracy_table_with_progress(
     let seeds: Vec<u64> = (0..n_trials as u64).map(|i| seed + i).collect();
     let mut failures = Vec::new();
     // curves[method][trial] = (est 8 x 101, truth 8 x 101)
-    let mut curves: BTreeMap<String, BTreeMap<u64, (Vec<Vec<f64>>, Vec<Vec<f64>>)>> =
-        BTreeMap::new();
+    let mut curves: BTreeMap<String, BTreeMap<u64, TrialCurves>> = BTreeMap::new();
     let mut non_converged = BTreeMap::new();
     let mut seconds: BTreeMap<String, (f64, usize)> = BTreeMap::new();
     let mut opensim_note = python

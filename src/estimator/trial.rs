@@ -36,6 +36,10 @@
 //! [`STIFFNESS_FLOOR_FRACTION`] of the default (an ellipsoid of zero
 //! stiffness is invalid); the stance must lie inside the marker recording.
 
+// `!(x <= bound)` is deliberate: it is also true for NaN, which must fail
+// the check like a value out of bounds.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -1029,7 +1033,7 @@ fn check_plate_pose(
             distance_m: horizontal,
         });
     }
-    if !(lowest <= PLATE_MARKER_MAX_HEIGHT_M && lowest >= -0.05) {
+    if !(-0.05..=PLATE_MARKER_MAX_HEIGHT_M).contains(&lowest) {
         return Err(EstimateTrialError::PlatePoseInconsistent {
             reason: format!(
                 "at 50 % stance the lowest foot marker is {lowest:.2} m above the plate surface; it should be a few centimetres"

@@ -13,9 +13,10 @@
 //! fraction of a degree (tests measure 0.02-0.4 deg); with PiGe, a frame
 //! missing DFI leaves the MTP coordinates to the pressure alone (3 deg off
 //! in the tracking test); the 0/0 deficit pulls every ellipsoid with a
-//! footprint over the plate, whether or not its region is loaded; the
-//! accuracy benchmark against synthetic trials with their own soles and
-//! marker artefacts is not done here.
+//! footprint over the plate, whether or not its region is loaded. The
+//! trial pipeline is [`trial`]; its accuracy on synthetic trials with their
+//! own soles and marker artefacts ([`accuracy`], docs/accuracy.md) misses
+//! the PiGe goal on the midfoot and forefoot coordinates.
 
 pub mod accuracy;
 pub mod bench;

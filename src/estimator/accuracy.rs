@@ -193,15 +193,27 @@ pub struct AccuracyReport {
     pub opensim_note: Option<String>,
 }
 
+/// Per foot coordinate, the estimate's and the reference's 101-point curves.
+type TrialCurves = (Vec<Vec<f64>>, Vec<Vec<f64>>);
+
 /// Runs the benchmark over `n_trials` synthetic trials with seeds
 /// `seed, seed + 1, ...`; `python`: the interpreter with opensim 4.6
 /// (None: no OpenSim column).
 pub fn accuracy_table(n_trials: usize, seed: u64, python: Option<&Path>) -> AccuracyReport {
+    accuracy_table_with_progress(n_trials, seed, python, &mut |_| {})
+}
+
+/// [`accuracy_table`], telling `progress` one line per estimate done.
+pub fn accuracy_table_with_progress(
+    n_trials: usize,
+    seed: u64,
+    python: Option<&Path>,
+    progress: &mut dyn FnMut(&str),
+) -> AccuracyReport {
     let seeds: Vec<u64> = (0..n_trials as u64).map(|i| seed + i).collect();
     let mut failures = Vec::new();
     // curves[method][trial] = (est 8 x 101, truth 8 x 101)
-    let mut curves: BTreeMap<String, BTreeMap<u64, (Vec<Vec<f64>>, Vec<Vec<f64>>)>> =
-        BTreeMap::new();
+    let mut curves: BTreeMap<String, BTreeMap<u64, TrialCurves>> = BTreeMap::new();
     let mut non_converged = BTreeMap::new();
     let mut seconds: BTreeMap<String, (f64, usize)> = BTreeMap::new();
     let mut opensim_note = python
@@ -249,6 +261,11 @@ pub fn accuracy_table(n_trials: usize, seed: u64, python: Option<&Path>) -> Accu
                 }
                 Err(e) => failures.push((set.name().into(), s, e.code().into(), e.to_string())),
             }
+            progress(&format!(
+                "seed {s} {}: {:.2} s",
+                set.name(),
+                t.elapsed().as_secs_f64()
+            ));
         }
         if let (Some(py), Some((model, frames))) = (python, used_model.as_ref()) {
             match opensim_ik(py, model, &trial.data.markers, frames) {
@@ -456,6 +473,7 @@ pub fn opensim_ik(
         let out = std::process::Command::new(python)
             .arg(script)
             .arg(&dir)
+            .current_dir(&dir) // OpenSim writes opensim.log into the working directory
             .output()
             .map_err(|e| format!("cannot run {}: {e}", python.display()))?;
         if !out.status.success() {
@@ -467,8 +485,15 @@ pub fn opensim_ik(
                     .unwrap_or("")
             ));
         }
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout)
-            .map_err(|e| format!("opensim_ik.py output: {e}"))?;
+        // OpenSim may log to stdout: the result is the last JSON line
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        let line = stdout
+            .lines()
+            .rev()
+            .find(|l| l.starts_with('{'))
+            .ok_or("opensim_ik.py printed no JSON")?;
+        let v: serde_json::Value =
+            serde_json::from_str(line).map_err(|e| format!("opensim_ik.py output: {e}"))?;
         let names: Vec<String> =
             serde_json::from_value(v["coordinates"].clone()).map_err(|e| e.to_string())?;
         let rows: Vec<Vec<f64>> =

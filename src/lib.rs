@@ -11,6 +11,7 @@
 //! - [`dynamics`]: rigid-body dynamics, ligaments, bushing, integrator (SCIENCE.md 6).
 //! - [`insoles`]: reference torques, stance simulations, sweeps (SCIENCE.md 6).
 //! - [`outcomes`]: stance phases P1-P4, 101-point curves, phase means, insole - barefoot differences (SCIENCE.md 7).
+//! - [`recommend`]: the insole recommendation: a stiffness meeting a target on the predicted effects (issue 7).
 //! - [`stats`]: the linear mixed model (SCIENCE.md 7).
 //! - [`synth`]: synthetic trials with known truth (markers, pressure, motion) for accuracy tests.
 //! - [`trial`]: the upload metadata schema, plate pose and marker sets (CONVENTIONS.md).
@@ -28,6 +29,7 @@ pub mod insoles;
 pub mod model;
 pub mod outcomes;
 pub mod pressure;
+pub mod recommend;
 pub mod recording;
 pub mod stats;
 pub mod synth;

@@ -51,6 +51,10 @@
 //!    converges to a stationary point (Torczon 1997, SIAM J. Optim. 7(1)); it
 //!    is a local refinement of the grid's best point, not a global optimum.
 //!
+//! A simulation that fails at a point (e.g. the integrator's step underflow)
+//! leaves that point out, recorded in [`Recommendation::search`] with its
+//! error; only if every grid point fails is the answer an error.
+//!
 //! Known limits: the effect is the model's prediction (SCIENCE.md 6); the
 //! spread is over the given trials only (no model-parameter uncertainty).
 
@@ -505,10 +509,13 @@ pub struct SearchPoint {
     pub bending: f64,
     /// k_T, N m/rad.
     pub torsion: f64,
-    /// Score (smallest margin), degrees.
-    pub score_deg: f64,
+    /// Score (smallest margin), degrees; None if a simulation failed.
+    pub score_deg: Option<f64>,
     /// `grid` or `refinement`.
     pub stage: String,
+    /// The failure, if a simulation at this point failed (the point is then
+    /// left out of the search).
+    pub error: Option<String>,
 }
 
 /// The recommendation (JSON body of `POST /v1/patients/{id}/insole-recommendation`).
@@ -686,7 +693,7 @@ fn evaluate_all(
     model: &dyn EffectModel,
     points: &[Insole],
     threads: usize,
-) -> Result<Vec<Vec<PhaseEffects>>, RecommendError> {
+) -> Vec<Result<Vec<PhaseEffects>, RecommendError>> {
     let threads = threads.max(1).min(points.len().max(1));
     let next = std::sync::atomic::AtomicUsize::new(0);
     let mut results: Vec<Option<Result<Vec<PhaseEffects>, RecommendError>>> =
@@ -727,6 +734,42 @@ fn evaluate_all(
         .collect()
 }
 
+/// Scores evaluated points into `seen` and `search`; a failed simulation is
+/// recorded (score None, its error) and left out of the search.
+#[allow(clippy::too_many_arguments)]
+fn record(
+    target: &Target,
+    every: bool,
+    stage: &str,
+    points: &[Insole],
+    evals: Vec<Result<Vec<PhaseEffects>, RecommendError>>,
+    seen: &mut Vec<(Insole, Vec<PhaseEffects>, f64)>,
+    search: &mut Vec<SearchPoint>,
+    first_error: &mut Option<RecommendError>,
+) {
+    for (p, e) in points.iter().zip(evals) {
+        let (score_deg, error) = match e {
+            Ok(e) => {
+                let sc = score(target, &e, every);
+                seen.push((*p, e, sc));
+                (Some(sc), None)
+            }
+            Err(err) => {
+                let msg = err.to_string();
+                first_error.get_or_insert(err);
+                (None, Some(msg))
+            }
+        };
+        search.push(SearchPoint {
+            bending: p.bending,
+            torsion: p.torsion,
+            score_deg,
+            stage: stage.into(),
+            error,
+        });
+    }
+}
+
 /// The search of [`recommend`] on any [`EffectModel`] (module docs).
 pub fn recommend_with(
     model: &dyn EffectModel,
@@ -751,27 +794,28 @@ pub fn recommend_with(
     let every = options.require_every_trial;
     let mut search = Vec::new();
     let mut seen: Vec<(Insole, Vec<PhaseEffects>, f64)> = Vec::new();
-    for (p, e) in grid
-        .iter()
-        .zip(evaluate_all(model, &grid, options.threads)?)
-    {
-        let s = score(target, &e, every);
-        search.push(SearchPoint {
-            bending: p.bending,
-            torsion: p.torsion,
-            score_deg: s,
-            stage: "grid".into(),
-        });
-        seen.push((*p, e, s));
-    }
+    let mut first_error = None;
+    let evals = evaluate_all(model, &grid, options.threads);
+    record(
+        target,
+        every,
+        "grid",
+        &grid,
+        evals,
+        &mut seen,
+        &mut search,
+        &mut first_error,
+    );
     // Best grid point (first on ties: the grid's order).
-    let mut best = 0;
-    for (i, (_, _, s)) in seen.iter().enumerate() {
-        if *s > seen[best].2 {
-            best = i;
+    let mut best: Option<(Insole, Vec<PhaseEffects>, f64)> = None;
+    for p in &seen {
+        if best.as_ref().is_none_or(|b| p.2 > b.2) {
+            best = Some(p.clone());
         }
     }
-    let (mut centre, mut centre_effects, mut centre_score) = seen[best].clone();
+    let Some((mut centre, mut centre_effects, mut centre_score)) = best else {
+        return Err(first_error.unwrap_or(RecommendError::Options("nothing simulated".into())));
+    };
     let mut step = options.initial_step;
     let mut refined = 0usize;
     let clamp = |v: f64, r: [f64; 2]| v.clamp(r[0], r[1]);
@@ -789,25 +833,25 @@ pub fn recommend_with(
                 bending: clamp(centre.bending + db, options.bending_range),
                 torsion: clamp(centre.torsion + dt, options.torsion_range),
             };
-            let known = seen.iter().any(|(q, _, _)| {
+            let known = search.iter().any(|q| {
                 (q.bending - p.bending).abs() < 1e-9 && (q.torsion - p.torsion).abs() < 1e-9
             }) || cand.iter().any(|q: &Insole| q == &p);
             if !known && refined + cand.len() < options.max_refinement_points {
                 cand.push(p);
             }
         }
-        let evals = evaluate_all(model, &cand, options.threads)?;
+        let evals = evaluate_all(model, &cand, options.threads);
         refined += cand.len();
-        for (p, e) in cand.iter().zip(evals) {
-            let s = score(target, &e, every);
-            search.push(SearchPoint {
-                bending: p.bending,
-                torsion: p.torsion,
-                score_deg: s,
-                stage: "refinement".into(),
-            });
-            seen.push((*p, e, s));
-        }
+        record(
+            target,
+            every,
+            "refinement",
+            &cand,
+            evals,
+            &mut seen,
+            &mut search,
+            &mut first_error,
+        );
         // The best of the centre's four neighbours, simulated now or before.
         let mut improved = false;
         for (p, e, s) in &seen {

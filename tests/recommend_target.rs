@@ -273,3 +273,49 @@ fn bad_options_and_no_trials() {
     ));
     assert!(podokin::recommend::recommend(&[], &t, &RecommendOptions::default()).is_err());
 }
+
+/// [`Linear`] whose simulation fails at k_B = 60 (as the integrator can).
+struct FailsAt60(Linear);
+
+impl EffectModel for FailsAt60 {
+    fn trial_count(&self) -> usize {
+        self.0.trial_count()
+    }
+    fn effects(&self, i: Insole) -> Result<Vec<PhaseEffects>, RecommendError> {
+        if i.bending == 60.0 {
+            Err(RecommendError::Options("step failed".into()))
+        } else {
+            self.0.effects(i)
+        }
+    }
+}
+
+#[test]
+fn failed_simulations_are_recorded_and_skipped() {
+    let t = Target::from_json(ADDUCTION_2).unwrap();
+    let m = FailsAt60(Linear { scales: vec![1.0] });
+    let r = recommend_with(&m, &t, &RecommendOptions::default()).unwrap();
+    let failed: Vec<_> = r.search.iter().filter(|p| p.error.is_some()).collect();
+    assert_eq!(failed.len(), 6, "the six k_B = 60 grid points");
+    assert!(failed.iter().all(|p| p.score_deg.is_none()));
+    // Refinement from the best surviving grid point (50, 6; score 1.7)
+    // climbs towards the optimum (63.2, 6) but cannot pass the failing k_B = 60.
+    assert_eq!(r.verdict, Verdict::Achieved);
+    assert!(r.score_deg > 1.7 + 0.2, "{}", r.score_deg);
+    assert!(
+        r.stiffness.bending < 60.0 && r.stiffness.bending > 55.0,
+        "{:?}",
+        r.stiffness
+    );
+    // Everything failing is an error, not an answer.
+    struct Never;
+    impl EffectModel for Never {
+        fn trial_count(&self) -> usize {
+            1
+        }
+        fn effects(&self, _: Insole) -> Result<Vec<PhaseEffects>, RecommendError> {
+            Err(RecommendError::Options("step failed".into()))
+        }
+    }
+    assert!(recommend_with(&Never, &t, &RecommendOptions::default()).is_err());
+}

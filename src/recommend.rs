@@ -104,7 +104,10 @@ pub enum ConstraintKind {
 }
 
 /// One validated constraint on the insole - barefoot difference, degrees.
+/// Serialises to the explicit input form (`kind` and `value_deg`), so a
+/// serialised [`Target`] parses back to itself.
 #[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(into = "ConstraintOut")]
 pub struct Constraint {
     /// Joint name (`tibia_calcaneus`, `calcaneus_midfoot`, `midfoot_forefoot`).
     pub joint: String,
@@ -114,8 +117,8 @@ pub struct Constraint {
     pub phases: Vec<String>,
     /// The kind.
     pub kind: ConstraintKind,
-    /// `[lo, hi]` in degrees: `[v, +inf]` for at_least, `[-inf, v]` for
-    /// at_most (serialised with `null` for the open end).
+    /// `[lo, hi]` in degrees; None is the open end (at_least: `[v, None]`,
+    /// at_most: `[None, v]`).
     pub bounds_deg: [Option<f64>; 2],
     #[serde(skip)]
     joint_index: usize,
@@ -142,6 +145,33 @@ impl Constraint {
         let lo = self.bounds_deg[0].map_or(f64::INFINITY, |lo| effect - lo);
         let hi = self.bounds_deg[1].map_or(f64::INFINITY, |hi| hi - effect);
         lo.min(hi)
+    }
+}
+
+/// The serialised form of a [`Constraint`].
+#[derive(Serialize)]
+struct ConstraintOut {
+    joint: String,
+    plane: String,
+    phases: Vec<String>,
+    kind: ConstraintKind,
+    value_deg: serde_json::Value,
+}
+
+impl From<Constraint> for ConstraintOut {
+    fn from(c: Constraint) -> ConstraintOut {
+        let value_deg = match (c.kind, c.bounds_deg) {
+            (ConstraintKind::Within, [lo, hi]) => serde_json::json!([lo, hi]),
+            (ConstraintKind::AtLeast, [lo, _]) => serde_json::json!(lo),
+            (ConstraintKind::AtMost, [_, hi]) => serde_json::json!(hi),
+        };
+        ConstraintOut {
+            joint: c.joint,
+            plane: c.plane,
+            phases: c.phases,
+            kind: c.kind,
+            value_deg,
+        }
     }
 }
 
@@ -415,6 +445,25 @@ pub struct RecommendOptions {
     pub threads: usize,
 }
 
+/// Most grid points one recommendation simulates (a 20 x 20 grid; the default has 54).
+pub const MAX_GRID_POINTS: usize = 400;
+/// Most refinement points one recommendation simulates.
+pub const MAX_REFINEMENT_POINTS: usize = 200;
+/// Most worker threads.
+pub const MAX_THREADS: usize = 64;
+
+/// The body of `POST /v1/patients/{id}/insole-recommendation`:
+/// `{"target": {"constraints": [...]}, "options": {...}}` (options optional,
+/// every field of [`RecommendOptions`] optional).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RecommendationRequest {
+    /// The target.
+    pub target: Target,
+    /// Search options (defaults: the thesis' 54-point grid, the thesis box).
+    #[serde(default)]
+    pub options: RecommendOptions,
+}
+
 /// The thesis' 54 combinations k_B 10..90 x k_T 1..6.
 pub fn thesis_54() -> Vec<Insole> {
     crate::insoles::thesis_69()
@@ -654,6 +703,15 @@ fn check_options(o: &RecommendOptions) -> Result<(), RecommendError> {
         return Err(RecommendError::Options(
             "ranges must be finite [lo, hi] with 0 <= lo <= hi".into(),
         ));
+    }
+    // Bounds on the work one request may ask for (an HTTP body sets these).
+    if o.grid.len() > MAX_GRID_POINTS
+        || o.max_refinement_points > MAX_REFINEMENT_POINTS
+        || o.threads > MAX_THREADS
+    {
+        return Err(RecommendError::Options(format!(
+            "at most {MAX_GRID_POINTS} grid points, {MAX_REFINEMENT_POINTS} refinement points, {MAX_THREADS} threads"
+        )));
     }
     let pos = |s: [f64; 2]| s.iter().all(|v| v.is_finite() && *v > 0.0);
     if !pos(o.initial_step) || !pos(o.min_step) {

@@ -319,3 +319,25 @@ fn failed_simulations_are_recorded_and_skipped() {
     }
     assert!(recommend_with(&Never, &t, &RecommendOptions::default()).is_err());
 }
+
+#[test]
+fn target_and_request_round_trip() {
+    let t = Target::from_json(ADDUCTION_2).unwrap();
+    let text = serde_json::to_string(&t).unwrap();
+    assert_eq!(Target::from_json(&text).unwrap(), t);
+    let req: podokin::recommend::RecommendationRequest = serde_json::from_str(&format!(
+        r#"{{"target": {ADDUCTION_2}, "options": {{"max_refinement_points": 4}}}}"#
+    ))
+    .unwrap();
+    assert_eq!(req.target, t);
+    assert_eq!(req.options.max_refinement_points, 4);
+    assert_eq!(req.options.grid.len(), 54);
+    let too_much = RecommendOptions {
+        max_refinement_points: 100_000,
+        ..RecommendOptions::default()
+    };
+    assert!(matches!(
+        recommend_with(&Linear { scales: vec![1.0] }, &t, &too_much),
+        Err(RecommendError::Options(_))
+    ));
+}

@@ -12,6 +12,7 @@
 //! - [`insoles`]: reference torques, stance simulations, sweeps (SCIENCE.md 6).
 //! - [`moments`]: joint moments from the GRF split over the pressure regions and inverse dynamics, Nm/kg (SCIENCE.md 7, chapter 4).
 //! - [`outcomes`]: stance phases P1-P4, 101-point curves, phase means, insole - barefoot differences (SCIENCE.md 7).
+//! - [`recommend`]: the insole recommendation: a stiffness meeting a target on the predicted effects (issue 7).
 //! - [`stats`]: the linear mixed model (SCIENCE.md 7).
 //! - [`synth`]: synthetic trials with known truth (markers, pressure, motion) for accuracy tests.
 //! - [`trial`]: the upload metadata schema, plate pose and marker sets (CONVENTIONS.md).
@@ -30,6 +31,7 @@ pub mod model;
 pub mod moments;
 pub mod outcomes;
 pub mod pressure;
+pub mod recommend;
 pub mod recording;
 pub mod stats;
 pub mod synth;

@@ -47,6 +47,12 @@ pub enum Command {
     Predict(PredictArgs),
     /// Joint moments (Nm/kg) of a trial directory (pressure.apd, grf.mot, kinematics.mot or truth.mot).
     Moments(MomentsArgs),
+    /// Benchmarks that print figures.
+    Bench {
+        /// Which.
+        #[command(subcommand)]
+        which: BenchWhich,
+    },
     /// Fit a linear mixed model `y ~ 1 + A + B + (1 | G)` to a CSV file.
     Lmm(LmmArgs),
 }
@@ -221,6 +227,51 @@ fn run_estimate(a: EstimateArgs) -> Result<(), String> {
 fn run_moments(a: MomentsArgs) -> Result<(), String> {
     let summary = crate::moments::run_moments_cli(&a.trial, a.body_mass, &a.out).map_err(|e| e.to_string())?;
     println!("{summary}");
+    Ok(())
+}
+
+/// `bench` targets (the HTTP and queue figures are `cargo bench --bench api`).
+#[derive(Debug, Subcommand)]
+pub enum BenchWhich {
+    /// The accuracy table (thesis table 5.1 style) on synthetic trials, every marker set,
+    /// with OpenSim 4.6 IK as a column when the reference python is found.
+    Accuracy {
+        /// Synthetic trials.
+        #[arg(long, default_value_t = 20)]
+        trials: usize,
+        /// First seed.
+        #[arg(long, default_value_t = 1000)]
+        seed: u64,
+    },
+    /// Estimation time per stance (120 frames, 64 x 64 plate) and OpenSim IK's on the same frames.
+    Estimate {
+        /// Marker frames.
+        #[arg(long, default_value_t = 120)]
+        frames: usize,
+    },
+}
+
+/// The reference python (OpenSim): `PODOKIN_PYTHON`, else tests/python/ensure_venv.sh's.
+fn reference_python() -> Option<std::path::PathBuf> {
+    if let Ok(p) = std::env::var("PODOKIN_PYTHON") {
+        return Some(p.into());
+    }
+    let out = std::process::Command::new("bash").arg("tests/python/ensure_venv.sh").output().ok()?;
+    let p = String::from_utf8_lossy(&out.stdout).trim().lines().last()?.to_string();
+    (out.status.success() && !p.is_empty()).then(|| p.into())
+}
+
+fn run_bench(which: BenchWhich) -> Result<(), String> {
+    let python = reference_python();
+    match which {
+        BenchWhich::Accuracy { trials, seed } => {
+            let report = crate::estimator::accuracy::accuracy_table_with_progress(trials, seed, python.as_deref(), &mut |line| eprintln!("{line}"));
+            println!("{report}");
+        }
+        BenchWhich::Estimate { frames } => {
+            println!("{}", crate::estimator::accuracy::speed_benchmark(frames, python.as_deref())?);
+        }
+    }
     Ok(())
 }
 
@@ -485,6 +536,7 @@ pub async fn run(cli: Cli) -> Result<(), String> {
         Command::Estimate(args) => run_estimate(args),
         Command::Moments(args) => run_moments(args),
         Command::Predict(args) => run_predict(args),
+        Command::Bench { which } => run_bench(which),
         Command::Openapi => {
             use utoipa::OpenApi;
             let doc = crate::api::ApiDoc::openapi().to_pretty_json().map_err(|e| e.to_string())?;

@@ -93,10 +93,19 @@ async fn keys_roles_and_audit(b: Backend) {
     assert_eq!(r.status(), 204);
     let r = app.client.get(app.url("/v1/patients")).bearer_auth(&uploader).send().await.unwrap();
     problem(r, 401, "auth.required").await;
-    // Erasure removes the patient.
+    // Erasure removes the patient with its trials, files, jobs and results.
+    let form = reqwest::multipart::Form::new()
+        .part("pressure", reqwest::multipart::Part::bytes(common::footscan_walk()))
+        .text("metadata", json!({"side": "R"}).to_string());
+    let r = app.client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&app.admin_key).multipart(form).send().await.unwrap();
+    assert_eq!(r.status(), 202);
+    app.drain().await;
+    assert_eq!(app.count("result").await, 1);
     let r = app.client.delete(app.url(&format!("/v1/patients/{pid}"))).bearer_auth(&app.admin_key).send().await.unwrap();
     assert_eq!(r.status(), 204);
-    assert_eq!(app.count("patient").await, 0);
+    for table in ["patient", "trial", "trial_file", "job", "result"] {
+        assert_eq!(app.count(table).await, 0, "{table} erased");
+    }
     app.stop().await;
 }
 

@@ -205,6 +205,13 @@ async fn every_format_uploads_and_ingests(b: Backend) {
     let c3d = std::fs::read(shared_data("c3d/Gait.c3d")).unwrap();
     let r = post_trial(&app, &pid, form(Some(footscan_walk()), Some(c3d), Some(json!({"side": "R", "marker_set": "none"})))).await;
     assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
+    // C3D force plates as the grf part (Eb015pi.c3d: two type-2 plates).
+    let c3d_plates = std::fs::read(shared_data("c3d/Eb015pi.c3d")).unwrap();
+    let f = form(Some(footscan_walk()), None, Some(json!({"side": "R", "marker_set": "none"}))).part("grf", Part::bytes(c3d_plates));
+    let r = post_trial(&app, &pid, f).await;
+    assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(v["trial"]["parse_summary"]["grf"]["plates"], 2);
     let trc = std::fs::read(shared_data("multisegment-running/S46_trial02.trc")).unwrap();
     let grf = std::fs::read(shared_data("multisegment-running/S46_trial02_grf.mot")).unwrap();
     let f = form(Some(footscan_walk()), Some(trc), Some(json!({"side": "R", "marker_set": "none"})))
@@ -215,9 +222,9 @@ async fn every_format_uploads_and_ingests(b: Backend) {
     assert!(v["trial"]["parse_summary"]["grf"]["samples"].as_u64().unwrap() > 100);
     app.drain().await;
     let (ok,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE state = 'succeeded'").fetch_one(&app.db.pool).await.unwrap();
-    assert_eq!(ok, 4);
+    assert_eq!(ok, 5);
     let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial_file").fetch_one(&app.db.pool).await.unwrap();
-    assert_eq!(n, 2 + 2 + 3);
+    assert_eq!(n, 2 + 2 + 2 + 3);
     // The CSV's comment line was removed before storage.
     let (content,): (Vec<u8>,) = sqlx::query_as("SELECT content FROM trial_file WHERE format = 'podokin_csv'").fetch_one(&app.db.pool).await.unwrap();
     assert!(!String::from_utf8_lossy(&content).contains("free text"));

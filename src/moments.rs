@@ -334,12 +334,7 @@ fn region_name(r: Region) -> &'static str {
 }
 
 fn region_index(r: Region) -> usize {
-    match r {
-        Region::Calcaneus => 0,
-        Region::Midfoot => 1,
-        Region::Forefoot => 2,
-        Region::Toes => 3,
-    }
+    r.index()
 }
 
 /// Savitzky-Golay weights of a cubic over `w = 2m + 1` frames: for each

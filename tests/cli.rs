@@ -13,18 +13,11 @@ fn temp_dir(tag: &str) -> std::path::PathBuf {
     d
 }
 
-/// The venv python for the OpenSim checks (same rule as the other python tests).
+#[path = "support/python.rs"]
+mod support_python;
+
 fn python() -> Option<String> {
-    if std::env::var("PODOKIN_SKIP_PYTHON").as_deref() == Ok("1") {
-        println!("SKIPPED: PODOKIN_SKIP_PYTHON=1");
-        return None;
-    }
-    if let Ok(p) = std::env::var("PODOKIN_PYTHON") {
-        return Some(p);
-    }
-    let out = Command::new("bash").arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/ensure_venv.sh")).output().expect("ensure_venv");
-    assert!(out.status.success(), "ensure_venv failed");
-    Some(String::from_utf8_lossy(&out.stdout).trim().to_string())
+    support_python::reference_python("OpenSim loading of the export")
 }
 
 #[test]

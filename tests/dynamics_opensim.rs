@@ -20,32 +20,11 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::process::Command;
 
+#[path = "support/python.rs"]
+mod support_python;
+
 fn python() -> Option<String> {
-    if std::env::var("PODOKIN_SKIP_PYTHON").as_deref() == Ok("1") {
-        println!("SKIPPED: PODOKIN_SKIP_PYTHON=1, OpenSim dynamics agreement not checked");
-        return None;
-    }
-    if let Ok(p) = std::env::var("PODOKIN_PYTHON") {
-        return Some(p);
-    }
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/ensure_venv.sh");
-    let out = Command::new("bash")
-        .arg(script)
-        .output()
-        .expect("run ensure_venv.sh");
-    assert!(
-        out.status.success(),
-        "ensure_venv.sh failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    Some(
-        String::from_utf8_lossy(&out.stdout)
-            .lines()
-            .last()
-            .unwrap_or("")
-            .trim()
-            .to_string(),
-    )
+    support_python::reference_python("OpenSim dynamics agreement")
 }
 
 fn xyz(r: &nalgebra::UnitQuaternion<f64>) -> [f64; 3] {

@@ -116,32 +116,11 @@ fn write_case(
     case
 }
 
+#[path = "support/python.rs"]
+mod support_python;
+
 fn python() -> Option<String> {
-    if std::env::var("PODOKIN_SKIP_PYTHON").as_deref() == Ok("1") {
-        println!("SKIPPED: PODOKIN_SKIP_PYTHON=1, OpenSim agreement not checked");
-        return None;
-    }
-    if let Ok(p) = std::env::var("PODOKIN_PYTHON") {
-        return Some(p);
-    }
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/ensure_venv.sh");
-    let out = Command::new("bash")
-        .arg(script)
-        .output()
-        .expect("run tests/python/ensure_venv.sh");
-    assert!(
-        out.status.success(),
-        "ensure_venv.sh failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let path = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .last()
-        .unwrap_or("")
-        .trim()
-        .to_string();
-    assert!(!path.is_empty(), "ensure_venv.sh printed no python path");
-    Some(path)
+    support_python::reference_python("OpenSim kinematics agreement")
 }
 
 #[test]

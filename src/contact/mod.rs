@@ -84,29 +84,10 @@ pub use virtual_points::{
 };
 
 /// The four contact regions of the sole (thesis 5.3.3: calcaneus, midfoot,
-/// forefoot, toes), one ellipsoid each.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Region {
-    /// Heel, under the calcaneus.
-    Calcaneus,
-    /// Under the navicular, cuboid and cuneiforms (lateral arch).
-    Midfoot,
-    /// Under the metatarsal heads.
-    Forefoot,
-    /// Under the phalanges.
-    Toes,
-}
+/// forefoot, toes), one ellipsoid each: the pressure analysis' regions (one home).
+pub use crate::pressure::Region;
 
 impl Region {
-    /// All four regions, proximal to distal.
-    pub const ALL: [Region; 4] = [
-        Region::Calcaneus,
-        Region::Midfoot,
-        Region::Forefoot,
-        Region::Toes,
-    ];
-
     /// Position in [`Region::ALL`].
     pub fn index(self) -> usize {
         match self {

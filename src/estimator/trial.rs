@@ -406,23 +406,9 @@ pub fn resample_vertical_force(f: &ForceRecording, t_s: f64) -> Option<f64> {
     sum.is_finite().then_some(sum)
 }
 
-/// Converts the pressure analysis' masks to the contact model's.
+/// The pressure analysis' masks in the contact model's form (same regions).
 fn contact_masks(m: &crate::pressure::masks::RegionMasks) -> RegionMasks {
-    use crate::pressure::masks::Region as P;
-    RegionMasks {
-        region_of_cell: m
-            .regions
-            .iter()
-            .map(|r| {
-                r.map(|r| match r {
-                    P::Calcaneus => Region::Calcaneus,
-                    P::Midfoot => Region::Midfoot,
-                    P::Forefoot => Region::Forefoot,
-                    P::Toes => Region::Toes,
-                })
-            })
-            .collect(),
-    }
+    RegionMasks { region_of_cell: m.regions.clone() }
 }
 
 /// Estimates all coordinates over the trial's stance (module docs).

@@ -402,7 +402,11 @@ pub const PLANES: [(Plane, &str); 3] = [
     (Plane::Transverse, "transverse"),
 ];
 /// Phase bounds on the 101-point curve, inclusive (SCIENCE.md section 7).
-pub const PHASES: [(usize, usize); 4] = [(0, 16), (17, 42), (43, 66), (67, 100)];
+pub const PHASES: [(usize, usize); 4] = {
+    // One home for the phase boundaries: crate::outcomes::PHASES.
+    let p = crate::outcomes::PHASES;
+    [(p[0].1, p[0].2), (p[1].1, p[1].2), (p[2].1, p[2].2), (p[3].1, p[3].2)]
+};
 
 impl AngleCurves {
     /// Curves from frames of q (normalised to 101 points by linear interpolation).

@@ -45,7 +45,7 @@ use super::footprint::{half_extent_m, Footprint};
 use super::stance::{centre_m, is_active};
 
 /// The four regions of the contact model (SCIENCE.md 4 step 3).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Region {
     /// Under the calcaneus (heel).

@@ -3,8 +3,6 @@
 //! outputs, sized once, and the per-moment curves). Counting global
 //! allocator, thread-local counter, one test in this file.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 
 use podokin::model;
 use podokin::moments::{joint_moments, MomentOptions, PressureInput};
@@ -15,32 +13,9 @@ use podokin::recording::{
 };
 use podokin::trial::PlatePose;
 
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn allocations() -> usize {
-    ALLOCATIONS.with(|c| c.get())
-}
+#[path = "support/alloc.rs"]
+mod counting_alloc;
+use counting_alloc::allocations;
 
 /// Allocations of one `joint_moments` call on a static trial of `frames`
 /// frames: heel and forefoot loaded, 800 N vertical GRF.

@@ -28,7 +28,6 @@
 //! `PODOKIN_BENCH_SECONDS` per level and operation (default 3).
 
 use podokin::config::Config;
-use podokin::recording::*;
 use podokin::store::Db;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -43,49 +42,9 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[i.min(sorted.len() - 1)]
 }
 
-/// A footscan APD walk: `steps` stances (0.6 s each, a pressure blob moving
-/// heel to toe), 1 s apart, on a `rows` x `cols` grid of 7.62 x 5.08 mm
-/// cells at 100 Hz (the same shape as tests/common footscan_walk).
+/// The service-test pressure walk (one home: podokin::synth::blob_walk_apd).
 fn footscan_walk(rows: usize, cols: usize, steps: usize) -> Vec<u8> {
-    let frames = steps * 100;
-    let mut frames_pa = vec![0.0; rows * cols * frames];
-    for k in 0..frames {
-        let phase = k % 100;
-        if !(10..70).contains(&phase) {
-            continue;
-        }
-        let s = (phase - 10) as f64 / 60.0;
-        let centre_row = rows as f64 * (0.15 + 0.65 * s);
-        for r in 0..rows {
-            for c in 0..cols {
-                let dr = (r as f64 - centre_row) / (rows as f64 / 8.0);
-                let dc = (c as f64 - (cols as f64 - 1.0) / 2.0) / (cols as f64 / 5.0);
-                let d2 = dr * dr + dc * dc;
-                if d2 < 1.0 {
-                    frames_pa[(k * rows + r) * cols + c] = 250_000.0 * (1.0 - d2);
-                }
-            }
-        }
-    }
-    let rec = PressureRecording {
-        grid: PressureGrid {
-            rows,
-            cols,
-            row_pitch_m: 0.00762,
-            col_pitch_m: 0.00508,
-            first_cell: (0, 0),
-            active: vec![true; rows * cols],
-        },
-        times_s: (0..frames).map(|k| k as f64 * 0.01).collect(),
-        frames_pa,
-        peak_pa: None,
-        placement: SensorPlacement::FloorPlate,
-        side: Some(Side::R),
-        format: PressureFormat::FootscanApd,
-    };
-    let mut out = Vec::new();
-    podokin::formats::write_footscan_apd(&rec, &mut out).expect("write apd");
-    out
+    podokin::synth::blob_walk_apd(rows, cols, steps).expect("write apd")
 }
 
 /// (VmRSS, VmHWM) in MiB from /proc/<pid>/status.

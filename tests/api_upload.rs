@@ -47,7 +47,7 @@ async fn upload_ingest_result(b: Backend) {
     assert_eq!(v["job"]["state"], "queued");
     assert_eq!(v["job"]["queue_position"], 0);
     assert_eq!(v["trial"]["parse_summary"]["pressure"]["rows"], 40);
-    assert_eq!(v["trial"]["parse_summary"]["pressure"]["frames"], 80);
+    assert_eq!(v["trial"]["parse_summary"]["pressure"]["frames"], 100);
     // Not computed yet.
     let r = app.client.get(app.url(&format!("/v1/trials/{trial_id}/pressure-analysis"))).bearer_auth(&app.admin_key).send().await.unwrap();
     problem(r, 409, "result.pending").await;
@@ -70,7 +70,7 @@ async fn upload_ingest_result(b: Backend) {
     let p = problem(r, 422, "query.invalid").await;
     assert_eq!(p["frame"], 999);
     let bin = app.client.get(app.url(&format!("/v1/trials/{trial_id}/pressure?format=binary"))).bearer_auth(&app.admin_key).send().await.unwrap().bytes().await.unwrap();
-    assert_eq!(bin.len(), 20 + 4 * 80 + 4 * 80 * 40 * 20);
+    assert_eq!(bin.len(), 20 + 4 * 100 + 4 * 100 * 40 * 20);
     app.stop().await;
 }
 

@@ -44,8 +44,11 @@
 //! from its column origin; the truth q uses the mirrored model's
 //! coordinates (anatomical values, so `tz` changes sign).
 
+pub mod blob;
 pub mod gait;
 pub mod sole;
+
+pub use blob::blob_walk_apd;
 
 use std::path::{Path, PathBuf};
 

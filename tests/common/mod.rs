@@ -201,39 +201,11 @@ macro_rules! both_backends {
     };
 }
 
-/// A small footscan APD walk: a pressure blob moving heel to toe over a
-/// 40 x 20 grid (7.62 x 5.08 mm cells), 100 Hz, with unloaded frames before
-/// and after the stance so stance detection has edges to find.
+/// A small footscan APD walk: 40 x 20 cells, 100 frames at 100 Hz, one
+/// stance (frames 10..70) with unloaded frames around it
+/// (podokin::synth::blob_walk_apd).
 pub fn footscan_walk() -> Vec<u8> {
-    use podokin::recording::*;
-    let (rows, cols, frames) = (40usize, 20usize, 80usize);
-    let mut frames_pa = vec![0.0; rows * cols * frames];
-    for k in 10..70 {
-        let s = (k - 10) as f64 / 60.0; // 0..1 over stance
-        let centre_row = 6.0 + 26.0 * s;
-        for r in 0..rows {
-            for c in 0..cols {
-                let dr = (r as f64 - centre_row) / 5.0;
-                let dc = (c as f64 - 9.5) / 4.0;
-                let d2 = dr * dr + dc * dc;
-                if d2 < 1.0 {
-                    frames_pa[(k * rows + r) * cols + c] = 250_000.0 * (1.0 - d2);
-                }
-            }
-        }
-    }
-    let rec = PressureRecording {
-        grid: PressureGrid { rows, cols, row_pitch_m: 0.00762, col_pitch_m: 0.00508, first_cell: (0, 0), active: vec![true; rows * cols] },
-        times_s: (0..frames).map(|k| k as f64 * 0.01).collect(),
-        frames_pa,
-        peak_pa: None,
-        placement: SensorPlacement::FloorPlate,
-        side: Some(Side::R),
-        format: PressureFormat::FootscanApd,
-    };
-    let mut out = Vec::new();
-    podokin::formats::write_footscan_apd(&rec, &mut out).expect("write apd");
-    out
+    podokin::synth::blob_walk_apd(40, 20, 1).expect("write apd")
 }
 
 /// Path of a file in ../shared/data.

@@ -26,6 +26,9 @@ export PODOKIN_PYTHON
 # Fuzz and property tests stay bounded in CI.
 export PODOKIN_FUZZ_CASES="${PODOKIN_FUZZ_CASES:-2000}"
 export PROPTEST_CASES="${PROPTEST_CASES:-256}"
+# A fixed seed makes CI's property tests reproducible (failures are kept in
+# tests/*.proptest-regressions and re-checked first).
+export PROPTEST_RNG_SEED="${PROPTEST_RNG_SEED:-20261213}"
 
 cargo test --locked --no-fail-fast -- --test-threads 2
 

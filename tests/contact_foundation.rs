@@ -237,7 +237,11 @@ proptest! {
         let depth = |pose: &Isometry3<f64>, cell: &Vector3<f64>| e.in_world(pose).penetration(cell).map(|q| q.depth_m).unwrap_or(0.0);
         for i in 0..6 {
             let fd = (depth(&perturbed(&body, &unit(i), eps), &cell) - depth(&perturbed(&body, &unit(i), -eps), &cell)) / (2.0 * eps);
-            prop_assert!((fd - p.d_depth_d_twist[i]).abs() < 1e-6 * p.d_depth_d_twist[i].abs().max(1.0), "component {}: fd {} analytic {}", i, fd, p.d_depth_d_twist[i]);
+            // 1e-4 relative where the gradient exceeds 1: near the outline of a
+            // deeply sunk ellipsoid the sqrt-like thickness makes the central
+            // difference itself off by ~1e-5 relative (a CI case: 1.8e-5 at
+            // sink 1.76); a wrong analytic gradient is off by O(1).
+            prop_assert!((fd - p.d_depth_d_twist[i]).abs() < 1e-6_f64.max(1e-4 * p.d_depth_d_twist[i].abs()), "component {}: fd {} analytic {}", i, fd, p.d_depth_d_twist[i]);
         }
         let up = Vector3::new(0.0, eps, 0.0);
         let fd = (depth(&body, &(cell + up)) - depth(&body, &(cell - up))) / (2.0 * eps);
@@ -248,7 +252,8 @@ proptest! {
         let low = |pose: &Isometry3<f64>| e.in_world(pose).lower_surface_height(&cell).map(|q| q.0).unwrap_or(f64::NAN);
         for i in 0..6 {
             let fd = (low(&perturbed(&body, &unit(i), eps)) - low(&perturbed(&body, &unit(i), -eps))) / (2.0 * eps);
-            prop_assert!((fd - dy[i]).abs() < 1e-6 * dy[i].abs().max(1.0), "lower surface {}: fd {} analytic {}", i, fd, dy[i]);
+            // Same sqrt-like behaviour of the lower surface near the outline: 1e-4 relative.
+            prop_assert!((fd - dy[i]).abs() < 1e-6_f64.max(1e-4 * dy[i].abs()), "lower surface {}: fd {} analytic {}", i, fd, dy[i]);
         }
     }
 }

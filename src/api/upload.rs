@@ -123,7 +123,7 @@ pub async fn create_trial(
         idempotency_key: idempotency_key.clone(),
         files: checked.files,
     };
-    let (trial_id, job_id) = match state.db.create_trial(&caller.clinic_id, &new_trial, state.cfg.max_attempts).await {
+    let (trial_id, job_id) = match state.db.create_trial(&caller.clinic_id, &new_trial, state.cfg.max_attempts, &caller.key_id).await {
         Err(StoreError::Conflict(_)) if idempotency_key.is_some() => {
             // A concurrent post with the same key won the race: answer with its trial.
             let key = idempotency_key.as_deref().unwrap_or_default();
@@ -133,7 +133,6 @@ pub async fn create_trial(
         r => r?,
     };
     state.wakeup.notify();
-    state.db.audit(&caller, "trial.create", Some(&patient_id), Some(&trial_id)).await?;
     tracing::info!(trial_id = %trial_id, job_id = %job_id, "trial accepted");
     let trial = state.db.get_trial(&caller.clinic_id, &trial_id).await?.ok_or_else(|| ApiError::not_found("trial"))?;
     let job = state.db.get_job(&caller.clinic_id, &job_id).await?.ok_or_else(|| ApiError::not_found("job"))?;

@@ -366,11 +366,15 @@ impl Db {
 
     /// Insert a trial, its files and its `ingest` job atomically; returns
     /// (trial id, job id). Nothing is written if any statement fails.
+    /// The audit entry (`trial.create` by `key_id`) is written in the same
+    /// transaction, so a trial is never stored without it, nor reported as
+    /// failed after it was stored.
     pub async fn create_trial(
         &self,
         clinic_id: &str,
         t: &NewTrial,
         ingest_max_attempts: i64,
+        key_id: &str,
     ) -> Result<(String, String), StoreError> {
         let trial_id = new_id();
         let now = now_ms();
@@ -407,6 +411,15 @@ impl Db {
             .await?;
         }
         let job_id = super::insert_job(&mut tx, clinic_id, Some(&trial_id), "ingest", &serde_json::json!({}), ingest_max_attempts).await?;
+        sqlx::query("INSERT INTO audit (clinic_id, key_id, action, patient_id, object_id, at_ms) VALUES ($1, $2, $3, $4, $5, $6)")
+            .bind(clinic_id)
+            .bind(key_id)
+            .bind("trial.create")
+            .bind(&t.patient_id)
+            .bind(&trial_id)
+            .bind(now)
+            .execute(&mut *tx)
+            .await?;
         tx.commit().await?;
         Ok((trial_id, job_id))
     }

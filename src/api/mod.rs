@@ -8,6 +8,7 @@
 mod cohort;
 mod handlers;
 mod openapi;
+mod predictions;
 mod problem;
 mod upload;
 
@@ -110,6 +111,8 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/trials/{id}/pressure-analysis", get(handlers::get_pressure_analysis))
         .route("/v1/trials/{id}/pressure", get(handlers::get_pressure))
         .route("/v1/trials/{id}/kinematics", get(handlers::get_kinematics))
+        .route("/v1/trials/{id}/insole-predictions", post(predictions::create_prediction).get(predictions::get_trial_predictions))
+        .route("/v1/patients/{id}/insole-predictions", get(predictions::get_patient_predictions))
         .route("/v1/jobs/{id}", get(handlers::get_job))
         .route("/v1/jobs/{id}/cancel", post(handlers::cancel_job))
         .route("/v1/keys", post(handlers::create_key).get(handlers::list_keys))

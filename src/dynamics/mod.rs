@@ -34,11 +34,15 @@
 //!   [`Bushing`] (the insole), [`Controllers`] (k_p, k_v correction),
 //!   [`CoordinateLimits`]: each adds its generalised forces into a `tau` slice.
 //! - [`integrate`]: an error-controlled Dormand-Prince 5(4) integrator with a
-//!   step floor that fails with [`DynamicsError::StepFailed`].
+//!   step floor that fails with [`DynamicsError::StepFailed`] (non-stiff runs,
+//!   the OpenSim comparisons).
+//! - [`rosenbrock`]: the linearly implicit ROS2 W-method for the stiff stance
+//!   simulations with contact (same failure contract).
 
 mod forces;
 pub mod integrate;
 mod rigid;
+pub mod rosenbrock;
 
 pub use forces::{
     blankevoort_force, Bushing, BushingParameters, Controllers, CoordinateLimits,

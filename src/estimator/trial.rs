@@ -224,6 +224,27 @@ pub struct TrialKinematics {
     pub non_converged_frames: Vec<usize>,
     /// Things the user should know.
     pub warnings: Vec<String>,
+    /// What the insole prediction needs to rebuild this stance
+    /// ([`crate::insoles::StanceTrial::from_kinematics`]): the full contact
+    /// model, the plate's grid and pose. `None` in results stored before it
+    /// was kept.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contact_full: Option<FullContact>,
+}
+
+/// The estimated contact in full (ellipsoid axes and bodies included), in
+/// the plate's own grid and the lab frame of its pose.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FullContact {
+    /// The contact ellipsoids as fitted, placed and stiffened (no damping:
+    /// the estimator is quasi-static).
+    pub model: ContactModel,
+    /// The pressure plate's grid.
+    pub grid: crate::recording::PressureGrid,
+    /// The plate's pose in the lab.
+    pub plate_pose: crate::contact::PlatePose,
+    /// Ground height above the plate surface, m.
+    pub ground_height_m: f64,
 }
 
 /// Why a trial could not be estimated. [`EstimateTrialError::code`] gives
@@ -896,6 +917,12 @@ pub fn estimate_trial(
         },
         non_converged_frames,
         warnings,
+        contact_full: Some(FullContact {
+            model: contact.clone(),
+            grid: rec.grid.clone(),
+            plate_pose: meta.plate_pose,
+            ground_height_m: ground,
+        }),
     })
 }
 
@@ -1132,8 +1159,9 @@ fn parse_err(path: &Path, e: impl std::fmt::Display) -> CliError {
 
 /// `podokin estimate`: reads the files, runs [`estimate_trial`] and writes
 /// `out_dir/kinematics.mot` (all coordinates, rotations in degrees, one row
-/// per marker frame of stance) and `out_dir/summary.json` (the whole
-/// [`TrialKinematics`]). `model`: `None` or `"builtin"` for the built-in
+/// per marker frame of stance), `out_dir/summary.json` (the whole
+/// [`TrialKinematics`], with the full contact model `podokin predict`
+/// needs) and, for an `.osim` model, a copy as `out_dir/model.osim`. `model`: `None` or `"builtin"` for the built-in
 /// model (mirrored for a left foot, scaled to the footprint), else an
 /// `.osim` file used as is. `side`: else the pressure file's. Without
 /// `plate_pose` the default pose applies (CONVENTIONS.md: origin 0, rows
@@ -1171,16 +1199,17 @@ pub fn run_estimate_cli(
             ))
         })?,
     };
+    let mut model_xml = None;
     let model = match model {
         None | Some("builtin") => None,
         Some(path) => {
             let p = Path::new(path);
             let xml = String::from_utf8(read(p)?).map_err(|e| parse_err(p, e))?;
-            Some(
-                crate::model::import_osim(&xml)
-                    .map_err(|e| parse_err(p, e))?
-                    .0,
-            )
+            let m = crate::model::import_osim(&xml)
+                .map_err(|e| parse_err(p, e))?
+                .0;
+            model_xml = Some(xml);
+            Some(m)
         }
     };
     let pose = match plate_pose {
@@ -1227,6 +1256,10 @@ pub fn run_estimate_cli(
     write("kinematics.mot", &mot)?;
     let json = serde_json::to_vec_pretty(&k).map_err(|e| CliError::Usage(e.to_string()))?;
     write("summary.json", &json)?;
+    // `podokin predict --trial out_dir` simulates on the same model.
+    if let Some(xml) = &model_xml {
+        write("model.osim", xml.as_bytes())?;
+    }
     Ok(format!(
         "estimated {} frames of stance ({:.3}-{:.3} s) with marker set {}; {} did not converge; wrote {} and {}",
         k.frames.len(),

@@ -14,9 +14,10 @@
 //!    **prescribed motion** (their generalised forces are the residuals the
 //!    prescribed motion needs; RMS reported in [`ReferenceTorques::residual_rms`]).
 //!    This replaces OpenSim's RRA.
-//! 3. **Forward simulation** ([`simulate_stance`]): shank prescribed, the 8
-//!    foot coordinates integrated with the error-controlled Dormand-Prince
-//!    integrator of [`crate::dynamics::integrate`] under
+//! 3. **Forward simulation** ([`Prediction::simulate`]): shank prescribed, the 8
+//!    foot coordinates integrated with the linearly implicit, error-controlled
+//!    ROS2 integrator of [`crate::dynamics::rosenbrock`] (the stiff contact
+//!    would hold an explicit method to ~1e-5 s steps) under
 //!    `tau_ref(t) + tau_controller + Q_ligaments + Q_contact + Q_insole + Q_limits`.
 //!    Between frames the reference is the cubic Hermite curve through the
 //!    frames' smoothed q and qdot; the reference torques are evaluated on it at
@@ -37,7 +38,8 @@ mod synthetic;
 pub use synthetic::{synthetic_trial, SyntheticTrialOptions};
 
 use crate::contact::{evaluate, ContactModel, ContactPlate, ContactWorkspace};
-use crate::dynamics::integrate::{Integrator, IntegratorSettings, IntegratorStats};
+use crate::dynamics::integrate::IntegratorStats;
+use crate::dynamics::rosenbrock::{Rosenbrock, RosenbrockSettings};
 use crate::dynamics::{
     Bushing, BushingParameters, Controllers, CoordinateLimits, DynamicsError, DynamicsWorkspace,
     LigamentParameters, Ligaments,
@@ -70,6 +72,9 @@ pub enum PredictError {
     /// Reading or writing files (CLI).
     #[error("io: {0}")]
     Io(String),
+    /// The caller asked the sweep to stop.
+    #[error("cancelled")]
+    Cancelled,
     /// One simulation of a sweep failed (barefoot when both stiffnesses are None).
     #[error(
         "simulation with bending {bending:?} N m/rad, torsion {torsion:?} N m/rad failed: {source}"
@@ -469,8 +474,8 @@ pub struct Prediction<'a> {
     trial: &'a StanceTrial,
     reference: ReferenceTorques,
     ligament_params: LigamentParameters,
-    /// Integrator settings for every run.
-    pub settings: IntegratorSettings,
+    /// Integrator settings for every run (ROS2, [`crate::dynamics::rosenbrock`]).
+    pub settings: RosenbrockSettings,
 }
 
 /// One stance simulation's result.
@@ -493,14 +498,7 @@ impl<'a> Prediction<'a> {
             trial,
             reference,
             ligament_params,
-            settings: IntegratorSettings {
-                rtol: 1e-5,
-                atol: 1e-7,
-                max_step_s: 2e-3,
-                min_step_s: 1e-8,
-                initial_step_s: 1e-4,
-                max_steps: 500_000,
-            },
+            settings: RosenbrockSettings::default(),
         })
     }
 
@@ -559,67 +557,79 @@ impl<'a> Prediction<'a> {
         let mut passive = vec![0.0; n];
         let mut ws_ref = DynamicsWorkspace::new(model);
         let mut contact_ref = ContactForces::new(self.trial);
-        let mut integ = Integrator::new(2 * nfoot, self.settings);
+        let mut integ = Rosenbrock::new(2 * nfoot, self.settings);
         let mut out = Vec::with_capacity(nf);
         out.push(r.q[0].clone());
         let mut stats = IntegratorStats::default();
         let mut contact_err: Option<PredictError> = None;
+        // The reference part of the forces depends on t only; the Jacobian's
+        // columns all ask for the same t, so it is computed once per t.
+        let mut reference_at: f64;
+        let mut tau_ref = vec![0.0; n];
         for k in 0..nf - 1 {
             let t0 = k as f64 * dt;
             let t1 = (k + 1) as f64 * dt;
+            // The Hermite pieces meet with equal q and qdot but not qddot.
+            reference_at = f64::NAN;
             let s = integ.integrate(
                 t0,
                 t1,
                 &mut y,
                 |t, y, dy| {
-                    // Cubic Hermite reference through the frames' q and qdot:
-                    // q, qdot, qddot consistent at every t.
-                    let sx = ((t / dt) - k as f64).clamp(0.0, 1.0);
-                    let (s2, s3) = (sx * sx, sx * sx * sx);
-                    let h = [
-                        2.0 * s3 - 3.0 * s2 + 1.0,
-                        s3 - 2.0 * s2 + sx,
-                        -2.0 * s3 + 3.0 * s2,
-                        s3 - s2,
-                    ];
-                    let hd = [
-                        6.0 * s2 - 6.0 * sx,
-                        3.0 * s2 - 4.0 * sx + 1.0,
-                        -6.0 * s2 + 6.0 * sx,
-                        3.0 * s2 - 2.0 * sx,
-                    ];
-                    let hdd = [
-                        12.0 * sx - 6.0,
-                        6.0 * sx - 4.0,
-                        -12.0 * sx + 6.0,
-                        6.0 * sx - 2.0,
-                    ];
-                    for i in 0..n {
-                        let (a, va, b, vb) = (
-                            r.q[k][i],
-                            r.qdot[k][i] * dt,
-                            r.q[k + 1][i],
-                            r.qdot[k + 1][i] * dt,
-                        );
-                        qref[i] = h[0] * a + h[1] * va + h[2] * b + h[3] * vb;
-                        qdref[i] = (hd[0] * a + hd[1] * va + hd[2] * b + hd[3] * vb) / dt;
-                        qddref[i] =
-                            (hdd[0] * a + hdd[1] * va + hdd[2] * b + hdd[3] * vb) / (dt * dt);
+                    if t.to_bits() != reference_at.to_bits() {
+                        // Cubic Hermite reference through the frames' q and qdot:
+                        // q, qdot, qddot consistent at every t.
+                        let sx = ((t / dt) - k as f64).clamp(0.0, 1.0);
+                        let (s2, s3) = (sx * sx, sx * sx * sx);
+                        let h = [
+                            2.0 * s3 - 3.0 * s2 + 1.0,
+                            s3 - 2.0 * s2 + sx,
+                            -2.0 * s3 + 3.0 * s2,
+                            s3 - s2,
+                        ];
+                        let hd = [
+                            6.0 * s2 - 6.0 * sx,
+                            3.0 * s2 - 4.0 * sx + 1.0,
+                            -6.0 * s2 + 6.0 * sx,
+                            3.0 * s2 - 2.0 * sx,
+                        ];
+                        let hdd = [
+                            12.0 * sx - 6.0,
+                            6.0 * sx - 4.0,
+                            -12.0 * sx + 6.0,
+                            6.0 * sx - 2.0,
+                        ];
+                        for i in 0..n {
+                            let (a, va, b, vb) = (
+                                r.q[k][i],
+                                r.qdot[k][i] * dt,
+                                r.q[k + 1][i],
+                                r.qdot[k + 1][i] * dt,
+                            );
+                            qref[i] = h[0] * a + h[1] * va + h[2] * b + h[3] * vb;
+                            qdref[i] = (hd[0] * a + hd[1] * va + hd[2] * b + hd[3] * vb) / dt;
+                            qddref[i] =
+                                (hdd[0] * a + hdd[1] * va + hdd[2] * b + hdd[3] * vb) / (dt * dt);
+                        }
+                        // Reference torques at this instant: inverse dynamics of the
+                        // reference minus the passive forces it meets there.
+                        ws_ref.update(model, &qref, &qdref)?;
+                        ws_ref.inverse_dynamics(model, &qddref, &mut tau_ref)?;
+                        passive.iter_mut().for_each(|v| *v = 0.0);
+                        ligaments.add_generalized_forces(&ws_ref, model, &mut passive);
+                        if let Err(e) = contact_ref.add_generalized_forces(&ws_ref, &mut passive) {
+                            contact_err = Some(e);
+                            return Err(DynamicsError::BadParameter {
+                                what: "contact".into(),
+                            });
+                        }
+                        for i in 0..n {
+                            tau_ref[i] -= passive[i];
+                        }
+                        reference_at = t;
                     }
-                    // Reference torques at this instant: inverse dynamics of the
-                    // reference minus the passive forces it meets there.
-                    ws_ref.update(model, &qref, &qdref)?;
-                    ws_ref.inverse_dynamics(model, &qddref, &mut tau)?;
-                    passive.iter_mut().for_each(|v| *v = 0.0);
-                    ligaments.add_generalized_forces(&ws_ref, model, &mut passive);
-                    if let Err(e) = contact_ref.add_generalized_forces(&ws_ref, &mut passive) {
-                        contact_err = Some(e);
-                        return Err(DynamicsError::BadParameter {
-                            what: "contact".into(),
-                        });
-                    }
                     for i in 0..n {
-                        tau[i] -= passive[i];
+                        tau[i] = tau_ref[i];
                         if i < SHANK_COORDINATES {
                             q[i] = qref[i];
                             qd[i] = qdref[i];
@@ -678,8 +688,8 @@ pub struct InsoleOutcome {
     pub torsion: f64,
     /// `{JOINT: {PLANE: {P1, P2, P3, P4}}}`, insole - barefoot phase means, degrees.
     pub differences: serde_json::Value,
-    /// Simulated curves (101 points, degrees), `{JOINT: {PLANE: [..]}}`.
-    pub curves: serde_json::Value,
+    /// Simulated joint angles (101 points over stance, degrees), `{JOINT: {PLANE: [..]}}`.
+    pub joint_angles_deg: serde_json::Value,
 }
 
 /// The sweep's result (`sweep.json`).
@@ -715,11 +725,26 @@ pub fn run_sweep(
     mode: ControllerMode,
     threads: usize,
 ) -> Result<SweepResult, PredictError> {
+    run_sweep_with_progress(prediction, insoles, mode, threads, &|_, _| true)
+}
+
+/// [`run_sweep`] calling `progress(done, total)` after each simulation (from
+/// any of the threads); when it returns false the remaining simulations are
+/// skipped and the sweep ends with [`PredictError::Cancelled`].
+pub fn run_sweep_with_progress(
+    prediction: &Prediction<'_>,
+    insoles: &[Insole],
+    mode: ControllerMode,
+    threads: usize,
+    progress: &(dyn Fn(usize, usize) -> bool + Sync),
+) -> Result<SweepResult, PredictError> {
     let model = &prediction.trial.model;
     let mut jobs: Vec<Option<Insole>> = vec![None];
     jobs.extend(insoles.iter().copied().map(Some));
     let threads = threads.max(1).min(jobs.len());
     let next = std::sync::atomic::AtomicUsize::new(0);
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let stop = std::sync::atomic::AtomicBool::new(false);
     let mut results: Vec<Option<Result<AngleCurves, PredictError>>> =
         (0..jobs.len()).map(|_| None).collect();
     std::thread::scope(|s| {
@@ -728,6 +753,9 @@ pub fn run_sweep(
                 s.spawn(|| {
                     let mut mine = Vec::new();
                     loop {
+                        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                            break;
+                        }
                         let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                         let Some(job) = jobs.get(i) else { break };
                         let r = prediction
@@ -738,7 +766,13 @@ pub fn run_sweep(
                                 torsion: job.map(|i| i.torsion),
                                 source: Box::new(e),
                             });
+                        let failed = r.is_err();
                         mine.push((i, r));
+                        let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                        // One failure fails the sweep: stop the others early.
+                        if failed || !progress(d, jobs.len()) {
+                            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                        }
                     }
                     mine
                 })
@@ -752,6 +786,13 @@ pub fn run_sweep(
             }
         }
     });
+    // A failed run is the sweep's error (the first in job order).
+    if let Some(e) = results.iter().flatten().find_map(|r| r.as_ref().err()) {
+        return Err(e.clone());
+    }
+    if stop.load(std::sync::atomic::Ordering::Relaxed) && results.iter().any(Option::is_none) {
+        return Err(PredictError::Cancelled);
+    }
     let mut curves = Vec::with_capacity(jobs.len());
     for r in results {
         curves.push(
@@ -779,7 +820,7 @@ pub fn run_sweep(
             bending: ins.bending,
             torsion: ins.torsion,
             differences: serde_json::Value::Object(jm),
-            curves: curves_json(c),
+            joint_angles_deg: curves_json(c),
         });
     }
     Ok(SweepResult {
@@ -877,7 +918,9 @@ impl PredictInput {
 }
 
 /// `podokin predict --trial DIR --insoles SPEC [--controller passive|adapting] --out FILE`:
-/// reads `DIR/predict_input.json` (and `DIR/model.osim` if present), runs
+/// reads the stance from `DIR/summary.json` (what `podokin estimate --out DIR`
+/// writes) or `DIR/predict_input.json`, the model from `DIR/model.osim` if
+/// present (`podokin estimate --model FILE.osim` copies it there), runs
 /// barefoot plus the insoles of `insoles_spec` (`thesis-69` or `B:T[,B:T...]`)
 /// on all cores, writes the [`SweepResult`] JSON to `out`, and returns it.
 pub fn run_predict_cli(
@@ -887,24 +930,34 @@ pub fn run_predict_cli(
     out: &std::path::Path,
 ) -> Result<SweepResult, PredictError> {
     let insoles = parse_insoles(insoles_spec)?;
-    let text = std::fs::read_to_string(trial_dir.join("predict_input.json")).map_err(|e| {
-        PredictError::Io(format!(
-            "{}: {e}",
-            trial_dir.join("predict_input.json").display()
-        ))
-    })?;
-    let input: PredictInput = serde_json::from_str(&text)
-        .map_err(|e| PredictError::Trial(format!("predict_input.json: {e}")))?;
-    let osim = trial_dir.join("model.osim");
-    let model = if osim.exists() {
-        let xml = std::fs::read_to_string(&osim).map_err(|e| PredictError::Io(e.to_string()))?;
-        crate::model::import_osim(&xml)
-            .map_err(|e| PredictError::Model(e.to_string()))?
-            .0
-    } else {
-        crate::model::builtin_for_side(input.side)
+    let read = |name: &str| {
+        let p = trial_dir.join(name);
+        std::fs::read_to_string(&p).map_err(|e| PredictError::Io(format!("{}: {e}", p.display())))
     };
-    let trial = input.to_trial(model)?;
+    let osim = trial_dir.join("model.osim");
+    let model_for = |side: crate::recording::Side| -> Result<Model, PredictError> {
+        if osim.exists() {
+            let xml =
+                std::fs::read_to_string(&osim).map_err(|e| PredictError::Io(e.to_string()))?;
+            Ok(crate::model::import_osim(&xml)
+                .map_err(|e| PredictError::Model(e.to_string()))?
+                .0)
+        } else {
+            Ok(crate::model::builtin_for_side(side))
+        }
+    };
+    // `podokin estimate --out DIR` writes summary.json; predict_input.json
+    // (a test's or another tool's stance) takes precedence when present.
+    let trial = if trial_dir.join("predict_input.json").exists() {
+        let input: PredictInput = serde_json::from_str(&read("predict_input.json")?)
+            .map_err(|e| PredictError::Trial(format!("predict_input.json: {e}")))?;
+        input.to_trial(model_for(input.side)?)?
+    } else {
+        let k: crate::estimator::trial::TrialKinematics =
+            serde_json::from_str(&read("summary.json")?)
+                .map_err(|e| PredictError::Trial(format!("summary.json: {e}")))?;
+        StanceTrial::from_kinematics(&k, model_for(k.side)?)?
+    };
     let prediction = Prediction::new(&trial, LigamentParameters::default())?;
     let result = run_sweep(&prediction, &insoles, controller, default_threads())?;
     let json =
@@ -931,5 +984,81 @@ impl StanceTrial {
             plate_pose: *self.plate.pose(),
             ground_height_m: self.ground_height_m,
         }
+    }
+}
+
+/// Hunt-Crossley damping given to an estimated contact model for the
+/// forward simulations, s/m: the estimator's contact is quasi-static (no
+/// damping). 1 s/m is within the dissipation used by OpenSim foot-ground
+/// contact models (HuntCrossleyForce / SmoothSphereHalfSpaceForce
+/// `dissipation` 1-2 s/m, e.g. the OpenSim gait models' contact spheres);
+/// ours, not fitted.
+pub const PREDICTION_CONTACT_DAMPING_S_PER_M: f64 = 1.0;
+
+impl StanceTrial {
+    /// The stance of an estimated trial (the `kinematics` result or
+    /// `podokin estimate`'s `summary.json`) on `model` (the one it was
+    /// estimated with), with the contact damping
+    /// [`PREDICTION_CONTACT_DAMPING_S_PER_M`].
+    ///
+    /// Errors: no full contact model stored (results made before it was
+    /// kept), coordinates that do not match the model, fewer than 5 frames,
+    /// or frame times that are missing or not evenly spaced (within 1 %).
+    pub fn from_kinematics(
+        k: &crate::estimator::trial::TrialKinematics,
+        model: Model,
+    ) -> Result<StanceTrial, PredictError> {
+        let full = k.contact_full.as_ref().ok_or_else(|| {
+            PredictError::Trial(
+                "the kinematics result holds no full contact model; estimate the trial again".into(),
+            )
+        })?;
+        let names: Vec<&str> = model.coordinates().iter().map(|c| c.name.as_str()).collect();
+        if names.len() != k.coordinate_names.len()
+            || names.iter().zip(&k.coordinate_names).any(|(a, b)| a != b)
+        {
+            return Err(PredictError::Model(
+                "the kinematics' coordinates differ from the model's".into(),
+            ));
+        }
+        let nf = k.frames.len();
+        if nf < 5 {
+            return Err(PredictError::Trial(format!(
+                "{nf} estimated frames: need >= 5"
+            )));
+        }
+        let t0 = k.frames[0].time_s;
+        let t1 = k.frames[nf - 1].time_s;
+        let dt = (t1 - t0) / (nf - 1) as f64;
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(PredictError::Trial("frame times missing or not increasing".into()));
+        }
+        for (i, w) in k.frames.windows(2).enumerate() {
+            let step = w[1].time_s - w[0].time_s;
+            if !((step - dt).abs() <= 0.01 * dt) {
+                return Err(PredictError::Trial(format!(
+                    "frame {} is {step} s after frame {i}; the simulation needs evenly spaced frames ({dt} s)",
+                    i + 1
+                )));
+            }
+        }
+        let mut contact = full.model.clone();
+        contact.damping_s_per_m = PREDICTION_CONTACT_DAMPING_S_PER_M;
+        contact
+            .validate()
+            .map_err(|e| PredictError::Contact(e.to_string()))?;
+        let plate = ContactPlate::new(&full.grid, full.plate_pose)
+            .map_err(|e| PredictError::Contact(e.to_string()))?;
+        if !full.ground_height_m.is_finite() {
+            return Err(PredictError::Trial("ground height not finite".into()));
+        }
+        Ok(StanceTrial {
+            model,
+            dt_s: dt,
+            q: k.frames.iter().map(|f| f.q.clone()).collect(),
+            contact,
+            plate,
+            ground_height_m: full.ground_height_m,
+        })
     }
 }

@@ -8,6 +8,11 @@
 //!   the trial's stance ([`crate::estimator::trial::estimate_trial`]),
 //!   stored as result `kinematics`; queued by `ingest` when markers are
 //!   present and the marker set is not `none`.
+//! - `predict`: the insole prediction ([`crate::insoles`]): barefoot plus
+//!   the requested insoles simulated over the trial's estimated stance on
+//!   the worker's cores, stored as result `insole_predictions`; queued by
+//!   `POST /v1/trials/{id}/insole-predictions` (params: `insoles`
+//!   `[{bending, torsion}]`, `controller`, `grid`).
 //! - `diagnostic`: exercises the queue machinery for benchmarks and fault
 //!   tests (busy work for `duration_ms` with progress; optionally fails the
 //!   first `fail_attempts` attempts with a retryable or fatal error). Only the
@@ -125,6 +130,8 @@ pub enum JobInput {
     Ingest { metadata: TrialMetadata, files: Vec<FileRow> },
     /// Trial files and metadata for the estimator.
     Estimate { metadata: TrialMetadata, files: Vec<FileRow> },
+    /// The trial's stored kinematics (JSON text) and the sweep's parameters.
+    Predict { metadata: TrialMetadata, kinematics: String, params: Value },
     /// Queue exercise.
     Diagnostic { params: Value, attempt: i64 },
 }
@@ -146,6 +153,22 @@ pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
             let files = db.trial_files(&job.clinic_id, trial_id).await?;
             Ok(if job.kind == "ingest" { JobInput::Ingest { metadata, files } } else { JobInput::Estimate { metadata, files } })
         }
+        "predict" => {
+            let trial_id = job
+                .trial_id
+                .as_deref()
+                .ok_or_else(|| JobError::fatal("job.invalid", "The job has no trial.", "predict without trial_id"))?;
+            let trial = db
+                .get_trial(&job.clinic_id, trial_id)
+                .await?
+                .ok_or_else(|| JobError::fatal("trial.gone", "The trial was deleted.", "trial not found"))?;
+            let metadata: TrialMetadata = serde_json::from_str(&trial.metadata)
+                .map_err(|_| JobError::fatal("trial.metadata", "The trial's stored metadata is unreadable.", "metadata json"))?;
+            let kinematics = db.trial_result(&job.clinic_id, trial_id, "kinematics").await?.ok_or_else(|| {
+                JobError::fatal("predict.no_kinematics", "The trial has no estimated kinematics to predict from.", "no kinematics result")
+            })?;
+            Ok(JobInput::Predict { metadata, kinematics, params: job.params.clone() })
+        }
         "diagnostic" => Ok(JobInput::Diagnostic { params: job.params.clone(), attempt: job.attempt }),
         other => Err(JobError::fatal("job.unknown_kind", "This job kind is not known to this worker.", format!("kind {other}"))),
     }
@@ -156,6 +179,7 @@ pub fn compute(input: JobInput, progress: &Progress) -> Result<JobOutput, JobErr
     match input {
         JobInput::Ingest { metadata, files } => ingest(&metadata, &files, progress),
         JobInput::Estimate { metadata, files } => estimate(&metadata, &files, progress),
+        JobInput::Predict { metadata, kinematics, params } => predict(&metadata, &kinematics, &params, progress),
         JobInput::Diagnostic { params, attempt } => diagnostic(&params, attempt, progress),
     }
 }
@@ -213,6 +237,64 @@ fn estimate(metadata: &TrialMetadata, files: &[FileRow], progress: &Progress) ->
     let value = serde_json::to_value(&kinematics)
         .map_err(|e| JobError::fatal("internal.serialize", "The result could not be stored.", e.to_string()))?;
     Ok(JobOutput { result: Some(("kinematics".into(), value)), follow_ups: Vec::new() })
+}
+
+fn predict(metadata: &TrialMetadata, kinematics: &str, params: &Value, progress: &Progress) -> Result<JobOutput, JobError> {
+    use crate::insoles::{default_threads, run_sweep_with_progress, ControllerMode, Insole, PredictError, Prediction, StanceTrial};
+    let k: crate::estimator::trial::TrialKinematics = serde_json::from_str(kinematics)
+        .map_err(|e| JobError::fatal("predict.kinematics_unreadable", "The trial's stored kinematics are unreadable.", e.to_string()))?;
+    let insoles: Vec<Insole> = serde_json::from_value(params.get("insoles").cloned().unwrap_or(Value::Null))
+        .map_err(|e| JobError::fatal("predict.invalid", "The prediction's insole list is invalid.", e.to_string()))?;
+    let controller: ControllerMode = serde_json::from_value(params.get("controller").cloned().unwrap_or(json!("passive")))
+        .map_err(|e| JobError::fatal("predict.invalid", "The prediction's controller mode is invalid.", e.to_string()))?;
+    let model = crate::model::builtin_for_side(metadata.side);
+    let trial = StanceTrial::from_kinematics(&k, model).map_err(|e| {
+        JobError::fatal(
+            "predict.kinematics_incomplete",
+            "The trial's kinematics cannot be simulated (estimate the trial again).",
+            e.to_string(),
+        )
+    })?;
+    let prediction = Prediction::new(&trial, crate::dynamics::LigamentParameters::default())
+        .map_err(|e| JobError::fatal("predict.reference_failed", "The reference torques of the trial could not be computed.", e.to_string()))?;
+    progress.set(0.05);
+    let threads = default_threads();
+    let started = std::time::Instant::now();
+    let report = |done: usize, total: usize| {
+        progress.set(0.05 + 0.95 * done as f64 / total.max(1) as f64);
+        !progress.is_cancelled()
+    };
+    let sweep = match run_sweep_with_progress(&prediction, &insoles, controller, threads, &report) {
+        Ok(s) => s,
+        Err(PredictError::Cancelled) => return Err(JobError::Cancelled),
+        Err(PredictError::Run { bending, torsion, source }) => {
+            let what = match (bending, torsion) {
+                (Some(b), Some(t)) => format!("the insole k_B {b} N m/rad, k_T {t} N m/rad"),
+                _ => "barefoot".to_string(),
+            };
+            let (code, when) = match source.as_ref() {
+                PredictError::Dynamics(crate::dynamics::DynamicsError::StepFailed { time_s, .. }) => {
+                    ("predict.integration_failed", format!(" at t = {time_s:.4} s of stance"))
+                }
+                _ => ("predict.simulation_failed", String::new()),
+            };
+            return Err(JobError::fatal(code, format!("The simulation of {what} failed{when}."), source.to_string()));
+        }
+        Err(e) => return Err(JobError::fatal("predict.failed", "The insole prediction failed.", e.to_string())),
+    };
+    let phases: serde_json::Map<String, Value> =
+        crate::outcomes::PHASES.iter().map(|(name, a, b)| (name.to_string(), json!([a, b]))).collect();
+    let mut value = serde_json::to_value(&sweep)
+        .map_err(|e| JobError::fatal("internal.serialize", "The result could not be stored.", e.to_string()))?;
+    if let Value::Object(m) = &mut value {
+        m.insert("phases".into(), Value::Object(phases));
+        m.insert("simulations".into(), json!(insoles.len() + 1));
+        m.insert("threads".into(), json!(threads));
+        m.insert("elapsed_s".into(), json!(started.elapsed().as_secs_f64()));
+        m.insert("grid".into(), params.get("grid").cloned().unwrap_or(Value::Null));
+        m.insert("model".into(), json!("builtin"));
+    }
+    Ok(JobOutput { result: Some(("insole_predictions".into(), value)), follow_ups: Vec::new() })
 }
 
 fn diagnostic(params: &Value, attempt: i64, progress: &Progress) -> Result<JobOutput, JobError> {

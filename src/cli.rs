@@ -386,9 +386,15 @@ pub struct ServeArgs {
     /// Largest upload, bytes (default 50 MB).
     #[arg(long, env = "PODOKIN_MAX_UPLOAD_BYTES", default_value_t = 50 * 1024 * 1024)]
     pub max_upload_bytes: usize,
-    /// Requests per minute per clinic (0 = unlimited).
+    /// Requests per minute per clinic (0 = unlimited); over it, 429 with Retry-After.
     #[arg(long, env = "PODOKIN_RATE_LIMIT_PER_MINUTE", default_value_t = 0)]
     pub rate_limit_per_minute: u32,
+    /// Per-clinic storage quota: bytes of stored trial files (0 = unlimited); over it, 403 `quota.storage`.
+    #[arg(long, env = "PODOKIN_QUOTA_STORED_BYTES", default_value_t = 0)]
+    pub quota_stored_bytes: u64,
+    /// Per-clinic upload quota: trials accepted in any 24 h (0 = unlimited); over it, 429 `quota.uploads_per_day`.
+    #[arg(long, env = "PODOKIN_QUOTA_UPLOADS_PER_DAY", default_value_t = 0)]
+    pub quota_uploads_per_day: u32,
     /// Allowed CORS origin (repeatable); none = CORS closed.
     #[arg(long = "cors-origin", env = "PODOKIN_CORS_ORIGINS", value_delimiter = ',')]
     pub cors_origins: Vec<String>,
@@ -472,6 +478,8 @@ pub async fn run(cli: Cli) -> Result<(), String> {
             args.pool.apply(&mut cfg);
             cfg.max_upload_bytes = args.max_upload_bytes;
             cfg.rate_limit_per_minute = args.rate_limit_per_minute;
+            cfg.quota_stored_bytes = args.quota_stored_bytes;
+            cfg.quota_uploads_per_day = args.quota_uploads_per_day;
             cfg.cors_origins = args.cors_origins.clone();
             let db = open_db(&cfg.database_url, &cfg).await?;
             let listener = tokio::net::TcpListener::bind(&args.bind).await.map_err(|e| format!("bind {}: {e}", args.bind))?;

@@ -24,8 +24,14 @@ pub struct Config {
     pub max_upload_bytes: usize,
     /// Largest accepted JSON body, bytes.
     pub max_json_bytes: usize,
-    /// Requests per minute per clinic (0 = unlimited).
+    /// Requests per window per clinic (0 = unlimited); see `api::ratelimit`.
     pub rate_limit_per_minute: u32,
+    /// The rate limit's window: one minute (tests shorten it).
+    pub rate_limit_window: Duration,
+    /// Per-clinic storage quota: bytes of stored trial files (0 = unlimited).
+    pub quota_stored_bytes: u64,
+    /// Per-clinic upload quota: trials accepted in any 24 h (0 = unlimited).
+    pub quota_uploads_per_day: u32,
     /// Origins allowed by CORS; empty = closed (the default).
     pub cors_origins: Vec<String>,
     /// A name for this process's workers in leases (host:pid by default).
@@ -45,6 +51,9 @@ impl Default for Config {
             max_upload_bytes: 50 * 1024 * 1024,
             max_json_bytes: 1024 * 1024,
             rate_limit_per_minute: 0,
+            rate_limit_window: Duration::from_secs(60),
+            quota_stored_bytes: 0,
+            quota_uploads_per_day: 0,
             cors_origins: Vec::new(),
             worker_name: default_worker_name(),
         }

@@ -9,6 +9,7 @@ mod cohort;
 mod handlers;
 mod openapi;
 mod problem;
+mod ratelimit;
 mod upload;
 
 pub use openapi::ApiDoc;
@@ -24,8 +25,7 @@ use axum::response::Response;
 use utoipa::OpenApi;
 use axum::routing::{get, post};
 use axum::Router;
-use std::collections::HashMap;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Instant;
 use tracing::Instrument;
 
@@ -38,29 +38,14 @@ pub struct AppState {
     pub cfg: Arc<Config>,
     /// Wakes in-process workers when a job is queued.
     pub wakeup: Wakeup,
-    limiter: Arc<Mutex<HashMap<String, (i64, u32)>>>,
+    limiter: Arc<ratelimit::RateLimiter>,
 }
 
 impl AppState {
     /// State for a router.
     pub fn new(db: Db, cfg: Config, wakeup: Wakeup) -> Self {
-        AppState { db, cfg: Arc::new(cfg), wakeup, limiter: Arc::default() }
-    }
-
-    /// Fixed one-minute window per clinic; false when over the limit.
-    fn admit(&self, clinic_id: &str) -> bool {
-        let limit = self.cfg.rate_limit_per_minute;
-        if limit == 0 {
-            return true;
-        }
-        let minute = crate::store::now_ms() / 60_000;
-        let Ok(mut map) = self.limiter.lock() else { return true };
-        let entry = map.entry(clinic_id.to_string()).or_insert((minute, 0));
-        if entry.0 != minute {
-            *entry = (minute, 0);
-        }
-        entry.1 += 1;
-        entry.1 <= limit
+        let limiter = Arc::new(ratelimit::RateLimiter::new(cfg.rate_limit_per_minute, cfg.rate_limit_window));
+        AppState { db, cfg: Arc::new(cfg), wakeup, limiter }
     }
 }
 
@@ -79,8 +64,9 @@ impl FromRequestParts<AppState> for Auth {
             return Err(unauthorized());
         }
         let caller = state.db.caller_for_key(key).await?.ok_or_else(unauthorized)?;
-        if !state.admit(&caller.clinic_id) {
-            return Err(ApiError::new(StatusCode::TOO_MANY_REQUESTS, "rate_limited", "Too many requests for this clinic; retry shortly."));
+        if let Err(wait_s) = state.limiter.admit(&caller.clinic_id) {
+            let detail = format!("Too many requests for this clinic (rate limit per clinic); retry after {wait_s} s (Retry-After).");
+            return Err(ApiError::new(StatusCode::TOO_MANY_REQUESTS, "rate_limited", detail).retry_after(wait_s));
         }
         Ok(Auth(caller))
     }

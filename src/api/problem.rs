@@ -40,9 +40,10 @@ pub struct Problem {
     pub frame: Option<usize>,
 }
 
-/// An API error: a status and its problem.
+/// An API error: a status, its problem and, for 429 and 503, the seconds
+/// a client should wait (`Retry-After`; 2 s when not given).
 #[derive(Debug)]
-pub struct ApiError(pub StatusCode, pub Problem);
+pub struct ApiError(pub StatusCode, pub Problem, pub Option<u64>);
 
 impl ApiError {
     /// A problem with code and detail.
@@ -61,7 +62,14 @@ impl ApiError {
                 location: None,
                 frame: None,
             },
+            None,
         )
+    }
+
+    /// The same error with a `Retry-After` of `seconds`.
+    pub fn retry_after(mut self, seconds: u64) -> Self {
+        self.2 = Some(seconds);
+        self
     }
 
     /// 404 for anything the caller may not see (other clinics' rows too).
@@ -119,8 +127,48 @@ impl From<StoreError> for ApiError {
                 ApiError::new(StatusCode::INSUFFICIENT_STORAGE, "store.full", "The server's storage is full; nothing was stored. Retry later.")
             }
             StoreError::Conflict(_) => ApiError::new(StatusCode::CONFLICT, "conflict", "That conflicts with an existing record."),
+            StoreError::Quota(q) => quota_problem(&q),
             other => ApiError::internal(&other),
         }
+    }
+}
+
+/// The problem body of an exceeded per-clinic quota (`crate::store::quota`).
+///
+/// - Storage quota: **403** `quota.storage`. The request is valid and the
+///   caller authorised, but this clinic may not store more: repeating it
+///   will not succeed until the clinic erases data or the operator raises the
+///   quota. Not 413 (the body is not too large for the server: the same
+///   upload passes for a clinic with room, and clients answer 413 by
+///   shrinking or splitting the body), not 507 (a server-side failure: the
+///   server's own disk full is `store.full`, and 5xx would count as our
+///   outage).
+/// - Uploads per day: **429** `quota.uploads_per_day` with `Retry-After`:
+///   a limit on how many requests in a time window, which waiting lifts,
+///   the case RFC 6585 defines 429 for.
+///
+/// Both say "Nothing was stored" and give the figures (bytes or uploads),
+/// which are the clinic's own totals, no patient data.
+fn quota_problem(q: &crate::store::quota::QuotaExceeded) -> ApiError {
+    use crate::store::quota::QuotaExceeded;
+    match *q {
+        QuotaExceeded::Storage { used, incoming, limit } => ApiError::new(
+            StatusCode::FORBIDDEN,
+            "quota.storage",
+            format!(
+                "This upload ({incoming} bytes as stored) would exceed the clinic's storage quota: {used} of {limit} bytes of trial files \
+                 are used. Nothing was stored. Erase patients no longer needed or ask the operator to raise the quota (--quota-stored-bytes)."
+            ),
+        ),
+        QuotaExceeded::UploadsPerDay { count, limit, retry_after_s } => ApiError::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            "quota.uploads_per_day",
+            format!(
+                "The clinic's upload quota of {limit} trials per 24 h is used ({count} in the last 24 h). Nothing was stored. \
+                 Retry after {retry_after_s} s (Retry-After) or ask the operator to raise the quota (--quota-uploads-per-day)."
+            ),
+        )
+        .retry_after(retry_after_s),
     }
 }
 
@@ -133,7 +181,7 @@ impl IntoResponse for ApiError {
             resp.headers_mut().insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
         }
         if self.0 == StatusCode::SERVICE_UNAVAILABLE || self.0 == StatusCode::TOO_MANY_REQUESTS {
-            resp.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from_static("2"));
+            resp.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from(self.2.unwrap_or(2)));
         }
         resp
     }

@@ -3,7 +3,9 @@
 //! Everything is parsed and checked before anything is stored: a file that
 //! does not parse or a wrong metadata field is a 422 naming the part and line
 //! or the field, and the trial, its files and its `ingest` job are then
-//! written in one transaction (all or nothing).
+//! written in one transaction (all or nothing), after the clinic's quotas
+//! are checked in it (`crate::store::quota`: 403 `quota.storage`, 429
+//! `quota.uploads_per_day`).
 
 use super::handlers::{job_out, JobOut, TrialOut};
 use super::{ApiError, Auth, Problem, St};
@@ -60,7 +62,10 @@ fn multipart_error(e: &axum::extract::multipart::MultipartError) -> ApiError {
         ("Idempotency-Key" = Option<String>, Header, description = "Posting the same key again returns the first trial")),
     request_body(content = TrialUpload, content_type = "multipart/form-data"), tag = "trials",
     responses((status = 202, body = TrialCreated), (status = 400, body = Problem, content_type = "application/problem+json"), (status = 401, body = Problem, content_type = "application/problem+json"),
-        (status = 404, body = Problem, content_type = "application/problem+json"), (status = 413, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json")),
+        (status = 403, description = "`quota.storage`: the clinic's storage quota would be exceeded; nothing stored", body = Problem, content_type = "application/problem+json"),
+        (status = 404, body = Problem, content_type = "application/problem+json"), (status = 413, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json"),
+        (status = 429, description = "`quota.uploads_per_day` or `rate_limited`; see Retry-After; nothing stored", body = Problem, content_type = "application/problem+json"),
+        (status = 503, body = Problem, content_type = "application/problem+json")),
     security(("bearer" = [])))]
 pub async fn create_trial(
     state: St,
@@ -123,9 +128,14 @@ pub async fn create_trial(
         idempotency_key: idempotency_key.clone(),
         files: checked.files,
     };
-    let (trial_id, job_id) = match state.db.create_trial(&caller.clinic_id, &new_trial, state.cfg.max_attempts, &caller.key_id).await {
-        Err(StoreError::Conflict(_)) if idempotency_key.is_some() => {
-            // A concurrent post with the same key won the race: answer with its trial.
+    let quota = crate::store::quota::Quota { stored_bytes: state.cfg.quota_stored_bytes, uploads_per_day: state.cfg.quota_uploads_per_day };
+    let (trial_id, job_id) = match state.db.create_trial(&caller.clinic_id, &new_trial, state.cfg.max_attempts, &caller.key_id, &quota).await {
+        Err(StoreError::Conflict(_) | StoreError::Quota(_))
+            if idempotency_key.is_some()
+                && state.db.trial_by_idempotency_key(&caller.clinic_id, idempotency_key.as_deref().unwrap_or_default()).await?.is_some() =>
+        {
+            // A concurrent post with the same key won the race (and may have
+            // used the last of the quota): answer with its trial.
             let key = idempotency_key.as_deref().unwrap_or_default();
             let existing = state.db.trial_by_idempotency_key(&caller.clinic_id, key).await?.ok_or_else(|| ApiError::not_found("trial"))?;
             return replay(&state, &caller, existing).await;

@@ -9,6 +9,7 @@
 
 mod queries;
 mod queue;
+pub mod quota;
 
 pub use queries::*;
 pub use queue::*;
@@ -48,6 +49,9 @@ pub enum StoreError {
     /// Unique constraint violated (duplicate external_ref, idempotency key).
     #[error("conflict: {0}")]
     Conflict(String),
+    /// A per-clinic quota would be exceeded; nothing was written.
+    #[error("{0}")]
+    Quota(quota::QuotaExceeded),
     /// Any other database error (a bug or a schema mismatch).
     #[error("database error: {0}")]
     Other(String),

@@ -368,17 +368,22 @@ impl Db {
     /// (trial id, job id). Nothing is written if any statement fails.
     /// The audit entry (`trial.create` by `key_id`) is written in the same
     /// transaction, so a trial is never stored without it, nor reported as
-    /// failed after it was stored.
+    /// failed after it was stored. The clinic's quotas are checked first, in
+    /// the same transaction (`StoreError::Quota`, nothing written; see
+    /// [`super::quota`]).
     pub async fn create_trial(
         &self,
         clinic_id: &str,
         t: &NewTrial,
         ingest_max_attempts: i64,
         key_id: &str,
+        quota: &super::quota::Quota,
     ) -> Result<(String, String), StoreError> {
         let trial_id = new_id();
-        let now = now_ms();
         let mut tx = self.pool.begin().await?;
+        let incoming: u64 = t.files.iter().map(|f| f.content.len() as u64).sum();
+        super::quota::check(&mut tx, clinic_id, incoming, quota).await?;
+        let now = now_ms();
         sqlx::query(
             "INSERT INTO trial (id, clinic_id, patient_id, side, condition, metadata, parse_summary, idempotency_key, created_ms) \
              VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)",

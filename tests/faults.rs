@@ -298,3 +298,112 @@ async fn full_storage_is_507_and_stores_nothing_partial() {
     db.pool.close().await;
     app.stop().await;
 }
+
+fn spawn_worker(url: &str) -> KillOnDrop {
+    KillOnDrop(Command::new(env!("CARGO_BIN_EXE_podokin"))
+        .args(["worker", "--database-url", url, "--workers", "1", "--lease-seconds", "2", "--heartbeat-seconds", "0.2", "--poll-ms", "50"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn podokin worker"))
+}
+
+/// A short synthetic trial with PiGe markers and GRF (crate::synth): 50 Hz
+/// markers (about 35 stance frames), so a debug-build estimate takes seconds.
+fn short_synthetic_trial(dir: &std::path::Path) -> Form {
+    let mut opts = podokin::synth::SynthOptions::from_seed(11, Some(podokin::recording::Side::R), Some(podokin::synth::FootType::Normal));
+    opts.marker_rate_hz = 50.0;
+    podokin::synth::write_trial(dir, &opts).expect("synthetic trial");
+    let read = |n: &str| std::fs::read(dir.join(n)).expect("synthetic file");
+    Form::new()
+        .part("pressure", Part::bytes(read("pressure.apd")))
+        .part("markers", Part::bytes(read("markers.trc")))
+        .part("grf", Part::bytes(read("grf.mot")))
+        .text("metadata", String::from_utf8(read("metadata.json")).expect("utf-8 metadata"))
+}
+
+/// A real `podokin worker` (pool of 1) is killed (SIGKILL) in the middle of
+/// an `estimate` job (running, past the contact fit, into the per-frame
+/// estimation); a second worker process re-claims it after the lease
+/// expires and finishes it: succeeded on attempt 2, exactly one
+/// `kinematics` result for the trial, no job with two results, the ingest
+/// job not re-run and no second estimate job queued.
+async fn worker_killed_mid_estimate(b: Backend) {
+    let app = TestApp::spawn(b).await;
+    let pid = app.patient(&app.admin_key, "KILL-EST").await;
+    let dir = TempDir::new("kill-est");
+    let r = app.client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&app.admin_key).multipart(short_synthetic_trial(&dir.0)).send().await.unwrap();
+    assert_eq!(r.status(), 202, "{}", r.text().await.unwrap_or_default());
+    let tid = r.json::<serde_json::Value>().await.unwrap()["trial"]["id"].as_str().unwrap().to_string();
+    let t0 = Instant::now();
+    let mut first = spawn_worker(&app.database_url);
+    // The worker ingests the trial, which queues the estimate.
+    let job_id = loop {
+        let row: Option<(String,)> = sqlx::query_as("SELECT id FROM job WHERE trial_id = $1 AND kind = 'estimate'").bind(&tid).fetch_optional(&app.db.pool).await.unwrap();
+        if let Some((id,)) = row {
+            break id;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(60), "the worker never queued the estimate");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    // Poll it over HTTP until it runs with progress past the contact fit
+    // (0.02 + 0.96 * 0.1: the per-frame estimation has started).
+    let progress_at_kill = loop {
+        let j: serde_json::Value = app.client.get(app.url(&format!("/v1/jobs/{job_id}"))).bearer_auth(&app.admin_key).send().await.unwrap().json().await.unwrap();
+        assert_ne!(j["state"], "succeeded", "the estimate finished before it could be killed; make the trial longer");
+        let p = j["progress"].as_f64().unwrap_or(0.0);
+        if j["state"] == "running" && p > 0.12 {
+            break p;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(90), "the estimate never got under way: {j}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    first.kill().expect("kill -9");
+    let killed_at = t0.elapsed();
+    let (state, attempts, results): (String, i64, i64) = {
+        let (s, a): (String, i64) = sqlx::query_as("SELECT state, attempts FROM job WHERE id = $1").bind(&job_id).fetch_one(&app.db.pool).await.unwrap();
+        let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM result WHERE job_id = $1").bind(&job_id).fetch_one(&app.db.pool).await.unwrap();
+        (s, a, n)
+    };
+    assert_eq!((state.as_str(), attempts, results), ("running", 1, 0), "killed mid-estimate, nothing stored yet");
+    let mut second = spawn_worker(&app.database_url);
+    loop {
+        let j: serde_json::Value = app.client.get(app.url(&format!("/v1/jobs/{job_id}"))).bearer_auth(&app.admin_key).send().await.unwrap().json().await.unwrap();
+        if j["state"] != "running" && j["state"] != "queued" {
+            assert_eq!(j["state"], "succeeded", "{j}");
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(180), "the estimate was not finished by the second worker: {j}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    println!(
+        "{b:?}: killed at progress {progress_at_kill:.2} after {:.1} s; finished by the second worker after {:.1} s",
+        killed_at.as_secs_f64(),
+        t0.elapsed().as_secs_f64()
+    );
+    // Let the second worker finish anything else it might (wrongly) start.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    second.kill().expect("kill the second worker");
+    let jobs: Vec<(String, String, i64)> = sqlx::query_as("SELECT kind, state, attempts FROM job WHERE trial_id = $1 ORDER BY created_ms").bind(&tid).fetch_all(&app.db.pool).await.unwrap();
+    assert_eq!(jobs, [("ingest".to_string(), "succeeded".to_string(), 1), ("estimate".to_string(), "succeeded".to_string(), 2)], "{jobs:?}");
+    let (kinematics,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM result WHERE trial_id = $1 AND kind = 'kinematics'").bind(&tid).fetch_one(&app.db.pool).await.unwrap();
+    assert_eq!(kinematics, 1, "exactly one kinematics result");
+    let (dups,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM (SELECT job_id FROM result GROUP BY job_id HAVING COUNT(*) > 1) d").fetch_one(&app.db.pool).await.unwrap();
+    assert_eq!(dups, 0, "no job has two results");
+    assert_eq!(app.count("result").await, 2, "pressure analysis + kinematics");
+    let r = app.client.get(app.url(&format!("/v1/trials/{tid}/kinematics"))).bearer_auth(&app.admin_key).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let k: serde_json::Value = r.json().await.unwrap();
+    assert!(k["frames"].as_array().is_some_and(|f| !f.is_empty()), "kinematics frames");
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn worker_killed_mid_estimate_sqlite() {
+    worker_killed_mid_estimate(Backend::Sqlite).await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn worker_killed_mid_estimate_postgres() {
+    worker_killed_mid_estimate(Backend::Postgres).await
+}

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Regenerates docs/reliability.md: runs the fault-injection and bad-input
-# tests, schemathesis against /openapi.json, and the load and scale-out
+# Regenerates docs/reliability.md: runs the fault-injection, per-clinic
+# limit (rate limit, quotas) and bad-input tests, schemathesis against /openapi.json, and the load and scale-out
 # benchmarks, and writes their figures with the date, the machine and the
 # command. One command: bash scripts/reliability.sh
 #
@@ -47,7 +47,7 @@ step() {
   echo "reliability.sh: $name: exit $rc in $(cat "$logs/$name.secs") s" >&2
 }
 
-step faults cargo test --test faults --test queue --test bad_input --test log_privacy -- --test-threads 2
+step faults cargo test --test faults --test queue --test limits --test bad_input --test log_privacy -- --test-threads 2
 step schemathesis bash tests/python/schemathesis.sh
 step load cargo bench "${bench_args[@]}" --bench load
 step scale_out cargo bench "${bench_args[@]}" --bench scale_out
@@ -87,19 +87,20 @@ mkdir -p "$root/docs"
   echo
   echo "## Fault injection and hostile input (tests)"
   echo
-  echo "\`cargo test --test faults --test queue --test bad_input --test log_privacy -- --test-threads 2\`: $(verdict faults) in $(secs_of faults) s (including the build)."
+  echo "\`cargo test --test faults --test queue --test limits --test bad_input --test log_privacy -- --test-threads 2\`: $(verdict faults) in $(secs_of faults) s (including the build)."
   echo
   echo "| test file | result |"
   echo "|---|---|"
   fault_table
   echo
   echo "What they prove (each on SQLite and Postgres where the fault applies):"
-  echo "- \`tests/faults.rs\`: Postgres made unavailable behind a proxy that drops connections: clear 503 problem bodies while it is away, recovery after; the server killed (-9) during uploads: every accepted (202) upload is still there, nothing half stored; upload storage full (small tmpfs): 507, nothing partial."
-  echo "- \`tests/queue.rs\`: a worker killed (-9) mid-job: the lease expires, another worker re-claims the job, it completes exactly once (stale fencing token refused)."
+  echo "- \`tests/faults.rs\`: Postgres made unavailable behind a proxy that drops connections: clear 503 problem bodies while it is away, recovery after; the server killed (-9) during uploads: every accepted (202) upload is still there, nothing half stored; upload storage full (small tmpfs): 507, nothing partial; a real \`podokin worker\` (pool of 1) killed (-9) mid-*estimate* (a short synthetic trial with markers, killed once the job runs past the contact fit): a second worker process re-claims it after the lease and finishes it on attempt 2, with exactly one \`kinematics\` result, the ingest not re-run and no job with two results."
+  echo "- \`tests/queue.rs\`: a worker killed (-9) mid-\`diagnostic\`-job: the lease expires, another worker re-claims the job, it completes exactly once (stale fencing token refused)."
+  echo "- \`tests/limits.rs\`: the per-clinic rate limit (\`--rate-limit-per-minute\`; the test sets 3 per 2 s window): the 4th request of a clinic, from any of its keys, is a 429 \`rate_limited\` problem with a Retry-After that is truthful (admitted again after it), another clinic is not affected, \`/healthz\` \`/readyz\` \`/metrics\` are never limited, a burst of 10 admits exactly 3. The per-clinic upload quotas: storage (\`--quota-stored-bytes\`) is a 403 \`quota.storage\`, uploads per 24 h (\`--quota-uploads-per-day\`) a 429 \`quota.uploads_per_day\` with Retry-After; a refused upload stores no row; concurrent uploads cannot both take the last of a quota; erasure frees storage; idempotent replays are not uploads."
   echo "- \`tests/bad_input.rs\`: 2,000 generated corrupted pressure / marker / force uploads and API calls: zero 5xx, zero panics, every answer a documented problem body, nothing stored."
   echo "- \`tests/log_privacy.rs\`: the logs of a full upload / ingest / read / error flow, at debug level, contain no patient field and no file content."
   echo
-  echo "Not yet covered: kill -9 mid-*estimate* and mid-*sweep* (those job kinds do not exist yet; the queue test kills a worker mid-\`diagnostic\` job, which exercises the same lease and fencing path)."
+  echo "Not yet covered: kill -9 mid-*sweep* (the \`predict\` job kind does not exist yet; the mid-estimate and mid-diagnostic kills exercise the same lease and fencing path)."
   echo
   echo "## Schemathesis against /openapi.json"
   echo

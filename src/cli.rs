@@ -107,6 +107,9 @@ pub struct SynthArgs {
     /// `normal` or `flat` (default: from the seed).
     #[arg(long)]
     pub foot: Option<String>,
+    /// Marker rate, Hz (default 200; fewer frames, a quicker estimate).
+    #[arg(long)]
+    pub marker_rate_hz: Option<f64>,
 }
 
 fn run_synth(args: SynthArgs) -> Result<(), String> {
@@ -120,7 +123,7 @@ fn run_synth(args: SynthArgs) -> Result<(), String> {
     if args.trials == 0 || args.trials > 10_000 {
         return Err("--trials: expected 1 to 10000".into());
     }
-    let summary = crate::synth::run_cli(&args.out, args.seed, args.trials, side, foot).map_err(|e| e.to_string())?;
+    let summary = crate::synth::run_cli_at(&args.out, args.seed, args.trials, side, foot, args.marker_rate_hz).map_err(|e| e.to_string())?;
     print!("{summary}");
     Ok(())
 }

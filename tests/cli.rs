@@ -90,6 +90,23 @@ fn lmm_cli_writes_the_documented_json() {
 }
 
 #[test]
+fn synth_marker_rate_sets_the_trc_rate_and_refuses_nonsense() {
+    let dir = temp_dir("rate");
+    let out = podokin(&["synth", "--out", dir.join("c").to_str().unwrap(), "--seed", "2", "--trials", "2", "--marker-rate-hz", "100"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for t in ["trial_000", "trial_001"] {
+        let m = podokin::formats::read_markers(&std::fs::read(dir.join("c").join(t).join("markers.trc")).unwrap(), None).unwrap();
+        let dt = m.trajectories.times_s[1] - m.trajectories.times_s[0];
+        assert!((dt - 0.01).abs() < 1e-9, "{t}: {dt}");
+    }
+    for bad in ["5", "nan", "0"] {
+        let out = podokin(&["synth", "--out", dir.join("bad").to_str().unwrap(), &format!("--marker-rate-hz={bad}")]);
+        assert!(!out.status.success(), "--marker-rate-hz {bad} accepted");
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
 fn synth_then_estimate_and_moments_write_their_files() {
     let dir = temp_dir("est");
     let trial = dir.join("trial");

@@ -718,6 +718,19 @@ pub fn write_cohort(
     side: Option<Side>,
     foot: Option<FootType>,
 ) -> Result<Vec<SynthTrial>, SynthError> {
+    write_cohort_at(dir, seed, n_trials, side, foot, None)
+}
+
+/// [`write_cohort`] with the markers at `marker_rate_hz` (None: the default
+/// 200 Hz of [`SynthOptions::with_subject`]).
+pub fn write_cohort_at(
+    dir: &Path,
+    seed: u64,
+    n_trials: usize,
+    side: Option<Side>,
+    foot: Option<FootType>,
+    marker_rate_hz: Option<f64>,
+) -> Result<Vec<SynthTrial>, SynthError> {
     if n_trials == 0 || n_trials > 10_000 {
         return Err(SynthError::InvalidOption {
             what: "trials".into(),
@@ -728,7 +741,10 @@ pub fn write_cohort(
     let subject = draw_subject(&mut rng, side, foot);
     let mut out = Vec::with_capacity(n_trials);
     for i in 0..n_trials {
-        let opts = SynthOptions::with_subject(trial_seed(seed, i), subject.clone());
+        let mut opts = SynthOptions::with_subject(trial_seed(seed, i), subject.clone());
+        if let Some(r) = marker_rate_hz {
+            opts.marker_rate_hz = r;
+        }
         out.push(write_trial(&dir.join(format!("trial_{i:03}")), &opts)?);
     }
     Ok(out)
@@ -744,13 +760,29 @@ pub fn run_cli(
     side: Option<Side>,
     foot: Option<FootType>,
 ) -> Result<String, SynthError> {
+    run_cli_at(out, seed, trials, side, foot, None)
+}
+
+/// [`run_cli`] with `--marker-rate-hz` (None: 200 Hz). A lower rate gives
+/// fewer marker frames over the same stance, so a quicker estimate (SCIENCE.md
+/// 2: markers at 100-200 Hz). The rate is checked like every option
+/// (10-2000 Hz).
+pub fn run_cli_at(
+    out: &Path,
+    seed: u64,
+    trials: usize,
+    side: Option<Side>,
+    foot: Option<FootType>,
+    marker_rate_hz: Option<f64>,
+) -> Result<String, SynthError> {
     let written = if trials <= 1 {
-        vec![write_trial(
-            out,
-            &SynthOptions::from_seed(seed, side, foot),
-        )?]
+        let mut opts = SynthOptions::from_seed(seed, side, foot);
+        if let Some(r) = marker_rate_hz {
+            opts.marker_rate_hz = r;
+        }
+        vec![write_trial(out, &opts)?]
     } else {
-        write_cohort(out, seed, trials, side, foot)?
+        write_cohort_at(out, seed, trials, side, foot, marker_rate_hz)?
     };
     let mut s = String::new();
     for t in &written {

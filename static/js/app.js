@@ -500,17 +500,52 @@ async function viewTrial(id) {
   const ingest = panels.find(([j]) => j.kind === "ingest");
   const waiting = h("p", { class: "muted" }, "The pressure analysis appears when the job has finished.");
   pressureBox.append(waiting);
-  const done = ingest ? await pollJob(ingest[0], ingest[1]) : null;
-  // Other jobs (follow-ups) keep polling on their own.
-  panels.filter(([j]) => j !== ingest?.[0]).forEach(([j, p]) => pollJob(j, p));
+  const polls = new Map();
+  const watch = ([j, p]) => { if (!polls.has(j.id)) polls.set(j.id, pollJob(j, p)); return polls.get(j.id); };
+  const done = ingest ? await watch(ingest) : null;
+  if (token !== navToken) return;
+  // A finished ingest queues its follow-ups (the estimate, when the trial has
+  // markers): fetch the trial again to show and watch them.
+  if (done && done.state === "succeeded" && !t.jobs.some((j) => j.kind === "estimate")) {
+    const again = await api(`/v1/trials/${encodeURIComponent(id)}`).catch(() => null);
+    if (token !== navToken) return;
+    for (const j of again?.jobs || []) {
+      if (panels.some(([x]) => x.id === j.id)) continue;
+      const panel = jobPanel(j, again.jobs);
+      jobsBox.append(panel.el);
+      panels.push([j, panel]);
+    }
+  }
+  // Other jobs keep polling on their own.
+  panels.filter(([j]) => j !== ingest?.[0]).forEach(watch);
   waiting.remove();
   if (done && done.state !== "succeeded") {
     pressureBox.append(h("p", { class: "unavailable" }, `No pressure analysis: the job ${done.state}${done.error ? ` (${done.error.message})` : ""}.`));
   } else {
     await renderPressure(pressureBox, t).catch((e) => pressureBox.append(errorBox(e)));
   }
-  renderKinematics(kinBox, t, { api, h, ApiError, problemText }).catch((e) => kinBox.append(errorBox(e)));
-  renderInsoles(insoleBox, t, { api, h, ApiError, problemText }).catch((e) => insoleBox.append(errorBox(e)));
+  const deps = { api, h, ApiError, problemText };
+  // The kinematics come from the latest estimate job: while it runs, say so
+  // and draw them when it has finished.
+  const estimate = [...panels].reverse().find(([j]) => j.kind === "estimate");
+  const kinHeading = kinBox.firstChild;
+  const drawKinematics = () => {
+    kinBox.replaceChildren(kinHeading);
+    return renderKinematics(kinBox, t, deps).catch((e) => kinBox.append(errorBox(e)));
+  };
+  if (estimate && !TERMINAL(estimate[0].state) && polls.has(estimate[0].id)) {
+    kinBox.append(h("p", { class: "muted", "data-pending": "Kinematics" }, "The estimate job has not finished yet; the joint angles appear here when it has."));
+    polls.get(estimate[0].id).then((j) => {
+      if (token !== navToken) return;
+      if (j.state === "succeeded") drawKinematics();
+      else {
+        kinBox.replaceChildren(kinHeading, h("p", { class: "unavailable", "data-unavailable": "Kinematics" }, `No kinematics: the estimate job ${j.state}${j.error ? ` (${j.error.message})` : ""}.`));
+      }
+    });
+  } else {
+    drawKinematics();
+  }
+  renderInsoles(insoleBox, t, deps).catch((e) => insoleBox.append(errorBox(e)));
 }
 
 function download(name, type, text) {

@@ -1,13 +1,22 @@
-// Kinematics and insole-prediction views. Their endpoints
-// (GET /v1/trials/{id}/kinematics, /insole-predictions) are documented
-// shapes that a trial may not have yet: a 404 or 409 shows a clear
-// "not available yet" state instead of an error.
+// Kinematics and insole-prediction views.
 //
-// kinematics: {joint_angles_deg: {JOINT: {PLANE: [101 numbers]}},
-//              phases: {P1: [0, 16], ...}, marker_residuals_mm?: {MARKER: rms}}
-// predictions: {insoles: [{bending, torsion,
-//              differences: {JOINT: {PLANE: {P1..P4: number | {mean_deg, significant}}}}}],
-//              recommendation?: {bending, torsion, target}}
+// Kinematics: GET /v1/trials/{id}/kinematics answers the stored estimate
+// (src/estimator/trial.rs `TrialKinematics`), of which this view uses
+//   outcomes.joint_angles_deg: {JOINT: {PLANE: [101 numbers, deg]}} (0..100 % stance),
+//   outcomes.phases: {P1: [0, 16], P2: [17, 42], ...} (% stance, inclusive),
+//   frames: [{time_s, converged, marker_residuals_m: {MARKER: m}}] (one per stance frame),
+//   marker_set, non_converged_frames, warnings.
+// (The top-level `joint_angles_deg` is per marker frame, not on 101 points.)
+// 404/409 (no markers, or the estimate job not finished or failed) shows a
+// clear "not available yet" state instead of an error. The downloads are the
+// server's own (?format=json, csv, mot).
+//
+// Insole predictions (GET /v1/trials/{id}/insole-predictions): that endpoint
+// is being built; this view reads the provisional shape
+//   {insoles: [{bending, torsion, joint_angles_deg?,
+//     differences: {JOINT: {PLANE: {P1..P4: number | {mean_deg, significant}}}}}],
+//    recommendation?: {bending, torsion, target}}
+// and says "not available yet" while the server answers 404.
 // Signs (CONVENTIONS.md): plantarflexion +, eversion +, abduction +; degrees.
 
 import { lineChart, sweepHeatmap, differenceLegend } from "./draw.js";
@@ -22,12 +31,12 @@ export const PLANES = [
   ["coronal", "coronal", "eversion +"],
   ["transverse", "transverse", "abduction +"],
 ];
-const DEFAULT_PHASES = { P1: [0, 16], P2: [16, 42], P3: [42, 66], P4: [66, 100] };
+const DEFAULT_PHASES = { P1: [0, 16], P2: [17, 42], P3: [43, 66], P4: [67, 100] };
 
 const label = (list, key) => (list.find(([k]) => k === key) || [key, key])[1];
 const planeSign = (key) => (PLANES.find(([k]) => k === key) || [])[2] || "";
 
-/** GET a documented-but-optional result; null when the trial has none yet. */
+/** GET an optional result; null (with the reason) when the trial has none yet. */
 async function optional(deps, path) {
   try {
     return { value: await deps.api(path) };
@@ -43,13 +52,29 @@ function unavailable(deps, what, why) {
   return h("p", { class: "unavailable", "data-unavailable": what }, `${what} not available yet for this trial.${reason}`);
 }
 
-/** The server's kinematics result keeps per-frame angles at the top and the
- * 101-point curves under `outcomes`; the charts draw the 101-point curves. */
-function stanceCurves(k) {
-  if (k && k.outcomes && k.outcomes.joint_angles_deg) {
-    return { ...k, joint_angles_deg: k.outcomes.joint_angles_deg, phases: k.outcomes.phases || k.phases };
+/** The 101-point curves and phases of the server's kinematics result
+ * (`outcomes`); null when the result has none. */
+export function stanceCurves(k) {
+  const o = k && k.outcomes;
+  if (!o || !o.joint_angles_deg || typeof o.joint_angles_deg !== "object") return null;
+  return { joint_angles_deg: o.joint_angles_deg, phases: o.phases || DEFAULT_PHASES };
+}
+
+/** Per marker: RMS and largest model-to-measured distance over the stance
+ * frames, mm (from `frames[].marker_residuals_m`), in the markers' order. */
+export function markerResiduals(k) {
+  const acc = new Map();
+  for (const f of Array.isArray(k?.frames) ? k.frames : []) {
+    for (const [m, d] of Object.entries(f.marker_residuals_m || {})) {
+      if (!Number.isFinite(d)) continue;
+      const a = acc.get(m) || { sum2: 0, max: 0, n: 0 };
+      a.sum2 += d * d;
+      a.max = Math.max(a.max, d);
+      a.n++;
+      acc.set(m, a);
+    }
   }
-  return k;
+  return [...acc.entries()].map(([marker, a]) => ({ marker, rms_mm: 1000 * Math.sqrt(a.sum2 / a.n), max_mm: 1000 * a.max, frames: a.n }));
 }
 
 function values(x) {
@@ -58,24 +83,11 @@ function values(x) {
   return null;
 }
 
-/** A `.mot` (OpenSim motion) text of the joint angles over % stance. */
-function motText(k) {
-  const cols = [];
-  for (const [joint, planes] of Object.entries(k.joint_angles_deg || {})) {
-    for (const [plane, v] of Object.entries(planes)) {
-      const s = values(v);
-      if (s) cols.push([`${joint}_${plane}`, s.mean]);
-    }
-  }
-  const n = cols.length ? cols[0][1].length : 0;
-  const lines = ["podokin_kinematics", "version=1", `nRows=${n}`, `nColumns=${cols.length + 1}`, "inDegrees=yes", "endheader",
-    ["percent_stance", ...cols.map(([c]) => c)].join("\t")];
-  for (let i = 0; i < n; i++) lines.push([((100 * i) / Math.max(1, n - 1)).toFixed(2), ...cols.map(([, v]) => (Number.isFinite(v[i]) ? v[i].toFixed(4) : "nan"))].join("\t"));
-  return lines.join("\n") + "\n";
-}
-
-function downloadText(h, name, type, text) {
-  const url = URL.createObjectURL(new Blob([text], { type }));
+/** Save a server download (the API key goes in the header, so a plain link cannot). */
+async function saveDownload(deps, path, name) {
+  const { h } = deps;
+  const buf = await deps.api(path, { as: "binary" });
+  const url = URL.createObjectURL(new Blob([buf]));
   const a = h("a", { href: url, download: name });
   document.body.append(a);
   a.click();
@@ -96,15 +108,34 @@ function meanSd(curves) {
   return { mean, sd };
 }
 
+/** Joints and planes of a curves object, in the documented order first. */
+function jointPlanes(curves) {
+  const out = [];
+  const joints = [...JOINTS.map(([j]) => j), ...Object.keys(curves).filter((j) => !JOINTS.some(([k]) => k === j))];
+  for (const j of joints) {
+    const planes = curves[j];
+    if (!planes) continue;
+    for (const p of [...PLANES.map(([q]) => q), ...Object.keys(planes).filter((q) => !PLANES.some(([k]) => k === q))]) {
+      if (planes[p] !== undefined) out.push([j, p, planes[p]]);
+    }
+  }
+  return out;
+}
+
 export async function renderKinematics(box, trial, deps) {
   const { h } = deps;
-  const r = await optional(deps, `/v1/trials/${encodeURIComponent(trial.id)}/kinematics`);
+  const tid = encodeURIComponent(trial.id);
+  const r = await optional(deps, `/v1/trials/${tid}/kinematics`);
   if (!r.value) {
     box.append(unavailable(deps, "Kinematics", r.why));
     return;
   }
   const k = stanceCurves(r.value);
-  const phases = k.phases || DEFAULT_PHASES;
+  if (!k) {
+    box.append(h("p", { class: "unavailable", "data-unavailable": "Kinematics" }, "The kinematics result holds no joint-angle curves over stance."));
+    return;
+  }
+  const phases = k.phases;
   // Several trials of the same side and condition: mean ± SD band.
   let peers = [];
   try {
@@ -112,37 +143,52 @@ export async function renderKinematics(box, trial, deps) {
     const others = p.trials.filter((t) => t.id !== trial.id && t.side === trial.side && t.condition === trial.condition);
     for (const t of others.slice(0, 20)) {
       const o = await optional(deps, `/v1/trials/${encodeURIComponent(t.id)}/kinematics`);
-      if (o.value) peers.push(stanceCurves(o.value));
+      const c = o.value && stanceCurves(o.value);
+      if (c) peers.push(c);
     }
   } catch {
     peers = [];
   }
   const charts = h("div", { class: "charts", id: "kinematics-charts" });
-  for (const [joint, planes] of Object.entries(k.joint_angles_deg || {})) {
-    for (const [plane, v] of Object.entries(planes)) {
-      const own = values(v);
-      if (!own) continue;
-      const series = [];
-      const curves = [own.mean, ...peers.map((p) => values(p.joint_angles_deg?.[joint]?.[plane])?.mean).filter(Boolean)];
-      if (curves.length >= 2) {
-        const ms = meanSd(curves);
-        series.push({ label: `mean ± SD over ${curves.length} trials`, values: ms.mean, sd: ms.sd });
-        series.push({ label: "this trial", values: own.mean, cls: "alt" });
-      } else {
-        series.push({ label: "this trial", values: own.mean, sd: own.sd });
-      }
-      charts.append(lineChart({ title: `${label(JOINTS, joint)}, ${label(PLANES, plane)} (${planeSign(plane)})`, series, phases, yLabel: "angle, °" }));
+  for (const [joint, plane, v] of jointPlanes(k.joint_angles_deg)) {
+    const own = values(v);
+    if (!own) continue;
+    const series = [];
+    const curves = [own.mean, ...peers.map((p) => values(p.joint_angles_deg?.[joint]?.[plane])?.mean).filter(Boolean)];
+    if (curves.length >= 2) {
+      const ms = meanSd(curves);
+      series.push({ label: `mean ± SD over ${curves.length} trials`, values: ms.mean, sd: ms.sd });
+      series.push({ label: "this trial", values: own.mean, cls: "alt" });
+    } else {
+      series.push({ label: "this trial", values: own.mean, sd: own.sd });
     }
+    charts.append(lineChart({ title: `${label(JOINTS, joint)}, ${label(PLANES, plane)} (${planeSign(plane)})`, series, phases, yLabel: "angle, °" }));
   }
-  box.append(h("p", { class: "muted" }, `Joint angles over stance in degrees; dashed lines mark the phases ${Object.entries(phases).map(([n, [a, b]]) => `${n} ${a}–${b} %`).join(", ")}.${peers.length ? " The band is the mean ± SD over this patient's trials of the same side and condition; the dashed orange line is this trial." : ""}`), charts);
-  if (k.marker_residuals_mm && typeof k.marker_residuals_mm === "object") {
-    box.append(h("h3", {}, "Marker residuals"), h("div", { class: "table-wrap" }, h("table", {},
-      h("thead", {}, h("tr", {}, h("th", { scope: "col" }, "Marker"), h("th", { scope: "col", class: "num" }, "RMS residual, mm"))),
-      h("tbody", {}, Object.entries(k.marker_residuals_mm).map(([m, v]) => h("tr", {}, h("td", {}, m), h("td", { class: "num" }, Number(v).toFixed(2))))))));
+  const n = peers.length + 1;
+  box.append(h("p", { class: "muted", id: "kinematics-caption" },
+    `Joint angles over stance in degrees (marker set ${r.value.marker_set ?? "?"}); dashed lines mark the phases ${Object.entries(phases).map(([p, [a, b]]) => `${p} ${a}–${b} %`).join(", ")}.`,
+    n >= 2 ? ` The band is the mean ± SD over this patient's ${n} estimated trials of the same side and condition; the dashed orange line is this trial.` : " One estimated trial of this side and condition: no mean ± SD band yet."), charts);
+  const warnings = Array.isArray(r.value.warnings) ? r.value.warnings : [];
+  if (warnings.length) box.append(h("ul", { class: "warnings", id: "kinematics-warnings" }, warnings.map((w) => h("li", {}, w))));
+  const res = markerResiduals(r.value);
+  if (res.length) {
+    box.append(h("h3", {}, "Marker residuals"), h("div", { class: "table-wrap" }, h("table", { id: "marker-residuals" },
+      h("caption", { class: "visually-hidden" }, "Distance of each measured marker from the model's marker"),
+      h("thead", {}, h("tr", {}, h("th", { scope: "col" }, "Marker"), h("th", { scope: "col", class: "num" }, "RMS, mm"), h("th", { scope: "col", class: "num" }, "Largest, mm"), h("th", { scope: "col", class: "num" }, "Frames"))),
+      h("tbody", {}, res.map((m) => h("tr", {}, h("td", {}, m.marker), h("td", { class: "num" }, m.rms_mm.toFixed(2)), h("td", { class: "num" }, m.max_mm.toFixed(2)), h("td", { class: "num" }, m.frames)))))),
+      h("p", { class: "muted" }, "Distance between each measured marker and the model's marker at the estimated pose, over the stance frames. Markers that the marker set does not use are not fitted: their distances show how well the estimated pose predicts them."));
   }
-  box.append(h("div", { class: "actions" },
-    h("button", { type: "button", class: "secondary", onclick: () => downloadText(h, `trial-${trial.id}-kinematics.json`, "application/json", JSON.stringify(k, null, 2)) }, "Download kinematics (JSON)"),
-    h("button", { type: "button", class: "secondary", onclick: () => downloadText(h, `trial-${trial.id}-kinematics.mot`, "text/plain", motText(k)) }, "Download kinematics (.mot)")));
+  const link = (format, text) => h("a", {
+    class: "button secondary", href: `/v1/trials/${tid}/kinematics?format=${format}`, "data-format": format,
+    onclick: (ev) => {
+      ev.preventDefault();
+      saveDownload(deps, `/v1/trials/${tid}/kinematics?format=${format}`, `trial-${trial.id}-kinematics.${format}`).catch((e) => box.append(h("p", { class: "error", role: "alert" }, deps.problemText(e))));
+    },
+  }, text);
+  box.append(h("div", { class: "actions", id: "kinematics-downloads" },
+    link("json", "Download kinematics (JSON)"),
+    link("csv", "Download kinematics (CSV)"),
+    link("mot", "Download kinematics (OpenSim .mot)")));
 }
 
 /** A cell's value and significance from the documented shapes. */
@@ -200,7 +246,8 @@ export async function renderInsoles(box, trial, deps) {
   const withCurves = insoles.filter((i) => i.joint_angles_deg);
   const curveSel = h("select", { id: "insole-curve" }, withCurves.map((i, n) => h("option", { value: String(n) }, `k_B ${i.bending}, k_T ${i.torsion}`)));
   const curveBox = h("div", { id: "insole-curves", class: "curve-box" });
-  const barefoot = withCurves.length ? (await optional(deps, `/v1/trials/${encodeURIComponent(trial.id)}/kinematics`)).value : null;
+  const bareResult = withCurves.length ? (await optional(deps, `/v1/trials/${encodeURIComponent(trial.id)}/kinematics`)).value : null;
+  const barefoot = bareResult ? stanceCurves(bareResult) : null;
   const drawCurves = () => {
     if (!withCurves.length) {
       curveBox.replaceChildren(h("p", { class: "muted" }, "This prediction holds no joint-angle curves per insole."));

@@ -19,9 +19,18 @@ const KEY = process.env.PODOKIN_KEY;
 const ART = process.env.PODOKIN_ARTIFACTS || path.join(here, "..", "artifacts");
 const SHARED = process.env.PODOKIN_SHARED_DATA || path.join(here, "..", "..", "..", "shared", "data");
 const STEP_MS = 20_000;
+// Synthetic trials with pressure, markers and GRF written by `podokin synth`
+// (run.sh): SYNTH/trial_000, SYNTH/trial_001, one subject, right foot.
+const SYNTH = process.env.PODOKIN_SYNTH;
+// The estimate of one trial in a debug build takes tens of seconds.
+const ESTIMATE_MS = Number(process.env.PODOKIN_ESTIMATE_MS || 300_000);
 
 if (!KEY) {
   console.error("PODOKIN_KEY is not set");
+  process.exit(2);
+}
+if (!SYNTH || !fs.existsSync(path.join(SYNTH, "trial_001", "markers.trc"))) {
+  console.error("PODOKIN_SYNTH is not a `podokin synth --trials 2` directory");
   process.exit(2);
 }
 fs.mkdirSync(ART, { recursive: true });
@@ -31,11 +40,11 @@ function assert(cond, msg) {
   if (!cond) throw new Error(`assertion failed: ${msg}`);
 }
 
-async function step(name, fn) {
+async function step(name, fn, ms = STEP_MS) {
   const t0 = Date.now();
   let timer;
   try {
-    await Promise.race([fn(), new Promise((_, rej) => (timer = setTimeout(() => rej(new Error(`timed out after ${STEP_MS} ms`)), STEP_MS)))]);
+    await Promise.race([fn(), new Promise((_, rej) => (timer = setTimeout(() => rej(new Error(`timed out after ${ms} ms`)), ms)))]);
     results.push([name, true]);
     console.log(`ok   ${name} (${Date.now() - t0} ms)`);
   } catch (e) {
@@ -276,14 +285,150 @@ await step("job progress shows queue position, then running percentage (job answ
   await page.locator("#peak-map canvas").waitFor();
 });
 
-await step("kinematics and insole views draw the documented shapes (endpoints mocked in the browser)", async () => {
-  // These endpoints do not exist on the server yet; the browser answers them
-  // with the documented shapes so the drawing code is checked now.
-  const curve = (a, f) => Array.from({ length: 101 }, (_, i) => a * Math.sin((Math.PI * f * i) / 100));
+let kinPatientUrl = null;
+const kinTrialUrls = [];
+
+/** Upload SYNTH/<dir> (pressure, markers, GRF; its metadata's side; marker set pige) through the form. */
+async function uploadSynthetic(dir) {
+  const meta = JSON.parse(fs.readFileSync(path.join(SYNTH, dir, "metadata.json"), "utf8"));
+  await page.goto(kinPatientUrl + "/upload");
+  await page.locator("#file-pressure").waitFor();
+  await page.setInputFiles("#file-pressure", path.join(SYNTH, dir, "pressure.apd"));
+  await page.setInputFiles("#file-markers", path.join(SYNTH, dir, "markers.trc"));
+  await page.setInputFiles("#file-grf", path.join(SYNTH, dir, "grf.mot"));
+  await page.getByLabel(meta.side === "L" ? "Left" : "Right").check();
+  await page.getByLabel("Condition").fill(meta.condition);
+  await page.getByLabel("Marker set").selectOption(meta.marker_set);
+  await page.getByRole("button", { name: "Upload trial" }).click();
+  await page.waitForURL(/#\/trials\/[^/]+$/);
+  kinTrialUrls.push(page.url());
+  // The ingest, then the estimate it queues, shown as a second job panel.
+  await page.waitForFunction(() => document.querySelector(".job")?.dataset.state === "succeeded", null, { timeout: 20_000 });
+  await page.locator('.job:has(h3:text-is("Job estimate"))').waitFor({ timeout: 10_000 });
+}
+
+const estimateState = () => page.evaluate(() => [...document.querySelectorAll(".job")].find((e) => e.querySelector("h3")?.textContent === "Job estimate")?.dataset.state);
+
+await step("two synthetic trials with pressure, markers and GRF upload through the form; the ingest and estimate jobs finish", async () => {
+  const truth = JSON.parse(fs.readFileSync(path.join(SYNTH, "trial_000", "truth.json"), "utf8"));
+  await page.goto(`${BASE}/#/patients`);
+  await page.getByLabel("Pseudonym (external reference)").fill(`${ref}-K`);
+  await page.getByLabel("Body mass, kg").fill(String(truth.options.subject.body_mass_kg.toFixed(1)));
+  await page.getByRole("button", { name: "Create patient" }).click();
+  await page.waitForURL(/#\/patients\/[^/]+$/);
+  kinPatientUrl = page.url();
+  // Both estimates run at once on the server's two workers.
+  await uploadSynthetic("trial_000");
+  await uploadSynthetic("trial_001");
+  // The second trial's view: the estimate job's live state, then its end.
+  const seen = new Set();
+  const percents = new Set();
+  const t0 = Date.now();
+  let state;
+  while (Date.now() - t0 < ESTIMATE_MS - 20_000) {
+    const text = await page.evaluate(() => [...document.querySelectorAll(".job")].find((e) => e.querySelector("h3")?.textContent === "Job estimate")?.querySelector(".job-text")?.textContent || "");
+    const pct = text.match(/^Running: (\d+) %/);
+    if (pct) percents.add(Number(pct[1]));
+    seen.add(text.replace(/\d+ %/, "N %").replace(/about \d+ s/, "about N s"));
+    state = await estimateState();
+    if (state === "running" && !seen.has("shot")) {
+      seen.add("shot");
+      await page.locator("#jobs-h").locator("..").screenshot({ path: path.join(ART, "05-estimate-running.png") });
+    }
+    if (state && !["queued", "running"].includes(state)) break;
+    if (!seen.has("pending")) {
+      await page.locator('#kinematics [data-pending="Kinematics"]').waitFor({ timeout: 5_000 });
+      seen.add("pending");
+    }
+    await page.waitForTimeout(500);
+  }
+  assert(state === "succeeded", `estimate job ended ${state}: ${[...seen].join(" | ")}`);
+  // The live percentage of the real job rises while it runs.
+  assert([...percents].some((p) => p > 0 && p < 100) && percents.size >= 2, `rising running percentage shown: ${[...percents].join(", ")}`);
+  // The charts replace the pending note without a reload.
+  await page.locator("#kinematics-charts svg.chart").first().waitFor({ timeout: 20_000 });
+  // The first trial's estimate has finished too (it started first).
+  await page.goto(kinTrialUrls[0]);
+  await page.waitForFunction(() => [...document.querySelectorAll(".job")].some((e) => e.querySelector("h3")?.textContent === "Job estimate" && e.dataset.state === "succeeded"), null, { timeout: 60_000 });
+}, ESTIMATE_MS);
+
+await step("the trial view draws the real kinematics: joint-angle charts with phases, mean +- SD over the two trials, marker residuals", async () => {
+  const trialId = kinTrialUrls[1].split("/").pop();
+  const real = await page.evaluate(async ([id, key]) => (await fetch(`/v1/trials/${id}/kinematics`, { headers: { Authorization: `Bearer ${key}` } })).json(), [trialId, KEY]);
+  const curves = real.outcomes.joint_angles_deg;
+  const pairs = Object.values(curves).reduce((n, planes) => n + Object.keys(planes).length, 0);
+  assert(pairs === 9, `the server's result has 3 joints x 3 planes (${pairs})`);
+  await page.goto(kinTrialUrls[1]);
+  await page.locator("#kinematics-charts svg.chart").first().waitFor({ timeout: 20_000 });
+  const charts = page.locator("#kinematics-charts svg.chart");
+  assert((await charts.count()) === pairs, "one chart per joint and plane");
+  const titles = await charts.evaluateAll((cs) => cs.map((c) => c.getAttribute("aria-label")));
+  assert(/^Tibia–calcaneus, sagittal \(plantarflexion \+\)$/.test(titles[0]) && /^Midfoot–forefoot, transverse/.test(titles[8]), `charts in joint and plane order: ${titles}`);
+  const phases = Object.keys(real.outcomes.phases).length;
+  assert(phases === 4, `four phases in the result (${phases})`);
+  for (let i = 0; i < pairs; i++) assert((await charts.nth(i).locator(".phase-line").count()) === phases, `phase boundaries in chart ${i}`);
+  assert((await page.locator("#kinematics-charts .phase-name").first().textContent()) === "P1", "phase names");
+  // Two estimated trials of the same side and condition: the mean with its
+  // band and this trial's own curve, both on the 101 points of stance.
+  assert((await page.locator("#kinematics-charts path.series").count()) === 2 * pairs, "mean and this trial's curve in each chart");
+  assert((await page.locator("#kinematics-charts path.band").count()) === pairs, "a mean +- SD band in each chart");
+  const points = await page.locator("#kinematics-charts path.series.alt").evaluateAll((ps) => ps.map((p) => p.getAttribute("d").split("L").length));
+  assert(points.every((n) => n === 101), `101 points per curve: ${points}`);
+  await page.locator("#kinematics-caption").filter({ hasText: "2 estimated trials" }).waitFor();
+  // This trial's curve is the server's: its highest point is the sagittal
+  // tibia-calcaneus maximum (the y axis runs down the page).
+  const own = curves.tibia_calcaneus.sagittal;
+  const iMax = own.indexOf(Math.max(...own));
+  const iTop = await charts.first().locator("path.series.alt").evaluate((p) => {
+    const ys = p.getAttribute("d").slice(1).split("L").map((xy) => Number(xy.split(" ")[1]));
+    return ys.indexOf(Math.min(...ys));
+  });
+  assert(iTop === iMax, `drawn maximum at ${iTop} %, the result's at ${iMax} %`);
+  // Marker residuals: one row per measured marker, RMS over the stance frames.
+  const markers = Object.keys(real.frames[0].marker_residuals_m);
+  const rows = page.locator("#marker-residuals tbody tr");
+  assert((await rows.count()) === markers.length && markers.length >= 8, `a row per marker (${markers.length})`);
+  const lm = real.frames.map((f) => f.marker_residuals_m.LM).filter(Number.isFinite);
+  const lmRms = 1000 * Math.sqrt(lm.reduce((a, d) => a + d * d, 0) / lm.length);
+  const lmRow = rows.filter({ has: page.locator("td:first-child", { hasText: /^LM$/ }) });
+  assert(Math.abs(Number(await lmRow.locator("td").nth(1).textContent()) - lmRms) < 0.006, `LM RMS ${lmRms.toFixed(2)} mm shown`);
+  const rms = await rows.evaluateAll((rs) => rs.map((r) => Number(r.children[1].textContent)));
+  assert(rms.every((v) => v > 0 && v < 20), `residuals in mm: ${rms}`);
+  await page.locator("#kinematics").screenshot({ path: path.join(ART, "05-kinematics.png") });
+});
+
+await step("the kinematics downloads (JSON, CSV, .mot) answer 200 and save a file", async () => {
+  const links = page.locator("#kinematics-downloads a");
+  assert((await links.count()) === 3, "three downloads");
+  const hrefs = await links.evaluateAll((as) => as.map((a) => a.getAttribute("href")));
+  const got = await page.evaluate(async ([hs, key]) => Promise.all(hs.map(async (h) => {
+    const r = await fetch(h, { headers: { Authorization: `Bearer ${key}` } });
+    return { h, status: r.status, type: r.headers.get("content-type"), text: await r.text() };
+  })), [hrefs, KEY]);
+  for (const g of got) assert(g.status === 200 && g.text.length > 100, `${g.h}: ${g.status}`);
+  const [json, csv, mot] = got;
+  assert(/json/.test(json.type) && JSON.parse(json.text).outcomes, "JSON is the result");
+  assert(/text\/csv/.test(csv.type) && csv.text.split("\n").length > 10, "CSV has rows");
+  assert(/endheader/.test(mot.text) && /inDegrees=yes/.test(mot.text), ".mot has an OpenSim header");
+  // The page's own click saves the file (the key goes in the header).
+  for (const [i, ext] of [[1, "csv"], [2, "mot"]]) {
+    const [dl] = await Promise.all([page.waitForEvent("download"), links.nth(i).click()]);
+    assert(dl.suggestedFilename().endsWith(`-kinematics.${ext}`), `download name ${dl.suggestedFilename()}`);
+    const file = path.join(ART, `kinematics.${ext}`);
+    await dl.saveAs(file);
+    assert(fs.readFileSync(file, "utf8") === (ext === "csv" ? csv.text : mot.text), `the saved ${ext} is the server's`);
+  }
+});
+
+await step("insole view draws the provisional prediction shape (insole-predictions endpoint MOCKED in the browser; the real one is being built)", async () => {
+  // GET /v1/trials/{id}/insole-predictions does not exist on the server yet;
+  // the browser answers it with the provisional shape (static/js/kinematics.js)
+  // so the drawing code is checked now. The barefoot curves are the real
+  // estimate of this trial (GET /v1/trials/{id}/kinematics is not mocked).
+  const trialId = kinTrialUrls[1].split("/").pop();
+  const real = await page.evaluate(async ([id, key]) => (await fetch(`/v1/trials/${id}/kinematics`, { headers: { Authorization: `Bearer ${key}` } })).json(), [trialId, KEY]);
   const joints = ["tibia_calcaneus", "calcaneus_midfoot", "midfoot_forefoot"];
   const planes = ["sagittal", "coronal", "transverse"];
-  const kin = { joint_angles_deg: {}, phases: { P1: [0, 16], P2: [16, 42], P3: [42, 66], P4: [66, 100] }, marker_residuals_mm: { LMAL: 1.2, MH1: 2.1 } };
-  joints.forEach((j, a) => { kin.joint_angles_deg[j] = {}; planes.forEach((p, b) => (kin.joint_angles_deg[j][p] = curve(5 + a * 3 + b, 1 + b / 2))); });
   const insoles = [];
   for (const bending of [0.5, 1, 2, 4]) for (const torsion of [0.25, 0.5, 1]) {
     const differences = {};
@@ -291,25 +436,14 @@ await step("kinematics and insole views draw the documented shapes (endpoints mo
     const ins = { bending, torsion, differences };
     if (bending === 2 && torsion === 0.5) {
       ins.joint_angles_deg = {};
-      joints.forEach((j) => { ins.joint_angles_deg[j] = {}; planes.forEach((p) => (ins.joint_angles_deg[j][p] = kin.joint_angles_deg[j][p].map((v) => v * 0.8 - 1))); });
+      joints.forEach((j) => { ins.joint_angles_deg[j] = {}; planes.forEach((p) => (ins.joint_angles_deg[j][p] = real.outcomes.joint_angles_deg[j][p].map((v) => v * 0.8 - 1))); });
     }
     insoles.push(ins);
   }
-  // The patient has two right-foot barefoot trials (this one and the failed
-  // one): the other answers a shifted curve, so the view draws mean +- SD.
-  const trialId = trialUrl.split("/").pop();
-  const shifted = JSON.parse(JSON.stringify(kin));
-  for (const j of joints) for (const p of planes) shifted.joint_angles_deg[j][p] = shifted.joint_angles_deg[j][p].map((v) => v * 1.3 + 1);
-  await page.route("**/v1/trials/*/kinematics", (r) => r.fulfill({ status: 200, contentType: "application/json", body: JSON.stringify(r.request().url().includes(trialId) ? kin : shifted) }));
   await page.route("**/v1/trials/*/insole-predictions", (r) => r.fulfill({ status: 200, contentType: "application/json", body: JSON.stringify({ insoles, recommendation: { bending: 2, torsion: 0.5, target: "less midfoot eversion in P3" } }) }));
-  await page.goto(trialUrl);
+  await page.goto(kinTrialUrls[1]);
   await page.reload();
-  await page.locator("#kinematics-charts svg.chart").first().waitFor();
-  assert((await page.locator("#kinematics-charts svg.chart").count()) === 9, "nine joint-angle charts");
-  assert((await page.locator("#kinematics-charts svg.chart").first().locator(".phase-line").count()) === 4, "phase boundaries");
-  assert((await page.locator("#kinematics-charts path.series").count()) === 18, "mean and this trial's curve in each chart");
-  assert((await page.locator("#kinematics-charts path.band").count()) === 9, "a mean +- SD band in each chart");
-  await page.locator("#insole-maps svg.sweep").first().waitFor();
+  await page.locator("#insole-maps svg.sweep").first().waitFor({ timeout: 20_000 });
   assert((await page.locator("#insole-maps svg.sweep").count()) === 4, "four phase heat maps");
   assert((await page.locator("#insole-maps svg.sweep").first().locator("rect.sweep-cell").count()) === 12, "4 x 3 cells");
   assert((await page.locator("#insole-maps .ns-mark").count()) === 6, "non-significant cells marked");
@@ -317,22 +451,23 @@ await step("kinematics and insole views draw the documented shapes (endpoints mo
   await page.locator("#insole-heading").filter({ hasText: "coronal" }).waitFor();
   await page.locator("#recommendation").filter({ hasText: "k_B 2" }).waitFor();
   assert((await page.locator("#insole-curves svg.chart path.series").count()) === 2, "insole and barefoot curves");
+  const bare = await page.locator("#insole-curves svg.chart path.series").first().getAttribute("d");
+  assert(bare.split("L").length === 101, "the barefoot curve is the real 101-point estimate");
   assert((await page.locator("#insole-maps text.cell-value").count()) === 48, "cell values printed");
-  await page.locator("#kinematics").screenshot({ path: path.join(ART, "05-kinematics-mocked.png") });
   await page.locator("#insoles").screenshot({ path: path.join(ART, "06-insoles-mocked.png") });
-  await page.unroute("**/v1/trials/*/kinematics");
   await page.unroute("**/v1/trials/*/insole-predictions");
 });
 
 await step("tablet layout (768x1024): no horizontal overflow on each page", async () => {
   await page.setViewportSize({ width: 768, height: 1024 });
-  for (const [url, name] of [[`${BASE}/#/patients`, "patients"], [patientUrl, "patient"], [patientUrl + "/upload", "upload"], [trialUrl, "trial"], [patientUrl + "/report", "report"]]) {
+  for (const [url, name] of [[`${BASE}/#/patients`, "patients"], [patientUrl, "patient"], [patientUrl + "/upload", "upload"], [trialUrl, "trial"], [patientUrl + "/report", "report"], [kinTrialUrls[1], "kinematics"]]) {
     await page.goto(url);
     await page.locator("h1").first().waitFor();
     if (name === "trial") await page.locator("#peak-map canvas").waitFor();
+    if (name === "kinematics") await page.locator("#kinematics-charts svg.chart").first().waitFor();
     if (name === "report") await page.locator("#report .gridmap").first().waitFor();
     await noHorizontalOverflow(`${name} 768x1024`);
-    if (name === "upload" || name === "report") await shot(`07-${name}-768x1024`);
+    if (name === "upload" || name === "report" || name === "kinematics") await shot(`07-${name}-768x1024`);
   }
   await page.goto(trialUrl);
   await page.locator("#peak-map canvas").waitFor();

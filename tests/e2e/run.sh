@@ -59,6 +59,12 @@ export DATABASE_URL="sqlite://$work/e2e.db"
 key="$(timeout 60 "$bin" clinic create "E2E clinic" | tail -n 1)"
 [ -n "$key" ] || { echo "[e2e] no key from 'podokin clinic create'" >&2; exit 1; }
 
+# 4b. Two synthetic trials (one subject, right foot) with pressure, markers
+# and GRF for the upload-and-estimate test. Markers at 100 Hz (SCIENCE.md 2:
+# 100-200 Hz) halve the frames, so an estimate in this debug build takes
+# ~20-40 s instead of ~80 s.
+timeout 120 "$bin" synth --out "$work/synth" --seed 11 --trials 2 --side R --foot normal --marker-rate-hz 100 >/dev/null
+
 # 5. The server, on a free port, serving static/ from this checkout.
 port="${PODOKIN_E2E_PORT:-$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1]); s.close()' 2>/dev/null || echo 18480)}"
 export PODOKIN_STATIC_DIR="$repo/static"
@@ -76,8 +82,8 @@ log "server at $base"
 # 6. The tests (bounded).
 status=0
 PODOKIN_BASE="$base" PODOKIN_KEY="$key" PODOKIN_ARTIFACTS="$repo/tests/artifacts" \
-  PODOKIN_SHARED_DATA="${PODOKIN_SHARED_DATA:-$repo/../shared/data}" \
-  timeout 240 node "$here/pages.test.mjs" || status=$?
+  PODOKIN_SHARED_DATA="${PODOKIN_SHARED_DATA:-$repo/../shared/data}" PODOKIN_SYNTH="$work/synth" \
+  timeout 600 node "$here/pages.test.mjs" || status=$?
 if [ "$status" != 0 ]; then
   echo "[e2e] FAILED (status $status); server log tail:" >&2
   tail -n 40 "$work/server.log" >&2

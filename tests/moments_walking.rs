@@ -1,11 +1,15 @@
 //! Joint moments on a synthetic walking trial (crate::synth, seed 7, right
-//! normal foot): the true q of `truth.mot`, the GRF of `grf.mot`, the
-//! pressure of `pressure.apd`, through [`run_moments_cli`].
+//! normal foot): the true q of `truth.mot`, the GRF of `grf.mot` (the
+//! sole's vertical force plus the generator's published walking shear,
+//! crate::synth::gait step 5), the pressure of `pressure.apd`, through
+//! [`run_moments_cli`].
 //!
-//! Published reference: peak internal ankle plantarflexion moment in
-//! walking about 1.2-1.7 N m/kg (Winter 1991, *The biomechanics and motor
-//! control of human gait*, 2nd ed., ankle moment of normal cadence ~1.3-1.6
-//! N m/kg; Kadaba et al. 1989, *J Orthop Res* 7:849, ~1.3-1.5 N m/kg).
+//! Published reference (SCIENCE.md 7): peak internal ankle plantarflexion
+//! moment in walking about 1.2-1.7 N m/kg (Winter DA 1991, *The
+//! Biomechanics and Motor Control of Human Gait: Normal, Elderly and
+//! Pathological*, 2nd ed., Waterloo Biomechanics: ensemble ankle moment of
+//! natural cadence peaking ~1.3-1.6 N m/kg in push-off; Kadaba MP et al.
+//! 1989, *J Orthop Res* 7:849-860, ~1.3-1.5 N m/kg).
 
 use std::path::PathBuf;
 
@@ -69,13 +73,14 @@ fn synthetic_walking_trial_moments() {
     assert!(f(&v["region_share"]["calcaneus"][k_peak]) < 0.05);
     // Early stance (heel rocker): a small dorsiflexor moment.
     assert!(f(&v["stance_extremes_nm_per_kg"]["ankle_plantarflexion"][0]) < 0.0);
-    // The value: 1.11 N m/kg for this trial, below the published 1.2-1.7.
-    // Why: grf.mot carries the vertical force only (the generator's sole is
-    // frictionless), so the propulsive shear of push-off (~0.2 BW, Winter
-    // 1991), which acts ~7 cm below the ankle axis and adds ~0.14 N m/kg,
-    // is missing (see the shear test below), and the unscaled built-in foot
-    // is short (ankle axis to MTP axis 0.115 m along x).
-    assert!((1.0..1.7).contains(&peak), "{peak}");
+    // This one trial: 1.197 N m/kg, the lowest of the ten trials of the
+    // cohort test below (1.20-1.32, mean 1.25), which checks the published
+    // range. Before the generator's GRF had shear it gave 1.11: the
+    // propulsive shear of push-off (~0.2 BW) acts ~7 cm below the ankle axis
+    // (test `the_push_off_shear_carries_part_of_the_peak`). What keeps the
+    // values at the low end of the range is the lever arm: the unscaled
+    // built-in foot is short (ankle axis to MTP axis 0.115 m along x).
+    assert!((1.1..=1.7).contains(&peak), "{peak}");
     // SCIENCE.md 7: the midfoot joints' moments are a fraction of the ankle's.
     for key in ["midtarsal_ap", "midtarsal_oblique", "tmt_ray1", "tmt_ray5"] {
         let e = &v["stance_extremes_nm_per_kg"][key];
@@ -114,12 +119,39 @@ fn synthetic_walking_trial_moments() {
 }
 
 #[test]
-fn with_a_published_shear_profile_the_peak_enters_the_published_range() {
-    // Sensitivity, not a claim about the generator: the same trial with the
-    // anterior-posterior shear the generator leaves out added to grf.mot,
-    // Fx = -0.2 BW sin(2 pi s) over stance s in [0, 1] (braking then
-    // propulsion, peaks ~0.2 BW: Winter 1991 fig. 5.1; sign: lab x forward).
-    let dir = tmp_dir("shear");
+fn cohort_mean_peak_ankle_moment_is_in_the_published_range() {
+    // The published 1.2-1.7 N m/kg (module docs) are group means of healthy
+    // adults, so the comparison is a group mean too: ten synthetic trials
+    // (seeds 1-10, one per subject, right normal feet, every generator
+    // default). Each trial's peak is printed; the mean must lie in the
+    // published range, and no trial may be far outside it (a trial-level
+    // sanity bound of ours: 1.0-1.9).
+    let mut peaks = Vec::new();
+    for seed in 1..=10u64 {
+        let dir = tmp_dir(&format!("cohort{seed}"));
+        let opts = SynthOptions::from_seed(seed, Some(Side::R), Some(FootType::Normal));
+        let trial = write_trial(&dir, &opts).unwrap();
+        let out = dir.join("m.json");
+        run_moments_cli(&dir, trial.truth.options.subject.body_mass_kg, &out).unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        let peak = f(&v["stance_extremes_nm_per_kg"]["ankle_plantarflexion"][1]);
+        println!("seed {seed}: peak ankle plantarflexion moment {peak:.3} N m/kg");
+        assert!((1.0..=1.9).contains(&peak), "seed {seed}: {peak}");
+        peaks.push(peak);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    let mean = peaks.iter().sum::<f64>() / peaks.len() as f64;
+    println!("mean over {} trials: {mean:.3} N m/kg", peaks.len());
+    assert!((1.2..=1.7).contains(&mean), "{mean}");
+}
+
+#[test]
+fn the_push_off_shear_carries_part_of_the_peak() {
+    // The same trial with the shear of grf.mot removed (vertical force and
+    // COP kept): the propulsive shear acts below the ankle axis and adds to
+    // the plantarflexor moment, so without it the peak is lower, by about
+    // F_x h / m = 0.2 BW * ~0.07 m / m ~ 0.1 N m/kg.
+    let dir = tmp_dir("noshear");
     let opts = SynthOptions::from_seed(7, Some(Side::R), Some(FootType::Normal));
     let trial = write_trial(&dir, &opts).unwrap();
     let mass = trial.truth.options.subject.body_mass_kg;
@@ -130,16 +162,20 @@ fn with_a_published_shear_profile_the_peak_enters_the_published_range() {
     let analysis =
         podokin::pressure::analyse(&rec, &podokin::pressure::AnalysisOptions::for_side(Side::R))
             .unwrap();
-    let mut grf = podokin::formats::read_forces(&read("grf.mot"), None)
+    let grf = podokin::formats::read_forces(&read("grf.mot"), None)
         .unwrap()
         .forces;
-    let (t0, t1) = (trial.truth.stance_start_s, trial.truth.stance_end_s);
     let bw = trial.truth.body_weight_n;
-    let plate = &mut grf.plates[0];
-    for (t, force) in grf.times_s.iter().zip(plate.force_n.iter_mut()) {
-        if *t >= t0 && *t <= t1 {
-            force[0] = -0.2 * bw * (2.0 * std::f64::consts::PI * (t - t0) / (t1 - t0)).sin();
-        }
+    let fx: Vec<f64> = grf.plates[0].force_n.iter().map(|f| f[0]).collect();
+    let fz: Vec<f64> = grf.plates[0].force_n.iter().map(|f| f[2]).collect();
+    // grf.mot carries the shear: braking then propulsion, medial (-z on a right foot).
+    let (min_x, max_x) = fx.iter().fold((0.0f64, 0.0f64), |(a, b), v| (a.min(*v), b.max(*v)));
+    assert!(min_x < -0.15 * bw && max_x > 0.15 * bw, "{min_x} {max_x}");
+    assert!(fz.iter().cloned().fold(0.0, f64::min) < -0.04 * bw);
+    let mut flat = grf.clone();
+    for f in flat.plates[0].force_n.iter_mut() {
+        f[0] = 0.0;
+        f[2] = 0.0;
     }
     let model = podokin::model::builtin();
     let table = podokin::formats::read_mot(&read("truth.mot")).unwrap();
@@ -150,19 +186,14 @@ fn with_a_published_shear_profile_the_peak_enters_the_published_range() {
         plate_pose: Default::default(),
         pressure_start_s: 0.0,
     };
-    let m = joint_moments(
-        &model,
-        &q,
-        &table.times_s,
-        &grf,
-        &p,
-        mass,
-        &MomentOptions::default(),
-    )
-    .unwrap();
-    let peak = m.stance_extremes_nm_per_kg["ankle_plantarflexion"][1];
-    println!("with shear: peak ankle plantarflexion moment {peak:.3} N m/kg");
-    assert!((1.2..=1.7).contains(&peak), "{peak}");
+    let peak = |g: &podokin::recording::ForceRecording| {
+        joint_moments(&model, &q, &table.times_s, g, &p, mass, &MomentOptions::default())
+            .unwrap()
+            .stance_extremes_nm_per_kg["ankle_plantarflexion"][1]
+    };
+    let (with, without) = (peak(&grf), peak(&flat));
+    println!("peak ankle plantarflexion moment: with shear {with:.3}, without {without:.3} N m/kg");
+    assert!((0.05..0.25).contains(&(with - without)), "{with} vs {without}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -73,11 +73,11 @@ pub fn synth_input(seed: u64) -> Result<SynthInput, String> {
         rate_hz: opts.grf_rate_hz,
         times_s: data.grf_times_s.clone(),
         plates: vec![ForcePlateSeries {
-            force_n: data.grf.iter().map(|(f, _)| [0.0, *f, 0.0]).collect(),
+            force_n: data.grf.iter().map(|g| g.force_n).collect(),
             cop_m: data
                 .grf
                 .iter()
-                .map(|(_, c)| c.map(|[x, z]| [x, 0.0, z]))
+                .map(|g| g.cop_xz.map(|[x, z]| [x, 0.0, z]))
                 .collect(),
             free_moment_nm: vec![0.0; data.grf.len()],
         }],

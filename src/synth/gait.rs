@@ -39,12 +39,37 @@
 //!    stance; Perry & Burnfield 2010 ch. 4, Winter DA (2009) Biomechanics and
 //!    Motor Control of Human Movement, 4th ed.). So force, pressure and
 //!    kinematics are consistent by construction.
-//! 5. **Before contact and after toe off** the pose at contact (toe off) is
+//! 5. **Shear** (horizontal GRF, [`GaitParams::shear_ap_bw`],
+//!    [`GaitParams::shear_medial_bw`]): the sole's pads are frictionless, so
+//!    the pressure is normal only, but a foot that does not slide is held by
+//!    floor friction, and a force plate measures that shear. The generator
+//!    adds it to the GRF (`grf.mot`), with the published shape of level
+//!    walking at a comfortable speed: anterior-posterior braking (lab -x)
+//!    in the first half of stance, peak ~0.18 BW at ~16 %, zero near 52 %,
+//!    propulsion (lab +x) peak ~0.21 BW at ~84 % (Winter DA (2009)
+//!    Biomechanics and Motor Control of Human Movement, 4th ed., ch. 5,
+//!    ensemble GRF of natural cadence, horizontal peaks ~0.2 BW; Nilsson J,
+//!    Thorstensson A (1989) Acta Physiol Scand 136:217-227, braking and
+//!    propulsive peaks ~0.15-0.25 BW at 1.2-1.6 m/s); medio-lateral: a brief
+//!    lateral force at loading, then medial (towards the body's midline)
+//!    ~0.05 BW through stance with two low humps (Chao EY et al. (1983)
+//!    J Biomech 16:219-233, medial shear ~5 % BW; Perry & Burnfield 2010
+//!    ch. 4, coronal shear below 10 % BW). Knot places and values are our
+//!    reading of those shapes, the same for every trial (no random draw, so
+//!    adding the shear changed no other part of a seed's trial), with the
+//!    braking and propulsive impulses equal within a few percent (steady
+//!    speed). Medial is lab -z on a right foot and +z on a left one. The
+//!    ratio shear / vertical force stays below ~0.25 (the utilised friction
+//!    of level walking, ~0.17-0.26: Redfern MS et al. (2001) Ergonomics
+//!    44:1138-1166), so the no-sliding motion stays possible.
+//! 6. **Before contact and after toe off** the pose at contact (toe off) is
 //!    held and the shank translated in swing (down-and-forward onto the
 //!    plate, up-and-forward off it), so the recording starts and ends
 //!    unloaded and the stance is complete.
 //!
-//! Known limits: no sliding, no shear; the swing segments are translations
+//! Known limits: no sliding; the shear is a population shape added to the
+//! GRF, not the outcome of a friction model (the pressure is normal only,
+//! as a pressure plate measures it); the swing segments are translations
 //! only; per-trial variation is independent noise on knot values and
 //! timing, not a model of motor control.
 
@@ -229,6 +254,12 @@ pub struct GaitParams {
     pub pitch: Curve,
     /// Target vertical force, body weights, over stance.
     pub force_bw: Curve,
+    /// Anterior-posterior GRF on the foot, body weights, over stance
+    /// (+ forward, lab +x: propulsion; - braking). Module docs, step 5.
+    pub shear_ap_bw: Curve,
+    /// Medio-lateral GRF on the foot, body weights, over stance (+ medial,
+    /// towards the body's midline). Module docs, step 5.
+    pub shear_medial_bw: Curve,
     /// The 8 foot coordinates, deg, in [`FootCoord::FOOT`] order.
     pub foot_coords: Vec<Curve>,
     /// Body weight, N.
@@ -339,6 +370,15 @@ impl GaitParams {
             vec![0.0, 0.03, 0.10, 0.24, 0.50, 0.77, 0.91, 0.97, 1.0],
             vec![0.0, 0.35, 0.85, p1, valley, p2, 0.80, 0.30, 0.0],
         )?;
+        // Shear: fixed population shapes, no draw (module docs, step 5).
+        let shear_ap_bw = Curve::new(
+            vec![0.0, 0.04, 0.16, 0.30, 0.52, 0.70, 0.84, 0.95, 1.0],
+            vec![0.0, -0.06, -0.18, -0.11, 0.0, 0.10, 0.21, 0.08, 0.0],
+        )?;
+        let shear_medial_bw = Curve::new(
+            vec![0.0, 0.04, 0.10, 0.25, 0.50, 0.75, 0.90, 1.0],
+            vec![0.0, -0.02, 0.03, 0.055, 0.04, 0.055, 0.03, 0.0],
+        )?;
         let mut foot_coords = Vec::with_capacity(8);
         for (i, c) in FootCoord::FOOT.iter().enumerate() {
             let (s, v) = foot_knots(*c, subject.foot);
@@ -361,6 +401,8 @@ impl GaitParams {
             foot_z_m,
             pitch,
             force_bw,
+            shear_ap_bw,
+            shear_medial_bw,
             foot_coords,
             body_weight_n: subject.body_mass_kg * STANDARD_GRAVITY,
             foot_progression_deg: subject.foot_progression_deg + 1.5 * draws[8],
@@ -427,6 +469,8 @@ pub(crate) struct State {
     pub force_n: f64,
     /// Its centre of pressure on the ground, lab (x, z), m; None unloaded.
     pub cop_xz: Option<[f64; 2]>,
+    /// Shear on the foot, lab (x, z), N (module docs, step 5); zero unloaded.
+    pub shear_n: [f64; 2],
 }
 
 /// Lab z component of the built-in MTP flexion axis (builtin_foot.json):
@@ -710,7 +754,14 @@ impl<'a> Motion<'a> {
             }
             [acc[0] / force_n, acc[1] / force_n]
         });
-        Ok(State { q, force_n, cop_xz })
+        let shear_n = if s_raw > 0.0 && s_raw < 1.0 && force_n > 0.0 {
+            let medial = p.shear_medial_bw.at(s) * p.body_weight_n;
+            // Medial: lab -z on a right foot, +z on the mirrored left one.
+            [p.shear_ap_bw.at(s) * p.body_weight_n, if self.mirror { medial } else { -medial }]
+        } else {
+            [0.0, 0.0]
+        };
+        Ok(State { q, force_n, cop_xz, shear_n })
     }
 
     /// The pads as placed by the last [`Motion::state_at`].
@@ -784,6 +835,37 @@ mod tests {
         }
         // Flat between equal knots (no overshoot).
         assert!(c.at(0.35).abs() < 1e-12);
+    }
+
+    #[test]
+    fn shear_has_the_published_shape_and_stays_within_walking_friction() {
+        use rand::SeedableRng;
+        let subject = SubjectParams::draw(&mut rand::rngs::StdRng::seed_from_u64(3), Side::R, FootType::Normal);
+        let p = GaitParams::draw(&mut rand::rngs::StdRng::seed_from_u64(5), &subject).unwrap();
+        let n = 10_000;
+        let (mut braking, mut propulsion, mut min_ap, mut max_ap, mut max_ml) = (0.0, 0.0, 0.0f64, 0.0f64, 0.0f64);
+        let mut zero_cross = None;
+        for i in 0..=n {
+            let s = i as f64 / n as f64;
+            let (ap, ml, fy) = (p.shear_ap_bw.at(s), p.shear_medial_bw.at(s), p.force_bw.at(s));
+            if ap < 0.0 { braking -= ap / n as f64 } else { propulsion += ap / n as f64 }
+            if zero_cross.is_none() && s > 0.2 && ap >= 0.0 { zero_cross = Some(s) }
+            min_ap = min_ap.min(ap);
+            max_ap = max_ap.max(ap);
+            max_ml = max_ml.max(ml);
+            if (0.01..=0.99).contains(&s) {
+                let ratio = ap.hypot(ml) / fy;
+                assert!(ratio < 0.25, "utilised friction {ratio} at {s}");
+            }
+        }
+        // Peaks ~0.15-0.25 BW, braking first, zero crossing near mid stance.
+        assert!((-0.25..=-0.15).contains(&min_ap) && (0.15..=0.25).contains(&max_ap), "{min_ap} {max_ap}");
+        assert!((0.45..=0.6).contains(&zero_cross.unwrap()), "{zero_cross:?}");
+        // Steady speed: net AP impulse about zero.
+        assert!((braking - propulsion).abs() < 0.05 * braking, "{braking} {propulsion}");
+        assert!((0.04..=0.07).contains(&max_ml), "{max_ml}");
+        assert_eq!(p.shear_ap_bw.at(-0.1), 0.0);
+        assert_eq!(p.shear_ap_bw.at(1.1), 0.0);
     }
 
     #[test]

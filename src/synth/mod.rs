@@ -7,7 +7,7 @@
 //! |---|---|
 //! | `pressure.apd` | footscan "CadCam" APD with frames, 64 x 64 cells of 7.62 mm (rows, lab x) x 5.08 mm (columns, lab z), 250 Hz, plate in its default pose (CONVENTIONS.md) |
 //! | `markers.trc` | the 16 markers (12 foot + 4 tibia, thesis names) at 200 Hz, mm, with skin-marker artefact and jitter |
-//! | `grf.mot` | vertical GRF of the same sole at 1000 Hz (OpenSim GRF columns `ground_force_*`, `ground_torque_*`) |
+//! | `grf.mot` | GRF at 1000 Hz: the vertical force of the same sole plus the published walking shear ([`gait`] step 5) (OpenSim GRF columns `ground_force_*`, `ground_torque_*`) |
 //! | `truth.mot` | the true q(t) at the marker frames (`inDegrees=yes`: rotations deg, translations m, the model's coordinate names) |
 //! | `metadata.json` | upload metadata (CONVENTIONS.md "Upload metadata") |
 //! | `truth.json` | every generator parameter ([`TrialTruth`]) |
@@ -359,10 +359,20 @@ pub struct SynthData {
     pub clean_markers: MarkerTrajectories,
     /// GRF times (marker clock), s.
     pub grf_times_s: Vec<f64>,
-    /// Vertical force, N, and COP (x, z) at each GRF time.
-    pub grf: Vec<(f64, Option<[f64; 2]>)>,
+    /// The GRF at each GRF time.
+    pub grf: Vec<GrfSample>,
     /// Everything else.
     pub truth: TrialTruth,
+}
+
+/// One sample of the synthetic force plate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GrfSample {
+    /// Force on the foot, lab (x, y, z), N: the sole's vertical force and
+    /// the shear of [`gait`] (module docs there, step 5).
+    pub force_n: [f64; 3],
+    /// Centre of pressure on the plate surface, lab (x, z), m; None unloaded.
+    pub cop_xz: Option<[f64; 2]>,
 }
 
 /// What [`write_trial`] wrote.
@@ -546,7 +556,10 @@ pub fn generate(opts: &SynthOptions) -> Result<SynthData, SynthError> {
     for &t in &gtimes {
         let st = motion.state_at(t)?;
         peak_force_n = peak_force_n.max(st.force_n);
-        grf.push((st.force_n, st.cop_xz));
+        grf.push(GrfSample {
+            force_n: [st.shear_n[0], st.force_n, st.shear_n[1]],
+            cop_xz: st.cop_xz,
+        });
     }
 
     let truth = TrialTruth {
@@ -644,8 +657,10 @@ pub fn truth_mot(data: &SynthData) -> MotTable {
 }
 
 /// The GRF as an OpenSim table (`ground_force_v*`, `ground_force_p*`,
-/// `ground_torque_*`): vertical force only, COP on the plate surface, no
-/// free moment (the sole is frictionless; module docs).
+/// `ground_torque_*`): the sole's vertical force with the shear of
+/// [`gait`] (step 5 there), COP on the plate surface, no free moment (our
+/// choice: the twisting moment about the vertical is small in walking and
+/// is left out).
 pub fn grf_mot(data: &SynthData) -> MotTable {
     let cols = [
         "ground_force_vx",
@@ -659,9 +674,10 @@ pub fn grf_mot(data: &SynthData) -> MotTable {
         "ground_torque_z",
     ];
     let mut rows = Vec::with_capacity(data.grf.len() * cols.len());
-    for &(f, cop) in &data.grf {
-        let [x, z] = cop.unwrap_or([0.0, 0.0]);
-        rows.extend_from_slice(&[0.0, f, 0.0, x, 0.0, z, 0.0, 0.0, 0.0]);
+    for g in &data.grf {
+        let [x, z] = g.cop_xz.unwrap_or([0.0, 0.0]);
+        let [fx, fy, fz] = g.force_n;
+        rows.extend_from_slice(&[fx, fy, fz, x, 0.0, z, 0.0, 0.0, 0.0]);
     }
     MotTable {
         name: "synthetic_grf".into(),

@@ -32,7 +32,8 @@
 //! Those give the force-plate GRF and its centre of pressure exactly, and
 //! the vertical placement of the foot (see `super::gait`).
 //!
-//! Known limits: vertical pressure only (no shear, no free moment); no
+//! Known limits: vertical pressure only (no shear, no free moment: the
+//! GRF's shear is added by `super::gait`, step 5, not made by the pads); no
 //! damping; the pad shapes are smooth ellipsoids, so footprints are
 //! rounder than real ones.
 

@@ -93,12 +93,13 @@
 //!   (lever arm about the malleolar axis); every foot axis for a 2:1
 //!   heel/forefoot split; the foot's own weight; a plate turned by 180 deg.
 //! - A cubic motion reproduces `M qddot + b` at its exact derivatives.
-//! - Synthetic walking (crate::synth seed 7, right normal foot, true q):
-//!   peak ankle plantarflexion moment 1.11 N m/kg at 74 % stance (seeds
-//!   1-5: 1.13-1.22), below the published 1.2-1.7 N m/kg (Winter 1991;
-//!   Kadaba et al. 1989) because the generator's GRF is vertical only (no
-//!   propulsive shear; with a 0.2 BW shear profile added the peak is
-//!   1.26 N m/kg) and the unscaled built-in foot is short.
+//! - Synthetic walking (crate::synth, right normal feet, true q, the
+//!   generator's GRF with its published walking shear): peak ankle
+//!   plantarflexion moment over seeds 1-10 1.20-1.32 N m/kg, mean 1.25, in
+//!   the published 1.2-1.7 N m/kg (Winter 1991; Kadaba et al. 1989); seed 7
+//!   1.197 N m/kg at 77 % stance, of which the push-off shear carries
+//!   ~0.09 (1.11 without it). Values sit at the low end of the range
+//!   because the unscaled built-in foot is short (its lever arm).
 //! - A left foot gives its mirrored right foot's moments (within 0.5 %).
 
 use std::collections::BTreeMap;

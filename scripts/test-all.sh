@@ -32,6 +32,10 @@ export PROPTEST_RNG_SEED="${PROPTEST_RNG_SEED:-20261213}"
 
 cargo test --locked --no-fail-fast -- --test-threads 2
 
+# The insole simulations take seconds optimised but minutes in a debug build:
+# their tests are ignored in debug and run here, optimised.
+cargo test --release --locked --no-fail-fast --test insoles_predict --test api_predict -- --test-threads 2
+
 # OpenSim must open what our TRC and .mot/.sto writers produce.
 writer_out="$(mktemp -d)"
 PODOKIN_WRITER_OUT="$writer_out" cargo test --locked --test formats_motion writers_emit -- --quiet

@@ -128,4 +128,17 @@ async fn predictions_round_trip(b: Backend) {
     app.stop().await;
 }
 
-both_backends!(predictions_round_trip);
+// One stance simulation takes seconds optimised and ~10 minutes in a debug
+// build, so these run in an optimised build: scripts/test-all.sh runs
+// `cargo test --release --test api_predict`.
+#[cfg_attr(debug_assertions, ignore = "needs an optimised build: cargo test --release --test api_predict")]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sqlite_predictions_round_trip() {
+    predictions_round_trip(Backend::Sqlite).await
+}
+
+#[cfg_attr(debug_assertions, ignore = "needs an optimised build: cargo test --release --test api_predict")]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn postgres_predictions_round_trip() {
+    predictions_round_trip(Backend::Postgres).await
+}

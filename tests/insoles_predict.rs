@@ -47,7 +47,10 @@ fn insole_grids() {
 }
 
 #[test]
-#[ignore = "slow without optimisation (~8 min in a debug build); run with --ignored and --config profile.dev.package.podokin.opt-level=3 (~3 s); benches/dynamics.rs prints the same RMS"]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "needs an optimised build (minutes in debug, ~4 s optimised): scripts/test-all.sh runs cargo test --release --test insoles_predict"
+)]
 fn barefoot_replay_reproduces_the_reference() {
     let model = model::builtin();
     let trial = synthetic_trial(&model, &SyntheticTrialOptions::default()).unwrap();
@@ -59,7 +62,7 @@ fn barefoot_replay_reproduces_the_reference() {
     let t0 = std::time::Instant::now();
     let res = pred.simulate(None, ControllerMode::Passive).unwrap();
     println!(
-        "one stance (debug build): {:?}, {:?}",
+        "one stance: {:?}, {:?}",
         t0.elapsed(),
         res.stats
     );

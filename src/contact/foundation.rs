@@ -23,6 +23,12 @@ use super::ellipsoid::{ContactEllipsoid, WorldEllipsoid};
 use super::plate::{ContactPlate, LAB_UP};
 use super::{BodyIndex, ContactError};
 
+/// Largest penetration rate the Hunt-Crossley damping uses, m/s (the rate is
+/// clamped to +-this): sole speeds in walking stay below it (heel strike
+/// ~0.5 m/s vertically), while the chord of an ellipsoid sunk past its widest
+/// level changes without bound at its outline. Ours; only damped runs use it.
+pub const MAX_DAMPED_RATE_M_PER_S: f64 = 1.0;
+
 /// The contact model of a trial: ellipsoids on bodies, plus damping.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ContactModel {
@@ -293,14 +299,26 @@ pub fn evaluate(
                     Some(t) => (0..6).map(|i| pen.d_depth_d_twist[i] * t[i]).sum::<f64>(),
                     None => 0.0,
                 };
-                let factor = 1.0 + damping * rate;
+                // The damped rate is clamped: at the outline of an ellipsoid
+                // sunk past its widest level the chord's rate grows like
+                // 1/sqrt, so d * d' would stay finite there and the damped
+                // pressure would jump to 0 across the outline.
+                let damped_rate = rate.clamp(-MAX_DAMPED_RATE_M_PER_S, MAX_DAMPED_RATE_M_PER_S);
+                let rate_free = damped_rate == rate;
+                let factor = 1.0 + damping * damped_rate;
                 let (p, dp_pose, dp_ground, dp_vel) = if factor > 0.0 {
                     let s = k * factor;
                     (
                         s * pen.depth_m,
                         pen.d_depth_d_twist.map(|d| s * d),
                         s * pen.d_depth_d_ground,
-                        pen.d_depth_d_twist.map(|d| k * damping * pen.depth_m * d),
+                        pen.d_depth_d_twist.map(|d| {
+                            if rate_free {
+                                k * damping * pen.depth_m * d
+                            } else {
+                                0.0
+                            }
+                        }),
                     )
                 } else {
                     (0.0, [0.0; 6], 0.0, [0.0; 6])

@@ -58,6 +58,10 @@ pub struct RosenbrockSettings {
     pub rtol: f64,
     /// Absolute tolerance, state units (rad, rad/s; default 1e-5).
     pub atol: f64,
+    /// For a second-order system stored as `(q, qdot)`: the absolute
+    /// tolerance of the second half (the speeds), rad/s; `None` = `atol`
+    /// (default `None`).
+    pub atol_speeds: Option<f64>,
     /// Largest step, s (default 2e-3).
     pub max_step_s: f64,
     /// Step floor, s (default 1e-8): a smaller step fails loudly.
@@ -75,6 +79,7 @@ impl Default for RosenbrockSettings {
         RosenbrockSettings {
             rtol: 1e-4,
             atol: 1e-5,
+            atol_speeds: None,
             max_step_s: 2e-3,
             min_step_s: 1e-8,
             initial_step_s: 1e-4,
@@ -232,7 +237,11 @@ impl Rosenbrock {
                 lu_solve(&self.lu, &self.pivots, n, &mut self.f1);
                 let mut acc = 0.0;
                 for i in 0..n {
-                    let sc = s.atol + s.rtol * y[i].abs().max(self.y_new[i].abs());
+                    let atol = match s.atol_speeds {
+                        Some(a) if 2 * i >= n => a,
+                        _ => s.atol,
+                    };
+                    let sc = atol + s.rtol * y[i].abs().max(self.y_new[i].abs());
                     acc += (self.f1[i] / sc) * (self.f1[i] / sc);
                 }
                 err = (acc / n.max(1) as f64).sqrt();

@@ -30,8 +30,10 @@
 //!    insole - barefoot differences in degrees.
 //!
 //! Known limits: the contact is the vertical elastic foundation of
-//! [`crate::contact`] (no friction: horizontal support comes only through the
-//! prescribed shank); torques are held by linear interpolation between frames.
+//! [`crate::contact`] plus a regularised Coulomb friction per cell
+//! ([`ContactForces`]; coefficient not fitted to the patient); the
+//! reference torques are evaluated on the cubic Hermite reference between
+//! frames.
 
 mod synthetic;
 
@@ -174,9 +176,26 @@ pub fn smooth_reference(
     Ok(out)
 }
 
+/// Dynamic friction coefficient of the sole on the floor, used for the
+/// simulations' contact friction. 0.8 is the dynamic coefficient used for
+/// foot-floor contact in OpenSim gait models' contact forces (their
+/// HuntCrossleyForce / ElasticFoundationForce friction parameters, static
+/// 0.8-0.9, dynamic 0.8); ours, not fitted.
+pub const FRICTION_COEFFICIENT: f64 = 0.8;
+/// Slip speed, m/s, below which the regularised Coulomb friction acts as a
+/// viscous damper (OpenSim's `transition_velocity`); 0.05 m/s is ours: a
+/// smaller value is stiffer, not more accurate for stance.
+pub const FRICTION_TRANSITION_M_PER_S: f64 = 0.05;
+
 /// Contact forces of the trial's ellipsoids as generalised forces, at the
-/// dynamics workspace's state (vertical per-cell forces `p A` at the cell
-/// points, with the Hunt-Crossley damping of the contact model).
+/// dynamics workspace's state: per cell in contact, the normal force
+/// `N = p A` (Hunt-Crossley damping of the contact model) at the cell point
+/// and a regularised Coulomb friction in the floor plane
+/// `f_t = -mu N v_t / sqrt(|v_t|^2 + v_0^2)` (`v_t` the sole point's slip
+/// velocity, [`FRICTION_COEFFICIENT`], [`FRICTION_TRANSITION_M_PER_S`]), as
+/// OpenSim's elastic foundation has. Without friction the foot's horizontal
+/// modes are held only by the prescribed shank, and the passive replay
+/// diverged exponentially (e-folding ~30 ms) until the toes flipped.
 pub struct ContactForces {
     contact: ContactModel,
     plate: ContactPlate,
@@ -184,6 +203,12 @@ pub struct ContactForces {
     ws: ContactWorkspace,
     poses: Vec<Isometry3<f64>>,
     twists: Vec<[f64; 6]>,
+    /// Per body: moment about the lab origin (N m) and force (N) of its cells.
+    wrenches: Vec<(Vector3<f64>, Vector3<f64>)>,
+    /// Friction coefficient (default [`FRICTION_COEFFICIENT`]; 0 = frictionless).
+    pub friction: f64,
+    /// Regularisation speed, m/s (default [`FRICTION_TRANSITION_M_PER_S`]).
+    pub transition_m_per_s: f64,
     /// Vertical force of the last evaluation, N.
     pub last_force_n: f64,
 }
@@ -199,6 +224,9 @@ impl ContactForces {
             ground_height_m: trial.ground_height_m,
             poses: vec![Isometry3::identity(); nb],
             twists: vec![[0.0; 6]; nb],
+            wrenches: vec![(Vector3::zeros(), Vector3::zeros()); nb],
+            friction: FRICTION_COEFFICIENT,
+            transition_m_per_s: FRICTION_TRANSITION_M_PER_S,
             last_force_n: 0.0,
         }
     }
@@ -230,6 +258,11 @@ impl ContactForces {
         .map_err(|e| PredictError::Contact(e.to_string()))?;
         self.last_force_n = summary.force_n;
         let area = self.plate.cell_area_m2();
+        // Per body, the cells' forces as one spatial force about the lab
+        // origin (sum of x_i x f_i and of f_i): one J^T per body, not per cell.
+        for w in self.wrenches.iter_mut() {
+            *w = (Vector3::zeros(), Vector3::zeros());
+        }
         for s in self.ws.samples() {
             if s.pressure_pa <= 0.0 {
                 continue;
@@ -237,9 +270,31 @@ impl ContactForces {
             let Some(cell) = self.plate.cell_lab_m(s.cell) else {
                 continue;
             };
-            let point = Point3::from(*cell + Vector3::new(0.0, self.ground_height_m, 0.0));
-            let f = Vector3::new(0.0, s.pressure_pa * area, 0.0);
-            dyn_ws.add_point_force(BodyId(s.body.0), &point, &f, tau);
+            let (Some(w), Some(t), Some(x)) = (
+                self.wrenches.get_mut(s.body.0),
+                self.twists.get(s.body.0),
+                self.poses.get(s.body.0),
+            ) else {
+                continue;
+            };
+            let point = *cell + Vector3::new(0.0, self.ground_height_m, 0.0);
+            let normal = s.pressure_pa * area;
+            // Slip velocity of the sole point in the floor plane (lab y up);
+            // the twist's linear part is the body origin's velocity.
+            let omega = Vector3::new(t[0], t[1], t[2]);
+            let v = Vector3::new(t[3], t[4], t[5]) + omega.cross(&(point - x.translation.vector));
+            let (vx, vz) = (v.x, v.z);
+            let scale = self.friction * normal
+                / (vx * vx + vz * vz + self.transition_m_per_s * self.transition_m_per_s).sqrt();
+            let f = Vector3::new(-scale * vx, normal, -scale * vz);
+            w.0 += point.cross(&f);
+            w.1 += f;
+        }
+        for (b, (moment, force)) in self.wrenches.iter().enumerate() {
+            if force.y > 0.0 {
+                dyn_ws.add_point_force(BodyId(b), &Point3::origin(), force, tau);
+                dyn_ws.add_body_moment(BodyId(b), moment, tau);
+            }
         }
         Ok(())
     }

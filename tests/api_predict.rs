@@ -116,7 +116,9 @@ async fn predictions_round_trip(b: Backend) {
     assert_eq!(r.status(), 200);
     let pv: Value = r.json().await.unwrap();
     assert_eq!(pv["trials"].as_array().unwrap().len(), 1);
-    let cell = &pv["insoles"][1]["differences"]["midfoot_forefoot"]["sagittal"]["P3"];
+    // Sorted by (bending, torsion): (10, 6) comes before (90, 0).
+    assert_eq!((pv["insoles"][0]["bending"].as_f64(), pv["insoles"][0]["torsion"].as_f64()), (Some(10.0), Some(6.0)));
+    let cell = &pv["insoles"][0]["differences"]["midfoot_forefoot"]["sagittal"]["P3"];
     assert_eq!(cell["n"], 1);
     assert!(cell["sd_deg"].is_null() && cell["significant"].is_null(), "{cell}");
     let from_trial = insoles[1]["differences"]["midfoot_forefoot"]["sagittal"]["P3"].as_f64().unwrap();

@@ -246,7 +246,7 @@ pub enum BenchWhich {
         #[arg(long, default_value_t = 1000)]
         seed: u64,
     },
-    /// Estimation time per stance (120 frames, 64 x 64 plate) and OpenSim IK's on the same frames.
+    /// Estimation time per stance (120 frames, 64 x 64 plate), the whole pipeline (estimate_trial) per stage on a synthetic trial, and OpenSim IK's time on the same frames.
     Estimate {
         /// Marker frames.
         #[arg(long, default_value_t = 120)]

@@ -487,6 +487,8 @@ fn only_footprint_cells_are_evaluated() {
         s.contact_cells
     );
     assert_eq!(ws.samples().len(), s.contact_cells);
-    // visited: the 2R x 2R footprint square, 12 x 12 cells of 4096
-    assert_eq!(s.lines_evaluated, 144);
+    // visited: the bounding square of the contact disc (radius 22.4 mm
+    // about 0.1 m: cell centres 82.5 ... 117.5 mm), 8 x 8 cells of 4096,
+    // not the sphere's 2R x 2R footprint (12 x 12)
+    assert_eq!(s.lines_evaluated, 64);
 }

@@ -103,6 +103,41 @@ impl WorldEllipsoid {
     }
 
     /// Lowest point's height along lab up, m.
+    /// The range of `dir . (x - centre)` over the part of the ellipsoid
+    /// below the horizontal plane at height `level_m` (lab up), `dir` unit
+    /// and horizontal: (min, max), m; None when no part lies below. The
+    /// plate cells whose vertical line can penetrate the ground at
+    /// `level_m` lie inside it (the cap's shadow), a tighter window than
+    /// [`Self::half_extent_along`]'s when the ellipsoid sinks only a few
+    /// millimetres.
+    ///
+    /// By convexity, the maximum of `dir . w` over the cap is the
+    /// ellipsoid's support point `E dir / sqrt(dir' E dir)` (E = `extent`)
+    /// when that lies below the plane, else the maximum over the section
+    /// ellipse in the plane, `t k / m + sqrt((1 - t^2 / m) (dir' E dir -
+    /// k^2 / m))` with `t` the plane's height above the centre, `k = dir' E
+    /// u`, `m = u' E u`; the minimum likewise with `-dir`.
+    pub fn cap_range_along(&self, dir: &Vector3<f64>, level_m: f64) -> Option<(f64, f64)> {
+        let u = LAB_UP;
+        let m = u.dot(&(self.extent * u));
+        let s2 = dir.dot(&(self.extent * dir));
+        if !(m > 0.0 && s2 > 0.0) {
+            return None;
+        }
+        let t = level_m - self.centre_m.dot(&u);
+        let sm = m.sqrt();
+        if !(t > -sm) {
+            return None;
+        }
+        let s = s2.sqrt();
+        let k = dir.dot(&(self.extent * u));
+        let mid = t * k / m;
+        let root = ((1.0 - t * t / m).max(0.0) * (s2 - k * k / m).max(0.0)).sqrt();
+        let hi = if k / s <= t { s } else { mid + root };
+        let lo = if -k / s <= t { -s } else { mid - root };
+        Some((lo, hi))
+    }
+
     pub fn lowest_height_m(&self) -> f64 {
         self.centre_m.dot(&LAB_UP) - self.half_extent_along(&LAB_UP)
     }
@@ -153,9 +188,29 @@ impl WorldEllipsoid {
     /// dy/dv = g / (u . g) and dy/domega = (P x g) / (u . g). Raising the
     /// ground by h moves x by h u: dy/dh = -1.
     pub fn penetration(&self, cell_m: &Vector3<f64>) -> Option<LinePenetration> {
+        self.penetration_with(&self.vertical_terms(), cell_m)
+    }
+
+    /// The terms of [`Self::penetration`] that do not depend on the cell
+    /// (A u and u . A u, u = lab up): computed once per ellipsoid and pose
+    /// by [`super::foundation::evaluate`] instead of once per cell.
+    pub fn vertical_terms(&self) -> VerticalTerms {
+        let a_u = self.shape * LAB_UP;
+        VerticalTerms {
+            a_u,
+            a2: LAB_UP.dot(&a_u),
+        }
+    }
+
+    /// [`Self::penetration`] with its cell-independent terms `t` (from
+    /// [`Self::vertical_terms`] of this ellipsoid); same result.
+    pub fn penetration_with(
+        &self,
+        t: &VerticalTerms,
+        cell_m: &Vector3<f64>,
+    ) -> Option<LinePenetration> {
         let u = LAB_UP;
-        let a_u = self.shape * u;
-        let a2 = u.dot(&a_u);
+        let (a_u, a2) = (t.a_u, t.a2);
         if !(a2 > 0.0) {
             return None;
         }
@@ -209,6 +264,16 @@ impl WorldEllipsoid {
 }
 
 /// Penetration of one ellipsoid on one vertical line, with derivatives.
+/// Cell-independent terms of the vertical-line penetration
+/// ([`WorldEllipsoid::vertical_terms`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VerticalTerms {
+    /// A u (A the world shape matrix, u lab up).
+    pub a_u: Vector3<f64>,
+    /// u . A u.
+    pub a2: f64,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinePenetration {
     /// Penetration thickness d, m, > 0.
@@ -246,5 +311,47 @@ mod tests {
         assert!((w.lowest_height_m() + 0.01).abs() < 1e-15);
         // a line outside the footprint misses
         assert!(w.penetration(&Vector3::new(0.05, 0.0, 0.0)).is_none());
+    }
+
+    /// The cap window holds every vertical line that penetrates, and is
+    /// tight: lines within 0.3 mm of its edges penetrate (a tilted,
+    /// elongated ellipsoid, shallow and deep, both plate axes).
+    #[test]
+    fn cap_window_holds_exactly_the_penetrating_lines() {
+        let e = ContactEllipsoid {
+            region: Region::Forefoot,
+            body: BodyIndex(0),
+            centre_in_body_m: Vector3::zeros(),
+            axes_in_body: Rotation3::from_euler_angles(0.4, -0.3, 0.7),
+            semi_axes_m: Vector3::new(0.05, 0.012, 0.025),
+            stiffness_pa_per_m: 1e7,
+        };
+        for sink in [0.001, 0.006, 0.02, 0.06] {
+            let mut w = e.in_world(&Isometry3::identity());
+            // the ground plane y = 0; lowest point `sink` below it
+            w.centre_m.y += -sink - w.lowest_height_m();
+            for dir in [Vector3::x(), Vector3::z()] {
+                let (lo, hi) = w.cap_range_along(&dir, 0.0).unwrap();
+                let other = Vector3::y().cross(&dir);
+                let (mut seen_lo, mut seen_hi) = (f64::INFINITY, f64::NEG_INFINITY);
+                let step = 2.5e-4;
+                for i in -320..=320 {
+                    for j in -320..=320 {
+                        let off = dir * (i as f64 * step) + other * (j as f64 * step);
+                        let x = Vector3::new(w.centre_m.x, 0.0, w.centre_m.z) + off;
+                        if w.penetration(&x).is_some() {
+                            let a = i as f64 * step;
+                            assert!(a >= lo - 1e-12 && a <= hi + 1e-12, "{sink} {a} {lo} {hi}");
+                            seen_lo = seen_lo.min(a);
+                            seen_hi = seen_hi.max(a);
+                        }
+                    }
+                }
+                assert!(seen_lo - lo < 3e-4 && hi - seen_hi < 3e-4, "{sink}: {lo} {hi} seen {seen_lo} {seen_hi}");
+            }
+            // above the ground: nothing below
+            w.centre_m.y += 1.0;
+            assert!(w.cap_range_along(&Vector3::x(), 0.0).is_none());
+        }
     }
 }

@@ -10,10 +10,11 @@
 //! springs). The vertical force is F = sum_cells p A_cell, the centre of
 //! pressure the p-weighted mean of the cell centres.
 //!
-//! Cost: only cells inside each ellipsoid's footprint bounding rectangle on
-//! the plate are visited (the half extents along the plate axes are the
-//! ellipsoid's support function, so the rectangle is exact and tight), and
-//! an ellipsoid whose lowest point is above the ground is skipped. All
+//! Cost: only cells inside the bounding rectangle (along the plate axes)
+//! of the shadow of each ellipsoid's part below the ground are visited
+//! ([`WorldEllipsoid::cap_range_along`]: exact, so an ellipsoid sunk a few
+//! millimetres visits a few cells, not its whole footprint), and an
+//! ellipsoid whose lowest point is above the ground is skipped. All
 //! buffers live in a [`ContactWorkspace`] sized once; [`evaluate`] does not
 //! allocate (checked by `tests/contact_alloc.rs` with a counting allocator).
 
@@ -22,6 +23,11 @@ use nalgebra::{Isometry3, Vector3};
 use super::ellipsoid::{ContactEllipsoid, WorldEllipsoid};
 use super::plate::{ContactPlate, LAB_UP};
 use super::{BodyIndex, ContactError};
+
+/// Widening of [`evaluate`]'s window around the shadow of an ellipsoid's
+/// part below the ground, m (our choice: far above rounding, far below a
+/// cell pitch, so no penetrating line is ever left out).
+pub const CAP_WINDOW_MARGIN_M: f64 = 1e-6;
 
 /// The contact model of a trial: ellipsoids on bodies, plus damping.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -252,28 +258,34 @@ pub fn evaluate(
         if we.lowest_height_m() >= ground_level {
             continue;
         }
-        // footprint rectangle in plate coordinates
+        // rectangle in plate coordinates around the shadow of the part
+        // below the ground (widened by CAP_WINDOW_MARGIN_M against
+        // rounding): the lines outside it cannot penetrate
         let rel = we.centre_m - origin;
         let (u_c, v_c) = (rel.dot(&row_axis), rel.dot(&col_axis));
-        let (hu, hv) = (
-            we.half_extent_along(&row_axis),
-            we.half_extent_along(&col_axis),
-        );
+        let (Some((u_lo, u_hi)), Some((v_lo, v_hi))) = (
+            we.cap_range_along(&row_axis, ground_level),
+            we.cap_range_along(&col_axis, ground_level),
+        ) else {
+            continue;
+        };
+        let margin = CAP_WINDOW_MARGIN_M;
         let rows = ContactPlate::index_range(
-            u_c - hu,
-            u_c + hu,
+            u_c + u_lo - margin,
+            u_c + u_hi + margin,
             plate.row_pitch_m,
             plate.first_cell.0,
             plate.rows,
         );
         let cols = ContactPlate::index_range(
-            v_c - hv,
-            v_c + hv,
+            v_c + v_lo - margin,
+            v_c + v_hi + margin,
             plate.col_pitch_m,
             plate.first_cell.1,
             plate.cols,
         );
         let twist = body_twists.and_then(|t| t.get(b));
+        let vertical = we.vertical_terms();
         for row in rows {
             for col in cols.clone() {
                 let cell = row * plate.cols + col;
@@ -285,7 +297,7 @@ pub fn evaluate(
                 };
                 let x = x0 + ground_shift;
                 lines += 1;
-                let Some(pen) = we.penetration(&x) else {
+                let Some(pen) = we.penetration_with(&vertical, &x) else {
                     continue;
                 };
                 let k = e.stiffness_pa_per_m;

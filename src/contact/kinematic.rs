@@ -237,10 +237,15 @@ pub fn pressure_jacobian(
             continue;
         };
         let d = &s.d_pressure_d_twist;
-        let row = &mut ws.jacobian[r * n..(r + 1) * n];
-        for (q, out) in row.iter_mut().enumerate() {
-            let a = ang.column(q);
-            let l = lin.column(q);
+        let Some(row) = ws.jacobian.get_mut(r * n..(r + 1) * n) else {
+            continue;
+        };
+        // columns of the 3 x n Jacobians, contiguous (column-major)
+        let cols = ang
+            .as_slice()
+            .chunks_exact(3)
+            .zip(lin.as_slice().chunks_exact(3));
+        for (out, (a, l)) in row.iter_mut().zip(cols) {
             *out +=
                 d[0] * a[0] + d[1] * a[1] + d[2] * a[2] + d[3] * l[0] + d[4] * l[1] + d[5] * l[2];
         }

@@ -68,7 +68,7 @@ pub mod virtual_points;
 
 use serde::{Deserialize, Serialize};
 
-pub use ellipsoid::{ContactEllipsoid, LinePenetration};
+pub use ellipsoid::{ContactEllipsoid, LinePenetration, VerticalTerms};
 pub use fit::{fit_ellipsoid, FitKind, FitOptions, FitRejection, FittedEllipsoid};
 pub use foundation::{evaluate, ContactModel, ContactSample, ContactSummary, ContactWorkspace};
 pub use kinematic::{attach_fits, pressure_jacobian, InitialCentre, PressureJacobianWorkspace};

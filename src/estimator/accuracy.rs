@@ -533,10 +533,127 @@ pub struct SpeedReport {
     pub ratio: Option<f64>,
     /// Why OpenSim is absent.
     pub note: Option<String>,
+    /// The whole pipeline on a synthetic trial, per stage.
+    pub pipeline: PipelineBenchmark,
+}
+
+/// Seed of the synthetic trial the whole-pipeline benchmark times (the
+/// first seed of the accuracy table).
+pub const PIPELINE_BENCH_SEED: u64 = 1000;
+/// Marker set of the whole-pipeline benchmark.
+pub const PIPELINE_BENCH_SET: MarkerSet = MarkerSet::Pige;
+
+/// Whole-pipeline figures: [`estimate_trial`] on one synthetic trial (64 x
+/// 64 plate, 200 Hz markers), stage by stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PipelineBenchmark {
+    /// Seed of the trial ([`synth_input`]).
+    pub seed: u64,
+    /// Marker set.
+    pub marker_set: MarkerSet,
+    /// Marker frames of stance estimated.
+    pub frames: usize,
+    /// Plate cells.
+    pub plate_cells: usize,
+    /// Wall time per stage, s.
+    pub stages: super::trial::StageTimes,
+    /// Wall time of the whole call, s.
+    pub seconds: f64,
+    /// On-CPU time of the calling thread over the call, s (Linux
+    /// `/proc/thread-self/schedstat`; None elsewhere). On a loaded machine
+    /// this, not the wall time, is the figure to compare.
+    pub cpu_seconds: Option<f64>,
+    /// Frames that did not converge.
+    pub non_converged_frames: usize,
+    /// Mean solver iterations per stance frame.
+    pub mean_iterations: f64,
+    /// Largest solver iterations of a stance frame.
+    pub max_iterations: usize,
+}
+
+/// On-CPU time of the calling thread, s (Linux only).
+fn thread_cpu_seconds() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = s.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
+}
+
+/// Times [`estimate_trial`] on the synthetic trial of `seed` with `set`
+/// (best of `repeats` runs by CPU time, else by wall time; data
+/// generation excluded).
+pub fn pipeline_benchmark(seed: u64, set: MarkerSet, repeats: usize) -> Result<PipelineBenchmark, String> {
+    let trial = synth_input(seed)?;
+    let opts = EstimateOptions {
+        model: None,
+        marker_set: Some(set),
+    };
+    let mut best: Option<PipelineBenchmark> = None;
+    for _ in 0..repeats.max(1) {
+        let mut stages = super::trial::StageTimes::default();
+        let cpu0 = thread_cpu_seconds();
+        let t = Instant::now();
+        let k = super::trial::estimate_trial_timed(&trial.input(), &opts, &mut |_| true, &mut stages)
+            .map_err(|e| e.to_string())?;
+        let seconds = t.elapsed().as_secs_f64();
+        let cpu_seconds = cpu0.and_then(|c0| thread_cpu_seconds().map(|c1| c1 - c0));
+        let run = PipelineBenchmark {
+            seed,
+            marker_set: set,
+            frames: k.frames.len(),
+            plate_cells: trial.data.pressure.grid.cell_count(),
+            stages,
+            seconds,
+            cpu_seconds,
+            non_converged_frames: k.non_converged_frames.len(),
+            mean_iterations: k.frames.iter().map(|f| f.iterations as f64).sum::<f64>()
+                / k.frames.len().max(1) as f64,
+            max_iterations: k.frames.iter().map(|f| f.iterations).max().unwrap_or(0),
+        };
+        let key = |b: &PipelineBenchmark| b.cpu_seconds.unwrap_or(b.seconds);
+        if best.as_ref().is_none_or(|b| key(&run) < key(b)) {
+            best = Some(run);
+        }
+    }
+    best.ok_or_else(|| "no run".to_string())
+}
+
+impl std::fmt::Display for PipelineBenchmark {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let s = &self.stages;
+        writeln!(
+            f,
+            "whole pipeline (estimate_trial, synthetic seed {}, {}, {} frames, {} cells): {:.3} s wall{}; target < 0.5 s",
+            self.seed,
+            self.marker_set.name(),
+            self.frames,
+            self.plate_cells,
+            self.seconds,
+            self.cpu_seconds
+                .map(|c| format!(", {c:.3} s on-CPU"))
+                .unwrap_or_default(),
+        )?;
+        writeln!(
+            f,
+            "  stages (wall, s): analysis {:.3}, observations {:.3}, virtual points {:.3}, quadric fits {:.3}, placement {:.3}, stiffness {:.3}, stance {:.3} ({:.2} ms per frame), outcomes {:.3}; {:.1} iterations per frame (max {}), {} frames not converged",
+            s.analysis_s,
+            s.observations_s,
+            s.virtual_points_s,
+            s.quadric_fits_s,
+            s.placement_s,
+            s.stiffness_s,
+            s.stance_s,
+            1e3 * s.stance_s / self.frames.max(1) as f64,
+            s.outcomes_s,
+            self.mean_iterations,
+            self.max_iterations,
+            self.non_converged_frames
+        )
+    }
 }
 
 /// Runs the speed benchmark (`frames` marker frames).
 pub fn speed_benchmark(frames: usize, python: Option<&Path>) -> Result<SpeedReport, String> {
+    let pipeline = pipeline_benchmark(PIPELINE_BENCH_SEED, PIPELINE_BENCH_SET, 3)?;
     let (b, model, markers) =
         super::bench::synthetic_stance_benchmark_with_data(frames).map_err(|e| e.to_string())?;
     let (opensim_seconds, note) = match python {
@@ -550,6 +667,7 @@ pub fn speed_benchmark(frames: usize, python: Option<&Path>) -> Result<SpeedRepo
         }
     };
     Ok(SpeedReport {
+        pipeline,
         ratio: opensim_seconds.map(|s| s / b.seconds),
         estimator: b,
         opensim_seconds,
@@ -570,6 +688,7 @@ impl std::fmt::Display for SpeedReport {
             b.mean_iterations,
             b.converged_frames
         )?;
+        write!(f, "{}", self.pipeline)?;
         match (self.opensim_seconds, self.ratio) {
             (Some(s), Some(r)) => writeln!(
                 f,

@@ -473,7 +473,9 @@ impl<'a> Estimator<'a> {
                     ws.measured_norm.iter().zip(self.plate.active()).enumerate()
                 {
                     if active {
-                        let d = m - p[c] / pmax;
+                        // p = 0 on most cells: m - 0 / pmax is m exactly
+                        let pc = p[c];
+                        let d = if pc == 0.0 { m } else { m - pc / pmax };
                         parts.f_pp += d * d;
                     }
                 }
@@ -572,6 +574,14 @@ impl<'a> Estimator<'a> {
                 }
             }
         }
+        if normal {
+            // [`accumulate`] fills the upper triangle only
+            for i in 0..n {
+                for j in 0..i {
+                    ws.jtj[i * n + j] = ws.jtj[j * n + i];
+                }
+            }
+        }
         parts.total = w.pressure * parts.f_pp
             + w.markers * parts.f_m
             + w.force * parts.f_f
@@ -580,16 +590,23 @@ impl<'a> Estimator<'a> {
     }
 }
 
-/// J^T J += j j^T, J^T r += j r for one residual row.
+/// J^T J += j j^T (upper triangle, j >= i, only: [`Estimator::cost`]
+/// mirrors it once per evaluation), J^T r += j r for one residual row.
+/// The hottest loop of the estimator: slices without index checks, half
+/// the products of the full square; each entry gets the same sums in the
+/// same order as the full update.
 fn accumulate(jtj: &mut [f64], jtr: &mut [f64], row: &[f64], resid: f64, n: usize) {
-    for i in 0..n {
-        let ri = row[i];
+    let row = &row[..n];
+    for (i, (&ri, ti)) in row.iter().zip(jtr.iter_mut()).enumerate() {
         if ri == 0.0 {
             continue;
         }
-        jtr[i] += ri * resid;
-        for j in 0..n {
-            jtj[i * n + j] += ri * row[j];
+        *ti += ri * resid;
+        let Some(dst) = jtj.get_mut(i * n + i..(i + 1) * n) else {
+            continue;
+        };
+        for (d, &rj) in dst.iter_mut().zip(&row[i..]) {
+            *d += ri * rj;
         }
     }
 }

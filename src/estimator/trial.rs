@@ -432,6 +432,42 @@ fn contact_masks(m: &crate::pressure::masks::RegionMasks) -> RegionMasks {
     RegionMasks { region_of_cell: m.regions.clone() }
 }
 
+/// Wall time of each stage of [`estimate_trial`], s (the speed
+/// benchmark's per-stage figures; [`estimate_trial_timed`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageTimes {
+    /// Marker names, pressure analysis (stance, footprint, masks).
+    pub analysis_s: f64,
+    /// Markers and pressure (and GRF) put on the marker frames of stance.
+    pub observations_s: f64,
+    /// Virtual points from the summed pressure.
+    pub virtual_points_s: f64,
+    /// Quadric fits of the four regions.
+    pub quadric_fits_s: f64,
+    /// The 50 % stance pose and the placement of the ellipsoids (twice).
+    pub placement_s: f64,
+    /// Poses on the stiffness frames and the stiffness fit.
+    pub stiffness_s: f64,
+    /// The per-frame estimation over the stance.
+    pub stance_s: f64,
+    /// Joint angles, outcomes and the result.
+    pub outcomes_s: f64,
+}
+
+impl StageTimes {
+    /// Sum of the stages, s.
+    pub fn total_s(&self) -> f64 {
+        self.analysis_s
+            + self.observations_s
+            + self.virtual_points_s
+            + self.quadric_fits_s
+            + self.placement_s
+            + self.stiffness_s
+            + self.stance_s
+            + self.outcomes_s
+    }
+}
+
 /// Estimates all coordinates over the trial's stance (module docs).
 /// `progress` gets the fraction done in [0, 1]; returning false cancels.
 pub fn estimate_trial(
@@ -439,6 +475,23 @@ pub fn estimate_trial(
     opts: &EstimateOptions,
     progress: &mut dyn FnMut(f64) -> bool,
 ) -> Result<TrialKinematics, EstimateTrialError> {
+    estimate_trial_timed(input, opts, progress, &mut StageTimes::default())
+}
+
+/// [`estimate_trial`], also recording the wall time of each stage into
+/// `times` (stages not reached keep their value).
+pub fn estimate_trial_timed(
+    input: &TrialInput,
+    opts: &EstimateOptions,
+    progress: &mut dyn FnMut(f64) -> bool,
+    times: &mut StageTimes,
+) -> Result<TrialKinematics, EstimateTrialError> {
+    let mut clock = std::time::Instant::now();
+    let mut lap = |slot: &mut f64| {
+        let now = std::time::Instant::now();
+        *slot = (now - clock).as_secs_f64();
+        clock = now;
+    };
     let meta = input.meta;
     let rec = input.pressure;
     if rec.placement == SensorPlacement::InShoe {
@@ -493,6 +546,7 @@ pub fn estimate_trial(
         .ok_or_else(|| EstimateTrialError::NoStance {
             message: "the recording has no frames (peak image only)".into(),
         })?;
+    lap(&mut times.analysis_s);
     let t0 = meta.pressure_start_s + stance.start_s;
     let t1 = meta.pressure_start_s + stance.end_s;
     let mframes: Vec<usize> = input
@@ -582,6 +636,8 @@ pub fn estimate_trial(
     };
     let force_scale = force_n.iter().cloned().fold(0.0, f64::max).max(1.0);
 
+    lap(&mut times.observations_s);
+
     // plate pose against the markers
     let plate = ContactPlate::new(&rec.grid, meta.plate_pose).map_err(|e| {
         EstimateTrialError::PlatePoseInconsistent {
@@ -608,7 +664,9 @@ pub fn estimate_trial(
         &VirtualPointOptions::default(),
     )
     .map_err(contact_err)?;
+    lap(&mut times.virtual_points_s);
     let reports = fit_regions(&cloud, &meta.plate_pose, &FitOptions::default());
+    lap(&mut times.quadric_fits_s);
     let empty = ContactModel {
         ellipsoids: Vec::new(),
         damping_s_per_m: 0.0,
@@ -716,6 +774,8 @@ pub fn estimate_trial(
         return Err(EstimateTrialError::Cancelled);
     }
 
+    lap(&mut times.placement_s);
+
     // stiffnesses on ten frames, poses from markers + pressure
     let picks = evenly_spaced_frames(0..mframes.len(), STIFFNESS_FRAMES);
     let mut sframes = Vec::with_capacity(picks.len());
@@ -773,6 +833,8 @@ pub fn estimate_trial(
         return Err(EstimateTrialError::Cancelled);
     }
 
+    lap(&mut times.stiffness_s);
+
     // the stance
     let est = Estimator::new(
         &model,
@@ -809,6 +871,7 @@ pub fn estimate_trial(
     if cancelled || out.len() < obs.len() {
         return Err(EstimateTrialError::Cancelled);
     }
+    lap(&mut times.stance_s);
     let tracked = est.tracked_markers().to_vec();
     for (i, r) in out.iter().enumerate() {
         let finite = r.cost.is_finite() && r.q.iter().all(|v| v.is_finite());
@@ -885,6 +948,7 @@ pub fn estimate_trial(
             }
         })
         .collect();
+    lap(&mut times.outcomes_s);
     Ok(TrialKinematics {
         side: meta.side,
         marker_set: set,

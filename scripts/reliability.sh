@@ -51,6 +51,7 @@ step faults cargo test --test faults --test queue --test limits --test bad_input
 step schemathesis bash tests/python/schemathesis.sh
 step load cargo bench "${bench_args[@]}" --bench load
 step scale_out cargo bench "${bench_args[@]}" --bench scale_out
+step sweep_memory cargo bench "${bench_args[@]}" --bench sweep_memory
 
 rc_of() { cat "$logs/$1.rc"; }
 secs_of() { cat "$logs/$1.secs"; }
@@ -94,13 +95,11 @@ mkdir -p "$root/docs"
   fault_table
   echo
   echo "What they prove (each on SQLite and Postgres where the fault applies):"
-  echo "- \`tests/faults.rs\`: Postgres made unavailable behind a proxy that drops connections: clear 503 problem bodies while it is away, recovery after; the server killed (-9) during uploads: every accepted (202) upload is still there, nothing half stored; upload storage full (small tmpfs): 507, nothing partial; a real \`podokin worker\` (pool of 1) killed (-9) mid-*estimate* (a short synthetic trial with markers, killed once the job runs past the contact fit): a second worker process re-claims it after the lease and finishes it on attempt 2, with exactly one \`kinematics\` result, the ingest not re-run and no job with two results."
+  echo "- \`tests/faults.rs\`: Postgres made unavailable behind a proxy that drops connections: clear 503 problem bodies while it is away, recovery after; the server killed (-9) during uploads: every accepted (202) upload is still there, nothing half stored; upload storage full (small tmpfs): 507, nothing partial; a real \`podokin worker\` (pool of 1) killed (-9) mid-*estimate* (a short synthetic trial with markers, killed once the job runs past the contact fit): a second worker process re-claims it after the lease and finishes it on attempt 2, with exactly one \`kinematics\` result, the ingest not re-run and no job with two results; the same mid-*sweep* (a \`predict\` job of barefoot + 3 insoles on the estimated short trial, killed once it runs with a simulation done): succeeded on attempt 2, exactly one \`insole_predictions\` result, no job with two results, nothing else re-run."
   echo "- \`tests/queue.rs\`: a worker killed (-9) mid-\`diagnostic\`-job: the lease expires, another worker re-claims the job, it completes exactly once (stale fencing token refused)."
   echo "- \`tests/limits.rs\`: the per-clinic rate limit (\`--rate-limit-per-minute\`; the test sets 3 per 2 s window): the 4th request of a clinic, from any of its keys, is a 429 \`rate_limited\` problem with a Retry-After that is truthful (admitted again after it), another clinic is not affected, \`/healthz\` \`/readyz\` \`/metrics\` are never limited, a burst of 10 admits exactly 3. The per-clinic upload quotas: storage (\`--quota-stored-bytes\`) is a 403 \`quota.storage\`, uploads per 24 h (\`--quota-uploads-per-day\`) a 429 \`quota.uploads_per_day\` with Retry-After; a refused upload stores no row; concurrent uploads cannot both take the last of a quota; erasure frees storage; idempotent replays are not uploads."
   echo "- \`tests/bad_input.rs\`: 2,000 generated corrupted pressure / marker / force uploads and API calls: zero 5xx, zero panics, every answer a documented problem body, nothing stored."
   echo "- \`tests/log_privacy.rs\`: the logs of a full upload / ingest / read / error flow, at debug level, contain no patient field and no file content."
-  echo
-  echo "Not yet covered: kill -9 mid-*sweep* (the \`predict\` job kind does not exist yet; the mid-estimate and mid-diagnostic kills exercise the same lease and fencing path)."
   echo
   echo "## Schemathesis against /openapi.json"
   echo
@@ -135,13 +134,23 @@ mkdir -p "$root/docs"
   bench_out scale_out
   echo '```'
   echo
+  echo "## Memory per worker while it runs a sweep"
+  echo
+  echo "\`$bench_cmd --bench sweep_memory\`: $(verdict sweep_memory) in $(secs_of sweep_memory) s (including the build). $profile_label."
+  echo
+  echo "One \`podokin worker --workers 1\` process (the built binary) on a temp SQLite database runs the thesis-69 \`predict\` job (barefoot + 69 insoles, \`POST /v1/trials/{id}/insole-predictions\` with \`grid: thesis-69\`) over a synthetic trial (crate::synth seed 11, right foot, normal arch) that was ingested and estimated in the bench process beforehand. The sweep's simulations run on the worker's threads (one per core). Its VmRSS is sampled from /proc/<pid>/status every 20 ms while the job runs; VmHWM is the kernel's peak resident set of the process."
+  echo
+  echo '```'
+  bench_out sweep_memory
+  echo '```'
+  echo
   echo "## Caveats"
   echo
   echo "- This machine is shared (load average $load_at_start at the start on $(nproc) cores): all throughput figures are lower bounds and vary from run to run; the relative figures (speed-up with workers, latency growth with clients) are the point."
   echo "- Scale-out on a shared machine: every worker process competes for the 2 cores with the other processes running there, so 4 processes get a larger share of the machine than 1; a speed-up above the core count is that share, plus the part of each ingest job that waits on Postgres (claim, loading the stored file, completion), not a sign that ingest is not CPU bound. On an idle machine the ingest speed-up is expected to stop near the core count."
   echo "- ST103 (status code not listed for the operation in the OpenAPI document) and ST105 (content type not listed) are gaps of the document, not of the server: every such answer was a problem body with a documented code."
   echo "- Reads and uploads run against SQLite (one writer at a time); \`PODOKIN_BENCH_DATABASE=postgres://...\` runs the load bench on Postgres."
-  echo "- Memory per worker while it runs a *sweep*: sweeps do not exist yet; the figures are the peak RSS of worker processes running ingest jobs and the process RSS while one worker ingests a heavy (64 x 32 cell, 2,000 frame) upload."
+  echo "- Memory per worker while it runs a sweep: one trial, one worker process; a sweep holds the trial's reference and one simulation state per thread, so the figure grows with threads, not with the number of insoles (results are kept as phase means and 101-point curves)."
 } >"$out"
 echo "reliability.sh: wrote $out (logs in $logs)" >&2
 exit "$overall"

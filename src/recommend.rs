@@ -81,6 +81,9 @@ pub enum RecommendError {
     /// No trials were given.
     #[error("no trials")]
     NoTrials,
+    /// The caller asked to stop ([`recommend_with_progress`]).
+    #[error("cancelled")]
+    Cancelled,
     /// A simulation failed, at this stiffness (None: barefoot).
     #[error("simulation at {insole:?}: {source}")]
     Simulation {
@@ -696,6 +699,72 @@ pub fn recommend(
     recommend_with(&patient, target, options)
 }
 
+/// Progress of [`recommend_with_progress`]: called with (points simulated,
+/// most points the search may simulate) before each point (a point is one
+/// simulation of every trial; barefoot counts as one); returning false
+/// stops the search with [`RecommendError::Cancelled`].
+pub type ProgressFn<'a> = &'a (dyn Fn(usize, usize) -> bool + Sync);
+
+/// An [`EffectModel`] that reports progress and stops on request.
+struct Watched<'a> {
+    inner: &'a dyn EffectModel,
+    done: std::sync::atomic::AtomicUsize,
+    total: usize,
+    report: ProgressFn<'a>,
+}
+
+impl EffectModel for Watched<'_> {
+    fn trial_count(&self) -> usize {
+        self.inner.trial_count()
+    }
+    fn effects(&self, insole: Insole) -> Result<Vec<PhaseEffects>, RecommendError> {
+        use std::sync::atomic::Ordering;
+        if !(self.report)(self.done.load(Ordering::Relaxed), self.total) {
+            return Err(RecommendError::Cancelled);
+        }
+        let r = self.inner.effects(insole);
+        self.done.fetch_add(1, Ordering::Relaxed);
+        r
+    }
+}
+
+/// As [`recommend`], reporting progress and stopping when `report` returns
+/// false (checked before barefoot and before each point).
+pub fn recommend_with_progress(
+    trials: &[StanceTrial],
+    target: &Target,
+    options: &RecommendOptions,
+    report: ProgressFn<'_>,
+) -> Result<Recommendation, RecommendError> {
+    check_options(options)?;
+    let total = 1 + options.grid.len() + options.max_refinement_points;
+    if !report(0, total) {
+        return Err(RecommendError::Cancelled);
+    }
+    let patient = SimulatedPatient::new(trials, options.controller)?;
+    let watched = Watched {
+        inner: &patient,
+        done: std::sync::atomic::AtomicUsize::new(1),
+        total,
+        report,
+    };
+    let r = recommend_with(&watched, target, options)?;
+    report(total, total);
+    Ok(r)
+}
+
+/// Stops the search when a point was cancelled (not a failed simulation).
+fn cancelled(evals: &[Result<Vec<PhaseEffects>, RecommendError>]) -> Result<(), RecommendError> {
+    if evals
+        .iter()
+        .any(|e| matches!(e, Err(RecommendError::Cancelled)))
+    {
+        Err(RecommendError::Cancelled)
+    } else {
+        Ok(())
+    }
+}
+
 fn check_options(o: &RecommendOptions) -> Result<(), RecommendError> {
     let ok_range =
         |r: [f64; 2]| r[0].is_finite() && r[1].is_finite() && r[0] >= 0.0 && r[0] <= r[1];
@@ -854,6 +923,7 @@ pub fn recommend_with(
     let mut seen: Vec<(Insole, Vec<PhaseEffects>, f64)> = Vec::new();
     let mut first_error = None;
     let evals = evaluate_all(model, &grid, options.threads);
+    cancelled(&evals)?;
     record(
         target,
         every,
@@ -899,6 +969,7 @@ pub fn recommend_with(
             }
         }
         let evals = evaluate_all(model, &cand, options.threads);
+        cancelled(&evals)?;
         refined += cand.len();
         record(
             target,

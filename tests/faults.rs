@@ -407,3 +407,88 @@ async fn worker_killed_mid_estimate_sqlite() {
 async fn worker_killed_mid_estimate_postgres() {
     worker_killed_mid_estimate(Backend::Postgres).await
 }
+
+/// A real `podokin worker` (pool of 1) is killed (SIGKILL) in the middle of
+/// a `predict` sweep (barefoot + 2 insoles over the estimated stance,
+/// running, past the reference torques and into the simulations); a second worker process
+/// re-claims it after the lease expires and runs the sweep again from the
+/// start: succeeded on attempt 2, exactly one `insole_predictions` result,
+/// no job with two results, nothing else queued or re-run.
+async fn worker_killed_mid_sweep(b: Backend) {
+    let app = TestApp::spawn(b).await;
+    let pid = app.patient(&app.admin_key, "KILL-SWEEP").await;
+    let dir = TempDir::new("kill-sweep");
+    let r = app.client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&app.admin_key).multipart(short_synthetic_trial(&dir.0)).send().await.unwrap();
+    assert_eq!(r.status(), 202, "{}", r.text().await.unwrap_or_default());
+    let tid = r.json::<serde_json::Value>().await.unwrap()["trial"]["id"].as_str().unwrap().to_string();
+    // Ingest and estimate in-process: the kill is about the sweep.
+    assert_eq!(app.drain().await, 2, "ingest, then estimate");
+    let insoles = json!({"insoles": [{"bending": 10, "torsion": 1}, {"bending": 90, "torsion": 6}]});
+    let r = app.client.post(app.url(&format!("/v1/trials/{tid}/insole-predictions"))).bearer_auth(&app.admin_key).json(&insoles).send().await.unwrap();
+    assert_eq!(r.status(), 202, "{}", r.text().await.unwrap_or_default());
+    let job_id = r.json::<serde_json::Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    let t0 = Instant::now();
+    let mut first = spawn_worker(&app.database_url);
+    // Poll over HTTP until the sweep runs with progress (0.05 once the
+    // reference torques are done and the simulations start; + 0.95 / 3 per
+    // finished simulation), then let the simulations run a second.
+    let progress_at_kill = loop {
+        let j: serde_json::Value = app.client.get(app.url(&format!("/v1/jobs/{job_id}"))).bearer_auth(&app.admin_key).send().await.unwrap().json().await.unwrap();
+        assert_ne!(j["state"], "succeeded", "the sweep finished before it could be killed; add insoles");
+        let p = j["progress"].as_f64().unwrap_or(0.0);
+        if j["state"] == "running" && p > 0.0 {
+            tokio::time::sleep(Duration::from_secs(1)).await;
+            break p;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(120), "the sweep never got under way: {j}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    first.kill().expect("kill -9");
+    let killed_at = t0.elapsed();
+    let (state, attempts): (String, i64) = sqlx::query_as("SELECT state, attempts FROM job WHERE id = $1").bind(&job_id).fetch_one(&app.db.pool).await.unwrap();
+    let (stored,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM result WHERE job_id = $1").bind(&job_id).fetch_one(&app.db.pool).await.unwrap();
+    assert_eq!((state.as_str(), attempts, stored), ("running", 1, 0), "killed mid-sweep, nothing stored yet");
+    let mut second = spawn_worker(&app.database_url);
+    let j = loop {
+        let j: serde_json::Value = app.client.get(app.url(&format!("/v1/jobs/{job_id}"))).bearer_auth(&app.admin_key).send().await.unwrap().json().await.unwrap();
+        if j["state"] != "running" && j["state"] != "queued" {
+            break j;
+        }
+        // Debug-build simulations take a minute or more each on a busy machine.
+        assert!(t0.elapsed() < Duration::from_secs(480), "the sweep was not finished by the second worker: {j}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!((j["state"].as_str(), j["attempts"].as_i64()), (Some("succeeded"), Some(2)), "{j}");
+    println!(
+        "{b:?}: sweep killed at progress {progress_at_kill:.2} after {:.1} s; finished by the second worker after {:.1} s",
+        killed_at.as_secs_f64(),
+        t0.elapsed().as_secs_f64()
+    );
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    second.kill().expect("kill the second worker");
+    let jobs: Vec<(String, String, i64)> = sqlx::query_as("SELECT kind, state, attempts FROM job WHERE trial_id = $1 ORDER BY created_ms").bind(&tid).fetch_all(&app.db.pool).await.unwrap();
+    assert_eq!(
+        jobs,
+        [("ingest".to_string(), "succeeded".to_string(), 1), ("estimate".to_string(), "succeeded".to_string(), 1), ("predict".to_string(), "succeeded".to_string(), 2)],
+        "{jobs:?}"
+    );
+    let (predictions,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM result WHERE trial_id = $1 AND kind = 'insole_predictions'").bind(&tid).fetch_one(&app.db.pool).await.unwrap();
+    assert_eq!(predictions, 1, "exactly one insole_predictions result");
+    let (dups,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM (SELECT job_id FROM result GROUP BY job_id HAVING COUNT(*) > 1) d").fetch_one(&app.db.pool).await.unwrap();
+    assert_eq!(dups, 0, "no job has two results");
+    let r = app.client.get(app.url(&format!("/v1/trials/{tid}/insole-predictions"))).bearer_auth(&app.admin_key).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let v: serde_json::Value = r.json().await.unwrap();
+    assert_eq!(v["insoles"].as_array().map(Vec::len), Some(2), "both insoles predicted");
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn worker_killed_mid_sweep_sqlite() {
+    worker_killed_mid_sweep(Backend::Sqlite).await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn worker_killed_mid_sweep_postgres() {
+    worker_killed_mid_sweep(Backend::Postgres).await
+}

@@ -11,6 +11,7 @@ mod openapi;
 mod predictions;
 mod problem;
 mod ratelimit;
+mod recommendation;
 mod upload;
 
 pub use openapi::ApiDoc;
@@ -99,6 +100,7 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/trials/{id}/kinematics", get(handlers::get_kinematics))
         .route("/v1/trials/{id}/insole-predictions", post(predictions::create_prediction).get(predictions::get_trial_predictions))
         .route("/v1/patients/{id}/insole-predictions", get(predictions::get_patient_predictions))
+        .route("/v1/patients/{id}/insole-recommendation", post(recommendation::create_recommendation).get(recommendation::get_recommendation))
         .route("/v1/jobs/{id}", get(handlers::get_job))
         .route("/v1/jobs/{id}/cancel", post(handlers::cancel_job))
         .route("/v1/keys", post(handlers::create_key).get(handlers::list_keys))

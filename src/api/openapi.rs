@@ -5,6 +5,7 @@
 use super::cohort;
 use super::handlers;
 use super::predictions;
+use super::recommendation;
 use super::upload;
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
@@ -14,15 +15,17 @@ use utoipa::{Modify, OpenApi};
 #[openapi(
     info(title = "podokin", description = "Plantar pressure + four markers to multi-segment foot kinematics and insole predictions. \
 Errors are application/problem+json with a stable `code`; job error codes: pressure.parse, pressure.analysis, markers.missing, \
-markers.units, plate_pose.inconsistent, estimate.diverged, estimate.in_shoe, predict.no_kinematics, predict.kinematics_incomplete, predict.reference_failed, predict.integration_failed, predict.simulation_failed, store.unavailable, worker.lost, internal.panic."),
+markers.units, plate_pose.inconsistent, estimate.diverged, estimate.in_shoe, predict.no_kinematics, predict.kinematics_incomplete, predict.reference_failed, predict.integration_failed, predict.simulation_failed, recommend.invalid, recommend.no_usable_trials, patient.gone, store.unavailable, worker.lost, internal.panic."),
     paths(
         handlers::create_patient, handlers::list_patients, handlers::get_patient, handlers::delete_patient,
         upload::create_trial, handlers::list_trials, handlers::get_trial, handlers::get_pressure_analysis,
         handlers::get_pressure, handlers::get_kinematics, handlers::get_job, handlers::cancel_job, handlers::create_key, handlers::list_keys,
         handlers::revoke_key, handlers::list_audit, cohort::compare,
-        predictions::create_prediction, predictions::get_trial_predictions, predictions::get_patient_predictions, handlers::healthz, handlers::readyz, handlers::metrics,
+        predictions::create_prediction, predictions::get_trial_predictions, predictions::get_patient_predictions,
+        recommendation::create_recommendation, recommendation::get_recommendation, handlers::healthz, handlers::readyz, handlers::metrics,
     ),
-    components(schemas(super::Problem, crate::store::KeyRow, crate::store::AuditRow, predictions::PredictionIn, predictions::InsoleIn)),
+    components(schemas(super::Problem, crate::store::KeyRow, crate::store::AuditRow, predictions::PredictionIn, predictions::InsoleIn,
+        recommendation::RecommendationIn, recommendation::RecommendOptionsIn)),
     modifiers(&BearerAuth),
 )]
 pub struct ApiDoc;

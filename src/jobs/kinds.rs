@@ -13,6 +13,13 @@
 //!   the worker's cores, stored as result `insole_predictions`; queued by
 //!   `POST /v1/trials/{id}/insole-predictions` (params: `insoles`
 //!   `[{bending, torsion}]`, `controller`, `grid`).
+//! - `recommend`: the insole recommendation ([`crate::recommend`]) for a
+//!   patient (the job has no trial; params: `patient_id`, `target`,
+//!   `options`): every trial of the patient whose `kinematics` result keeps
+//!   the full contact model, at the time the job runs, is simulated over the
+//!   stiffness search; stored as result `insole_recommendation` (trial_id
+//!   null, found by its job); queued by `POST
+//!   /v1/patients/{id}/insole-recommendation`.
 //! - `diagnostic`: exercises the queue machinery for benchmarks and fault
 //!   tests (busy work for `duration_ms` with progress; optionally fails the
 //!   first `fail_attempts` attempts with a retryable or fatal error). Only the
@@ -132,6 +139,9 @@ pub enum JobInput {
     Estimate { metadata: TrialMetadata, files: Vec<FileRow> },
     /// The trial's stored kinematics (JSON text) and the sweep's parameters.
     Predict { metadata: TrialMetadata, kinematics: String, params: Value },
+    /// A patient's usable trials (id, metadata, kinematics JSON text) and the
+    /// recommendation's parameters.
+    Recommend { trials: Vec<(String, TrialMetadata, String)>, params: Value },
     /// Queue exercise.
     Diagnostic { params: Value, attempt: i64 },
 }
@@ -169,6 +179,35 @@ pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
             })?;
             Ok(JobInput::Predict { metadata, kinematics, params: job.params.clone() })
         }
+        "recommend" => {
+            let patient_id = job
+                .params
+                .get("patient_id")
+                .and_then(Value::as_str)
+                .ok_or_else(|| JobError::fatal("job.invalid", "The job has no patient.", "recommend without patient_id"))?;
+            // Scoped by the job's clinic: a job only ever sees its own clinic's patient.
+            db.get_patient(&job.clinic_id, patient_id)
+                .await?
+                .ok_or_else(|| JobError::fatal("patient.gone", "The patient was deleted.", "patient not found"))?;
+            let mut trials = Vec::new();
+            for t in db.list_trials(&job.clinic_id, patient_id).await? {
+                let Some(text) = db.trial_result(&job.clinic_id, &t.id, "kinematics").await? else { continue };
+                if !has_full_contact(&text) {
+                    continue;
+                }
+                let metadata: TrialMetadata = serde_json::from_str(&t.metadata)
+                    .map_err(|_| JobError::fatal("trial.metadata", "A trial's stored metadata is unreadable.", "metadata json"))?;
+                trials.push((t.id, metadata, text));
+            }
+            if trials.is_empty() {
+                return Err(JobError::fatal(
+                    "recommend.no_usable_trials",
+                    "The patient has no trial with estimated kinematics that can be simulated.",
+                    "no kinematics result with contact_full",
+                ));
+            }
+            Ok(JobInput::Recommend { trials, params: job.params.clone() })
+        }
         "diagnostic" => Ok(JobInput::Diagnostic { params: job.params.clone(), attempt: job.attempt }),
         other => Err(JobError::fatal("job.unknown_kind", "This job kind is not known to this worker.", format!("kind {other}"))),
     }
@@ -180,8 +219,15 @@ pub fn compute(input: JobInput, progress: &Progress) -> Result<JobOutput, JobErr
         JobInput::Ingest { metadata, files } => ingest(&metadata, &files, progress),
         JobInput::Estimate { metadata, files } => estimate(&metadata, &files, progress),
         JobInput::Predict { metadata, kinematics, params } => predict(&metadata, &kinematics, &params, progress),
+        JobInput::Recommend { trials, params } => recommend(&trials, &params, progress),
         JobInput::Diagnostic { params, attempt } => diagnostic(&params, attempt, progress),
     }
+}
+
+/// Does a stored `kinematics` result keep the full contact model (needed to
+/// simulate the trial; results of older versions do not)?
+pub fn has_full_contact(kinematics: &str) -> bool {
+    serde_json::from_str::<Value>(kinematics).map(|v| v.get("contact_full").is_some_and(|c| !c.is_null())).unwrap_or(false)
 }
 
 fn part<'a>(files: &'a [FileRow], name: &str) -> Option<&'a FileRow> {
@@ -295,6 +341,60 @@ fn predict(metadata: &TrialMetadata, kinematics: &str, params: &Value, progress:
         m.insert("model".into(), json!("builtin"));
     }
     Ok(JobOutput { result: Some(("insole_predictions".into(), value)), follow_ups: Vec::new() })
+}
+
+fn recommend(trials: &[(String, TrialMetadata, String)], params: &Value, progress: &Progress) -> Result<JobOutput, JobError> {
+    use crate::insoles::{default_threads, StanceTrial};
+    use crate::recommend::{recommend_with_progress, RecommendError, RecommendOptions, Target};
+    let target = Target::from_value(params.get("target").cloned().unwrap_or(Value::Null), &crate::model::builtin())
+        .map_err(|e| JobError::fatal("recommend.invalid", "The recommendation's target is invalid.", e.to_string()))?;
+    let mut options: RecommendOptions = serde_json::from_value(params.get("options").cloned().unwrap_or(json!({})))
+        .map_err(|e| JobError::fatal("recommend.invalid", "The recommendation's options are invalid.", e.to_string()))?;
+    options.threads = default_threads();
+    let mut stances = Vec::with_capacity(trials.len());
+    for (id, metadata, text) in trials {
+        let k: crate::estimator::trial::TrialKinematics = serde_json::from_str(text).map_err(|e| {
+            JobError::fatal("predict.kinematics_unreadable", "A trial's stored kinematics are unreadable.", format!("trial {id}: {e}"))
+        })?;
+        let stance = StanceTrial::from_kinematics(&k, crate::model::builtin_for_side(metadata.side)).map_err(|e| {
+            JobError::fatal(
+                "predict.kinematics_incomplete",
+                "A trial's kinematics cannot be simulated (estimate the trial again).",
+                format!("trial {id}: {e}"),
+            )
+        })?;
+        stances.push(stance);
+    }
+    let started = std::time::Instant::now();
+    let report = |done: usize, total: usize| {
+        progress.set(0.02 + 0.97 * done as f64 / total.max(1) as f64);
+        !progress.is_cancelled()
+    };
+    let rec = match recommend_with_progress(&stances, &target, &options, &report) {
+        Ok(r) => r,
+        Err(RecommendError::Cancelled) => return Err(JobError::Cancelled),
+        Err(e @ (RecommendError::Target(_) | RecommendError::Options(_))) => {
+            return Err(JobError::fatal("recommend.invalid", "The recommendation's target or options are invalid.", e.to_string()))
+        }
+        Err(e @ RecommendError::NoTrials) => {
+            return Err(JobError::fatal("recommend.no_usable_trials", "The patient has no trial that can be simulated.", e.to_string()))
+        }
+        Err(e @ RecommendError::Simulation { .. }) => {
+            return Err(JobError::fatal("predict.simulation_failed", "A simulation of the recommendation failed.", e.to_string()))
+        }
+    };
+    let mut value = serde_json::to_value(&rec)
+        .map_err(|e| JobError::fatal("internal.serialize", "The result could not be stored.", e.to_string()))?;
+    if let Value::Object(m) = &mut value {
+        m.insert("patient_id".into(), params.get("patient_id").cloned().unwrap_or(Value::Null));
+        m.insert("trial_ids".into(), json!(trials.iter().map(|t| &t.0).collect::<Vec<_>>()));
+        m.insert("target".into(), json!(target));
+        m.insert("controller".into(), json!(options.controller));
+        m.insert("threads".into(), json!(options.threads));
+        m.insert("elapsed_s".into(), json!(started.elapsed().as_secs_f64()));
+        m.insert("model".into(), json!("builtin"));
+    }
+    Ok(JobOutput { result: Some(("insole_recommendation".into(), value)), follow_ups: Vec::new() })
 }
 
 fn diagnostic(params: &Value, attempt: i64, progress: &Progress) -> Result<JobOutput, JobError> {

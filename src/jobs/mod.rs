@@ -8,7 +8,7 @@
 
 mod kinds;
 
-pub use kinds::{JobError, JobOutput, Progress};
+pub use kinds::{has_full_contact, JobError, JobOutput, Progress};
 
 use crate::config::Config;
 use crate::store::{ClaimedJob, Db, LeaseCheck, StoreError};

@@ -344,6 +344,15 @@ impl Db {
         ] {
             sqlx::query(sql).bind(clinic_id).bind(id).execute(&mut *tx).await?;
         }
+        // Patient-scoped jobs (no trial: `recommend`) and their results.
+        let pattern = super::queue::patient_params_pattern(id);
+        for sql in [
+            "DELETE FROM result WHERE clinic_id = $1 AND job_id IN \
+             (SELECT id FROM job WHERE clinic_id = $1 AND trial_id IS NULL AND params LIKE $2 ESCAPE '\\')",
+            "DELETE FROM job WHERE clinic_id = $1 AND trial_id IS NULL AND params LIKE $2 ESCAPE '\\'",
+        ] {
+            sqlx::query(sql).bind(clinic_id).bind(&pattern).execute(&mut *tx).await?;
+        }
         let r = sqlx::query("DELETE FROM patient WHERE clinic_id = $1 AND id = $2")
             .bind(clinic_id)
             .bind(id)

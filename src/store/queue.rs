@@ -76,6 +76,20 @@ pub enum LeaseCheck {
     Lost,
 }
 
+/// A LIKE pattern (escape character `\`) matching job params that hold
+/// `"patient_id":"<id>"` as serde_json writes it.
+pub fn patient_params_pattern(patient_id: &str) -> String {
+    let json = serde_json::to_string(patient_id).unwrap_or_default();
+    let mut escaped = String::with_capacity(json.len() + 8);
+    for c in json.chars() {
+        if matches!(c, '\\' | '%' | '_') {
+            escaped.push('\\');
+        }
+        escaped.push(c);
+    }
+    format!("%\"patient_id\":{escaped}%")
+}
+
 const JOB_COLUMNS: &str = "id, trial_id, kind, state, params, progress, attempts, max_attempts, error, created_ms, started_ms, finished_ms, run_after_ms";
 
 /// Insert a queued job inside a transaction; returns its id.
@@ -142,6 +156,28 @@ impl Db {
         .bind(trial_id)
         .fetch_all(&self.pool)
         .await?)
+    }
+
+    /// Patient-scoped jobs (no trial; `params.patient_id` names the
+    /// patient) of a kind, oldest first.
+    pub async fn patient_jobs(&self, clinic_id: &str, patient_id: &str, kind: &str) -> Result<Vec<JobRow>, StoreError> {
+        let rows: Vec<JobRow> = sqlx::query_as(sqlx::AssertSqlSafe(format!(
+            "SELECT {JOB_COLUMNS} FROM job WHERE clinic_id = $1 AND kind = $2 AND trial_id IS NULL \
+             AND params LIKE $3 ESCAPE '\\' ORDER BY created_ms, id"
+        )))
+        .bind(clinic_id)
+        .bind(kind)
+        .bind(patient_params_pattern(patient_id))
+        .fetch_all(&self.pool)
+        .await?;
+        // The pattern narrows; the parsed params decide.
+        Ok(rows
+            .into_iter()
+            .filter(|j| {
+                serde_json::from_str::<serde_json::Value>(&j.params)
+                    .is_ok_and(|p| p.get("patient_id").and_then(|v| v.as_str()) == Some(patient_id))
+            })
+            .collect())
     }
 
     /// Number of queued jobs ahead of this one (0 = next), over all clinics:

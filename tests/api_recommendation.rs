@@ -1,18 +1,24 @@
-//! Insole recommendation over HTTP, on SQLite and Postgres (issue 7): a
+//! Insole recommendation over HTTP, on SQLite and Postgres (issue 7).
+//!
+//! `recommendation_requests` (both backends, no simulation: runs in a
+//! debug build): bad targets and options are 422s naming the field, a
+//! patient without usable trials is a 409, a valid request queues a
+//! patient-scoped `recommend` job whose outcome GET reports (pending,
+//! failed after a cancel), other clinics get 404s, and erasing the patient
+//! removes its recommend jobs and results.
+//!
+//! `recommendation_meets_target_*` (real simulations; ignored in debug
+//! builds, run with `cargo test --release --test api_recommendation`): a
 //! synthetic patient (one synthetic trial uploaded with PiGe markers and
 //! GRF, ingested and estimated by the queue); an impossible target (50 deg)
 //! gets "no stiffness in range achieves this" with the closest stiffness; a
 //! target it can meet (half of the larger forefoot transverse P2-P3 effect
 //! the first search found) gets a stiffness that meets it in a fresh
-//! `predict` simulation at that stiffness.
-//! Bad targets and options are 422s naming the field; a patient without
-//! usable trials is a 409; deleting the patient erases the recommendation.
-//!
-//! The search is kept small for a debug build (2 grid points, no
-//! refinement: 3 simulations of the trial per recommendation, 8 in all with
-//! the fresh prediction); the default search (54 grid points + up to 24
-//! refinement points) is what the endpoint runs without options; the
-//! search itself is tested in tests/recommend_target.rs.
+//! `predict` simulation at that stiffness. The search is kept small (2 grid
+//! points, no refinement: 3 simulations of the trial per recommendation, 8
+//! in all with the fresh prediction); the default search (54 grid points +
+//! up to 24 refinement points) is what the endpoint runs without options;
+//! the search itself is tested in tests/recommend_target.rs.
 #![cfg(feature = "service")]
 
 mod common;
@@ -71,7 +77,9 @@ fn small_options() -> Value {
     json!({"grid": [{"bending": 10, "torsion": 1}, {"bending": 90, "torsion": 6}], "max_refinement_points": 0})
 }
 
-async fn recommendation_over_http(b: Backend) {
+/// Validation, 409s, the job's lifecycle without simulating, clinic
+/// isolation and erasure (no simulation runs: fast in a debug build).
+async fn recommendation_requests(b: Backend) {
     let t0 = Instant::now();
     let app = TestApp::spawn(b).await;
     let pid = app.patient(&app.admin_key, "REC-HTTP").await;
@@ -106,6 +114,53 @@ async fn recommendation_over_http(b: Backend) {
 
     // The synthetic patient's trial: ingest, then estimate.
     let dir = TempDir::new("rec-http");
+    let r = app.client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&app.admin_key).multipart(short_synthetic_trial(&dir.0)).send().await.unwrap();
+    assert_eq!(r.status(), 202, "{}", r.text().await.unwrap_or_default());
+    let tid = r.json::<Value>().await.unwrap()["trial"]["id"].as_str().unwrap().to_string();
+    assert_eq!(app.drain().await, 2, "ingest, then estimate");
+    let estimated = t0.elapsed();
+
+    assert_eq!(get(&app, &format!("/v1/trials/{tid}/kinematics")).await.status(), 200, "the trial has kinematics");
+    // A valid request queues a patient-scoped recommend job.
+    let r = post(&app, &path, json!({"target": target_ok, "options": small_options()})).await;
+    assert_eq!(r.status(), 202, "{}", r.text().await.unwrap_or_default());
+    assert!(r.headers().get("location").is_some());
+    let job: Value = r.json().await.unwrap();
+    assert_eq!((job["kind"].as_str(), job["trial_id"].as_str(), job["state"].as_str()), (Some("recommend"), None, Some("queued")), "{job}");
+    let (params,): (String,) = sqlx::query_as("SELECT params FROM job WHERE id = $1").bind(job["id"].as_str().unwrap()).fetch_one(&app.db.pool).await.unwrap();
+    let params: Value = serde_json::from_str(&params).unwrap();
+    assert_eq!(params["patient_id"], json!(pid));
+    assert_eq!(params["options"]["max_refinement_points"], 0);
+    assert_eq!(params["target"]["constraints"][0]["kind"], "at_least");
+    problem(get(&app, &path).await, 409, "result.pending").await;
+    let r = app.client.post(app.url(&format!("/v1/jobs/{}/cancel", job["id"].as_str().unwrap()))).bearer_auth(&app.admin_key).send().await.unwrap();
+    assert_eq!(r.json::<Value>().await.unwrap()["state"], "cancelled");
+    problem(get(&app, &path).await, 409, "result.failed").await;
+    assert_eq!(app.drain().await, 0, "nothing left to run");
+
+    // Another clinic cannot see it; erasure removes the recommend jobs and results.
+    let (_, other_key) = app.db.create_clinic("Other clinic").await.unwrap();
+    let r = app.client.get(app.url(&path)).bearer_auth(&other_key).send().await.unwrap();
+    problem(r, 404, "not_found").await;
+    let (jobs,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE kind = 'recommend'").fetch_one(&app.db.pool).await.unwrap();
+    assert_eq!(jobs, 1);
+    let r = app.client.delete(app.url(&format!("/v1/patients/{pid}"))).bearer_auth(&app.admin_key).send().await.unwrap();
+    assert!(r.status().is_success(), "{}", r.status());
+    assert_eq!(app.count("job").await, 0, "every job of the patient erased");
+    assert_eq!(app.count("result").await, 0, "every result of the patient erased");
+    println!("{b:?}: estimate {:.1} s, whole test {:.1} s", estimated.as_secs_f64(), t0.elapsed().as_secs_f64());
+    app.stop().await;
+}
+
+
+/// The recommendation's answers, with real simulations (8 in all).
+async fn recommendation_meets_target(b: Backend) {
+    let t0 = Instant::now();
+    let app = TestApp::spawn(b).await;
+    let pid = app.patient(&app.admin_key, "REC-SIM").await;
+    let path = format!("/v1/patients/{pid}/insole-recommendation");
+    // The synthetic patient's trial: ingest, then estimate.
+    let dir = TempDir::new("rec-sim");
     let r = app.client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&app.admin_key).multipart(short_synthetic_trial(&dir.0)).send().await.unwrap();
     assert_eq!(r.status(), 202, "{}", r.text().await.unwrap_or_default());
     let tid = r.json::<Value>().await.unwrap()["trial"]["id"].as_str().unwrap().to_string();
@@ -178,18 +233,23 @@ async fn recommendation_over_http(b: Backend) {
     assert!(sign * (fresh - half) >= 0.0, "the fresh simulation misses the target: {fresh} vs {kind} {half}");
     assert!((fresh - searched).abs() < 1e-9, "fresh {fresh} vs search {searched}");
 
-    // Another clinic cannot see it; erasure removes the recommend jobs and results.
-    let (_, other_key) = app.db.create_clinic("Other clinic").await.unwrap();
-    let r = app.client.get(app.url(&path)).bearer_auth(&other_key).send().await.unwrap();
-    problem(r, 404, "not_found").await;
-    let (jobs,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE kind = 'recommend'").fetch_one(&app.db.pool).await.unwrap();
-    assert_eq!(jobs, 2);
-    let r = app.client.delete(app.url(&format!("/v1/patients/{pid}"))).bearer_auth(&app.admin_key).send().await.unwrap();
-    assert!(r.status().is_success(), "{}", r.status());
-    assert_eq!(app.count("job").await, 0, "every job of the patient erased");
-    assert_eq!(app.count("result").await, 0, "every result of the patient erased");
     println!("{b:?}: estimate {:.1} s, whole test {:.1} s", estimated.as_secs_f64(), t0.elapsed().as_secs_f64());
     app.stop().await;
 }
 
-both_backends!(recommendation_over_http);
+both_backends!(recommendation_requests);
+
+// Debug-build simulations take minutes each (measured: over 2 min of CPU per
+// stance simulation on this machine), so the real-simulation test runs in
+// optimised builds: `cargo test --release --test api_recommendation`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[cfg_attr(debug_assertions, ignore = "8 stance simulations: minutes each in a debug build; run with --release")]
+async fn recommendation_meets_target_sqlite() {
+    recommendation_meets_target(Backend::Sqlite).await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[cfg_attr(debug_assertions, ignore = "8 stance simulations: minutes each in a debug build; run with --release")]
+async fn recommendation_meets_target_postgres() {
+    recommendation_meets_target(Backend::Postgres).await
+}

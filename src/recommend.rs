@@ -742,9 +742,23 @@ pub fn recommend_with_progress(
         return Err(RecommendError::Cancelled);
     }
     let patient = SimulatedPatient::new(trials, options.controller)?;
+    recommend_with_progress_on(&patient, 1, target, options, report)
+}
+
+/// The search of [`recommend_with_progress`] on any [`EffectModel`];
+/// `done` points were simulated before (1: the barefoot runs).
+pub fn recommend_with_progress_on(
+    model: &dyn EffectModel,
+    done: usize,
+    target: &Target,
+    options: &RecommendOptions,
+    report: ProgressFn<'_>,
+) -> Result<Recommendation, RecommendError> {
+    check_options(options)?;
+    let total = 1 + options.grid.len() + options.max_refinement_points;
     let watched = Watched {
-        inner: &patient,
-        done: std::sync::atomic::AtomicUsize::new(1),
+        inner: model,
+        done: std::sync::atomic::AtomicUsize::new(done),
         total,
         report,
     };

@@ -341,3 +341,40 @@ fn target_and_request_round_trip() {
         Err(RecommendError::Options(_))
     ));
 }
+
+#[test]
+fn progress_is_reported_and_cancel_stops_the_search() {
+    use podokin::recommend::recommend_with_progress_on;
+    use std::sync::Mutex;
+    let patient = Linear { scales: vec![1.0, 1.2] };
+    let t = Target::from_json(ADDUCTION_2).unwrap();
+    let opts = RecommendOptions::default();
+    let total_expected = 1 + opts.grid.len() + opts.max_refinement_points;
+    // Every point reported, in order of completion, against the stated bound.
+    let seen = Mutex::new(Vec::new());
+    let report = |done: usize, total: usize| {
+        seen.lock().unwrap().push((done, total));
+        true
+    };
+    let plain = recommend_with(&patient, &t, &opts).unwrap();
+    let r = recommend_with_progress_on(&patient, 1, &t, &opts, &report).unwrap();
+    assert_eq!(r, plain, "progress does not change the answer");
+    let seen = seen.into_inner().unwrap();
+    assert!(seen.iter().all(|&(_, total)| total == total_expected));
+    assert_eq!(seen.last(), Some(&(total_expected, total_expected)), "ends at 1");
+    // One report before each simulated point (threads 1: in order), from 1 (barefoot done).
+    let before: Vec<usize> = seen[..seen.len() - 1].iter().map(|s| s.0).collect();
+    assert_eq!(before, (1..1 + r.search.len()).collect::<Vec<_>>());
+    // Cancelled after 10 points: the search stops with Cancelled, not a partial answer.
+    let stop = |done: usize, _: usize| done < 10;
+    assert_eq!(
+        recommend_with_progress_on(&patient, 1, &t, &opts, &stop),
+        Err(RecommendError::Cancelled)
+    );
+    // Cancelled in the refinement (after the 54 grid points) too.
+    let stop = |done: usize, _: usize| done < 1 + opts.grid.len() + 2;
+    assert_eq!(
+        recommend_with_progress_on(&patient, 1, &t, &opts, &stop),
+        Err(RecommendError::Cancelled)
+    );
+}

@@ -48,6 +48,8 @@ step() {
 }
 
 step faults cargo test --test faults --test queue --test limits --test bad_input --test log_privacy -- --test-threads 2
+# The kill mid-sweep needs optimised simulations (minutes each in a debug build).
+step sweep_kill cargo test --release --test faults -- worker_killed_mid_sweep --test-threads 1 --nocapture
 step schemathesis bash tests/python/schemathesis.sh
 step load cargo bench "${bench_args[@]}" --bench load
 step scale_out cargo bench "${bench_args[@]}" --bench scale_out
@@ -93,6 +95,12 @@ mkdir -p "$root/docs"
   echo "| test file | result |"
   echo "|---|---|"
   fault_table
+  echo
+  echo "\`cargo test --release --test faults -- worker_killed_mid_sweep --test-threads 1\` (the kill mid-*sweep*; ignored in the debug run above because debug-build stance simulations take minutes each): $(verdict sweep_kill) in $(secs_of sweep_kill) s (including the build)."
+  echo
+  echo '```'
+  grep -E '^(Sqlite|Postgres): sweep killed|^test result:' "$logs/sweep_kill.log"
+  echo '```'
   echo
   echo "What they prove (each on SQLite and Postgres where the fault applies):"
   echo "- \`tests/faults.rs\`: Postgres made unavailable behind a proxy that drops connections: clear 503 problem bodies while it is away, recovery after; the server killed (-9) during uploads: every accepted (202) upload is still there, nothing half stored; upload storage full (small tmpfs): 507, nothing partial; a real \`podokin worker\` (pool of 1) killed (-9) mid-*estimate* (a short synthetic trial with markers, killed once the job runs past the contact fit): a second worker process re-claims it after the lease and finishes it on attempt 2, with exactly one \`kinematics\` result, the ingest not re-run and no job with two results; the same mid-*sweep* (a \`predict\` job of barefoot + 3 insoles on the estimated short trial, killed once it runs with a simulation done): succeeded on attempt 2, exactly one \`insole_predictions\` result, no job with two results, nothing else re-run."

@@ -454,8 +454,7 @@ async fn worker_killed_mid_sweep(b: Backend) {
         if j["state"] != "running" && j["state"] != "queued" {
             break j;
         }
-        // Debug-build simulations take a minute or more each on a busy machine.
-        assert!(t0.elapsed() < Duration::from_secs(480), "the sweep was not finished by the second worker: {j}");
+        assert!(t0.elapsed() < Duration::from_secs(300), "the sweep was not finished by the second worker: {j}");
         tokio::time::sleep(Duration::from_millis(100)).await;
     };
     assert_eq!((j["state"].as_str(), j["attempts"].as_i64()), (Some("succeeded"), Some(2)), "{j}");
@@ -483,12 +482,17 @@ async fn worker_killed_mid_sweep(b: Backend) {
     app.stop().await;
 }
 
+// A debug-build stance simulation takes minutes of CPU (measured: over 3
+// min each on this machine), so the sweep kill runs in optimised builds:
+// `cargo test --release --test faults worker_killed_mid_sweep`.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[cfg_attr(debug_assertions, ignore = "3 stance simulations after the kill: minutes each in a debug build; run with --release")]
 async fn worker_killed_mid_sweep_sqlite() {
     worker_killed_mid_sweep(Backend::Sqlite).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[cfg_attr(debug_assertions, ignore = "3 stance simulations after the kill: minutes each in a debug build; run with --release")]
 async fn worker_killed_mid_sweep_postgres() {
     worker_killed_mid_sweep(Backend::Postgres).await
 }

@@ -109,9 +109,9 @@ pub struct JobErrorOut {
 pub struct JobOut {
     /// Job id.
     pub id: String,
-    /// Its trial.
+    /// Its trial (null for patient-scoped jobs: `recommend`).
     pub trial_id: Option<String>,
-    /// `ingest`, `estimate`, `predict`.
+    /// `ingest`, `estimate`, `predict`, `recommend`.
     pub kind: String,
     /// queued / running / succeeded / failed / cancelled.
     pub state: String,

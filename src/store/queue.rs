@@ -20,7 +20,7 @@ pub struct JobRow {
     pub id: String,
     /// Its trial, if any.
     pub trial_id: Option<String>,
-    /// `ingest`, `estimate`, `predict`, `diagnostic`.
+    /// `ingest`, `estimate`, `predict`, `recommend`, `diagnostic`.
     pub kind: String,
     /// queued / running / succeeded / failed / cancelled.
     pub state: String,

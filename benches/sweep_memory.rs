@@ -124,6 +124,7 @@ async fn main() {
     let mut peak_rss = idle_rss;
     let mut samples = 0usize;
     let mut last_poll = Instant::now() - Duration::from_secs(1);
+    let mut error = None;
     let state = loop {
         let rss = status_mib(wpid, "VmRSS:");
         if rss.is_finite() {
@@ -134,6 +135,7 @@ async fn main() {
             last_poll = Instant::now();
             let job = db.get_job(&clinic_id, &job_id).await.expect("job").expect("job row");
             if job.state != "queued" && job.state != "running" {
+                error = job.error;
                 break job.state;
             }
         }
@@ -158,6 +160,9 @@ async fn main() {
         result["threads"].as_u64().map_or("?".into(), |n| n.to_string()),
     );
     println!("worker memory: VmRSS {idle_rss:.1} MiB idle before the job; peak VmRSS {peak_rss:.1} MiB while sweeping ({samples} samples, every 20 ms); VmRSS {end_rss:.1} MiB after; VmHWM {hwm:.1} MiB");
+    if let Some(e) = error.filter(|_| state != "succeeded") {
+        println!("job error: {e}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
     if state != "succeeded" {
         std::process::exit(1);

@@ -524,7 +524,14 @@ async function viewTrial(id) {
   } else {
     await renderPressure(pressureBox, t).catch((e) => pressureBox.append(errorBox(e)));
   }
-  const deps = { api, h, ApiError, problemText };
+  // The latest prediction job, when it has not finished: the insole view
+  // waits for it (its panel is in "Processing" too).
+  const predict = [...panels].reverse().find(([j]) => j.kind === "predict");
+  const deps = {
+    api, h, ApiError, problemText, announce, fieldBlock, clearErrors, showFieldError, jobPanel, pollJob,
+    history: t.jobs, isCurrent: () => token === navToken,
+    pendingPredict: predict && !TERMINAL(predict[0].state) && polls.has(predict[0].id) ? { job: predict[0], done: polls.get(predict[0].id) } : null,
+  };
   // The kinematics come from the latest estimate job: while it runs, say so
   // and draw them when it has finished.
   const estimate = [...panels].reverse().find(([j]) => j.kind === "estimate");

@@ -11,12 +11,16 @@
 // clear "not available yet" state instead of an error. The downloads are the
 // server's own (?format=json, csv, mot).
 //
-// Insole predictions (GET /v1/trials/{id}/insole-predictions): that endpoint
-// is being built; this view reads the provisional shape
-//   {insoles: [{bending, torsion, joint_angles_deg?,
-//     differences: {JOINT: {PLANE: {P1..P4: number | {mean_deg, significant}}}}}],
-//    recommendation?: {bending, torsion, target}}
-// and says "not available yet" while the server answers 404.
+// Insole predictions: a form POSTs /v1/trials/{id}/insole-predictions with
+// {grid: "thesis-69"} or {insoles: [{bending, torsion}]} (N m/rad) and
+// {controller: "passive" | "adapting"}; the 202 job is shown with the job
+// panel of app.js and polled. GET /v1/trials/{id}/insole-predictions answers
+//   {controller, phases: {P1: [0, 16], ...}, barefoot: {JOINT: {PLANE: [101]}},
+//    insoles: [{bending, torsion, joint_angles_deg: {JOINT: {PLANE: [101]}},
+//      differences: {JOINT: {PLANE: {P1..P4: deg}}}}], simulations, elapsed_s, residual_rms}
+// (a cell may also be {mean_deg, significant}; an optional
+// recommendation {bending, torsion, target} is printed), 409 while nothing
+// was requested or the job runs: "not available yet".
 // Signs (CONVENTIONS.md): plantarflexion +, eversion +, abduction +; degrees.
 
 import { lineChart, sweepHeatmap, differenceLegend } from "./draw.js";
@@ -202,8 +206,109 @@ function cellOf(x) {
   return null;
 }
 
+/** Parse "B:T, B:T, ..." (N m/rad) into insoles; throws with the position
+ * of the first pair that is not two numbers. Ranges are the server's to check. */
+export function parseInsoleList(text) {
+  const parts = String(text).split(/[,;\n]/).map((x) => x.trim()).filter(Boolean);
+  if (!parts.length) throw new Error("Enter at least one insole as bending:torsion, e.g. 10:1, 90:6.");
+  return parts.map((pair, n) => {
+    const m = pair.match(/^([^:\s]+)\s*:\s*([^:\s]+)$/);
+    const b = m ? Number(m[1]) : NaN, t = m ? Number(m[2]) : NaN;
+    if (!Number.isFinite(b) || !Number.isFinite(t)) throw new Error(`Insole ${n + 1} ("${pair}") is not bending:torsion, two numbers in N m/rad.`);
+    return { bending: b, torsion: t };
+  });
+}
+
+/** The form that requests a prediction (POST /v1/trials/{id}/insole-predictions),
+ * the job's live progress, and the drawn result. */
 export async function renderInsoles(box, trial, deps) {
   const { h } = deps;
+  const tid = encodeURIComponent(trial.id);
+  const results = h("div", { id: "insole-results" });
+  const progress = h("div", { id: "insole-job" });
+  const gridRadio = h("input", { type: "radio", name: "insole-source", id: "insole-source-grid", value: "grid" });
+  const listRadio = h("input", { type: "radio", name: "insole-source", id: "insole-source-list", value: "list", checked: true });
+  const list = h("input", { type: "text", inputmode: "decimal", autocomplete: "off", placeholder: "10:1, 10:6, 90:1, 90:6" });
+  const controller = h("select", {},
+    h("option", { value: "passive" }, "passive (k_p 0.01 N m/rad, k_v 0.2 N m s/rad)"),
+    h("option", { value: "adapting" }, "adapting (k_p 100 N m/rad, k_v 20 N m s/rad)"));
+  const button = h("button", { type: "submit" }, "Request prediction");
+  const formErr = h("p", { class: "error", id: "insole-form-error", role: "alert" });
+  const sourceErr = h("p", { class: "error", id: "insole-source-grid-error" });
+  const form = h("form", { id: "insole-form", novalidate: true, "aria-labelledby": "insole-form-h" },
+    h("h3", { id: "insole-form-h" }, "Request a prediction"),
+    h("fieldset", { "aria-describedby": "insole-source-grid-error" },
+      h("legend", {}, "Insoles"),
+      h("div", { class: "radio" }, gridRadio, h("label", { for: "insole-source-grid" }, "the thesis grid: 69 insoles (T 1–6 alone, B 10–90 alone and all 54 pairs); about 70 simulations")),
+      h("div", { class: "radio" }, listRadio, h("label", { for: "insole-source-list" }, "a list of insoles (below)")),
+      sourceErr),
+    deps.fieldBlock("insole-list", "Insoles: bending:torsion pairs, N m/rad", list,
+      "Comma-separated pairs of bending (k_B) and torsional (k_T) stiffness from 0 to 1000 N m/rad, e.g. 10:1, 10:6, 90:1, 90:6. One simulation per insole plus one barefoot."),
+    deps.fieldBlock("insole-controller", "Correction controller", controller,
+      "Passive: the foot follows the insole; adapting: stronger gains that pull the joints towards the barefoot pattern (thesis 6.3.8 and 6.5)."),
+    formErr,
+    h("div", { class: "actions" }, button));
+  const syncSource = () => { list.disabled = gridRadio.checked; };
+  gridRadio.addEventListener("change", syncSource);
+  listRadio.addEventListener("change", syncSource);
+  let insolesSent = [];
+  const watch = (job, done) => {
+    const panel = deps.jobPanel(job, deps.history || []);
+    progress.replaceChildren(panel.el);
+    button.disabled = true;
+    results.replaceChildren(h("p", { class: "muted", "data-pending": "Insole predictions" }, "The prediction job has not finished yet; the heat maps appear here when it has."));
+    (done || deps.pollJob(job, panel)).then((j) => {
+      if (deps.isCurrent && !deps.isCurrent()) return;
+      panel.update(j);
+      button.disabled = false;
+      if (j.state === "succeeded") {
+        deps.announce?.("The insole prediction has finished.");
+        drawPrediction(results, trial, deps).catch((e) => results.replaceChildren(h("p", { class: "error", role: "alert" }, deps.problemText(e))));
+      } else {
+        results.replaceChildren(h("p", { class: "unavailable", "data-unavailable": "Insole predictions" }, `No prediction: the job ${j.state}${j.error ? ` (${j.error.message})` : ""}.`));
+      }
+    });
+  };
+  form.addEventListener("submit", async (ev) => {
+    ev.preventDefault();
+    deps.clearErrors(form);
+    const body = { controller: controller.value };
+    if (gridRadio.checked) body.grid = "thesis-69";
+    else {
+      try {
+        insolesSent = parseInsoleList(list.value);
+      } catch (e) {
+        deps.showFieldError(form, new deps.ApiError(0, { detail: e.message }), () => "insole-list", formErr);
+        return;
+      }
+      body.insoles = insolesSent;
+    }
+    button.disabled = true;
+    try {
+      const job = await deps.api(`/v1/trials/${tid}/insole-predictions`, { method: "POST", json: body });
+      deps.announce?.("Prediction requested; its job is queued.");
+      watch(job);
+    } catch (e) {
+      button.disabled = false;
+      const f = String(e.problem?.field || "");
+      const at = f.match(/^insoles\[(\d+)\]/);
+      deps.showFieldError(form, e, () => (f === "grid" ? "insole-source-grid" : f.startsWith("insoles") ? "insole-list" : f === "controller" ? "insole-controller" : null), formErr);
+      if (at && insolesSent[Number(at[1])]) {
+        const n = Number(at[1]);
+        const el = form.querySelector("#insole-list-error");
+        el.textContent = `Insole ${n + 1} (${insolesSent[n].bending}:${insolesSent[n].torsion}), ${f.split(".").pop() || "value"}: ${el.textContent}`;
+      }
+    }
+  });
+  box.append(form, progress, results);
+  if (deps.pendingPredict) watch(deps.pendingPredict.job, deps.pendingPredict.done);
+  else await drawPrediction(results, trial, deps);
+}
+
+/** Draw the stored prediction (GET /v1/trials/{id}/insole-predictions) into `box`. */
+async function drawPrediction(box, trial, deps) {
+  const { h } = deps;
+  box.replaceChildren();
   const r = await optional(deps, `/v1/trials/${encodeURIComponent(trial.id)}/insole-predictions`);
   if (!r.value) {
     box.append(unavailable(deps, "Insole predictions", r.why));
@@ -246,8 +351,12 @@ export async function renderInsoles(box, trial, deps) {
   const withCurves = insoles.filter((i) => i.joint_angles_deg);
   const curveSel = h("select", { id: "insole-curve" }, withCurves.map((i, n) => h("option", { value: String(n) }, `k_B ${i.bending}, k_T ${i.torsion}`)));
   const curveBox = h("div", { id: "insole-curves", class: "curve-box" });
-  const bareResult = withCurves.length ? (await optional(deps, `/v1/trials/${encodeURIComponent(trial.id)}/kinematics`)).value : null;
-  const barefoot = bareResult ? stanceCurves(bareResult) : null;
+  // The reference of the differences is the simulated barefoot stance
+  // (`barefoot`); without it, this trial's estimate from the markers.
+  const simulated = r.value.barefoot && typeof r.value.barefoot === "object";
+  const bareResult = withCurves.length && !simulated ? (await optional(deps, `/v1/trials/${encodeURIComponent(trial.id)}/kinematics`)).value : null;
+  const barefoot = simulated ? { joint_angles_deg: r.value.barefoot } : bareResult ? stanceCurves(bareResult) : null;
+  const bareName = simulated ? "barefoot, simulated" : "barefoot (this trial's estimate)";
   const drawCurves = () => {
     if (!withCurves.length) {
       curveBox.replaceChildren(h("p", { class: "muted" }, "This prediction holds no joint-angle curves per insole."));
@@ -257,12 +366,12 @@ export async function renderInsoles(box, trial, deps) {
     const joint = jointSel.value, plane = planeSel.value;
     const series = [];
     const bare = values(barefoot?.joint_angles_deg?.[joint]?.[plane]);
-    if (bare) series.push({ label: "barefoot", values: bare.mean });
+    if (bare) series.push({ label: bareName, values: bare.mean });
     const pred = values(ins.joint_angles_deg?.[joint]?.[plane]);
     if (pred) series.push({ label: `insole k_B ${ins.bending}, k_T ${ins.torsion}`, values: pred.mean, cls: "alt" });
     curveBox.replaceChildren(series.length
       ? h("figure", {}, lineChart({ title: `${label(JOINTS, joint)}, ${plane} (${planeSign(plane)})`, series, phases: r.value.phases || DEFAULT_PHASES, yLabel: "angle, °" }),
-          h("figcaption", { class: "muted" }, `Blue: barefoot (this trial); orange, dashed: predicted with the insole k_B ${ins.bending}, k_T ${ins.torsion}.`))
+          h("figcaption", { class: "muted" }, `Blue: ${bareName}; orange, dashed: predicted with the insole k_B ${ins.bending}, k_T ${ins.torsion} (N m/rad).`))
       : h("p", { class: "muted" }, "No curve for this joint and plane."));
   };
   curveSel.addEventListener("change", drawCurves);

@@ -420,43 +420,91 @@ await step("the kinematics downloads (JSON, CSV, .mot) answer 200 and save a fil
   }
 });
 
-await step("insole view draws the provisional prediction shape (insole-predictions endpoint MOCKED in the browser; the real one is being built)", async () => {
-  // GET /v1/trials/{id}/insole-predictions does not exist on the server yet;
-  // the browser answers it with the provisional shape (static/js/kinematics.js)
-  // so the drawing code is checked now. The barefoot curves are the real
-  // estimate of this trial (GET /v1/trials/{id}/kinematics is not mocked).
+// Four insoles, two bending x two torsional stiffnesses (N m/rad): a 2 x 2
+// heat map per phase, 5 stance simulations (barefoot + 4) on the server's
+// two workers, ~10-20 s in the release build run.sh serves.
+const SWEEP = [[10, 1], [10, 6], [90, 1], [90, 6]];
+const PREDICT_MS = Number(process.env.PODOKIN_PREDICT_MS || 240_000);
+
+await step("insole form on the real estimated trial: a malformed list shows the server's message at the field; 4 insoles run as a real predict job with live progress; the 2 x 2 heat maps and the curves are the server's", async () => {
   const trialId = kinTrialUrls[1].split("/").pop();
-  const real = await page.evaluate(async ([id, key]) => (await fetch(`/v1/trials/${id}/kinematics`, { headers: { Authorization: `Bearer ${key}` } })).json(), [trialId, KEY]);
-  const joints = ["tibia_calcaneus", "calcaneus_midfoot", "midfoot_forefoot"];
-  const planes = ["sagittal", "coronal", "transverse"];
-  const insoles = [];
-  for (const bending of [0.5, 1, 2, 4]) for (const torsion of [0.25, 0.5, 1]) {
-    const differences = {};
-    joints.forEach((j) => { differences[j] = {}; planes.forEach((p) => { differences[j][p] = { P1: bending - 2, P2: torsion - 0.5, P3: { mean_deg: bending * torsion - 1, significant: bending > 1 }, P4: -bending / 2 }; }); });
-    const ins = { bending, torsion, differences };
-    if (bending === 2 && torsion === 0.5) {
-      ins.joint_angles_deg = {};
-      joints.forEach((j) => { ins.joint_angles_deg[j] = {}; planes.forEach((p) => (ins.joint_angles_deg[j][p] = real.outcomes.joint_angles_deg[j][p].map((v) => v * 0.8 - 1))); });
-    }
-    insoles.push(ins);
-  }
-  await page.route("**/v1/trials/*/insole-predictions", (r) => r.fulfill({ status: 200, contentType: "application/json", body: JSON.stringify({ insoles, recommendation: { bending: 2, torsion: 0.5, target: "less midfoot eversion in P3" } }) }));
   await page.goto(kinTrialUrls[1]);
-  await page.reload();
+  await page.locator("#kinematics-charts svg.chart").first().waitFor({ timeout: 20_000 });
+  // Nothing requested yet: the form, and "not available yet".
+  await page.locator('#insoles [data-unavailable="Insole predictions"]').waitFor();
+  const list = page.getByLabel("Insoles: bending:torsion pairs, N m/rad");
+  // A negative bending stiffness: the server's 422 names insoles[0].bending;
+  // its message is shown at the list field, which is marked invalid.
+  const bad = await page.evaluate(async ([id, key]) => {
+    const r = await fetch(`/v1/trials/${id}/insole-predictions`, { method: "POST", headers: { Authorization: `Bearer ${key}`, "Content-Type": "application/json" }, body: JSON.stringify({ insoles: [{ bending: -5, torsion: 1 }, { bending: 90, torsion: 6 }] }) });
+    return { status: r.status, body: await r.json() };
+  }, [trialId, KEY]);
+  assert(bad.status === 422 && bad.body.field === "insoles[0].bending" && bad.body.detail, `the server rejects bending -5: ${JSON.stringify(bad)}`);
+  await list.fill("-5:1, 90:6");
+  await page.getByRole("button", { name: "Request prediction" }).click();
+  await page.locator("#insole-list-error").filter({ hasText: bad.body.detail }).waitFor();
+  assert(/^Insole 1 \(-5:1\), bending: /.test(await page.locator("#insole-list-error").textContent()), "the error names the insole");
+  assert((await list.getAttribute("aria-invalid")) === "true", "the list field is marked invalid");
+  assert((await page.locator("#insole-job .job").count()) === 0, "no job for a rejected request");
+  // Not two numbers: said at the field before anything is sent.
+  await list.fill("10:1, 10");
+  await page.getByRole("button", { name: "Request prediction" }).click();
+  await page.locator("#insole-list-error").filter({ hasText: 'Insole 2 ("10")' }).waitFor();
+  // The real request.
+  await list.fill(SWEEP.map(([b, t]) => `${b}:${t}`).join(", "));
+  await page.getByLabel("Correction controller").selectOption("passive");
+  await page.getByRole("button", { name: "Request prediction" }).click();
+  await page.locator("#insole-job .job h3", { hasText: "Job predict" }).waitFor();
+  assert((await page.locator("#insole-list-error").textContent()) === "", "the old error is cleared");
+  assert(await page.getByRole("button", { name: "Request prediction" }).isDisabled(), "no second request while the job runs");
+  const seen = new Set();
+  const t0 = Date.now();
+  let state;
+  while (Date.now() - t0 < PREDICT_MS - 30_000) {
+    state = await page.locator("#insole-job .job").getAttribute("data-state");
+    seen.add(`${state}: ${((await page.locator("#insole-job .job-text").textContent()) || "").replace(/[\d.]+/g, "N")}`);
+    if (state === "running" && !seen.has("shot")) {
+      seen.add("shot");
+      await page.locator("#insoles").screenshot({ path: path.join(ART, "06-insoles-running.png") });
+    }
+    if (state && !["queued", "running"].includes(state)) break;
+    await page.waitForTimeout(300);
+  }
+  assert(state === "succeeded", `predict job ended ${state}: ${[...seen].join(" | ")}`);
+  assert([...seen].some((x) => x.startsWith("running: Running: N %")), `live state shown: ${[...seen].join(" | ")}`);
+  // The heat maps replace the pending note without a reload.
   await page.locator("#insole-maps svg.sweep").first().waitFor({ timeout: 20_000 });
-  assert((await page.locator("#insole-maps svg.sweep").count()) === 4, "four phase heat maps");
-  assert((await page.locator("#insole-maps svg.sweep").first().locator("rect.sweep-cell").count()) === 12, "4 x 3 cells");
-  assert((await page.locator("#insole-maps .ns-mark").count()) === 6, "non-significant cells marked");
+  const real = await page.evaluate(async ([id, key]) => (await fetch(`/v1/trials/${id}/insole-predictions`, { headers: { Authorization: `Bearer ${key}` } })).json(), [trialId, KEY]);
+  assert(real.insoles.length === SWEEP.length && real.simulations === SWEEP.length + 1, `the server ran barefoot + ${SWEEP.length} (${real.simulations})`);
+  const maps = page.locator("#insole-maps svg.sweep");
+  assert((await maps.count()) === 4, "four phase heat maps");
+  const bendings = new Set(SWEEP.map(([b]) => b)).size, torsions = new Set(SWEEP.map(([, t]) => t)).size;
+  for (let m = 0; m < 4; m++) assert((await maps.nth(m).locator("rect.sweep-cell").count()) === bendings * torsions, `map ${m}: ${bendings} x ${torsions} cells`);
+  // Each P1 cell is the server's P1 difference (tibia-calcaneus, sagittal).
+  const titles = await maps.first().locator("rect.sweep-cell title").allTextContents();
+  for (const [b, t] of SWEEP) {
+    const want = real.insoles.find((x) => x.bending === b && x.torsion === t).differences.tibia_calcaneus.sagittal.P1;
+    const cell = titles.map((x) => x.match(/^k_B ([\d.]+), k_T ([\d.]+): (-?[\d.]+)/)).find((m) => m && Number(m[1]) === b && Number(m[2]) === t);
+    assert(cell && cell[3] === want.toFixed(2), `cell ${b}:${t} shows ${want.toFixed(2)}: ${titles}`);
+  }
+  assert((await page.locator("#insole-maps text.cell-value").count()) === 4 * bendings * torsions, "cell values printed");
+  // The curves: one option per insole; the chosen insole against barefoot, 101 points each.
+  const curveSel = page.getByLabel("Insole for the curves");
+  assert((await curveSel.locator("option").count()) === SWEEP.length, "an option per insole");
+  await curveSel.selectOption({ label: "k_B 90, k_T 6" });
+  await page.locator("#insole-curves figcaption").filter({ hasText: "k_B 90, k_T 6" }).waitFor();
+  const paths = page.locator("#insole-curves svg.chart path.series");
+  assert((await paths.count()) === 2, "insole and barefoot curves");
+  const pts = await paths.evaluateAll((ps) => ps.map((p) => p.getAttribute("d").split("L").length));
+  assert(pts.every((n) => n === 101), `101 points per curve: ${pts}`);
   await page.getByLabel("Plane").selectOption("coronal");
   await page.locator("#insole-heading").filter({ hasText: "coronal" }).waitFor();
-  await page.locator("#recommendation").filter({ hasText: "k_B 2" }).waitFor();
-  assert((await page.locator("#insole-curves svg.chart path.series").count()) === 2, "insole and barefoot curves");
-  const bare = await page.locator("#insole-curves svg.chart path.series").first().getAttribute("d");
-  assert(bare.split("L").length === 101, "the barefoot curve is the real 101-point estimate");
-  assert((await page.locator("#insole-maps text.cell-value").count()) === 48, "cell values printed");
-  await page.locator("#insoles").screenshot({ path: path.join(ART, "06-insoles-mocked.png") });
-  await page.unroute("**/v1/trials/*/insole-predictions");
-});
+  await page.locator("#insoles").screenshot({ path: path.join(ART, "06-insoles.png") });
+  // A reload draws the stored prediction straight away.
+  await page.reload();
+  await page.locator("#insole-maps svg.sweep").first().waitFor({ timeout: 20_000 });
+  assert((await page.locator("#insole-maps svg.sweep").first().locator("rect.sweep-cell").count()) === bendings * torsions, "the stored prediction after a reload");
+}, PREDICT_MS);
 
 await step("tablet layout (768x1024): no horizontal overflow on each page", async () => {
   await page.setViewportSize({ width: 768, height: 1024 });

@@ -36,11 +36,14 @@ if [ ! -d "$here/node_modules/playwright-core" ]; then
   (cd "$here" && timeout 300 npm install --no-audit --no-fund)
 fi
 
-# 3. The server binary.
-log "building podokin"
-timeout 1200 cargo build --quiet --bin podokin
+# 3. The server binary, optimised: a stance simulation of the insole
+# prediction takes ~4 s optimised but ~10 min in a debug build, and the
+# estimate is several times faster too. (CI's scripts/test-all.sh has built
+# the release dependencies with `cargo test --release` before this runs.)
+log "building podokin (release)"
+timeout 1800 cargo build --quiet --release --bin podokin
 target_dir="${CARGO_TARGET_DIR:-$repo/target}"
-bin="$target_dir/debug/podokin"
+bin="$target_dir/release/podokin"
 [ -x "$bin" ] || { echo "[e2e] no binary at $bin" >&2; exit 1; }
 
 # 4. A fresh database, a clinic and its key (the last line printed).
@@ -60,9 +63,8 @@ key="$(timeout 60 "$bin" clinic create "E2E clinic" | tail -n 1)"
 [ -n "$key" ] || { echo "[e2e] no key from 'podokin clinic create'" >&2; exit 1; }
 
 # 4b. Two synthetic trials (one subject, right foot) with pressure, markers
-# and GRF for the upload-and-estimate test. Markers at 100 Hz (SCIENCE.md 2:
-# 100-200 Hz) halve the frames, so an estimate in this debug build takes
-# ~20-40 s instead of ~80 s.
+# and GRF for the upload-and-estimate and insole-prediction tests. Markers at
+# 100 Hz (SCIENCE.md 2: 100-200 Hz) halve the frames of the estimate.
 timeout 120 "$bin" synth --out "$work/synth" --seed 11 --trials 2 --side R --foot normal --marker-rate-hz 100 >/dev/null
 
 # 5. The server, on a free port, serving static/ from this checkout.

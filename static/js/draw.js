@@ -311,7 +311,8 @@ export function lineChart({ title, series, phases, yLabel, width = 360, height =
 /** A k_B x k_T grid of differences (diverging), with non-significant cells hatched. */
 export function sweepHeatmap({ title, bendings, torsions, cell, maxAbs, unit = "°" }) {
   const cw = 34, chh = 26, m = { l: 56, t: 22, b: 34, r: 6 };
-  const width = m.l + cw * bendings.length + m.r, height = m.t + chh * torsions.length + m.b;
+  // At least 190 wide so the title and the axis label fit a small sweep (2 x 2).
+  const width = Math.max(190, m.l + cw * bendings.length + m.r), height = m.t + chh * torsions.length + m.b;
   const root = svg("svg", { viewBox: `0 0 ${width} ${height}`, class: "sweep", role: "img", "aria-label": title });
   root.append(svg("title", {}, title));
   root.append(svg("text", { x: m.l, y: 14, class: "chart-title" }, title));

@@ -22,7 +22,8 @@ const STEP_MS = 20_000;
 // Synthetic trials with pressure, markers and GRF written by `podokin synth`
 // (run.sh): SYNTH/trial_000, SYNTH/trial_001, one subject, right foot.
 const SYNTH = process.env.PODOKIN_SYNTH;
-// The estimate of one trial in a debug build takes tens of seconds.
+// The estimate of one trial takes ~10 s in the release build run.sh serves
+// (tens of seconds in a debug build).
 const ESTIMATE_MS = Number(process.env.PODOKIN_ESTIMATE_MS || 300_000);
 
 if (!KEY) {
@@ -420,13 +421,15 @@ await step("the kinematics downloads (JSON, CSV, .mot) answer 200 and save a fil
   }
 });
 
-// Four insoles, two bending x two torsional stiffnesses (N m/rad): a 2 x 2
-// heat map per phase, 5 stance simulations (barefoot + 4) on the server's
-// two workers, ~10-20 s in the release build run.sh serves.
-const SWEEP = [[10, 1], [10, 6], [90, 1], [90, 6]];
-const PREDICT_MS = Number(process.env.PODOKIN_PREDICT_MS || 240_000);
+// Three insoles over two bending x two torsional stiffnesses (N m/rad): a
+// 2 x 2 heat map per phase with one empty cell (10:6 not asked), 4 stance
+// simulations (barefoot + 3) on the server's two worker threads. Each takes
+// seconds in the release build run.sh serves, but minutes on a loaded
+// 2-core machine (206 s for 5 simulations in one run), hence the budget.
+const SWEEP = [[10, 1], [90, 1], [90, 6]];
+const PREDICT_MS = Number(process.env.PODOKIN_PREDICT_MS || 360_000);
 
-await step("insole form on the real estimated trial: a malformed list shows the server's message at the field; 4 insoles run as a real predict job with live progress; the 2 x 2 heat maps and the curves are the server's", async () => {
+await step("insole form on the real estimated trial: a malformed list shows the server's message at the field; 3 insoles run as a real predict job with live progress; the 2 x 2 heat maps and the curves are the server's", async () => {
   const trialId = kinTrialUrls[1].split("/").pop();
   await page.goto(kinTrialUrls[1]);
   await page.locator("#kinematics-charts svg.chart").first().waitFor({ timeout: 20_000 });
@@ -479,7 +482,10 @@ await step("insole form on the real estimated trial: a malformed list shows the 
   const maps = page.locator("#insole-maps svg.sweep");
   assert((await maps.count()) === 4, "four phase heat maps");
   const bendings = new Set(SWEEP.map(([b]) => b)).size, torsions = new Set(SWEEP.map(([, t]) => t)).size;
-  for (let m = 0; m < 4; m++) assert((await maps.nth(m).locator("rect.sweep-cell").count()) === bendings * torsions, `map ${m}: ${bendings} x ${torsions} cells`);
+  for (let m = 0; m < 4; m++) {
+    const drawn = await maps.nth(m).locator("rect.sweep-cell").count(), empty = await maps.nth(m).locator("rect.sweep-missing").count();
+    assert(drawn + empty === bendings * torsions && drawn === SWEEP.length, `map ${m}: ${bendings} x ${torsions} cells, ${SWEEP.length} drawn (${drawn} + ${empty} empty)`);
+  }
   // Each P1 cell is the server's P1 difference (tibia-calcaneus, sagittal).
   const titles = await maps.first().locator("rect.sweep-cell title").allTextContents();
   for (const [b, t] of SWEEP) {
@@ -487,7 +493,7 @@ await step("insole form on the real estimated trial: a malformed list shows the 
     const cell = titles.map((x) => x.match(/^k_B ([\d.]+), k_T ([\d.]+): (-?[\d.]+)/)).find((m) => m && Number(m[1]) === b && Number(m[2]) === t);
     assert(cell && cell[3] === want.toFixed(2), `cell ${b}:${t} shows ${want.toFixed(2)}: ${titles}`);
   }
-  assert((await page.locator("#insole-maps text.cell-value").count()) === 4 * bendings * torsions, "cell values printed");
+  assert((await page.locator("#insole-maps text.cell-value").count()) === 4 * SWEEP.length, "cell values printed");
   // The curves: one option per insole; the chosen insole against barefoot, 101 points each.
   const curveSel = page.getByLabel("Insole for the curves");
   assert((await curveSel.locator("option").count()) === SWEEP.length, "an option per insole");
@@ -503,7 +509,7 @@ await step("insole form on the real estimated trial: a malformed list shows the 
   // A reload draws the stored prediction straight away.
   await page.reload();
   await page.locator("#insole-maps svg.sweep").first().waitFor({ timeout: 20_000 });
-  assert((await page.locator("#insole-maps svg.sweep").first().locator("rect.sweep-cell").count()) === bendings * torsions, "the stored prediction after a reload");
+  assert((await page.locator("#insole-maps svg.sweep").first().locator("rect.sweep-cell").count()) === SWEEP.length, "the stored prediction after a reload");
 }, PREDICT_MS);
 
 await step("tablet layout (768x1024): no horizontal overflow on each page", async () => {

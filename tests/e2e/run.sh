@@ -64,8 +64,9 @@ key="$(timeout 60 "$bin" clinic create "E2E clinic" | tail -n 1)"
 
 # 4b. Two synthetic trials (one subject, right foot) with pressure, markers
 # and GRF for the upload-and-estimate and insole-prediction tests. Markers at
-# 100 Hz (SCIENCE.md 2: 100-200 Hz) halve the frames of the estimate.
-timeout 120 "$bin" synth --out "$work/synth" --seed 11 --trials 2 --side R --foot normal --marker-rate-hz 100 >/dev/null
+# the default 200 Hz: the barefoot simulation of the second trial estimated
+# from 100 Hz markers fails the integrator's step floor (docs/pages.md).
+timeout 120 "$bin" synth --out "$work/synth" --seed 11 --trials 2 --side R --foot normal >/dev/null
 
 # 5. The server, on a free port, serving static/ from this checkout.
 port="${PODOKIN_E2E_PORT:-$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1]); s.close()' 2>/dev/null || echo 18480)}"

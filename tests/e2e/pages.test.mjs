@@ -341,11 +341,14 @@ await step("two synthetic trials with pressure, markers and GRF upload through t
       await page.locator('#kinematics [data-pending="Kinematics"]').waitFor({ timeout: 5_000 });
       seen.add("pending");
     }
-    await page.waitForTimeout(500);
+    await page.waitForTimeout(150);
   }
   assert(state === "succeeded", `estimate job ended ${state}: ${[...seen].join(" | ")}`);
-  // The live percentage of the real job rises while it runs.
-  assert([...percents].some((p) => p > 0 && p < 100) && percents.size >= 2, `rising running percentage shown: ${[...percents].join(", ")}`);
+  // The real job's running state was shown with its percentage. (In the
+  // release build an estimate takes a few seconds, so the page's 600 ms
+  // polls may catch a single percentage; the rising percentage is checked on
+  // the longer predict job below.)
+  assert(percents.size >= 1, `running percentage shown: ${[...seen].join(" | ")}`);
   // The charts replace the pending note without a reload.
   await page.locator("#kinematics-charts svg.chart").first().waitFor({ timeout: 20_000 });
   // The first trial's estimate has finished too (it started first).
@@ -461,11 +464,15 @@ await step("insole form on the real estimated trial: a malformed list shows the 
   assert((await page.locator("#insole-list-error").textContent()) === "", "the old error is cleared");
   assert(await page.getByRole("button", { name: "Request prediction" }).isDisabled(), "no second request while the job runs");
   const seen = new Set();
+  const percents = new Set();
   const t0 = Date.now();
   let state;
   while (Date.now() - t0 < PREDICT_MS - 30_000) {
     state = await page.locator("#insole-job .job").getAttribute("data-state");
-    seen.add(`${state}: ${((await page.locator("#insole-job .job-text").textContent()) || "").replace(/[\d.]+/g, "N")}`);
+    const text = (await page.locator("#insole-job .job-text").textContent()) || "";
+    const pct = text.match(/^Running: (\d+) %/);
+    if (pct) percents.add(Number(pct[1]));
+    seen.add(`${state}: ${text.replace(/[\d.]+/g, "N")}`);
     if (state === "running" && !seen.has("shot")) {
       seen.add("shot");
       await page.locator("#insoles").screenshot({ path: path.join(ART, "06-insoles-running.png") });
@@ -474,7 +481,8 @@ await step("insole form on the real estimated trial: a malformed list shows the 
     await page.waitForTimeout(300);
   }
   assert(state === "succeeded", `predict job ended ${state}: ${[...seen].join(" | ")}`);
-  assert([...seen].some((x) => x.startsWith("running: Running: N %")), `live state shown: ${[...seen].join(" | ")}`);
+  // The live percentage of the real job rises while it runs.
+  assert([...percents].some((p) => p > 0 && p < 100) && percents.size >= 2, `rising running percentage shown: ${[...percents].join(", ")} (${[...seen].join(" | ")})`);
   // The heat maps replace the pending note without a reload.
   await page.locator("#insole-maps svg.sweep").first().waitFor({ timeout: 20_000 });
   const real = await page.evaluate(async ([id, key]) => (await fetch(`/v1/trials/${id}/insole-predictions`, { headers: { Authorization: `Bearer ${key}` } })).json(), [trialId, KEY]);

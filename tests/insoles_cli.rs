@@ -1,18 +1,22 @@
-//! `run_predict_cli` end to end on a short synthetic trial: the input file
+//! `run_predict_cli` end to end on the synthetic stance: the input file
 //! round-trips, sweep.json has the schema of issue 6 (insoles with bending,
 //! torsion and differences JOINT -> PLANE -> P1..P4, finite degrees).
+//! Optimised builds only (scripts/test-all.sh runs it with `--release`): a
+//! stance simulation takes seconds optimised, minutes in debug. (A stance
+//! squeezed into 0.12 s, which debug builds could afford, moves the sole
+//! faster than walking does and failed to integrate at 0.09 s.)
 
 use podokin::insoles::{run_predict_cli, synthetic_trial, ControllerMode, SyntheticTrialOptions};
 use podokin::recording::PressureGrid;
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "needs an optimised build: cargo test --release --test insoles_cli"
+)]
 fn predict_cli_writes_the_sweep_schema() {
     let model = podokin::model::builtin();
-    let opts = SyntheticTrialOptions {
-        frames: 13,
-        stance_s: 0.12,
-        ..Default::default()
-    };
+    let opts = SyntheticTrialOptions::default();
     let trial = synthetic_trial(&model, &opts).unwrap();
     let grid = PressureGrid {
         rows: 64,

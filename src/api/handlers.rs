@@ -152,6 +152,31 @@ pub async fn job_out(state: &St, job: JobRow) -> Result<JobOut, ApiError> {
     })
 }
 
+/// Queue a job requested over HTTP and answer 202 with it and a `Location`
+/// header: enqueue, audit `action` (object: `object_id`, else the job),
+/// wake the in-process workers.
+#[allow(clippy::too_many_arguments)]
+pub async fn accept_job(
+    state: &St,
+    caller: &crate::store::Caller,
+    trial_id: Option<&str>,
+    kind: &str,
+    params: &Value,
+    action: &str,
+    patient_id: &str,
+    object_id: Option<&str>,
+) -> Result<Response, ApiError> {
+    let job_id = state.db.enqueue(&caller.clinic_id, trial_id, kind, params, state.cfg.max_attempts).await?;
+    state.db.audit(caller, action, Some(patient_id), Some(object_id.unwrap_or(&job_id))).await?;
+    state.wakeup.notify();
+    let job = state.db.get_job(&caller.clinic_id, &job_id).await?.ok_or_else(|| ApiError::not_found("job"))?;
+    let mut resp = (StatusCode::ACCEPTED, Json(job_out(state, job).await?)).into_response();
+    if let Ok(v) = HeaderValue::from_str(&format!("/v1/jobs/{job_id}")) {
+        resp.headers_mut().insert(header::LOCATION, v);
+    }
+    Ok(resp)
+}
+
 fn validate_patient(p: &PatientIn) -> Result<NewPatient, ApiError> {
     let r = p.external_ref.trim();
     if r.is_empty() || r.len() > 100 {

@@ -10,7 +10,7 @@
 //! it marks cells, it does not claim a finding; `significant` is null when
 //! n < 2). For cohorts use the mixed model of `POST /v1/cohort/comparisons`.
 
-use super::handlers::{job_out, JobOut, JsonIn, PathIn};
+use super::handlers::{accept_job, JobOut, JsonIn, PathIn};
 use super::{ApiError, Auth, Problem, St};
 use crate::insoles::{thesis_69, ControllerMode, Insole};
 use axum::http::{header, HeaderValue, StatusCode};
@@ -131,15 +131,7 @@ pub async fn create_prediction(state: St, Auth(caller): Auth, PathIn(id): PathIn
         ));
     }
     let params = json!({"insoles": insoles, "controller": controller, "grid": grid});
-    let job_id = state.db.enqueue(&caller.clinic_id, Some(&trial.id), "predict", &params, state.cfg.max_attempts).await?;
-    state.db.audit(&caller, "prediction.create", Some(&trial.patient_id), Some(&trial.id)).await?;
-    state.wakeup.notify();
-    let job = state.db.get_job(&caller.clinic_id, &job_id).await?.ok_or_else(|| ApiError::not_found("job"))?;
-    let mut resp = (StatusCode::ACCEPTED, Json(job_out(&state, job).await?)).into_response();
-    if let Ok(v) = HeaderValue::from_str(&format!("/v1/jobs/{job_id}")) {
-        resp.headers_mut().insert(header::LOCATION, v);
-    }
-    Ok(resp)
+    accept_job(&state, &caller, Some(&trial.id), "predict", &params, "prediction.create", &trial.patient_id, Some(&trial.id)).await
 }
 
 /// The trial's latest insole prediction: per insole the difference from

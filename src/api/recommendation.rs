@@ -11,12 +11,12 @@
 //! [`crate::recommend::RecommendOptions`] except the thread count, which the
 //! worker sets from its cores.
 
-use super::handlers::{job_out, JobOut, JsonIn, PathIn};
+use super::handlers::{accept_job, JobOut, JsonIn, PathIn};
 use super::predictions::{InsoleIn, MAX_STIFFNESS_N_M_PER_RAD};
 use super::{ApiError, Auth, Problem, St};
 use crate::insoles::{ControllerMode, Insole};
 use crate::recommend::{RecommendError, RecommendOptions, Target, MAX_GRID_POINTS, MAX_REFINEMENT_POINTS};
-use axum::http::{header, HeaderValue, StatusCode};
+use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Deserialize;
@@ -208,15 +208,7 @@ pub async fn create_recommendation(
         return Err(ApiError::new(StatusCode::CONFLICT, "recommendation.no_usable_trials", detail));
     }
     let params = json!({"patient_id": id, "target": target, "options": options});
-    let job_id = state.db.enqueue(&caller.clinic_id, None, "recommend", &params, state.cfg.max_attempts).await?;
-    state.db.audit(&caller, "recommendation.create", Some(&id), Some(&job_id)).await?;
-    state.wakeup.notify();
-    let job = state.db.get_job(&caller.clinic_id, &job_id).await?.ok_or_else(|| ApiError::not_found("job"))?;
-    let mut resp = (StatusCode::ACCEPTED, Json(job_out(&state, job).await?)).into_response();
-    if let Ok(v) = HeaderValue::from_str(&format!("/v1/jobs/{job_id}")) {
-        resp.headers_mut().insert(header::LOCATION, v);
-    }
-    Ok(resp)
+    accept_job(&state, &caller, None, "recommend", &params, "recommendation.create", &id, None).await
 }
 
 /// The outcome of the patient's latest recommendation request: `verdict`

@@ -1,6 +1,7 @@
 //! Dynamics benchmarks (harness = false): one stance simulation, the
 //! 70-run thesis-69 sweep on this machine's cores, replay RMS, and the
 //! directions of effect found. `cargo bench --no-default-features --bench dynamics`.
+//! `PODOKIN_BENCH_SWEEP=0` stops after the one stance simulation.
 
 use podokin::dynamics::LigamentParameters;
 use podokin::insoles::{
@@ -52,6 +53,9 @@ fn main() {
             }
         }
         Err(e) => println!("one stance simulation failed after {:?}: {e}", t.elapsed()),
+    }
+    if std::env::var("PODOKIN_BENCH_SWEEP").as_deref() == Ok("0") {
+        return;
     }
     let threads = default_threads();
     let insoles = thesis_69();

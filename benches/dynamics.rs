@@ -21,7 +21,23 @@ fn main() {
         t.elapsed()
     );
     let t = Instant::now();
-    let pred = Prediction::new(&trial, LigamentParameters::default()).expect("reference torques");
+    let mut pred =
+        Prediction::new(&trial, LigamentParameters::default()).expect("reference torques");
+    // Integrator settings can be overridden to study the speed/accuracy trade:
+    // PODOKIN_ROS=rtol,atol,atol_speeds,jacobian_reuse[,max_growth].
+    if let Ok(spec) = std::env::var("PODOKIN_ROS") {
+        let v: Vec<f64> = spec.split(',').filter_map(|x| x.parse().ok()).collect();
+        if let [rtol, atol, atol_speeds, reuse, ..] = v[..] {
+            pred.settings.rtol = rtol;
+            pred.settings.atol = atol;
+            pred.settings.atol_speeds = Some(atol_speeds);
+            pred.settings.jacobian_reuse = reuse as usize;
+        }
+        if let [_, _, _, _, growth] = v[..] {
+            pred.settings.max_growth = growth;
+        }
+        println!("integrator settings: {:?}", pred.settings);
+    }
     println!(
         "reference torques: {:?}; shank residual RMS (N m x3, N x3): {:?}",
         t.elapsed(),
@@ -58,15 +74,44 @@ fn main() {
         return;
     }
     let threads = default_threads();
-    let insoles = thesis_69();
+    // PODOKIN_BENCH_INSOLES=B:T,... runs that list instead of thesis-69 and
+    // prints each insole's differences (mean over P1-P4 per joint and plane).
+    let custom = std::env::var("PODOKIN_BENCH_INSOLES").ok();
+    let insoles = match &custom {
+        Some(spec) => podokin::insoles::parse_insoles(spec).expect("PODOKIN_BENCH_INSOLES"),
+        None => thesis_69(),
+    };
     let t = Instant::now();
     match run_sweep(&pred, &insoles, ControllerMode::Passive, threads) {
         Ok(sweep) => {
             println!(
-                "thesis-69 sweep: {} runs on {threads} threads in {:?}",
+                "{} sweep: {} runs on {threads} threads in {:?}",
+                if custom.is_some() {
+                    "custom"
+                } else {
+                    "thesis-69"
+                },
                 insoles.len() + 1,
                 t.elapsed()
             );
+            if custom.is_some() {
+                for o in &sweep.insoles {
+                    let cells: Vec<String> = JOINTS
+                        .iter()
+                        .flat_map(|(_, jn)| PLANES.iter().map(move |(_, pn)| (jn, pn)))
+                        .map(|(jn, pn)| {
+                            let m = ["P1", "P2", "P3", "P4"]
+                                .iter()
+                                .map(|p| o.differences[jn][pn][p].as_f64().unwrap_or(f64::NAN))
+                                .sum::<f64>()
+                                / 4.0;
+                            format!("{m:+.3}")
+                        })
+                        .collect();
+                    println!("  B{} T{}: {}", o.bending, o.torsion, cells.join(" "));
+                }
+                return;
+            }
             // Directions: pure bending B=90 minus B=10, pure torsion T=6 minus T=1, mean over P1-P4.
             let find = |b: f64, tq: f64| {
                 sweep

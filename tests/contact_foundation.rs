@@ -492,3 +492,61 @@ fn only_footprint_cells_are_evaluated() {
     // not the sphere's 2R x 2R footprint (12 x 12)
     assert_eq!(s.lines_evaluated, 64);
 }
+
+/// The damped pressure stays continuous when an ellipsoid sinks past its
+/// widest level: where a line's upper surface crosses the ground the depth
+/// becomes the chord, and the damping follows the sole surface's sinking
+/// rate, not the chord's (whose rate jumps in there; that jump held the
+/// stance simulations' integrator to 1e-8 s steps).
+#[test]
+fn damped_pressure_is_continuous_where_the_upper_surface_crosses_the_ground() {
+    let (k, c) = (2e6, 1.0);
+    let semi = Vector3::new(0.03, 0.01, 0.02);
+    let model = ContactModel {
+        ellipsoids: vec![ellipsoid(
+            0,
+            Vector3::zeros(),
+            Rotation3::identity(),
+            semi,
+            k,
+        )],
+        damping_s_per_m: c,
+    };
+    let plate = ContactPlate::new(&grid(40, 40, 5e-3), PlatePose::default()).unwrap();
+    // Sinking at 0.2 m/s, centre line's top crossing the ground at y = -b.
+    let twist = [[0.0, 0.0, 0.0, 0.0, -0.2, 0.0]];
+    let at = |y: f64| {
+        let pose = [Isometry3::translation(0.1025, y, 0.1025)];
+        let mut ws = ContactWorkspace::new(&model, &plate, 1);
+        evaluate(&model, &plate, &pose, 0.0, Some(&twist), &mut ws).unwrap();
+        ws
+    };
+    let eps = 1e-7;
+    let (above, below) = (at(-semi.y + eps), at(-semi.y - eps));
+    let mut worst: f64 = 0.0;
+    for (a, b) in above.pressure_pa().iter().zip(below.pressure_pa()) {
+        worst = worst.max((a - b).abs());
+    }
+    // Elastic change over 2 eps of sinking, with damping: ~k 2 eps (1 + c v).
+    let bound = 2.0 * k * 2.0 * eps * (1.0 + c * 0.2);
+    assert!(
+        worst <= bound,
+        "pressure jumps by {worst} Pa across the crossing (bound {bound} Pa; the chord's \
+         rate would give ~{} Pa)",
+        k * 2.0 * semi.y * c * 0.2
+    );
+    // On the wholly sunk lines the rate is the sole's sinking speed.
+    let sunk: Vec<_> = below
+        .samples()
+        .iter()
+        .filter(|s| s.penetration_m > 1.9 * semi.y)
+        .collect();
+    assert!(!sunk.is_empty(), "no line lies wholly below the ground");
+    for s in sunk {
+        assert!(
+            (s.penetration_rate_m_per_s - 0.2).abs() < 1e-9,
+            "rate {}",
+            s.penetration_rate_m_per_s
+        );
+    }
+}

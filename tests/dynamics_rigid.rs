@@ -186,6 +186,64 @@ fn point_force_is_jacobian_transpose() {
     }
 }
 
+/// One wrench per body through one leaf-to-root pass equals each force
+/// applied on its own (J^T f per point), for ligaments as for loose forces.
+#[test]
+fn body_wrenches_equal_forces_applied_one_by_one() {
+    let (model, q, qd) = builtin_state(&[0.4, -0.2, 0.8, 1.3]);
+    let mut ws = DynamicsWorkspace::new(&model);
+    ws.update(&model, &q, &qd).unwrap();
+    let n = model.coordinate_count();
+    let nb = model.bodies().len();
+    let mut one_by_one = vec![0.0; n];
+    let mut wrenches = vec![nalgebra::Vector6::zeros(); nb];
+    for b in 0..nb {
+        let body = model::BodyId(b);
+        let x = ws.body_to_world(body).unwrap() * Point3::new(0.01 * b as f64, -0.02, 0.03);
+        let f = Vector3::new(1.0 + b as f64, -3.0, 0.5 * b as f64);
+        let m = Vector3::new(-0.2, 0.1 * b as f64, 0.7);
+        ws.add_point_force(body, &x, &f, &mut one_by_one);
+        ws.add_body_moment(body, &m, &mut one_by_one);
+        let about_origin = x.coords.cross(&f) + m;
+        wrenches[b] += nalgebra::Vector6::new(
+            about_origin.x,
+            about_origin.y,
+            about_origin.z,
+            f.x,
+            f.y,
+            f.z,
+        );
+    }
+    let mut together = vec![0.0; n];
+    ws.add_body_wrenches(&mut wrenches, &mut together);
+    for c in 0..n {
+        assert!(
+            (together[c] - one_by_one[c]).abs() < 1e-12 * (1.0 + one_by_one[c].abs()),
+            "coord {c}"
+        );
+    }
+    // The ligaments' per-body wrenches give their generalised forces.
+    let ligs = Ligaments::new(&model, &LigamentParameters::default()).unwrap();
+    let mut direct = vec![0.0; n];
+    ligs.add_generalized_forces(&ws, &model, &mut direct);
+    assert!(
+        direct.iter().any(|v| v.abs() > 1e-3),
+        "no ligament is loaded in this state"
+    );
+    let mut wrenches = vec![nalgebra::Vector6::zeros(); nb];
+    ligs.add_body_wrenches(&ws, &mut wrenches);
+    let mut via = vec![0.0; n];
+    ws.add_body_wrenches(&mut wrenches, &mut via);
+    for c in 0..n {
+        assert!(
+            (via[c] - direct[c]).abs() < 1e-9 * (1.0 + direct[c].abs()),
+            "coord {c}: {} vs {}",
+            via[c],
+            direct[c]
+        );
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(48))]
 

@@ -61,11 +61,7 @@ fn barefoot_replay_reproduces_the_reference() {
     );
     let t0 = std::time::Instant::now();
     let res = pred.simulate(None, ControllerMode::Passive).unwrap();
-    println!(
-        "one stance: {:?}, {:?}",
-        t0.elapsed(),
-        res.stats
-    );
+    println!("one stance: {:?}, {:?}", t0.elapsed(), res.stats);
     let r = &pred.reference().reference;
     let mut worst: f64 = 0.0;
     for c in 6..model.coordinate_count() {
@@ -89,4 +85,43 @@ fn barefoot_replay_reproduces_the_reference() {
         "replay RMS {} deg",
         worst.to_degrees()
     );
+}
+
+/// The contact's per-ellipsoid reuse (a body whose pose and twist did not
+/// change keeps its wrench) gives exactly what a fresh evaluation gives,
+/// when a distal joint moves and when everything moves.
+#[test]
+fn reused_contact_wrenches_equal_fresh_ones() {
+    use podokin::dynamics::DynamicsWorkspace;
+    use podokin::insoles::ContactForces;
+    let model = model::builtin();
+    let trial = synthetic_trial(&model, &SyntheticTrialOptions::default()).unwrap();
+    let n = model.coordinate_count();
+    let mut ws = DynamicsWorkspace::new(&model);
+    let mut reused = ContactForces::new(&trial);
+    let frame = trial.q.len() / 2;
+    let qd: Vec<f64> = (0..n).map(|i| 0.3 * (i as f64).sin()).collect();
+    let mtp = model::FootCoord::MtpFlexion.index();
+    let ankle = model::FootCoord::AnkleAngle.index();
+    let mut states = vec![trial.q[frame].clone()];
+    let mut s = trial.q[frame].clone();
+    s[mtp] += 0.01;
+    states.push(s.clone());
+    s[ankle] -= 0.02;
+    states.push(s);
+    states.push(trial.q[frame].clone());
+    for (k, q) in states.iter().enumerate() {
+        ws.update(&model, q, &qd).unwrap();
+        let mut a = vec![0.0; n];
+        reused.add_generalized_forces(&ws, &mut a).unwrap();
+        let mut fresh = ContactForces::new(&trial);
+        let mut b = vec![0.0; n];
+        fresh.add_generalized_forces(&ws, &mut b).unwrap();
+        assert!(
+            b.iter().any(|v| v.abs() > 1.0),
+            "state {k}: no contact force"
+        );
+        assert_eq!(a, b, "state {k}");
+        assert_eq!(reused.last_force_n, fresh.last_force_n);
+    }
 }

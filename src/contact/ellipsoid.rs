@@ -242,6 +242,7 @@ impl WorldEllipsoid {
             Some(LinePenetration {
                 depth_m: -y_low,
                 d_depth_d_twist: gl.map(|v| -v),
+                d_sole_depth_d_twist: gl.map(|v| -v),
                 d_depth_d_ground: 1.0,
                 y_low_m: y_low,
                 y_high_m: y_high,
@@ -255,6 +256,7 @@ impl WorldEllipsoid {
             Some(LinePenetration {
                 depth_m: y_high - y_low,
                 d_depth_d_twist: d,
+                d_sole_depth_d_twist: gl.map(|v| -v),
                 d_depth_d_ground: 0.0,
                 y_low_m: y_low,
                 y_high_m: y_high,
@@ -281,6 +283,14 @@ pub struct LinePenetration {
     /// dd / d(body twist) `[omega; v]` (lab frame, twist about the body
     /// origin): m/rad for the first three, m/m for the last three.
     pub d_depth_d_twist: [f64; 6],
+    /// d(-y_low) / d(body twist): how fast the sole surface (the lower
+    /// root) sinks below the ground. Equal to `d_depth_d_twist` while the
+    /// upper surface is above the ground; where the line lies wholly below
+    /// it (an ellipsoid sunk past its widest level) the depth is the chord
+    /// and its rate also carries the upper root's, which jumps in when the
+    /// upper surface crosses the ground. The damping uses this rate, so the
+    /// damped pressure stays continuous there.
+    pub d_sole_depth_d_twist: [f64; 6],
     /// dd / d(ground height), m/m.
     pub d_depth_d_ground: f64,
     /// Height of the lower surface above the ground point, m (< 0).
@@ -347,7 +357,10 @@ mod tests {
                         }
                     }
                 }
-                assert!(seen_lo - lo < 3e-4 && hi - seen_hi < 3e-4, "{sink}: {lo} {hi} seen {seen_lo} {seen_hi}");
+                assert!(
+                    seen_lo - lo < 3e-4 && hi - seen_hi < 3e-4,
+                    "{sink}: {lo} {hi} seen {seen_lo} {seen_hi}"
+                );
             }
             // above the ground: nothing below
             w.centre_m.y += 1.0;

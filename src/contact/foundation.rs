@@ -4,8 +4,15 @@
 //! Each ellipsoid e is a bed of independent springs of stiffness k_e (Pa/m)
 //! on the ground: under a cell, its penetration d_e (see
 //! [`super::ellipsoid::WorldEllipsoid::penetration`]) gives the pressure
-//! p = k_e d_e, or with Hunt-Crossley damping p = k_e d_e (1 + c d_e'),
-//! clamped at 0 (the ground only pushes), d_e' the penetration rate.
+//! p = k_e d_e, or with Hunt-Crossley damping p = k_e d_e (1 + c s'),
+//! clamped at 0 (the ground only pushes), s' the rate at which the sole
+//! surface (the lower root) sinks below the ground. s' = d_e' while the
+//! ellipsoid's upper surface is above the ground; on a line wholly below
+//! the ground (an ellipsoid sunk past its widest level, d_e the chord)
+//! d_e' would also carry the upper root's rate, which switches on when the
+//! upper surface crosses the ground: a jump in the damped pressure that
+//! held error-controlled integrators to 1e-8 s steps. The bed is
+//! compressed by the sole moving into it, so its damping follows s'.
 //! Where ellipsoids overlap on a cell their pressures add (independent
 //! springs). The vertical force is F = sum_cells p A_cell, the centre of
 //! pressure the p-weighted mean of the cell centres.
@@ -71,7 +78,9 @@ pub struct ContactSample {
     pub body: BodyIndex,
     /// Penetration d, m.
     pub penetration_m: f64,
-    /// Penetration rate d', m/s (0 without body twists).
+    /// Sinking rate s' of the sole surface, m/s, the rate the damping uses
+    /// (module docs; = d' unless the line lies wholly below the ground;
+    /// 0 without body twists).
     pub penetration_rate_m_per_s: f64,
     /// Pressure from this ellipsoid, Pa.
     pub pressure_pa: f64,
@@ -81,7 +90,7 @@ pub struct ContactSample {
     /// dp / d(ground height), Pa/m.
     pub d_pressure_d_ground: f64,
     /// dp / d(body velocity twist) `[omega; v]`, Pa s/rad and Pa s/m
-    /// (k c d dd/dtwist; zero without damping).
+    /// (k c d ds/dtwist; zero without damping).
     pub d_pressure_d_velocity: [f64; 6],
     /// dd / d(pose twist of `body`), m/rad and m/m.
     pub d_penetration_d_twist: [f64; 6],
@@ -308,7 +317,9 @@ pub fn evaluate(
                 };
                 let k = e.stiffness_pa_per_m;
                 let rate = match twist {
-                    Some(t) => (0..6).map(|i| pen.d_depth_d_twist[i] * t[i]).sum::<f64>(),
+                    Some(t) => (0..6)
+                        .map(|i| pen.d_sole_depth_d_twist[i] * t[i])
+                        .sum::<f64>(),
                     None => 0.0,
                 };
                 // The damped rate is clamped: at the outline of an ellipsoid
@@ -324,7 +335,7 @@ pub fn evaluate(
                         s * pen.depth_m,
                         pen.d_depth_d_twist.map(|d| s * d),
                         s * pen.d_depth_d_ground,
-                        pen.d_depth_d_twist.map(|d| {
+                        pen.d_sole_depth_d_twist.map(|d| {
                             if rate_free {
                                 k * damping * pen.depth_m * d
                             } else {

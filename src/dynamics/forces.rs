@@ -6,7 +6,7 @@
 
 use super::{DynamicsError, DynamicsWorkspace};
 use crate::model::{BodyId, Model};
-use nalgebra::{Matrix3, Point3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Point3, UnitQuaternion, Vector3, Vector6};
 
 /// p1 of thesis eq. (6.2)-(6.3), read as a modulus, Pa: `k_L = p1 a / L0 + p2`.
 /// Source: thesis chapter 6, eq. (6.3), fitted to Mkandawire et al. (2005).
@@ -207,7 +207,19 @@ impl Ligaments {
         self.ligaments.get(i).map(|l| l.rest_length)
     }
 
-    /// Length (m) and lengthening rate (m/s) of ligament i at the workspace state.
+    /// Path length of ligament i at the workspace state, m.
+    pub fn length(&self, ws: &DynamicsWorkspace, i: usize) -> Option<f64> {
+        let l = self.ligaments.get(i)?;
+        let mut length = 0.0;
+        for w in l.path.windows(2) {
+            let x0 = ws.body_to_world(w[0].0)? * w[0].1;
+            let x1 = ws.body_to_world(w[1].0)? * w[1].1;
+            length += (x1 - x0).norm();
+        }
+        Some(length)
+    }
+
+    /// Path length (m) and lengthening rate (m/s) of ligament i at the workspace state.
     pub fn length_and_rate(&self, ws: &DynamicsWorkspace, i: usize) -> Option<(f64, f64)> {
         let l = self.ligaments.get(i)?;
         let mut length = 0.0;
@@ -231,7 +243,13 @@ impl Ligaments {
     /// Tension of ligament i at the workspace state, N (spring plus damping, >= 0).
     pub fn tension(&self, ws: &DynamicsWorkspace, i: usize) -> Option<f64> {
         let l = self.ligaments.get(i)?;
-        let (length, rate) = self.length_and_rate(ws, i)?;
+        // Undamped (the default): the rate, which needs the point
+        // velocities, is not used.
+        let (length, rate) = if self.damping_s == 0.0 {
+            (self.length(ws, i)?, 0.0)
+        } else {
+            self.length_and_rate(ws, i)?
+        };
         let strain = (length - l.rest_length) / l.rest_length;
         let spring = blankevoort_force(
             strain,
@@ -261,6 +279,41 @@ impl Ligaments {
             k * 8.0 * el * el / 12.0 + k * ((e * e - 4.0 * el * el) / 2.0 - el * (e - 2.0 * el))
         };
         Some(per_strain * l.rest_length)
+    }
+
+    /// Adds each ligament's forces on the bodies into `wrenches` (per body:
+    /// moment about the lab origin, then force; lab, N m and N), for
+    /// [`DynamicsWorkspace::add_body_wrenches`]. Same forces as
+    /// [`Ligaments::add_generalized_forces`], one tree pass for all of them.
+    pub fn add_body_wrenches(&self, ws: &DynamicsWorkspace, wrenches: &mut [Vector6<f64>]) {
+        for (i, l) in self.ligaments.iter().enumerate() {
+            let Some(f) = self.tension(ws, i) else {
+                continue;
+            };
+            if f == 0.0 {
+                continue;
+            }
+            for w in l.path.windows(2) {
+                let (b0, p0) = w[0];
+                let (b1, p1) = w[1];
+                let (Some(x0), Some(x1)) = (ws.body_to_world(b0), ws.body_to_world(b1)) else {
+                    continue;
+                };
+                let (x0, x1) = (x0 * p0, x1 * p1);
+                let d = x1 - x0;
+                let len = d.norm();
+                if len <= 0.0 {
+                    continue;
+                }
+                let fu = d * (f / len);
+                for (b, x, force) in [(b0, x0, fu), (b1, x1, -fu)] {
+                    if let Some(wr) = wrenches.get_mut(b.0) {
+                        let m = x.coords.cross(&force);
+                        *wr += Vector6::new(m.x, m.y, m.z, force.x, force.y, force.z);
+                    }
+                }
+            }
+        }
     }
 
     /// Adds all ligaments' generalised forces into `tau`.

@@ -513,6 +513,34 @@ impl DynamicsWorkspace {
         self.add_spatial_force(b, &join(*moment_in_world, Vector3::zeros()), tau);
     }
 
+    /// Adds to `tau` the generalised forces of one spatial force per body,
+    /// `wrenches[b] = (moment about the lab origin, force)` in the lab
+    /// (N m, N): `tau_c += S_c . (sum of the wrenches of the subtree of c's
+    /// body)`. One leaf-to-root pass (bodies come parents first, so each
+    /// subtree sum is complete when its root is reached) instead of one
+    /// chain walk per applied point. `wrenches` is consumed: on return each
+    /// entry holds its subtree's sum.
+    pub fn add_body_wrenches(&self, wrenches: &mut [Vector6<f64>], tau: &mut [f64]) {
+        for b in (0..wrenches.len().min(self.parent.len())).rev() {
+            let w = wrenches[b];
+            if w == Vector6::zeros() {
+                continue;
+            }
+            if let (Some(s), Some(e)) = (self.step_start.get(b), self.step_start.get(b + 1)) {
+                for st in &self.steps[*s..*e] {
+                    if let Some(t) = tau.get_mut(st.coord) {
+                        *t += st.s.dot(&w);
+                    }
+                }
+            }
+            if let Some(p) = self.parent[b] {
+                if p < b {
+                    wrenches[p] += w;
+                }
+            }
+        }
+    }
+
     fn add_spatial_force(&self, b: BodyId, f: &Vector6<f64>, tau: &mut [f64]) {
         let mut cur = Some(b.0);
         while let Some(body) = cur {

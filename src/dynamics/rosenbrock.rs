@@ -32,7 +32,7 @@
 //! the raw difference stays O(|y|) on stiff components at any step; the
 //! `W^-1` filter of Shampine (1982, *ACM TOMS* 8(2)) and Hairer & Wanner
 //! (*Solving ODEs II*, IV.8) removes that without changing it on the smooth ones),
-//! accepted when `err <= 1`, next step `h clamp(0.9 err^(-1/2), 0.2, 4)`;
+//! accepted when `err <= 1`, next step `h clamp(0.9 err^(-1/2), 0.2, max_growth)`;
 //! a rejected step shrinks by `clamp(0.9 err^(-1/2), 0.1, 0.5)` and refreshes
 //! a stale Jacobian. Limits: `max_step_s`, a floor `min_step_s` below which
 //! the run stops with [`DynamicsError::StepFailed`] (time and step), and a
@@ -72,6 +72,8 @@ pub struct RosenbrockSettings {
     pub max_steps: usize,
     /// Accepted steps one finite-difference Jacobian serves (default 4; 1 = every step).
     pub jacobian_reuse: usize,
+    /// Largest growth factor of the step after an accepted step (default 4).
+    pub max_growth: f64,
 }
 
 impl Default for RosenbrockSettings {
@@ -85,6 +87,7 @@ impl Default for RosenbrockSettings {
             initial_step_s: 1e-4,
             max_steps: 200_000,
             jacobian_reuse: 4,
+            max_growth: 4.0,
         }
     }
 }
@@ -222,7 +225,8 @@ impl Rosenbrock {
                 ok = eval(&mut f, t + h_try, &self.y_stage, &mut self.f1, &mut stats)?;
                 if ok {
                     for i in 0..n {
-                        self.k2[i] = self.f1[i] - 2.0 * self.k1[i] - ROS2_GAMMA * h_try * self.f_t[i];
+                        self.k2[i] =
+                            self.f1[i] - 2.0 * self.k1[i] - ROS2_GAMMA * h_try * self.f_t[i];
                     }
                     lu_solve(&self.lu, &self.pivots, n, &mut self.k2);
                 }
@@ -257,9 +261,9 @@ impl Rosenbrock {
                 }
                 observe(t, y);
                 let factor = if err > 0.0 {
-                    (0.9 / err.sqrt()).clamp(0.2, 4.0)
+                    (0.9 / err.sqrt()).clamp(0.2, s.max_growth)
                 } else {
-                    4.0
+                    s.max_growth
                 };
                 // The last, shortened step says little about the next one.
                 let grown = (h_try * factor).min(s.max_step_s);
@@ -339,7 +343,11 @@ impl Rosenbrock {
         let delta_t = f64::EPSILON.sqrt() * t.abs().max(1e-3);
         let ok = eval(f, t + delta_t, y, &mut self.f1, stats)?;
         for i in 0..self.n {
-            self.f_t[i] = if ok { (self.f1[i] - self.f0[i]) / delta_t } else { 0.0 };
+            self.f_t[i] = if ok {
+                (self.f1[i] - self.f0[i]) / delta_t
+            } else {
+                0.0
+            };
         }
         Ok(())
     }
@@ -371,9 +379,8 @@ where
     stats.evaluations += 1;
     match f(t, y, out) {
         Ok(()) => Ok(out.iter().all(|v| v.is_finite())),
-        Err(DynamicsError::StepFailed { .. }) | Err(DynamicsError::MassMatrixNotPositive { .. }) => {
-            Ok(false)
-        }
+        Err(DynamicsError::StepFailed { .. })
+        | Err(DynamicsError::MassMatrixNotPositive { .. }) => Ok(false),
         Err(e) => Err(e),
     }
 }
@@ -473,7 +480,12 @@ mod tests {
         let (k, c, w) = (1e8_f64, 2.5e4_f64, 2.0 * std::f64::consts::PI * 2.0);
         let d2 = (k - w * w).powi(2) + (c * w).powi(2);
         let (re, im) = (k * (k - w * w) / d2, -k * c * w / d2);
-        let exact = |t: f64| (re * (w * t).sin() + im * (w * t).cos(), w * (re * (w * t).cos() - im * (w * t).sin()));
+        let exact = |t: f64| {
+            (
+                re * (w * t).sin() + im * (w * t).cos(),
+                w * (re * (w * t).cos() - im * (w * t).sin()),
+            )
+        };
         let mut ros = Rosenbrock::new(
             2,
             RosenbrockSettings {
@@ -522,10 +534,16 @@ mod tests {
             );
             let mut y = [1.0];
             // y' = -y + sin t (non-autonomous; J = -1 omits df/dt).
-            ros.integrate(0.0, 1.0, &mut y, |t, y, dy| {
-                dy[0] = -y[0] + t.sin();
-                Ok(())
-            }, |_, _| {})
+            ros.integrate(
+                0.0,
+                1.0,
+                &mut y,
+                |t, y, dy| {
+                    dy[0] = -y[0] + t.sin();
+                    Ok(())
+                },
+                |_, _| {},
+            )
             .unwrap();
             // y(t) = 1.5 e^-t + (sin t - cos t) / 2.
             let exact = 1.5 * (-1.0f64).exp() + (1.0f64.sin() - 1.0f64.cos()) / 2.0;
@@ -533,7 +551,10 @@ mod tests {
         };
         let (e1, e2) = (run(0.02), run(0.01));
         let ratio = e1 / e2;
-        assert!((3.5..4.5).contains(&ratio), "errors {e1:e} {e2:e} ratio {ratio}");
+        assert!(
+            (3.5..4.5).contains(&ratio),
+            "errors {e1:e} {e2:e} ratio {ratio}"
+        );
     }
 
     #[test]
@@ -541,17 +562,25 @@ mod tests {
         let mut ros = Rosenbrock::new(1, RosenbrockSettings::default());
         let mut y = [1.0];
         let err = ros
-            .integrate(0.0, 1.0, &mut y, |t, _y, dy| {
-                if t > 0.3 {
-                    dy[0] = f64::NAN;
-                } else {
-                    dy[0] = 0.0;
-                }
-                Ok(())
-            }, |_, _| {})
+            .integrate(
+                0.0,
+                1.0,
+                &mut y,
+                |t, _y, dy| {
+                    if t > 0.3 {
+                        dy[0] = f64::NAN;
+                    } else {
+                        dy[0] = 0.0;
+                    }
+                    Ok(())
+                },
+                |_, _| {},
+            )
             .unwrap_err();
         match err {
-            DynamicsError::StepFailed { time_s, .. } => assert!((0.29..=0.3).contains(&time_s), "{time_s}"),
+            DynamicsError::StepFailed { time_s, .. } => {
+                assert!((0.29..=0.3).contains(&time_s), "{time_s}")
+            }
             e => panic!("{e:?}"),
         }
     }

@@ -47,7 +47,7 @@ use crate::dynamics::{
     LigamentParameters, Ligaments,
 };
 use crate::model::{joint_angles, BodyId, FootJoint, KinematicsWorkspace, Model, Plane};
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
 /// Coordinates 0..6 are the shank's pose (prescribed); 6..14 the foot's.
@@ -197,14 +197,14 @@ pub const FRICTION_TRANSITION_M_PER_S: f64 = 0.05;
 /// modes are held only by the prescribed shank, and the passive replay
 /// diverged exponentially (e-folding ~30 ms) until the toes flipped.
 pub struct ContactForces {
-    contact: ContactModel,
     plate: ContactPlate,
     ground_height_m: f64,
-    ws: ContactWorkspace,
+    /// One part per ellipsoid (own single-ellipsoid model and workspace).
+    parts: Vec<EllipsoidPart>,
     poses: Vec<Isometry3<f64>>,
     twists: Vec<[f64; 6]>,
     /// Per body: moment about the lab origin (N m) and force (N) of its cells.
-    wrenches: Vec<(Vector3<f64>, Vector3<f64>)>,
+    wrenches: Vec<Vector6<f64>>,
     /// Friction coefficient (default [`FRICTION_COEFFICIENT`]; 0 = frictionless).
     pub friction: f64,
     /// Regularisation speed, m/s (default [`FRICTION_TRANSITION_M_PER_S`]).
@@ -213,18 +213,54 @@ pub struct ContactForces {
     pub last_force_n: f64,
 }
 
+/// One ellipsoid of [`ContactForces`] with its last result. The springs of
+/// the foundation are independent and the friction is linear in each
+/// cell's normal force, so the ellipsoids' wrenches add; an ellipsoid whose
+/// body's pose and twist are bit-for-bit those of its last evaluation gives
+/// the same wrench, which is reused (a finite-difference Jacobian column
+/// that perturbs a distal joint leaves the proximal bodies' contact as it
+/// was).
+struct EllipsoidPart {
+    model: ContactModel,
+    ws: ContactWorkspace,
+    body: usize,
+    /// Bits of the body pose (translation, quaternion), twist, friction and
+    /// transition speed of the cached result.
+    key: Option<[u64; 15]>,
+    wrench: Vector6<f64>,
+    force_n: f64,
+}
+
 impl ContactForces {
     /// Forces for `trial`'s contact model and plate.
     pub fn new(trial: &StanceTrial) -> ContactForces {
         let nb = trial.model.bodies().len();
+        let parts = trial
+            .contact
+            .ellipsoids
+            .iter()
+            .map(|e| {
+                let model = ContactModel {
+                    ellipsoids: vec![e.clone()],
+                    damping_s_per_m: trial.contact.damping_s_per_m,
+                };
+                EllipsoidPart {
+                    ws: ContactWorkspace::new(&model, &trial.plate, nb),
+                    model,
+                    body: e.body.0,
+                    key: None,
+                    wrench: Vector6::zeros(),
+                    force_n: 0.0,
+                }
+            })
+            .collect();
         ContactForces {
-            ws: ContactWorkspace::new(&trial.contact, &trial.plate, nb),
-            contact: trial.contact.clone(),
             plate: trial.plate.clone(),
             ground_height_m: trial.ground_height_m,
+            parts,
             poses: vec![Isometry3::identity(); nb],
             twists: vec![[0.0; 6]; nb],
-            wrenches: vec![(Vector3::zeros(), Vector3::zeros()); nb],
+            wrenches: vec![Vector6::zeros(); nb],
             friction: FRICTION_COEFFICIENT,
             transition_m_per_s: FRICTION_TRANSITION_M_PER_S,
             last_force_n: 0.0,
@@ -237,6 +273,24 @@ impl ContactForces {
         dyn_ws: &DynamicsWorkspace,
         tau: &mut [f64],
     ) -> Result<(), PredictError> {
+        let mut wrenches = std::mem::take(&mut self.wrenches);
+        wrenches.iter_mut().for_each(|w| *w = Vector6::zeros());
+        let out = self.add_body_wrenches(dyn_ws, &mut wrenches);
+        if out.is_ok() {
+            dyn_ws.add_body_wrenches(&mut wrenches, tau);
+        }
+        self.wrenches = wrenches;
+        out
+    }
+
+    /// Adds the contact's forces at `dyn_ws`'s state to the per-body
+    /// `wrenches` (moment about the lab origin, force; lab, N m and N), for
+    /// [`DynamicsWorkspace::add_body_wrenches`].
+    pub fn add_body_wrenches(
+        &mut self,
+        dyn_ws: &DynamicsWorkspace,
+        wrenches: &mut [Vector6<f64>],
+    ) -> Result<(), PredictError> {
         for b in 0..self.poses.len() {
             let id = BodyId(b);
             let (Some(x), Some(v)) = (dyn_ws.body_to_world(id), dyn_ws.body_velocity(id)) else {
@@ -247,55 +301,78 @@ impl ContactForces {
             let vo = Vector3::new(v[3], v[4], v[5]) + w.cross(&x.translation.vector);
             self.twists[b] = [w.x, w.y, w.z, vo.x, vo.y, vo.z];
         }
-        let summary = evaluate(
-            &self.contact,
-            &self.plate,
-            &self.poses,
-            self.ground_height_m,
-            Some(&self.twists),
-            &mut self.ws,
-        )
-        .map_err(|e| PredictError::Contact(e.to_string()))?;
-        self.last_force_n = summary.force_n;
         let area = self.plate.cell_area_m2();
-        // Per body, the cells' forces as one spatial force about the lab
-        // origin (sum of x_i x f_i and of f_i): one J^T per body, not per cell.
-        for w in self.wrenches.iter_mut() {
-            *w = (Vector3::zeros(), Vector3::zeros());
-        }
-        for s in self.ws.samples() {
-            if s.pressure_pa <= 0.0 {
-                continue;
-            }
-            let Some(cell) = self.plate.cell_lab_m(s.cell) else {
-                continue;
+        let mut total = 0.0;
+        for part in self.parts.iter_mut() {
+            let b = part.body;
+            let (Some(x), Some(t), Some(out)) =
+                (self.poses.get(b), self.twists.get(b), wrenches.get_mut(b))
+            else {
+                return Err(PredictError::Dynamics(DynamicsError::ModelMismatch));
             };
-            let (Some(w), Some(t), Some(x)) = (
-                self.wrenches.get_mut(s.body.0),
-                self.twists.get(s.body.0),
-                self.poses.get(s.body.0),
-            ) else {
-                continue;
-            };
-            let point = *cell + Vector3::new(0.0, self.ground_height_m, 0.0);
-            let normal = s.pressure_pa * area;
-            // Slip velocity of the sole point in the floor plane (lab y up);
-            // the twist's linear part is the body origin's velocity.
-            let omega = Vector3::new(t[0], t[1], t[2]);
-            let v = Vector3::new(t[3], t[4], t[5]) + omega.cross(&(point - x.translation.vector));
-            let (vx, vz) = (v.x, v.z);
-            let scale = self.friction * normal
-                / (vx * vx + vz * vz + self.transition_m_per_s * self.transition_m_per_s).sqrt();
-            let f = Vector3::new(-scale * vx, normal, -scale * vz);
-            w.0 += point.cross(&f);
-            w.1 += f;
-        }
-        for (b, (moment, force)) in self.wrenches.iter().enumerate() {
-            if force.y > 0.0 {
-                dyn_ws.add_point_force(BodyId(b), &Point3::origin(), force, tau);
-                dyn_ws.add_body_moment(BodyId(b), moment, tau);
+            let (tr, rq) = (&x.translation.vector, &x.rotation.coords);
+            let key = [
+                tr.x,
+                tr.y,
+                tr.z,
+                rq.x,
+                rq.y,
+                rq.z,
+                rq.w,
+                t[0],
+                t[1],
+                t[2],
+                t[3],
+                t[4],
+                t[5],
+                self.friction,
+                self.transition_m_per_s,
+            ]
+            .map(f64::to_bits);
+            if part.key != Some(key) {
+                part.key = None;
+                let summary = evaluate(
+                    &part.model,
+                    &self.plate,
+                    &self.poses,
+                    self.ground_height_m,
+                    Some(&self.twists),
+                    &mut part.ws,
+                )
+                .map_err(|e| PredictError::Contact(e.to_string()))?;
+                // The cells' forces as one spatial force about the lab
+                // origin (sum of x_i x f_i and of f_i): one J^T per body.
+                let mut wrench = Vector6::zeros();
+                let omega = Vector3::new(t[0], t[1], t[2]);
+                let v_origin = Vector3::new(t[3], t[4], t[5]);
+                for s in part.ws.samples() {
+                    if s.pressure_pa <= 0.0 {
+                        continue;
+                    }
+                    let Some(cell) = self.plate.cell_lab_m(s.cell) else {
+                        continue;
+                    };
+                    let point = *cell + Vector3::new(0.0, self.ground_height_m, 0.0);
+                    let normal = s.pressure_pa * area;
+                    // Slip velocity of the sole point in the floor plane (lab
+                    // y up); the twist's linear part is the body origin's velocity.
+                    let v = v_origin + omega.cross(&(point - tr));
+                    let (vx, vz) = (v.x, v.z);
+                    let scale = self.friction * normal
+                        / (vx * vx + vz * vz + self.transition_m_per_s * self.transition_m_per_s)
+                            .sqrt();
+                    let f = Vector3::new(-scale * vx, normal, -scale * vz);
+                    let m = point.cross(&f);
+                    wrench += Vector6::new(m.x, m.y, m.z, f.x, f.y, f.z);
+                }
+                part.wrench = wrench;
+                part.force_n = summary.force_n;
+                part.key = Some(key);
             }
+            *out += part.wrench;
+            total += part.force_n;
         }
+        self.last_force_n = total;
         Ok(())
     }
 }
@@ -465,7 +542,12 @@ pub const PLANES: [(Plane, &str); 3] = [
 pub const PHASES: [(usize, usize); 4] = {
     // One home for the phase boundaries: crate::outcomes::PHASES.
     let p = crate::outcomes::PHASES;
-    [(p[0].1, p[0].2), (p[1].1, p[1].2), (p[2].1, p[2].2), (p[3].1, p[3].2)]
+    [
+        (p[0].1, p[0].2),
+        (p[1].1, p[1].2),
+        (p[2].1, p[2].2),
+        (p[3].1, p[3].2),
+    ]
 };
 
 impl AngleCurves {
@@ -524,6 +606,31 @@ impl AngleCurves {
     }
 }
 
+/// The integrator settings of the stance simulations: ROS2 with rtol 1e-4,
+/// atol 1e-5 rad on the angles and 3e-5 rad/s on the speeds, one Jacobian
+/// over up to 32 accepted steps (a rejection still refreshes it), step
+/// growth at most 2x.
+///
+/// Chosen by a convergence study on the synthetic stance (`cargo bench
+/// --bench dynamics` with `PODOKIN_ROS`, figures in docs/insoles.md): the
+/// insole - barefoot phase means of a pure-bending (90) and a pure-torsion
+/// (6) insole agree with a run at 30x tighter tolerances (rtol 3e-5, atol
+/// 3e-6) within 0.03 deg, at half the derivative evaluations of the
+/// previous settings (speeds 1e-5, Jacobian every 4 steps, growth 4).
+/// Looser speed tolerances do not pay: at 1e-4 rad/s the differences move
+/// by up to 0.2 deg, at 1e-3 by degrees (the passive foot is sensitive to
+/// small perturbations, docs/insoles.md).
+pub fn stance_integrator_settings() -> RosenbrockSettings {
+    RosenbrockSettings {
+        rtol: 1e-4,
+        atol: 1e-5,
+        atol_speeds: Some(3e-5),
+        jacobian_reuse: 32,
+        max_growth: 2.0,
+        ..RosenbrockSettings::default()
+    }
+}
+
 /// A prepared prediction: reference torques and the force elements shared by every insole.
 pub struct Prediction<'a> {
     trial: &'a StanceTrial,
@@ -553,7 +660,7 @@ impl<'a> Prediction<'a> {
             trial,
             reference,
             ligament_params,
-            settings: RosenbrockSettings::default(),
+            settings: stance_integrator_settings(),
         })
     }
 
@@ -594,6 +701,8 @@ impl<'a> Prediction<'a> {
             None => None,
         };
         let mut contact = ContactForces::new(self.trial);
+        let mut wrenches = vec![Vector6::zeros(); model.bodies().len()];
+        let mut wrenches_ref = wrenches.clone();
         let prescribed: Vec<bool> = (0..n).map(|i| i < SHANK_COORDINATES).collect();
         let nfoot = n - SHANK_COORDINATES;
         let mut y = vec![0.0; 2 * nfoot];
@@ -671,13 +780,15 @@ impl<'a> Prediction<'a> {
                         ws_ref.update(model, &qref, &qdref)?;
                         ws_ref.inverse_dynamics(model, &qddref, &mut tau_ref)?;
                         passive.iter_mut().for_each(|v| *v = 0.0);
-                        ligaments.add_generalized_forces(&ws_ref, model, &mut passive);
-                        if let Err(e) = contact_ref.add_generalized_forces(&ws_ref, &mut passive) {
+                        wrenches_ref.iter_mut().for_each(|w| *w = Vector6::zeros());
+                        ligaments.add_body_wrenches(&ws_ref, &mut wrenches_ref);
+                        if let Err(e) = contact_ref.add_body_wrenches(&ws_ref, &mut wrenches_ref) {
                             contact_err = Some(e);
                             return Err(DynamicsError::BadParameter {
                                 what: "contact".into(),
                             });
                         }
+                        ws_ref.add_body_wrenches(&mut wrenches_ref, &mut passive);
                         for i in 0..n {
                             tau_ref[i] -= passive[i];
                         }
@@ -695,18 +806,22 @@ impl<'a> Prediction<'a> {
                         }
                     }
                     ws.update(model, &q, &qd)?;
-                    ligaments.add_generalized_forces(&ws, model, &mut tau);
-                    if let Some(b) = &bushing {
-                        b.add_generalized_forces(&ws, &mut tau);
-                    }
-                    controllers.add_generalized_forces(&q, &qd, &qref, &qdref, &mut tau);
-                    limits.add_generalized_forces(&q, &qd, &mut tau);
-                    if let Err(e) = contact.add_generalized_forces(&ws, &mut tau) {
+                    // Ligament and contact forces as one wrench per body: one
+                    // tree pass for all of them.
+                    wrenches.iter_mut().for_each(|w| *w = Vector6::zeros());
+                    ligaments.add_body_wrenches(&ws, &mut wrenches);
+                    if let Err(e) = contact.add_body_wrenches(&ws, &mut wrenches) {
                         contact_err = Some(e);
                         return Err(DynamicsError::BadParameter {
                             what: "contact".into(),
                         });
                     }
+                    ws.add_body_wrenches(&mut wrenches, &mut tau);
+                    if let Some(b) = &bushing {
+                        b.add_generalized_forces(&ws, &mut tau);
+                    }
+                    controllers.add_generalized_forces(&q, &qd, &qref, &qdref, &mut tau);
+                    limits.add_generalized_forces(&q, &qd, &mut tau);
                     ws.forward_dynamics_prescribed(model, &tau, &prescribed, &mut qdd)?;
                     dy[..nfoot].copy_from_slice(&y[nfoot..]);
                     dy[nfoot..].copy_from_slice(&qdd[SHANK_COORDINATES..]);
@@ -1065,10 +1180,15 @@ impl StanceTrial {
     ) -> Result<StanceTrial, PredictError> {
         let full = k.contact_full.as_ref().ok_or_else(|| {
             PredictError::Trial(
-                "the kinematics result holds no full contact model; estimate the trial again".into(),
+                "the kinematics result holds no full contact model; estimate the trial again"
+                    .into(),
             )
         })?;
-        let names: Vec<&str> = model.coordinates().iter().map(|c| c.name.as_str()).collect();
+        let names: Vec<&str> = model
+            .coordinates()
+            .iter()
+            .map(|c| c.name.as_str())
+            .collect();
         if names.len() != k.coordinate_names.len()
             || names.iter().zip(&k.coordinate_names).any(|(a, b)| a != b)
         {
@@ -1086,7 +1206,9 @@ impl StanceTrial {
         let t1 = k.frames[nf - 1].time_s;
         let dt = (t1 - t0) / (nf - 1) as f64;
         if !(dt.is_finite() && dt > 0.0) {
-            return Err(PredictError::Trial("frame times missing or not increasing".into()));
+            return Err(PredictError::Trial(
+                "frame times missing or not increasing".into(),
+            ));
         }
         for (i, w) in k.frames.windows(2).enumerate() {
             let step = w[1].time_s - w[0].time_s;

@@ -550,3 +550,63 @@ fn damped_pressure_is_continuous_where_the_upper_surface_crosses_the_ground() {
         );
     }
 }
+
+/// The gradient-free visitor of the simulations reports the pressures,
+/// sinking rates' damping and force of `evaluate`, cell by cell, also for
+/// an ellipsoid sunk past its widest level and a damping that cuts a cell.
+#[test]
+fn visit_contact_reports_what_evaluate_computes() {
+    use podokin::contact::visit_contact;
+    let (k, c) = (3e6, 1.5);
+    let model = ContactModel {
+        ellipsoids: vec![
+            ellipsoid(
+                0,
+                Vector3::new(0.01, 0.0, -0.005),
+                Rotation3::from_euler_angles(0.2, 0.1, 0.3),
+                Vector3::new(0.04, 0.012, 0.03),
+                k,
+            ),
+            ellipsoid(
+                1,
+                Vector3::zeros(),
+                Rotation3::from_euler_angles(-0.1, 0.3, 0.0),
+                Vector3::new(0.03, 0.01, 0.02),
+                2.0 * k,
+            ),
+        ],
+        damping_s_per_m: c,
+    };
+    let poses = [
+        Isometry3::from_parts(
+            Translation3::new(0.1, 0.004, 0.1),
+            UnitQuaternion::from_euler_angles(0.1, 0.0, -0.1),
+        ),
+        // Sunk past its widest level.
+        Isometry3::translation(0.12, -0.012, 0.14),
+    ];
+    let twists = [
+        [0.3, -0.2, 0.5, 0.01, -0.2, 0.05],
+        [-2.0, 0.4, 1.0, 0.1, 0.9, -0.3],
+    ];
+    let plate = ContactPlate::new(&grid(50, 50, 5e-3), PlatePose::default()).unwrap();
+    let mut ws = ContactWorkspace::new(&model, &plate, 2);
+    let summary = evaluate(&model, &plate, &poses, 0.002, Some(&twists), &mut ws).unwrap();
+    let mut visited = vec![0.0; plate.cell_count()];
+    let mut count = 0;
+    let force = visit_contact(&model, &plate, &poses, 0.002, &twists, |cc| {
+        visited[cc.cell] += cc.pressure_pa;
+        count += 1;
+    })
+    .unwrap();
+    let positive = ws.samples().iter().filter(|s| s.pressure_pa > 0.0).count();
+    assert!(positive > 20, "{positive} cells in contact");
+    assert_eq!(count, positive);
+    for (cell, (a, b)) in visited.iter().zip(ws.pressure_pa()).enumerate() {
+        assert!(
+            (a - b).abs() <= 1e-9 * b.abs().max(1.0),
+            "cell {cell}: {a} vs {b}"
+        );
+    }
+    assert!((force - summary.force_n).abs() <= 1e-9 * summary.force_n);
+}

@@ -202,6 +202,50 @@ impl WorldEllipsoid {
         }
     }
 
+    /// Penetration depth (m, as [`Self::penetration_with`]) and the sole
+    /// surface's sinking rate `-dy_low/dt` (m/s) for the body twist
+    /// `[omega; v]` (lab, about the body origin), without the gradients:
+    /// the lower root's gradient dotted with the twist is
+    /// `g . v_p / (u . g)`, `g = A (x + y_low u - c)` the surface normal
+    /// there and `v_p` the velocity of that surface point. `None` where the
+    /// line misses the part below the ground.
+    #[inline]
+    pub fn depth_and_sinking_rate(
+        &self,
+        t: &VerticalTerms,
+        cell_m: &Vector3<f64>,
+        twist: &[f64; 6],
+    ) -> Option<(f64, f64)> {
+        let (a_u, a2) = (t.a_u, t.a2);
+        if !(a2 > 0.0) {
+            return None;
+        }
+        let w = cell_m - self.centre_m;
+        let a_w = self.shape * w;
+        let b = 2.0 * a_w.y;
+        let c0 = w.dot(&a_w) - 1.0;
+        let disc = b * b - 4.0 * a2 * c0;
+        if !(disc > 0.0) {
+            return None;
+        }
+        let sq = disc.sqrt();
+        let y_low = (-b - sq) / (2.0 * a2);
+        if y_low >= 0.0 {
+            return None;
+        }
+        let y_high = (-b + sq) / (2.0 * a2);
+        let depth = if y_high >= 0.0 {
+            -y_low
+        } else {
+            y_high - y_low
+        };
+        let g = a_w + a_u * y_low;
+        let p = cell_m + LAB_UP * y_low - self.body_origin_m;
+        let omega = Vector3::new(twist[0], twist[1], twist[2]);
+        let v_p = Vector3::new(twist[3], twist[4], twist[5]) + omega.cross(&p);
+        Some((depth, -g.dot(&v_p) / g.y))
+    }
+
     /// [`Self::penetration`] with its cell-independent terms `t` (from
     /// [`Self::vertical_terms`] of this ellipsoid); same result.
     pub fn penetration_with(

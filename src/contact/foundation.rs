@@ -211,23 +211,7 @@ pub fn evaluate(
             bodies: body_to_world.len(),
         });
     }
-    if !ground_height_m.is_finite() {
-        return Err(ContactError::NonFinite {
-            what: "ground height",
-        });
-    }
-    if let Some(t) = body_twists {
-        if t.len() != body_to_world.len() {
-            return Err(ContactError::LengthMismatch {
-                what: "body twists",
-                expected: body_to_world.len(),
-                got: t.len(),
-            });
-        }
-        if t.iter().flatten().any(|v| !v.is_finite()) {
-            return Err(ContactError::NonFinite { what: "body twist" });
-        }
-    }
+    check_inputs(body_to_world, ground_height_m, body_twists)?;
     // reset only what the last evaluation touched
     for &c in &ws.touched {
         ws.pressure_pa[c] = 0.0;
@@ -247,9 +231,6 @@ pub fn evaluate(
     let area = plate.cell_area_m2;
     let ground_shift = LAB_UP * ground_height_m;
     let ground_level = plate.surface_height_m() + ground_height_m;
-    let origin = Vector3::from(plate.pose.origin);
-    let row_axis = Vector3::from(plate.pose.row_axis);
-    let col_axis = Vector3::from(plate.pose.col_axis);
     let mut force = 0.0;
     let mut d_force_d_ground = 0.0;
     let mut cop_sum = Vector3::zeros();
@@ -270,35 +251,9 @@ pub fn evaluate(
         }
         let we = e.in_world(pose);
         ws.world.push(we);
-        if we.lowest_height_m() >= ground_level {
-            continue;
-        }
-        // rectangle in plate coordinates around the shadow of the part
-        // below the ground (widened by CAP_WINDOW_MARGIN_M against
-        // rounding): the lines outside it cannot penetrate
-        let rel = we.centre_m - origin;
-        let (u_c, v_c) = (rel.dot(&row_axis), rel.dot(&col_axis));
-        let (Some((u_lo, u_hi)), Some((v_lo, v_hi))) = (
-            we.cap_range_along(&row_axis, ground_level),
-            we.cap_range_along(&col_axis, ground_level),
-        ) else {
+        let Some((rows, cols)) = cap_window(&we, plate, ground_level) else {
             continue;
         };
-        let margin = CAP_WINDOW_MARGIN_M;
-        let rows = ContactPlate::index_range(
-            u_c + u_lo - margin,
-            u_c + u_hi + margin,
-            plate.row_pitch_m,
-            plate.first_cell.0,
-            plate.rows,
-        );
-        let cols = ContactPlate::index_range(
-            v_c + v_lo - margin,
-            v_c + v_hi + margin,
-            plate.col_pitch_m,
-            plate.first_cell.1,
-            plate.cols,
-        );
         let twist = body_twists.and_then(|t| t.get(b));
         let vertical = we.vertical_terms();
         for row in rows {
@@ -387,6 +342,161 @@ pub fn evaluate(
         contact_cells: ws.touched.len(),
         lines_evaluated: lines,
     })
+}
+
+/// Checks poses, ground height and twists shared by [`evaluate`] and [`visit_contact`].
+fn check_inputs(
+    body_to_world: &[Isometry3<f64>],
+    ground_height_m: f64,
+    body_twists: Option<&[[f64; 6]]>,
+) -> Result<(), ContactError> {
+    if !ground_height_m.is_finite() {
+        return Err(ContactError::NonFinite {
+            what: "ground height",
+        });
+    }
+    if let Some(t) = body_twists {
+        if t.len() != body_to_world.len() {
+            return Err(ContactError::LengthMismatch {
+                what: "body twists",
+                expected: body_to_world.len(),
+                got: t.len(),
+            });
+        }
+        if t.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(ContactError::NonFinite { what: "body twist" });
+        }
+    }
+    Ok(())
+}
+
+/// The plate rows and columns under the part of `we` below `ground_level`:
+/// the bounding rectangle (along the plate axes) of its shadow, widened by
+/// [`CAP_WINDOW_MARGIN_M`] against rounding; lines outside it cannot
+/// penetrate. `None` when the ellipsoid's lowest point is above the ground.
+fn cap_window(
+    we: &WorldEllipsoid,
+    plate: &ContactPlate,
+    ground_level: f64,
+) -> Option<(std::ops::Range<usize>, std::ops::Range<usize>)> {
+    if we.lowest_height_m() >= ground_level {
+        return None;
+    }
+    let origin = Vector3::from(plate.pose.origin);
+    let row_axis = Vector3::from(plate.pose.row_axis);
+    let col_axis = Vector3::from(plate.pose.col_axis);
+    let rel = we.centre_m - origin;
+    let (u_c, v_c) = (rel.dot(&row_axis), rel.dot(&col_axis));
+    let (u_lo, u_hi) = we.cap_range_along(&row_axis, ground_level)?;
+    let (v_lo, v_hi) = we.cap_range_along(&col_axis, ground_level)?;
+    let margin = CAP_WINDOW_MARGIN_M;
+    let rows = ContactPlate::index_range(
+        u_c + u_lo - margin,
+        u_c + u_hi + margin,
+        plate.row_pitch_m,
+        plate.first_cell.0,
+        plate.rows,
+    );
+    let cols = ContactPlate::index_range(
+        v_c + v_lo - margin,
+        v_c + v_hi + margin,
+        plate.col_pitch_m,
+        plate.first_cell.1,
+        plate.cols,
+    );
+    Some((rows, cols))
+}
+
+/// One cell's pressure from one ellipsoid, as [`visit_contact`] reports it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CellContact {
+    /// Ellipsoid index in the model.
+    pub ellipsoid: usize,
+    /// The ellipsoid's body.
+    pub body: BodyIndex,
+    /// Cell index, row-major.
+    pub cell: usize,
+    /// The cell's point on the ground, lab, m.
+    pub point_lab_m: Vector3<f64>,
+    /// Pressure from this ellipsoid, Pa (> 0).
+    pub pressure_pa: f64,
+}
+
+/// The pressures of [`evaluate`] without its gradients, samples or
+/// workspace, for the forward simulations: calls `visit` once per
+/// (cell, ellipsoid) with a positive pressure and returns the vertical
+/// force, N. Same pressures as [`evaluate`] (same depth, same damped
+/// sinking rate, same clamps; checked by `tests/contact_foundation.rs`);
+/// allocation-free.
+pub fn visit_contact<F>(
+    model: &ContactModel,
+    plate: &ContactPlate,
+    body_to_world: &[Isometry3<f64>],
+    ground_height_m: f64,
+    body_twists: &[[f64; 6]],
+    mut visit: F,
+) -> Result<f64, ContactError>
+where
+    F: FnMut(&CellContact),
+{
+    check_inputs(body_to_world, ground_height_m, Some(body_twists))?;
+    let damping = model.damping_s_per_m;
+    let area = plate.cell_area_m2;
+    let ground_shift = LAB_UP * ground_height_m;
+    let ground_level = plate.surface_height_m() + ground_height_m;
+    let mut force = 0.0;
+    for (ei, e) in model.ellipsoids.iter().enumerate() {
+        e.validate(ei)?;
+        let b = e.body.0;
+        let (Some(pose), Some(twist)) = (body_to_world.get(b), body_twists.get(b)) else {
+            return Err(ContactError::MissingBodyPose {
+                ellipsoid: ei,
+                body: b,
+                poses: body_to_world.len(),
+            });
+        };
+        if pose.translation.vector.iter().any(|v| !v.is_finite())
+            || pose.rotation.coords.iter().any(|v| !v.is_finite())
+        {
+            return Err(ContactError::NonFinite { what: "body pose" });
+        }
+        let we = e.in_world(pose);
+        let Some((rows, cols)) = cap_window(&we, plate, ground_level) else {
+            continue;
+        };
+        let vertical = we.vertical_terms();
+        let k = e.stiffness_pa_per_m;
+        for row in rows {
+            for col in cols.clone() {
+                let cell = row * plate.cols + col;
+                if !plate.active.get(cell).copied().unwrap_or(false) {
+                    continue;
+                }
+                let Some(x0) = plate.cell_lab_m.get(cell) else {
+                    continue;
+                };
+                let x = x0 + ground_shift;
+                let Some((depth, rate)) = we.depth_and_sinking_rate(&vertical, &x, twist) else {
+                    continue;
+                };
+                let damped_rate = rate.clamp(-MAX_DAMPED_RATE_M_PER_S, MAX_DAMPED_RATE_M_PER_S);
+                let factor = 1.0 + damping * damped_rate;
+                if !(factor > 0.0) {
+                    continue;
+                }
+                let p = k * factor * depth;
+                force += p * area;
+                visit(&CellContact {
+                    ellipsoid: ei,
+                    body: e.body,
+                    cell,
+                    point_lab_m: x,
+                    pressure_pa: p,
+                });
+            }
+        }
+    }
+    Ok(force)
 }
 
 /// The unnormalised penetration deficit of an ellipsoid that presses no

@@ -70,7 +70,10 @@ use serde::{Deserialize, Serialize};
 
 pub use ellipsoid::{ContactEllipsoid, LinePenetration, VerticalTerms};
 pub use fit::{fit_ellipsoid, FitKind, FitOptions, FitRejection, FittedEllipsoid};
-pub use foundation::{evaluate, ContactModel, ContactSample, ContactSummary, ContactWorkspace};
+pub use foundation::{
+    evaluate, visit_contact, CellContact, ContactModel, ContactSample, ContactSummary,
+    ContactWorkspace,
+};
 pub use kinematic::{attach_fits, pressure_jacobian, InitialCentre, PressureJacobianWorkspace};
 pub use placement::{place_ellipsoids, PlacementOptions, PlacementReport};
 pub use plate::{ContactPlate, PlatePose};

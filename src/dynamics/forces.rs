@@ -250,6 +250,11 @@ impl Ligaments {
         } else {
             self.length_and_rate(ws, i)?
         };
+        Some(self.tension_at(l, length, rate))
+    }
+
+    /// Tension of `l` at path length `length` (m) and rate `rate` (m/s), N.
+    fn tension_at(&self, l: &LigamentData, length: f64, rate: f64) -> f64 {
         let strain = (length - l.rest_length) / l.rest_length;
         let spring = blankevoort_force(
             strain,
@@ -262,7 +267,7 @@ impl Ligaments {
         } else {
             0.0
         };
-        Some((spring + damping).max(0.0))
+        (spring + damping).max(0.0)
     }
 
     /// Elastic energy stored in ligament i, J (integral of the spring curve; no yield plateau).
@@ -286,20 +291,50 @@ impl Ligaments {
     /// [`DynamicsWorkspace::add_body_wrenches`]. Same forces as
     /// [`Ligaments::add_generalized_forces`], one tree pass for all of them.
     pub fn add_body_wrenches(&self, ws: &DynamicsWorkspace, wrenches: &mut [Vector6<f64>]) {
+        // Path points in the lab, computed once per ligament (paths longer
+        // than the buffer, or damped ligaments, take the general route).
+        const MAX_POINTS: usize = 8;
+        let mut points = [Point3::origin(); MAX_POINTS];
         for (i, l) in self.ligaments.iter().enumerate() {
-            let Some(f) = self.tension(ws, i) else {
-                continue;
+            let n = l.path.len();
+            let f = if n <= MAX_POINTS && self.damping_s == 0.0 {
+                let mut ok = true;
+                for (k, (b, p)) in l.path.iter().enumerate() {
+                    match ws.body_to_world(*b) {
+                        Some(x) => points[k] = x * p,
+                        None => ok = false,
+                    }
+                }
+                if !ok {
+                    continue;
+                }
+                let length: f64 = points[..n].windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+                self.tension_at(l, length, 0.0)
+            } else {
+                let Some(f) = self.tension(ws, i) else {
+                    continue;
+                };
+                for (k, (b, p)) in l.path.iter().enumerate().take(MAX_POINTS) {
+                    if let Some(x) = ws.body_to_world(*b) {
+                        points[k] = x * p;
+                    }
+                }
+                f
             };
             if f == 0.0 {
                 continue;
             }
-            for w in l.path.windows(2) {
+            for (k, w) in l.path.windows(2).enumerate() {
                 let (b0, p0) = w[0];
                 let (b1, p1) = w[1];
-                let (Some(x0), Some(x1)) = (ws.body_to_world(b0), ws.body_to_world(b1)) else {
-                    continue;
+                let (x0, x1) = if k + 1 < MAX_POINTS {
+                    (points[k], points[k + 1])
+                } else {
+                    let (Some(x0), Some(x1)) = (ws.body_to_world(b0), ws.body_to_world(b1)) else {
+                        continue;
+                    };
+                    (x0 * p0, x1 * p1)
                 };
-                let (x0, x1) = (x0 * p0, x1 * p1);
                 let d = x1 - x0;
                 let len = d.norm();
                 if len <= 0.0 {

@@ -39,7 +39,7 @@ mod synthetic;
 
 pub use synthetic::{synthetic_trial, SyntheticTrialOptions};
 
-use crate::contact::{evaluate, ContactModel, ContactPlate, ContactWorkspace};
+use crate::contact::{visit_contact, ContactModel, ContactPlate};
 use crate::dynamics::integrate::IntegratorStats;
 use crate::dynamics::rosenbrock::{Rosenbrock, RosenbrockSettings};
 use crate::dynamics::{
@@ -222,7 +222,6 @@ pub struct ContactForces {
 /// was).
 struct EllipsoidPart {
     model: ContactModel,
-    ws: ContactWorkspace,
     body: usize,
     /// Bits of the body pose (translation, quaternion), twist, friction and
     /// transition speed of the cached result.
@@ -245,7 +244,6 @@ impl ContactForces {
                     damping_s_per_m: trial.contact.damping_s_per_m,
                 };
                 EllipsoidPart {
-                    ws: ContactWorkspace::new(&model, &trial.plate, nb),
                     model,
                     body: e.body.0,
                     key: None,
@@ -331,42 +329,35 @@ impl ContactForces {
             .map(f64::to_bits);
             if part.key != Some(key) {
                 part.key = None;
-                let summary = evaluate(
-                    &part.model,
-                    &self.plate,
-                    &self.poses,
-                    self.ground_height_m,
-                    Some(&self.twists),
-                    &mut part.ws,
-                )
-                .map_err(|e| PredictError::Contact(e.to_string()))?;
                 // The cells' forces as one spatial force about the lab
                 // origin (sum of x_i x f_i and of f_i): one J^T per body.
                 let mut wrench = Vector6::zeros();
                 let omega = Vector3::new(t[0], t[1], t[2]);
                 let v_origin = Vector3::new(t[3], t[4], t[5]);
-                for s in part.ws.samples() {
-                    if s.pressure_pa <= 0.0 {
-                        continue;
-                    }
-                    let Some(cell) = self.plate.cell_lab_m(s.cell) else {
-                        continue;
-                    };
-                    let point = *cell + Vector3::new(0.0, self.ground_height_m, 0.0);
-                    let normal = s.pressure_pa * area;
-                    // Slip velocity of the sole point in the floor plane (lab
-                    // y up); the twist's linear part is the body origin's velocity.
-                    let v = v_origin + omega.cross(&(point - tr));
-                    let (vx, vz) = (v.x, v.z);
-                    let scale = self.friction * normal
-                        / (vx * vx + vz * vz + self.transition_m_per_s * self.transition_m_per_s)
-                            .sqrt();
-                    let f = Vector3::new(-scale * vx, normal, -scale * vz);
-                    let m = point.cross(&f);
-                    wrench += Vector6::new(m.x, m.y, m.z, f.x, f.y, f.z);
-                }
+                let (mu, v0) = (self.friction, self.transition_m_per_s);
+                let force_n = visit_contact(
+                    &part.model,
+                    &self.plate,
+                    &self.poses,
+                    self.ground_height_m,
+                    &self.twists,
+                    |c| {
+                        let point = c.point_lab_m;
+                        let normal = c.pressure_pa * area;
+                        // Slip velocity of the sole point in the floor plane
+                        // (lab y up); the twist's linear part is the body
+                        // origin's velocity.
+                        let v = v_origin + omega.cross(&(point - tr));
+                        let (vx, vz) = (v.x, v.z);
+                        let scale = mu * normal / (vx * vx + vz * vz + v0 * v0).sqrt();
+                        let f = Vector3::new(-scale * vx, normal, -scale * vz);
+                        let m = point.cross(&f);
+                        wrench += Vector6::new(m.x, m.y, m.z, f.x, f.y, f.z);
+                    },
+                )
+                .map_err(|e| PredictError::Contact(e.to_string()))?;
                 part.wrench = wrench;
-                part.force_n = summary.force_n;
+                part.force_n = force_n;
                 part.key = Some(key);
             }
             *out += part.wrench;

@@ -10,6 +10,9 @@ use podokin::insoles::{
 };
 use std::time::Instant;
 
+#[path = "../tests/support/opensim_stance.rs"]
+mod opensim_stance;
+
 fn main() {
     let model = podokin::model::builtin();
     let t = Instant::now();
@@ -28,12 +31,14 @@ fn main() {
         pred.reference().residual_rms
     );
     let t = Instant::now();
+    let mut podokin_stance: Option<(f64, Vec<Vec<f64>>)> = None;
     match pred.simulate(None, ControllerMode::Passive) {
         Ok(res) => {
+            let elapsed = t.elapsed();
+            podokin_stance = Some((elapsed.as_secs_f64(), res.q.clone()));
             println!(
                 "one stance simulation (barefoot, passive): {:?}  {:?}",
-                t.elapsed(),
-                res.stats
+                elapsed, res.stats
             );
             let r = &pred.reference().reference;
             for c in 6..model.coordinate_count() {
@@ -54,6 +59,7 @@ fn main() {
         }
         Err(e) => println!("one stance simulation failed after {:?}: {e}", t.elapsed()),
     }
+    opensim_comparison(&model, &pred, podokin_stance.as_ref());
     if std::env::var("PODOKIN_BENCH_SWEEP").as_deref() == Ok("0") {
         return;
     }
@@ -100,4 +106,100 @@ fn main() {
         }
         Err(e) => println!("sweep failed after {:?}: {e}", t.elapsed()),
     }
+}
+
+/// OpenSim 4.6's time for the same stance (podokin::insoles::opensim,
+/// tests/python/opensim_stance.py), the ratio OpenSim / podokin, and both
+/// replays' RMS against the reference (and against each other).
+fn opensim_comparison(
+    model: &podokin::model::Model,
+    pred: &Prediction<'_>,
+    podokin_stance: Option<&(f64, Vec<Vec<f64>>)>,
+) {
+    let python = match opensim_stance::find_python() {
+        Ok(p) => p,
+        Err(why) => {
+            println!("OpenSim stance timing skipped: {why}");
+            return;
+        }
+    };
+    let dir = std::env::temp_dir().join(format!("podokin-bench-osim-{}", std::process::id()));
+    let case = match podokin::insoles::opensim::write_case(
+        pred,
+        None,
+        ControllerMode::Passive,
+        None,
+        &dir,
+    ) {
+        Ok(c) => c,
+        Err(e) => {
+            println!("OpenSim stance timing skipped: writing the case failed: {e}");
+            return;
+        }
+    };
+    let fit = &case.fit;
+    let peak = fit.podokin_force_n.iter().cloned().fold(0.0, f64::max);
+    println!(
+        "OpenSim contact: {} smooth spheres fitted to the sole; vertical force RMS {:.1} N, max {:.1} N (podokin peak {:.1} N) over {} reference frames",
+        case.contact.spheres.len(),
+        fit.rms_n,
+        fit.max_abs_n,
+        peak,
+        fit.podokin_force_n.len()
+    );
+    for e in &fit.ellipsoids {
+        println!(
+            "  {:?}: {} spheres, E {:.3e} Pa{}, RMS {:.1} N of peak {:.1} N",
+            e.region,
+            e.spheres,
+            e.stiffness_pa,
+            if e.fallback { " (fallback)" } else { "" },
+            e.rms_n,
+            e.peak_n
+        );
+    }
+    match opensim_stance::run(&python, &dir, None) {
+        Ok(os) => {
+            let r = &os.report;
+            let os_s = r["opensim_stance_s"].as_f64().unwrap_or(f64::NAN);
+            println!(
+                "OpenSim stance simulation ({} at accuracy {}, {} steps): {:.3} s integration, {:.3} s model initialisation",
+                r["integrator"].as_str().unwrap_or("?"),
+                r["accuracy"],
+                r["steps"],
+                os_s,
+                r["init_s"].as_f64().unwrap_or(f64::NAN)
+            );
+            if let Some((pod_s, pod_q)) = podokin_stance {
+                println!(
+                    "podokin stance simulation: {pod_s:.3} s; ratio OpenSim / podokin: {:.2}",
+                    os_s / pod_s
+                );
+                let rf = &pred.reference().reference;
+                for c in 6..model.coordinate_count() {
+                    let rms = |a: &[Vec<f64>], b: &[Vec<f64>]| {
+                        let n = a.len().min(b.len()).max(1);
+                        (a.iter()
+                            .zip(b)
+                            .map(|(x, y)| (x[c] - y[c]).powi(2))
+                            .sum::<f64>()
+                            / n as f64)
+                            .sqrt()
+                            .to_degrees()
+                    };
+                    println!(
+                        "  replay RMS {:<18} OpenSim {:.4} deg, podokin {:.4} deg, OpenSim vs podokin {:.4} deg",
+                        model.coordinates()[c].name,
+                        rms(&os.q, &rf.q),
+                        rms(pod_q, &rf.q),
+                        rms(&os.q, pod_q)
+                    );
+                }
+            } else {
+                println!("podokin's stance failed: no ratio");
+            }
+        }
+        Err(e) => println!("OpenSim stance simulation failed: {e}"),
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -35,6 +35,7 @@
 //! reference torques are evaluated on the cubic Hermite reference between
 //! frames.
 
+pub mod opensim;
 mod synthetic;
 
 pub use synthetic::{synthetic_trial, SyntheticTrialOptions};

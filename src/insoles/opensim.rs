@@ -1,0 +1,753 @@
+//! OpenSim 4.6 as a timing and accuracy referee for one stance simulation
+//! (issue 6): writes a case directory from which
+//! `tests/python/opensim_stance.py CASE_DIR` builds and runs the same
+//! stance in OpenSim.
+//!
+//! # What the case holds ([`write_case`])
+//! - `model.osim`: [`crate::model::export_osim`] of the trial's model.
+//! - `forces.json`: the 36 ligaments as `Blankevoort1991Ligament` (slack
+//!   length = podokin's rest length, linear stiffness = podokin's strain
+//!   stiffness k = k_L L0 in N per unit strain, transition strain 2 e_l,
+//!   damping 0) and the insole (if any) as a `BushingForce` between frames
+//!   on the calcaneus and forefoot aligned at the first frame (body-fixed
+//!   X-Y-Z orientations, rotational stiffness `[k_T, 0, k_B]` N m/rad), in the
+//!   format `tests/python/opensim_dynamics.py` reads ([`forces_spec`]).
+//! - `stance.json`: the reference (time grid, q_ref, qd_ref of all 14
+//!   coordinates at the frames and on a dense grid of
+//!   [`SUBSAMPLES_PER_FRAME`] points per frame interval, and the foot
+//!   coordinates' reference torques tau_ref(t) on that grid), the
+//!   controllers' gains, the coordinate limits, the ground and the fitted
+//!   smooth-sphere contact.
+//!
+//! # Reference between frames
+//! `Prediction::simulate` evaluates the cubic Hermite reference through the
+//! frames' q and qdot at every integrator stage, and tau_ref(t) as the
+//! inverse dynamics of that curve minus the ligament and contact forces met
+//! on it. OpenSim has no such function: the case samples the same
+//! quantities at [`SUBSAMPLES_PER_FRAME`] points per frame interval
+//! (frame times included, from the piece that starts there), the script
+//! prescribes the shank with interpolating cubic splines (`SimmSpline`)
+//! of the dense q and drives the foot coordinates with piecewise-linear
+//! functions of the dense torques. Mismatch: podokin's Hermite qddot (hence
+//! tau_ref) jumps at frame times; the piecewise-linear torque smooths each
+//! jump over one sub-interval (1/8 of a frame).
+//!
+//! # Controllers
+//! podokin: `tau_c = k_p (q_ref - q) + k_v (qd_ref - qd)` per foot
+//! coordinate. OpenSim: a `CoordinateActuator` (optimal force 1) under a
+//! `PrescribedController` with control `tau_ref(t) + k_p q_ref(t) + k_v qd_ref(t)`,
+//! plus an `ExpressionBasedCoordinateForce` `-k_p*q - k_v*qdot`: together
+//! exactly the same generalised force.
+//!
+//! # Coordinate limits ([`LimitSpec`])
+//! podokin's [`CoordinateLimits`]: outside `[lo, hi]` a spring `k e` at full
+//! stiffness from the bound and a damping `-d r(e) qdot` with the linear
+//! ramp `r = min(1, |e| / 0.01 rad)`. OpenSim's `CoordinateLimitForce`
+//! (CoordinateLimitForce.cpp, 4.x): stiffness `K S(|e| / tr)` and damping
+//! `-d S(|e| / tr) qdot` with the quintic step `S` (Simbody `Function::Step`)
+//! over a transition `tr`; its parameters are in degrees (limits, N m/deg,
+//! N m s/deg, transition deg). Mapping: same bounds, `K = k pi/180`,
+//! `d' = d pi/180`, `tr = 0.01 rad` ([`LIMIT_TRANSITION_RAD`]) so the
+//! damping ramps over the same width. Mismatch left: inside the first
+//! 0.01 rad beyond a bound OpenSim's spring is softer (S < 1) and its
+//! damping ramp quintic instead of linear; beyond 0.01 rad both are equal.
+//!
+//! # Contact ([`fit_spheres`])
+//! podokin's contact is an elastic foundation (p = k d (1 + c d') per
+//! plate cell) of four ellipsoids; OpenSim's nearest force is the
+//! `SmoothSphereHalfSpaceForce` (Simbody SmoothSphereHalfSpaceForceImpl.cpp):
+//! per sphere of radius r and plain-strain modulus E, indentation delta and
+//! indentation rate v (of the contact point, into the half-space),
+//! `F_H = (4/3) k sqrt(r k) (delta^2 + c_f)^(3/4) (1/2 + tanh(b_d delta)/2)`,
+//! `k = E^(2/3) / 2`, `F = F_H (1 + 3/2 c v) (1/2 + tanh(b_v (v + 2/(3 c)))/2)`,
+//! friction `F (min(v_s/v_t, 1) (mu_d + 2 (mu_s - mu_d)/(1 + (v_s/v_t)^2)) + mu_v v_s)`
+//! along the slip, `v_s = sqrt(|v_t|^2 + c_f)`.
+//! The fit:
+//! 1. **Stations**: per ellipsoid, its longest semi-axis among those within
+//!    45 deg of horizontal at the fit pose (the frame nearest 50 % stance,
+//!    as the contact placement of SCIENCE.md 4.5); [`SPHERES_PER_ELLIPSOID`]
+//!    stations on it at `s = -f a, 0, +f a` ([`STATION_FRACTION`] f) (one at
+//!    the centre when the ellipsoid is nearly round, longest / shortest
+//!    semi-axis < [`ROUND_RATIO`]).
+//! 2. **Spheres**: the vertical line (lab up at the fit pose, in the body
+//!    frame) through each station meets the ellipsoid's lower surface at S;
+//!    the sphere's radius is the ellipsoid's Gaussian radius of curvature
+//!    `1/sqrt(K)` at S (`K = 1 / (a b c |D^-2 x'|^2)^2`, x' = S in the
+//!    ellipsoid's axes, D = diag(a, b, c)), its centre `S + r up`, so its
+//!    lowest point at the fit pose is S, the ellipsoid's surface point.
+//! 3. **Stiffness**: one E per ellipsoid, the linear least-squares fit of
+//!    the spheres' vertical force (the OpenSim formula above, with the
+//!    Hunt-Crossley factor at the reference velocities) to podokin's
+//!    vertical force of that ellipsoid (its cells' `p A`, same damping) over
+//!    every reference frame (F is linear in E). An ellipsoid that never
+//!    touches (no force, no indentation) gets the mean E of the others.
+//!    The sum over ellipsoids is compared with the reference's
+//!    `contact_force_n` in [`SphereFitReport`].
+//! 4. **Dissipation**: `c_OpenSim = 2/3 c_podokin` (OpenSim's factor is
+//!    `1 + 3/2 c v`, podokin's `1 + c d'`): the same factor for a given
+//!    indentation rate. podokin clamps d' to +-1 m/s; OpenSim cuts the force
+//!    off smoothly where `1 + 3/2 c v < 0` (width 1/b_v = 0.02 m/s).
+//! 5. **Friction**: `mu_s = mu_d = ` [`super::FRICTION_COEFFICIENT`], no
+//!    viscous friction, transition velocity = podokin's
+//!    [`super::FRICTION_TRANSITION_M_PER_S`]: the same slope `mu N / v_0` at
+//!    small slip and the same limit `mu N`; between, OpenSim's ramp is
+//!    linear to `mu N` at `v_0`, podokin's `v / sqrt(v^2 + v_0^2)` (0.71 mu N
+//!    at v_0).
+//! 6. **Smoothing**: `hertz_smoothing` b_d = [`HERTZ_SMOOTHING_PER_M`] and
+//!    `constant_contact_force` c_f = [`CONSTANT_CONTACT_FORCE`] (OpenSim's
+//!    defaults 300 1/m and 1e-5, made for gradient-based optimisation, put
+//!    (c_f)^(3/4) ~ 1.8e-4 m^1.5 of force at zero indentation, the force of a
+//!    3 mm indentation, and a 3 mm wide tanh); ours keep the smooth force
+//!    within 1 % of Hertz above 0.5 mm. `hunt_crossley_smoothing` b_v = 50
+//!    s/m (OpenSim's default).
+//!
+//! Mismatches the spheres cannot remove: Hertz force grows like
+//! delta^1.5 per sphere, the foundation's like d^2 per ellipsoid (a
+//! paraboloid cap of volume pi sqrt(R1 R2) d^2), so the fit is exact only on
+//! average over stance; the spheres sit where the ellipsoid's lowest points
+//! are at 50 % stance, so at heel strike and toe off (ellipsoid rotated)
+//! their contact points differ from the ellipsoid's; the half-space is
+//! unbounded, the foundation acts on the plate's cells only.
+//!
+//! Units: SI throughout (m, s, N, Pa, rad), except the CoordinateLimitForce
+//! parameters, which OpenSim takes in degrees (named `*_deg`).
+
+use super::{
+    ControllerMode, Insole, PredictError, Prediction, Reference, FRICTION_COEFFICIENT,
+    FRICTION_TRANSITION_M_PER_S, SHANK_COORDINATES,
+};
+use crate::contact::{evaluate, ContactWorkspace, Region};
+use crate::dynamics::{
+    Bushing, BushingParameters, Controllers, CoordinateLimits, DynamicsWorkspace, Ligaments,
+};
+use crate::model::{export_osim, BodyId, Model};
+use nalgebra::{Isometry3, Matrix3, Point3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Dense samples of the reference per frame interval (see module docs).
+pub const SUBSAMPLES_PER_FRAME: usize = 8;
+/// Spheres per elongated ellipsoid (module docs, fit step 1).
+pub const SPHERES_PER_ELLIPSOID: usize = 3;
+/// Stations at `+-STATION_FRACTION` times the long semi-axis (ours: halfway
+/// to the tip keeps the end spheres on the loaded part of the sole).
+pub const STATION_FRACTION: f64 = 0.5;
+/// Longest / shortest semi-axis below which an ellipsoid gets one sphere.
+pub const ROUND_RATIO: f64 = 1.2;
+/// SmoothSphereHalfSpaceForce `hertz_smoothing` b_d, 1/m (module docs, step 6; ours).
+pub const HERTZ_SMOOTHING_PER_M: f64 = 5000.0;
+/// SmoothSphereHalfSpaceForce `constant_contact_force` c_f (m^2 in the Hertz
+/// term, (m/s)^2 in the slip speed; module docs, step 6; ours).
+pub const CONSTANT_CONTACT_FORCE: f64 = 1e-10;
+/// SmoothSphereHalfSpaceForce `hunt_crossley_smoothing` b_v, s/m (OpenSim's default).
+pub const HUNT_CROSSLEY_SMOOTHING_S_PER_M: f64 = 50.0;
+/// CoordinateLimitForce transition, rad: podokin's damping ramp width
+/// (src/dynamics/forces.rs, `CoordinateLimits`).
+pub const LIMIT_TRANSITION_RAD: f64 = 0.01;
+/// Integrator accuracy asked of OpenSim: podokin's ROS2 relative tolerance
+/// (`RosenbrockSettings::default().rtol`, 1e-4).
+pub const OPENSIM_ACCURACY: f64 = 1e-4;
+
+/// One contact sphere on a body.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SphereSpec {
+    /// Component name.
+    pub name: String,
+    /// Body name (the model's).
+    pub body: String,
+    /// Index of the podokin ellipsoid it stands for.
+    pub ellipsoid: usize,
+    /// Centre in the body frame, m.
+    pub location_m: [f64; 3],
+    /// Radius, m.
+    pub radius_m: f64,
+    /// Plain-strain modulus E, Pa (`stiffness`).
+    pub stiffness_pa: f64,
+}
+
+/// The smooth-sphere contact of a case (module docs, Contact).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SphereContact {
+    /// Ground (half-space) height along lab y, m: plate surface + ground height.
+    pub ground_level_m: f64,
+    /// The spheres.
+    pub spheres: Vec<SphereSpec>,
+    /// `dissipation`, s/m (2/3 of podokin's Hunt-Crossley damping).
+    pub dissipation_s_per_m: f64,
+    /// `static_friction`.
+    pub static_friction: f64,
+    /// `dynamic_friction`.
+    pub dynamic_friction: f64,
+    /// `viscous_friction`, s/m.
+    pub viscous_friction: f64,
+    /// `transition_velocity`, m/s.
+    pub transition_velocity_m_per_s: f64,
+    /// `constant_contact_force`.
+    pub constant_contact_force: f64,
+    /// `hertz_smoothing`, 1/m.
+    pub hertz_smoothing: f64,
+    /// `hunt_crossley_smoothing`, s/m.
+    pub hunt_crossley_smoothing: f64,
+}
+
+/// Figures of the sphere fit over the reference frames.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SphereFitReport {
+    /// Frame used for the sphere placement (nearest 50 % stance).
+    pub fit_frame: usize,
+    /// podokin's vertical contact force per frame (the reference's `contact_force_n`), N.
+    pub podokin_force_n: Vec<f64>,
+    /// The spheres' vertical force per frame at the same states, N.
+    pub sphere_force_n: Vec<f64>,
+    /// podokin's vertical force per ellipsoid (trial order) and frame, N.
+    pub podokin_ellipsoid_force_n: Vec<Vec<f64>>,
+    /// RMS over frames of the difference, N.
+    pub rms_n: f64,
+    /// Largest absolute difference, N.
+    pub max_abs_n: f64,
+    /// Per ellipsoid: region, spheres, E (Pa), RMS of its own force difference (N).
+    pub ellipsoids: Vec<EllipsoidFit>,
+}
+
+/// One ellipsoid's part of the fit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EllipsoidFit {
+    /// The sole region.
+    pub region: Region,
+    /// Spheres placed.
+    pub spheres: usize,
+    /// Fitted E, Pa.
+    pub stiffness_pa: f64,
+    /// Whether E fell back to the others' mean (never touched).
+    pub fallback: bool,
+    /// RMS over frames of (spheres - podokin) for this ellipsoid, N.
+    pub rms_n: f64,
+    /// Peak of podokin's force of this ellipsoid, N.
+    pub peak_n: f64,
+}
+
+/// OpenSim's smooth normal force of one sphere (module docs, Contact;
+/// Simbody SmoothSphereHalfSpaceForceImpl::calcForce), N: modulus `e_pa`,
+/// radius `r_m`, indentation `delta_m` (> 0 in contact), indentation rate
+/// `v_m_per_s` (> 0 sinking), dissipation `c_s_per_m`.
+pub fn smooth_sphere_normal_force(
+    e_pa: f64,
+    r_m: f64,
+    delta_m: f64,
+    v_m_per_s: f64,
+    c_s_per_m: f64,
+) -> f64 {
+    let k = 0.5 * e_pa.powf(2.0 / 3.0);
+    let fh_pos = (4.0 / 3.0)
+        * k
+        * (r_m * k).sqrt()
+        * (delta_m * delta_m + CONSTANT_CONTACT_FORCE).sqrt().powf(1.5);
+    let fh = fh_pos * (0.5 + 0.5 * (HERTZ_SMOOTHING_PER_M * delta_m).tanh());
+    if c_s_per_m > 0.0 {
+        fh * (1.0 + 1.5 * c_s_per_m * v_m_per_s)
+            * (0.5
+                + 0.5
+                    * (HUNT_CROSSLEY_SMOOTHING_S_PER_M * (v_m_per_s + 2.0 / (3.0 * c_s_per_m)))
+                        .tanh())
+    } else {
+        fh
+    }
+}
+
+impl SphereContact {
+    /// Vertical force of sphere `i` (N) at `ws`'s state, with `e_pa` in place of its stiffness.
+    fn sphere_vertical(
+        &self,
+        model: &Model,
+        ws: &DynamicsWorkspace,
+        i: usize,
+        e_pa: f64,
+    ) -> Option<f64> {
+        let s = &self.spheres[i];
+        let b = body_id(model, &s.body)?;
+        let x = ws.body_to_world(b)?;
+        let c = x.transform_point(&Point3::from(Vector3::from(s.location_m)));
+        let delta = s.radius_m - (c.y - self.ground_level_m);
+        // Contact point as Simbody places it: centre + (r - delta/2) down.
+        let p = Point3::new(c.x, c.y - (s.radius_m - 0.5 * delta), c.z);
+        let v = ws.point_velocity(b, &p)?;
+        Some(smooth_sphere_normal_force(
+            e_pa,
+            s.radius_m,
+            delta,
+            -v.y,
+            self.dissipation_s_per_m,
+        ))
+    }
+
+    /// Total vertical force of the spheres at `ws`'s state, N.
+    pub fn vertical_force(&self, model: &Model, ws: &DynamicsWorkspace) -> Option<f64> {
+        let mut f = 0.0;
+        for i in 0..self.spheres.len() {
+            f += self.sphere_vertical(model, ws, i, self.spheres[i].stiffness_pa)?;
+        }
+        Some(f)
+    }
+}
+
+fn body_id(model: &Model, name: &str) -> Option<BodyId> {
+    model
+        .bodies()
+        .iter()
+        .position(|b| b.name == name)
+        .map(BodyId)
+}
+
+/// Body-fixed X-Y-Z angles `(a, b, c)`, `R = Rx(a) Ry(b) Rz(c)` (OpenSim's
+/// frame `orientation`).
+fn xyz(r: &UnitQuaternion<f64>) -> [f64; 3] {
+    let m = r.to_rotation_matrix();
+    let m = m.matrix();
+    let b = m[(0, 2)].clamp(-1.0, 1.0).asin();
+    [(-m[(1, 2)]).atan2(m[(2, 2)]), b, (-m[(0, 1)]).atan2(m[(0, 0)])]
+}
+
+/// `forces.json` of `tests/python/opensim_dynamics.py`: coordinates (podokin
+/// order), ligaments (Blankevoort1991Ligament: slack length, linear
+/// stiffness, transition strain `2 toe_strain`) and the optional bushing
+/// (its frames and rotational stiffness `[k_T, 0, k_B]`, N m/rad).
+pub fn forces_spec(
+    model: &Model,
+    ligaments: &Ligaments,
+    toe_strain: f64,
+    bushing: Option<(&Bushing, &BushingParameters)>,
+) -> Result<serde_json::Value, PredictError> {
+    let name = |b: BodyId| {
+        model
+            .bodies()
+            .get(b.0)
+            .map(|b| b.name.clone())
+            .unwrap_or_default()
+    };
+    let mut ligs = Vec::with_capacity(model.ligaments().len());
+    for (i, l) in model.ligaments().iter().enumerate() {
+        let points: Vec<serde_json::Value> = l
+            .path
+            .iter()
+            .map(|p| {
+                let v = p.position_in_body;
+                serde_json::json!([name(p.body), v.x, v.y, v.z])
+            })
+            .collect();
+        let (Some(l0), Some(k)) = (ligaments.rest_length(i), ligaments.strain_stiffness(i)) else {
+            return Err(PredictError::Model(format!("ligament {i} missing")));
+        };
+        ligs.push(serde_json::json!({
+            "name": format!("lig{i}"),
+            "points": points,
+            "slack_length": l0,
+            "linear_stiffness": k,
+            "transition_strain": 2.0 * toe_strain,
+        }));
+    }
+    let mut spec = serde_json::json!({
+        "coordinates": model.coordinates().iter().map(|c| c.name.clone()).collect::<Vec<_>>(),
+        "ligaments": ligs,
+    });
+    if let Some((b, p)) = bushing {
+        let fb = model
+            .foot_bodies()
+            .ok_or_else(|| PredictError::Model("no foot bodies".into()))?;
+        spec["bushing"] = serde_json::json!({
+            "frame1": {"body": name(fb.calcaneus), "orientation": xyz(&b.frame1_in_calcaneus())},
+            "frame2": {"body": name(fb.forefoot), "orientation": xyz(&b.frame2_in_forefoot())},
+            "rotational_stiffness": [p.torsion_n_m_per_rad, 0.0, p.bending_n_m_per_rad],
+        });
+    }
+    Ok(spec)
+}
+
+/// Cubic Hermite reference at `t` (as `Prediction::simulate`): q, qdot,
+/// qddot into the slices, from the piece `k = floor(t / dt)` (the last piece
+/// at and after the last frame).
+fn hermite_at(r: &Reference, t: f64, q: &mut [f64], qd: &mut [f64], qdd: &mut [f64]) {
+    let nf = r.q.len();
+    let dt = r.dt_s;
+    let k = ((t / dt).floor().max(0.0) as usize).min(nf - 2);
+    let sx = ((t / dt) - k as f64).clamp(0.0, 1.0);
+    let (s2, s3) = (sx * sx, sx * sx * sx);
+    let h = [2.0 * s3 - 3.0 * s2 + 1.0, s3 - 2.0 * s2 + sx, -2.0 * s3 + 3.0 * s2, s3 - s2];
+    let hd = [6.0 * s2 - 6.0 * sx, 3.0 * s2 - 4.0 * sx + 1.0, -6.0 * s2 + 6.0 * sx, 3.0 * s2 - 2.0 * sx];
+    let hdd = [12.0 * sx - 6.0, 6.0 * sx - 4.0, -12.0 * sx + 6.0, 6.0 * sx - 2.0];
+    for i in 0..q.len() {
+        let (a, va, b, vb) = (r.q[k][i], r.qdot[k][i] * dt, r.q[k + 1][i], r.qdot[k + 1][i] * dt);
+        q[i] = h[0] * a + h[1] * va + h[2] * b + h[3] * vb;
+        qd[i] = (hd[0] * a + hd[1] * va + hd[2] * b + hd[3] * vb) / dt;
+        qdd[i] = (hdd[0] * a + hdd[1] * va + hdd[2] * b + hdd[3] * vb) / (dt * dt);
+    }
+}
+
+/// Frames-of-reference ellipsoid geometry: Gaussian radius of curvature at
+/// the surface point `x` (ellipsoid axes, relative to the centre), m.
+fn gaussian_radius(semi: &Vector3<f64>, x: &Vector3<f64>) -> f64 {
+    let g = Vector3::new(
+        x.x / (semi.x * semi.x),
+        x.y / (semi.y * semi.y),
+        x.z / (semi.z * semi.z),
+    );
+    semi.x * semi.y * semi.z * g.norm_squared()
+}
+
+/// Places the spheres and fits their stiffness (module docs, Contact).
+pub fn fit_spheres(pred: &Prediction<'_>) -> Result<(SphereContact, SphereFitReport), PredictError> {
+    let trial = pred.trial;
+    let model = &trial.model;
+    let r = &pred.reference.reference;
+    let nf = r.q.len();
+    let fit_frame = nf / 2;
+    let mut ws = DynamicsWorkspace::new(model);
+    ws.update(model, &r.q[fit_frame], &r.qdot[fit_frame])?;
+    let ground_level_m = trial.plate.surface_height_m() + trial.ground_height_m;
+    let mut spheres = Vec::new();
+    let mut per_ellipsoid = Vec::new();
+    for (ei, e) in trial.contact.ellipsoids.iter().enumerate() {
+        let b = BodyId(e.body.0);
+        let x = ws
+            .body_to_world(b)
+            .ok_or(PredictError::Dynamics(crate::dynamics::DynamicsError::ModelMismatch))?;
+        let up = x.rotation.inverse() * Vector3::y();
+        let rm: Matrix3<f64> = *e.axes_in_body.matrix();
+        let semi = e.semi_axes_m;
+        // Longest near-horizontal semi-axis (|cos| to up < cos 45 deg).
+        let mut long = None::<usize>;
+        for i in 0..3 {
+            if rm.column(i).dot(&up).abs() < std::f64::consts::FRAC_1_SQRT_2
+                && long.is_none_or(|l| semi[i] > semi[l])
+            {
+                long = Some(i);
+            }
+        }
+        let long = long.unwrap_or_else(|| semi.imax());
+        let ratio = semi.max() / semi.min();
+        let stations: Vec<f64> = if ratio < ROUND_RATIO {
+            vec![0.0]
+        } else {
+            let n = SPHERES_PER_ELLIPSOID.max(1);
+            (0..n)
+                .map(|j| {
+                    if n == 1 {
+                        0.0
+                    } else {
+                        STATION_FRACTION * semi[long] * (2.0 * j as f64 / (n - 1) as f64 - 1.0)
+                    }
+                })
+                .collect()
+        };
+        let a = rm * Matrix3::from_diagonal(&semi.map(|s| 1.0 / (s * s))) * rm.transpose();
+        let body_name = model.bodies()[b.0].name.clone();
+        let first = spheres.len();
+        for (j, s) in stations.iter().enumerate() {
+            // Station on the long axis, relative to the ellipsoid centre (body frame).
+            let d: Vector3<f64> = rm.column(long) * *s;
+            let a2 = up.dot(&(a * up));
+            let bq = 2.0 * up.dot(&(a * d));
+            let c0 = d.dot(&(a * d)) - 1.0;
+            let disc = bq * bq - 4.0 * a2 * c0;
+            if !(disc > 0.0) {
+                return Err(PredictError::Contact(format!(
+                    "ellipsoid {ei}: station {j} outside the ellipsoid"
+                )));
+            }
+            let y_low = (-bq - disc.sqrt()) / (2.0 * a2);
+            let surf = d + up * y_low;
+            let radius = gaussian_radius(&semi, &(rm.transpose() * surf));
+            let centre = e.centre_in_body_m + surf + up * radius;
+            spheres.push(SphereSpec {
+                name: format!("sphere_{}_{j}", region_name(e.region)),
+                body: body_name.clone(),
+                ellipsoid: ei,
+                location_m: [centre.x, centre.y, centre.z],
+                radius_m: radius,
+                stiffness_pa: 0.0,
+            });
+        }
+        per_ellipsoid.push((e.region, first..spheres.len()));
+    }
+    let mut contact = SphereContact {
+        ground_level_m,
+        spheres,
+        dissipation_s_per_m: 2.0 / 3.0 * trial.contact.damping_s_per_m,
+        static_friction: FRICTION_COEFFICIENT,
+        dynamic_friction: FRICTION_COEFFICIENT,
+        viscous_friction: 0.0,
+        transition_velocity_m_per_s: FRICTION_TRANSITION_M_PER_S,
+        constant_contact_force: CONSTANT_CONTACT_FORCE,
+        hertz_smoothing: HERTZ_SMOOTHING_PER_M,
+        hunt_crossley_smoothing: HUNT_CROSSLEY_SMOOTHING_S_PER_M,
+    };
+
+    // podokin's per-ellipsoid vertical force and the spheres' per unit E, per frame.
+    let ne = trial.contact.ellipsoids.len();
+    let nb = model.bodies().len();
+    let mut cws = ContactWorkspace::new(&trial.contact, &trial.plate, nb);
+    let mut poses = vec![Isometry3::identity(); nb];
+    let mut twists = vec![[0.0; 6]; nb];
+    let area = trial.plate.cell_area_m2();
+    let mut pod = vec![vec![0.0; nf]; ne];
+    let mut unit = vec![vec![0.0; nf]; ne];
+    for i in 0..nf {
+        ws.update(model, &r.q[i], &r.qdot[i])?;
+        for b in 0..nb {
+            let id = BodyId(b);
+            let (Some(x), Some(v)) = (ws.body_to_world(id), ws.body_velocity(id)) else {
+                return Err(PredictError::Dynamics(crate::dynamics::DynamicsError::ModelMismatch));
+            };
+            poses[b] = *x;
+            let w = Vector3::new(v[0], v[1], v[2]);
+            let vo = Vector3::new(v[3], v[4], v[5]) + w.cross(&x.translation.vector);
+            twists[b] = [w.x, w.y, w.z, vo.x, vo.y, vo.z];
+        }
+        evaluate(
+            &trial.contact,
+            &trial.plate,
+            &poses,
+            trial.ground_height_m,
+            Some(&twists),
+            &mut cws,
+        )
+        .map_err(|e| PredictError::Contact(e.to_string()))?;
+        for s in cws.samples() {
+            if s.pressure_pa > 0.0 {
+                pod[s.ellipsoid][i] += s.pressure_pa * area;
+            }
+        }
+        for (ei, (_, range)) in per_ellipsoid.iter().enumerate() {
+            for si in range.clone() {
+                unit[ei][i] += contact
+                    .sphere_vertical(model, &ws, si, 1.0)
+                    .ok_or_else(|| PredictError::Model("sphere body".into()))?;
+            }
+        }
+    }
+    let mut fits = Vec::with_capacity(ne);
+    let mut es = vec![None::<f64>; ne];
+    for ei in 0..ne {
+        let gg: f64 = unit[ei].iter().map(|g| g * g).sum();
+        let gf: f64 = unit[ei].iter().zip(&pod[ei]).map(|(g, f)| g * f).sum();
+        if gg > 0.0 && gf > 0.0 {
+            es[ei] = Some(gf / gg);
+        }
+    }
+    let known: Vec<f64> = es.iter().flatten().copied().collect();
+    if known.is_empty() {
+        return Err(PredictError::Contact(
+            "no ellipsoid touches the ground over the reference".into(),
+        ));
+    }
+    let mean_e = known.iter().sum::<f64>() / known.len() as f64;
+    let mut sphere_force = vec![0.0; nf];
+    for (ei, (region, range)) in per_ellipsoid.iter().enumerate() {
+        let e = es[ei].unwrap_or(mean_e);
+        for si in range.clone() {
+            contact.spheres[si].stiffness_pa = e;
+        }
+        let mut sq = 0.0;
+        for i in 0..nf {
+            let f = e * unit[ei][i];
+            sphere_force[i] += f;
+            sq += (f - pod[ei][i]).powi(2);
+        }
+        fits.push(EllipsoidFit {
+            region: *region,
+            spheres: range.len(),
+            stiffness_pa: e,
+            fallback: es[ei].is_none(),
+            rms_n: (sq / nf as f64).sqrt(),
+            peak_n: pod[ei].iter().cloned().fold(0.0, f64::max),
+        });
+    }
+    let podokin_force_n = pred.reference.contact_force_n.clone();
+    let diffs: Vec<f64> = sphere_force
+        .iter()
+        .zip(&podokin_force_n)
+        .map(|(a, b)| a - b)
+        .collect();
+    let report = SphereFitReport {
+        fit_frame,
+        rms_n: (diffs.iter().map(|d| d * d).sum::<f64>() / nf as f64).sqrt(),
+        max_abs_n: diffs.iter().map(|d| d.abs()).fold(0.0, f64::max),
+        podokin_force_n,
+        sphere_force_n: sphere_force,
+        podokin_ellipsoid_force_n: pod,
+        ellipsoids: fits,
+    };
+    Ok((contact, report))
+}
+
+fn region_name(r: Region) -> &'static str {
+    match r {
+        Region::Calcaneus => "calcaneus",
+        Region::Midfoot => "midfoot",
+        Region::Forefoot => "forefoot",
+        Region::Toes => "toes",
+    }
+}
+
+/// One coordinate's CoordinateLimitForce (module docs, Coordinate limits).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LimitSpec {
+    /// Coordinate name.
+    pub coordinate: String,
+    /// `lower_limit`, deg.
+    pub lower_limit_deg: f64,
+    /// `upper_limit`, deg.
+    pub upper_limit_deg: f64,
+    /// `lower_stiffness` = `upper_stiffness`, N m/deg.
+    pub stiffness_n_m_per_deg: f64,
+    /// `damping`, N m s/deg.
+    pub damping_n_m_s_per_deg: f64,
+    /// `transition`, deg.
+    pub transition_deg: f64,
+}
+
+/// What [`write_case`] wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaseSummary {
+    /// The sphere fit.
+    pub fit: SphereFitReport,
+    /// The contact written.
+    pub contact: SphereContact,
+    /// Simulated window, s (from 0).
+    pub end_time_s: f64,
+}
+
+/// Writes the OpenSim case of `pred`'s stance (module docs) into `dir`
+/// (created if missing): the stance with `insole` (None = barefoot) under
+/// `mode`'s controllers, simulated by the script up to `end_time_s` (None =
+/// the whole stance; clipped to it).
+pub fn write_case(
+    pred: &Prediction<'_>,
+    insole: Option<Insole>,
+    mode: ControllerMode,
+    end_time_s: Option<f64>,
+    dir: &Path,
+) -> Result<CaseSummary, PredictError> {
+    let trial = pred.trial;
+    let model = &trial.model;
+    let n = model.coordinate_count();
+    let r = &pred.reference.reference;
+    let nf = r.q.len();
+    let dt = r.dt_s;
+    let stance_end = (nf - 1) as f64 * dt;
+    let end = end_time_s.unwrap_or(stance_end).clamp(0.0, stance_end);
+    let io = |e: std::io::Error| PredictError::Io(format!("{}: {e}", dir.display()));
+    std::fs::create_dir_all(dir).map_err(io)?;
+    std::fs::write(dir.join("model.osim"), export_osim(model)).map_err(io)?;
+
+    let ligaments = Ligaments::new(model, &pred.ligament_params)?;
+    let mut ws = DynamicsWorkspace::new(model);
+    ws.update(model, &r.q[0], &r.qdot[0])?;
+    let bushing = match insole {
+        Some(i) => {
+            let p = BushingParameters {
+                torsion_n_m_per_rad: i.torsion,
+                bending_n_m_per_rad: i.bending,
+                damping_n_m_s_per_rad: [0.0; 3],
+            };
+            Some((Bushing::aligned_at(model, &ws, &p)?, p))
+        }
+        None => None,
+    };
+    let forces = forces_spec(
+        model,
+        &ligaments,
+        pred.ligament_params.toe_strain,
+        bushing.as_ref().map(|(b, p)| (b, p)),
+    )?;
+    std::fs::write(dir.join("forces.json"), forces.to_string()).map_err(io)?;
+
+    let foot: Vec<usize> = (SHANK_COORDINATES..n).collect();
+    let controllers = match mode {
+        ControllerMode::Passive => Controllers::passive(foot.clone()),
+        ControllerMode::Adapting => Controllers::adapting(foot.clone()),
+    };
+    let limits = CoordinateLimits::from_model(model, &foot);
+    let deg = std::f64::consts::PI / 180.0;
+    let limit_specs: Vec<LimitSpec> = limits
+        .bounds
+        .iter()
+        .enumerate()
+        .filter_map(|(i, b)| {
+            b.map(|[lo, hi]| LimitSpec {
+                coordinate: model.coordinates()[i].name.clone(),
+                lower_limit_deg: lo.to_degrees(),
+                upper_limit_deg: hi.to_degrees(),
+                stiffness_n_m_per_deg: limits.stiffness * deg,
+                damping_n_m_s_per_deg: limits.damping * deg,
+                transition_deg: LIMIT_TRANSITION_RAD.to_degrees(),
+            })
+        })
+        .collect();
+
+    // Dense reference and tau_ref(t) as Prediction::simulate evaluates them.
+    let mut contact_ref = super::ContactForces::new(trial);
+    let mut ws_ref = DynamicsWorkspace::new(model);
+    let (mut q, mut qd, mut qdd, mut tau, mut passive) = (
+        vec![0.0; n],
+        vec![0.0; n],
+        vec![0.0; n],
+        vec![0.0; n],
+        vec![0.0; n],
+    );
+    let m = SUBSAMPLES_PER_FRAME.max(1);
+    let (mut td, mut qdn, mut qddn, mut taud) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for k in 0..nf - 1 {
+        for j in 0..m {
+            let t = (k as f64 + j as f64 / m as f64) * dt;
+            hermite_at(r, t, &mut q, &mut qd, &mut qdd);
+            ws_ref.update(model, &q, &qd)?;
+            ws_ref.inverse_dynamics(model, &qdd, &mut tau)?;
+            passive.iter_mut().for_each(|v| *v = 0.0);
+            ligaments.add_generalized_forces(&ws_ref, model, &mut passive);
+            contact_ref.add_generalized_forces(&ws_ref, &mut passive)?;
+            td.push(t);
+            qdn.push(q.clone());
+            qddn.push(qd.clone());
+            taud.push((SHANK_COORDINATES..n).map(|i| tau[i] - passive[i]).collect::<Vec<f64>>());
+        }
+    }
+    // Last frame, end of the last piece.
+    hermite_at(r, stance_end, &mut q, &mut qd, &mut qdd);
+    ws_ref.update(model, &q, &qd)?;
+    ws_ref.inverse_dynamics(model, &qdd, &mut tau)?;
+    passive.iter_mut().for_each(|v| *v = 0.0);
+    ligaments.add_generalized_forces(&ws_ref, model, &mut passive);
+    contact_ref.add_generalized_forces(&ws_ref, &mut passive)?;
+    td.push(stance_end);
+    qdn.push(q.clone());
+    qddn.push(qd.clone());
+    taud.push((SHANK_COORDINATES..n).map(|i| tau[i] - passive[i]).collect());
+
+    let (contact, fit) = fit_spheres(pred)?;
+    let names: Vec<String> = model.coordinates().iter().map(|c| c.name.clone()).collect();
+    let stance = serde_json::json!({
+        "coordinates": names,
+        "shank": names[..SHANK_COORDINATES],
+        "foot": names[SHANK_COORDINATES..],
+        "dt_s": dt,
+        "end_time_s": end,
+        "frames": {
+            "t": (0..nf).map(|i| i as f64 * dt).collect::<Vec<_>>(),
+            "q_ref": r.q,
+            "qd_ref": r.qdot,
+            "tau_ref_foot": pred.reference.tau.iter().map(|t| t[SHANK_COORDINATES..].to_vec()).collect::<Vec<_>>(),
+        },
+        "dense": {"t": td, "q_ref": qdn, "qd_ref": qddn, "tau_ref_foot": taud},
+        "controllers": {"kp": controllers.kp, "kv": controllers.kv},
+        "limits": limit_specs,
+        "contact": contact,
+        "integrator": {"method": "RungeKuttaMerson", "accuracy": OPENSIM_ACCURACY},
+        "gravity": [0.0, -9.80665, 0.0],
+    });
+    std::fs::write(dir.join("stance.json"), stance.to_string()).map_err(io)?;
+    Ok(CaseSummary {
+        fit,
+        contact,
+        end_time_s: end,
+    })
+}

@@ -1,0 +1,234 @@
+"""OpenSim 4.6 replay of one podokin stance simulation (issue 6): its time
+and its accuracy against the reference, for the benchmark and the test.
+
+Usage: python opensim_stance.py CASE_DIR [END_TIME_S]
+
+CASE_DIR is what podokin::insoles::opensim::write_case writes (its module
+docs describe every choice and mismatch):
+  model.osim    the exported model
+  forces.json   ligaments (Blankevoort1991Ligament), optional insole bushing
+                (BushingForce), as tests/python/opensim_dynamics.py reads them
+  stance.json   reference (frames and a dense grid), controller gains,
+                coordinate limits, ground height and smooth spheres
+
+The model: shank coordinates prescribed with SimmSplines of the dense q_ref;
+each foot coordinate driven by a CoordinateActuator (optimal force 1) under a
+PrescribedController with control tau_ref(t) + kp q_ref(t) + kv qd_ref(t)
+(piecewise linear on the dense grid) plus an ExpressionBasedCoordinateForce
+"-kp*q-kv*qdot" (together podokin's controller); ligaments; bushing;
+CoordinateLimitForce per foot coordinate; a ContactHalfSpace on ground at the
+ground height (lab y up: the half-space frame's x axis points down,
+orientation (0, 0, -pi/2)); a ContactSphere + SmoothSphereHalfSpaceForce per
+fitted sphere.
+
+Run: Manager forward simulation from the reference's first state to
+END_TIME_S (default stance.json's end_time_s) with the integrator and
+accuracy of stance.json (RungeKuttaMerson, 1e-4: podokin's ROS2 rtol).
+Wall clock of model building + initSystem ("init_s") and of the integration
+only ("opensim_stance_s") are separate. q at the frame times goes to
+opensim_q.csv (first column t). Prints one JSON line:
+{"opensim_stance_s", "init_s", "steps", "frames", "end_time_s",
+ "rms_vs_reference_deg": {coordinate: deg}, "accuracy", "integrator"}.
+"""
+import csv
+import json
+import math
+import os
+import sys
+import time
+
+import opensim as osim
+
+
+def add_forces(model, spec):
+    """Ligaments and bushing of forces.json (as opensim_dynamics.py)."""
+    bodies = model.getBodySet()
+    for lig in spec["ligaments"]:
+        bl = osim.Blankevoort1991Ligament()
+        bl.setName(lig["name"] + "_blankevoort")
+        path = osim.GeometryPath.safeDownCast(bl.updPath())
+        for k, (body, x, y, z) in enumerate(lig["points"]):
+            path.appendNewPathPoint(
+                "%s_p%d" % (lig["name"], k), bodies.get(body), osim.Vec3(x, y, z)
+            )
+        bl.set_slack_length(lig["slack_length"])
+        bl.set_linear_stiffness(lig["linear_stiffness"])
+        bl.set_transition_strain(lig.get("transition_strain", 0.06))
+        bl.set_damping_coefficient(0.0)
+        model.addForce(bl)
+    b = spec.get("bushing")
+    if b is not None:
+        frames = []
+        for key in ("frame1", "frame2"):
+            fr = osim.PhysicalOffsetFrame()
+            fr.setName("bushing_" + key)
+            fr.setParentFrame(bodies.get(b[key]["body"]))
+            fr.set_translation(osim.Vec3(0, 0, 0))
+            a = b[key]["orientation"]
+            fr.set_orientation(osim.Vec3(a[0], a[1], a[2]))
+            bodies.get(b[key]["body"]).addComponent(fr)
+            frames.append(fr)
+        k = b["rotational_stiffness"]
+        model.addForce(
+            osim.BushingForce(
+                "insole",
+                frames[0],
+                frames[1],
+                osim.Vec3(0, 0, 0),
+                osim.Vec3(k[0], k[1], k[2]),
+                osim.Vec3(0, 0, 0),
+                osim.Vec3(0, 0, 0),
+            )
+        )
+
+
+def build(case, st):
+    with open(os.path.join(case, "forces.json")) as f:
+        spec = json.load(f)
+    model = osim.Model(os.path.join(case, "model.osim"))
+    add_forces(model, spec)
+    cs = model.getCoordinateSet()
+    names = st["coordinates"]
+    dense = st["dense"]
+    td = dense["t"]
+    # Shank: prescribed.
+    for n in st["shank"]:
+        i = names.index(n)
+        sp = osim.SimmSpline()
+        for t, q in zip(td, dense["q_ref"]):
+            sp.addPoint(t, q[i])
+        c = cs.get(n)
+        c.setPrescribedFunction(sp)
+        c.setDefaultIsPrescribed(True)
+    # Foot: actuators + prescribed controls + feedback part as a force.
+    kp, kv = st["controllers"]["kp"], st["controllers"]["kv"]
+    ctrl = osim.PrescribedController()
+    ctrl.setName("reference_torques")
+    acts = []
+    for j, n in enumerate(st["foot"]):
+        i = names.index(n)
+        a = osim.CoordinateActuator(n)
+        a.setName("tau_" + n)
+        a.setOptimalForce(1.0)
+        a.setMinControl(-math.inf)
+        a.setMaxControl(math.inf)
+        model.addForce(a)
+        acts.append(a)
+        ctrl.addActuator(a)
+        f = osim.PiecewiseLinearFunction()
+        for t, q, qd, tau in zip(td, dense["q_ref"], dense["qd_ref"], dense["tau_ref_foot"]):
+            f.addPoint(t, tau[j] + kp * q[i] + kv * qd[i])
+        ctrl.prescribeControlForActuator("tau_" + n, f)
+        fb = osim.ExpressionBasedCoordinateForce(n, "-%r*q-%r*qdot" % (kp, kv))
+        fb.setName("feedback_" + n)
+        model.addForce(fb)
+    model.addController(ctrl)
+    for lim in st["limits"]:
+        clf = osim.CoordinateLimitForce(
+            lim["coordinate"],
+            lim["upper_limit_deg"],
+            lim["stiffness_n_m_per_deg"],
+            lim["lower_limit_deg"],
+            lim["stiffness_n_m_per_deg"],
+            lim["damping_n_m_s_per_deg"],
+            lim["transition_deg"],
+        )
+        clf.setName("limit_" + lim["coordinate"])
+        model.addForce(clf)
+    # Contact.
+    con = st["contact"]
+    floor = osim.ContactHalfSpace(
+        osim.Vec3(0, con["ground_level_m"], 0),
+        osim.Vec3(0, 0, -math.pi / 2),
+        model.getGround(),
+        "floor",
+    )
+    model.addContactGeometry(floor)
+    bodies = model.getBodySet()
+    for s in con["spheres"]:
+        loc = s["location_m"]
+        sph = osim.ContactSphere(
+            s["radius_m"], osim.Vec3(loc[0], loc[1], loc[2]), bodies.get(s["body"]), s["name"]
+        )
+        model.addContactGeometry(sph)
+        ssf = osim.SmoothSphereHalfSpaceForce("force_" + s["name"], sph, floor)
+        ssf.set_stiffness(s["stiffness_pa"])
+        ssf.set_dissipation(con["dissipation_s_per_m"])
+        ssf.set_static_friction(con["static_friction"])
+        ssf.set_dynamic_friction(con["dynamic_friction"])
+        ssf.set_viscous_friction(con["viscous_friction"])
+        ssf.set_transition_velocity(con["transition_velocity_m_per_s"])
+        ssf.set_constant_contact_force(con["constant_contact_force"])
+        ssf.set_hertz_smoothing(con["hertz_smoothing"])
+        ssf.set_hunt_crossley_smoothing(con["hunt_crossley_smoothing"])
+        model.addForce(ssf)
+    model.finalizeConnections()
+    state = model.initSystem()
+    return model, state
+
+
+def main(case, end_time=None):
+    with open(os.path.join(case, "stance.json")) as f:
+        st = json.load(f)
+    t0 = time.perf_counter()
+    model, state = build(case, st)
+    names = st["coordinates"]
+    cs = model.getCoordinateSet()
+    fr = st["frames"]
+    q0, u0 = fr["q_ref"][0], fr["qd_ref"][0]
+    for n, q, u in zip(names, q0, u0):
+        c = cs.get(n)
+        c.setValue(state, float(q), False)
+        c.setSpeedValue(state, float(u))
+    state.setTime(0.0)
+    model.realizeVelocity(state)
+    integ = st["integrator"]
+    manager = osim.Manager(model)
+    method = getattr(osim.Manager, "IntegratorMethod_" + integ["method"])
+    manager.setIntegratorMethod(method)
+    manager.setIntegratorAccuracy(integ["accuracy"])
+    manager.initialize(state)
+    init_s = time.perf_counter() - t0
+    end = float(end_time) if end_time is not None else st["end_time_s"]
+    times = [t for t in fr["t"] if t <= end + 1e-12]
+    traj = [[0.0] + [cs.get(n).getValue(state) for n in names]]
+    t1 = time.perf_counter()
+    for t in times[1:]:
+        state = manager.integrate(t)
+        traj.append([t] + [cs.get(n).getValue(state) for n in names])
+    run_s = time.perf_counter() - t1
+    steps = None
+    try:
+        steps = manager.getIntegrator().getNumStepsTaken()
+    except Exception:
+        pass
+    with open(os.path.join(case, "opensim_q.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["time"] + names)
+        for r in traj:
+            w.writerow(["%.17g" % x for x in r])
+    rms = {}
+    for n in st["foot"]:
+        i = names.index(n)
+        sq = [(row[1 + i] - fr["q_ref"][k][i]) ** 2 for k, row in enumerate(traj)]
+        rms[n] = math.degrees(math.sqrt(sum(sq) / len(sq)))
+    print(
+        json.dumps(
+            {
+                "opensim_stance_s": run_s,
+                "init_s": init_s,
+                "steps": steps,
+                "frames": len(traj),
+                "end_time_s": times[-1],
+                "rms_vs_reference_deg": rms,
+                "accuracy": integ["accuracy"],
+                "integrator": integ["method"],
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    if len(sys.argv) not in (2, 3):
+        raise SystemExit(__doc__)
+    main(sys.argv[1], sys.argv[2] if len(sys.argv) == 3 else None)

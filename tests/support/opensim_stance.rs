@@ -1,0 +1,85 @@
+//! Runs tests/python/opensim_stance.py on a case written by
+//! `podokin::insoles::opensim::write_case` (shared by
+//! tests/insoles_opensim.rs and benches/dynamics.rs).
+
+use std::path::Path;
+use std::process::Command;
+
+/// What the script printed, and its trajectory.
+pub struct OpensimStance {
+    /// The script's JSON line.
+    pub report: serde_json::Value,
+    /// q per frame (podokin's coordinate order), from opensim_q.csv.
+    pub q: Vec<Vec<f64>>,
+}
+
+/// The reference python without panicking: `Err(reason)` when it cannot be
+/// had (PODOKIN_SKIP_PYTHON=1, ensure_venv.sh failing).
+pub fn find_python() -> Result<String, String> {
+    if std::env::var("PODOKIN_SKIP_PYTHON").as_deref() == Ok("1") {
+        return Err("PODOKIN_SKIP_PYTHON=1".into());
+    }
+    if let Ok(p) = std::env::var("PODOKIN_PYTHON") {
+        return Ok(p);
+    }
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/ensure_venv.sh");
+    let out = Command::new("bash")
+        .arg(script)
+        .output()
+        .map_err(|e| format!("cannot run ensure_venv.sh: {e}"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "ensure_venv.sh failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    let path = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .last()
+        .unwrap_or("")
+        .trim()
+        .to_string();
+    if path.is_empty() {
+        return Err("ensure_venv.sh printed no python path".into());
+    }
+    Ok(path)
+}
+
+/// Runs the script on `dir` (optionally only up to `end_time_s`).
+pub fn run(python: &str, dir: &Path, end_time_s: Option<f64>) -> Result<OpensimStance, String> {
+    let mut cmd = Command::new(python);
+    cmd.arg(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/python/opensim_stance.py"
+    ))
+    .arg(dir);
+    if let Some(t) = end_time_s {
+        cmd.arg(format!("{t}"));
+    }
+    let out = cmd
+        .output()
+        .map_err(|e| format!("cannot run {python}: {e}"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "opensim_stance.py failed: {}\n{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout
+        .lines()
+        .rev()
+        .find(|l| l.trim_start().starts_with('{'))
+        .ok_or_else(|| format!("no JSON line in the output: {stdout}"))?;
+    let report: serde_json::Value =
+        serde_json::from_str(line).map_err(|e| format!("bad JSON line {line}: {e}"))?;
+    let text = std::fs::read_to_string(dir.join("opensim_q.csv"))
+        .map_err(|e| format!("opensim_q.csv: {e}"))?;
+    let mut q = Vec::new();
+    for l in text.lines().skip(1) {
+        let row: Result<Vec<f64>, _> = l.split(',').skip(1).map(|x| x.trim().parse::<f64>()).collect();
+        q.push(row.map_err(|e| format!("opensim_q.csv: {e}"))?);
+    }
+    Ok(OpensimStance { report, q })
+}

@@ -1,7 +1,9 @@
 //! Dynamics benchmarks (harness = false): one stance simulation, the
 //! 70-run thesis-69 sweep on this machine's cores, replay RMS, and the
 //! directions of effect found. `cargo bench --no-default-features --bench dynamics`.
-//! `PODOKIN_BENCH_SWEEP=0` stops after the one stance simulation.
+//! `PODOKIN_BENCH_SWEEP=0` stops after the one stance simulation (and
+//! OpenSim's replay of it: `PODOKIN_SKIP_PYTHON=1` skips that,
+//! `PODOKIN_OSIM_CASE_DIR=DIR` keeps its case in DIR).
 
 use podokin::dynamics::LigamentParameters;
 use podokin::insoles::{
@@ -116,14 +118,11 @@ fn opensim_comparison(
     pred: &Prediction<'_>,
     podokin_stance: Option<&(f64, Vec<Vec<f64>>)>,
 ) {
-    let python = match opensim_stance::find_python() {
-        Ok(p) => p,
-        Err(why) => {
-            println!("OpenSim stance timing skipped: {why}");
-            return;
-        }
-    };
-    let dir = std::env::temp_dir().join(format!("podokin-bench-osim-{}", std::process::id()));
+    // PODOKIN_OSIM_CASE_DIR keeps the case (and OpenSim's trajectory) there.
+    let keep = std::env::var_os("PODOKIN_OSIM_CASE_DIR").map(std::path::PathBuf::from);
+    let dir = keep.clone().unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("podokin-bench-osim-{}", std::process::id()))
+    });
     let case = match podokin::insoles::opensim::write_case(
         pred,
         None,
@@ -149,14 +148,46 @@ fn opensim_comparison(
     );
     for e in &fit.ellipsoids {
         println!(
-            "  {:?}: {} spheres, E {:.3e} Pa{}, RMS {:.1} N of peak {:.1} N",
+            "  {:?}: {} spheres, E {} Pa ({} at the fitted mean), RMS {:.1} N of peak {:.1} N",
             e.region,
             e.spheres,
-            e.stiffness_pa,
-            if e.fallback { " (fallback)" } else { "" },
+            e.stiffness_pa
+                .iter()
+                .map(|v| format!("{v:.3e}"))
+                .collect::<Vec<_>>()
+                .join(" "),
+            e.fallback_spheres,
             e.rms_n,
             e.peak_n
         );
+    }
+    let python = match opensim_stance::find_python() {
+        Ok(p) => p,
+        Err(why) => {
+            println!("OpenSim stance timing skipped: {why}");
+            if keep.is_none() {
+                let _ = std::fs::remove_dir_all(&dir);
+            }
+            return;
+        }
+    };
+    match opensim_stance::check(&python, &dir) {
+        Ok(chk) => {
+            println!("OpenSim model check at the reference states (generalised forces, OpenSim - podokin, RMS over frames):");
+            for c in 6..model.coordinate_count() {
+                let n = &model.coordinates()[c].name;
+                println!(
+                    "  {:<18} contact {:.3} N m (podokin peak {:.1} N m), all else {:.2e} N m",
+                    n,
+                    chk["contact_rms_n_m"][n].as_f64().unwrap_or(f64::NAN),
+                    chk["podokin_contact_peak_n_m"][n]
+                        .as_f64()
+                        .unwrap_or(f64::NAN),
+                    chk["other_rms_n_m"][n].as_f64().unwrap_or(f64::NAN)
+                );
+            }
+        }
+        Err(e) => println!("OpenSim model check failed: {e}"),
     }
     match opensim_stance::run(&python, &dir, None) {
         Ok(os) => {
@@ -201,5 +232,7 @@ fn opensim_comparison(
         }
         Err(e) => println!("OpenSim stance simulation failed: {e}"),
     }
-    let _ = std::fs::remove_dir_all(&dir);
+    if keep.is_none() {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

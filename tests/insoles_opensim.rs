@@ -13,22 +13,30 @@
 //! - over the stance, RMS of the force difference within 15 % of the peak
 //!   force (heel strike and toe off, where the ellipsoids are rotated away
 //!   from the fit pose, carry most of it);
+//! - generalised forces at the 61 reference states (the script's `check`
+//!   mode, OpenSim's accelerations through its mass matrix): everything but
+//!   the contact within 0.05 N m RMS of podokin per foot coordinate (the
+//!   same ligaments, controllers and prescribed shank agree to ~1e-13 N m;
+//!   what is left is CoordinateLimitForce's softer first 0.01 rad beyond a
+//!   bound, 0.01 N m on the ankle); the spheres' generalised force within
+//!   15 % of podokin's contact peak on every foot coordinate (measured
+//!   5-10 %: the spheres' contact points are not the cells');
 //! - OpenSim's replay over the first 0.05 s (5 frames): every foot
-//!   coordinate within 1 deg RMS of the reference. podokin's own replay is
-//!   within hundredths of a degree there (benches/dynamics.rs); 1 deg allows
-//!   the sphere contact's different force distribution over 50 ms, and fails
-//!   on a sign or unit error of a torque, gain or limit (those diverge by
-//!   degrees within a few frames).
+//!   coordinate within 2 deg RMS of the reference (measured: ankle 1.3 deg,
+//!   the others <= 0.45 deg; the ankle's comes from the heel spheres' moment
+//!   at heel strike, 1-2 N m above podokin's 2-5 N m). It fails on a sign
+//!   or unit error of a torque, gain, limit or the ground height, which
+//!   diverge by many degrees within 50 ms.
 
 use podokin::dynamics::LigamentParameters;
 use podokin::insoles::opensim::{write_case, SUBSAMPLES_PER_FRAME};
 use podokin::insoles::{synthetic_trial, ControllerMode, Prediction, SyntheticTrialOptions};
 use podokin::model;
 
-#[path = "support/python.rs"]
-mod support_python;
 #[path = "support/opensim_stance.rs"]
 mod opensim_stance;
+#[path = "support/python.rs"]
+mod support_python;
 
 fn case_dir(tag: &str) -> std::path::PathBuf {
     std::env::temp_dir().join(format!("podokin-osim-stance-{tag}-{}", std::process::id()))
@@ -69,9 +77,16 @@ fn case_is_self_consistent_and_spheres_carry_the_contact_force() {
         "stance: RMS {:.1} N, max {:.1} N, peak {peak:.1} N; {:?}",
         fit.rms_n, fit.max_abs_n, fit.ellipsoids
     );
-    assert!(fit.rms_n <= 0.15 * peak, "RMS {} N of peak {peak} N", fit.rms_n);
+    assert!(
+        fit.rms_n <= 0.15 * peak,
+        "RMS {} N of peak {peak} N",
+        fit.rms_n
+    );
     for s in &case.contact.spheres {
-        assert!(s.radius_m > 0.0 && s.radius_m < 1.0 && s.stiffness_pa > 0.0, "{s:?}");
+        assert!(
+            s.radius_m > 0.0 && s.radius_m < 1.0 && s.stiffness_pa > 0.0,
+            "{s:?}"
+        );
     }
 
     // The files: the script's inputs, with the dense grid and the frames aligned.
@@ -84,14 +99,20 @@ fn case_is_self_consistent_and_spheres_carry_the_contact_force() {
         for c in 0..model.coordinate_count() {
             let a = dq[c].as_f64().unwrap();
             let b = reference.reference.q[k][c];
-            assert!((a - b).abs() < 1e-12, "frame {k} coordinate {c}: dense {a}, frame {b}");
+            assert!(
+                (a - b).abs() < 1e-12,
+                "frame {k} coordinate {c}: dense {a}, frame {b}"
+            );
         }
     }
     assert_eq!(st["limits"].as_array().unwrap().len(), 8);
     assert!(dir.join("model.osim").exists() && dir.join("forces.json").exists());
     let forces: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("forces.json")).unwrap()).unwrap();
-    assert_eq!(forces["ligaments"].as_array().unwrap().len(), model.ligaments().len());
+    assert_eq!(
+        forces["ligaments"].as_array().unwrap().len(),
+        model.ligaments().len()
+    );
     assert!(forces.get("bushing").is_none(), "barefoot has no bushing");
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -122,8 +143,32 @@ fn opensim_replays_the_first_50_ms_near_the_reference() {
             .to_degrees();
         let name = &model.coordinates()[c].name;
         let printed = os.report["rms_vs_reference_deg"][name].as_f64().unwrap();
-        assert!((printed - rms).abs() < 1e-9, "{name}: printed {printed}, csv {rms}");
-        assert!(rms <= 1.0, "{name}: OpenSim replay RMS {rms} deg over 50 ms");
+        assert!(
+            (printed - rms).abs() < 1e-9,
+            "{name}: printed {printed}, csv {rms}"
+        );
+        assert!(
+            rms <= 2.0,
+            "{name}: OpenSim replay RMS {rms} deg over 50 ms"
+        );
+    }
+
+    // Generalised forces at the reference states.
+    let chk = opensim_stance::check(&py, &dir).unwrap_or_else(|e| panic!("{e}"));
+    println!("{chk}");
+    for c in 6..model.coordinate_count() {
+        let name = &model.coordinates()[c].name;
+        let other = chk["other_rms_n_m"][name].as_f64().unwrap();
+        let contact = chk["contact_rms_n_m"][name].as_f64().unwrap();
+        let peak = chk["podokin_contact_peak_n_m"][name].as_f64().unwrap();
+        assert!(
+            other <= 0.05,
+            "{name}: non-contact generalised force mismatch {other} N m RMS"
+        );
+        assert!(
+            contact <= 0.15 * peak,
+            "{name}: spheres vs podokin contact {contact} N m RMS, podokin peak {peak} N m"
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -65,7 +65,7 @@
 //! The fit:
 //! 1. **Stations**: per ellipsoid, its longest semi-axis among those within
 //!    45 deg of horizontal at the fit pose (the frame nearest 50 % stance,
-//!    as the contact placement of SCIENCE.md 4.5); [`SPHERES_PER_ELLIPSOID`]
+//!    foot flat, as the contact placement of SCIENCE.md 4.5); [`SPHERES_PER_ELLIPSOID`]
 //!    stations on it at `s = -f a, 0, +f a` ([`STATION_FRACTION`] f) (one at
 //!    the centre when the ellipsoid is nearly round, longest / shortest
 //!    semi-axis < [`ROUND_RATIO`]).
@@ -75,13 +75,17 @@
 //!    `1/sqrt(K)` at S (`K = 1 / (a b c |D^-2 x'|^2)^2`, x' = S in the
 //!    ellipsoid's axes, D = diag(a, b, c)), its centre `S + r up`, so its
 //!    lowest point at the fit pose is S, the ellipsoid's surface point.
-//! 3. **Stiffness**: one E per ellipsoid, the linear least-squares fit of
-//!    the spheres' vertical force (the OpenSim formula above, with the
-//!    Hunt-Crossley factor at the reference velocities) to podokin's
-//!    vertical force of that ellipsoid (its cells' `p A`, same damping) over
-//!    every reference frame (F is linear in E). An ellipsoid that never
-//!    touches (no force, no indentation) gets the mean E of the others.
-//!    The sum over ellipsoids is compared with the reference's
+//! 3. **Stiffness**: one E per sphere, per ellipsoid the non-negative
+//!    linear least-squares fit of its spheres' vertical force (the OpenSim
+//!    formula above, with the Hunt-Crossley factor at the reference
+//!    velocities; F is linear in E) to podokin's vertical force of that
+//!    ellipsoid (its cells' `p A`, same damping) and to that force's two
+//!    horizontal moments about the ellipsoid centre's vertical line
+//!    (divided by the longest semi-axis, so all rows are in N), over every
+//!    reference frame: the spheres carry the same load at the same centre
+//!    of pressure as far as they can. A sphere that never touches, or that
+//!    the non-negativity drops, gets the mean E of the fitted spheres. The
+//!    sum over ellipsoids is compared with the reference's
 //!    `contact_force_n` in [`SphereFitReport`].
 //! 4. **Dissipation**: `c_OpenSim = 2/3 c_podokin` (OpenSim's factor is
 //!    `1 + 3/2 c v`, podokin's `1 + c d'`): the same factor for a given
@@ -105,8 +109,9 @@
 //! delta^1.5 per sphere, the foundation's like d^2 per ellipsoid (a
 //! paraboloid cap of volume pi sqrt(R1 R2) d^2), so the fit is exact only on
 //! average over stance; the spheres sit where the ellipsoid's lowest points
-//! are at 50 % stance, so at heel strike and toe off (ellipsoid rotated)
-//! their contact points differ from the ellipsoid's; the half-space is
+//! are at 50 % stance, so elsewhere (ellipsoid rotated, as at heel strike
+//! and toe off) their contact points differ from the ellipsoid's rolling
+//! contact; the half-space is
 //! unbounded, the foundation acts on the plate's cells only.
 //!
 //! Units: SI throughout (m, s, N, Pa, rad), except the CoordinateLimitForce
@@ -193,8 +198,8 @@ pub struct SphereContact {
 /// Figures of the sphere fit over the reference frames.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SphereFitReport {
-    /// Frame used for the sphere placement (nearest 50 % stance).
-    pub fit_frame: usize,
+    /// Frame used for each ellipsoid's sphere placement (nearest 50 % stance).
+    pub fit_frames: Vec<usize>,
     /// podokin's vertical contact force per frame (the reference's `contact_force_n`), N.
     pub podokin_force_n: Vec<f64>,
     /// The spheres' vertical force per frame at the same states, N.
@@ -205,7 +210,7 @@ pub struct SphereFitReport {
     pub rms_n: f64,
     /// Largest absolute difference, N.
     pub max_abs_n: f64,
-    /// Per ellipsoid: region, spheres, E (Pa), RMS of its own force difference (N).
+    /// Per ellipsoid: region, spheres, E per sphere (Pa), RMS of its own force difference (N).
     pub ellipsoids: Vec<EllipsoidFit>,
 }
 
@@ -216,10 +221,11 @@ pub struct EllipsoidFit {
     pub region: Region,
     /// Spheres placed.
     pub spheres: usize,
-    /// Fitted E, Pa.
-    pub stiffness_pa: f64,
-    /// Whether E fell back to the others' mean (never touched).
-    pub fallback: bool,
+    /// Fitted E per sphere, Pa.
+    pub stiffness_pa: Vec<f64>,
+    /// Spheres whose E fell back to the mean of the fitted ones (never
+    /// touching in the reference, or dropped by the non-negativity).
+    pub fallback_spheres: usize,
     /// RMS over frames of (spheres - podokin) for this ellipsoid, N.
     pub rms_n: f64,
     /// Peak of podokin's force of this ellipsoid, N.
@@ -241,7 +247,9 @@ pub fn smooth_sphere_normal_force(
     let fh_pos = (4.0 / 3.0)
         * k
         * (r_m * k).sqrt()
-        * (delta_m * delta_m + CONSTANT_CONTACT_FORCE).sqrt().powf(1.5);
+        * (delta_m * delta_m + CONSTANT_CONTACT_FORCE)
+            .sqrt()
+            .powf(1.5);
     let fh = fh_pos * (0.5 + 0.5 * (HERTZ_SMOOTHING_PER_M * delta_m).tanh());
     if c_s_per_m > 0.0 {
         fh * (1.0 + 1.5 * c_s_per_m * v_m_per_s)
@@ -304,7 +312,11 @@ fn xyz(r: &UnitQuaternion<f64>) -> [f64; 3] {
     let m = r.to_rotation_matrix();
     let m = m.matrix();
     let b = m[(0, 2)].clamp(-1.0, 1.0).asin();
-    [(-m[(1, 2)]).atan2(m[(2, 2)]), b, (-m[(0, 1)]).atan2(m[(0, 0)])]
+    [
+        (-m[(1, 2)]).atan2(m[(2, 2)]),
+        b,
+        (-m[(0, 1)]).atan2(m[(0, 0)]),
+    ]
 }
 
 /// `forces.json` of `tests/python/opensim_dynamics.py`: coordinates (podokin
@@ -371,11 +383,31 @@ fn hermite_at(r: &Reference, t: f64, q: &mut [f64], qd: &mut [f64], qdd: &mut [f
     let k = ((t / dt).floor().max(0.0) as usize).min(nf - 2);
     let sx = ((t / dt) - k as f64).clamp(0.0, 1.0);
     let (s2, s3) = (sx * sx, sx * sx * sx);
-    let h = [2.0 * s3 - 3.0 * s2 + 1.0, s3 - 2.0 * s2 + sx, -2.0 * s3 + 3.0 * s2, s3 - s2];
-    let hd = [6.0 * s2 - 6.0 * sx, 3.0 * s2 - 4.0 * sx + 1.0, -6.0 * s2 + 6.0 * sx, 3.0 * s2 - 2.0 * sx];
-    let hdd = [12.0 * sx - 6.0, 6.0 * sx - 4.0, -12.0 * sx + 6.0, 6.0 * sx - 2.0];
+    let h = [
+        2.0 * s3 - 3.0 * s2 + 1.0,
+        s3 - 2.0 * s2 + sx,
+        -2.0 * s3 + 3.0 * s2,
+        s3 - s2,
+    ];
+    let hd = [
+        6.0 * s2 - 6.0 * sx,
+        3.0 * s2 - 4.0 * sx + 1.0,
+        -6.0 * s2 + 6.0 * sx,
+        3.0 * s2 - 2.0 * sx,
+    ];
+    let hdd = [
+        12.0 * sx - 6.0,
+        6.0 * sx - 4.0,
+        -12.0 * sx + 6.0,
+        6.0 * sx - 2.0,
+    ];
     for i in 0..q.len() {
-        let (a, va, b, vb) = (r.q[k][i], r.qdot[k][i] * dt, r.q[k + 1][i], r.qdot[k + 1][i] * dt);
+        let (a, va, b, vb) = (
+            r.q[k][i],
+            r.qdot[k][i] * dt,
+            r.q[k + 1][i],
+            r.qdot[k + 1][i] * dt,
+        );
         q[i] = h[0] * a + h[1] * va + h[2] * b + h[3] * vb;
         qd[i] = (hd[0] * a + hd[1] * va + hd[2] * b + hd[3] * vb) / dt;
         qdd[i] = (hdd[0] * a + hdd[1] * va + hdd[2] * b + hdd[3] * vb) / (dt * dt);
@@ -394,22 +426,79 @@ fn gaussian_radius(semi: &Vector3<f64>, x: &Vector3<f64>) -> f64 {
 }
 
 /// Places the spheres and fits their stiffness (module docs, Contact).
-pub fn fit_spheres(pred: &Prediction<'_>) -> Result<(SphereContact, SphereFitReport), PredictError> {
+pub fn fit_spheres(
+    pred: &Prediction<'_>,
+) -> Result<(SphereContact, SphereFitReport), PredictError> {
     let trial = pred.trial;
     let model = &trial.model;
     let r = &pred.reference.reference;
     let nf = r.q.len();
-    let fit_frame = nf / 2;
+    // podokin's per-ellipsoid vertical force and its moments, per frame.
+    let ne = trial.contact.ellipsoids.len();
+    let nb = model.bodies().len();
     let mut ws = DynamicsWorkspace::new(model);
-    ws.update(model, &r.q[fit_frame], &r.qdot[fit_frame])?;
+    let mut cws = ContactWorkspace::new(&trial.contact, &trial.plate, nb);
+    let mut poses = vec![Isometry3::identity(); nb];
+    let mut twists = vec![[0.0; 6]; nb];
+    let area = trial.plate.cell_area_m2();
+    let mut pod = vec![vec![0.0; nf]; ne];
+    // Per ellipsoid and frame: podokin's moment of its vertical cell forces
+    // about the ellipsoid centre's vertical line, (x, z) components, N m.
+    let mut pod_m = vec![vec![[0.0; 2]; nf]; ne];
+    let mut centres = vec![vec![Vector3::zeros(); ne]; nf];
+    for i in 0..nf {
+        ws.update(model, &r.q[i], &r.qdot[i])?;
+        for b in 0..nb {
+            let id = BodyId(b);
+            let (Some(x), Some(v)) = (ws.body_to_world(id), ws.body_velocity(id)) else {
+                return Err(PredictError::Dynamics(
+                    crate::dynamics::DynamicsError::ModelMismatch,
+                ));
+            };
+            poses[b] = *x;
+            let w = Vector3::new(v[0], v[1], v[2]);
+            let vo = Vector3::new(v[3], v[4], v[5]) + w.cross(&x.translation.vector);
+            twists[b] = [w.x, w.y, w.z, vo.x, vo.y, vo.z];
+        }
+        evaluate(
+            &trial.contact,
+            &trial.plate,
+            &poses,
+            trial.ground_height_m,
+            Some(&twists),
+            &mut cws,
+        )
+        .map_err(|e| PredictError::Contact(e.to_string()))?;
+        for (ei, e) in trial.contact.ellipsoids.iter().enumerate() {
+            centres[i][ei] = poses[e.body.0]
+                .transform_point(&Point3::from(e.centre_in_body_m))
+                .coords;
+        }
+        for smp in cws.samples() {
+            if smp.pressure_pa > 0.0 {
+                let f = smp.pressure_pa * area;
+                pod[smp.ellipsoid][i] += f;
+                if let Some(cell) = trial.plate.cell_lab_m(smp.cell) {
+                    let c = centres[i][smp.ellipsoid];
+                    pod_m[smp.ellipsoid][i][0] += f * (cell.x - c.x);
+                    pod_m[smp.ellipsoid][i][1] += f * (cell.z - c.z);
+                }
+            }
+        }
+    }
+    // Placement frame: 50 % stance, foot flat (the contact placement's frame,
+    // SCIENCE.md 4.5). Placing each ellipsoid's spheres at its own peak-load
+    // frame was tried: the toes' fit got worse (75 N RMS against 25 N).
+    let fit_frames: Vec<usize> = vec![nf / 2; ne];
     let ground_level_m = trial.plate.surface_height_m() + trial.ground_height_m;
     let mut spheres = Vec::new();
     let mut per_ellipsoid = Vec::new();
     for (ei, e) in trial.contact.ellipsoids.iter().enumerate() {
+        ws.update(model, &r.q[fit_frames[ei]], &r.qdot[fit_frames[ei]])?;
         let b = BodyId(e.body.0);
-        let x = ws
-            .body_to_world(b)
-            .ok_or(PredictError::Dynamics(crate::dynamics::DynamicsError::ModelMismatch))?;
+        let x = ws.body_to_world(b).ok_or(PredictError::Dynamics(
+            crate::dynamics::DynamicsError::ModelMismatch,
+        ))?;
         let up = x.rotation.inverse() * Vector3::y();
         let rm: Matrix3<f64> = *e.axes_in_body.matrix();
         let semi = e.semi_axes_m;
@@ -481,82 +570,115 @@ pub fn fit_spheres(pred: &Prediction<'_>) -> Result<(SphereContact, SphereFitRep
         hunt_crossley_smoothing: HUNT_CROSSLEY_SMOOTHING_S_PER_M,
     };
 
-    // podokin's per-ellipsoid vertical force and the spheres' per unit E, per frame.
-    let ne = trial.contact.ellipsoids.len();
-    let nb = model.bodies().len();
-    let mut cws = ContactWorkspace::new(&trial.contact, &trial.plate, nb);
-    let mut poses = vec![Isometry3::identity(); nb];
-    let mut twists = vec![[0.0; 6]; nb];
-    let area = trial.plate.cell_area_m2();
-    let mut pod = vec![vec![0.0; nf]; ne];
-    let mut unit = vec![vec![0.0; nf]; ne];
+    // The spheres' vertical force per unit E and lever arm (x, z) from the
+    // ellipsoid centre's vertical line, per sphere and frame.
+    let ns = contact.spheres.len();
+    let mut unit = vec![vec![0.0; nf]; ns];
+    let mut arm = vec![vec![[0.0; 2]; nf]; ns];
     for i in 0..nf {
         ws.update(model, &r.q[i], &r.qdot[i])?;
-        for b in 0..nb {
-            let id = BodyId(b);
-            let (Some(x), Some(v)) = (ws.body_to_world(id), ws.body_velocity(id)) else {
-                return Err(PredictError::Dynamics(crate::dynamics::DynamicsError::ModelMismatch));
-            };
-            poses[b] = *x;
-            let w = Vector3::new(v[0], v[1], v[2]);
-            let vo = Vector3::new(v[3], v[4], v[5]) + w.cross(&x.translation.vector);
-            twists[b] = [w.x, w.y, w.z, vo.x, vo.y, vo.z];
-        }
-        evaluate(
-            &trial.contact,
-            &trial.plate,
-            &poses,
-            trial.ground_height_m,
-            Some(&twists),
-            &mut cws,
-        )
-        .map_err(|e| PredictError::Contact(e.to_string()))?;
-        for s in cws.samples() {
-            if s.pressure_pa > 0.0 {
-                pod[s.ellipsoid][i] += s.pressure_pa * area;
-            }
-        }
-        for (ei, (_, range)) in per_ellipsoid.iter().enumerate() {
-            for si in range.clone() {
-                unit[ei][i] += contact
-                    .sphere_vertical(model, &ws, si, 1.0)
-                    .ok_or_else(|| PredictError::Model("sphere body".into()))?;
-            }
+        for si in 0..ns {
+            unit[si][i] = contact
+                .sphere_vertical(model, &ws, si, 1.0)
+                .ok_or_else(|| PredictError::Model("sphere body".into()))?;
+            let sp = &contact.spheres[si];
+            let b = body_id(model, &sp.body)
+                .ok_or_else(|| PredictError::Model("sphere body".into()))?;
+            let x = ws.body_to_world(b).ok_or(PredictError::Dynamics(
+                crate::dynamics::DynamicsError::ModelMismatch,
+            ))?;
+            let p = x.transform_point(&Point3::from(Vector3::from(sp.location_m)));
+            let c = centres[i][sp.ellipsoid];
+            arm[si][i] = [p.x - c.x, p.z - c.z];
         }
     }
-    let mut fits = Vec::with_capacity(ne);
-    let mut es = vec![None::<f64>; ne];
-    for ei in 0..ne {
-        let gg: f64 = unit[ei].iter().map(|g| g * g).sum();
-        let gf: f64 = unit[ei].iter().zip(&pod[ei]).map(|(g, f)| g * f).sum();
-        if gg > 0.0 && gf > 0.0 {
-            es[ei] = Some(gf / gg);
+    // Per ellipsoid: non-negative least squares of its spheres' stiffnesses
+    // on the rows F(t), M_x(t)/L, M_z(t)/L (L its longest semi-axis, so
+    // every row is in N).
+    let mut es: Vec<Option<f64>> = vec![None; ns];
+    for (ei, (_, range)) in per_ellipsoid.iter().enumerate() {
+        let l = trial.contact.ellipsoids[ei].semi_axes_m.max();
+        let cols: Vec<usize> = range.clone().collect();
+        let row = |si: usize, i: usize| -> [f64; 3] {
+            let g = unit[si][i];
+            [g, g * arm[si][i][0] / l, g * arm[si][i][1] / l]
+        };
+        let rhs = |i: usize| -> [f64; 3] { [pod[ei][i], pod_m[ei][i][0] / l, pod_m[ei][i][1] / l] };
+        let mut active: Vec<usize> = cols
+            .iter()
+            .copied()
+            .filter(|&si| unit[si].iter().any(|g| *g > 0.0))
+            .collect();
+        // Active-set NNLS: solve on the active columns, drop the most
+        // negative, repeat (at most SPHERES_PER_ELLIPSOID columns).
+        while !active.is_empty() {
+            let na = active.len();
+            let mut ata = nalgebra::DMatrix::<f64>::zeros(na, na);
+            let mut atb = nalgebra::DVector::<f64>::zeros(na);
+            for i in 0..nf {
+                let b = rhs(i);
+                let rows: Vec<[f64; 3]> = active.iter().map(|&si| row(si, i)).collect();
+                for a in 0..na {
+                    for c in 0..na {
+                        ata[(a, c)] += (0..3).map(|k| rows[a][k] * rows[c][k]).sum::<f64>();
+                    }
+                    atb[a] += (0..3).map(|k| rows[a][k] * b[k]).sum::<f64>();
+                }
+            }
+            let Some(x) = ata.clone().lu().solve(&atb) else {
+                active.pop();
+                continue;
+            };
+            let (worst, min) = x
+                .iter()
+                .enumerate()
+                .fold(
+                    (0, f64::INFINITY),
+                    |acc, (k, v)| if *v < acc.1 { (k, *v) } else { acc },
+                );
+            if min > 0.0 {
+                for (k, &si) in active.iter().enumerate() {
+                    es[si] = Some(x[k]);
+                }
+                break;
+            }
+            active.remove(worst);
         }
     }
     let known: Vec<f64> = es.iter().flatten().copied().collect();
     if known.is_empty() {
         return Err(PredictError::Contact(
-            "no ellipsoid touches the ground over the reference".into(),
+            "no sphere touches the ground over the reference".into(),
         ));
     }
     let mean_e = known.iter().sum::<f64>() / known.len() as f64;
+    let mut fits = Vec::with_capacity(ne);
     let mut sphere_force = vec![0.0; nf];
     for (ei, (region, range)) in per_ellipsoid.iter().enumerate() {
-        let e = es[ei].unwrap_or(mean_e);
-        for si in range.clone() {
-            contact.spheres[si].stiffness_pa = e;
-        }
         let mut sq = 0.0;
+        let mut stiff = Vec::with_capacity(range.len());
+        let mut fallback = 0;
+        for si in range.clone() {
+            let e = es[si].unwrap_or_else(|| {
+                fallback += 1;
+                mean_e
+            });
+            contact.spheres[si].stiffness_pa = e;
+            stiff.push(e);
+        }
         for i in 0..nf {
-            let f = e * unit[ei][i];
+            let f: f64 = range
+                .clone()
+                .map(|si| contact.spheres[si].stiffness_pa * unit[si][i])
+                .sum();
             sphere_force[i] += f;
             sq += (f - pod[ei][i]).powi(2);
         }
         fits.push(EllipsoidFit {
             region: *region,
             spheres: range.len(),
-            stiffness_pa: e,
-            fallback: es[ei].is_none(),
+            stiffness_pa: stiff,
+            fallback_spheres: fallback,
             rms_n: (sq / nf as f64).sqrt(),
             peak_n: pod[ei].iter().cloned().fold(0.0, f64::max),
         });
@@ -568,7 +690,7 @@ pub fn fit_spheres(pred: &Prediction<'_>) -> Result<(SphereContact, SphereFitRep
         .map(|(a, b)| a - b)
         .collect();
     let report = SphereFitReport {
-        fit_frame,
+        fit_frames,
         rms_n: (diffs.iter().map(|d| d * d).sum::<f64>() / nf as f64).sqrt(),
         max_abs_n: diffs.iter().map(|d| d.abs()).fold(0.0, f64::max),
         podokin_force_n,
@@ -696,6 +818,7 @@ pub fn write_case(
     );
     let m = SUBSAMPLES_PER_FRAME.max(1);
     let (mut td, mut qdn, mut qddn, mut taud) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut qdddn = Vec::new();
     for k in 0..nf - 1 {
         for j in 0..m {
             let t = (k as f64 + j as f64 / m as f64) * dt;
@@ -708,7 +831,12 @@ pub fn write_case(
             td.push(t);
             qdn.push(q.clone());
             qddn.push(qd.clone());
-            taud.push((SHANK_COORDINATES..n).map(|i| tau[i] - passive[i]).collect::<Vec<f64>>());
+            qdddn.push(qdd.clone());
+            taud.push(
+                (SHANK_COORDINATES..n)
+                    .map(|i| tau[i] - passive[i])
+                    .collect::<Vec<f64>>(),
+            );
         }
     }
     // Last frame, end of the last piece.
@@ -721,7 +849,25 @@ pub fn write_case(
     td.push(stance_end);
     qdn.push(q.clone());
     qddn.push(qd.clone());
-    taud.push((SHANK_COORDINATES..n).map(|i| tau[i] - passive[i]).collect());
+    qdddn.push(qdd.clone());
+    taud.push(
+        (SHANK_COORDINATES..n)
+            .map(|i| tau[i] - passive[i])
+            .collect(),
+    );
+    // podokin's contact generalised forces on the foot coordinates at the
+    // frames' reference states (for the script's `check` mode).
+    let mut q_contact = Vec::with_capacity(nf);
+    let mut q_limits = Vec::with_capacity(nf);
+    for i in 0..nf {
+        ws_ref.update(model, &r.q[i], &r.qdot[i])?;
+        passive.iter_mut().for_each(|v| *v = 0.0);
+        contact_ref.add_generalized_forces(&ws_ref, &mut passive)?;
+        q_contact.push(passive[SHANK_COORDINATES..].to_vec());
+        passive.iter_mut().for_each(|v| *v = 0.0);
+        limits.add_generalized_forces(&r.q[i], &r.qdot[i], &mut passive);
+        q_limits.push(passive[SHANK_COORDINATES..].to_vec());
+    }
 
     let (contact, fit) = fit_spheres(pred)?;
     let names: Vec<String> = model.coordinates().iter().map(|c| c.name.clone()).collect();
@@ -736,8 +882,10 @@ pub fn write_case(
             "q_ref": r.q,
             "qd_ref": r.qdot,
             "tau_ref_foot": pred.reference.tau.iter().map(|t| t[SHANK_COORDINATES..].to_vec()).collect::<Vec<_>>(),
+            "contact_generalized_force_foot": q_contact,
+            "limit_generalized_force_foot": q_limits,
         },
-        "dense": {"t": td, "q_ref": qdn, "qd_ref": qddn, "tau_ref_foot": taud},
+        "dense": {"t": td, "q_ref": qdn, "qd_ref": qddn, "qdd_ref": qdddn, "tau_ref_foot": taud},
         "controllers": {"kp": controllers.kp, "kv": controllers.kv},
         "limits": limit_specs,
         "contact": contact,

@@ -1,7 +1,7 @@
 """OpenSim 4.6 replay of one podokin stance simulation (issue 6): its time
 and its accuracy against the reference, for the benchmark and the test.
 
-Usage: python opensim_stance.py CASE_DIR [END_TIME_S]
+Usage: python opensim_stance.py CASE_DIR [END_TIME_S | check]
 
 CASE_DIR is what podokin::insoles::opensim::write_case writes (its module
 docs describe every choice and mismatch):
@@ -167,6 +167,86 @@ def build(case, st):
     return model, state
 
 
+def check(case):
+    """Generalised-force check at the frames' reference states: OpenSim's
+    accelerations with and without the spheres, turned into foot-coordinate
+    forces with the mass matrix. Prints one JSON line with, per foot
+    coordinate, the RMS over frames of (OpenSim spheres - podokin contact)
+    and of everything else OpenSim does differently ("other": zero when
+    controllers, ligaments and the prescribed shank agree; the limit forces'
+    mismatch, CoordinateLimitForce's softer first 0.01 rad, shows here)."""
+    with open(os.path.join(case, "stance.json")) as f:
+        st = json.load(f)
+    model, state = build(case, st)
+    names = st["coordinates"]
+    cs = model.getCoordinateSet()
+    nq = len(names)
+    # Mobility index of each coordinate (as opensim_dynamics.py).
+    tree = [None] * nq
+    for n in names:
+        for m in names:
+            cs.get(m).setSpeedValue(state, 0.0)
+        cs.get(n).setSpeedValue(state, 1.0)
+        uvec = state.getU()
+        hits = [i for i in range(uvec.size()) if uvec.get(i) == 1.0]
+        tree[hits[0]] = n
+    spheres = [model.getForceSet().get("force_" + s["name"]) for s in st["contact"]["spheres"]]
+    fr, dense = st["frames"], st["dense"]
+    m = (len(dense["t"]) - 1) // (len(fr["t"]) - 1)
+    matter = model.getMatterSubsystem()
+    foot = [names.index(n) for n in st["foot"]]
+    sq_c = [0.0] * len(foot)
+    sq_o = [0.0] * len(foot)
+    peak_c = [0.0] * len(foot)
+    for k in range(len(fr["t"])):
+        state.setTime(fr["t"][k])
+        for n, q, u in zip(names, fr["q_ref"][k], fr["qd_ref"][k]):
+            cs.get(n).setValue(state, float(q), False)
+            cs.get(n).setSpeedValue(state, float(u))
+        qdd_ref = dense["qdd_ref"][k * m]
+        acc = {}
+        for on in (True, False):
+            for f in spheres:
+                f.setAppliesForce(state, on)
+            model.realizeAcceleration(state)
+            acc[on] = [cs.get(n).getAccelerationValue(state) for n in names]
+        for f in spheres:
+            f.setAppliesForce(state, True)
+        model.realizePosition(state)
+        M = osim.Matrix()
+        matter.calcM(state, M)
+
+        def mult(v):
+            out = [0.0] * nq
+            for a in range(nq):
+                out[names.index(tree[a])] = sum(
+                    M.get(a, b) * v[names.index(tree[b])] for b in range(nq)
+                )
+            return out
+
+        q_sph = mult([acc[True][i] - acc[False][i] for i in range(nq)])
+        other = mult([acc[False][i] - qdd_ref[i] for i in range(nq)])
+        for j, i in enumerate(foot):
+            pod = fr["contact_generalized_force_foot"][k][j]
+            d = q_sph[i] - pod
+            sq_c[j] += d * d
+            if os.environ.get("PODOKIN_OSIM_VERBOSE") == "1":
+                print("frame %d %s: spheres %.3f podokin %.3f N m" % (k, st["foot"][j], q_sph[i], pod), file=sys.stderr)
+            peak_c[j] = max(peak_c[j], abs(pod))
+            o = other[i] + pod - fr["limit_generalized_force_foot"][k][j]
+            sq_o[j] += o * o
+    nf = len(fr["t"])
+    print(
+        json.dumps(
+            {
+                "contact_rms_n_m": {n: math.sqrt(sq_c[j] / nf) for j, n in enumerate(st["foot"])},
+                "podokin_contact_peak_n_m": {n: peak_c[j] for j, n in enumerate(st["foot"])},
+                "other_rms_n_m": {n: math.sqrt(sq_o[j] / nf) for j, n in enumerate(st["foot"])},
+            }
+        )
+    )
+
+
 def main(case, end_time=None):
     with open(os.path.join(case, "stance.json")) as f:
         st = json.load(f)
@@ -197,11 +277,13 @@ def main(case, end_time=None):
         state = manager.integrate(t)
         traj.append([t] + [cs.get(n).getValue(state) for n in names])
     run_s = time.perf_counter() - t1
+    # The Manager records the state after every integrator step (the
+    # Python binding does not expose SimTK::Integrator::getNumStepsTaken).
     steps = None
     try:
-        steps = manager.getIntegrator().getNumStepsTaken()
-    except Exception:
-        pass
+        steps = manager.getStatesTable().getNumRows() - 1
+    except Exception as e:
+        print("steps unavailable: %s" % e, file=sys.stderr)
     with open(os.path.join(case, "opensim_q.csv"), "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["time"] + names)
@@ -231,4 +313,7 @@ def main(case, end_time=None):
 if __name__ == "__main__":
     if len(sys.argv) not in (2, 3):
         raise SystemExit(__doc__)
-    main(sys.argv[1], sys.argv[2] if len(sys.argv) == 3 else None)
+    if len(sys.argv) == 3 and sys.argv[2] == "check":
+        check(sys.argv[1])
+    else:
+        main(sys.argv[1], sys.argv[2] if len(sys.argv) == 3 else None)

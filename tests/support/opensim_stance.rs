@@ -13,6 +13,7 @@ pub struct OpensimStance {
     pub q: Vec<Vec<f64>>,
 }
 
+#[allow(dead_code)] // used by benches/dynamics.rs, not by every test that includes this file
 /// The reference python without panicking: `Err(reason)` when it cannot be
 /// had (PODOKIN_SKIP_PYTHON=1, ensure_venv.sh failing).
 pub fn find_python() -> Result<String, String> {
@@ -78,8 +79,40 @@ pub fn run(python: &str, dir: &Path, end_time_s: Option<f64>) -> Result<OpensimS
         .map_err(|e| format!("opensim_q.csv: {e}"))?;
     let mut q = Vec::new();
     for l in text.lines().skip(1) {
-        let row: Result<Vec<f64>, _> = l.split(',').skip(1).map(|x| x.trim().parse::<f64>()).collect();
+        let row: Result<Vec<f64>, _> = l
+            .split(',')
+            .skip(1)
+            .map(|x| x.trim().parse::<f64>())
+            .collect();
         q.push(row.map_err(|e| format!("opensim_q.csv: {e}"))?);
     }
     Ok(OpensimStance { report, q })
+}
+
+/// The script's `check` mode on `dir`: its JSON line (generalised forces
+/// at the reference states, OpenSim against podokin).
+#[allow(dead_code)] // used by benches/dynamics.rs and tests/insoles_opensim.rs
+pub fn check(python: &str, dir: &Path) -> Result<serde_json::Value, String> {
+    let out = Command::new(python)
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/python/opensim_stance.py"
+        ))
+        .arg(dir)
+        .arg("check")
+        .output()
+        .map_err(|e| format!("cannot run {python}: {e}"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "opensim_stance.py check failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout
+        .lines()
+        .rev()
+        .find(|l| l.trim_start().starts_with('{'))
+        .ok_or_else(|| format!("no JSON line in the output: {stdout}"))?;
+    serde_json::from_str(line).map_err(|e| format!("bad JSON line {line}: {e}"))
 }

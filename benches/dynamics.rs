@@ -148,7 +148,7 @@ fn opensim_comparison(
     );
     for e in &fit.ellipsoids {
         println!(
-            "  {:?}: {} spheres, E {} Pa ({} at the fitted mean), RMS {:.1} N of peak {:.1} N",
+            "  {:?}: {} spheres, E {} Pa ({} at the fitted mean, {} at 0), RMS {:.1} N of peak {:.1} N",
             e.region,
             e.spheres,
             e.stiffness_pa
@@ -157,6 +157,7 @@ fn opensim_comparison(
                 .collect::<Vec<_>>()
                 .join(" "),
             e.fallback_spheres,
+            e.zero_spheres,
             e.rms_n,
             e.peak_n
         );

@@ -9,10 +9,11 @@
 //! - the spheres' vertical force at the frame nearest 50 % stance within
 //!   10 % of podokin's: Hertz (delta^1.5 per sphere) against the
 //!   foundation's d^2 per ellipsoid fits on average only, but mid-stance is
-//!   where the spheres were placed (foot flat) and the force is large;
-//! - over the stance, RMS of the force difference within 15 % of the peak
-//!   force (heel strike and toe off, where the ellipsoids are rotated away
-//!   from the fit pose, carry most of it);
+//!   where the spheres were placed (foot flat) and the force is large
+//!   (measured 740 N against 770 N);
+//! - over the stance, RMS of the force difference within 8 % of the peak
+//!   force (measured 2.8 %: 21 N of 770 N; heel strike and toe off, where
+//!   the ellipsoids are rotated away from the fit pose, carry most of it);
 //! - generalised forces at the 61 reference states (the script's `check`
 //!   mode, OpenSim's accelerations through its mass matrix): everything but
 //!   the contact within 0.05 N m RMS of podokin per foot coordinate (the
@@ -20,10 +21,10 @@
 //!   what is left is CoordinateLimitForce's softer first 0.01 rad beyond a
 //!   bound, 0.01 N m on the ankle); the spheres' generalised force within
 //!   15 % of podokin's contact peak on every foot coordinate (measured
-//!   5-10 %: the spheres' contact points are not the cells');
+//!   3.8-9.8 %: the spheres' contact points are not the cells');
 //! - OpenSim's replay over the first 0.05 s (5 frames): every foot
-//!   coordinate within 2 deg RMS of the reference (measured: ankle 1.3 deg,
-//!   the others <= 0.45 deg; the ankle's comes from the heel spheres' moment
+//!   coordinate within 2 deg RMS of the reference (measured: ankle 1.2 deg,
+//!   the others <= 0.41 deg; the ankle's comes from the heel spheres' moment
 //!   at heel strike, 1-2 N m above podokin's 2-5 N m). It fails on a sign
 //!   or unit error of a torque, gain, limit or the ground height, which
 //!   diverge by many degrees within 50 ms.
@@ -78,15 +79,24 @@ fn case_is_self_consistent_and_spheres_carry_the_contact_force() {
         fit.rms_n, fit.max_abs_n, fit.ellipsoids
     );
     assert!(
-        fit.rms_n <= 0.15 * peak,
+        fit.rms_n <= 0.08 * peak,
         "RMS {} N of peak {peak} N",
         fit.rms_n
     );
     for s in &case.contact.spheres {
         assert!(
-            s.radius_m > 0.0 && s.radius_m < 1.0 && s.stiffness_pa > 0.0,
+            s.radius_m > 0.0 && s.radius_m < 1.0 && s.stiffness_pa >= 0.0,
             "{s:?}"
         );
+    }
+    for (ei, e) in fit.ellipsoids.iter().enumerate() {
+        if e.peak_n > 0.0 {
+            assert!(
+                e.stiffness_pa.iter().any(|k| *k > 0.0),
+                "ellipsoid {ei} carries {} N but no sphere has stiffness",
+                e.peak_n
+            );
+        }
     }
 
     // The files: the script's inputs, with the dense grid and the frames aligned.

@@ -66,7 +66,7 @@
 //! 1. **Stations**: per ellipsoid, its longest semi-axis among those within
 //!    45 deg of horizontal at the fit pose (the frame nearest 50 % stance,
 //!    foot flat, as the contact placement of SCIENCE.md 4.5); [`SPHERES_PER_ELLIPSOID`]
-//!    stations on it at `s = -f a, 0, +f a` ([`STATION_FRACTION`] f) (one at
+//!    stations evenly on it over `s = -f a .. +f a` ([`STATION_FRACTION`] f) (one at
 //!    the centre when the ellipsoid is nearly round, longest / shortest
 //!    semi-axis < [`ROUND_RATIO`]).
 //! 2. **Spheres**: the vertical line (lab up at the fit pose, in the body
@@ -83,8 +83,10 @@
 //!    horizontal moments about the ellipsoid centre's vertical line
 //!    (divided by the longest semi-axis, so all rows are in N), over every
 //!    reference frame: the spheres carry the same load at the same centre
-//!    of pressure as far as they can. A sphere that never touches, or that
-//!    the non-negativity drops, gets the mean E of the fitted spheres. The
+//!    of pressure as far as they can. A sphere that the non-negativity
+//!    drops gets E = 0 (no force); one that never touches in the
+//!    reference gets the mean of the positive fitted E (it only acts if the
+//!    simulation leaves the reference). The
 //!    sum over ellipsoids is compared with the reference's
 //!    `contact_force_n` in [`SphereFitReport`].
 //! 4. **Dissipation**: `c_OpenSim = 2/3 c_podokin` (OpenSim's factor is
@@ -132,11 +134,15 @@ use std::path::Path;
 
 /// Dense samples of the reference per frame interval (see module docs).
 pub const SUBSAMPLES_PER_FRAME: usize = 8;
-/// Spheres per elongated ellipsoid (module docs, fit step 1).
-pub const SPHERES_PER_ELLIPSOID: usize = 3;
-/// Stations at `+-STATION_FRACTION` times the long semi-axis (ours: halfway
-/// to the tip keeps the end spheres on the loaded part of the sole).
-pub const STATION_FRACTION: f64 = 0.5;
+/// Spheres per elongated ellipsoid (module docs, fit step 1). Ours, from
+/// the synthetic stance (benches/dynamics.rs, the script's `check` mode):
+/// RMS over stance of the spheres' minus podokin's contact generalised
+/// force, as a share of podokin's peak, per foot coordinate: 3 spheres at
+/// +-0.5 a: 4.7-9.5 %; 5 at +-0.7 a: 3.8-9.8 %; 7 at +-0.8 a: 4.0-9.2 %.
+pub const SPHERES_PER_ELLIPSOID: usize = 5;
+/// Stations spread evenly over `+-STATION_FRACTION` times the long
+/// semi-axis (ours, see [`SPHERES_PER_ELLIPSOID`]).
+pub const STATION_FRACTION: f64 = 0.7;
 /// Longest / shortest semi-axis below which an ellipsoid gets one sphere.
 pub const ROUND_RATIO: f64 = 1.2;
 /// SmoothSphereHalfSpaceForce `hertz_smoothing` b_d, 1/m (module docs, step 6; ours).
@@ -224,8 +230,10 @@ pub struct EllipsoidFit {
     /// Fitted E per sphere, Pa.
     pub stiffness_pa: Vec<f64>,
     /// Spheres whose E fell back to the mean of the fitted ones (never
-    /// touching in the reference, or dropped by the non-negativity).
+    /// touching in the reference).
     pub fallback_spheres: usize,
+    /// Spheres the non-negativity set to E = 0 (no force).
+    pub zero_spheres: usize,
     /// RMS over frames of (spheres - podokin) for this ellipsoid, N.
     pub rms_n: f64,
     /// Peak of podokin's force of this ellipsoid, N.
@@ -642,10 +650,12 @@ pub fn fit_spheres(
                 }
                 break;
             }
+            // The best non-negative fit gives this sphere no force.
+            es[active[worst]] = Some(0.0);
             active.remove(worst);
         }
     }
-    let known: Vec<f64> = es.iter().flatten().copied().collect();
+    let known: Vec<f64> = es.iter().flatten().copied().filter(|e| *e > 0.0).collect();
     if known.is_empty() {
         return Err(PredictError::Contact(
             "no sphere touches the ground over the reference".into(),
@@ -658,11 +668,15 @@ pub fn fit_spheres(
         let mut sq = 0.0;
         let mut stiff = Vec::with_capacity(range.len());
         let mut fallback = 0;
+        let mut zero = 0;
         for si in range.clone() {
             let e = es[si].unwrap_or_else(|| {
                 fallback += 1;
                 mean_e
             });
+            if e == 0.0 {
+                zero += 1;
+            }
             contact.spheres[si].stiffness_pa = e;
             stiff.push(e);
         }
@@ -679,6 +693,7 @@ pub fn fit_spheres(
             spheres: range.len(),
             stiffness_pa: stiff,
             fallback_spheres: fallback,
+            zero_spheres: zero,
             rms_n: (sq / nf as f64).sqrt(),
             peak_n: pod[ei].iter().cloned().fold(0.0, f64::max),
         });

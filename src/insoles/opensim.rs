@@ -17,7 +17,16 @@
 //!   [`SUBSAMPLES_PER_FRAME`] points per frame interval, and the foot
 //!   coordinates' reference torques tau_ref(t) on that grid), the
 //!   controllers' gains, the coordinate limits, the ground and the fitted
-//!   smooth-sphere contact.
+//!   smooth-sphere contact. Fields: `coordinates` (podokin order), `shank`,
+//!   `foot`, `dt_s`, `end_time_s`; `frames` {`t`, `q_ref`, `qd_ref`,
+//!   `tau_ref_foot` (the reference's per-frame torques, from the smoothed
+//!   qddot: informative, the script drives with the dense ones),
+//!   `contact_generalized_force_foot` and `limit_generalized_force_foot`
+//!   (podokin's contact and limit generalised forces at the frames'
+//!   reference states, N m, for the script's `check` mode)}; `dense` {`t`,
+//!   `q_ref`, `qd_ref`, `qdd_ref`, `tau_ref_foot`}; `controllers` {`kp`,
+//!   `kv`}; `limits` ([`LimitSpec`]); `contact` ([`SphereContact`]);
+//!   `integrator` {`method` (a `Manager::IntegratorMethod`), `accuracy`}.
 //!
 //! # Reference between frames
 //! `Prediction::simulate` evaluates the cubic Hermite reference through the

@@ -554,7 +554,7 @@ pub fn fit_spheres(
             let bq = 2.0 * up.dot(&(a * d));
             let c0 = d.dot(&(a * d)) - 1.0;
             let disc = bq * bq - 4.0 * a2 * c0;
-            if !(disc > 0.0) {
+            if disc.is_nan() || disc <= 0.0 {
                 return Err(PredictError::Contact(format!(
                     "ellipsoid {ei}: station {j} outside the ellipsoid"
                 )));

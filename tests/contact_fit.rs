@@ -451,3 +451,110 @@ fn region_fit_reports_per_region() {
         assert_eq!(r.rejected.len(), 4);
     }
 }
+
+/// Cap-only fit (`FitOptions::min_region_pp_fraction`): the lower cap of a
+/// known ellipsoid, given as virtual points with pp_norm = 1 - depth above
+/// the lowest point / s, plus a bell-shaped tail of low-pp_norm points that
+/// lie off the ellipsoid (they bend the cloud outwards as the summed
+/// pressure's tails do). With all points the quadric is not the ellipsoid;
+/// trimmed to pp_norm >= 0.5 of the region's top it is recovered exactly.
+#[test]
+fn cap_only_fit_ignores_the_low_tail() {
+    use podokin::contact::{VirtualPoint, VirtualPointCloud};
+    let semi = Vector3::new(0.03, 0.02, 0.025);
+    let axes = Rotation3::from_euler_angles(0.1, 0.3, -0.05);
+    let centre = Vector3::new(0.12, 0.005, 0.15);
+    let s = 0.02;
+    let cap = lower_cap(centre, axes, semi, 0.008);
+    let lowest = cap.iter().map(|p| p.y).fold(f64::INFINITY, f64::min);
+    assert!(cap.len() > 40);
+    let mut points: Vec<VirtualPoint> = cap
+        .iter()
+        .enumerate()
+        .map(|(i, p)| VirtualPoint {
+            cell: i,
+            region: Region::Calcaneus,
+            // 0.008 m cap over s = 0.02: pp_norm 0.6..1
+            pp_norm: 1.0 - (p.y - lowest) / s,
+            lab_m: *p,
+        })
+        .collect();
+    // the tail: a ring outside the cap, flatter than the ellipsoid
+    for k in 0..36 {
+        let t = k as f64 * std::f64::consts::TAU / 36.0;
+        for (r, depth) in [(0.04, 0.003), (0.048, 0.001)] {
+            let p = Vector3::new(centre.x + r * t.cos(), lowest + s - depth, centre.z + r * t.sin());
+            points.push(VirtualPoint {
+                cell: 1000 + points.len(),
+                region: Region::Calcaneus,
+                pp_norm: depth / s,
+                lab_m: p,
+            });
+        }
+    }
+    let cloud = VirtualPointCloud {
+        points,
+        pp_norm: Vec::new(),
+        impulse_n_s: Vec::new(),
+        unassigned_loaded_cells: 0,
+    };
+    let pose = PlatePose::default();
+    let all = fit_regions(&cloud, &pose, &FitOptions::default());
+    let trimmed = fit_regions(
+        &cloud,
+        &pose,
+        &FitOptions {
+            min_region_pp_fraction: 0.5,
+            ..FitOptions::default()
+        },
+    );
+    assert_eq!(trimmed[0].points, cap.len());
+    let fit = trimmed[0].fit.as_ref().unwrap();
+    assert_eq!(fit.kind, FitKind::General);
+    assert!((fit.centre_m - centre).norm() < 1e-9, "{:?}", fit.centre_m);
+    let (s_fit, s_true) = (sorted(&fit.semi_axes_m), sorted(&semi));
+    for i in 0..3 {
+        assert!((s_fit[i] - s_true[i]).abs() < 1e-9, "{s_fit:?} vs {s_true:?}");
+    }
+    // with the tail the fit is something else
+    let worse = all[0].fit.as_ref().map_or(f64::INFINITY, |f| (f.centre_m - centre).norm());
+    assert!(worse > 1e-3, "the tail should spoil the untrimmed fit ({worse})");
+}
+
+/// `per_region_depth`: each region's most loaded sensor lies s below the
+/// plate, whatever the other regions carry.
+#[test]
+fn per_region_depth_normalises_each_region() {
+    let (rows, cols, pitch) = (20, 10, 0.005);
+    // rows 0..10 heel (peak 3e5), rows 10..20 forefoot (peak 1e5)
+    let rec = recording(rows, cols, pitch, 4, 200.0, |_, r, c| {
+        let peak = if r < 10 { 3e5 } else { 1e5 };
+        let x = (r % 10) as f64 - 4.5;
+        let z = c as f64 - 4.5;
+        (peak * (1.0 - (x * x + z * z) / 60.0)).max(0.0)
+    });
+    let masks = RegionMasks {
+        region_of_cell: (0..rows * cols)
+            .map(|i| Some(if i / cols < 10 { Region::Calcaneus } else { Region::Forefoot }))
+            .collect(),
+    };
+    let pose = PlatePose::default();
+    let deepest = |opts: &VirtualPointOptions, region: Region| {
+        build_virtual_points(&rec, 0..4, &masks, &pose, opts)
+            .unwrap()
+            .points
+            .iter()
+            .filter(|p| p.region == region)
+            .map(|p| -p.lab_m.y)
+            .fold(0.0, f64::max)
+    };
+    let global = VirtualPointOptions::default();
+    let local = VirtualPointOptions {
+        per_region_depth: true,
+        ..global
+    };
+    assert!((deepest(&global, Region::Calcaneus) - 0.02).abs() < 1e-12);
+    assert!((deepest(&global, Region::Forefoot) - 0.02 / 3.0).abs() < 1e-9);
+    assert!((deepest(&local, Region::Calcaneus) - 0.02).abs() < 1e-12);
+    assert!((deepest(&local, Region::Forefoot) - 0.02).abs() < 1e-12);
+}

@@ -368,3 +368,151 @@ fn stiffness_ridge_moves_from_the_data_to_the_prior() {
         last = dist(&f);
     }
 }
+
+/// Placement on several frames (`place_ellipsoids_on_frames`): three
+/// frames of the rolling stance, in each of which only some regions touch
+/// (heel early, toes late). Centres offset by 2-3 mm are recovered to 1e-5
+/// m; on one frame it is `place_ellipsoids` itself.
+#[test]
+fn placement_on_several_frames_recovers_centres() {
+    use podokin::contact::{place_ellipsoids_on_frames, PlacementFrame};
+    let plate = plate();
+    let truth = sole([3e7, 2e7, 4e7, 3e7]);
+    let phases = [0.2, 0.5, 0.8];
+    let poses_of: Vec<Vec<Isometry3<f64>>> = phases.iter().map(|&f| poses(f)).collect();
+    let mut ws = ContactWorkspace::new(&truth, &plate, 4);
+    let mut measured = Vec::new();
+    let mut touched = [false; 4];
+    for p in &poses_of {
+        evaluate(&truth, &plate, p, 0.0, None, &mut ws).unwrap();
+        measured.push(ws.pressure_pa().to_vec());
+        for (e, t) in touched.iter_mut().enumerate() {
+            *t |= ws.penetration_volume_m3()[e] > 0.0;
+        }
+    }
+    assert!(touched.iter().all(|t| *t), "every region must touch in some frame");
+    let frames: Vec<PlacementFrame> = poses_of
+        .iter()
+        .zip(&measured)
+        .map(|(p, m)| PlacementFrame {
+            body_to_world: p,
+            measured_pa: m,
+        })
+        .collect();
+    let mut model = truth.clone();
+    let offsets = [
+        Vector3::new(0.002, 0.001, -0.002),
+        Vector3::new(-0.002, -0.001, 0.002),
+        Vector3::new(0.002, 0.001, 0.003),
+        Vector3::new(-0.003, 0.001, -0.001),
+    ];
+    for (e, o) in model.ellipsoids.iter_mut().zip(offsets) {
+        e.centre_in_body_m += o;
+    }
+    let mut ground = 0.0;
+    let report = place_ellipsoids_on_frames(
+        &mut model,
+        &plate,
+        &frames,
+        &mut ground,
+        &PlacementOptions::default(),
+    )
+    .unwrap();
+    eprintln!("placement on three frames: {report:?}");
+    assert!(report.final_cost < 1e-10 * report.initial_cost, "{report:?}");
+    for (e, t) in model.ellipsoids.iter().zip(&truth.ellipsoids) {
+        let err = (e.centre_in_body_m - t.centre_in_body_m).norm();
+        assert!(err < 1e-5, "{:?}: centre error {err:e}", e.region);
+    }
+    // one frame: the same as place_ellipsoids
+    let mut a = truth.clone();
+    let mut b = truth.clone();
+    for (e, o) in a.ellipsoids.iter_mut().zip(offsets) {
+        e.centre_in_body_m += o;
+    }
+    for (e, o) in b.ellipsoids.iter_mut().zip(offsets) {
+        e.centre_in_body_m += o;
+    }
+    let (mut ga, mut gb) = (0.0, 0.0);
+    let ra = place_ellipsoids(
+        &mut a,
+        &plate,
+        &poses_of[1],
+        &measured[1],
+        &mut ga,
+        &PlacementOptions::default(),
+    )
+    .unwrap();
+    let rb = place_ellipsoids_on_frames(
+        &mut b,
+        &plate,
+        &frames[1..2],
+        &mut gb,
+        &PlacementOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(ra, rb);
+    assert_eq!(a, b);
+}
+
+/// Refinement (`refine_contact`) against the pressure in Pa of ten stance
+/// frames: from centres 2 mm off, semi-axes 25 % off and all stiffnesses at
+/// the default, the true semi-axes and stiffnesses come back to 1 % and
+/// the centres to 0.2 mm (a forward-difference Jacobian: not to rounding).
+#[test]
+fn refinement_recovers_shape_and_stiffness() {
+    use podokin::contact::{refine_contact, RefineFrame, RefineOptions};
+    let plate = plate();
+    let k = [4e7, 1.5e7, 6e7, 2.5e7];
+    let truth = sole(k);
+    let poses_of: Vec<Vec<Isometry3<f64>>> = evenly_spaced_frames(0..101, 10)
+        .into_iter()
+        .map(|f| poses(f as f64 / 100.0))
+        .collect();
+    let mut ws = ContactWorkspace::new(&truth, &plate, 4);
+    let measured: Vec<Vec<f64>> = poses_of
+        .iter()
+        .map(|p| {
+            evaluate(&truth, &plate, p, 0.0, None, &mut ws).unwrap();
+            ws.pressure_pa().to_vec()
+        })
+        .collect();
+    let frames: Vec<RefineFrame> = poses_of
+        .iter()
+        .zip(&measured)
+        .map(|(p, m)| RefineFrame {
+            body_to_world: p,
+            measured_pa: m,
+        })
+        .collect();
+    let mut model = truth.clone();
+    let scale = [
+        Vector3::new(1.25, 0.8, 1.1),
+        Vector3::new(0.8, 1.2, 1.25),
+        Vector3::new(1.2, 0.85, 0.8),
+        Vector3::new(0.8, 1.25, 1.2),
+    ];
+    for (e, s) in model.ellipsoids.iter_mut().zip(scale) {
+        e.centre_in_body_m += Vector3::new(0.002, -0.001, 0.0015);
+        e.semi_axes_m.component_mul_assign(&s);
+        e.stiffness_pa_per_m = DEFAULT_STIFFNESS_PA_PER_M;
+    }
+    let options = RefineOptions {
+        max_iterations: 200,
+        cost_tolerance: 1e-14,
+        ..RefineOptions::default()
+    };
+    let report = refine_contact(&mut model, &plate, &frames, 0.0, &options).unwrap();
+    eprintln!("refinement: {report:?}");
+    assert!(report.final_cost < 1e-6 * report.initial_cost, "{report:?}");
+    for (e, t) in model.ellipsoids.iter().zip(&truth.ellipsoids) {
+        let dc = (e.centre_in_body_m - t.centre_in_body_m).norm();
+        assert!(dc < 2e-4, "{:?}: centre error {dc:e}", e.region);
+        for i in 0..3 {
+            let r = e.semi_axes_m[i] / t.semi_axes_m[i] - 1.0;
+            assert!(r.abs() < 0.01, "{:?}: semi-axis {i} off by {r:e}", e.region);
+        }
+        let rk = e.stiffness_pa_per_m / t.stiffness_pa_per_m - 1.0;
+        assert!(rk.abs() < 0.01, "{:?}: stiffness off by {rk:e}", e.region);
+    }
+}

@@ -63,6 +63,7 @@ pub mod foundation;
 pub mod kinematic;
 pub mod placement;
 pub mod plate;
+pub mod refine;
 pub mod stiffness;
 pub mod virtual_points;
 
@@ -72,8 +73,12 @@ pub use ellipsoid::{ContactEllipsoid, LinePenetration, VerticalTerms};
 pub use fit::{fit_ellipsoid, FitKind, FitOptions, FitRejection, FittedEllipsoid};
 pub use foundation::{evaluate, ContactModel, ContactSample, ContactSummary, ContactWorkspace};
 pub use kinematic::{attach_fits, pressure_jacobian, InitialCentre, PressureJacobianWorkspace};
-pub use placement::{place_ellipsoids, PlacementOptions, PlacementReport};
+pub use placement::{
+    place_ellipsoids, place_ellipsoids_on_frames, PlacementFrame, PlacementOptions,
+    PlacementReport,
+};
 pub use plate::{ContactPlate, PlatePose};
+pub use refine::{refine_contact, RefineFrame, RefineOptions, RefineReport};
 pub use stiffness::{
     fit_stiffnesses, fit_stiffnesses_ridge, StiffnessFit, StiffnessFrame,
     DEFAULT_STIFFNESS_PA_PER_M,

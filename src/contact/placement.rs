@@ -83,8 +83,8 @@ pub struct PlacementReport {
 
 struct Problem<'a> {
     plate: &'a ContactPlate,
-    poses: &'a [Isometry3<f64>],
-    measured_norm: Vec<f64>,
+    /// Per frame: body poses and the measured pressure over its maximum.
+    frames: Vec<(&'a [Isometry3<f64>], Vec<f64>)>,
     gap_scale: f64,
     margin: f64,
     fit_ground: bool,
@@ -110,104 +110,130 @@ impl Problem<'_> {
         theta[3 * m]
     }
 
-    /// Cost, and with `normal` the normal equations J^T J, J^T r.
+    /// Cost, and with `normal` the normal equations J^T J, J^T r, summed
+    /// over the frames. An ellipsoid that touches the ground in none of the
+    /// frames gets one gap residual, at the frame where it is closest.
     fn eval(
         &self,
         model: &ContactModel,
         h: f64,
         ws: &mut ContactWorkspace,
-        normal: Option<(&mut DMatrix<f64>, &mut DVector<f64>)>,
+        mut normal: Option<(&mut DMatrix<f64>, &mut DVector<f64>)>,
     ) -> Result<f64, ContactError> {
-        evaluate(model, self.plate, self.poses, h, None, ws)?;
         let np = 3 * model.ellipsoids.len() + 1;
-        let p = ws.pressure_pa();
-        let (mut imax, mut pmax) = (usize::MAX, 0.0);
-        for &c in ws.contact_cells() {
-            if p[c] > pmax {
-                pmax = p[c];
-                imax = c;
-            }
+        let m = model.ellipsoids.len();
+        if let Some((jtj, jtr)) = normal.as_mut() {
+            jtj.fill(0.0);
+            jtr.fill(0.0);
         }
         let mut cost = 0.0;
-        for (c, &m) in self.measured_norm.iter().enumerate() {
-            if !self.plate.active.get(c).copied().unwrap_or(false) {
-                continue;
-            }
-            let s = if pmax > 0.0 { p[c] / pmax } else { 0.0 };
-            cost += 0.5 * (m - s).powi(2);
-        }
-        let mut gaps = Vec::new();
-        for (e, we) in ws.world_ellipsoids().iter().enumerate() {
-            if ws.penetration_volume_m3()[e] != 0.0 {
-                continue;
-            }
-            if let Some((height, dy_dc)) = nearest_gap(we, self.plate, h) {
-                let gap = height + self.margin;
-                cost += 0.5 * (gap / self.gap_scale).powi(2);
-                gaps.push((e, gap, dy_dc));
-            }
-        }
-        let Some((jtj, jtr)) = normal else {
-            return Ok(cost);
-        };
-        jtj.fill(0.0);
-        jtr.fill(0.0);
-        // gradient rows of each contact cell's pressure wrt the parameters
-        let cells = ws.contact_cells();
-        let mut row_of = vec![usize::MAX; p.len()];
-        for (r, &c) in cells.iter().enumerate() {
-            row_of[c] = r;
-        }
-        let mut grad = DMatrix::<f64>::zeros(cells.len(), np);
-        for s in ws.samples() {
-            let r = row_of[s.cell];
-            let rot = self.poses[s.body.0].rotation;
-            // a centre shift in the body frame moves the ellipsoid like the
-            // body's linear velocity: dp/dc_body = R^T dp/dv
-            let dv = Vector3::new(
-                s.d_pressure_d_twist[3],
-                s.d_pressure_d_twist[4],
-                s.d_pressure_d_twist[5],
-            );
-            let dc = rot.inverse_transform_vector(&dv);
-            for i in 0..3 {
-                grad[(r, 3 * s.ellipsoid + i)] += dc[i];
-            }
-            grad[(r, np - 1)] += s.d_pressure_d_ground;
-        }
-        if pmax > 0.0 && imax != usize::MAX {
-            let gm = grad.row(row_of[imax]).clone_owned();
-            let mut j = DVector::<f64>::zeros(np);
-            for (r, &c) in cells.iter().enumerate() {
-                let resid = self.measured_norm[c] - p[c] / pmax;
-                for i in 0..np {
-                    j[i] = -(grad[(r, i)] / pmax - p[c] * gm[i] / (pmax * pmax));
+        let mut touches = vec![false; m];
+        // per ellipsoid: the smallest gap over the frames (height, d/dc, frame)
+        let mut gaps: Vec<Option<(f64, [f64; 6], usize)>> = vec![None; m];
+        for (fi, (poses, measured_norm)) in self.frames.iter().enumerate() {
+            evaluate(model, self.plate, poses, h, None, ws)?;
+            let p = ws.pressure_pa();
+            let (mut imax, mut pmax) = (usize::MAX, 0.0);
+            for &c in ws.contact_cells() {
+                if p[c] > pmax {
+                    pmax = p[c];
+                    imax = c;
                 }
-                *jtj += &j * j.transpose();
-                *jtr += &j * resid;
+            }
+            for (c, &mv) in measured_norm.iter().enumerate() {
+                if !self.plate.active.get(c).copied().unwrap_or(false) {
+                    continue;
+                }
+                let s = if pmax > 0.0 { p[c] / pmax } else { 0.0 };
+                cost += 0.5 * (mv - s).powi(2);
+            }
+            for (e, we) in ws.world_ellipsoids().iter().enumerate() {
+                if ws.penetration_volume_m3()[e] != 0.0 {
+                    touches[e] = true;
+                    continue;
+                }
+                if let Some((height, dy_dc)) = nearest_gap(we, self.plate, h) {
+                    if gaps[e].is_none_or(|(g, _, _)| height < g) {
+                        gaps[e] = Some((height, dy_dc, fi));
+                    }
+                }
+            }
+            let Some((jtj, jtr)) = normal.as_mut() else {
+                continue;
+            };
+            // gradient rows of each contact cell's pressure wrt the parameters
+            let cells = ws.contact_cells();
+            let mut row_of = vec![usize::MAX; p.len()];
+            for (r, &c) in cells.iter().enumerate() {
+                row_of[c] = r;
+            }
+            let mut grad = DMatrix::<f64>::zeros(cells.len(), np);
+            for smp in ws.samples() {
+                let r = row_of[smp.cell];
+                let rot = poses[smp.body.0].rotation;
+                // a centre shift in the body frame moves the ellipsoid like
+                // the body's linear velocity: dp/dc_body = R^T dp/dv
+                let dv = Vector3::new(
+                    smp.d_pressure_d_twist[3],
+                    smp.d_pressure_d_twist[4],
+                    smp.d_pressure_d_twist[5],
+                );
+                let dc = rot.inverse_transform_vector(&dv);
+                for i in 0..3 {
+                    grad[(r, 3 * smp.ellipsoid + i)] += dc[i];
+                }
+                grad[(r, np - 1)] += smp.d_pressure_d_ground;
+            }
+            if pmax > 0.0 && imax != usize::MAX {
+                let gm = grad.row(row_of[imax]).clone_owned();
+                let mut j = DVector::<f64>::zeros(np);
+                for (r, &c) in cells.iter().enumerate() {
+                    let resid = measured_norm[c] - p[c] / pmax;
+                    for i in 0..np {
+                        j[i] = -(grad[(r, i)] / pmax - p[c] * gm[i] / (pmax * pmax));
+                    }
+                    **jtj += &j * j.transpose();
+                    **jtr += &j * resid;
+                }
             }
         }
-        for (e, gap, dy_dc) in gaps {
+        for (e, g) in gaps.iter().enumerate() {
+            let Some((height, dy_dc, fi)) = *g else {
+                continue;
+            };
+            if touches[e] {
+                continue;
+            }
+            let gap = height + self.margin;
+            cost += 0.5 * (gap / self.gap_scale).powi(2);
+            let Some((jtj, jtr)) = normal.as_mut() else {
+                continue;
+            };
             let mut j = DVector::<f64>::zeros(np);
             let e_body = model.ellipsoids[e].body.0;
             let dy_dc = Vector3::new(dy_dc[3], dy_dc[4], dy_dc[5]);
-            let d_body = self.poses[e_body].rotation.inverse_transform_vector(&dy_dc);
+            let d_body = self.frames[fi].0[e_body]
+                .rotation
+                .inverse_transform_vector(&dy_dc);
             for i in 0..3 {
                 j[3 * e + i] = d_body[i] / self.gap_scale;
             }
             j[np - 1] = -1.0 / self.gap_scale;
-            *jtj += &j * j.transpose();
-            *jtr += &j * (gap / self.gap_scale);
+            **jtj += &j * j.transpose();
+            **jtr += &j * (gap / self.gap_scale);
         }
-        if !self.fit_ground {
-            // hold the ground: its row and column of the normal equations
-            // become the identity, so the step leaves it unchanged
-            for i in 0..np {
-                jtj[(np - 1, i)] = 0.0;
-                jtj[(i, np - 1)] = 0.0;
+        if let Some((jtj, jtr)) = normal {
+            if !self.fit_ground {
+                // hold the ground: its row and column of the normal
+                // equations become the identity, so the step leaves it
+                // unchanged
+                for i in 0..np {
+                    jtj[(np - 1, i)] = 0.0;
+                    jtj[(i, np - 1)] = 0.0;
+                }
+                jtj[(np - 1, np - 1)] = 1.0;
+                jtr[np - 1] = 0.0;
             }
-            jtj[(np - 1, np - 1)] = 1.0;
-            jtr[np - 1] = 0.0;
         }
         Ok(cost)
     }
@@ -226,42 +252,93 @@ pub fn place_ellipsoids(
     ground_height_m: &mut f64,
     options: &PlacementOptions,
 ) -> Result<PlacementReport, ContactError> {
+    place_ellipsoids_on_frames(
+        model,
+        plate,
+        &[PlacementFrame {
+            body_to_world,
+            measured_pa,
+        }],
+        ground_height_m,
+        options,
+    )
+}
+
+/// One frame of [`place_ellipsoids_on_frames`].
+#[derive(Debug, Clone, Copy)]
+pub struct PlacementFrame<'a> {
+    /// Body poses of the frame, model body order.
+    pub body_to_world: &'a [Isometry3<f64>],
+    /// Measured pressure, Pa, row-major.
+    pub measured_pa: &'a [f64],
+}
+
+/// [`place_ellipsoids`] on several frames at once: the cost is the sum of
+/// the frames' costs (each frame's pressure normalised by its own
+/// maximum), so a region that carries load in only part of the stance
+/// (the heel early, the forefoot late) is placed where it does. Our
+/// extension of appendix A.1 (one frame, 50 % stance), where SCIENCE.md
+/// 4.5 is silent on the number of frames: at 50 % stance the heel carries
+/// little load and its place is poorly determined.
+pub fn place_ellipsoids_on_frames(
+    model: &mut ContactModel,
+    plate: &ContactPlate,
+    frames: &[PlacementFrame<'_>],
+    ground_height_m: &mut f64,
+    options: &PlacementOptions,
+) -> Result<PlacementReport, ContactError> {
     model.validate()?;
     let n = plate.cell_count();
-    if measured_pa.len() != n {
-        return Err(ContactError::CellCountMismatch {
-            what: "measured pressure",
-            got: measured_pa.len(),
-            expected: n,
-        });
-    }
-    let mmax = measured_pa
-        .iter()
-        .cloned()
-        .filter(|v| v.is_finite())
-        .fold(0.0, f64::max);
-    if !(mmax > 0.0) {
+    let Some(first) = frames.first() else {
         return Err(ContactError::NoPressure);
+    };
+    let bodies = first.body_to_world.len();
+    let mut normed = Vec::with_capacity(frames.len());
+    for f in frames {
+        if f.measured_pa.len() != n {
+            return Err(ContactError::CellCountMismatch {
+                what: "measured pressure",
+                got: f.measured_pa.len(),
+                expected: n,
+            });
+        }
+        if f.body_to_world.len() != bodies {
+            return Err(ContactError::LengthMismatch {
+                what: "body poses per placement frame",
+                expected: bodies,
+                got: f.body_to_world.len(),
+            });
+        }
+        let mmax = f
+            .measured_pa
+            .iter()
+            .cloned()
+            .filter(|v| v.is_finite())
+            .fold(0.0, f64::max);
+        if !(mmax > 0.0) {
+            return Err(ContactError::NoPressure);
+        }
+        let measured_norm: Vec<f64> = f
+            .measured_pa
+            .iter()
+            .map(|v| {
+                if v.is_finite() && *v > 0.0 {
+                    v / mmax
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        normed.push((f.body_to_world, measured_norm));
     }
-    let measured_norm = measured_pa
-        .iter()
-        .map(|v| {
-            if v.is_finite() && *v > 0.0 {
-                v / mmax
-            } else {
-                0.0
-            }
-        })
-        .collect();
     let problem = Problem {
         plate,
-        poses: body_to_world,
-        measured_norm,
+        frames: normed,
         gap_scale: options.gap_scale_m,
         margin: options.contact_margin_m,
         fit_ground: options.fit_ground_height,
     };
-    let mut ws = ContactWorkspace::new(model, plate, body_to_world.len());
+    let mut ws = ContactWorkspace::new(model, plate, bodies);
     let np = 3 * model.ellipsoids.len() + 1;
     let mut theta = Problem::params(model, *ground_height_m);
     let mut jtj = DMatrix::<f64>::zeros(np, np);

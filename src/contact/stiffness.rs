@@ -251,6 +251,36 @@ pub fn fit_stiffnesses_ridge(
     })
 }
 
+/// RMS over `frames` of the measured minus the simulated vertical force
+/// with `model`'s own stiffnesses, N.
+pub fn force_rms(
+    model: &ContactModel,
+    plate: &ContactPlate,
+    frames: &[StiffnessFrame],
+    ground_height_m: f64,
+) -> Result<f64, ContactError> {
+    let Some(first) = frames.first() else {
+        return Err(ContactError::LengthMismatch {
+            what: "stiffness frames",
+            expected: 1,
+            got: 0,
+        });
+    };
+    let mut ws = ContactWorkspace::new(model, plate, first.body_to_world.len());
+    let mut ss = 0.0;
+    for f in frames {
+        evaluate(model, plate, &f.body_to_world, ground_height_m, None, &mut ws)?;
+        let sim: f64 = ws
+            .penetration_volume_m3()
+            .iter()
+            .zip(&model.ellipsoids)
+            .map(|(v, e)| v * e.stiffness_pa_per_m)
+            .sum();
+        ss += (f.measured_force_n - sim).powi(2);
+    }
+    Ok((ss / frames.len() as f64).sqrt())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

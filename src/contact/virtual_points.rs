@@ -22,6 +22,14 @@ pub struct VirtualPointOptions {
     /// sum_k p_k A_s dt_k, exceeds this, N s. Default 0.01 (SCIENCE.md 4.2:
     /// the thesis' "summed force above 5 N" at 500 Hz, rate-free).
     pub min_impulse_n_s: f64,
+    /// Depth normalised per region (each region's most loaded kept sensor
+    /// lies s below the plate) instead of over the whole footprint
+    /// (SCIENCE.md 4.2); default false. With the trial-wide maximum, a
+    /// region that carries less summed load than the most loaded one (the
+    /// arch always, the heel when the forefoot dominates) gets a cloud a
+    /// few millimetres deep, and its quadric a 1-2 mm thick "pancake".
+    #[serde(default)]
+    pub per_region_depth: bool,
 }
 
 impl Default for VirtualPointOptions {
@@ -29,6 +37,7 @@ impl Default for VirtualPointOptions {
         VirtualPointOptions {
             depth_scale_m: 0.02,
             min_impulse_n_s: 0.01,
+            per_region_depth: false,
         }
     }
 }
@@ -133,6 +142,18 @@ pub fn build_virtual_points(
     let pp_max = pp_norm.iter().cloned().fold(0.0, f64::max);
     let mut points = Vec::new();
     let mut unassigned = 0;
+    // the depth's normaliser: the largest kept pp_norm, of the whole
+    // footprint or of each region
+    let kept = |c: usize| {
+        impulse[c] > options.min_impulse_n_s && grid.active.get(c).copied().unwrap_or(false)
+    };
+    let mut region_max = [0.0f64; Region::ALL.len()];
+    for c in 0..n {
+        if let (true, Some(r)) = (kept(c), masks.region_of_cell[c]) {
+            let i = Region::ALL.iter().position(|x| *x == r).unwrap_or(0);
+            region_max[i] = region_max[i].max(pp_norm[c]);
+        }
+    }
     for row in 0..grid.rows {
         for col in 0..grid.cols {
             let c = grid.index(row, col);
@@ -146,7 +167,12 @@ pub fn build_virtual_points(
                 continue;
             };
             let [r, cc] = grid.cell_centre_m(row, col);
-            let depth = options.depth_scale_m * pp_norm[c] / pp_max;
+            let norm = if options.per_region_depth {
+                region_max[Region::ALL.iter().position(|x| *x == region).unwrap_or(0)]
+            } else {
+                pp_max
+            };
+            let depth = options.depth_scale_m * pp_norm[c] / norm;
             points.push(VirtualPoint {
                 cell: c,
                 region,

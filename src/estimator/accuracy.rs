@@ -211,6 +211,60 @@ pub fn accuracy_table_with_progress(
     progress: &mut dyn FnMut(&str),
 ) -> AccuracyReport {
     let seeds: Vec<u64> = (0..n_trials as u64).map(|i| seed + i).collect();
+    // quick runs: PODOKIN_ACCURACY_SETS=pige,amp estimates only those sets;
+    // PODOKIN_ACCURACY_VERBOSE=1 adds the contact model and per-trial RMS
+    // of each estimate to the progress lines
+    let sets_filter: Option<Vec<MarkerSet>> = std::env::var("PODOKIN_ACCURACY_SETS")
+        .ok()
+        .map(|v| {
+            MarkerSet::ALL
+                .iter()
+                .copied()
+                .filter(|m| v.split(',').any(|n| n.trim().eq_ignore_ascii_case(m.name())))
+                .collect()
+        });
+    let verbose = std::env::var("PODOKIN_ACCURACY_VERBOSE").is_ok_and(|v| v != "0");
+    // diagnosis: PODOKIN_ACCURACY_ORACLE=1 gives the estimator the
+    // generator's own sole (an inverse crime: only to tell the contact
+    // model's share of the error from the rest)
+    let oracle = std::env::var("PODOKIN_ACCURACY_ORACLE").is_ok_and(|v| v != "0");
+    let mut contact_options = super::trial::ContactBuildOptions::default();
+    if let Some(f) = std::env::var("PODOKIN_ACCURACY_CAP")
+        .ok()
+        .and_then(|v| v.parse::<f64>().ok())
+    {
+        contact_options.fit.min_region_pp_fraction = f;
+    }
+    if std::env::var("PODOKIN_ACCURACY_REGION_DEPTH").is_ok_and(|v| v != "0") {
+        contact_options.virtual_points.per_region_depth = true;
+    }
+    if let Some(r) = std::env::var("PODOKIN_ACCURACY_REFINE")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        contact_options.refine_rounds = r;
+    }
+    if std::env::var("PODOKIN_ACCURACY_REFINE_AXES").is_ok_and(|v| v != "0") {
+        contact_options.refine_body_axes = true;
+    }
+    if std::env::var("PODOKIN_ACCURACY_REFINE_MARKERS").is_ok_and(|v| v != "0") {
+        contact_options.refine_marker_poses = true;
+    }
+    if let Some(n) = std::env::var("PODOKIN_ACCURACY_REFINE_ITER")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        contact_options.refine.max_iterations = n;
+    }
+    if let Ok(v) = std::env::var("PODOKIN_ACCURACY_REFINE_FORCE") {
+        contact_options.stiffness_from_force_after_refine = v != "0";
+    }
+    if let Ok(v) = std::env::var("PODOKIN_ACCURACY_PLACEMENT") {
+        let f: Vec<f64> = v.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+        if !f.is_empty() {
+            contact_options.placement_fractions = f;
+        }
+    }
     let mut failures = Vec::new();
     // curves[method][trial] = (est 8 x 101, truth 8 x 101)
     let mut curves: BTreeMap<String, BTreeMap<u64, TrialCurves>> = BTreeMap::new();
@@ -227,11 +281,30 @@ pub fn accuracy_table_with_progress(
                 continue;
             }
         };
+        if verbose {
+            match super::trial::fit_diagnosis(
+                &trial.input(),
+                &contact_options.virtual_points,
+                &[0.0, 0.2, 0.4, 0.6],
+            ) {
+                Ok(d) => progress(&format!("seed {s} virtual points and fits:\n{d}")),
+                Err(e) => progress(&format!("seed {s} fit diagnosis failed: {e}")),
+            }
+        }
         let mut used_model: Option<(Model, Vec<usize>)> = None;
         for set in MarkerSet::ALL {
+            if !sets_filter.as_ref().is_none_or(|f| f.contains(&set)) {
+                continue;
+            }
             let opts = EstimateOptions {
                 model: None,
                 marker_set: Some(set),
+                contact: contact_options.clone(),
+                contact_model: if oracle {
+                    generator_sole(&trial).map(|m| (m, 0.0))
+                } else {
+                    None
+                },
             };
             let t = Instant::now();
             match estimate_trial(&trial.input(), &opts, &mut |_| true) {
@@ -245,6 +318,9 @@ pub fn accuracy_table_with_progress(
                     nc[0] += k.non_converged_frames.len();
                     nc[1] += k.frames.len();
                     let (est, truth) = foot_curves(&k, &trial.data);
+                    if verbose {
+                        progress(&contact_diagnosis(&k, &est, &truth));
+                    }
                     curves.entry(set.name().into()).or_default().insert(
                         s,
                         (
@@ -360,6 +436,103 @@ pub fn accuracy_table_with_progress(
             .collect(),
         opensim_note,
     }
+}
+
+/// The generator's own sole as a contact model of the trial's side
+/// (each pad on its body, axes along the body's, its own stiffness; ground
+/// at the plate surface). Diagnosis only: estimating with it is the
+/// inverse crime SCIENCE.md 8 warns of.
+pub fn generator_sole(trial: &SynthInput) -> Option<crate::contact::ContactModel> {
+    use crate::contact::{BodyIndex, ContactEllipsoid, ContactModel, Region};
+    let model = super::trial::default_model(&trial.input());
+    let mut kin = crate::model::KinematicsWorkspace::new(&model);
+    kin.update(&model, &vec![0.0; model.coordinate_count()]).ok()?;
+    let mirror = trial.meta.side == crate::recording::Side::L;
+    let mut ellipsoids = Vec::new();
+    for p in &trial.data.truth.sole {
+        let b = model.body_id(p.body)?;
+        let mut c = nalgebra::Point3::from(p.centre_at_neutral_m);
+        if mirror {
+            c.z = -c.z;
+        }
+        let pose = kin.body_to_world(b).ok()?;
+        let region = match p.body {
+            "calcaneus" => Region::Calcaneus,
+            "toes" => Region::Toes,
+            "forefoot" => Region::Forefoot,
+            _ => Region::Midfoot,
+        };
+        ellipsoids.push(ContactEllipsoid {
+            region,
+            body: BodyIndex(b.0),
+            centre_in_body_m: pose.inverse_transform_point(&c).coords,
+            axes_in_body: nalgebra::Rotation3::identity(),
+            semi_axes_m: nalgebra::Vector3::from(p.semi_axes_m),
+            stiffness_pa_per_m: p.stiffness_pa_per_m,
+        });
+    }
+    Some(ContactModel {
+        ellipsoids,
+        damping_s_per_m: 0.0,
+    })
+}
+
+/// One estimate's contact model (fit kind, semi-axes, centre, stiffness of
+/// each ellipsoid; placement and stiffness-fit figures) and its per-trial
+/// RMS error per foot coordinate, deg: the verbose lines of
+/// [`accuracy_table_with_progress`].
+pub fn contact_diagnosis(k: &TrialKinematics, est: &[Vec<f64>], truth: &[Vec<f64>]) -> String {
+    use std::fmt::Write;
+    let c = &k.contact_model;
+    let mut s = String::new();
+    for e in &c.ellipsoids {
+        let _ = writeln!(
+            s,
+            "  {:?}: {:?} on {} points, semi-axes {:.1} {:.1} {:.1} mm, centre in body {:.1} {:.1} {:.1} mm, k {:.2e}{}{}",
+            e.region,
+            e.fit_kind,
+            e.points,
+            e.semi_axes_m[0] * 1e3,
+            e.semi_axes_m[1] * 1e3,
+            e.semi_axes_m[2] * 1e3,
+            e.centre_in_body_m[0] * 1e3,
+            e.centre_in_body_m[1] * 1e3,
+            e.centre_in_body_m[2] * 1e3,
+            e.stiffness_pa_per_m,
+            if e.stiffness_fitted { "" } else { " (not fitted)" },
+            if e.rejected.is_empty() {
+                String::new()
+            } else {
+                format!("; rejected {}", e.rejected.join(", "))
+            }
+        );
+    }
+    let _ = write!(
+        s,
+        "{}  placement cost {:.4} -> {:.4} ({} iterations), ground {:.2} mm, stiffness RMS force error {:.0} N, {} of {} frames not converged\n  per-trial RMS deg:",
+        c.refinement.as_ref().map_or(String::new(), |r| format!(
+            "  refinement cost {:.4} -> {:.4} ({} iterations), RMS {:.0} Pa\n",
+            r.initial_cost, r.final_cost, r.iterations, r.rms_error_pa
+        )),
+        c.placement.initial_cost,
+        c.placement.final_cost,
+        c.placement.iterations,
+        c.ground_height_m * 1e3,
+        c.stiffness_rms_force_error_n,
+        k.non_converged_frames.len(),
+        k.frames.len()
+    );
+    for (ci, coord) in FootCoord::FOOT.iter().enumerate() {
+        let (mut ss, mut n) = (0.0, 0usize);
+        for (a, b) in est[ci].iter().zip(&truth[ci]) {
+            if a.is_finite() && b.is_finite() {
+                ss += (a - b).powi(2);
+                n += 1;
+            }
+        }
+        let _ = write!(s, " {} {:.1}", coord.name(), (ss / n.max(1) as f64).sqrt());
+    }
+    s
 }
 
 impl std::fmt::Display for AccuracyReport {
@@ -586,6 +759,7 @@ pub fn pipeline_benchmark(seed: u64, set: MarkerSet, repeats: usize) -> Result<P
     let opts = EstimateOptions {
         model: None,
         marker_set: Some(set),
+        ..EstimateOptions::default()
     };
     let mut best: Option<PipelineBenchmark> = None;
     for _ in 0..repeats.max(1) {

@@ -53,8 +53,8 @@ use super::{
 };
 use crate::contact::stiffness::evenly_spaced_frames;
 use crate::contact::{
-    attach_fits, build_virtual_points, fit_regions, fit_stiffnesses, place_ellipsoids,
-    ContactModel, ContactPlate, FitKind, FitOptions, InitialCentre, PlacementOptions,
+    attach_fits, build_virtual_points, fit_regions, fit_stiffnesses, place_ellipsoids_on_frames,
+    refine_contact, ContactModel, PlacementFrame, RefineFrame, RefineOptions, RefineReport, ContactPlate, FitKind, FitOptions, InitialCentre, PlacementOptions,
     PlacementReport, Region, RegionMasks, StiffnessFrame, VirtualPointOptions,
     DEFAULT_STIFFNESS_PA_PER_M,
 };
@@ -114,6 +114,60 @@ pub struct EstimateOptions {
     pub model: Option<Model>,
     /// The marker set; default: the metadata's.
     pub marker_set: Option<MarkerSet>,
+    /// How the contact model is built from the trial (stages 6-7).
+    pub contact: ContactBuildOptions,
+    /// A given contact model (body-attached ellipsoids with their
+    /// stiffnesses) and ground height, m, used as is instead of the one
+    /// built from the trial; e.g. a sole known from elsewhere, or the
+    /// accuracy benchmark's diagnosis with the generator's own sole.
+    pub contact_model: Option<(ContactModel, f64)>,
+}
+
+/// Options of the contact model built from a trial's pressure.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ContactBuildOptions {
+    /// The virtual points (SCIENCE.md 4.1-4.2).
+    pub virtual_points: VirtualPointOptions,
+    /// The quadric fits (SCIENCE.md 4.4).
+    pub fit: FitOptions,
+    /// Stance fractions (0 = first, 1 = last estimated frame) of the frames
+    /// the placement matches at once (SCIENCE.md 4.5 and appendix A.1:
+    /// one frame, 50 %).
+    pub placement_fractions: Vec<f64>,
+    /// Rounds of [`crate::contact::refine_contact`] (centres, semi-axes and
+    /// stiffnesses against the pressure in Pa of the stiffness frames,
+    /// each round re-solving those frames' poses first); 0 = none (the
+    /// thesis' pipeline).
+    pub refine_rounds: usize,
+    /// Its options.
+    pub refine: RefineOptions,
+    /// Start the refinement with each ellipsoid's axes along its body's
+    /// axes (forward, up, lateral in the built-in model), its semi-axes
+    /// re-ordered to the nearest of them: a flat or noisy quadric's
+    /// orientation is arbitrary.
+    pub refine_body_axes: bool,
+    /// The first refinement round takes the poses from the markers alone
+    /// (strong prior), not from markers + pressure with the placed model.
+    pub refine_marker_poses: bool,
+    /// After a refinement, still fit the stiffnesses to the vertical force
+    /// (SCIENCE.md 4.6); when false the refined (pressure-fitted)
+    /// stiffnesses are kept.
+    pub stiffness_from_force_after_refine: bool,
+}
+
+impl Default for ContactBuildOptions {
+    fn default() -> Self {
+        ContactBuildOptions {
+            virtual_points: VirtualPointOptions::default(),
+            fit: FitOptions::default(),
+            placement_fractions: vec![0.5],
+            refine_rounds: 0,
+            refine: RefineOptions::default(),
+            stiffness_from_force_after_refine: true,
+            refine_body_axes: false,
+            refine_marker_poses: false,
+        }
+    }
 }
 
 /// One marker frame of stance.
@@ -184,6 +238,10 @@ pub struct ContactModelSummary {
     pub ground_height_m: f64,
     /// The last placement solve.
     pub placement: PlacementReport,
+    /// The last refinement against the pressure, if any
+    /// ([`ContactBuildOptions::refine_rounds`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refinement: Option<RefineReport>,
     /// "grf" or "pressure": what the stiffnesses were fitted to.
     pub force_source: String,
     /// RMS force error of the stiffness fit, N.
@@ -432,6 +490,107 @@ fn contact_masks(m: &crate::pressure::masks::RegionMasks) -> RegionMasks {
     RegionMasks { region_of_cell: m.regions.clone() }
 }
 
+/// Diagnosis of the quadric fits of a trial (verbose accuracy runs): per
+/// region, the virtual point cloud's extent along the plate's row and
+/// column axes and its depth range, and the fit with each cap fraction of
+/// `fractions` ([`FitOptions::min_region_pp_fraction`]).
+pub fn fit_diagnosis(
+    input: &TrialInput,
+    vp: &VirtualPointOptions,
+    fractions: &[f64],
+) -> Result<String, EstimateTrialError> {
+    use std::fmt::Write;
+    let meta = input.meta;
+    let rec = input.pressure;
+    let analysis = crate::pressure::analyse(rec, &crate::analysis::analysis_options(meta))
+        .map_err(|e| EstimateTrialError::Pressure {
+            message: e.to_string(),
+        })?;
+    let stance = analysis
+        .chosen_stance
+        .clone()
+        .ok_or_else(|| EstimateTrialError::NoStance {
+            message: "no stance".into(),
+        })?;
+    let masks = contact_masks(&analysis.masks);
+    let cloud = build_virtual_points(
+        rec,
+        stance.start_frame..stance.end_frame + 1,
+        &masks,
+        &meta.plate_pose,
+        vp,
+    )
+    .map_err(contact_err)?;
+    let row = Vector3::from(meta.plate_pose.row_axis);
+    let col = Vector3::from(meta.plate_pose.col_axis);
+    let mut s = String::new();
+    for region in Region::ALL {
+        let pts: Vec<_> = cloud.points.iter().filter(|p| p.region == region).collect();
+        if pts.is_empty() {
+            let _ = writeln!(s, "  {region:?}: no points");
+            continue;
+        }
+        let span = |f: &dyn Fn(&Vector3<f64>) -> f64| {
+            let v: Vec<f64> = pts.iter().map(|p| f(&p.lab_m)).collect();
+            (
+                v.iter().cloned().fold(f64::INFINITY, f64::min),
+                v.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+            )
+        };
+        let (r0, r1) = span(&|p| p.dot(&row));
+        let (c0, c1) = span(&|p| p.dot(&col));
+        let (y0, y1) = span(&|p| p.dot(&crate::contact::plate::LAB_UP));
+        let _ = writeln!(
+            s,
+            "  {region:?}: {} points, row {:.0}..{:.0} mm, col {:.0}..{:.0} mm, depth {:.1}..{:.1} mm",
+            pts.len(),
+            r0 * 1e3,
+            r1 * 1e3,
+            c0 * 1e3,
+            c1 * 1e3,
+            -y1 * 1e3,
+            -y0 * 1e3
+        );
+        for &f in fractions {
+            let opts = FitOptions {
+                min_region_pp_fraction: f,
+                ..FitOptions::default()
+            };
+            let rep = fit_regions(&cloud, &meta.plate_pose, &opts);
+            let Some(r) = rep.iter().find(|r| r.region == region) else {
+                continue;
+            };
+            match &r.fit {
+                Some(e) => {
+                    let _ = writeln!(
+                        s,
+                        "    cut {f:.2}: {:?} on {} points, semi-axes {:.1} {:.1} {:.1} mm, lowest {:.1} mm, radial rms {:.2} mm, {} rejected",
+                        e.kind,
+                        r.points,
+                        e.semi_axes_m[0] * 1e3,
+                        e.semi_axes_m[1] * 1e3,
+                        e.semi_axes_m[2] * 1e3,
+                        -(e.centre_m.dot(&crate::contact::plate::LAB_UP)
+                            - ((e.axes.matrix()
+                                * nalgebra::Matrix3::from_diagonal(&e.semi_axes_m.map(|a| a * a))
+                                * e.axes.matrix().transpose())
+                                * crate::contact::plate::LAB_UP)
+                                .dot(&crate::contact::plate::LAB_UP)
+                                .sqrt())
+                            * 1e3,
+                        e.rms_radial_error_m * 1e3,
+                        r.rejected.len()
+                    );
+                }
+                None => {
+                    let _ = writeln!(s, "    cut {f:.2}: no fit ({} points)", r.points);
+                }
+            }
+        }
+    }
+    Ok(s)
+}
+
 /// Wall time of each stage of [`estimate_trial`], s (the speed
 /// benchmark's per-stage figures; [`estimate_trial_timed`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
@@ -661,11 +820,11 @@ pub fn estimate_trial_timed(
         stance.start_frame..stance.end_frame + 1,
         &masks,
         &meta.plate_pose,
-        &VirtualPointOptions::default(),
+        &opts.contact.virtual_points,
     )
     .map_err(contact_err)?;
     lap(&mut times.virtual_points_s);
-    let reports = fit_regions(&cloud, &meta.plate_pose, &FitOptions::default());
+    let reports = fit_regions(&cloud, &meta.plate_pose, &opts.contact.fit);
     lap(&mut times.quadric_fits_s);
     let empty = ContactModel {
         ellipsoids: Vec::new(),
@@ -689,16 +848,43 @@ pub fn estimate_trial_timed(
     )
     .map_err(EstimateTrialError::Estimator)?;
     let mut ws = marker_est.workspace();
-    let mid_obs = FrameObservation {
-        pressure_pa: None,
-        markers_m: &markers_m[mid],
-        vertical_force_n: None,
+    // the placement frames (ContactBuildOptions::placement_fractions), those
+    // with pressure; the 50 % frame if none
+    let last = mframes.len() - 1;
+    let mut pidx: Vec<usize> = opts
+        .contact
+        .placement_fractions
+        .iter()
+        .filter(|f| f.is_finite())
+        .map(|f| (f.clamp(0.0, 1.0) * last as f64).round() as usize)
+        .filter(|&i| pressure_pa[i].iter().any(|p| *p > 0.0))
+        .collect();
+    pidx.sort_unstable();
+    pidx.dedup();
+    if pidx.is_empty() {
+        pidx.push(mid);
+    }
+    let marker_pose = |i: usize, ws: &mut super::EstimatorWorkspace| -> Result<Vec<f64>, EstimateTrialError> {
+        let obs = FrameObservation {
+            pressure_pa: None,
+            markers_m: &markers_m[i],
+            vertical_force_n: None,
+        };
+        let q_start = first_frame_start(&marker_est, &obs, ws).map_err(map_est)?;
+        Ok(marker_est
+            .solve_frame(&obs, &q_start, &prior_weights, &[], ws)
+            .map_err(map_est)?
+            .q)
     };
-    let q_start = first_frame_start(&marker_est, &mid_obs, &mut ws).map_err(map_est)?;
-    let mut q_mid = marker_est
-        .solve_frame(&mid_obs, &q_start, &prior_weights, &[], &mut ws)
-        .map_err(map_est)?
-        .q;
+    let q_mid = marker_pose(mid, &mut ws)?;
+    let mut q_place: Vec<Vec<f64>> = Vec::with_capacity(pidx.len());
+    for &i in &pidx {
+        q_place.push(if i == mid {
+            q_mid.clone()
+        } else {
+            marker_pose(i, &mut ws)?
+        });
+    }
     let mut kin = KinematicsWorkspace::new(&model);
     kin.update(&model, &q_mid).map_err(kin_err)?;
     let (mut contact, missing_regions) = attach_fits(
@@ -719,16 +905,30 @@ pub fn estimate_trial_timed(
             "regions without a contact ellipsoid: {missing_regions:?}"
         ));
     }
+    let poses_of = |qs: &[Vec<f64>], kin: &mut KinematicsWorkspace| {
+        qs.iter()
+            .map(|q| {
+                kin.update(&model, q).map_err(kin_err)?;
+                Ok(kin.body_poses().to_vec())
+            })
+            .collect::<Result<Vec<_>, EstimateTrialError>>()
+    };
+    let place = |contact: &mut ContactModel,
+                 poses: &[Vec<nalgebra::Isometry3<f64>>],
+                 ground: &mut f64| {
+        let frames: Vec<PlacementFrame> = poses
+            .iter()
+            .zip(&pidx)
+            .map(|(p, &i)| PlacementFrame {
+                body_to_world: p,
+                measured_pa: &pressure_pa[i],
+            })
+            .collect();
+        place_ellipsoids_on_frames(contact, &plate, &frames, ground, &PlacementOptions::default())
+    };
     let mut ground = 0.0;
-    let mut placement = place_ellipsoids(
-        &mut contact,
-        &plate,
-        kin.body_poses(),
-        &pressure_pa[mid],
-        &mut ground,
-        &PlacementOptions::default(),
-    )
-    .map_err(contact_err)?;
+    let poses = poses_of(&q_place, &mut kin)?;
+    let mut placement = place(&mut contact, &poses, &mut ground).map_err(contact_err)?;
     let weights = Weights::for_set(set, has_grf, DEFAULT_PRIOR_WEIGHT);
     let first_weights = reweight_prior(&weights, FIRST_FRAME_PRIOR_WEIGHT);
     // no force term before the stiffnesses are known
@@ -749,25 +949,20 @@ pub fn estimate_trial_timed(
         )
         .map_err(EstimateTrialError::Estimator)?;
         let mut ws = est.workspace();
-        let obs = FrameObservation {
-            pressure_pa: Some(&pressure_pa[mid]),
-            markers_m: &markers_m[mid],
-            vertical_force_n: None,
-        };
-        q_mid = est
-            .solve_frame(&obs, &q_mid, &shape_weights, &[], &mut ws)
-            .map_err(map_est)?
-            .q;
+        for (q, &i) in q_place.iter_mut().zip(&pidx) {
+            let obs = FrameObservation {
+                pressure_pa: Some(&pressure_pa[i]),
+                markers_m: &markers_m[i],
+                vertical_force_n: None,
+            };
+            *q = est
+                .solve_frame(&obs, q, &shape_weights, &[], &mut ws)
+                .map_err(map_est)?
+                .q;
+        }
     }
-    kin.update(&model, &q_mid).map_err(kin_err)?;
-    if let Ok(p) = place_ellipsoids(
-        &mut contact,
-        &plate,
-        kin.body_poses(),
-        &pressure_pa[mid],
-        &mut ground,
-        &PlacementOptions::default(),
-    ) {
+    let poses = poses_of(&q_place, &mut kin)?;
+    if let Ok(p) = place(&mut contact, &poses, &mut ground) {
         placement = p;
     }
     if !progress(0.06) {
@@ -778,11 +973,13 @@ pub fn estimate_trial_timed(
 
     // stiffnesses on ten frames, poses from markers + pressure
     let picks = evenly_spaced_frames(0..mframes.len(), STIFFNESS_FRAMES);
-    let mut sframes = Vec::with_capacity(picks.len());
-    {
+    let solve_picks = |contact: &ContactModel,
+                       ground: f64,
+                       kin: &mut KinematicsWorkspace|
+     -> Result<Vec<StiffnessFrame>, EstimateTrialError> {
         let est = Estimator::new(
             &model,
-            &contact,
+            contact,
             &plate,
             ground,
             set,
@@ -792,6 +989,7 @@ pub fn estimate_trial_timed(
         )
         .map_err(EstimateTrialError::Estimator)?;
         let mut ws = est.workspace();
+        let mut sframes = Vec::with_capacity(picks.len());
         for &i in &picks {
             let obs = FrameObservation {
                 pressure_pa: Some(&pressure_pa[i]),
@@ -808,31 +1006,115 @@ pub fn estimate_trial_timed(
                 measured_force_n: force_n[i],
             });
         }
-    }
-    let mut fitted = vec![false; contact.ellipsoids.len()];
-    let mut stiff_rms = f64::NAN;
-    match fit_stiffnesses(&contact, &plate, &sframes, ground) {
-        Ok(fit) => {
-            stiff_rms = fit.rms_force_error_n;
-            for (i, e) in contact.ellipsoids.iter_mut().enumerate() {
-                let k = fit.stiffness_pa_per_m.get(i).copied().unwrap_or(0.0);
-                let ident = fit.identified.get(i).copied().unwrap_or(false);
-                if ident && k.is_finite() && k > 0.0 {
-                    e.stiffness_pa_per_m = k;
-                    fitted[i] = true;
-                } else if ident {
-                    e.stiffness_pa_per_m = STIFFNESS_FLOOR_FRACTION * DEFAULT_STIFFNESS_PA_PER_M;
+        Ok(sframes)
+    };
+    let mut sframes = solve_picks(&contact, ground, &mut kin)?;
+    let mut refinement = None;
+    if opts.contact.refine_rounds > 0 && opts.contact.refine_body_axes {
+        for e in contact.ellipsoids.iter_mut() {
+            // the semi-axis whose direction is nearest each body axis
+            let m = e.axes_in_body.matrix();
+            let mut semi = [0.0; 3];
+            let mut used = [false; 3];
+            for (b, s) in semi.iter_mut().enumerate() {
+                let (mut best, mut bv) = (0, -1.0);
+                for j in 0..3 {
+                    if !used[j] && m[(b, j)].abs() > bv {
+                        bv = m[(b, j)].abs();
+                        best = j;
+                    }
                 }
+                used[best] = true;
+                *s = e.semi_axes_m[best];
+            }
+            e.axes_in_body = nalgebra::Rotation3::identity();
+            e.semi_axes_m = Vector3::from(semi);
+        }
+    }
+    let marker_sframes = if opts.contact.refine_rounds > 0 && opts.contact.refine_marker_poses {
+        let mut ws = marker_est.workspace();
+        let mut v = Vec::with_capacity(picks.len());
+        for &i in &picks {
+            let q = marker_pose(i, &mut ws)?;
+            kin.update(&model, &q).map_err(kin_err)?;
+            v.push(StiffnessFrame {
+                body_to_world: kin.body_poses().to_vec(),
+                measured_force_n: force_n[i],
+            });
+        }
+        Some(v)
+    } else {
+        None
+    };
+    for round in 0..opts.contact.refine_rounds {
+        if round > 0 {
+            sframes = solve_picks(&contact, ground, &mut kin)?;
+        } else if let Some(m) = &marker_sframes {
+            sframes = m.clone();
+        }
+        let frames: Vec<RefineFrame> = sframes
+            .iter()
+            .zip(&picks)
+            .filter(|(_, &i)| pressure_pa[i].iter().any(|p| *p > 0.0))
+            .map(|(f, &i)| RefineFrame {
+                body_to_world: &f.body_to_world,
+                measured_pa: &pressure_pa[i],
+            })
+            .collect();
+        let mut trial_model = contact.clone();
+        match refine_contact(&mut trial_model, &plate, &frames, ground, &opts.contact.refine) {
+            Ok(r) => {
+                contact = trial_model;
+                refinement = Some(r);
+            }
+            Err(e) => {
+                warnings.push(format!("contact refinement failed ({e}); the placed model is kept"));
+                break;
             }
         }
-        Err(e) => warnings.push(format!(
-            "stiffness fit failed ({e}); the default stiffness is used"
-        )),
+    }
+    if refinement.is_some() {
+        sframes = solve_picks(&contact, ground, &mut kin)?;
+    }
+    let refined = refinement.is_some();
+    let mut fitted = vec![false; contact.ellipsoids.len()];
+    let mut stiff_rms = f64::NAN;
+    if refined && !opts.contact.stiffness_from_force_after_refine {
+        // the refined stiffnesses are fitted (to the pressure in Pa)
+        fitted = vec![true; contact.ellipsoids.len()];
+        stiff_rms = crate::contact::stiffness::force_rms(&contact, &plate, &sframes, ground)
+            .unwrap_or(f64::NAN);
+    } else {
+        match fit_stiffnesses(&contact, &plate, &sframes, ground) {
+            Ok(fit) => {
+                stiff_rms = fit.rms_force_error_n;
+                for (i, e) in contact.ellipsoids.iter_mut().enumerate() {
+                    let k = fit.stiffness_pa_per_m.get(i).copied().unwrap_or(0.0);
+                    let ident = fit.identified.get(i).copied().unwrap_or(false);
+                    if ident && k.is_finite() && k > 0.0 {
+                        e.stiffness_pa_per_m = k;
+                        fitted[i] = true;
+                    } else if ident {
+                        e.stiffness_pa_per_m =
+                            STIFFNESS_FLOOR_FRACTION * DEFAULT_STIFFNESS_PA_PER_M;
+                    }
+                }
+            }
+            Err(e) => warnings.push(format!(
+                "stiffness fit failed ({e}); the default stiffness is used"
+            )),
+        }
     }
     if !progress(0.1) {
         return Err(EstimateTrialError::Cancelled);
     }
 
+    if let Some((given, h)) = &opts.contact_model {
+        contact = given.clone();
+        ground = *h;
+        fitted = vec![false; contact.ellipsoids.len()];
+        warnings.push("a given contact model is used, not the one fitted to the trial".into());
+    }
     lap(&mut times.stiffness_s);
 
     // the stance
@@ -976,6 +1258,7 @@ pub fn estimate_trial_timed(
             missing_regions,
             ground_height_m: ground,
             placement,
+            refinement,
             force_source: if has_grf { "grf" } else { "pressure" }.into(),
             stiffness_rms_force_error_n: stiff_rms,
         },
@@ -1302,6 +1585,7 @@ pub fn run_estimate_cli(
     let opts = EstimateOptions {
         model,
         marker_set: Some(set),
+        ..EstimateOptions::default()
     };
     let k = estimate_trial(&input, &opts, &mut |_| true).map_err(CliError::Estimate)?;
     std::fs::create_dir_all(out_dir).map_err(|e| CliError::Io {

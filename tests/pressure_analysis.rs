@@ -352,6 +352,47 @@ fn drawn_foot(midfoot_cols: std::ops::RangeInclusive<usize>) -> (PressureGrid, V
     (g, loaded)
 }
 
+/// The toe line lies in front of the metatarsal heads (the widest slice),
+/// not at the arch's narrowing behind them. Drawn, 5 mm cells:
+/// heel rows 0-11 (cols 6-13), midfoot rows 12-23 (cols 7-12), a 2-wide
+/// arch narrowing rows 24-26 (cols 9-10; 58-63 % of the 210 mm length),
+/// forefoot rows 27-36 (cols 4-15, 12 wide), a 6-wide narrowing row 37
+/// (cols 7-12) with the toes touching it, toes rows 38-41 (cols 5-14).
+/// The narrowest slice in the 60-92 % search window is the arch (2 cells),
+/// but it lies behind the heads: the toe line is row 37's centre, 0.1875 m.
+#[test]
+fn toe_line_is_in_front_of_the_metatarsal_heads() {
+    let g = grid(50, 20, 0.005, 0.005);
+    let mut loaded = vec![false; 1000];
+    let mut draw = |rows: std::ops::RangeInclusive<usize>,
+                    cols: std::ops::RangeInclusive<usize>| {
+        for r in rows {
+            for c in cols.clone() {
+                loaded[r * 20 + c] = true;
+            }
+        }
+    };
+    draw(0..=11, 6..=13);
+    draw(12..=23, 7..=12);
+    draw(24..=26, 9..=10);
+    draw(27..=36, 4..=15);
+    draw(37..=37, 7..=12);
+    draw(38..=41, 5..=14);
+    let peak = loaded
+        .iter()
+        .map(|&l| if l { 150e3 } else { 0.0 })
+        .collect();
+    let a = analyse(&peak_only(g, peak), &AnalysisOptions::for_side(Side::R)).expect("analysis");
+    assert!((a.footprint.axis.heel_to_toe[0] - 1.0).abs() < 1e-12);
+    let b = a.masks.boundaries.as_ref().expect("automatic");
+    assert_eq!(b.toe_line_source, ToeLineSource::Gap);
+    assert!(
+        (b.toe_line_m - 0.1875).abs() < 1e-9,
+        "toe line {}",
+        b.toe_line_m
+    );
+}
+
 fn cells_of_zone(a: &PressureAnalysis, loaded: &[bool], zone: Zone) -> Vec<usize> {
     (0..loaded.len())
         .filter(|&i| loaded[i] && a.masks.zones[i] == Some(zone))

@@ -251,6 +251,38 @@ pub fn fit_stiffnesses_ridge(
     })
 }
 
+/// The factor s minimising sum_t (F^_t - s F_t)^2, F_t the simulated
+/// vertical force with `model`'s own stiffnesses (their split between
+/// ellipsoids kept): s = sum F^ F / sum F^2. NaN if nothing penetrates.
+pub fn common_force_scale(
+    model: &ContactModel,
+    plate: &ContactPlate,
+    frames: &[StiffnessFrame],
+    ground_height_m: f64,
+) -> Result<f64, ContactError> {
+    let Some(first) = frames.first() else {
+        return Err(ContactError::LengthMismatch {
+            what: "stiffness frames",
+            expected: 1,
+            got: 0,
+        });
+    };
+    let mut ws = ContactWorkspace::new(model, plate, first.body_to_world.len());
+    let (mut num, mut den) = (0.0, 0.0);
+    for f in frames {
+        evaluate(model, plate, &f.body_to_world, ground_height_m, None, &mut ws)?;
+        let sim: f64 = ws
+            .penetration_volume_m3()
+            .iter()
+            .zip(&model.ellipsoids)
+            .map(|(v, e)| v * e.stiffness_pa_per_m)
+            .sum();
+        num += f.measured_force_n * sim;
+        den += sim * sim;
+    }
+    Ok(if den > 0.0 { num / den } else { f64::NAN })
+}
+
 /// RMS over `frames` of the measured minus the simulated vertical force
 /// with `model`'s own stiffnesses, N.
 pub fn force_rms(
@@ -284,6 +316,60 @@ pub fn force_rms(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The common scale of a model whose stiffnesses are all half the
+    /// truth is 2, and the force RMS with the truth is 0.
+    #[test]
+    fn common_scale_recovers_a_uniform_factor() {
+        use crate::contact::{BodyIndex, ContactEllipsoid, PlatePose, Region};
+        use crate::recording::PressureGrid;
+        use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
+        let grid = PressureGrid {
+            rows: 40,
+            cols: 30,
+            row_pitch_m: 0.005,
+            col_pitch_m: 0.005,
+            first_cell: (0, 0),
+            active: vec![true; 1200],
+        };
+        let plate = ContactPlate::new(&grid, PlatePose::default()).unwrap();
+        let model = |k: [f64; 2]| ContactModel {
+            ellipsoids: (0..2)
+                .map(|i| ContactEllipsoid {
+                    region: [Region::Calcaneus, Region::Forefoot][i],
+                    body: BodyIndex(0),
+                    centre_in_body_m: Vector3::new(0.05 + 0.08 * i as f64, 0.0, 0.07),
+                    axes_in_body: Rotation3::identity(),
+                    semi_axes_m: Vector3::new(0.03, 0.02, 0.025),
+                    stiffness_pa_per_m: k[i],
+                })
+                .collect(),
+            damping_s_per_m: 0.0,
+        };
+        let truth = model([4e7, 2e7]);
+        let frames: Vec<StiffnessFrame> = [0.018, 0.016, 0.015]
+            .iter()
+            .enumerate()
+            .map(|(i, &y)| {
+                let pose = Isometry3::from_parts(
+                    Translation3::new(0.0, y, 0.0),
+                    UnitQuaternion::from_euler_angles(0.0, 0.0, 0.05 * i as f64),
+                );
+                let mut ws = ContactWorkspace::new(&truth, &plate, 1);
+                let f = evaluate(&truth, &plate, &[pose], 0.0, None, &mut ws)
+                    .unwrap()
+                    .force_n;
+                assert!(f > 0.0);
+                StiffnessFrame {
+                    body_to_world: vec![pose],
+                    measured_force_n: f,
+                }
+            })
+            .collect();
+        let s = common_force_scale(&model([2e7, 1e7]), &plate, &frames, 0.0).unwrap();
+        assert!((s - 2.0).abs() < 1e-12, "{s}");
+        assert!(force_rms(&truth, &plate, &frames, 0.0).unwrap() < 1e-9);
+    }
 
     #[test]
     fn ten_frames_span_the_stance() {

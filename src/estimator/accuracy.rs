@@ -256,6 +256,12 @@ pub fn accuracy_table_with_progress(
     {
         contact_options.refine.max_iterations = n;
     }
+    if let Some(a) = std::env::var("PODOKIN_ACCURACY_REFINE_MAX_AXIS")
+        .ok()
+        .and_then(|v| v.parse::<f64>().ok())
+    {
+        contact_options.refine.max_semi_axis_m = a;
+    }
     if let Ok(v) = std::env::var("PODOKIN_ACCURACY_REFINE_FORCE") {
         contact_options.stiffness_from_force_after_refine = v != "0";
     }

@@ -21,9 +21,14 @@
 //!    (pose from the tracked markers with the strong first-frame prior ->
 //!    placement -> pose from markers + pressure -> placement again;
 //!    SCIENCE.md 4.5);
-//! 7. stiffnesses on ten evenly spaced stance frames (poses from markers +
-//!    pressure, which do not depend on the stiffness scale) against the GRF,
-//!    else against the pressure-derived force (sum of p times cell area);
+//! 7. on ten evenly spaced stance frames (poses from markers + pressure,
+//!    which do not depend on the stiffness scale): by default the
+//!    ellipsoids are refined against those frames' pressure in Pa
+//!    ([`crate::contact::refine_contact`]: centres, semi-axes, stiffnesses;
+//!    our addition, [`ContactBuildOptions`]), and their stiffnesses scaled
+//!    by one common factor to the GRF, else to the pressure-derived force
+//!    (sum of p times cell area); without refinement (`refine_rounds` 0,
+//!    the thesis' pipeline) each stiffness is fitted to that force;
 //! 8. [`super::estimate_stance_with_progress`] over the stance, then joint
 //!    angles per frame and the stance outcomes ([`crate::outcomes`]).
 //!
@@ -137,21 +142,29 @@ pub struct ContactBuildOptions {
     /// Rounds of [`crate::contact::refine_contact`] (centres, semi-axes and
     /// stiffnesses against the pressure in Pa of the stiffness frames,
     /// each round re-solving those frames' poses first); 0 = none (the
-    /// thesis' pipeline).
+    /// thesis' pipeline). Default 1: on 6 synthetic trials (seeds
+    /// 1000-1005, PiGe) it lowered the mean over the 8 foot coordinates of
+    /// the mean |diff| from 3.1 to 2.5 deg and raised withinstd from 49 to
+    /// 62 %; a second round did not help (3.3 deg, 48 %).
     pub refine_rounds: usize,
     /// Its options.
     pub refine: RefineOptions,
     /// Start the refinement with each ellipsoid's axes along its body's
     /// axes (forward, up, lateral in the built-in model), its semi-axes
     /// re-ordered to the nearest of them: a flat or noisy quadric's
-    /// orientation is arbitrary.
+    /// orientation is arbitrary. Default true (mean RMS over the 8 foot
+    /// coordinates 7.1 vs 7.9 deg without, same 6 trials).
     pub refine_body_axes: bool,
     /// The first refinement round takes the poses from the markers alone
     /// (strong prior), not from markers + pressure with the placed model.
+    /// Default false (measured worse: mean |diff| 4.0 vs 3.4 deg).
     pub refine_marker_poses: bool,
-    /// After a refinement, still fit the stiffnesses to the vertical force
-    /// (SCIENCE.md 4.6); when false the refined (pressure-fitted)
-    /// stiffnesses are kept.
+    /// After a refinement, fit each region's stiffness to the vertical
+    /// force (SCIENCE.md 4.6 as is). When false, the refined stiffnesses'
+    /// split between regions (from the pressure in Pa, which sees each
+    /// region) is kept and only their common scale is fitted to the force
+    /// (least squares, one factor): the force alone cannot split itself
+    /// between regions that load together.
     pub stiffness_from_force_after_refine: bool,
 }
 
@@ -161,10 +174,10 @@ impl Default for ContactBuildOptions {
             virtual_points: VirtualPointOptions::default(),
             fit: FitOptions::default(),
             placement_fractions: vec![0.5],
-            refine_rounds: 0,
+            refine_rounds: 1,
             refine: RefineOptions::default(),
-            stiffness_from_force_after_refine: true,
-            refine_body_axes: false,
+            stiffness_from_force_after_refine: false,
+            refine_body_axes: true,
             refine_marker_poses: false,
         }
     }
@@ -1080,7 +1093,16 @@ pub fn estimate_trial_timed(
     let mut fitted = vec![false; contact.ellipsoids.len()];
     let mut stiff_rms = f64::NAN;
     if refined && !opts.contact.stiffness_from_force_after_refine {
-        // the refined stiffnesses are fitted (to the pressure in Pa)
+        // the refined split, scaled to the force
+        match crate::contact::stiffness::common_force_scale(&contact, &plate, &sframes, ground) {
+            Ok(f) if f.is_finite() && f > 0.0 => {
+                for e in contact.ellipsoids.iter_mut() {
+                    e.stiffness_pa_per_m *= f;
+                }
+            }
+            Ok(_) => warnings.push("the force does not scale the refined stiffnesses".into()),
+            Err(e) => warnings.push(format!("stiffness scale failed ({e})")),
+        }
         fitted = vec![true; contact.ellipsoids.len()];
         stiff_rms = crate::contact::stiffness::force_rms(&contact, &plate, &sframes, ground)
             .unwrap_or(f64::NAN);

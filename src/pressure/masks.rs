@@ -14,7 +14,11 @@
 //!   92 % of the foot length for its smallest value that is at most half the
 //!   largest count behind it (from 40 % on) and is followed further forward
 //!   by at least two more cells (and a fifth of that largest count): the toe
-//!   line is that slice's centre. When no such gap exists the toe line is at
+//!   line is that slice's centre. Only slices in front of the metatarsal
+//!   heads count: the widest slice from 40 % on (the heads are the widest
+//!   part of the forefoot's imprint); without that, the arch's narrowing
+//!   just behind the heads passed for the toe gap (4 of 6 synthetic trials
+//!   put the heads in the toes region). When no such gap exists the toe line is at
 //!   80 % of the foot length: our choice, from the metatarsophalangeal joints
 //!   lying at about 70-75 % of foot length from the heel plus the metatarsal
 //!   heads' imprint in front of them.
@@ -218,8 +222,17 @@ pub(crate) fn automatic_regions(
         counts[slice_of(along(i))] += 1;
     }
     let frac = |k: usize| (k as f64 + 0.5) * slice / length.max(f64::MIN_POSITIVE);
+    // the metatarsal heads: the widest slice of the front part (from the
+    // reference start on); the toe gap lies in front of them, not in the
+    // arch's narrowing behind them
+    let heads = (0..slices)
+        .filter(|&k| (TOE_SEARCH_REFERENCE_FROM..=TOE_SEARCH_TO).contains(&frac(k)))
+        .max_by_key(|&k| (counts[k], std::cmp::Reverse(k)))
+        .unwrap_or(0);
     let mut gap: Option<usize> = None;
-    for k in (0..slices).filter(|&k| (TOE_SEARCH_FROM..=TOE_SEARCH_TO).contains(&frac(k))) {
+    for k in (0..slices)
+        .filter(|&k| (TOE_SEARCH_FROM..=TOE_SEARCH_TO).contains(&frac(k)) && k > heads)
+    {
         let behind = (0..k)
             .filter(|&j| frac(j) >= TOE_SEARCH_REFERENCE_FROM)
             .map(|j| counts[j])

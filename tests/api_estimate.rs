@@ -77,10 +77,12 @@ async fn synthetic_trial_round_trip(b: Backend) {
     // per foot coordinate. It is NOT met yet over this path (see
     // docs/accuracy.md and the printed line above); this test guards the
     // path itself: the estimate job runs to completion over HTTP and returns
-    // finite angles whose errors stay below a coarse 45 deg bound, so a
+    // finite angles whose errors stay below a coarse 30 deg bound, so a
     // broken pipeline (wrong frames, wrong units, swapped coordinates) fails.
+    // Measured on branch contact-fit (contact refinement): 2.6-14.2 deg per
+    // coordinate (midtarsal_ap the largest); 30 is twice that.
     for (name, mean) in FOOT.iter().zip(&means) {
-        assert!(mean.is_finite() && *mean <= 45.0, "{name}: mean abs error {mean:.2} deg; all: {report:?}");
+        assert!(mean.is_finite() && *mean <= 30.0, "{name}: mean abs error {mean:.2} deg; all: {report:?}");
     }
     // Downloads.
     let mot = app.client.get(app.url(&format!("/v1/trials/{tid}/kinematics?format=mot"))).bearer_auth(&app.admin_key).send().await.unwrap().text().await.unwrap();

@@ -233,8 +233,31 @@ pub fn refine_contact(
                 col[k] = (r_pert[k] - r[k]) / h;
             }
         }
-        let jtj = jac.transpose() * &jac;
-        let jtr = jac.transpose() * &r;
+        // normal equations over the rows that are not all zero (cells
+        // loaded in neither the measurement nor the simulation, most of
+        // the plate): the same sums, a tenth of the work
+        let mut jtj = DMatrix::<f64>::zeros(np, np);
+        let mut jtr = DVector::<f64>::zeros(np);
+        for k in 0..rows {
+            if r[k] == 0.0 && (0..np).all(|i| jac[(k, i)] == 0.0) {
+                continue;
+            }
+            for i in 0..np {
+                let a = jac[(k, i)];
+                if a == 0.0 {
+                    continue;
+                }
+                jtr[i] += a * r[k];
+                for j in i..np {
+                    jtj[(i, j)] += a * jac[(k, j)];
+                }
+            }
+        }
+        for i in 0..np {
+            for j in 0..i {
+                jtj[(i, j)] = jtj[(j, i)];
+            }
+        }
         let max_diag = (0..np).map(|i| jtj[(i, i)]).fold(0.0, f64::max).max(1e-300);
         let mut accepted = false;
         let mut rel = f64::INFINITY;

@@ -618,7 +618,8 @@ pub struct StageTimes {
     pub quadric_fits_s: f64,
     /// The 50 % stance pose and the placement of the ellipsoids (twice).
     pub placement_s: f64,
-    /// Poses on the stiffness frames and the stiffness fit.
+    /// Poses on the stiffness frames, the contact refinement (if any) and
+    /// the stiffness fit.
     pub stiffness_s: f64,
     /// The per-frame estimation over the stance.
     pub stance_s: f64,

@@ -79,8 +79,8 @@ async fn synthetic_trial_round_trip(b: Backend) {
     // path itself: the estimate job runs to completion over HTTP and returns
     // finite angles whose errors stay below a coarse 30 deg bound, so a
     // broken pipeline (wrong frames, wrong units, swapped coordinates) fails.
-    // Measured on branch contact-fit (contact refinement): 2.6-14.2 deg per
-    // coordinate (midtarsal_ap the largest); 30 is twice that.
+    // Measured on branch contact-fit (contact refinement), two builds:
+    // 2.6-14.2 deg per coordinate (midtarsal_ap the largest); 30 is twice that.
     for (name, mean) in FOOT.iter().zip(&means) {
         assert!(mean.is_finite() && *mean <= 30.0, "{name}: mean abs error {mean:.2} deg; all: {report:?}");
     }

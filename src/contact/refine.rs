@@ -23,7 +23,8 @@
 //! ln semi-axes and ln stiffness (so they stay positive), bounded by
 //! projection onto [`RefineOptions`]' box; Levenberg-Marquardt on a
 //! forward-difference Jacobian (the penetration is piecewise smooth in
-//! the shape). One-off per trial: it allocates.
+//! the shape). Once per trial: buffers are allocated once per call, the
+//! damped system's copy and its Cholesky factor once per step.
 
 use nalgebra::{DMatrix, DVector, Isometry3, Vector3};
 
@@ -214,6 +215,9 @@ pub fn refine_contact(
     let mut cost = 0.5 * r.norm_squared();
     let initial_cost = cost;
     let mut jac = DMatrix::<f64>::zeros(rows, np);
+    let mut tp = theta.clone();
+    let mut jtj = DMatrix::<f64>::zeros(np, np);
+    let mut jtr = DVector::<f64>::zeros(np);
     let mut lambda = 1e-3;
     let mut iterations = 0;
     let mut converged = false;
@@ -222,7 +226,7 @@ pub fn refine_contact(
         // forward-difference Jacobian
         for i in 0..np {
             let h = if i % PER < 3 { 1e-5 } else { 1e-4 };
-            let mut tp = theta.clone();
+            tp.copy_from(&theta);
             tp[i] += h;
             set(&mut trial, &tp);
             residuals(
@@ -236,8 +240,8 @@ pub fn refine_contact(
         // normal equations over the rows that are not all zero (cells
         // loaded in neither the measurement nor the simulation, most of
         // the plate): the same sums, a tenth of the work
-        let mut jtj = DMatrix::<f64>::zeros(np, np);
-        let mut jtr = DVector::<f64>::zeros(np);
+        jtj.fill(0.0);
+        jtr.fill(0.0);
         for k in 0..rows {
             if r[k] == 0.0 && (0..np).all(|i| jac[(k, i)] == 0.0) {
                 continue;

@@ -3,7 +3,9 @@
 //! directions of effect found. `cargo bench --no-default-features --bench dynamics`.
 //! `PODOKIN_BENCH_SWEEP=0` stops after the one stance simulation (and
 //! OpenSim's replay of it: `PODOKIN_SKIP_PYTHON=1` skips that,
-//! `PODOKIN_OSIM_CASE_DIR=DIR` keeps its case in DIR).
+//! `PODOKIN_OSIM_CASE_DIR=DIR` keeps its case in DIR);
+//! `PODOKIN_BENCH_TRIAL=DIR` sweeps an estimated trial
+//! (`podokin estimate --out DIR`) instead.
 
 use podokin::dynamics::LigamentParameters;
 use podokin::insoles::{
@@ -16,6 +18,46 @@ use std::time::Instant;
 mod opensim_stance;
 
 fn main() {
+    // PODOKIN_BENCH_TRIAL=DIR: the thesis-69 sweep of an estimated trial
+    // (`podokin estimate --out DIR`) instead of the synthetic stance.
+    if let Ok(dir) = std::env::var("PODOKIN_BENCH_TRIAL") {
+        let out = std::env::temp_dir().join(format!("podokin-bench-sweep-{}.json", std::process::id()));
+        // One barefoot stance first, with its integrator statistics.
+        let summary = std::fs::read_to_string(std::path::Path::new(&dir).join("summary.json"))
+            .expect("DIR/summary.json");
+        let k: podokin::estimator::trial::TrialKinematics =
+            serde_json::from_str(&summary).expect("summary.json");
+        let model = podokin::model::builtin_for_side(k.side);
+        let trial = podokin::insoles::StanceTrial::from_kinematics(&k, model).expect("stance");
+        let pred = Prediction::new(&trial, LigamentParameters::default()).expect("reference torques");
+        let t = Instant::now();
+        match pred.simulate(None, ControllerMode::Passive) {
+            Ok(res) => println!(
+                "one stance simulation of {dir} ({} frames, barefoot, passive): {:?}  {:?}",
+                trial.q.len(),
+                t.elapsed(),
+                res.stats
+            ),
+            Err(e) => println!("one stance simulation of {dir} failed after {:?}: {e}", t.elapsed()),
+        }
+        let t = Instant::now();
+        match podokin::insoles::run_predict_cli(
+            std::path::Path::new(&dir),
+            "thesis-69",
+            ControllerMode::Passive,
+            &out,
+        ) {
+            Ok(sweep) => println!(
+                "thesis-69 sweep of {dir}: {} runs on {} threads in {:?}",
+                sweep.insoles.len() + 1,
+                default_threads(),
+                t.elapsed()
+            ),
+            Err(e) => println!("thesis-69 sweep of {dir} failed after {:?}: {e}", t.elapsed()),
+        }
+        let _ = std::fs::remove_file(&out);
+        return;
+    }
     let model = podokin::model::builtin();
     let t = Instant::now();
     let trial =

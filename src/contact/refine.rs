@@ -14,7 +14,9 @@
 //! are fitted so that the elastic foundation p = k d (4, "Elastic
 //! foundation") reproduces the measured pressure, cell by cell, in Pa:
 //!
-//!     min sum_frames sum_cells ((p_sim - p_meas) / p_ref)^2
+//! ```text
+//! min sum_frames sum_cells ((p_sim - p_meas) / p_ref)^2
+//! ```
 //!
 //! p_ref the largest measured pressure over the frames. Unlike the
 //! normalised pressure, the pressure in Pa fixes each region's stiffness
@@ -23,11 +25,14 @@
 //! ln semi-axes and ln stiffness (so they stay positive), bounded by
 //! projection onto [`RefineOptions`]' box; Levenberg-Marquardt on a
 //! forward-difference Jacobian (the penetration is piecewise smooth in
-//! the shape). Once per trial: buffers are allocated once per call, the
-//! damped system's copy and its Cholesky factor once per step.
+//! the shape; each column evaluates only the ellipsoid whose parameter it
+//! perturbs, the springs being independent). Once per trial: buffers are
+//! allocated once per call, the damped system's copy and its Cholesky
+//! factor once per step.
 
 use nalgebra::{DMatrix, DVector, Isometry3, Vector3};
 
+use super::ellipsoid::ContactEllipsoid;
 use super::foundation::{evaluate, ContactModel, ContactWorkspace};
 use super::plate::ContactPlate;
 use super::ContactError;
@@ -110,11 +115,15 @@ fn params(model: &ContactModel) -> DVector<f64> {
 
 fn set(model: &mut ContactModel, theta: &DVector<f64>) {
     for (i, e) in model.ellipsoids.iter_mut().enumerate() {
-        let t = &theta.as_slice()[PER * i..PER * (i + 1)];
-        e.centre_in_body_m = Vector3::new(t[0], t[1], t[2]);
-        e.semi_axes_m = Vector3::new(t[3].exp(), t[4].exp(), t[5].exp());
-        e.stiffness_pa_per_m = t[6].exp();
+        set_one(e, &theta.as_slice()[PER * i..PER * (i + 1)]);
     }
+}
+
+/// One ellipsoid's parameters from its `PER` entries of theta.
+fn set_one(e: &mut ContactEllipsoid, t: &[f64]) {
+    e.centre_in_body_m = Vector3::new(t[0], t[1], t[2]);
+    e.semi_axes_m = Vector3::new(t[3].exp(), t[4].exp(), t[5].exp());
+    e.stiffness_pa_per_m = t[6].exp();
 }
 
 fn project(theta: &mut DVector<f64>, o: &RefineOptions) {
@@ -215,6 +224,29 @@ pub fn refine_contact(
     let mut cost = 0.5 * r.norm_squared();
     let initial_cost = cost;
     let mut jac = DMatrix::<f64>::zeros(rows, np);
+    // Per ellipsoid, a one-ellipsoid model and workspace for the Jacobian;
+    // per frame, the (cell, pressure) pairs of the ellipsoid at theta.
+    let na = active.len();
+    let mut active_index = vec![None; n];
+    for (j, &c) in active.iter().enumerate() {
+        active_index[c] = Some(j);
+    }
+    let mut singles: Vec<ContactModel> = model
+        .ellipsoids
+        .iter()
+        .map(|e| ContactModel {
+            ellipsoids: vec![e.clone()],
+            damping_s_per_m: model.damping_s_per_m,
+        })
+        .collect();
+    let mut single_ws: Vec<ContactWorkspace> = singles
+        .iter()
+        .map(|m| ContactWorkspace::new(m, plate, bodies))
+        .collect();
+    let mut base_pa: Vec<Vec<(usize, f64)>> = vec![Vec::with_capacity(na); frames.len()];
+    // in_base[c] == stamp: cell c is in the base list of the current pass.
+    let mut in_base = vec![0usize; n];
+    let mut stamp = 0usize;
     let mut tp = theta.clone();
     let mut jtj = DMatrix::<f64>::zeros(np, np);
     let mut jtr = DVector::<f64>::zeros(np);
@@ -223,18 +255,54 @@ pub fn refine_contact(
     let mut converged = false;
     while iterations < options.max_iterations {
         iterations += 1;
-        // forward-difference Jacobian
-        for i in 0..np {
-            let h = if i % PER < 3 { 1e-5 } else { 1e-4 };
-            tp.copy_from(&theta);
-            tp[i] += h;
-            set(&mut trial, &tp);
-            residuals(
-                &trial, plate, frames, ground_height_m, &active, p_ref, &mut ws, &mut r_pert,
-            )?;
-            let mut col = jac.column_mut(i);
-            for k in 0..rows {
-                col[k] = (r_pert[k] - r[k]) / h;
+        // Forward-difference Jacobian, one ellipsoid at a time: the
+        // foundation's springs are independent, so a parameter of
+        // ellipsoid e changes only e's pressures, p_sim = sum_e p_e, and
+        // column i is (p_e(theta + h) - p_e(theta)) / (h p_ref) on the
+        // cells e touches (zero elsewhere): one ellipsoid evaluated per
+        // column instead of all of them.
+        jac.fill(0.0);
+        set(&mut trial, &theta);
+        for e in 0..trial.ellipsoids.len() {
+            let (single, single_ws) = (&mut singles[e], &mut single_ws[e]);
+            single.ellipsoids[0] = trial.ellipsoids[e].clone();
+            for (f, fr) in frames.iter().enumerate() {
+                evaluate(single, plate, fr.body_to_world, ground_height_m, None, single_ws)?;
+                let base = &mut base_pa[f];
+                base.clear();
+                base.extend(
+                    single_ws
+                        .contact_cells()
+                        .iter()
+                        .map(|&c| (c, single_ws.pressure_pa()[c])),
+                );
+            }
+            for k in 0..PER {
+                let i = PER * e + k;
+                let h = if k < 3 { 1e-5 } else { 1e-4 };
+                tp.copy_from(&theta);
+                tp[i] += h;
+                set_one(&mut single.ellipsoids[0], &tp.as_slice()[PER * e..PER * (e + 1)]);
+                for (f, fr) in frames.iter().enumerate() {
+                    evaluate(single, plate, fr.body_to_world, ground_height_m, None, single_ws)?;
+                    let p = single_ws.pressure_pa();
+                    let mut col = jac.column_mut(i);
+                    stamp += 1;
+                    for &(c, pb) in &base_pa[f] {
+                        in_base[c] = stamp;
+                        if let Some(j) = active_index[c] {
+                            col[f * na + j] = (p[c] - pb) / (h * p_ref);
+                        }
+                    }
+                    // Cells touched only when perturbed (zero at theta).
+                    for &c in single_ws.contact_cells() {
+                        if in_base[c] != stamp {
+                            if let Some(j) = active_index[c] {
+                                col[f * na + j] = p[c] / (h * p_ref);
+                            }
+                        }
+                    }
+                }
             }
         }
         // normal equations over the rows that are not all zero (cells

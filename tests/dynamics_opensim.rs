@@ -27,17 +27,6 @@ fn python() -> Option<String> {
     support_python::reference_python("OpenSim dynamics agreement")
 }
 
-fn xyz(r: &nalgebra::UnitQuaternion<f64>) -> [f64; 3] {
-    let m = r.to_rotation_matrix();
-    let m = m.matrix();
-    let b = m[(0, 2)].clamp(-1.0, 1.0).asin();
-    [
-        (-m[(1, 2)]).atan2(m[(2, 2)]),
-        b,
-        (-m[(0, 1)]).atan2(m[(0, 0)]),
-    ]
-}
-
 fn read_csv(path: &PathBuf) -> Vec<Vec<f64>> {
     let text = std::fs::read_to_string(path).expect("read csv");
     text.lines()
@@ -82,37 +71,14 @@ fn opensim_inverse_dynamics_and_forward_simulation_agree() {
         damping_n_m_s_per_rad: [0.0; 3],
     };
     let bushing = Bushing::aligned_at(&model, &ws, &params).unwrap();
-    let fb = model.foot_bodies().unwrap();
-    let name = |b: model::BodyId| model.bodies()[b.0].name.clone();
-    let mut spec = serde_json::json!({
-        "coordinates": model.coordinates().iter().map(|c| c.name.clone()).collect::<Vec<_>>(),
-        "ligaments": [],
-        "bushing": {
-            "frame1": {"body": name(fb.calcaneus), "orientation": xyz(&bushing.frame1_in_calcaneus())},
-            "frame2": {"body": name(fb.forefoot), "orientation": xyz(&bushing.frame2_in_forefoot())},
-            "rotational_stiffness": [params.torsion_n_m_per_rad, 0.0, params.bending_n_m_per_rad],
-        }
-    });
-    for (i, l) in model.ligaments().iter().enumerate() {
-        let points: Vec<serde_json::Value> = l
-            .path
-            .iter()
-            .map(|p| {
-                let v = p.position_in_body;
-                serde_json::json!([name(p.body), v.x, v.y, v.z])
-            })
-            .collect();
-        spec["ligaments"]
-            .as_array_mut()
-            .unwrap()
-            .push(serde_json::json!({
-                "name": format!("lig{i}"),
-                "points": points,
-                "slack_length": ligs.rest_length(i).unwrap(),
-                "linear_stiffness": ligs.strain_stiffness(i).unwrap(),
-                "transition_strain": 2.0 * TOE_STRAIN,
-            }));
-    }
+    // forces.json as the stance comparison writes it (one home).
+    let spec = podokin::insoles::opensim::forces_spec(
+        &model,
+        &ligs,
+        TOE_STRAIN,
+        Some((&bushing, &params)),
+    )
+    .unwrap();
     std::fs::write(dir.join("forces.json"), spec.to_string()).unwrap();
 
     // Inverse dynamics states: deterministic spread inside the ranges.

@@ -32,10 +32,10 @@ import time
 import opensim as osim
 
 
-def main(case):
-    with open(os.path.join(case, "forces.json")) as f:
-        spec = json.load(f)
-    model = osim.Model(os.path.join(case, "model.osim"))
+def add_forces(model, spec):
+    """Adds forces.json's ligaments (Blankevoort1991Ligament, no damping)
+    and bushing (BushingForce between two PhysicalOffsetFrames, rotational
+    stiffness only) to `model`. Shared with opensim_stance.py."""
     bodies = model.getBodySet()
     for lig in spec["ligaments"]:
         bl = osim.Blankevoort1991Ligament()
@@ -63,16 +63,24 @@ def main(case):
             bodies.get(b[key]["body"]).addComponent(fr)
             frames.append(fr)
         k = b["rotational_stiffness"]
-        bushing = osim.BushingForce(
-            "insole",
-            frames[0],
-            frames[1],
-            osim.Vec3(0, 0, 0),
-            osim.Vec3(k[0], k[1], k[2]),
-            osim.Vec3(0, 0, 0),
-            osim.Vec3(0, 0, 0),
+        model.addForce(
+            osim.BushingForce(
+                "insole",
+                frames[0],
+                frames[1],
+                osim.Vec3(0, 0, 0),
+                osim.Vec3(k[0], k[1], k[2]),
+                osim.Vec3(0, 0, 0),
+                osim.Vec3(0, 0, 0),
+            )
         )
-        model.addForce(bushing)
+
+
+def main(case):
+    with open(os.path.join(case, "forces.json")) as f:
+        spec = json.load(f)
+    model = osim.Model(os.path.join(case, "model.osim"))
+    add_forces(model, spec)
     state = model.initSystem()
     names = spec["coordinates"]
     cs = model.getCoordinateSet()

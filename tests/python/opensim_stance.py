@@ -39,47 +39,8 @@ import time
 
 import opensim as osim
 
-
-def add_forces(model, spec):
-    """Ligaments and bushing of forces.json (as opensim_dynamics.py)."""
-    bodies = model.getBodySet()
-    for lig in spec["ligaments"]:
-        bl = osim.Blankevoort1991Ligament()
-        bl.setName(lig["name"] + "_blankevoort")
-        path = osim.GeometryPath.safeDownCast(bl.updPath())
-        for k, (body, x, y, z) in enumerate(lig["points"]):
-            path.appendNewPathPoint(
-                "%s_p%d" % (lig["name"], k), bodies.get(body), osim.Vec3(x, y, z)
-            )
-        bl.set_slack_length(lig["slack_length"])
-        bl.set_linear_stiffness(lig["linear_stiffness"])
-        bl.set_transition_strain(lig.get("transition_strain", 0.06))
-        bl.set_damping_coefficient(0.0)
-        model.addForce(bl)
-    b = spec.get("bushing")
-    if b is not None:
-        frames = []
-        for key in ("frame1", "frame2"):
-            fr = osim.PhysicalOffsetFrame()
-            fr.setName("bushing_" + key)
-            fr.setParentFrame(bodies.get(b[key]["body"]))
-            fr.set_translation(osim.Vec3(0, 0, 0))
-            a = b[key]["orientation"]
-            fr.set_orientation(osim.Vec3(a[0], a[1], a[2]))
-            bodies.get(b[key]["body"]).addComponent(fr)
-            frames.append(fr)
-        k = b["rotational_stiffness"]
-        model.addForce(
-            osim.BushingForce(
-                "insole",
-                frames[0],
-                frames[1],
-                osim.Vec3(0, 0, 0),
-                osim.Vec3(k[0], k[1], k[2]),
-                osim.Vec3(0, 0, 0),
-                osim.Vec3(0, 0, 0),
-            )
-        )
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from opensim_dynamics import add_forces  # noqa: E402  (one home for forces.json)
 
 
 def build(case, st):

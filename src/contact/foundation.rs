@@ -237,97 +237,76 @@ pub fn evaluate(
     let mut lines = 0;
 
     for (ei, e) in model.ellipsoids.iter().enumerate() {
-        e.validate(ei)?;
         let b = e.body.0;
-        let pose = body_to_world.get(b).ok_or(ContactError::MissingBodyPose {
-            ellipsoid: ei,
-            body: b,
-            poses: body_to_world.len(),
-        })?;
-        if pose.translation.vector.iter().any(|v| !v.is_finite())
-            || pose.rotation.coords.iter().any(|v| !v.is_finite())
-        {
-            return Err(ContactError::NonFinite { what: "body pose" });
-        }
-        let we = e.in_world(pose);
+        let we = posed(e, ei, body_to_world)?;
         ws.world.push(we);
         let Some((rows, cols)) = cap_window(&we, plate, ground_level) else {
             continue;
         };
         let twist = body_twists.and_then(|t| t.get(b));
         let vertical = we.vertical_terms();
-        for row in rows {
-            for col in cols.clone() {
-                let cell = row * plate.cols + col;
-                if !plate.active.get(cell).copied().unwrap_or(false) {
-                    continue;
-                }
-                let Some(x0) = plate.cell_lab_m.get(cell) else {
-                    continue;
-                };
-                let x = x0 + ground_shift;
-                lines += 1;
-                let Some(pen) = we.penetration_with(&vertical, &x) else {
-                    continue;
-                };
-                let k = e.stiffness_pa_per_m;
-                let rate = match twist {
-                    Some(t) => (0..6)
-                        .map(|i| pen.d_sole_depth_d_twist[i] * t[i])
-                        .sum::<f64>(),
-                    None => 0.0,
-                };
-                // The damped rate is clamped: at the outline of an ellipsoid
-                // sunk past its widest level the chord's rate grows like
-                // 1/sqrt, so d * d' would stay finite there and the damped
-                // pressure would jump to 0 across the outline.
-                let damped_rate = rate.clamp(-MAX_DAMPED_RATE_M_PER_S, MAX_DAMPED_RATE_M_PER_S);
-                let rate_free = damped_rate == rate;
-                let factor = 1.0 + damping * damped_rate;
-                let (p, dp_pose, dp_ground, dp_vel) = if factor > 0.0 {
-                    let s = k * factor;
-                    (
-                        s * pen.depth_m,
-                        pen.d_depth_d_twist.map(|d| s * d),
-                        s * pen.d_depth_d_ground,
-                        pen.d_sole_depth_d_twist.map(|d| {
-                            if rate_free {
-                                k * damping * pen.depth_m * d
-                            } else {
-                                0.0
-                            }
-                        }),
-                    )
-                } else {
-                    (0.0, [0.0; 6], 0.0, [0.0; 6])
-                };
-                ws.pressure_pa[cell] += p;
-                if !ws.touched_flag[cell] {
-                    ws.touched_flag[cell] = true;
-                    ws.touched.push(cell);
-                }
-                ws.penetration_volume_m3[ei] += pen.depth_m * area;
-                force += p * area;
-                d_force_d_ground += dp_ground * area;
-                cop_sum += x * p;
-                if let Some(df) = ws.d_force_d_twist.get_mut(b) {
-                    for i in 0..6 {
-                        df[i] += dp_pose[i] * area;
-                    }
-                }
-                ws.samples.push(ContactSample {
-                    cell,
-                    ellipsoid: ei,
-                    body: e.body,
-                    penetration_m: pen.depth_m,
-                    penetration_rate_m_per_s: rate,
-                    pressure_pa: p,
-                    d_pressure_d_twist: dp_pose,
-                    d_pressure_d_ground: dp_ground,
-                    d_pressure_d_velocity: dp_vel,
-                    d_penetration_d_twist: pen.d_depth_d_twist,
-                });
+        for (cell, x) in window_cells(plate, rows, cols, ground_shift) {
+            lines += 1;
+            let Some(pen) = we.penetration_with(&vertical, &x) else {
+                continue;
+            };
+            let k = e.stiffness_pa_per_m;
+            let rate = match twist {
+                Some(t) => (0..6)
+                    .map(|i| pen.d_sole_depth_d_twist[i] * t[i])
+                    .sum::<f64>(),
+                None => 0.0,
+            };
+            // The damped rate is clamped: at the outline of an ellipsoid
+            // sunk past its widest level the chord's rate grows like
+            // 1/sqrt, so d * d' would stay finite there and the damped
+            // pressure would jump to 0 across the outline.
+            let damped_rate = rate.clamp(-MAX_DAMPED_RATE_M_PER_S, MAX_DAMPED_RATE_M_PER_S);
+            let rate_free = damped_rate == rate;
+            let factor = 1.0 + damping * damped_rate;
+            let (p, dp_pose, dp_ground, dp_vel) = if factor > 0.0 {
+                let s = k * factor;
+                (
+                    s * pen.depth_m,
+                    pen.d_depth_d_twist.map(|d| s * d),
+                    s * pen.d_depth_d_ground,
+                    pen.d_sole_depth_d_twist.map(|d| {
+                        if rate_free {
+                            k * damping * pen.depth_m * d
+                        } else {
+                            0.0
+                        }
+                    }),
+                )
+            } else {
+                (0.0, [0.0; 6], 0.0, [0.0; 6])
+            };
+            ws.pressure_pa[cell] += p;
+            if !ws.touched_flag[cell] {
+                ws.touched_flag[cell] = true;
+                ws.touched.push(cell);
             }
+            ws.penetration_volume_m3[ei] += pen.depth_m * area;
+            force += p * area;
+            d_force_d_ground += dp_ground * area;
+            cop_sum += x * p;
+            if let Some(df) = ws.d_force_d_twist.get_mut(b) {
+                for i in 0..6 {
+                    df[i] += dp_pose[i] * area;
+                }
+            }
+            ws.samples.push(ContactSample {
+                cell,
+                ellipsoid: ei,
+                body: e.body,
+                penetration_m: pen.depth_m,
+                penetration_rate_m_per_s: rate,
+                pressure_pa: p,
+                d_pressure_d_twist: dp_pose,
+                d_pressure_d_ground: dp_ground,
+                d_pressure_d_velocity: dp_vel,
+                d_penetration_d_twist: pen.d_depth_d_twist,
+            });
         }
     }
     let cop_lab_m = if force > 0.0 {
@@ -407,6 +386,45 @@ fn cap_window(
     Some((rows, cols))
 }
 
+/// Ellipsoid `ei` checked and posed in the lab by its body's pose.
+fn posed(
+    e: &ContactEllipsoid,
+    ei: usize,
+    body_to_world: &[Isometry3<f64>],
+) -> Result<WorldEllipsoid, ContactError> {
+    e.validate(ei)?;
+    let b = e.body.0;
+    let pose = body_to_world.get(b).ok_or(ContactError::MissingBodyPose {
+        ellipsoid: ei,
+        body: b,
+        poses: body_to_world.len(),
+    })?;
+    if pose.translation.vector.iter().any(|v| !v.is_finite())
+        || pose.rotation.coords.iter().any(|v| !v.is_finite())
+    {
+        return Err(ContactError::NonFinite { what: "body pose" });
+    }
+    Ok(e.in_world(pose))
+}
+
+/// The active cells of a [`cap_window`] with their points on the ground
+/// (the plate cell shifted by `ground_shift`), lab, m.
+fn window_cells<'p>(
+    plate: &'p ContactPlate,
+    rows: std::ops::Range<usize>,
+    cols: std::ops::Range<usize>,
+    ground_shift: Vector3<f64>,
+) -> impl Iterator<Item = (usize, Vector3<f64>)> + 'p {
+    rows.flat_map(move |row| cols.clone().map(move |col| row * plate.cols + col))
+        .filter(|&cell| plate.active.get(cell).copied().unwrap_or(false))
+        .filter_map(move |cell| {
+            plate
+                .cell_lab_m
+                .get(cell)
+                .map(|x0| (cell, x0 + ground_shift))
+        })
+}
+
 /// One cell's pressure from one ellipsoid, as [`visit_contact`] reports it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CellContact {
@@ -446,54 +464,34 @@ where
     let ground_level = plate.surface_height_m() + ground_height_m;
     let mut force = 0.0;
     for (ei, e) in model.ellipsoids.iter().enumerate() {
-        e.validate(ei)?;
-        let b = e.body.0;
-        let (Some(pose), Some(twist)) = (body_to_world.get(b), body_twists.get(b)) else {
-            return Err(ContactError::MissingBodyPose {
-                ellipsoid: ei,
-                body: b,
-                poses: body_to_world.len(),
-            });
+        let we = posed(e, ei, body_to_world)?;
+        // check_inputs: as many twists as poses, so the pose's body has one.
+        let Some(twist) = body_twists.get(e.body.0) else {
+            continue;
         };
-        if pose.translation.vector.iter().any(|v| !v.is_finite())
-            || pose.rotation.coords.iter().any(|v| !v.is_finite())
-        {
-            return Err(ContactError::NonFinite { what: "body pose" });
-        }
-        let we = e.in_world(pose);
         let Some((rows, cols)) = cap_window(&we, plate, ground_level) else {
             continue;
         };
         let vertical = we.vertical_terms();
         let k = e.stiffness_pa_per_m;
-        for row in rows {
-            for col in cols.clone() {
-                let cell = row * plate.cols + col;
-                if !plate.active.get(cell).copied().unwrap_or(false) {
-                    continue;
-                }
-                let Some(x0) = plate.cell_lab_m.get(cell) else {
-                    continue;
-                };
-                let x = x0 + ground_shift;
-                let Some((depth, rate)) = we.depth_and_sinking_rate(&vertical, &x, twist) else {
-                    continue;
-                };
-                let damped_rate = rate.clamp(-MAX_DAMPED_RATE_M_PER_S, MAX_DAMPED_RATE_M_PER_S);
-                let factor = 1.0 + damping * damped_rate;
-                if !(factor > 0.0) {
-                    continue;
-                }
-                let p = k * factor * depth;
-                force += p * area;
-                visit(&CellContact {
-                    ellipsoid: ei,
-                    body: e.body,
-                    cell,
-                    point_lab_m: x,
-                    pressure_pa: p,
-                });
+        for (cell, x) in window_cells(plate, rows, cols, ground_shift) {
+            let Some((depth, rate)) = we.depth_and_sinking_rate(&vertical, &x, twist) else {
+                continue;
+            };
+            let damped_rate = rate.clamp(-MAX_DAMPED_RATE_M_PER_S, MAX_DAMPED_RATE_M_PER_S);
+            let factor = 1.0 + damping * damped_rate;
+            if !(factor > 0.0) {
+                continue;
             }
+            let p = k * factor * depth;
+            force += p * area;
+            visit(&CellContact {
+                ellipsoid: ei,
+                body: e.body,
+                cell,
+                point_lab_m: x,
+                pressure_pa: p,
+            });
         }
     }
     Ok(force)

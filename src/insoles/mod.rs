@@ -369,6 +369,88 @@ impl ContactForces {
     }
 }
 
+/// The reference between frames and its torques (module docs, step 3):
+/// on piece `k`, the cubic Hermite curve through the frames' smoothed q and
+/// qdot, and `tau_ref = M qddot + b - Q_ligaments - Q_contact` at that
+/// state. Own workspaces, so evaluations do not allocate; one home for
+/// `Prediction::simulate` and the OpenSim case (`opensim`).
+pub(crate) struct ReferenceAt<'r> {
+    reference: &'r Reference,
+    model: &'r Model,
+    ligaments: &'r Ligaments,
+    ws: DynamicsWorkspace,
+    contact: ContactForces,
+    wrenches: Vec<Vector6<f64>>,
+    passive: Vec<f64>,
+    /// Reference q, qdot, qddot at the last evaluation.
+    pub q: Vec<f64>,
+    pub qdot: Vec<f64>,
+    pub qddot: Vec<f64>,
+    /// Reference generalised forces at the last evaluation, N m / N.
+    pub tau: Vec<f64>,
+}
+
+impl<'r> ReferenceAt<'r> {
+    /// Evaluator of `reference` on `trial` with `ligaments`.
+    pub(crate) fn new(
+        trial: &'r StanceTrial,
+        reference: &'r Reference,
+        ligaments: &'r Ligaments,
+    ) -> ReferenceAt<'r> {
+        let model = &trial.model;
+        let n = model.coordinate_count();
+        ReferenceAt {
+            reference,
+            model,
+            ligaments,
+            ws: DynamicsWorkspace::new(model),
+            contact: ContactForces::new(trial),
+            wrenches: vec![Vector6::zeros(); model.bodies().len()],
+            passive: vec![0.0; n],
+            q: vec![0.0; n],
+            qdot: vec![0.0; n],
+            qddot: vec![0.0; n],
+            tau: vec![0.0; n],
+        }
+    }
+
+    /// State and torques at time `t` on piece `k` (frames k, k+1; the
+    /// piece's parameter clamped to [0, 1]).
+    pub(crate) fn evaluate(&mut self, k: usize, t: f64) -> Result<(), PredictError> {
+        let r = self.reference;
+        let dt = r.dt_s;
+        let sx = ((t / dt) - k as f64).clamp(0.0, 1.0);
+        let (s2, s3) = (sx * sx, sx * sx * sx);
+        let h = [2.0 * s3 - 3.0 * s2 + 1.0, s3 - 2.0 * s2 + sx, -2.0 * s3 + 3.0 * s2, s3 - s2];
+        let hd = [
+            6.0 * s2 - 6.0 * sx,
+            3.0 * s2 - 4.0 * sx + 1.0,
+            -6.0 * s2 + 6.0 * sx,
+            3.0 * s2 - 2.0 * sx,
+        ];
+        let hdd = [12.0 * sx - 6.0, 6.0 * sx - 4.0, -12.0 * sx + 6.0, 6.0 * sx - 2.0];
+        for i in 0..self.q.len() {
+            let (a, va, b, vb) =
+                (r.q[k][i], r.qdot[k][i] * dt, r.q[k + 1][i], r.qdot[k + 1][i] * dt);
+            self.q[i] = h[0] * a + h[1] * va + h[2] * b + h[3] * vb;
+            self.qdot[i] = (hd[0] * a + hd[1] * va + hd[2] * b + hd[3] * vb) / dt;
+            self.qddot[i] = (hdd[0] * a + hdd[1] * va + hdd[2] * b + hdd[3] * vb) / (dt * dt);
+        }
+        // Inverse dynamics of the reference minus the passive forces it meets there.
+        self.ws.update(self.model, &self.q, &self.qdot)?;
+        self.ws.inverse_dynamics(self.model, &self.qddot, &mut self.tau)?;
+        self.passive.iter_mut().for_each(|v| *v = 0.0);
+        self.wrenches.iter_mut().for_each(|w| *w = Vector6::zeros());
+        self.ligaments.add_body_wrenches(&self.ws, &mut self.wrenches);
+        self.contact.add_body_wrenches(&self.ws, &mut self.wrenches)?;
+        self.ws.add_body_wrenches(&mut self.wrenches, &mut self.passive);
+        for (t, p) in self.tau.iter_mut().zip(&self.passive) {
+            *t -= p;
+        }
+        Ok(())
+    }
+}
+
 /// Reference torques of a trial.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReferenceTorques {
@@ -694,25 +776,15 @@ impl<'a> Prediction<'a> {
         };
         let mut contact = ContactForces::new(self.trial);
         let mut wrenches = vec![Vector6::zeros(); model.bodies().len()];
-        let mut wrenches_ref = wrenches.clone();
         let prescribed: Vec<bool> = (0..n).map(|i| i < SHANK_COORDINATES).collect();
         let nfoot = n - SHANK_COORDINATES;
         let mut y = vec![0.0; 2 * nfoot];
         y[..nfoot].copy_from_slice(&r.q[0][SHANK_COORDINATES..]);
         y[nfoot..].copy_from_slice(&r.qdot[0][SHANK_COORDINATES..]);
-        let (mut q, mut qd, mut qdd, mut qref, mut qdref, mut tau) = (
-            vec![0.0; n],
-            vec![0.0; n],
-            vec![0.0; n],
-            vec![0.0; n],
-            vec![0.0; n],
-            vec![0.0; n],
-        );
+        let (mut q, mut qd, mut qdd, mut tau) =
+            (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
         let dt = r.dt_s;
-        let mut qddref = vec![0.0; n];
-        let mut passive = vec![0.0; n];
-        let mut ws_ref = DynamicsWorkspace::new(model);
-        let mut contact_ref = ContactForces::new(self.trial);
+        let mut reference = ReferenceAt::new(self.trial, r, &ligaments);
         let mut integ = Rosenbrock::new(2 * nfoot, self.settings);
         let mut out = Vec::with_capacity(nf);
         out.push(r.q[0].clone());
@@ -721,7 +793,6 @@ impl<'a> Prediction<'a> {
         // The reference part of the forces depends on t only; the Jacobian's
         // columns all ask for the same t, so it is computed once per t.
         let mut reference_at: f64;
-        let mut tau_ref = vec![0.0; n];
         for k in 0..nf - 1 {
             let t0 = k as f64 * dt;
             let t1 = (k + 1) as f64 * dt;
@@ -733,59 +804,20 @@ impl<'a> Prediction<'a> {
                 &mut y,
                 |t, y, dy| {
                     if t.to_bits() != reference_at.to_bits() {
-                        // Cubic Hermite reference through the frames' q and qdot:
-                        // q, qdot, qddot consistent at every t.
-                        let sx = ((t / dt) - k as f64).clamp(0.0, 1.0);
-                        let (s2, s3) = (sx * sx, sx * sx * sx);
-                        let h = [
-                            2.0 * s3 - 3.0 * s2 + 1.0,
-                            s3 - 2.0 * s2 + sx,
-                            -2.0 * s3 + 3.0 * s2,
-                            s3 - s2,
-                        ];
-                        let hd = [
-                            6.0 * s2 - 6.0 * sx,
-                            3.0 * s2 - 4.0 * sx + 1.0,
-                            -6.0 * s2 + 6.0 * sx,
-                            3.0 * s2 - 2.0 * sx,
-                        ];
-                        let hdd = [
-                            12.0 * sx - 6.0,
-                            6.0 * sx - 4.0,
-                            -12.0 * sx + 6.0,
-                            6.0 * sx - 2.0,
-                        ];
-                        for i in 0..n {
-                            let (a, va, b, vb) = (
-                                r.q[k][i],
-                                r.qdot[k][i] * dt,
-                                r.q[k + 1][i],
-                                r.qdot[k + 1][i] * dt,
-                            );
-                            qref[i] = h[0] * a + h[1] * va + h[2] * b + h[3] * vb;
-                            qdref[i] = (hd[0] * a + hd[1] * va + hd[2] * b + hd[3] * vb) / dt;
-                            qddref[i] =
-                                (hdd[0] * a + hdd[1] * va + hdd[2] * b + hdd[3] * vb) / (dt * dt);
-                        }
-                        // Reference torques at this instant: inverse dynamics of the
-                        // reference minus the passive forces it meets there.
-                        ws_ref.update(model, &qref, &qdref)?;
-                        ws_ref.inverse_dynamics(model, &qddref, &mut tau_ref)?;
-                        passive.iter_mut().for_each(|v| *v = 0.0);
-                        wrenches_ref.iter_mut().for_each(|w| *w = Vector6::zeros());
-                        ligaments.add_body_wrenches(&ws_ref, &mut wrenches_ref);
-                        if let Err(e) = contact_ref.add_body_wrenches(&ws_ref, &mut wrenches_ref) {
-                            contact_err = Some(e);
-                            return Err(DynamicsError::BadParameter {
-                                what: "contact".into(),
-                            });
-                        }
-                        ws_ref.add_body_wrenches(&mut wrenches_ref, &mut passive);
-                        for i in 0..n {
-                            tau_ref[i] -= passive[i];
+                        match reference.evaluate(k, t) {
+                            Ok(()) => {}
+                            Err(PredictError::Dynamics(e)) => return Err(e),
+                            Err(e) => {
+                                contact_err = Some(e);
+                                return Err(DynamicsError::BadParameter {
+                                    what: "contact".into(),
+                                });
+                            }
                         }
                         reference_at = t;
                     }
+                    let (qref, qdref, qddref, tau_ref) =
+                        (&reference.q, &reference.qdot, &reference.qddot, &reference.tau);
                     for i in 0..n {
                         tau[i] = tau_ref[i];
                         if i < SHANK_COORDINATES {
@@ -812,7 +844,7 @@ impl<'a> Prediction<'a> {
                     if let Some(b) = &bushing {
                         b.add_generalized_forces(&ws, &mut tau);
                     }
-                    controllers.add_generalized_forces(&q, &qd, &qref, &qdref, &mut tau);
+                    controllers.add_generalized_forces(&q, &qd, qref, qdref, &mut tau);
                     limits.add_generalized_forces(&q, &qd, &mut tau);
                     ws.forward_dynamics_prescribed(model, &tau, &prescribed, &mut qdd)?;
                     dy[..nfoot].copy_from_slice(&y[nfoot..]);

@@ -129,7 +129,7 @@
 //! parameters, which OpenSim takes in degrees (named `*_deg`).
 
 use super::{
-    ControllerMode, Insole, PredictError, Prediction, Reference, FRICTION_COEFFICIENT,
+    ControllerMode, Insole, PredictError, Prediction, FRICTION_COEFFICIENT,
     FRICTION_TRANSITION_M_PER_S, SHANK_COORDINATES,
 };
 use crate::contact::{evaluate, ContactWorkspace, Region};
@@ -389,46 +389,6 @@ pub fn forces_spec(
         });
     }
     Ok(spec)
-}
-
-/// Cubic Hermite reference at `t` (as `Prediction::simulate`): q, qdot,
-/// qddot into the slices, from the piece `k = floor(t / dt)` (the last piece
-/// at and after the last frame).
-fn hermite_at(r: &Reference, t: f64, q: &mut [f64], qd: &mut [f64], qdd: &mut [f64]) {
-    let nf = r.q.len();
-    let dt = r.dt_s;
-    let k = ((t / dt).floor().max(0.0) as usize).min(nf - 2);
-    let sx = ((t / dt) - k as f64).clamp(0.0, 1.0);
-    let (s2, s3) = (sx * sx, sx * sx * sx);
-    let h = [
-        2.0 * s3 - 3.0 * s2 + 1.0,
-        s3 - 2.0 * s2 + sx,
-        -2.0 * s3 + 3.0 * s2,
-        s3 - s2,
-    ];
-    let hd = [
-        6.0 * s2 - 6.0 * sx,
-        3.0 * s2 - 4.0 * sx + 1.0,
-        -6.0 * s2 + 6.0 * sx,
-        3.0 * s2 - 2.0 * sx,
-    ];
-    let hdd = [
-        12.0 * sx - 6.0,
-        6.0 * sx - 4.0,
-        -12.0 * sx + 6.0,
-        6.0 * sx - 2.0,
-    ];
-    for i in 0..q.len() {
-        let (a, va, b, vb) = (
-            r.q[k][i],
-            r.qdot[k][i] * dt,
-            r.q[k + 1][i],
-            r.qdot[k + 1][i] * dt,
-        );
-        q[i] = h[0] * a + h[1] * va + h[2] * b + h[3] * vb;
-        qd[i] = (hd[0] * a + hd[1] * va + hd[2] * b + hd[3] * vb) / dt;
-        qdd[i] = (hdd[0] * a + hdd[1] * va + hdd[2] * b + hdd[3] * vb) / (dt * dt);
-    }
 }
 
 /// Frames-of-reference ellipsoid geometry: Gaussian radius of curvature at
@@ -831,54 +791,25 @@ pub fn write_case(
         .collect();
 
     // Dense reference and tau_ref(t) as Prediction::simulate evaluates them.
-    let mut contact_ref = super::ContactForces::new(trial);
-    let mut ws_ref = DynamicsWorkspace::new(model);
-    let (mut q, mut qd, mut qdd, mut tau, mut passive) = (
-        vec![0.0; n],
-        vec![0.0; n],
-        vec![0.0; n],
-        vec![0.0; n],
-        vec![0.0; n],
-    );
+    let mut reference = super::ReferenceAt::new(trial, r, &ligaments);
     let m = SUBSAMPLES_PER_FRAME.max(1);
     let (mut td, mut qdn, mut qddn, mut taud) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut qdddn = Vec::new();
-    for k in 0..nf - 1 {
-        for j in 0..m {
-            let t = (k as f64 + j as f64 / m as f64) * dt;
-            hermite_at(r, t, &mut q, &mut qd, &mut qdd);
-            ws_ref.update(model, &q, &qd)?;
-            ws_ref.inverse_dynamics(model, &qdd, &mut tau)?;
-            passive.iter_mut().for_each(|v| *v = 0.0);
-            ligaments.add_generalized_forces(&ws_ref, model, &mut passive);
-            contact_ref.add_generalized_forces(&ws_ref, &mut passive)?;
-            td.push(t);
-            qdn.push(q.clone());
-            qddn.push(qd.clone());
-            qdddn.push(qdd.clone());
-            taud.push(
-                (SHANK_COORDINATES..n)
-                    .map(|i| tau[i] - passive[i])
-                    .collect::<Vec<f64>>(),
-            );
-        }
+    // Every piece's samples, then the last frame at the end of the last piece.
+    let samples = (0..nf - 1)
+        .flat_map(|k| (0..m).map(move |j| (k, (k as f64 + j as f64 / m as f64) * dt)))
+        .chain(std::iter::once((nf - 2, stance_end)));
+    for (k, t) in samples {
+        reference.evaluate(k, t)?;
+        td.push(t);
+        qdn.push(reference.q.clone());
+        qddn.push(reference.qdot.clone());
+        qdddn.push(reference.qddot.clone());
+        taud.push(reference.tau[SHANK_COORDINATES..].to_vec());
     }
-    // Last frame, end of the last piece.
-    hermite_at(r, stance_end, &mut q, &mut qd, &mut qdd);
-    ws_ref.update(model, &q, &qd)?;
-    ws_ref.inverse_dynamics(model, &qdd, &mut tau)?;
-    passive.iter_mut().for_each(|v| *v = 0.0);
-    ligaments.add_generalized_forces(&ws_ref, model, &mut passive);
-    contact_ref.add_generalized_forces(&ws_ref, &mut passive)?;
-    td.push(stance_end);
-    qdn.push(q.clone());
-    qddn.push(qd.clone());
-    qdddn.push(qdd.clone());
-    taud.push(
-        (SHANK_COORDINATES..n)
-            .map(|i| tau[i] - passive[i])
-            .collect(),
-    );
+    let mut contact_ref = super::ContactForces::new(trial);
+    let mut ws_ref = DynamicsWorkspace::new(model);
+    let mut passive = vec![0.0; n];
     // podokin's contact generalised forces on the foot coordinates at the
     // frames' reference states (for the script's `check` mode).
     let mut q_contact = Vec::with_capacity(nf);

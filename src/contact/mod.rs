@@ -126,6 +126,33 @@ pub struct RegionMasks {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct BodyIndex(pub usize);
 
+/// One frame of measured pressure with its body poses, as placement and
+/// refinement take them: `n` cells, `bodies` poses (`what` names the poses
+/// in the error).
+pub(crate) fn check_pressure_frame(
+    measured_pa: &[f64],
+    body_to_world: &[nalgebra::Isometry3<f64>],
+    n: usize,
+    bodies: usize,
+    what: &'static str,
+) -> Result<(), ContactError> {
+    if measured_pa.len() != n {
+        return Err(ContactError::CellCountMismatch {
+            what: "measured pressure",
+            got: measured_pa.len(),
+            expected: n,
+        });
+    }
+    if body_to_world.len() != bodies {
+        return Err(ContactError::LengthMismatch {
+            what,
+            expected: bodies,
+            got: body_to_world.len(),
+        });
+    }
+    Ok(())
+}
+
 /// What can go wrong in the contact stage. Every variant carries the data
 /// needed to say what was wrong with which input.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -295,20 +295,7 @@ pub fn place_ellipsoids_on_frames(
     let bodies = first.body_to_world.len();
     let mut normed = Vec::with_capacity(frames.len());
     for f in frames {
-        if f.measured_pa.len() != n {
-            return Err(ContactError::CellCountMismatch {
-                what: "measured pressure",
-                got: f.measured_pa.len(),
-                expected: n,
-            });
-        }
-        if f.body_to_world.len() != bodies {
-            return Err(ContactError::LengthMismatch {
-                what: "body poses per placement frame",
-                expected: bodies,
-                got: f.body_to_world.len(),
-            });
-        }
+        super::check_pressure_frame(f.measured_pa, f.body_to_world, n, bodies, "body poses per placement frame")?;
         let mmax = f
             .measured_pa
             .iter()

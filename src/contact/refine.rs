@@ -183,20 +183,7 @@ pub fn refine_contact(
     let bodies = first.body_to_world.len();
     let mut p_ref: f64 = 0.0;
     for f in frames {
-        if f.measured_pa.len() != n {
-            return Err(ContactError::CellCountMismatch {
-                what: "measured pressure",
-                got: f.measured_pa.len(),
-                expected: n,
-            });
-        }
-        if f.body_to_world.len() != bodies {
-            return Err(ContactError::LengthMismatch {
-                what: "body poses per refinement frame",
-                expected: bodies,
-                got: f.body_to_world.len(),
-            });
-        }
+        super::check_pressure_frame(f.measured_pa, f.body_to_world, n, bodies, "body poses per refinement frame")?;
         for v in f.measured_pa {
             if v.is_finite() {
                 p_ref = p_ref.max(*v);

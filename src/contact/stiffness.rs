@@ -260,26 +260,11 @@ pub fn common_force_scale(
     frames: &[StiffnessFrame],
     ground_height_m: f64,
 ) -> Result<f64, ContactError> {
-    let Some(first) = frames.first() else {
-        return Err(ContactError::LengthMismatch {
-            what: "stiffness frames",
-            expected: 1,
-            got: 0,
-        });
-    };
-    let mut ws = ContactWorkspace::new(model, plate, first.body_to_world.len());
     let (mut num, mut den) = (0.0, 0.0);
-    for f in frames {
-        evaluate(model, plate, &f.body_to_world, ground_height_m, None, &mut ws)?;
-        let sim: f64 = ws
-            .penetration_volume_m3()
-            .iter()
-            .zip(&model.ellipsoids)
-            .map(|(v, e)| v * e.stiffness_pa_per_m)
-            .sum();
+    for_each_simulated_force(model, plate, frames, ground_height_m, |f, sim| {
         num += f.measured_force_n * sim;
         den += sim * sim;
-    }
+    })?;
     Ok(if den > 0.0 { num / den } else { f64::NAN })
 }
 
@@ -291,6 +276,25 @@ pub fn force_rms(
     frames: &[StiffnessFrame],
     ground_height_m: f64,
 ) -> Result<f64, ContactError> {
+    let mut ss = 0.0;
+    for_each_simulated_force(model, plate, frames, ground_height_m, |f, sim| {
+        ss += (f.measured_force_n - sim).powi(2);
+    })?;
+    Ok((ss / frames.len() as f64).sqrt())
+}
+
+/// Calls `visit(frame, F)` with each frame's simulated vertical force F
+/// (sum over ellipsoids of k times the penetration volume), N.
+fn for_each_simulated_force<F>(
+    model: &ContactModel,
+    plate: &ContactPlate,
+    frames: &[StiffnessFrame],
+    ground_height_m: f64,
+    mut visit: F,
+) -> Result<(), ContactError>
+where
+    F: FnMut(&StiffnessFrame, f64),
+{
     let Some(first) = frames.first() else {
         return Err(ContactError::LengthMismatch {
             what: "stiffness frames",
@@ -299,7 +303,6 @@ pub fn force_rms(
         });
     };
     let mut ws = ContactWorkspace::new(model, plate, first.body_to_world.len());
-    let mut ss = 0.0;
     for f in frames {
         evaluate(model, plate, &f.body_to_world, ground_height_m, None, &mut ws)?;
         let sim: f64 = ws
@@ -308,9 +311,9 @@ pub fn force_rms(
             .zip(&model.ellipsoids)
             .map(|(v, e)| v * e.stiffness_pa_per_m)
             .sum();
-        ss += (f.measured_force_n - sim).powi(2);
+        visit(f, sim);
     }
-    Ok((ss / frames.len() as f64).sqrt())
+    Ok(())
 }
 
 #[cfg(test)]

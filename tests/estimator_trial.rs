@@ -31,6 +31,49 @@ fn python() -> Option<std::path::PathBuf> {
     })
 }
 
+/// The balanced marker scale (thesis 5.5: pressure and marker errors of
+/// the same order of magnitude): over the stance frames with pressure, the
+/// median of f_pp / f_M (both at the solution, f_M with the trial's s_M) is
+/// within a factor 3 of 1; a fixed s_M is used and reported as given, a
+/// negative one is refused.
+#[test]
+fn the_marker_scale_balances_pressure_and_marker_errors() {
+    use podokin::estimator::trial::MarkerScale;
+    let trial = synth_input(3).unwrap();
+    let k = estimate_trial(&trial.input(), &EstimateOptions::default(), &mut |_| true).unwrap();
+    assert!(k.marker_scale.is_finite() && k.marker_scale > 0.0);
+    let mut ratios: Vec<f64> = k
+        .frames
+        .iter()
+        .filter(|f| f.f_pp > 0.0 && f.f_m > 0.0)
+        .map(|f| f.f_pp / f.f_m)
+        .collect();
+    assert!(
+        ratios.len() > k.frames.len() / 2,
+        "{} of {}",
+        ratios.len(),
+        k.frames.len()
+    );
+    ratios.sort_by(f64::total_cmp);
+    let median = ratios[ratios.len() / 2];
+    assert!(
+        (1.0 / 3.0..3.0).contains(&median),
+        "median f_pp / f_M {median:.3} with s_M {:.3e}",
+        k.marker_scale
+    );
+    let fixed = EstimateOptions {
+        marker_scale: MarkerScale::Fixed(2.5e4),
+        ..EstimateOptions::default()
+    };
+    let k = estimate_trial(&trial.input(), &fixed, &mut |_| true).unwrap();
+    assert_eq!(k.marker_scale, 2.5e4);
+    let bad = EstimateOptions {
+        marker_scale: MarkerScale::Fixed(-1.0),
+        ..EstimateOptions::default()
+    };
+    assert!(estimate_trial(&trial.input(), &bad, &mut |_| true).is_err());
+}
+
 /// One synthetic trial (seed 3) with PiGe + GRF: every stance frame is
 /// estimated, the outcomes have 101 points, the .mot has 14 columns and one
 /// row per frame, progress rises to 1, and the foot coordinates' RMS error

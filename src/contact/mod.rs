@@ -61,6 +61,7 @@ pub mod ellipsoid;
 pub mod fit;
 pub mod foundation;
 pub mod kinematic;
+pub mod pads;
 pub mod placement;
 pub mod plate;
 pub mod refine;
@@ -80,6 +81,7 @@ pub use placement::{
     place_ellipsoids, place_ellipsoids_on_frames, PlacementFrame, PlacementOptions,
     PlacementReport,
 };
+pub use pads::{fit_region_pads, PadOptions};
 pub use plate::{ContactPlate, PlatePose};
 pub use refine::{refine_contact, RefineFrame, RefineOptions, RefineReport};
 pub use stiffness::{

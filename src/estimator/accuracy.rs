@@ -214,13 +214,15 @@ pub fn accuracy_table_with_progress(
     // quick runs: PODOKIN_ACCURACY_SETS=pige,amp estimates only those sets;
     // PODOKIN_ACCURACY_VERBOSE=1 adds the contact model and per-trial RMS
     // of each estimate to the progress lines
-    let sets_filter: Option<Vec<MarkerSet>> = std::env::var("PODOKIN_ACCURACY_SETS")
-        .ok()
-        .map(|v| {
+    let sets_filter: Option<Vec<MarkerSet>> =
+        std::env::var("PODOKIN_ACCURACY_SETS").ok().map(|v| {
             MarkerSet::ALL
                 .iter()
                 .copied()
-                .filter(|m| v.split(',').any(|n| n.trim().eq_ignore_ascii_case(m.name())))
+                .filter(|m| {
+                    v.split(',')
+                        .any(|n| n.trim().eq_ignore_ascii_case(m.name()))
+                })
                 .collect()
         });
     let verbose = std::env::var("PODOKIN_ACCURACY_VERBOSE").is_ok_and(|v| v != "0");
@@ -265,12 +267,28 @@ pub fn accuracy_table_with_progress(
     if let Ok(v) = std::env::var("PODOKIN_ACCURACY_REFINE_FORCE") {
         contact_options.stiffness_from_force_after_refine = v != "0";
     }
+    if let Ok(v) = std::env::var("PODOKIN_ACCURACY_PADS") {
+        let mut p = crate::contact::PadOptions::default();
+        let f: Vec<usize> = v.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+        if f.len() == 4 {
+            p.max_pads = [f[0], f[1], f[2], f[3]];
+        }
+        contact_options.pads = (v != "0").then_some(p);
+    }
     if let Ok(v) = std::env::var("PODOKIN_ACCURACY_PLACEMENT") {
         let f: Vec<f64> = v.split(',').filter_map(|x| x.trim().parse().ok()).collect();
         if !f.is_empty() {
             contact_options.placement_fractions = f;
         }
     }
+    // PODOKIN_ACCURACY_MARKER_SCALE=S fixes s_M (1/m^2) instead of balancing it
+    let marker_scale = std::env::var("PODOKIN_ACCURACY_MARKER_SCALE")
+        .ok()
+        .and_then(|v| v.parse::<f64>().ok())
+        .map_or(
+            super::trial::MarkerScale::Balanced,
+            super::trial::MarkerScale::Fixed,
+        );
     let mut failures = Vec::new();
     // curves[method][trial] = (est 8 x 101, truth 8 x 101)
     let mut curves: BTreeMap<String, BTreeMap<u64, TrialCurves>> = BTreeMap::new();
@@ -311,6 +329,7 @@ pub fn accuracy_table_with_progress(
                 } else {
                     None
                 },
+                marker_scale,
             };
             let t = Instant::now();
             match estimate_trial(&trial.input(), &opts, &mut |_| true) {
@@ -452,7 +471,8 @@ pub fn generator_sole(trial: &SynthInput) -> Option<crate::contact::ContactModel
     use crate::contact::{BodyIndex, ContactEllipsoid, ContactModel, Region};
     let model = super::trial::default_model(&trial.input());
     let mut kin = crate::model::KinematicsWorkspace::new(&model);
-    kin.update(&model, &vec![0.0; model.coordinate_count()]).ok()?;
+    kin.update(&model, &vec![0.0; model.coordinate_count()])
+        .ok()?;
     let mirror = trial.meta.side == crate::recording::Side::L;
     let mut ellipsoids = Vec::new();
     for p in &trial.data.truth.sole {
@@ -760,7 +780,11 @@ fn thread_cpu_seconds() -> Option<f64> {
 /// Times [`estimate_trial`] on the synthetic trial of `seed` with `set`
 /// (best of `repeats` runs by CPU time, else by wall time; data
 /// generation excluded).
-pub fn pipeline_benchmark(seed: u64, set: MarkerSet, repeats: usize) -> Result<PipelineBenchmark, String> {
+pub fn pipeline_benchmark(
+    seed: u64,
+    set: MarkerSet,
+    repeats: usize,
+) -> Result<PipelineBenchmark, String> {
     let trial = synth_input(seed)?;
     let opts = EstimateOptions {
         model: None,
@@ -772,8 +796,9 @@ pub fn pipeline_benchmark(seed: u64, set: MarkerSet, repeats: usize) -> Result<P
         let mut stages = super::trial::StageTimes::default();
         let cpu0 = thread_cpu_seconds();
         let t = Instant::now();
-        let k = super::trial::estimate_trial_timed(&trial.input(), &opts, &mut |_| true, &mut stages)
-            .map_err(|e| e.to_string())?;
+        let k =
+            super::trial::estimate_trial_timed(&trial.input(), &opts, &mut |_| true, &mut stages)
+                .map_err(|e| e.to_string())?;
         let seconds = t.elapsed().as_secs_f64();
         let cpu_seconds = cpu0.and_then(|c0| thread_cpu_seconds().map(|c1| c1 - c0));
         let run = PipelineBenchmark {

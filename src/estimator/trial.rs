@@ -59,9 +59,9 @@ use super::{
 use crate::contact::stiffness::evenly_spaced_frames;
 use crate::contact::{
     attach_fits, build_virtual_points, fit_regions, fit_stiffnesses, place_ellipsoids_on_frames,
-    refine_contact, ContactModel, PlacementFrame, RefineFrame, RefineOptions, RefineReport, ContactPlate, FitKind, FitOptions, InitialCentre, PlacementOptions,
-    PlacementReport, Region, RegionMasks, StiffnessFrame, VirtualPointOptions,
-    DEFAULT_STIFFNESS_PA_PER_M,
+    refine_contact, ContactModel, ContactPlate, FitKind, FitOptions, InitialCentre, PlacementFrame,
+    PlacementOptions, PlacementReport, RefineFrame, RefineOptions, RefineReport, Region,
+    RegionMasks, StiffnessFrame, VirtualPointOptions, DEFAULT_STIFFNESS_PA_PER_M,
 };
 use crate::formats::MotTable;
 use crate::model::{
@@ -126,6 +126,28 @@ pub struct EstimateOptions {
     /// built from the trial; e.g. a sole known from elsewhere, or the
     /// accuracy benchmark's diagnosis with the generator's own sole.
     pub contact_model: Option<(ContactModel, f64)>,
+    /// The marker scale s_M of the stance (5.5); default
+    /// [`MarkerScale::Balanced`].
+    pub marker_scale: MarkerScale,
+}
+
+/// How s_M (5.5) is chosen for a trial's stance.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MarkerScale {
+    /// A fixed s_M, 1/m^2 (e.g. [`DEFAULT_MARKER_SCALE_PER_M2`]).
+    Fixed(f64),
+    /// Thesis 5.5: "the marker error was scaled (s_M) such that the
+    /// pressure and marker errors had the same order of magnitude". s_M is
+    /// the median, over the stiffness frames solved with the final contact
+    /// model, of f_pp / (sum of squared tracked-marker distances) at their
+    /// solutions; two passes (each re-solves those frames with the s_M of
+    /// the pass before, starting from [`DEFAULT_MARKER_SCALE_PER_M2`]).
+    /// So a trial whose pressure the contact model explains less well
+    /// leans more on its markers. Measured on 40 synthetic trials:
+    /// docs/accuracy.md.
+    #[default]
+    Balanced,
 }
 
 /// Options of the contact model built from a trial's pressure.
@@ -166,6 +188,10 @@ pub struct ContactBuildOptions {
     /// (least squares, one factor): the force alone cannot split itself
     /// between regions that load together.
     pub stiffness_from_force_after_refine: bool,
+    /// Several ellipsoids per region where the summed pressure shows
+    /// several pads ([`crate::contact::pads`]); None = one per region
+    /// (SCIENCE.md 4.4).
+    pub pads: Option<crate::contact::PadOptions>,
 }
 
 impl Default for ContactBuildOptions {
@@ -179,6 +205,7 @@ impl Default for ContactBuildOptions {
             stiffness_from_force_after_refine: false,
             refine_body_axes: true,
             refine_marker_poses: false,
+            pads: None,
         }
     }
 }
@@ -500,7 +527,62 @@ pub fn resample_vertical_force(f: &ForceRecording, t_s: f64) -> Option<f64> {
 
 /// The pressure analysis' masks in the contact model's form (same regions).
 fn contact_masks(m: &crate::pressure::masks::RegionMasks) -> RegionMasks {
-    RegionMasks { region_of_cell: m.regions.clone() }
+    RegionMasks {
+        region_of_cell: m.regions.clone(),
+    }
+}
+
+/// The pressure analysis of a trial and its chosen stance (stage 1), with
+/// the stance errors told apart from other pressure errors.
+fn stance_analysis(
+    rec: &PressureRecording,
+    meta: &TrialMetadata,
+) -> Result<
+    (
+        crate::pressure::PressureAnalysis,
+        crate::pressure::StanceWindow,
+    ),
+    EstimateTrialError,
+> {
+    let analysis = crate::pressure::analyse(rec, &crate::analysis::analysis_options(meta))
+        .map_err(|e| match e {
+            crate::pressure::AnalysisError::NoStance { .. }
+            | crate::pressure::AnalysisError::StanceWindowEmpty { .. }
+            | crate::pressure::AnalysisError::StanceIndexOutOfRange { .. } => {
+                EstimateTrialError::NoStance {
+                    message: e.to_string(),
+                }
+            }
+            _ => EstimateTrialError::Pressure {
+                message: e.to_string(),
+            },
+        })?;
+    let stance = analysis
+        .chosen_stance
+        .clone()
+        .ok_or_else(|| EstimateTrialError::NoStance {
+            message: "the recording has no frames (peak image only)".into(),
+        })?;
+    Ok((analysis, stance))
+}
+
+/// The virtual points of the stance's summed pressure in the analysis'
+/// region masks (SCIENCE.md 4.1-4.3).
+fn stance_cloud(
+    rec: &PressureRecording,
+    analysis: &crate::pressure::PressureAnalysis,
+    stance: &crate::pressure::StanceWindow,
+    meta: &TrialMetadata,
+    vp: &VirtualPointOptions,
+) -> Result<crate::contact::VirtualPointCloud, EstimateTrialError> {
+    build_virtual_points(
+        rec,
+        stance.start_frame..stance.end_frame + 1,
+        &contact_masks(&analysis.masks),
+        &meta.plate_pose,
+        vp,
+    )
+    .map_err(contact_err)
 }
 
 /// Diagnosis of the quadric fits of a trial (verbose accuracy runs): per
@@ -514,26 +596,8 @@ pub fn fit_diagnosis(
 ) -> Result<String, EstimateTrialError> {
     use std::fmt::Write;
     let meta = input.meta;
-    let rec = input.pressure;
-    let analysis = crate::pressure::analyse(rec, &crate::analysis::analysis_options(meta))
-        .map_err(|e| EstimateTrialError::Pressure {
-            message: e.to_string(),
-        })?;
-    let stance = analysis
-        .chosen_stance
-        .clone()
-        .ok_or_else(|| EstimateTrialError::NoStance {
-            message: "no stance".into(),
-        })?;
-    let masks = contact_masks(&analysis.masks);
-    let cloud = build_virtual_points(
-        rec,
-        stance.start_frame..stance.end_frame + 1,
-        &masks,
-        &meta.plate_pose,
-        vp,
-    )
-    .map_err(contact_err)?;
+    let (analysis, stance) = stance_analysis(input.pressure, meta)?;
+    let cloud = stance_cloud(input.pressure, &analysis, &stance, meta, vp)?;
     let row = Vector3::from(meta.plate_pose.row_axis);
     let col = Vector3::from(meta.plate_pose.col_axis);
     let mut s = String::new();
@@ -653,6 +717,21 @@ pub fn estimate_trial(
 
 /// [`estimate_trial`], also recording the wall time of each stage into
 /// `times` (stages not reached keep their value).
+/// The median of the finite positive values, None if there are none.
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.retain(|x| x.is_finite() && *x > 0.0);
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
+
 pub fn estimate_trial_timed(
     input: &TrialInput,
     opts: &EstimateOptions,
@@ -699,26 +778,8 @@ pub fn estimate_trial_timed(
     }
 
     // pressure analysis: stance, footprint, masks
-    let analysis = crate::pressure::analyse(rec, &crate::analysis::analysis_options(meta))
-        .map_err(|e| match e {
-            crate::pressure::AnalysisError::NoStance { .. }
-            | crate::pressure::AnalysisError::StanceWindowEmpty { .. }
-            | crate::pressure::AnalysisError::StanceIndexOutOfRange { .. } => {
-                EstimateTrialError::NoStance {
-                    message: e.to_string(),
-                }
-            }
-            _ => EstimateTrialError::Pressure {
-                message: e.to_string(),
-            },
-        })?;
+    let (analysis, stance) = stance_analysis(rec, meta)?;
     warnings.extend(analysis.warnings.iter().cloned());
-    let stance = analysis
-        .chosen_stance
-        .clone()
-        .ok_or_else(|| EstimateTrialError::NoStance {
-            message: "the recording has no frames (peak image only)".into(),
-        })?;
     lap(&mut times.analysis_s);
     let t0 = meta.pressure_start_s + stance.start_s;
     let t1 = meta.pressure_start_s + stance.end_s;
@@ -828,17 +889,18 @@ pub fn estimate_trial_timed(
     )?;
 
     // contact model, jointly with the 50 % stance pose
-    let masks = contact_masks(&analysis.masks);
-    let cloud = build_virtual_points(
-        rec,
-        stance.start_frame..stance.end_frame + 1,
-        &masks,
-        &meta.plate_pose,
-        &opts.contact.virtual_points,
-    )
-    .map_err(contact_err)?;
+    let cloud = stance_cloud(rec, &analysis, &stance, meta, &opts.contact.virtual_points)?;
     lap(&mut times.virtual_points_s);
-    let reports = fit_regions(&cloud, &meta.plate_pose, &opts.contact.fit);
+    let mut reports = fit_regions(&cloud, &meta.plate_pose, &opts.contact.fit);
+    if let Some(pads) = &opts.contact.pads {
+        reports = crate::contact::fit_region_pads(
+            &cloud,
+            &meta.plate_pose,
+            &opts.contact.fit,
+            pads,
+            &reports,
+        );
+    }
     lap(&mut times.quadric_fits_s);
     let empty = ContactModel {
         ellipsoids: Vec::new(),
@@ -878,18 +940,19 @@ pub fn estimate_trial_timed(
     if pidx.is_empty() {
         pidx.push(mid);
     }
-    let marker_pose = |i: usize, ws: &mut super::EstimatorWorkspace| -> Result<Vec<f64>, EstimateTrialError> {
-        let obs = FrameObservation {
-            pressure_pa: None,
-            markers_m: &markers_m[i],
-            vertical_force_n: None,
+    let marker_pose =
+        |i: usize, ws: &mut super::EstimatorWorkspace| -> Result<Vec<f64>, EstimateTrialError> {
+            let obs = FrameObservation {
+                pressure_pa: None,
+                markers_m: &markers_m[i],
+                vertical_force_n: None,
+            };
+            let q_start = first_frame_start(&marker_est, &obs, ws).map_err(map_est)?;
+            Ok(marker_est
+                .solve_frame(&obs, &q_start, &prior_weights, &[], ws)
+                .map_err(map_est)?
+                .q)
         };
-        let q_start = first_frame_start(&marker_est, &obs, ws).map_err(map_est)?;
-        Ok(marker_est
-            .solve_frame(&obs, &q_start, &prior_weights, &[], ws)
-            .map_err(map_est)?
-            .q)
-    };
     let q_mid = marker_pose(mid, &mut ws)?;
     let mut q_place: Vec<Vec<f64>> = Vec::with_capacity(pidx.len());
     for &i in &pidx {
@@ -927,19 +990,24 @@ pub fn estimate_trial_timed(
             })
             .collect::<Result<Vec<_>, EstimateTrialError>>()
     };
-    let place = |contact: &mut ContactModel,
-                 poses: &[Vec<nalgebra::Isometry3<f64>>],
-                 ground: &mut f64| {
-        let frames: Vec<PlacementFrame> = poses
-            .iter()
-            .zip(&pidx)
-            .map(|(p, &i)| PlacementFrame {
-                body_to_world: p,
-                measured_pa: &pressure_pa[i],
-            })
-            .collect();
-        place_ellipsoids_on_frames(contact, &plate, &frames, ground, &PlacementOptions::default())
-    };
+    let place =
+        |contact: &mut ContactModel, poses: &[Vec<nalgebra::Isometry3<f64>>], ground: &mut f64| {
+            let frames: Vec<PlacementFrame> = poses
+                .iter()
+                .zip(&pidx)
+                .map(|(p, &i)| PlacementFrame {
+                    body_to_world: p,
+                    measured_pa: &pressure_pa[i],
+                })
+                .collect();
+            place_ellipsoids_on_frames(
+                contact,
+                &plate,
+                &frames,
+                ground,
+                &PlacementOptions::default(),
+            )
+        };
     let mut ground = 0.0;
     let poses = poses_of(&q_place, &mut kin)?;
     let mut placement = place(&mut contact, &poses, &mut ground).map_err(contact_err)?;
@@ -987,10 +1055,12 @@ pub fn estimate_trial_timed(
 
     // stiffnesses on ten frames, poses from markers + pressure
     let picks = evenly_spaced_frames(0..mframes.len(), STIFFNESS_FRAMES);
+    // the stiffness frames' poses, and f_pp / (unit-scale f_M) at each
     let solve_picks = |contact: &ContactModel,
                        ground: f64,
-                       kin: &mut KinematicsWorkspace|
-     -> Result<Vec<StiffnessFrame>, EstimateTrialError> {
+                       kin: &mut KinematicsWorkspace,
+                       marker_scale: f64|
+     -> Result<(Vec<StiffnessFrame>, Vec<f64>), EstimateTrialError> {
         let est = Estimator::new(
             &model,
             contact,
@@ -998,12 +1068,13 @@ pub fn estimate_trial_timed(
             ground,
             set,
             shape_weights,
-            DEFAULT_MARKER_SCALE_PER_M2,
+            marker_scale,
             force_scale,
         )
         .map_err(EstimateTrialError::Estimator)?;
         let mut ws = est.workspace();
         let mut sframes = Vec::with_capacity(picks.len());
+        let mut ratios = Vec::with_capacity(picks.len());
         for &i in &picks {
             let obs = FrameObservation {
                 pressure_pa: Some(&pressure_pa[i]),
@@ -1014,15 +1085,18 @@ pub fn estimate_trial_timed(
             let r = est
                 .solve_frame(&obs, &start, &shape_weights, &[], &mut ws)
                 .map_err(map_est)?;
+            if r.f_pp > 0.0 && r.f_m > 0.0 {
+                ratios.push(r.f_pp / (r.f_m / marker_scale));
+            }
             kin.update(&model, &r.q).map_err(kin_err)?;
             sframes.push(StiffnessFrame {
                 body_to_world: kin.body_poses().to_vec(),
                 measured_force_n: force_n[i],
             });
         }
-        Ok(sframes)
+        Ok((sframes, ratios))
     };
-    let mut sframes = solve_picks(&contact, ground, &mut kin)?;
+    let mut sframes = solve_picks(&contact, ground, &mut kin, DEFAULT_MARKER_SCALE_PER_M2)?.0;
     let mut refinement = None;
     if opts.contact.refine_rounds > 0 && opts.contact.refine_body_axes {
         for e in contact.ellipsoids.iter_mut() {
@@ -1062,7 +1136,7 @@ pub fn estimate_trial_timed(
     };
     for round in 0..opts.contact.refine_rounds {
         if round > 0 {
-            sframes = solve_picks(&contact, ground, &mut kin)?;
+            sframes = solve_picks(&contact, ground, &mut kin, DEFAULT_MARKER_SCALE_PER_M2)?.0;
         } else if let Some(m) = &marker_sframes {
             sframes = m.clone();
         }
@@ -1076,19 +1150,54 @@ pub fn estimate_trial_timed(
             })
             .collect();
         let mut trial_model = contact.clone();
-        match refine_contact(&mut trial_model, &plate, &frames, ground, &opts.contact.refine) {
+        match refine_contact(
+            &mut trial_model,
+            &plate,
+            &frames,
+            ground,
+            &opts.contact.refine,
+        ) {
             Ok(r) => {
                 contact = trial_model;
                 refinement = Some(r);
             }
             Err(e) => {
-                warnings.push(format!("contact refinement failed ({e}); the placed model is kept"));
+                warnings.push(format!(
+                    "contact refinement failed ({e}); the placed model is kept"
+                ));
                 break;
             }
         }
     }
-    if refinement.is_some() {
-        sframes = solve_picks(&contact, ground, &mut kin)?;
+    let mut marker_scale = DEFAULT_MARKER_SCALE_PER_M2;
+    match opts.marker_scale {
+        MarkerScale::Fixed(s) if s.is_finite() && s > 0.0 => marker_scale = s,
+        MarkerScale::Fixed(s) => {
+            return Err(EstimateTrialError::Estimator(EstimatorError::NonFinite {
+                what: if s.is_finite() {
+                    "marker scale (not positive)"
+                } else {
+                    "marker scale"
+                },
+            }))
+        }
+        MarkerScale::Balanced => {}
+    }
+    if refinement.is_some() || opts.marker_scale == MarkerScale::Balanced {
+        let (f, ratios) = solve_picks(&contact, ground, &mut kin, marker_scale)?;
+        sframes = f;
+        if opts.marker_scale == MarkerScale::Balanced {
+            if let Some(m) = median(ratios) {
+                marker_scale = m;
+                let (f, ratios) = solve_picks(&contact, ground, &mut kin, marker_scale)?;
+                sframes = f;
+                if let Some(m) = median(ratios) {
+                    marker_scale = m;
+                }
+            } else {
+                warnings.push("no frame balances the marker scale; the default s_M is used".into());
+            }
+        }
     }
     let refined = refinement.is_some();
     let mut fitted = vec![false; contact.ellipsoids.len()];
@@ -1148,7 +1257,7 @@ pub fn estimate_trial_timed(
         ground,
         set,
         weights,
-        DEFAULT_MARKER_SCALE_PER_M2,
+        marker_scale,
         force_scale,
     )
     .map_err(EstimateTrialError::Estimator)?;
@@ -1268,7 +1377,7 @@ pub fn estimate_trial_timed(
         outcomes,
         weights,
         first_frame_weights: first_weights,
-        marker_scale: DEFAULT_MARKER_SCALE_PER_M2,
+        marker_scale,
         force_scale_n: force_scale,
         stance: StanceInfo {
             t0_s: t0,

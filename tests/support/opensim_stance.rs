@@ -46,23 +46,26 @@ pub fn find_python() -> Result<String, String> {
     Ok(path)
 }
 
-/// Runs the script on `dir` (optionally only up to `end_time_s`).
-pub fn run(python: &str, dir: &Path, end_time_s: Option<f64>) -> Result<OpensimStance, String> {
-    let mut cmd = Command::new(python);
-    cmd.arg(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/python/opensim_stance.py"
-    ))
-    .arg(dir);
-    if let Some(t) = end_time_s {
-        cmd.arg(format!("{t}"));
-    }
-    let out = cmd
+/// Runs tests/python/opensim_stance.py on `dir` with `extra` arguments
+/// and returns its last JSON line (`what` names the mode in errors).
+fn script_json(
+    python: &str,
+    dir: &Path,
+    extra: &[String],
+    what: &str,
+) -> Result<serde_json::Value, String> {
+    let out = Command::new(python)
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/python/opensim_stance.py"
+        ))
+        .arg(dir)
+        .args(extra)
         .output()
         .map_err(|e| format!("cannot run {python}: {e}"))?;
     if !out.status.success() {
         return Err(format!(
-            "opensim_stance.py failed: {}\n{}",
+            "{what} failed: {}\n{}",
             String::from_utf8_lossy(&out.stdout),
             String::from_utf8_lossy(&out.stderr)
         ));
@@ -73,8 +76,13 @@ pub fn run(python: &str, dir: &Path, end_time_s: Option<f64>) -> Result<OpensimS
         .rev()
         .find(|l| l.trim_start().starts_with('{'))
         .ok_or_else(|| format!("no JSON line in the output: {stdout}"))?;
-    let report: serde_json::Value =
-        serde_json::from_str(line).map_err(|e| format!("bad JSON line {line}: {e}"))?;
+    serde_json::from_str(line).map_err(|e| format!("bad JSON line {line}: {e}"))
+}
+
+/// Runs the script on `dir` (optionally only up to `end_time_s`).
+pub fn run(python: &str, dir: &Path, end_time_s: Option<f64>) -> Result<OpensimStance, String> {
+    let extra: Vec<String> = end_time_s.iter().map(|t| format!("{t}")).collect();
+    let report = script_json(python, dir, &extra, "opensim_stance.py")?;
     let text = std::fs::read_to_string(dir.join("opensim_q.csv"))
         .map_err(|e| format!("opensim_q.csv: {e}"))?;
     let mut q = Vec::new();
@@ -93,26 +101,10 @@ pub fn run(python: &str, dir: &Path, end_time_s: Option<f64>) -> Result<OpensimS
 /// at the reference states, OpenSim against podokin).
 #[allow(dead_code)] // used by benches/dynamics.rs and tests/insoles_opensim.rs
 pub fn check(python: &str, dir: &Path) -> Result<serde_json::Value, String> {
-    let out = Command::new(python)
-        .arg(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tests/python/opensim_stance.py"
-        ))
-        .arg(dir)
-        .arg("check")
-        .output()
-        .map_err(|e| format!("cannot run {python}: {e}"))?;
-    if !out.status.success() {
-        return Err(format!(
-            "opensim_stance.py check failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        ));
-    }
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let line = stdout
-        .lines()
-        .rev()
-        .find(|l| l.trim_start().starts_with('{'))
-        .ok_or_else(|| format!("no JSON line in the output: {stdout}"))?;
-    serde_json::from_str(line).map_err(|e| format!("bad JSON line {line}: {e}"))
+    script_json(
+        python,
+        dir,
+        &["check".to_string()],
+        "opensim_stance.py check",
+    )
 }

@@ -66,7 +66,9 @@ async fn logs_hold_no_patient_data() {
     }
     let logs = String::from_utf8_lossy(&capture.0.lock().unwrap()).to_string();
     assert!(logs.contains("trial accepted"), "the capture holds the service's logs");
-    for secret in ["SECRET-REF-4711", "Marguerite", "Yourcenar", "1903"] {
+    // the whole birth date: "1903" alone also turns up in ports, ids and
+    // durations (it failed CI once that way)
+    for secret in ["SECRET-REF-4711", "Marguerite", "Yourcenar", "01.02.1903"] {
         assert!(!logs.contains(secret), "log lines contain `{secret}`");
     }
 }

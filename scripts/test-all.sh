@@ -32,9 +32,10 @@ export PROPTEST_RNG_SEED="${PROPTEST_RNG_SEED:-20261213}"
 
 cargo test --locked --no-fail-fast -- --test-threads 2
 
-# The insole simulations take seconds optimised but minutes in a debug build:
-# their tests are ignored in debug and run here, optimised.
-cargo test --release --locked --no-fail-fast --test insoles_predict --test insoles_cli --test api_predict --test api_recommendation -- --test-threads 2
+# The insole simulations and the 20-trial estimate over HTTP take seconds
+# optimised but minutes in a debug build: their tests are ignored in debug
+# and run here, optimised.
+cargo test --release --locked --no-fail-fast --test insoles_predict --test insoles_cli --test api_predict --test api_recommendation --test api_estimate -- --test-threads 2
 cargo test --release --locked --no-fail-fast --test faults -- worker_killed_mid_sweep --test-threads 1
 
 # OpenSim must open what our TRC and .mot/.sto writers produce.

@@ -73,16 +73,14 @@ async fn synthetic_trial_round_trip(b: Backend) {
         means.push(mean);
     }
     println!("estimate over HTTP vs truth: {}", report.join(", "));
-    // The SCIENCE.md 5 goal for PiGe is a mean absolute difference <= 3 deg
-    // per foot coordinate. It is NOT met yet over this path (see
-    // docs/accuracy.md and the printed line above); this test guards the
-    // path itself: the estimate job runs to completion over HTTP and returns
-    // finite angles whose errors stay below a coarse 30 deg bound, so a
-    // broken pipeline (wrong frames, wrong units, swapped coordinates) fails.
-    // Measured on branch contact-fit (contact refinement), two builds:
-    // 2.6-14.2 deg per coordinate (midtarsal_ap the largest); 30 is twice that.
+    // The SCIENCE.md 5 goal is defined on mean curves over trials
+    // (`pige_goal_over_http` checks it on 20); one trial's own error also
+    // carries its offsets, which the markers cannot see. This trial (seed
+    // 11, one ellipsoid per pad, balanced s_M): 1.6-4.6 deg per coordinate,
+    // mean |err| per frame. The 8 deg bound fails a broken path (wrong
+    // frames, units, swapped coordinates) and a clear loss of accuracy.
     for (name, mean) in FOOT.iter().zip(&means) {
-        assert!(mean.is_finite() && *mean <= 30.0, "{name}: mean abs error {mean:.2} deg; all: {report:?}");
+        assert!(mean.is_finite() && *mean <= 8.0, "{name}: mean abs error {mean:.2} deg; all: {report:?}");
     }
     // Downloads.
     let mot = app.client.get(app.url(&format!("/v1/trials/{tid}/kinematics?format=mot"))).bearer_auth(&app.admin_key).send().await.unwrap().text().await.unwrap();
@@ -134,4 +132,112 @@ both_backends!(unusable_recordings_are_job_errors);
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn synthetic_trial_round_trip_sqlite() {
     synthetic_trial_round_trip(Backend::Sqlite).await
+}
+
+/// The goal over HTTP: 20 synthetic trials (seeds 1000-1019, the
+/// accuracy table's, each its own subject) uploaded as files (APD, TRC,
+/// GRF .mot, metadata with the PiGe set) come back as kinematics whose
+/// mean curves are compared with their truth (truth.mot) per foot
+/// coordinate (SCIENCE.md 5, `estimator::accuracy::metrics`; the goal is
+/// defined over trials, so one trial alone cannot show it). Asserted: the
+/// goal's error criteria on all 8, mean |diff| <= 3 deg and |max a - max b|
+/// <= 5 deg; withinstd >= 60 % on all 8, BELOW the goal's 75 %: through
+/// the files (their rounding) midtarsal AP reaches 66 % where the same
+/// trials estimated in memory reach 79 % (docs/accuracy.md), so the goal's
+/// third criterion is not met over HTTP on one of the 8 coordinates.
+async fn pige_goal_over_http(b: Backend) {
+    use podokin::estimator::accuracy::metrics;
+    use podokin::outcomes::normalise;
+    let app = TestApp::spawn(b).await;
+    let pid = app.patient(&app.admin_key, "SYN-GOAL").await;
+    let mut trials = Vec::new();
+    for seed in 1000..1020 {
+        let dir = TempDir::new(&format!("goal-{seed}"));
+        podokin::synth::run_cli(&dir.0, seed, 1, None, None).unwrap();
+        let v = upload(&app, &pid, synth_form(&dir.0, None)).await;
+        trials.push((v["trial"]["id"].as_str().unwrap().to_string(), dir));
+    }
+    assert_eq!(app.drain().await, 40, "ingest and estimate per trial");
+    // est[c][trial], truth[c][trial]: 101-point curves, deg
+    let mut est = vec![Vec::new(); FOOT.len()];
+    let mut tru = vec![Vec::new(); FOOT.len()];
+    for (tid, dir) in &trials {
+        let k: Value = app
+            .client
+            .get(app.url(&format!("/v1/trials/{tid}/kinematics")))
+            .bearer_auth(&app.admin_key)
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        let names: Vec<String> = serde_json::from_value(k["coordinate_names"].clone()).unwrap();
+        let (t_true, q_true) = truth(&dir.0);
+        let mut e = vec![Vec::new(); FOOT.len()];
+        let mut t = vec![Vec::new(); FOOT.len()];
+        for f in k["frames"].as_array().unwrap() {
+            let time = f["time_s"].as_f64().unwrap();
+            let i = t_true
+                .iter()
+                .position(|x| (x - time).abs() < 1e-6)
+                .expect("a truth row at every estimated frame");
+            for (c, name) in FOOT.iter().enumerate() {
+                let j = names.iter().position(|n| n == name).unwrap();
+                e[c].push(f["q"][j].as_f64().unwrap().to_degrees());
+                t[c].push(q_true[i][c]);
+            }
+        }
+        for c in 0..FOOT.len() {
+            assert!(e[c].len() > 50, "{tid}: {} frames", e[c].len());
+            est[c].push(normalise(&e[c]));
+            tru[c].push(normalise(&t[c]));
+        }
+    }
+    let per: Vec<_> = (0..FOOT.len()).map(|c| metrics(&est[c], &tru[c])).collect();
+    let report: Vec<String> = FOOT
+        .iter()
+        .zip(&per)
+        .map(|(n, m)| {
+            format!(
+                "{n}: {:.0} % / {:.1} / {:.1} deg",
+                m.withinstd_pct, m.mean_deg, m.peak_deg
+            )
+        })
+        .collect();
+    println!(
+        "PiGe over HTTP, 20 trials, withinstd / mean / peak: {}",
+        report.join(", ")
+    );
+    for (name, m) in FOOT.iter().zip(&per) {
+        assert!(
+            m.mean_deg <= podokin::estimator::accuracy::GOAL_MEAN_DEG
+                && m.peak_deg <= podokin::estimator::accuracy::GOAL_PEAK_DEG,
+            "{name} misses the PiGe error goal: {m:?}; all: {report:?}"
+        );
+        assert!(
+            m.withinstd_pct >= 60.0,
+            "{name}: withinstd {:.0} %; all: {report:?}",
+            m.withinstd_pct
+        );
+    }
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "20 estimates: cargo test --release --test api_estimate"
+)]
+async fn pige_error_goal_over_http_sqlite() {
+    pige_goal_over_http(Backend::Sqlite).await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "20 estimates: cargo test --release --test api_estimate"
+)]
+async fn pige_error_goal_over_http_postgres() {
+    pige_goal_over_http(Backend::Postgres).await
 }

@@ -79,9 +79,10 @@ fn the_marker_scale_balances_pressure_and_marker_errors() {
 /// row per frame, progress rises to 1, and the foot coordinates' RMS error
 /// against the truth is printed and bounded. The goal (mean <= 3
 /// deg on mean curves over 20 trials) is NOT met on this trial: measured
-/// (balanced s_M) RMS 1.3 (ankle), 1.4 (subtalar), 3.5 (MTP abduction)
-/// but 4.4-12.2 deg on the midtarsal, TMT and MTP flexion coordinates
-/// (docs/accuracy.md says why). The bound, 15 deg, catches a broken pipeline (the scaled
+/// (pads, two refinement rounds, balanced s_M; release build) RMS 0.8
+/// (ankle), 0.7 (subtalar), 2.2 (MTP abduction), 3.8 (MTP flexion) but
+/// 4.2-6.7 deg on the midtarsal and TMT coordinates (docs/accuracy.md says
+/// why; the goal is met on mean curves over 20 trials, not per trial). The bound, 15 deg, catches a broken pipeline (the scaled
 /// model gave 21 deg), not the goal.
 #[test]
 fn a_synthetic_trial_end_to_end() {

@@ -8,6 +8,10 @@
 //! - [`fit`]: one ellipsoid per region by linear least squares on the
 //!   quadric (5.2), on centred and scaled coordinates, with fallbacks to an
 //!   axis-aligned ellipsoid and a sphere (SCIENCE.md 4.4).
+//! - [`pads`]: several ellipsoids per region, one per pad the summed
+//!   pressure shows (our addition; the estimator's default).
+//! - [`refine`]: centres, semi-axes and stiffnesses against the pressure in
+//!   Pa of several frames (our addition).
 //! - [`plate`]: the plate pose (CONVENTIONS.md) and the plate cells as
 //!   points on the ground plane.
 //! - [`ellipsoid`]: a contact ellipsoid attached to a body, and the

@@ -24,9 +24,12 @@
 //! Orientation and ground height stay as given. Parameters: centre (m),
 //! ln semi-axes and ln stiffness (so they stay positive), bounded by
 //! projection onto [`RefineOptions`]' box; Levenberg-Marquardt on a
-//! forward-difference Jacobian (the penetration is piecewise smooth in
-//! the shape; each column evaluates only the ellipsoid whose parameter it
-//! perturbs, the springs being independent). Once per trial: buffers are
+//! Jacobian that is exact for the centres (the foundation's gradient with
+//! respect to a translation, turned into the body frame) and for ln k
+//! (p = k d, so dp/d ln k = p), and forward differences for the semi-axes
+//! (the penetration is piecewise smooth in the shape; each column
+//! evaluates only the ellipsoid whose parameter it perturbs, the springs
+//! being independent). Once per trial: buffers are
 //! allocated once per call, the damped system's copy and its Cholesky
 //! factor once per step.
 
@@ -40,7 +43,11 @@ use super::ContactError;
 /// Options of [`refine_contact`].
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RefineOptions {
-    /// Iteration limit; default 40.
+    /// Iteration limit; default 300. The refinement is stopped by its cost
+    /// tolerance well before on most trials; at 40 it often was not
+    /// converged, and the estimates then depended on rounding (which
+    /// coordinates met the accuracy goal moved by up to 5 of 8 between two
+    /// builds); at 150 and 300 the 40-trial figures agree (docs/accuracy.md).
     pub max_iterations: usize,
     /// Smallest semi-axis, m; default 0.005 (a plantar fat pad is ~10-20 mm
     /// thick under load: Cavanagh PR (1999) Foot Ankle Int 20(9):582-588;
@@ -63,7 +70,7 @@ pub struct RefineOptions {
 impl Default for RefineOptions {
     fn default() -> Self {
         RefineOptions {
-            max_iterations: 40,
+            max_iterations: 300,
             min_semi_axis_m: 0.005,
             max_semi_axis_m: 0.15,
             stiffness_range_pa_per_m: [1e6, 1e9],
@@ -166,6 +173,219 @@ fn residuals(
     Ok(())
 }
 
+/// The refinement's Jacobian d r / d theta (r the residuals of
+/// [`residuals`], theta the parameters of [`params`]) and its buffers,
+/// allocated once per [`refine_contact`] call.
+///
+/// One ellipsoid at a time: the foundation's springs are independent, so
+/// a parameter of ellipsoid e changes only e's pressures (p_sim = sum_e
+/// p_e) on the cells e touches, and each column evaluates e alone. Exact
+/// columns for the centre in the body (moving it by dc moves the
+/// ellipsoid by R dc in the lab: dp/dc = R^T dp/dx, the translation part
+/// of the foundation's twist gradient) and for ln k (p_e = k d_e, so
+/// dp_e / d ln k = p_e); forward differences, step 1e-4, for the ln
+/// semi-axes (no closed form here; the penetration is only piecewise
+/// smooth in the shape).
+struct Jacobian {
+    /// Row-major, rows x np, mostly zero.
+    jac: Vec<f64>,
+    np: usize,
+    /// Rows column i wrote in the last fill (zeroed before the next).
+    touched: Vec<Vec<usize>>,
+    /// Rows any column wrote in the last fill, the only ones the normal
+    /// equations need (a zero Jacobian row adds nothing to J^T J, J^T r).
+    nz_rows: Vec<usize>,
+    row_pass: Vec<usize>,
+    pass: usize,
+    /// Position of each plate cell among the active cells.
+    active_index: Vec<Option<usize>>,
+    na: usize,
+    /// A one-ellipsoid model and workspace per ellipsoid.
+    singles: Vec<ContactModel>,
+    single_ws: Vec<ContactWorkspace>,
+    /// Per frame, the (cell, pressure) pairs of the ellipsoid at theta.
+    base_pa: Vec<Vec<(usize, f64)>>,
+    /// in_base[c] == stamp: cell c is in the base list of this pass.
+    in_base: Vec<usize>,
+    stamp: usize,
+    tp: DVector<f64>,
+}
+
+impl Jacobian {
+    fn new(
+        model: &ContactModel,
+        plate: &ContactPlate,
+        active: &[usize],
+        frames: usize,
+        bodies: usize,
+    ) -> Jacobian {
+        let n = plate.cell_count();
+        let na = active.len();
+        let np = PER * model.ellipsoids.len();
+        let rows = na * frames;
+        let mut active_index = vec![None; n];
+        for (j, &c) in active.iter().enumerate() {
+            active_index[c] = Some(j);
+        }
+        let singles: Vec<ContactModel> = model
+            .ellipsoids
+            .iter()
+            .map(|e| ContactModel {
+                ellipsoids: vec![e.clone()],
+                damping_s_per_m: model.damping_s_per_m,
+            })
+            .collect();
+        let single_ws = singles
+            .iter()
+            .map(|m| ContactWorkspace::new(m, plate, bodies))
+            .collect();
+        Jacobian {
+            jac: vec![0.0; rows * np],
+            np,
+            touched: vec![Vec::new(); np],
+            nz_rows: Vec::with_capacity(rows),
+            row_pass: vec![0; rows],
+            pass: 0,
+            active_index,
+            na,
+            singles,
+            single_ws,
+            base_pa: vec![Vec::with_capacity(na); frames],
+            in_base: vec![0; n],
+            stamp: 0,
+            tp: DVector::zeros(np),
+        }
+    }
+
+    /// The Jacobian at `theta` (`trial` = the model set to `theta`).
+    fn fill(
+        &mut self,
+        trial: &ContactModel,
+        theta: &DVector<f64>,
+        plate: &ContactPlate,
+        frames: &[RefineFrame<'_>],
+        ground_height_m: f64,
+        p_ref: f64,
+    ) -> Result<(), ContactError> {
+        let Jacobian {
+            jac,
+            np,
+            touched,
+            nz_rows,
+            row_pass,
+            pass,
+            active_index,
+            na,
+            singles,
+            single_ws,
+            base_pa,
+            in_base,
+            stamp,
+            tp,
+        } = self;
+        let (np, na) = (*np, *na);
+        for (i, t) in touched.iter_mut().enumerate() {
+            for &k in t.iter() {
+                jac[k * np + i] = 0.0;
+            }
+            t.clear();
+        }
+        *pass += 1;
+        let pass = *pass;
+        nz_rows.clear();
+        let mut put = |k: usize, i: usize, v: f64, touched: &mut Vec<Vec<usize>>| {
+            jac[k * np + i] = v;
+            touched[i].push(k);
+            if row_pass[k] != pass {
+                row_pass[k] = pass;
+                nz_rows.push(k);
+            }
+        };
+        for e in 0..trial.ellipsoids.len() {
+            let (single, single_ws) = (&mut singles[e], &mut single_ws[e]);
+            single.ellipsoids[0] = trial.ellipsoids[e].clone();
+            for (f, fr) in frames.iter().enumerate() {
+                evaluate(
+                    single,
+                    plate,
+                    fr.body_to_world,
+                    ground_height_m,
+                    None,
+                    single_ws,
+                )?;
+                let base = &mut base_pa[f];
+                base.clear();
+                base.extend(
+                    single_ws
+                        .contact_cells()
+                        .iter()
+                        .map(|&c| (c, single_ws.pressure_pa()[c])),
+                );
+                let body = single.ellipsoids[0].body.0;
+                let Some(pose) = fr.body_to_world.get(body) else {
+                    continue;
+                };
+                let rot_t = pose.rotation.to_rotation_matrix().matrix().transpose();
+                for smp in single_ws.samples() {
+                    let Some(j) = active_index[smp.cell] else {
+                        continue;
+                    };
+                    let g = &smp.d_pressure_d_twist;
+                    let d_centre = rot_t * Vector3::new(g[3], g[4], g[5]);
+                    for k in 0..3 {
+                        put(f * na + j, PER * e + k, d_centre[k] / p_ref, touched);
+                    }
+                }
+            }
+            let i = PER * e + PER - 1;
+            for (f, base) in base_pa.iter().enumerate() {
+                for &(c, pb) in base {
+                    if let Some(j) = active_index[c] {
+                        put(f * na + j, i, pb / p_ref, touched);
+                    }
+                }
+            }
+            for k in 3..PER - 1 {
+                let i = PER * e + k;
+                let h = 1e-4;
+                tp.copy_from(theta);
+                tp[i] += h;
+                set_one(
+                    &mut single.ellipsoids[0],
+                    &tp.as_slice()[PER * e..PER * (e + 1)],
+                );
+                for (f, fr) in frames.iter().enumerate() {
+                    evaluate(
+                        single,
+                        plate,
+                        fr.body_to_world,
+                        ground_height_m,
+                        None,
+                        single_ws,
+                    )?;
+                    let p = single_ws.pressure_pa();
+                    *stamp += 1;
+                    for &(c, pb) in &base_pa[f] {
+                        in_base[c] = *stamp;
+                        if let Some(j) = active_index[c] {
+                            put(f * na + j, i, (p[c] - pb) / (h * p_ref), touched);
+                        }
+                    }
+                    // cells touched only when perturbed (zero at theta)
+                    for &c in single_ws.contact_cells() {
+                        if in_base[c] != *stamp {
+                            if let Some(j) = active_index[c] {
+                                put(f * na + j, i, p[c] / (h * p_ref), touched);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Refines centres, semi-axes and stiffnesses of `model` against the
 /// measured pressure of `frames` (poses given), ground at `ground_height_m`.
 pub fn refine_contact(
@@ -183,7 +403,13 @@ pub fn refine_contact(
     let bodies = first.body_to_world.len();
     let mut p_ref: f64 = 0.0;
     for f in frames {
-        super::check_pressure_frame(f.measured_pa, f.body_to_world, n, bodies, "body poses per refinement frame")?;
+        super::check_pressure_frame(
+            f.measured_pa,
+            f.body_to_world,
+            n,
+            bodies,
+            "body poses per refinement frame",
+        )?;
         for v in f.measured_pa {
             if v.is_finite() {
                 p_ref = p_ref.max(*v);
@@ -206,35 +432,18 @@ pub fn refine_contact(
     let mut r = DVector::<f64>::zeros(rows);
     let mut r_pert = DVector::<f64>::zeros(rows);
     residuals(
-        &trial, plate, frames, ground_height_m, &active, p_ref, &mut ws, &mut r,
+        &trial,
+        plate,
+        frames,
+        ground_height_m,
+        &active,
+        p_ref,
+        &mut ws,
+        &mut r,
     )?;
     let mut cost = 0.5 * r.norm_squared();
     let initial_cost = cost;
-    let mut jac = DMatrix::<f64>::zeros(rows, np);
-    // Per ellipsoid, a one-ellipsoid model and workspace for the Jacobian;
-    // per frame, the (cell, pressure) pairs of the ellipsoid at theta.
-    let na = active.len();
-    let mut active_index = vec![None; n];
-    for (j, &c) in active.iter().enumerate() {
-        active_index[c] = Some(j);
-    }
-    let mut singles: Vec<ContactModel> = model
-        .ellipsoids
-        .iter()
-        .map(|e| ContactModel {
-            ellipsoids: vec![e.clone()],
-            damping_s_per_m: model.damping_s_per_m,
-        })
-        .collect();
-    let mut single_ws: Vec<ContactWorkspace> = singles
-        .iter()
-        .map(|m| ContactWorkspace::new(m, plate, bodies))
-        .collect();
-    let mut base_pa: Vec<Vec<(usize, f64)>> = vec![Vec::with_capacity(na); frames.len()];
-    // in_base[c] == stamp: cell c is in the base list of the current pass.
-    let mut in_base = vec![0usize; n];
-    let mut stamp = 0usize;
-    let mut tp = theta.clone();
+    let mut jacobian = Jacobian::new(model, plate, &active, frames.len(), bodies);
     let mut jtj = DMatrix::<f64>::zeros(np, np);
     let mut jtr = DVector::<f64>::zeros(np);
     let mut lambda = 1e-3;
@@ -242,73 +451,26 @@ pub fn refine_contact(
     let mut converged = false;
     while iterations < options.max_iterations {
         iterations += 1;
-        // Forward-difference Jacobian, one ellipsoid at a time: the
-        // foundation's springs are independent, so a parameter of
-        // ellipsoid e changes only e's pressures, p_sim = sum_e p_e, and
-        // column i is (p_e(theta + h) - p_e(theta)) / (h p_ref) on the
-        // cells e touches (zero elsewhere): one ellipsoid evaluated per
-        // column instead of all of them.
-        jac.fill(0.0);
         set(&mut trial, &theta);
-        for e in 0..trial.ellipsoids.len() {
-            let (single, single_ws) = (&mut singles[e], &mut single_ws[e]);
-            single.ellipsoids[0] = trial.ellipsoids[e].clone();
-            for (f, fr) in frames.iter().enumerate() {
-                evaluate(single, plate, fr.body_to_world, ground_height_m, None, single_ws)?;
-                let base = &mut base_pa[f];
-                base.clear();
-                base.extend(
-                    single_ws
-                        .contact_cells()
-                        .iter()
-                        .map(|&c| (c, single_ws.pressure_pa()[c])),
-                );
-            }
-            for k in 0..PER {
-                let i = PER * e + k;
-                let h = if k < 3 { 1e-5 } else { 1e-4 };
-                tp.copy_from(&theta);
-                tp[i] += h;
-                set_one(&mut single.ellipsoids[0], &tp.as_slice()[PER * e..PER * (e + 1)]);
-                for (f, fr) in frames.iter().enumerate() {
-                    evaluate(single, plate, fr.body_to_world, ground_height_m, None, single_ws)?;
-                    let p = single_ws.pressure_pa();
-                    let mut col = jac.column_mut(i);
-                    stamp += 1;
-                    for &(c, pb) in &base_pa[f] {
-                        in_base[c] = stamp;
-                        if let Some(j) = active_index[c] {
-                            col[f * na + j] = (p[c] - pb) / (h * p_ref);
-                        }
-                    }
-                    // Cells touched only when perturbed (zero at theta).
-                    for &c in single_ws.contact_cells() {
-                        if in_base[c] != stamp {
-                            if let Some(j) = active_index[c] {
-                                col[f * na + j] = p[c] / (h * p_ref);
-                            }
-                        }
-                    }
-                }
-            }
-        }
+        jacobian.fill(&trial, &theta, plate, frames, ground_height_m, p_ref)?;
+        let (jac, nz_rows) = (&jacobian.jac, &mut jacobian.nz_rows);
         // normal equations over the rows that are not all zero (cells
         // loaded in neither the measurement nor the simulation, most of
         // the plate): the same sums, a tenth of the work
         jtj.fill(0.0);
         jtr.fill(0.0);
-        for k in 0..rows {
-            if r[k] == 0.0 && (0..np).all(|i| jac[(k, i)] == 0.0) {
-                continue;
-            }
+        // in row order, as a dense pass over all rows would add them
+        nz_rows.sort_unstable();
+        for &k in nz_rows.iter() {
+            let row = &jac[k * np..(k + 1) * np];
             for i in 0..np {
-                let a = jac[(k, i)];
+                let a = row[i];
                 if a == 0.0 {
                     continue;
                 }
                 jtr[i] += a * r[k];
                 for j in i..np {
-                    jtj[(i, j)] += a * jac[(k, j)];
+                    jtj[(i, j)] += a * row[j];
                 }
             }
         }
@@ -347,7 +509,14 @@ pub fn refine_contact(
             project(&mut cand, options);
             set(&mut trial, &cand);
             residuals(
-                &trial, plate, frames, ground_height_m, &active, p_ref, &mut ws, &mut r_pert,
+                &trial,
+                plate,
+                frames,
+                ground_height_m,
+                &active,
+                p_ref,
+                &mut ws,
+                &mut r_pert,
             )?;
             let c_new = 0.5 * r_pert.norm_squared();
             if c_new.is_finite() && c_new < cost {
@@ -373,7 +542,14 @@ pub fn refine_contact(
     // RMS over loaded cells, Pa
     set(&mut trial, &theta);
     residuals(
-        &trial, plate, frames, ground_height_m, &active, p_ref, &mut ws, &mut r_pert,
+        &trial,
+        plate,
+        frames,
+        ground_height_m,
+        &active,
+        p_ref,
+        &mut ws,
+        &mut r_pert,
     )?;
     let (mut ss, mut cnt) = (0.0, 0usize);
     for (f, fr) in frames.iter().enumerate() {
@@ -393,4 +569,132 @@ pub fn refine_contact(
         rms_error_pa: (ss / cnt.max(1) as f64).sqrt(),
         converged,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::contact::{BodyIndex, PlatePose, Region};
+    use crate::recording::PressureGrid;
+    use nalgebra::{Rotation3, Translation3, UnitQuaternion};
+
+    /// The refinement's Jacobian against central differences of the
+    /// residuals: exact columns (centres, ln k) to 1e-6 of the column's
+    /// largest entry, forward-difference columns (ln semi-axes) to 2 %.
+    /// Two tilted ellipsoids on two rotated bodies, three frames.
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let grid = PressureGrid {
+            rows: 48,
+            cols: 40,
+            row_pitch_m: 0.005,
+            col_pitch_m: 0.005,
+            first_cell: (0, 0),
+            active: vec![true; 48 * 40],
+        };
+        let plate = ContactPlate::new(&grid, PlatePose::default()).unwrap();
+        let model = ContactModel {
+            ellipsoids: vec![
+                ContactEllipsoid {
+                    region: Region::Calcaneus,
+                    body: BodyIndex(0),
+                    centre_in_body_m: Vector3::new(0.01, -0.03, 0.004),
+                    axes_in_body: Rotation3::from_euler_angles(0.1, 0.2, -0.15),
+                    semi_axes_m: Vector3::new(0.035, 0.028, 0.025),
+                    stiffness_pa_per_m: 4e7,
+                },
+                ContactEllipsoid {
+                    region: Region::Forefoot,
+                    body: BodyIndex(1),
+                    centre_in_body_m: Vector3::new(-0.005, -0.025, -0.006),
+                    axes_in_body: Rotation3::from_euler_angles(-0.05, 0.3, 0.1),
+                    semi_axes_m: Vector3::new(0.03, 0.022, 0.045),
+                    stiffness_pa_per_m: 2.5e7,
+                },
+            ],
+            damping_s_per_m: 0.0,
+        };
+        let poses: Vec<Vec<Isometry3<f64>>> = (0..3)
+            .map(|f| {
+                let t = f as f64;
+                vec![
+                    Isometry3::from_parts(
+                        Translation3::new(0.07, 0.049 - 0.002 * t, 0.1),
+                        UnitQuaternion::from_euler_angles(0.05, 0.3 + 0.1 * t, -0.1),
+                    ),
+                    Isometry3::from_parts(
+                        Translation3::new(0.16, 0.046 + 0.001 * t, 0.11),
+                        UnitQuaternion::from_euler_angles(-0.1, -0.2, 0.15 * t),
+                    ),
+                ]
+            })
+            .collect();
+        let measured: Vec<Vec<f64>> = (0..3)
+            .map(|f| {
+                (0..grid.cell_count())
+                    .map(|c| 1e4 * ((c + 7 * f) % 13) as f64)
+                    .collect()
+            })
+            .collect();
+        let frames: Vec<RefineFrame> = poses
+            .iter()
+            .zip(&measured)
+            .map(|(p, m)| RefineFrame {
+                body_to_world: p,
+                measured_pa: m,
+            })
+            .collect();
+        let active: Vec<usize> = (0..plate.cell_count()).collect();
+        let p_ref = 1.2e5;
+        let theta = params(&model);
+        let mut trial = model.clone();
+        set(&mut trial, &theta);
+        let mut jac = Jacobian::new(&model, &plate, &active, frames.len(), 2);
+        jac.fill(&trial, &theta, &plate, &frames, 0.0, p_ref)
+            .unwrap();
+        // loaded somewhere in every frame
+        let mut ws = ContactWorkspace::new(&model, &plate, 2);
+        for p in &poses {
+            evaluate(&model, &plate, p, 0.0, None, &mut ws).unwrap();
+            assert!(
+                ws.contact_cells().len() > 20,
+                "{} cells",
+                ws.contact_cells().len()
+            );
+        }
+        let rows = active.len() * frames.len();
+        let np = theta.len();
+        let (mut rp, mut rm) = (DVector::zeros(rows), DVector::zeros(rows));
+        for i in 0..np {
+            let h = if i % PER < 3 { 1e-7 } else { 1e-6 };
+            let mut tp = theta.clone();
+            tp[i] += h;
+            set(&mut trial, &tp);
+            residuals(
+                &trial, &plate, &frames, 0.0, &active, p_ref, &mut ws, &mut rp,
+            )
+            .unwrap();
+            tp[i] -= 2.0 * h;
+            set(&mut trial, &tp);
+            residuals(
+                &trial, &plate, &frames, 0.0, &active, p_ref, &mut ws, &mut rm,
+            )
+            .unwrap();
+            let fd: Vec<f64> = (0..rows).map(|k| (rp[k] - rm[k]) / (2.0 * h)).collect();
+            let scale = fd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            assert!(scale > 0.0, "column {i} is zero");
+            let err = (0..rows)
+                .map(|k| (jac.jac[k * np + i] - fd[k]).abs())
+                .fold(0.0f64, f64::max);
+            let (what, tol) = match i % PER {
+                0..=2 => ("centre", 1e-6),
+                6 => ("ln k", 1e-6),
+                _ => ("ln semi-axis", 2e-2),
+            };
+            assert!(
+                err <= tol * scale,
+                "column {i} ({what}): error {err:e} of {scale:e}"
+            );
+        }
+    }
 }

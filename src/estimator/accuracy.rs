@@ -249,8 +249,8 @@ pub fn accuracy_table_with_progress(
     if std::env::var("PODOKIN_ACCURACY_REFINE_AXES").is_ok_and(|v| v != "0") {
         contact_options.refine_body_axes = true;
     }
-    if std::env::var("PODOKIN_ACCURACY_REFINE_MARKERS").is_ok_and(|v| v != "0") {
-        contact_options.refine_marker_poses = true;
+    if let Ok(v) = std::env::var("PODOKIN_ACCURACY_REFINE_MARKERS") {
+        contact_options.refine_marker_poses = v != "0";
     }
     if let Some(n) = std::env::var("PODOKIN_ACCURACY_REFINE_ITER")
         .ok()

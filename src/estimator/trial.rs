@@ -15,17 +15,21 @@
 //!    the footprint's length and width, or the caller's;
 //! 5. the plate pose checked against the markers (the footprint must lie
 //!    under the foot markers);
-//! 6. contact model: virtual points, one ellipsoid per region, attached
+//! 6. contact model: virtual points, one ellipsoid per pad the summed
+//!    pressure shows (by default; [`crate::contact::pads`], our addition
+//!    where SCIENCE.md 4.4 fits one per region), attached
 //!    at the 50 % stance pose and placed against that frame's pressure;
 //!    the pose and the placement are solved together by alternation
 //!    (pose from the tracked markers with the strong first-frame prior ->
 //!    placement -> pose from markers + pressure -> placement again;
 //!    SCIENCE.md 4.5);
-//! 7. on ten evenly spaced stance frames (poses from markers + pressure,
-//!    which do not depend on the stiffness scale): by default the
-//!    ellipsoids are refined against those frames' pressure in Pa
+//! 7. on ten evenly spaced stance frames: by default the ellipsoids are
+//!    refined against those frames' pressure in Pa
 //!    ([`crate::contact::refine_contact`]: centres, semi-axes, stiffnesses;
-//!    our addition, [`ContactBuildOptions`]), and their stiffnesses scaled
+//!    our addition, [`ContactBuildOptions`]) in two rounds, the first at
+//!    poses from the markers alone, the second at poses from markers +
+//!    pressure with the refined sole; then the marker scale s_M is
+//!    balanced ([`MarkerScale`]) and the stiffnesses scaled
 //!    by one common factor to the GRF, else to the pressure-derived force
 //!    (sum of p times cell area); without refinement (`refine_rounds` 0,
 //!    the thesis' pipeline) each stiffness is fitted to that force;
@@ -164,10 +168,14 @@ pub struct ContactBuildOptions {
     /// Rounds of [`crate::contact::refine_contact`] (centres, semi-axes and
     /// stiffnesses against the pressure in Pa of the stiffness frames,
     /// each round re-solving those frames' poses first); 0 = none (the
-    /// thesis' pipeline). Default 1: on 6 synthetic trials (seeds
-    /// 1000-1005, PiGe) it lowered the mean over the 8 foot coordinates of
-    /// the mean |diff| from 3.1 to 2.5 deg and raised withinstd from 49 to
-    /// 62 %; a second round did not help (3.3 deg, 48 %).
+    /// thesis' pipeline). Default 2. With one ellipsoid per region and a
+    /// fixed s_M one round was best (6 trials, seeds 1000-1005, PiGe: mean
+    /// |diff| over the 8 foot coordinates 3.1 -> 2.5 deg; a second round
+    /// 3.3). With pads, the balanced s_M and marker-only poses for the
+    /// first round, the second round (poses from markers + pressure with
+    /// the refined sole) helps: on 40 trials (seeds 1000-1039) mean
+    /// per-trial RMS 4.0 deg with two rounds against 4.5 with one
+    /// (docs/accuracy.md).
     pub refine_rounds: usize,
     /// Its options.
     pub refine: RefineOptions,
@@ -178,8 +186,11 @@ pub struct ContactBuildOptions {
     /// coordinates 7.1 vs 7.9 deg without, same 6 trials).
     pub refine_body_axes: bool,
     /// The first refinement round takes the poses from the markers alone
-    /// (strong prior), not from markers + pressure with the placed model.
-    /// Default false (measured worse: mean |diff| 4.0 vs 3.4 deg).
+    /// (strong prior), not from markers + pressure with the placed model:
+    /// poses solved with the placed (unrefined) sole carry its errors into
+    /// the refinement. Default true: with the balanced s_M, on 40 trials
+    /// (seeds 1000-1039, PiGe, one round) mean per-trial RMS 5.2 vs 6.2
+    /// deg. (With the fixed s_M it was worse: mean |diff| 4.0 vs 3.4 deg.)
     pub refine_marker_poses: bool,
     /// After a refinement, fit each region's stiffness to the vertical
     /// force (SCIENCE.md 4.6 as is). When false, the refined stiffnesses'
@@ -190,7 +201,9 @@ pub struct ContactBuildOptions {
     pub stiffness_from_force_after_refine: bool,
     /// Several ellipsoids per region where the summed pressure shows
     /// several pads ([`crate::contact::pads`]); None = one per region
-    /// (SCIENCE.md 4.4).
+    /// (SCIENCE.md 4.4). Default: the pads of [`crate::contact::PadOptions`]
+    /// (with the other defaults, 40 trials: mean per-trial RMS 4.0 deg
+    /// against 5.2 with one ellipsoid per region; docs/accuracy.md).
     pub pads: Option<crate::contact::PadOptions>,
 }
 
@@ -200,12 +213,12 @@ impl Default for ContactBuildOptions {
             virtual_points: VirtualPointOptions::default(),
             fit: FitOptions::default(),
             placement_fractions: vec![0.5],
-            refine_rounds: 1,
+            refine_rounds: 2,
             refine: RefineOptions::default(),
             stiffness_from_force_after_refine: false,
             refine_body_axes: true,
-            refine_marker_poses: false,
-            pads: None,
+            refine_marker_poses: true,
+            pads: Some(crate::contact::PadOptions::default()),
         }
     }
 }

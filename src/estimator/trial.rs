@@ -171,11 +171,12 @@ pub struct ContactBuildOptions {
     /// thesis' pipeline). Default 2. With one ellipsoid per region and a
     /// fixed s_M one round was best (6 trials, seeds 1000-1005, PiGe: mean
     /// |diff| over the 8 foot coordinates 3.1 -> 2.5 deg; a second round
-    /// 3.3). With pads, the balanced s_M and marker-only poses for the
-    /// first round, the second round (poses from markers + pressure with
-    /// the refined sole) helps: on 40 trials (seeds 1000-1039) mean
-    /// per-trial RMS 4.0 deg with two rounds against 4.5 with one
-    /// (docs/accuracy.md).
+    /// 3.3). With pads, the balanced s_M, marker-only poses for the first
+    /// round and the refinement converged, on 40 trials (seeds 1000-1039,
+    /// PiGe): two rounds (the second at poses from markers + pressure with
+    /// the refined sole) met the goal on 8 and 7 of 8 coordinates, mean
+    /// per-trial RMS 4.0 / 4.0 deg; one round 7 and 7 (midtarsal AP's peak
+    /// 6.0 / 6.4 deg), 3.8 / 4.1 deg (docs/accuracy.md).
     pub refine_rounds: usize,
     /// Its options.
     pub refine: RefineOptions,
@@ -202,8 +203,9 @@ pub struct ContactBuildOptions {
     /// Several ellipsoids per region where the summed pressure shows
     /// several pads ([`crate::contact::pads`]); None = one per region
     /// (SCIENCE.md 4.4). Default: the pads of [`crate::contact::PadOptions`]
-    /// (with the other defaults, 40 trials: mean per-trial RMS 4.0 deg
-    /// against 5.2 with one ellipsoid per region; docs/accuracy.md).
+    /// (with the other defaults, 40 trials, PiGe: goal met on 8 and 7 of 8
+    /// coordinates, mean per-trial RMS 4.0 / 4.0 deg; with one ellipsoid
+    /// per region 3 and 5 of 8, 5.6 / 6.1 deg; docs/accuracy.md).
     pub pads: Option<crate::contact::PadOptions>,
 }
 

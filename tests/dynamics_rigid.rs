@@ -46,6 +46,7 @@ fn pendulum(mass: f64, l: f64, i_c: f64) -> Model {
             range: [-4.0, 4.0],
             default: 0.0,
             source: "test".into(),
+            gait_range: None,
         }],
         markers: vec![],
         ligaments: vec![],

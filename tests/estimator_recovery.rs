@@ -205,8 +205,10 @@ fn markers_only_recovers_a_pose_from_neutral() {
 /// the first frame from the neutral pose (shank placed on the markers,
 /// then all coordinates with the stronger prior), the rest warm-started.
 /// With the prior on, the optimum is biased towards neutral: the error
-/// bound is 0.5 degree on the foot coordinates (measured: 0.02-0.4, growing
-/// with |q| as the prior's pull does), every frame must converge, and its
+/// bound is 1 degree on the foot coordinates (measured: 0.03-0.8, growing
+/// with |q| as the prior's pull does; 0.02-0.4 before the midtarsal and TMT
+/// coordinates' prior used their 12 deg walking range instead of their
+/// 30-40 deg bounds, a 6-11x stronger pull), every frame must converge, and its
 /// cost must not exceed the cost at the truth (so the error is the prior's
 /// bias, not a solver that stopped early). Markers missing in a frame drop out of its
 /// cost: in frame 4 DFI (the only toe marker) is missing, so only the
@@ -287,7 +289,7 @@ fn tracking_a_stance_converges_and_stays_close() {
             "frame {i}: cost {} above the truth's {truth_cost}",
             r.cost
         );
-        let bound = if i == 4 { 5.0 } else { 0.5 };
+        let bound = if i == 4 { 5.0 } else { 1.0 };
         assert!(
             foot_err < f64::to_radians(bound),
             "frame {i}: foot error {} deg",

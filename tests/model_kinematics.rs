@@ -224,6 +224,7 @@ fn rot_coord(name: &str) -> Coordinate {
         range: [-3.0, 3.0],
         default: 0.0,
         source: "test".into(),
+        gait_range: None,
     }
 }
 
@@ -286,6 +287,7 @@ fn body_fixed_rotations_and_parent_frame_translation_by_hand() {
             range: [-3.0, 3.0],
             default: 0.0,
             source: "test".into(),
+            gait_range: None,
         },
     ];
     // Marker at body point (0.2, 0.1, 0.3): relative to the joint's M frame it is (0.2, 0, 0.3).

@@ -257,6 +257,32 @@ fn export_then_import_reproduces_the_model() {
     }
 }
 
+/// The prior's ROM (thesis 6.8): the built-in model gives the walking
+/// range of the midtarsal and TMT coordinates (12 deg, with a source) and
+/// the bounds' range elsewhere, for both sides; a model from .osim, which
+/// has no walking range, uses its bounds.
+#[test]
+fn the_prior_uses_walking_ranges_where_the_model_has_them() {
+    use podokin::model::FootCoord;
+    for m in [model::builtin(), model::builtin().mirrored()] {
+        let rom = m.prior_ranges();
+        let (lo, hi) = (m.lower_bounds(), m.upper_bounds());
+        for c in FootCoord::FOOT {
+            let j = c.index();
+            let walking = matches!(
+                c,
+                FootCoord::MidtarsalAp | FootCoord::MidtarsalOblique | FootCoord::TmtRay1 | FootCoord::TmtRay5
+            );
+            let want = if walking { 12f64.to_radians() } else { hi[j] - lo[j] };
+            assert!((rom[j] - want).abs() < 1e-12, "{}: {} rad, want {want}", c.name(), rom[j]);
+            assert!(rom[j] <= hi[j] - lo[j] + 1e-12, "{}: the walking range is within the bounds", c.name());
+        }
+        let (back, _) = import_osim(&export_osim(&m)).unwrap();
+        let bounds: Vec<f64> = back.upper_bounds().iter().zip(back.lower_bounds()).map(|(h, l)| h - l).collect();
+        assert_eq!(back.prior_ranges(), bounds);
+    }
+}
+
 #[test]
 fn unsupported_content_is_an_error_or_a_listed_warning() {
     let base = std::fs::read_to_string(format!("{FIXTURES}/unusual_axes.osim")).unwrap();

@@ -446,6 +446,7 @@ pub fn refine_contact(
     let mut jacobian = Jacobian::new(model, plate, &active, frames.len(), bodies);
     let mut jtj = DMatrix::<f64>::zeros(np, np);
     let mut jtr = DVector::<f64>::zeros(np);
+    let mut nz_cols: Vec<usize> = Vec::with_capacity(np);
     let mut lambda = 1e-3;
     let mut iterations = 0;
     let mut converged = false;
@@ -461,15 +462,17 @@ pub fn refine_contact(
         jtr.fill(0.0);
         // in row order, as a dense pass over all rows would add them
         nz_rows.sort_unstable();
+        // a row holds the columns of the one or two ellipsoids over its
+        // cell: only products of its nonzero entries are added (adding the
+        // zero ones changed nothing, so the sums are the same bit for bit)
         for &k in nz_rows.iter() {
             let row = &jac[k * np..(k + 1) * np];
-            for i in 0..np {
+            nz_cols.clear();
+            nz_cols.extend((0..np).filter(|&i| row[i] != 0.0));
+            for (n, &i) in nz_cols.iter().enumerate() {
                 let a = row[i];
-                if a == 0.0 {
-                    continue;
-                }
                 jtr[i] += a * r[k];
-                for j in i..np {
+                for &j in &nz_cols[n..] {
                     jtj[(i, j)] += a * row[j];
                 }
             }

@@ -258,6 +258,12 @@ pub fn accuracy_table_with_progress(
     {
         contact_options.refine.max_iterations = n;
     }
+    if let Some(t) = std::env::var("PODOKIN_ACCURACY_REFINE_TOL")
+        .ok()
+        .and_then(|v| v.parse::<f64>().ok())
+    {
+        contact_options.refine.cost_tolerance = t;
+    }
     if let Some(a) = std::env::var("PODOKIN_ACCURACY_REFINE_MAX_AXIS")
         .ok()
         .and_then(|v| v.parse::<f64>().ok())

@@ -10,13 +10,17 @@
 //! prior), never from a full marker set.
 //!
 //! Known limits: the prior (w_K) biases the optimum towards neutral by a
-//! fraction of a degree (tests measure 0.02-0.4 deg); with PiGe, a frame
+//! fraction of a degree on noise-free data (tests measure 0.03-0.8 deg;
+//! more on the midtarsal and TMT coordinates, whose prior uses their 12 deg
+//! walking range); with PiGe, a frame
 //! missing DFI leaves the MTP coordinates to the pressure alone (3 deg off
 //! in the tracking test); the 0/0 deficit pulls every ellipsoid with a
 //! footprint over the plate, whether or not its region is loaded. The
 //! trial pipeline is [`trial`]; its accuracy on synthetic trials with their
-//! own soles and marker artefacts ([`accuracy`], docs/accuracy.md) misses
-//! the PiGe goal on the midfoot and forefoot coordinates.
+//! own soles and marker artefacts ([`accuracy`], docs/accuracy.md) meets
+//! the PiGe goal on all 8 foot coordinates on some sets of 20 trials and
+//! misses it on midtarsal AP's withinstd on others: the absolute midtarsal
+//! AP angle is barely seen by the PiGe markers.
 
 pub mod accuracy;
 pub mod bench;

@@ -16,7 +16,9 @@
 //! - sqrt(w_F) (F^ - F(q)) / F_scale for the vertical force (6.7), F_scale
 //!   in N making it dimensionless like the pressure term;
 //! - per foot coordinate (those that do not move the root body), sqrt(w_K)
-//!   q_j / ROM_j (6.8), ROM_j = upper - lower bound.
+//!   q_j / ROM_j (6.8), ROM_j the coordinate's range of motion in walking
+//!   where the model gives one, else upper - lower bound
+//!   ([`crate::model::Model::prior_ranges`]).
 //!
 //! Jacobians are exact: markers from the model's marker Jacobian, pressure
 //! and force from [`crate::contact::pressure_jacobian`].
@@ -199,8 +201,10 @@ impl<'a> Estimator<'a> {
         let n = model.coordinate_count();
         let lower = model.lower_bounds();
         let upper = model.upper_bounds();
-        let rom = (0..n)
-            .map(|j| (upper[j] - lower[j]).abs().max(1e-12))
+        let rom = model
+            .prior_ranges()
+            .into_iter()
+            .map(|r| r.max(1e-12))
             .collect();
         let root = BodyId(0);
         let prior_coord = (0..n)

@@ -203,9 +203,10 @@ pub struct ContactBuildOptions {
     /// Several ellipsoids per region where the summed pressure shows
     /// several pads ([`crate::contact::pads`]); None = one per region
     /// (SCIENCE.md 4.4). Default: the pads of [`crate::contact::PadOptions`]
-    /// (with the other defaults, 40 trials, PiGe: goal met on 8 and 7 of 8
-    /// coordinates, mean per-trial RMS 4.0 / 4.0 deg; with one ellipsoid
-    /// per region 3 and 5 of 8, 5.6 / 6.1 deg; docs/accuracy.md).
+    /// (measured before the walking-range prior and the two starts, on 40
+    /// trials, PiGe: goal met on 8 and 7 of 8 coordinates, mean per-trial
+    /// RMS 4.0 / 4.0 deg; with one ellipsoid per region 3 and 5 of 8,
+    /// 5.6 / 6.1 deg; docs/accuracy.md).
     pub pads: Option<crate::contact::PadOptions>,
 }
 
@@ -1071,47 +1072,80 @@ pub fn estimate_trial_timed(
     // stiffnesses on ten frames, poses from markers + pressure
     let picks = evenly_spaced_frames(0..mframes.len(), STIFFNESS_FRAMES);
     // the stiffness frames' poses, and f_pp / (unit-scale f_M) at each
-    let solve_picks = |contact: &ContactModel,
-                       ground: f64,
-                       kin: &mut KinematicsWorkspace,
-                       marker_scale: f64|
-     -> Result<(Vec<StiffnessFrame>, Vec<f64>), EstimateTrialError> {
-        let est = Estimator::new(
-            &model,
-            contact,
-            &plate,
-            ground,
-            set,
-            shape_weights,
-            marker_scale,
-            force_scale,
-        )
-        .map_err(EstimateTrialError::Estimator)?;
-        let mut ws = est.workspace();
-        let mut sframes = Vec::with_capacity(picks.len());
-        let mut ratios = Vec::with_capacity(picks.len());
-        for &i in &picks {
-            let obs = FrameObservation {
-                pressure_pa: Some(&pressure_pa[i]),
-                markers_m: &markers_m[i],
-                vertical_force_n: None,
-            };
-            let start = first_frame_start(&est, &obs, &mut ws).map_err(map_est)?;
-            let r = est
-                .solve_frame(&obs, &start, &shape_weights, &[], &mut ws)
-                .map_err(map_est)?;
-            if r.f_pp > 0.0 && r.f_m > 0.0 {
-                ratios.push(r.f_pp / (r.f_m / marker_scale));
+    // `starts`: a start per frame besides the neutral one (`neutral`
+    // true: both are solved and the solution of lower cost kept, so that
+    // which of two nearby minima a frame lands in does not hang on
+    // rounding: the same trial read from files or from memory could settle
+    // 6 deg apart in midtarsal AP; false: that start only, a warm start).
+    // Returns the poses, f_pp / (unit-scale f_M) per frame and the q's.
+    let solve_picks =
+        |contact: &ContactModel,
+         ground: f64,
+         kin: &mut KinematicsWorkspace,
+         marker_scale: f64,
+         starts: Option<&[Vec<f64>]>,
+         neutral: bool|
+         -> Result<(Vec<StiffnessFrame>, Vec<f64>, Vec<Vec<f64>>), EstimateTrialError> {
+            let est = Estimator::new(
+                &model,
+                contact,
+                &plate,
+                ground,
+                set,
+                shape_weights,
+                marker_scale,
+                force_scale,
+            )
+            .map_err(EstimateTrialError::Estimator)?;
+            let mut ws = est.workspace();
+            let mut sframes = Vec::with_capacity(picks.len());
+            let mut ratios = Vec::with_capacity(picks.len());
+            let mut qs = Vec::with_capacity(picks.len());
+            for (k, &i) in picks.iter().enumerate() {
+                let obs = FrameObservation {
+                    pressure_pa: Some(&pressure_pa[i]),
+                    markers_m: &markers_m[i],
+                    vertical_force_n: None,
+                };
+                let given = starts.and_then(|s| s.get(k));
+                let mut r = match given {
+                    Some(q0) if !neutral => est
+                        .solve_frame(&obs, q0, &shape_weights, &[], &mut ws)
+                        .map_err(map_est)?,
+                    _ => {
+                        let start = first_frame_start(&est, &obs, &mut ws).map_err(map_est)?;
+                        est.solve_frame(&obs, &start, &shape_weights, &[], &mut ws)
+                            .map_err(map_est)?
+                    }
+                };
+                if let (Some(q0), true) = (given, neutral) {
+                    let other = est
+                        .solve_frame(&obs, q0, &shape_weights, &[], &mut ws)
+                        .map_err(map_est)?;
+                    if other.cost < r.cost {
+                        r = other;
+                    }
+                }
+                if r.f_pp > 0.0 && r.f_m > 0.0 {
+                    ratios.push(r.f_pp / (r.f_m / marker_scale));
+                }
+                kin.update(&model, &r.q).map_err(kin_err)?;
+                sframes.push(StiffnessFrame {
+                    body_to_world: kin.body_poses().to_vec(),
+                    measured_force_n: force_n[i],
+                });
+                qs.push(r.q);
             }
-            kin.update(&model, &r.q).map_err(kin_err)?;
-            sframes.push(StiffnessFrame {
-                body_to_world: kin.body_poses().to_vec(),
-                measured_force_n: force_n[i],
-            });
-        }
-        Ok((sframes, ratios))
-    };
-    let mut sframes = solve_picks(&contact, ground, &mut kin, DEFAULT_MARKER_SCALE_PER_M2)?.0;
+            Ok((sframes, ratios, qs))
+        };
+    let (mut sframes, _, mut pick_q) = solve_picks(
+        &contact,
+        ground,
+        &mut kin,
+        DEFAULT_MARKER_SCALE_PER_M2,
+        None,
+        true,
+    )?;
     let mut refinement = None;
     if opts.contact.refine_rounds > 0 && opts.contact.refine_body_axes {
         for e in contact.ellipsoids.iter_mut() {
@@ -1134,9 +1168,11 @@ pub fn estimate_trial_timed(
             e.semi_axes_m = Vector3::from(semi);
         }
     }
+    let mut marker_q: Option<Vec<Vec<f64>>> = None;
     let marker_sframes = if opts.contact.refine_rounds > 0 && opts.contact.refine_marker_poses {
         let mut ws = marker_est.workspace();
         let mut v = Vec::with_capacity(picks.len());
+        let mut qs = Vec::with_capacity(picks.len());
         for &i in &picks {
             let q = marker_pose(i, &mut ws)?;
             kin.update(&model, &q).map_err(kin_err)?;
@@ -1144,14 +1180,25 @@ pub fn estimate_trial_timed(
                 body_to_world: kin.body_poses().to_vec(),
                 measured_force_n: force_n[i],
             });
+            qs.push(q);
         }
+        marker_q = Some(qs);
         Some(v)
     } else {
         None
     };
     for round in 0..opts.contact.refine_rounds {
         if round > 0 {
-            sframes = solve_picks(&contact, ground, &mut kin, DEFAULT_MARKER_SCALE_PER_M2)?.0;
+            let (f, _, q) = solve_picks(
+                &contact,
+                ground,
+                &mut kin,
+                DEFAULT_MARKER_SCALE_PER_M2,
+                marker_q.as_deref(),
+                true,
+            )?;
+            sframes = f;
+            pick_q = q;
         } else if let Some(m) = &marker_sframes {
             sframes = m.clone();
         }
@@ -1199,12 +1246,29 @@ pub fn estimate_trial_timed(
         MarkerScale::Balanced => {}
     }
     if refinement.is_some() || opts.marker_scale == MarkerScale::Balanced {
-        let (f, ratios) = solve_picks(&contact, ground, &mut kin, marker_scale)?;
+        // after the refinement: both starts again (the sole changed); the
+        // balanced passes then warm-start from these poses
+        let (f, ratios, q) = solve_picks(
+            &contact,
+            ground,
+            &mut kin,
+            marker_scale,
+            Some(marker_q.as_deref().unwrap_or(&pick_q)),
+            true,
+        )?;
         sframes = f;
+        pick_q = q;
         if opts.marker_scale == MarkerScale::Balanced {
             if let Some(m) = median(ratios) {
                 marker_scale = m;
-                let (f, ratios) = solve_picks(&contact, ground, &mut kin, marker_scale)?;
+                let (f, ratios, _) = solve_picks(
+                    &contact,
+                    ground,
+                    &mut kin,
+                    marker_scale,
+                    Some(&pick_q),
+                    false,
+                )?;
                 sframes = f;
                 if let Some(m) = median(ratios) {
                     marker_scale = m;

@@ -56,6 +56,11 @@ struct CoordSpec {
     #[serde(default)]
     range: Option<[f64; 2]>,
     source: String,
+    /// Range of motion in walking, deg (rotations only): the prior's scale.
+    #[serde(default)]
+    gait_range_deg: Option<f64>,
+    #[serde(default)]
+    gait_range_source: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -183,12 +188,28 @@ pub(crate) fn model_from_json(text: &str) -> Result<Model, ModelError> {
                     )))
                 }
             };
+            if c.gait_range_deg.is_some() != c.gait_range_source.is_some() {
+                return Err(ModelError::Data(format!(
+                    "coordinate '{}': gait_range_deg needs its gait_range_source",
+                    c.name
+                )));
+            }
             Ok(Coordinate {
                 name: c.name.clone(),
                 kind,
                 range,
                 default: 0.0,
                 source: c.source.clone(),
+                gait_range: match (kind, c.gait_range_deg) {
+                    (AxisKind::Rotation, Some(d)) => Some(d.to_radians()),
+                    (_, None) => None,
+                    (_, Some(_)) => {
+                        return Err(ModelError::Data(format!(
+                            "coordinate '{}': gait_range_deg on a translation",
+                            c.name
+                        )))
+                    }
+                },
             })
         })
         .collect::<Result<Vec<_>, _>>()?;

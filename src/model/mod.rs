@@ -185,6 +185,12 @@ pub struct Coordinate {
     pub default: f64,
     /// Where the range comes from.
     pub source: String,
+    /// The coordinate's range of motion in walking, rad or m, where the
+    /// model knows one narrower than its bounds: the scale of the
+    /// estimator's prior f_K = sum (q / ROM)^2 (thesis 6.8: "the range of
+    /// motion of the corresponding DOF", "as seen physiologically"). None:
+    /// the bounds' range is used ([`Model::prior_ranges`]).
+    pub gait_range: Option<f64>,
 }
 
 /// A marker fixed on a body.
@@ -685,6 +691,19 @@ impl Model {
     /// Upper bounds of all coordinates (box constraints), rad / m.
     pub fn upper_bounds(&self) -> Vec<f64> {
         self.coordinates.iter().map(|c| c.range[1]).collect()
+    }
+    /// The ROM of each coordinate in the estimator's prior f_K (thesis
+    /// 6.8), rad / m: its range of motion in walking where the model gives
+    /// one ([`Coordinate::gait_range`]), else the range of its bounds.
+    pub fn prior_ranges(&self) -> Vec<f64> {
+        self.coordinates
+            .iter()
+            .map(|c| {
+                c.gait_range
+                    .filter(|r| r.is_finite() && *r > 0.0)
+                    .unwrap_or((c.range[1] - c.range[0]).abs())
+            })
+            .collect()
     }
     /// Whether coordinate `c` moves body `b` (is on its chain to the ground).
     #[inline]

@@ -965,6 +965,8 @@ pub fn import_osim(xml: &str) -> Result<(Model, Vec<Warning>), OsimError> {
                 range,
                 default: *default,
                 source: "imported from .osim".into(),
+                // .osim has no walking range: the prior uses the bounds
+                gait_range: None,
             });
         }
         let to_axes = |list: &[(Vector3<f64>, Option<String>, f64, f64)],

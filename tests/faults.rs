@@ -409,7 +409,7 @@ async fn worker_killed_mid_estimate_postgres() {
 }
 
 /// A real `podokin worker` (pool of 1) is killed (SIGKILL) in the middle of
-/// a `predict` sweep (barefoot + 2 insoles over the estimated stance,
+/// a `predict` sweep (barefoot + 7 insoles over the estimated stance,
 /// running, past the reference torques and into the simulations); a second worker process
 /// re-claims it after the lease expires and runs the sweep again from the
 /// start: succeeded on attempt 2, exactly one `insole_predictions` result,
@@ -423,21 +423,24 @@ async fn worker_killed_mid_sweep(b: Backend) {
     let tid = r.json::<serde_json::Value>().await.unwrap()["trial"]["id"].as_str().unwrap().to_string();
     // Ingest and estimate in-process: the kill is about the sweep.
     assert_eq!(app.drain().await, 2, "ingest, then estimate");
-    let insoles = json!({"insoles": [{"bending": 10, "torsion": 1}, {"bending": 90, "torsion": 6}]});
+    // Enough insoles that the sweep outlasts the poll (on the estimated
+    // sole with pads 3 simulations once finished within the second the
+    // test used to wait).
+    let insoles = json!({"insoles": [{"bending": 10, "torsion": 1}, {"bending": 90, "torsion": 6}, {"bending": 30, "torsion": 2}, {"bending": 50, "torsion": 3}, {"bending": 70, "torsion": 4}, {"bending": 20, "torsion": 5}, {"bending": 60, "torsion": 1}]});
     let r = app.client.post(app.url(&format!("/v1/trials/{tid}/insole-predictions"))).bearer_auth(&app.admin_key).json(&insoles).send().await.unwrap();
     assert_eq!(r.status(), 202, "{}", r.text().await.unwrap_or_default());
     let job_id = r.json::<serde_json::Value>().await.unwrap()["id"].as_str().unwrap().to_string();
     let t0 = Instant::now();
     let mut first = spawn_worker(&app.database_url);
     // Poll over HTTP until the sweep runs with progress (0.05 once the
-    // reference torques are done and the simulations start; + 0.95 / 3 per
-    // finished simulation), then let the simulations run a second.
+    // reference torques are done and the simulations start; + 0.95 / 8 per
+    // finished simulation), then let the simulations run a moment.
     let progress_at_kill = loop {
         let j: serde_json::Value = app.client.get(app.url(&format!("/v1/jobs/{job_id}"))).bearer_auth(&app.admin_key).send().await.unwrap().json().await.unwrap();
         assert_ne!(j["state"], "succeeded", "the sweep finished before it could be killed; add insoles");
         let p = j["progress"].as_f64().unwrap_or(0.0);
         if j["state"] == "running" && p > 0.0 {
-            tokio::time::sleep(Duration::from_secs(1)).await;
+            tokio::time::sleep(Duration::from_millis(200)).await;
             break p;
         }
         assert!(t0.elapsed() < Duration::from_secs(120), "the sweep never got under way: {j}");
@@ -478,7 +481,7 @@ async fn worker_killed_mid_sweep(b: Backend) {
     let r = app.client.get(app.url(&format!("/v1/trials/{tid}/insole-predictions"))).bearer_auth(&app.admin_key).send().await.unwrap();
     assert_eq!(r.status(), 200);
     let v: serde_json::Value = r.json().await.unwrap();
-    assert_eq!(v["insoles"].as_array().map(Vec::len), Some(2), "both insoles predicted");
+    assert_eq!(v["insoles"].as_array().map(Vec::len), Some(7), "every insole predicted");
     app.stop().await;
 }
 
@@ -486,13 +489,13 @@ async fn worker_killed_mid_sweep(b: Backend) {
 // min each on this machine), so the sweep kill runs in optimised builds:
 // `cargo test --release --test faults worker_killed_mid_sweep`.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[cfg_attr(debug_assertions, ignore = "3 stance simulations after the kill: minutes each in a debug build; run with --release")]
+#[cfg_attr(debug_assertions, ignore = "8 stance simulations after the kill: minutes each in a debug build; run with --release")]
 async fn worker_killed_mid_sweep_sqlite() {
     worker_killed_mid_sweep(Backend::Sqlite).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[cfg_attr(debug_assertions, ignore = "3 stance simulations after the kill: minutes each in a debug build; run with --release")]
+#[cfg_attr(debug_assertions, ignore = "8 stance simulations after the kill: minutes each in a debug build; run with --release")]
 async fn worker_killed_mid_sweep_postgres() {
     worker_killed_mid_sweep(Backend::Postgres).await
 }

@@ -216,24 +216,8 @@ impl WorldEllipsoid {
         cell_m: &Vector3<f64>,
         twist: &[f64; 6],
     ) -> Option<(f64, f64)> {
-        let (a_u, a2) = (t.a_u, t.a2);
-        if !(a2 > 0.0) {
-            return None;
-        }
-        let w = cell_m - self.centre_m;
-        let a_w = self.shape * w;
-        let b = 2.0 * a_w.y;
-        let c0 = w.dot(&a_w) - 1.0;
-        let disc = b * b - 4.0 * a2 * c0;
-        if !(disc > 0.0) {
-            return None;
-        }
-        let sq = disc.sqrt();
-        let y_low = (-b - sq) / (2.0 * a2);
-        if y_low >= 0.0 {
-            return None;
-        }
-        let y_high = (-b + sq) / (2.0 * a2);
+        let a_u = t.a_u;
+        let (a_w, y_low, y_high) = self.vertical_line_roots(t, cell_m)?;
         let depth = if y_high >= 0.0 {
             -y_low
         } else {
@@ -246,6 +230,38 @@ impl WorldEllipsoid {
         Some((depth, -g.dot(&v_p) / g.y))
     }
 
+    /// Where the vertical line through `cell_m` meets the surface:
+    /// (A w, y_low, y_high) with w = cell - centre, the roots of
+    /// a2 y^2 + b y + c0 = 0 with b = 2 u^T A w, c0 = w^T A w - 1 (module
+    /// docs); None when the line misses the ellipsoid or its lower
+    /// crossing is not below the ground (no penetration).
+    #[inline]
+    fn vertical_line_roots(
+        &self,
+        t: &VerticalTerms,
+        cell_m: &Vector3<f64>,
+    ) -> Option<(Vector3<f64>, f64, f64)> {
+        let a2 = t.a2;
+        if !(a2 > 0.0) {
+            return None;
+        }
+        let w = cell_m - self.centre_m;
+        let a_w = self.shape * w;
+        // u = lab up, so u^T A w is the y component
+        let b = 2.0 * a_w.y;
+        let c0 = w.dot(&a_w) - 1.0;
+        let disc = b * b - 4.0 * a2 * c0;
+        if !(disc > 0.0) {
+            return None;
+        }
+        let sq = disc.sqrt();
+        let y_low = (-b - sq) / (2.0 * a2);
+        if y_low >= 0.0 {
+            return None;
+        }
+        Some((a_w, y_low, (-b + sq) / (2.0 * a2)))
+    }
+
     /// [`Self::penetration`] with its cell-independent terms `t` (from
     /// [`Self::vertical_terms`] of this ellipsoid); same result.
     pub fn penetration_with(
@@ -254,24 +270,8 @@ impl WorldEllipsoid {
         cell_m: &Vector3<f64>,
     ) -> Option<LinePenetration> {
         let u = LAB_UP;
-        let (a_u, a2) = (t.a_u, t.a2);
-        if !(a2 > 0.0) {
-            return None;
-        }
-        let w = cell_m - self.centre_m;
-        let a_w = self.shape * w;
-        let b = 2.0 * u.dot(&a_w);
-        let c0 = w.dot(&a_w) - 1.0;
-        let disc = b * b - 4.0 * a2 * c0;
-        if !(disc > 0.0) {
-            return None;
-        }
-        let sq = disc.sqrt();
-        let y_low = (-b - sq) / (2.0 * a2);
-        let y_high = (-b + sq) / (2.0 * a2);
-        if y_low >= 0.0 {
-            return None;
-        }
+        let a_u = t.a_u;
+        let (a_w, y_low, y_high) = self.vertical_line_roots(t, cell_m)?;
         // derivative of a root y: returns (dy/dtwist, dy/dh)
         let root_grad = |y: f64| -> [f64; 6] {
             let g = a_w + a_u * y;

@@ -542,22 +542,12 @@ pub fn refine_contact(
         }
     }
     set(model, &theta);
-    // RMS over loaded cells, Pa
-    set(&mut trial, &theta);
-    residuals(
-        &trial,
-        plate,
-        frames,
-        ground_height_m,
-        &active,
-        p_ref,
-        &mut ws,
-        &mut r_pert,
-    )?;
+    // RMS over loaded cells, Pa; `r` holds the residuals at theta (computed
+    // at the start and swapped in with every accepted step)
     let (mut ss, mut cnt) = (0.0, 0usize);
     for (f, fr) in frames.iter().enumerate() {
         for (j, &c) in active.iter().enumerate() {
-            let d = r_pert[f * active.len() + j] * p_ref;
+            let d = r[f * active.len() + j] * p_ref;
             let m = fr.measured_pa[c];
             if d != 0.0 || (m.is_finite() && m > 0.0) {
                 ss += d * d;

@@ -36,6 +36,26 @@ fn truth(dir: &std::path::Path) -> (Vec<f64>, Vec<Vec<f64>>) {
     (t.times_s.clone(), rows)
 }
 
+/// Per foot coordinate, the estimate (the kinematics JSON `k`) and the
+/// truth (truth.mot in `dir`) over the estimated frames that have a truth
+/// row, deg.
+fn estimate_and_truth(k: &Value, dir: &std::path::Path) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    let names: Vec<String> = serde_json::from_value(k["coordinate_names"].clone()).unwrap();
+    let cols: Vec<usize> = FOOT.iter().map(|n| names.iter().position(|c| c == n).expect("a foot coordinate")).collect();
+    let (t_true, q_true) = truth(dir);
+    let mut est = vec![Vec::new(); FOOT.len()];
+    let mut tru = vec![Vec::new(); FOOT.len()];
+    for f in k["frames"].as_array().unwrap() {
+        let t = f["time_s"].as_f64().unwrap();
+        let Some(i) = t_true.iter().position(|x| (x - t).abs() < 1e-6) else { continue };
+        for (c, &j) in cols.iter().enumerate() {
+            est[c].push(f["q"][j].as_f64().unwrap().to_degrees());
+            tru[c].push(q_true[i][c]);
+        }
+    }
+    (est, tru)
+}
+
 async fn synthetic_trial_round_trip(b: Backend) {
     let app = TestApp::spawn(b).await;
     let pid = app.patient(&app.admin_key, "SYN-EST").await;
@@ -49,20 +69,10 @@ async fn synthetic_trial_round_trip(b: Backend) {
     let jobs: Vec<(String, String, Option<String>)> = sqlx::query_as("SELECT kind, state, error FROM job WHERE trial_id = $1 ORDER BY created_ms").bind(&tid).fetch_all(&app.db.pool).await.unwrap();
     assert_eq!(jobs.iter().map(|j| (j.0.as_str(), j.1.as_str())).collect::<Vec<_>>(), [("ingest", "succeeded"), ("estimate", "succeeded")], "{jobs:?}");
     let k: Value = app.client.get(app.url(&format!("/v1/trials/{tid}/kinematics"))).bearer_auth(&app.admin_key).send().await.unwrap().json().await.unwrap();
-    let names: Vec<String> = serde_json::from_value(k["coordinate_names"].clone()).unwrap();
-    let (t_true, q_true) = truth(&dir.0);
     let frames = k["frames"].as_array().unwrap();
     assert!(frames.len() > 50, "one row per marker frame of stance");
-    let mut abs_err = vec![Vec::new(); FOOT.len()];
-    for f in frames {
-        let t = f["time_s"].as_f64().unwrap();
-        let Some(i) = t_true.iter().position(|x| (x - t).abs() < 1e-6) else { continue };
-        for (c, name) in FOOT.iter().enumerate() {
-            let j = names.iter().position(|n| n == name).unwrap();
-            let est = f["q"][j].as_f64().unwrap().to_degrees();
-            abs_err[c].push((est - q_true[i][c]).abs());
-        }
-    }
+    let (est, tru) = estimate_and_truth(&k, &dir.0);
+    let abs_err: Vec<Vec<f64>> = est.iter().zip(&tru).map(|(e, t)| e.iter().zip(t).map(|(a, b)| (a - b).abs()).collect()).collect();
     let mut report = Vec::new();
     let mut means = Vec::new();
     for (c, name) in FOOT.iter().enumerate() {
@@ -175,22 +185,9 @@ async fn pige_goal_over_http(b: Backend) {
             .json()
             .await
             .unwrap();
-        let names: Vec<String> = serde_json::from_value(k["coordinate_names"].clone()).unwrap();
-        let (t_true, q_true) = truth(&dir.0);
-        let mut e = vec![Vec::new(); FOOT.len()];
-        let mut t = vec![Vec::new(); FOOT.len()];
-        for f in k["frames"].as_array().unwrap() {
-            let time = f["time_s"].as_f64().unwrap();
-            let i = t_true
-                .iter()
-                .position(|x| (x - time).abs() < 1e-6)
-                .expect("a truth row at every estimated frame");
-            for (c, name) in FOOT.iter().enumerate() {
-                let j = names.iter().position(|n| n == name).unwrap();
-                e[c].push(f["q"][j].as_f64().unwrap().to_degrees());
-                t[c].push(q_true[i][c]);
-            }
-        }
+        let (e, t) = estimate_and_truth(&k, &dir.0);
+        let frames = k["frames"].as_array().map_or(0, Vec::len);
+        assert_eq!(e[0].len(), frames, "{tid}: a truth row at every estimated frame");
         for c in 0..FOOT.len() {
             assert!(e[c].len() > 50, "{tid}: {} frames", e[c].len());
             est[c].push(normalise(&e[c]));

@@ -150,14 +150,10 @@ async fn synthetic_trial_round_trip_sqlite() {
 /// mean curves are compared with their truth (truth.mot) per foot
 /// coordinate (SCIENCE.md 5, `estimator::accuracy::metrics`; the goal is
 /// defined over trials, so one trial alone cannot show it). Asserted: the
-/// goal's error criteria on all 8, mean |diff| <= 3 deg and |max a - max b|
-/// <= 5 deg; withinstd >= 75 % (the goal) on the 7 coordinates other than
-/// midtarsal AP, and >= 50 % on midtarsal AP, BELOW the goal: measured 58 %
-/// over HTTP and 63 % in memory on these trials; its mean curve sits ~3 deg
-/// nearer neutral than the truth's over 10-40 % of stance (the absolute
-/// midtarsal AP is barely seen by the PiGe markers, and the sole is fitted
-/// at poses from them; docs/accuracy.md). So the goal's third criterion is
-/// not met over HTTP on one of the 8 coordinates.
+/// whole goal on all 8, mean |diff| <= 3 deg, |max a - max b| <= 5 deg and
+/// withinstd >= 75 %. (Before the standing-sole prior of the contact
+/// refinement, midtarsal AP's withinstd was 58 % here: its mean curve sat
+/// ~3 deg nearer neutral than the truth's; docs/accuracy.md.)
 async fn pige_goal_over_http(b: Backend) {
     use podokin::estimator::accuracy::metrics;
     use podokin::outcomes::normalise;
@@ -215,8 +211,11 @@ async fn pige_goal_over_http(b: Backend) {
                 && m.peak_deg <= podokin::estimator::accuracy::GOAL_PEAK_DEG,
             "{name} misses the PiGe error goal: {m:?}; all: {report:?}"
         );
-        let floor = if *name == "midtarsal_ap" { 50.0 } else { podokin::estimator::accuracy::GOAL_WITHINSTD_PCT };
-        assert!(m.withinstd_pct >= floor, "{name}: withinstd {:.0} % (floor {floor}); all: {report:?}", m.withinstd_pct);
+        assert!(
+            m.withinstd_pct >= podokin::estimator::accuracy::GOAL_WITHINSTD_PCT,
+            "{name}: withinstd {:.0} %; all: {report:?}",
+            m.withinstd_pct
+        );
     }
     app.stop().await;
 }

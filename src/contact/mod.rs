@@ -81,13 +81,14 @@ pub use foundation::{
     ContactWorkspace,
 };
 pub use kinematic::{attach_fits, pressure_jacobian, InitialCentre, PressureJacobianWorkspace};
-pub use placement::{
-    place_ellipsoids, place_ellipsoids_on_frames, PlacementFrame, PlacementOptions,
-    PlacementReport,
-};
 pub use pads::{fit_region_pads, PadOptions};
+pub use placement::{
+    place_ellipsoids, place_ellipsoids_on_frames, PlacementFrame, PlacementOptions, PlacementReport,
+};
 pub use plate::{ContactPlate, PlatePose};
-pub use refine::{refine_contact, RefineFrame, RefineOptions, RefineReport};
+pub use refine::{
+    refine_contact, refine_contact_on_plane, RefineFrame, RefineOptions, RefineReport, SolePlane,
+};
 pub use stiffness::{
     fit_stiffnesses, fit_stiffnesses_ridge, StiffnessFit, StiffnessFrame,
     DEFAULT_STIFFNESS_PA_PER_M,

@@ -18,7 +18,10 @@
 //! min sum_frames sum_cells ((p_sim - p_meas) / p_ref)^2
 //! ```
 //!
-//! p_ref the largest measured pressure over the frames. Unlike the
+//! p_ref the largest measured pressure over the frames, plus, when a
+//! [`SolePlane`] is given, one residual per ellipsoid holding its lowest
+//! point at the model's neutral pose near the others' (the standing-sole
+//! prior; why there). Unlike the
 //! normalised pressure, the pressure in Pa fixes each region's stiffness
 //! against its penetration (p = k d) and so the split between regions.
 //! Orientation and ground height stay as given. Parameters: centre (m),
@@ -386,6 +389,98 @@ impl Jacobian {
     }
 }
 
+/// The standing-sole prior of the refinement: with every coordinate at
+/// zero (the model's neutral, standing pose) the lowest points of all
+/// contact ellipsoids lie on one horizontal plane, within `sd_m`.
+///
+/// Why: the pressure sees each pad only where it touches, in the lab; a
+/// pad's place in its body frame trades off against the pose of that body
+/// (rotating the midfoot about the foot's long axis and moving its pad the
+/// other way gives the same pressure), and markers on the calcaneus,
+/// forefoot and hallux barely see that rotation. The thesis broke the
+/// trade with a full-marker pose at its placement frame (SCIENCE.md 4.5);
+/// an upload has only the PiGe markers. A standing foot's heel, lateral
+/// midfoot, metatarsal heads and toes rest on one floor, and the model's
+/// neutral is its anatomical standing pose (all body frames parallel to
+/// the lab, `builtin_foot.json`), so their lowest points at neutral share
+/// one height: that is the prior. Residual per ellipsoid e:
+///
+/// ```text
+/// r_e = (y_e - mean_f y_f) / sd,  y_e = u . (T_e c_e) - sqrt(sum_k (v_k a_k)^2)
+/// ```
+///
+/// u the lab's up, T_e its body's pose at neutral, c_e the centre in the
+/// body, a_k the semi-axes and v_k = u . (R_e axis_k) (the ellipsoid's
+/// half-height along u). Known limits: a foot whose standing pose is not
+/// the model's neutral (a cavus or flat foot with its bones' frames
+/// tilted) puts its pads off the plane by some millimetres, which `sd_m`
+/// allows; the synthetic trials' generator builds its sole the same way
+/// (pads resting on the floor at neutral within 1.5 mm), so the accuracy
+/// table cannot tell how far a real foot departs from it.
+#[derive(Debug, Clone, Copy)]
+pub struct SolePlane<'a> {
+    /// Body poses with all coordinates at zero, model body order.
+    pub body_to_world_at_neutral: &'a [Isometry3<f64>],
+    /// Allowed spread of the lowest points about their common height, m.
+    pub sd_m: f64,
+}
+
+/// The standing-sole residuals of [`SolePlane`] (one per ellipsoid) into
+/// `r`, and their Jacobian with respect to theta into `jac` (row-major,
+/// ellipsoids x np; exact).
+fn plane_terms(
+    model: &ContactModel,
+    plane: &SolePlane<'_>,
+    r: &mut [f64],
+    jac: &mut [f64],
+) -> Result<(), ContactError> {
+    let m = model.ellipsoids.len();
+    let np = PER * m;
+    let up = Vector3::y();
+    jac.fill(0.0);
+    let mut y = vec![0.0; m];
+    // d y_e / d theta_e, PER entries per ellipsoid
+    let mut dy = vec![0.0; np];
+    for (e, el) in model.ellipsoids.iter().enumerate() {
+        let pose =
+            plane
+                .body_to_world_at_neutral
+                .get(el.body.0)
+                .ok_or(ContactError::MissingBodyPose {
+                    ellipsoid: e,
+                    body: el.body.0,
+                    poses: plane.body_to_world_at_neutral.len(),
+                })?;
+        let rot = pose.rotation.to_rotation_matrix();
+        let centre = pose * nalgebra::Point3::from(el.centre_in_body_m);
+        let axes_world = rot * el.axes_in_body;
+        let v = axes_world.matrix().transpose() * up;
+        let mut h2 = 0.0;
+        for k in 0..3 {
+            h2 += (v[k] * el.semi_axes_m[k]).powi(2);
+        }
+        let h = h2.sqrt().max(1e-12);
+        y[e] = centre.y - h;
+        let d_centre = rot.matrix().transpose() * up;
+        for k in 0..3 {
+            dy[PER * e + k] = d_centre[k];
+            dy[PER * e + 3 + k] = -(v[k] * el.semi_axes_m[k]).powi(2) / h;
+        }
+    }
+    let mean = y.iter().sum::<f64>() / m.max(1) as f64;
+    let inv = 1.0 / plane.sd_m;
+    for e in 0..m {
+        r[e] = (y[e] - mean) * inv;
+        for f in 0..m {
+            let w = (if e == f { 1.0 } else { 0.0 } - 1.0 / m as f64) * inv;
+            for k in 0..PER {
+                jac[e * np + PER * f + k] = w * dy[PER * f + k];
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Refines centres, semi-axes and stiffnesses of `model` against the
 /// measured pressure of `frames` (poses given), ground at `ground_height_m`.
 pub fn refine_contact(
@@ -395,7 +490,27 @@ pub fn refine_contact(
     ground_height_m: f64,
     options: &RefineOptions,
 ) -> Result<RefineReport, ContactError> {
+    refine_contact_on_plane(model, plate, frames, ground_height_m, options, None)
+}
+
+/// [`refine_contact`] with the standing-sole prior of [`SolePlane`] (its
+/// residuals join the pressure's in the cost) when `plane` is given.
+pub fn refine_contact_on_plane(
+    model: &mut ContactModel,
+    plate: &ContactPlate,
+    frames: &[RefineFrame<'_>],
+    ground_height_m: f64,
+    options: &RefineOptions,
+    plane: Option<&SolePlane<'_>>,
+) -> Result<RefineReport, ContactError> {
     model.validate()?;
+    if let Some(p) = plane {
+        if !(p.sd_m.is_finite() && p.sd_m > 0.0) {
+            return Err(ContactError::NonFinite {
+                what: "sole plane spread (must be positive and finite)",
+            });
+        }
+    }
     let n = plate.cell_count();
     let Some(first) = frames.first() else {
         return Err(ContactError::NoPressure);
@@ -441,7 +556,15 @@ pub fn refine_contact(
         &mut ws,
         &mut r,
     )?;
-    let mut cost = 0.5 * r.norm_squared();
+    // the standing-sole rows (one per ellipsoid), dense
+    let m = model.ellipsoids.len();
+    let (mut r_plane, mut r_plane_pert) = (vec![0.0; m], vec![0.0; m]);
+    let mut jac_plane = vec![0.0; m * np];
+    if let Some(p) = plane {
+        plane_terms(&trial, p, &mut r_plane, &mut jac_plane)?;
+    }
+    let plane_cost = |r: &[f64]| 0.5 * r.iter().map(|v| v * v).sum::<f64>();
+    let mut cost = 0.5 * r.norm_squared() + plane_cost(&r_plane);
     let initial_cost = cost;
     let mut jacobian = Jacobian::new(model, plate, &active, frames.len(), bodies);
     let mut jtj = DMatrix::<f64>::zeros(np, np);
@@ -474,6 +597,21 @@ pub fn refine_contact(
                 jtr[i] += a * r[k];
                 for &j in &nz_cols[n..] {
                     jtj[(i, j)] += a * row[j];
+                }
+            }
+        }
+        if let Some(p) = plane {
+            plane_terms(&trial, p, &mut r_plane, &mut jac_plane)?;
+            for (e, re) in r_plane.iter().enumerate() {
+                let row = &jac_plane[e * np..(e + 1) * np];
+                for i in 0..np {
+                    if row[i] == 0.0 {
+                        continue;
+                    }
+                    jtr[i] += row[i] * re;
+                    for j in i..np {
+                        jtj[(i, j)] += row[i] * row[j];
+                    }
                 }
             }
         }
@@ -521,11 +659,15 @@ pub fn refine_contact(
                 &mut ws,
                 &mut r_pert,
             )?;
-            let c_new = 0.5 * r_pert.norm_squared();
+            if let Some(p) = plane {
+                plane_terms(&trial, p, &mut r_plane_pert, &mut jac_plane)?;
+            }
+            let c_new = 0.5 * r_pert.norm_squared() + plane_cost(&r_plane_pert);
             if c_new.is_finite() && c_new < cost {
                 rel = (cost - c_new) / cost.max(1e-300);
                 theta = cand;
                 std::mem::swap(&mut r, &mut r_pert);
+                std::mem::swap(&mut r_plane, &mut r_plane_pert);
                 cost = c_new;
                 lambda = (lambda * 0.3).max(1e-9);
                 accepted = true;
@@ -571,22 +713,9 @@ mod tests {
     use crate::recording::PressureGrid;
     use nalgebra::{Rotation3, Translation3, UnitQuaternion};
 
-    /// The refinement's Jacobian against central differences of the
-    /// residuals: exact columns (centres, ln k) to 1e-6 of the column's
-    /// largest entry, forward-difference columns (ln semi-axes) to 2 %.
-    /// Two tilted ellipsoids on two rotated bodies, three frames.
-    #[test]
-    fn jacobian_matches_finite_differences() {
-        let grid = PressureGrid {
-            rows: 48,
-            cols: 40,
-            row_pitch_m: 0.005,
-            col_pitch_m: 0.005,
-            first_cell: (0, 0),
-            active: vec![true; 48 * 40],
-        };
-        let plate = ContactPlate::new(&grid, PlatePose::default()).unwrap();
-        let model = ContactModel {
+    /// Two ellipsoids with axes tilted in their bodies, on bodies 0 and 1.
+    fn two_tilted_ellipsoids() -> ContactModel {
+        ContactModel {
             ellipsoids: vec![
                 ContactEllipsoid {
                     region: Region::Calcaneus,
@@ -606,7 +735,127 @@ mod tests {
                 },
             ],
             damping_s_per_m: 0.0,
+        }
+    }
+
+    /// The standing-sole residuals in closed form: axis-aligned
+    /// ellipsoids, lowest points at 5 and 2 mm (one turned a quarter about
+    /// x, so its half-height is its z semi-axis): +-1.5 mm about their
+    /// mean, over sd.
+    #[test]
+    fn sole_plane_residuals_are_the_spread_of_the_lowest_points() {
+        let mut model = two_tilted_ellipsoids();
+        model.ellipsoids[0].axes_in_body = Rotation3::identity();
+        model.ellipsoids[0].centre_in_body_m = Vector3::new(0.03, 0.02, -0.01);
+        model.ellipsoids[0].semi_axes_m = Vector3::new(0.04, 0.015, 0.03);
+        model.ellipsoids[1].axes_in_body =
+            Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2);
+        model.ellipsoids[1].centre_in_body_m = Vector3::new(0.1, 0.0, 0.02);
+        model.ellipsoids[1].semi_axes_m = Vector3::new(0.02, 0.03, 0.008);
+        let poses = [
+            Isometry3::identity(),
+            Isometry3::translation(0.0, 0.01, 0.0),
+        ];
+        let plane = SolePlane {
+            body_to_world_at_neutral: &poses,
+            sd_m: 0.003,
         };
+        let mut r = [0.0; 2];
+        let mut jac = vec![0.0; 2 * 2 * PER];
+        plane_terms(&model, &plane, &mut r, &mut jac).unwrap();
+        assert!(
+            (r[0] - 0.5).abs() < 1e-12 && (r[1] + 0.5).abs() < 1e-12,
+            "{r:?}"
+        );
+        // a non-positive spread is refused
+        let frames: [RefineFrame; 0] = [];
+        let bad = SolePlane { sd_m: 0.0, ..plane };
+        let grid = PressureGrid {
+            rows: 4,
+            cols: 4,
+            row_pitch_m: 0.005,
+            col_pitch_m: 0.005,
+            first_cell: (0, 0),
+            active: vec![true; 16],
+        };
+        let plate = ContactPlate::new(&grid, PlatePose::default()).unwrap();
+        assert!(matches!(
+            refine_contact_on_plane(
+                &mut model,
+                &plate,
+                &frames,
+                0.0,
+                &RefineOptions::default(),
+                Some(&bad)
+            ),
+            Err(ContactError::NonFinite { .. })
+        ));
+    }
+
+    /// The standing-sole Jacobian (exact) against central differences,
+    /// tilted axes on rotated bodies.
+    #[test]
+    fn sole_plane_jacobian_matches_finite_differences() {
+        let model = two_tilted_ellipsoids();
+        let poses = [
+            Isometry3::from_parts(
+                Translation3::new(0.02, 0.05, 0.01),
+                UnitQuaternion::from_euler_angles(0.1, -0.2, 0.05),
+            ),
+            Isometry3::from_parts(
+                Translation3::new(0.15, 0.03, -0.02),
+                UnitQuaternion::from_euler_angles(-0.15, 0.1, 0.2),
+            ),
+        ];
+        let plane = SolePlane {
+            body_to_world_at_neutral: &poses,
+            sd_m: 0.002,
+        };
+        let np = 2 * PER;
+        let theta = params(&model);
+        let mut trial = model.clone();
+        let (mut r, mut rp, mut rm) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+        let mut jac = vec![0.0; 2 * np];
+        let mut scratch = vec![0.0; 2 * np];
+        plane_terms(&trial, &plane, &mut r, &mut jac).unwrap();
+        for i in 0..np {
+            let h = 1e-6;
+            let mut tp = theta.clone();
+            tp[i] += h;
+            set(&mut trial, &tp);
+            plane_terms(&trial, &plane, &mut rp, &mut scratch).unwrap();
+            tp[i] -= 2.0 * h;
+            set(&mut trial, &tp);
+            plane_terms(&trial, &plane, &mut rm, &mut scratch).unwrap();
+            for e in 0..2 {
+                let fd = (rp[e] - rm[e]) / (2.0 * h);
+                let an = jac[e * np + i];
+                assert!(
+                    (an - fd).abs() <= 1e-6 * (1.0 + fd.abs()),
+                    "row {e} column {i}: analytic {an} vs {fd}"
+                );
+            }
+            // ln k does not move a lowest point; the others do
+            assert_eq!(jac[i] == 0.0, i % PER == PER - 1, "column {i}");
+        }
+    }
+
+    /// The refinement's Jacobian against central differences of the
+    /// residuals: exact columns (centres, ln k) to 1e-6 of the column's
+    /// largest entry, forward-difference columns (ln semi-axes) to 2 %.
+    /// Two tilted ellipsoids on two rotated bodies, three frames.
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let grid = PressureGrid {
+            rows: 48,
+            cols: 40,
+            row_pitch_m: 0.005,
+            col_pitch_m: 0.005,
+            first_cell: (0, 0),
+            active: vec![true; 48 * 40],
+        };
+        let plate = ContactPlate::new(&grid, PlatePose::default()).unwrap();
+        let model = two_tilted_ellipsoids();
         let poses: Vec<Vec<Isometry3<f64>>> = (0..3)
             .map(|f| {
                 let t = f as f64;

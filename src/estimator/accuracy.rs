@@ -281,6 +281,13 @@ pub fn accuracy_table_with_progress(
         }
         contact_options.pads = (v != "0").then_some(p);
     }
+    if let Some(sd) = std::env::var("PODOKIN_ACCURACY_SOLE_PLANE")
+        .ok()
+        .and_then(|v| v.parse::<f64>().ok())
+    {
+        // 0 switches the standing-sole prior off
+        contact_options.sole_plane_sd_m = (sd > 0.0).then_some(sd);
+    }
     if let Ok(v) = std::env::var("PODOKIN_ACCURACY_PLACEMENT") {
         let f: Vec<f64> = v.split(',').filter_map(|x| x.trim().parse().ok()).collect();
         if !f.is_empty() {

@@ -18,9 +18,12 @@
 //! footprint over the plate, whether or not its region is loaded. The
 //! trial pipeline is [`trial`]; its accuracy on synthetic trials with their
 //! own soles and marker artefacts ([`accuracy`], docs/accuracy.md) meets
-//! the PiGe goal on all 8 foot coordinates on some sets of 20 trials and
-//! misses it on midtarsal AP's withinstd on others: the absolute midtarsal
-//! AP angle is barely seen by the PiGe markers.
+//! the PiGe goal on all 8 foot coordinates on each of seven sets of 20
+//! trials. The absolute midtarsal AP angle is barely seen by the PiGe
+//! markers: the pressure tells it only through a sole held to the model's
+//! anatomy by the standing-sole prior ([`crate::contact::SolePlane`]),
+//! whose assumption the synthetic trials share, so that coordinate is the
+//! one to check first on real recordings.
 
 pub mod accuracy;
 pub mod bench;

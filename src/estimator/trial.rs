@@ -25,8 +25,10 @@
 //!    SCIENCE.md 4.5);
 //! 7. on ten evenly spaced stance frames: by default the ellipsoids are
 //!    refined against those frames' pressure in Pa
-//!    ([`crate::contact::refine_contact`]: centres, semi-axes, stiffnesses;
-//!    our addition, [`ContactBuildOptions`]) in two rounds, the first at
+//!    ([`crate::contact::refine_contact_on_plane`]: centres, semi-axes,
+//!    stiffnesses, with the standing-sole prior that the pads' lowest
+//!    points share one plane at the model's neutral pose; our addition,
+//!    [`ContactBuildOptions`]) in two rounds, the first at
 //!    poses from the markers alone, the second at poses from markers +
 //!    pressure with the refined sole; then the marker scale s_M is
 //!    balanced ([`MarkerScale`]) and the stiffnesses scaled
@@ -63,9 +65,9 @@ use super::{
 use crate::contact::stiffness::evenly_spaced_frames;
 use crate::contact::{
     attach_fits, build_virtual_points, fit_regions, fit_stiffnesses, place_ellipsoids_on_frames,
-    refine_contact, ContactModel, ContactPlate, FitKind, FitOptions, InitialCentre, PlacementFrame,
-    PlacementOptions, PlacementReport, RefineFrame, RefineOptions, RefineReport, Region,
-    RegionMasks, StiffnessFrame, VirtualPointOptions, DEFAULT_STIFFNESS_PA_PER_M,
+    refine_contact_on_plane, ContactModel, ContactPlate, FitKind, FitOptions, InitialCentre,
+    PlacementFrame, PlacementOptions, PlacementReport, RefineFrame, RefineOptions, RefineReport,
+    Region, RegionMasks, StiffnessFrame, VirtualPointOptions, DEFAULT_STIFFNESS_PA_PER_M,
 };
 use crate::formats::MotTable;
 use crate::model::{
@@ -154,6 +156,10 @@ pub enum MarkerScale {
     Balanced,
 }
 
+/// Default spread of the standing-sole prior, m
+/// ([`ContactBuildOptions::sole_plane_sd_m`]).
+pub const DEFAULT_SOLE_PLANE_SD_M: f64 = 0.003;
+
 /// Options of the contact model built from a trial's pressure.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ContactBuildOptions {
@@ -208,6 +214,20 @@ pub struct ContactBuildOptions {
     /// RMS 4.0 / 4.0 deg; with one ellipsoid per region 3 and 5 of 8,
     /// 5.6 / 6.1 deg; docs/accuracy.md).
     pub pads: Option<crate::contact::PadOptions>,
+    /// The standing-sole prior of the refinement
+    /// ([`crate::contact::SolePlane`]): the spread, m, allowed to the
+    /// ellipsoids' lowest points about one plane at the model's neutral
+    /// pose; None = no such prior. Default 3 mm (a few millimetres: the
+    /// plantar soft tissue under heel, midfoot and metatarsal heads differs
+    /// in thickness by that order, Cavanagh PR (1999) Foot Ankle Int
+    /// 20(9):582-588). Without it the PiGe markers leave the midfoot's roll
+    /// about the foot's long axis to the prior, and the fitted sole absorbs
+    /// it: midtarsal AP's mean curve sat ~3 deg nearer neutral than the
+    /// truth's (withinstd 61 % on seeds 1000-1019). Chosen from 1, 2 and
+    /// 3 mm on seeds 1000-1099 (the only one of the three meeting the goal
+    /// on all five sets of 20), then checked on 1100-1139
+    /// (docs/accuracy.md).
+    pub sole_plane_sd_m: Option<f64>,
 }
 
 impl Default for ContactBuildOptions {
@@ -222,6 +242,7 @@ impl Default for ContactBuildOptions {
             refine_body_axes: true,
             refine_marker_poses: true,
             pads: Some(crate::contact::PadOptions::default()),
+            sole_plane_sd_m: Some(DEFAULT_SOLE_PLANE_SD_M),
         }
     }
 }
@@ -1187,6 +1208,11 @@ pub fn estimate_trial_timed(
     } else {
         None
     };
+    // body poses at the model's neutral (all coordinates zero), for the
+    // standing-sole prior
+    kin.update(&model, &vec![0.0; model.coordinate_count()])
+        .map_err(kin_err)?;
+    let neutral_poses = kin.body_poses().to_vec();
     for round in 0..opts.contact.refine_rounds {
         if round > 0 {
             let (f, _, q) = solve_picks(
@@ -1212,12 +1238,20 @@ pub fn estimate_trial_timed(
             })
             .collect();
         let mut trial_model = contact.clone();
-        match refine_contact(
+        let plane = opts
+            .contact
+            .sole_plane_sd_m
+            .map(|sd_m| crate::contact::SolePlane {
+                body_to_world_at_neutral: &neutral_poses,
+                sd_m,
+            });
+        match refine_contact_on_plane(
             &mut trial_model,
             &plate,
             &frames,
             ground,
             &opts.contact.refine,
+            plane.as_ref(),
         ) {
             Ok(r) => {
                 contact = trial_model;

@@ -78,12 +78,14 @@ fn the_marker_scale_balances_pressure_and_marker_errors() {
 /// estimated, the outcomes have 101 points, the .mot has 14 columns and one
 /// row per frame, progress rises to 1, and the foot coordinates' RMS error
 /// against the truth is printed and bounded. The goal (mean <= 3
-/// deg on mean curves over 20 trials) is NOT met on this trial: measured
-/// (pads, two refinement rounds, balanced s_M; release build) RMS 0.8
-/// (ankle), 0.7 (subtalar), 2.2 (MTP abduction), 3.8 (MTP flexion) but
-/// 4.2-6.7 deg on the midtarsal and TMT coordinates (docs/accuracy.md says
-/// why; the goal is met on mean curves over 20 trials, not per trial). The bound, 15 deg, catches a broken pipeline (the scaled
-/// model gave 21 deg), not the goal.
+/// deg on mean curves over 20 trials) is not a per-trial bound: measured
+/// (defaults with the standing-sole prior; release build) RMS 0.6
+/// (ankle), 0.6 (subtalar), 2.4 (MTP abduction), 5.2 (MTP flexion) and
+/// 3.1-4.2 deg on the midtarsal and TMT coordinates (docs/accuracy.md; the
+/// goal is met on mean curves over 20 trials, not per trial). The bound,
+/// 15 deg, catches a broken pipeline (the scaled model gave 21 deg), not
+/// the goal. The standing-sole prior's plane is reported and within its
+/// spread, without a warning.
 #[test]
 fn a_synthetic_trial_end_to_end() {
     let trial = synth_input(3).unwrap();
@@ -126,6 +128,20 @@ fn a_synthetic_trial_end_to_end() {
     assert!(mot.in_degrees);
     let csv = k.to_csv();
     assert_eq!(csv.lines().count(), k.frames.len() + 1);
+    // the standing-sole prior holds: the pads' lowest points at neutral
+    // within its spread of one plane, and no warning that it is strained
+    let plane_rms = k
+        .contact_model
+        .refinement
+        .as_ref()
+        .and_then(|r| r.sole_plane_rms_m)
+        .expect("the default refinement reports the sole plane");
+    assert!(plane_rms < 0.003, "sole plane RMS {plane_rms} m");
+    assert!(
+        !k.warnings.iter().any(|w| w.contains("standing-sole prior")),
+        "{:?}",
+        k.warnings
+    );
     let json = serde_json::to_string(&k).unwrap();
     let back: podokin::estimator::TrialKinematics = serde_json::from_str(&json).unwrap();
     assert_eq!(back.frames.len(), k.frames.len());
@@ -148,8 +164,23 @@ fn a_synthetic_trial_end_to_end() {
         eprintln!("{:>18}: rms {rms:.2} deg, max {max:.2} deg", coord.name());
         worst = worst.max(rms);
     }
-    // measured on seed 3: worst 11.1 deg (midtarsal_ap), ankle 1.8, subtalar 2.4
+    // measured on seed 3: worst 5.2 deg (mtp_flexion; 11.1 deg, midtarsal
+    // AP, before the standing-sole prior)
     assert!(worst < 15.0, "worst rms {worst} deg");
+}
+
+/// Without the standing-sole prior the refinement reports no plane (and
+/// the default reports one: `a_synthetic_trial_end_to_end`).
+#[test]
+fn without_the_standing_sole_prior_no_plane_is_reported() {
+    let trial = synth_input(3).unwrap();
+    let mut opts = EstimateOptions::default();
+    opts.contact.sole_plane_sd_m = None;
+    let k = estimate_trial(&trial.input(), &opts, &mut |_| true).unwrap();
+    assert_eq!(
+        k.contact_model.refinement.as_ref().map(|r| r.sole_plane_rms_m),
+        Some(None)
+    );
 }
 
 #[test]

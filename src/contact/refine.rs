@@ -107,6 +107,13 @@ pub struct RefineReport {
     pub rms_error_pa: f64,
     /// Whether the cost tolerance stopped it (else the limit or no descent).
     pub converged: bool,
+    /// With a [`SolePlane`]: RMS distance of the ellipsoids' lowest points
+    /// at the neutral pose from their common height, at the end, m (None
+    /// without the prior). Well above the prior's spread means the sole
+    /// the pressure asks for is not one a standing foot would rest on the
+    /// floor with at the model's neutral.
+    #[serde(default)]
+    pub sole_plane_rms_m: Option<f64>,
 }
 
 const PER: usize = 7;
@@ -703,6 +710,11 @@ pub fn refine_contact_on_plane(
         final_cost: cost,
         rms_error_pa: (ss / cnt.max(1) as f64).sqrt(),
         converged,
+        // `r_plane` holds the plane residuals at theta (swapped in with
+        // every accepted step, like `r`)
+        sole_plane_rms_m: plane.map(|p| {
+            p.sd_m * (r_plane.iter().map(|v| v * v).sum::<f64>() / m.max(1) as f64).sqrt()
+        }),
     })
 }
 

@@ -550,8 +550,12 @@ pub fn contact_diagnosis(k: &TrialKinematics, est: &[Vec<f64>], truth: &[Vec<f64
         s,
         "{}  placement cost {:.4} -> {:.4} ({} iterations), ground {:.2} mm, stiffness RMS force error {:.0} N, {} of {} frames not converged\n  per-trial RMS deg:",
         c.refinement.as_ref().map_or(String::new(), |r| format!(
-            "  refinement cost {:.4} -> {:.4} ({} iterations), RMS {:.0} Pa\n",
-            r.initial_cost, r.final_cost, r.iterations, r.rms_error_pa
+            "  refinement cost {:.4} -> {:.4} ({} iterations), RMS {:.0} Pa, sole plane RMS {:.1} mm\n",
+            r.initial_cost,
+            r.final_cost,
+            r.iterations,
+            r.rms_error_pa,
+            r.sole_plane_rms_m.map_or(f64::NAN, |v| v * 1e3)
         )),
         c.placement.initial_cost,
         c.placement.final_cost,

@@ -1265,6 +1265,12 @@ pub fn estimate_trial_timed(
             }
         }
     }
+    if let Some(w) = sole_plane_warning(
+        opts.contact.sole_plane_sd_m,
+        refinement.as_ref().and_then(|r| r.sole_plane_rms_m),
+    ) {
+        warnings.push(w);
+    }
     let mut marker_scale = DEFAULT_MARKER_SCALE_PER_M2;
     match opts.marker_scale {
         MarkerScale::Fixed(s) if s.is_finite() && s > 0.0 => marker_scale = s,
@@ -1515,6 +1521,25 @@ pub fn estimate_trial_timed(
             plate_pose: meta.plate_pose,
             ground_height_m: ground,
         }),
+    })
+}
+
+/// The warning when the standing-sole prior is strained: the refined
+/// pads' lowest points at the model's neutral spread (RMS `rms_m`) more
+/// than the prior's `sd_m` about one plane, so the pressure asks for a sole
+/// a standing foot would not rest on one floor with at the model's neutral
+/// (on the synthetic trials 0.1-0.4 mm against 3 mm).
+fn sole_plane_warning(sd_m: Option<f64>, rms_m: Option<f64>) -> Option<String> {
+    let (sd, rms) = (sd_m?, rms_m?);
+    (rms > sd).then(|| {
+        format!(
+            "the contact pads' lowest points at the model's neutral pose spread {:.1} mm (RMS) \
+             about one plane, more than the {:.1} mm the standing-sole prior allows: the \
+             foot's standing pose may differ from the model's neutral, and the midtarsal and \
+             TMT angles are less certain",
+            rms * 1e3,
+            sd * 1e3
+        )
     })
 }
 
@@ -1869,6 +1894,18 @@ pub fn run_estimate_cli(
 mod tests {
     use super::*;
     use crate::recording::{PressureFormat, PressureGrid};
+
+    #[test]
+    fn a_strained_standing_sole_prior_is_a_warning() {
+        assert_eq!(sole_plane_warning(Some(0.003), Some(0.0004)), None);
+        assert_eq!(sole_plane_warning(None, Some(0.01)), None);
+        assert_eq!(sole_plane_warning(Some(0.003), None), None);
+        let w = sole_plane_warning(Some(0.003), Some(0.0052)).unwrap();
+        assert!(
+            w.contains("5.2 mm") && w.contains("3.0 mm") && w.contains("standing-sole prior"),
+            "{w}"
+        );
+    }
 
     #[test]
     fn resampling_is_linear_between_frames_and_clamped_outside() {

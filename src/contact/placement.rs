@@ -295,7 +295,13 @@ pub fn place_ellipsoids_on_frames(
     let bodies = first.body_to_world.len();
     let mut normed = Vec::with_capacity(frames.len());
     for f in frames {
-        super::check_pressure_frame(f.measured_pa, f.body_to_world, n, bodies, "body poses per placement frame")?;
+        super::check_pressure_frame(
+            f.measured_pa,
+            f.body_to_world,
+            n,
+            bodies,
+            "body poses per placement frame",
+        )?;
         let mmax = f
             .measured_pa
             .iter()

@@ -432,22 +432,37 @@ pub struct SolePlane<'a> {
     pub sd_m: f64,
 }
 
+/// Buffers of [`plane_terms`], allocated once per refinement.
+struct PlaneBuffers {
+    /// Lowest point of each ellipsoid at neutral, m.
+    y: Vec<f64>,
+    /// d y_e / d theta_e, `PER` entries per ellipsoid.
+    dy: Vec<f64>,
+}
+
+impl PlaneBuffers {
+    fn new(ellipsoids: usize) -> PlaneBuffers {
+        PlaneBuffers {
+            y: vec![0.0; ellipsoids],
+            dy: vec![0.0; PER * ellipsoids],
+        }
+    }
+}
+
 /// The standing-sole residuals of [`SolePlane`] (one per ellipsoid) into
-/// `r`, and their Jacobian with respect to theta into `jac` (row-major,
-/// ellipsoids x np; exact).
+/// `r`, and, when `jac` is given, their Jacobian with respect to theta
+/// (row-major, ellipsoids x np; exact).
 fn plane_terms(
     model: &ContactModel,
     plane: &SolePlane<'_>,
+    buf: &mut PlaneBuffers,
     r: &mut [f64],
-    jac: &mut [f64],
+    jac: Option<&mut [f64]>,
 ) -> Result<(), ContactError> {
     let m = model.ellipsoids.len();
     let np = PER * m;
     let up = Vector3::y();
-    jac.fill(0.0);
-    let mut y = vec![0.0; m];
-    // d y_e / d theta_e, PER entries per ellipsoid
-    let mut dy = vec![0.0; np];
+    let PlaneBuffers { y, dy } = buf;
     for (e, el) in model.ellipsoids.iter().enumerate() {
         let pose =
             plane
@@ -473,19 +488,47 @@ fn plane_terms(
             dy[PER * e + k] = d_centre[k];
             dy[PER * e + 3 + k] = -(v[k] * el.semi_axes_m[k]).powi(2) / h;
         }
+        // ln k does not move the lowest point
+        dy[PER * e + PER - 1] = 0.0;
     }
     let mean = y.iter().sum::<f64>() / m.max(1) as f64;
     let inv = 1.0 / plane.sd_m;
     for e in 0..m {
         r[e] = (y[e] - mean) * inv;
-        for f in 0..m {
-            let w = (if e == f { 1.0 } else { 0.0 } - 1.0 / m as f64) * inv;
-            for k in 0..PER {
-                jac[e * np + PER * f + k] = w * dy[PER * f + k];
+    }
+    if let Some(jac) = jac {
+        for e in 0..m {
+            for f in 0..m {
+                let w = (if e == f { 1.0 } else { 0.0 } - 1.0 / m as f64) * inv;
+                for k in 0..PER {
+                    jac[e * np + PER * f + k] = w * dy[PER * f + k];
+                }
             }
         }
     }
     Ok(())
+}
+
+/// Adds one residual row (Jacobian row `row`, residual `r`) to the normal
+/// equations' upper triangle and J^T r: only products of its nonzero
+/// entries, in column order (adding the zero ones would change nothing, so
+/// the sums are those of a dense pass bit for bit). `nz_cols` is scratch.
+fn add_row_to_normal_equations(
+    jtj: &mut DMatrix<f64>,
+    jtr: &mut DVector<f64>,
+    row: &[f64],
+    r: f64,
+    nz_cols: &mut Vec<usize>,
+) {
+    nz_cols.clear();
+    nz_cols.extend((0..row.len()).filter(|&i| row[i] != 0.0));
+    for (n, &i) in nz_cols.iter().enumerate() {
+        let a = row[i];
+        jtr[i] += a * r;
+        for &j in &nz_cols[n..] {
+            jtj[(i, j)] += a * row[j];
+        }
+    }
 }
 
 /// Refines centres, semi-axes and stiffnesses of `model` against the
@@ -567,8 +610,9 @@ pub fn refine_contact_on_plane(
     let m = model.ellipsoids.len();
     let (mut r_plane, mut r_plane_pert) = (vec![0.0; m], vec![0.0; m]);
     let mut jac_plane = vec![0.0; m * np];
+    let mut plane_buffers = PlaneBuffers::new(m);
     if let Some(p) = plane {
-        plane_terms(&trial, p, &mut r_plane, &mut jac_plane)?;
+        plane_terms(&trial, p, &mut plane_buffers, &mut r_plane, None)?;
     }
     let plane_cost = |r: &[f64]| 0.5 * r.iter().map(|v| v * v).sum::<f64>();
     let mut cost = 0.5 * r.norm_squared() + plane_cost(&r_plane);
@@ -593,33 +637,24 @@ pub fn refine_contact_on_plane(
         // in row order, as a dense pass over all rows would add them
         nz_rows.sort_unstable();
         // a row holds the columns of the one or two ellipsoids over its
-        // cell: only products of its nonzero entries are added (adding the
-        // zero ones changed nothing, so the sums are the same bit for bit)
+        // cell
         for &k in nz_rows.iter() {
             let row = &jac[k * np..(k + 1) * np];
-            nz_cols.clear();
-            nz_cols.extend((0..np).filter(|&i| row[i] != 0.0));
-            for (n, &i) in nz_cols.iter().enumerate() {
-                let a = row[i];
-                jtr[i] += a * r[k];
-                for &j in &nz_cols[n..] {
-                    jtj[(i, j)] += a * row[j];
-                }
-            }
+            add_row_to_normal_equations(&mut jtj, &mut jtr, row, r[k], &mut nz_cols);
         }
         if let Some(p) = plane {
-            plane_terms(&trial, p, &mut r_plane, &mut jac_plane)?;
-            for (e, re) in r_plane.iter().enumerate() {
+            // its Jacobian at theta (the residuals it writes again are
+            // those r_plane holds)
+            plane_terms(
+                &trial,
+                p,
+                &mut plane_buffers,
+                &mut r_plane,
+                Some(&mut jac_plane),
+            )?;
+            for (e, &re) in r_plane.iter().enumerate() {
                 let row = &jac_plane[e * np..(e + 1) * np];
-                for i in 0..np {
-                    if row[i] == 0.0 {
-                        continue;
-                    }
-                    jtr[i] += row[i] * re;
-                    for j in i..np {
-                        jtj[(i, j)] += row[i] * row[j];
-                    }
-                }
+                add_row_to_normal_equations(&mut jtj, &mut jtr, row, re, &mut nz_cols);
             }
         }
         for i in 0..np {
@@ -667,7 +702,7 @@ pub fn refine_contact_on_plane(
                 &mut r_pert,
             )?;
             if let Some(p) = plane {
-                plane_terms(&trial, p, &mut r_plane_pert, &mut jac_plane)?;
+                plane_terms(&trial, p, &mut plane_buffers, &mut r_plane_pert, None)?;
             }
             let c_new = 0.5 * r_pert.norm_squared() + plane_cost(&r_plane_pert);
             if c_new.is_finite() && c_new < cost {
@@ -773,8 +808,8 @@ mod tests {
             sd_m: 0.003,
         };
         let mut r = [0.0; 2];
-        let mut jac = vec![0.0; 2 * 2 * PER];
-        plane_terms(&model, &plane, &mut r, &mut jac).unwrap();
+        let mut buf = PlaneBuffers::new(2);
+        plane_terms(&model, &plane, &mut buf, &mut r, None).unwrap();
         assert!(
             (r[0] - 0.5).abs() < 1e-12 && (r[1] + 0.5).abs() < 1e-12,
             "{r:?}"
@@ -828,17 +863,17 @@ mod tests {
         let mut trial = model.clone();
         let (mut r, mut rp, mut rm) = ([0.0; 2], [0.0; 2], [0.0; 2]);
         let mut jac = vec![0.0; 2 * np];
-        let mut scratch = vec![0.0; 2 * np];
-        plane_terms(&trial, &plane, &mut r, &mut jac).unwrap();
+        let mut buf = PlaneBuffers::new(2);
+        plane_terms(&trial, &plane, &mut buf, &mut r, Some(&mut jac)).unwrap();
         for i in 0..np {
             let h = 1e-6;
             let mut tp = theta.clone();
             tp[i] += h;
             set(&mut trial, &tp);
-            plane_terms(&trial, &plane, &mut rp, &mut scratch).unwrap();
+            plane_terms(&trial, &plane, &mut buf, &mut rp, None).unwrap();
             tp[i] -= 2.0 * h;
             set(&mut trial, &tp);
-            plane_terms(&trial, &plane, &mut rm, &mut scratch).unwrap();
+            plane_terms(&trial, &plane, &mut buf, &mut rm, None).unwrap();
             for e in 0..2 {
                 let fd = (rp[e] - rm[e]) / (2.0 * h);
                 let an = jac[e * np + i];

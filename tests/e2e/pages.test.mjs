@@ -308,7 +308,6 @@ async function uploadSynthetic(dir) {
   await page.locator('.job:has(h3:text-is("Job estimate"))').waitFor({ timeout: 10_000 });
 }
 
-const estimateState = () => page.evaluate(() => [...document.querySelectorAll(".job")].find((e) => e.querySelector("h3")?.textContent === "Job estimate")?.dataset.state);
 
 await step("two synthetic trials with pressure, markers and GRF upload through the form; the ingest and estimate jobs finish", async () => {
   const truth = JSON.parse(fs.readFileSync(path.join(SYNTH, "trial_000", "truth.json"), "utf8"));
@@ -324,14 +323,22 @@ await step("two synthetic trials with pressure, markers and GRF upload through t
   // The second trial's view: the estimate job's live state, then its end.
   const seen = new Set();
   const percents = new Set();
+  // polls that showed the running state without its percentage
+  const runningWithoutPercent = [];
   const t0 = Date.now();
   let state;
   while (Date.now() - t0 < ESTIMATE_MS - 20_000) {
-    const text = await page.evaluate(() => [...document.querySelectorAll(".job")].find((e) => e.querySelector("h3")?.textContent === "Job estimate")?.querySelector(".job-text")?.textContent || "");
+    // the panel's state and text read together, so they belong to one update
+    const panel = await page.evaluate(() => {
+      const job = [...document.querySelectorAll(".job")].find((e) => e.querySelector("h3")?.textContent === "Job estimate");
+      return { state: job?.dataset.state, text: job?.querySelector(".job-text")?.textContent || "" };
+    });
+    const text = panel.text;
     const pct = text.match(/^Running: (\d+) %/);
     if (pct) percents.add(Number(pct[1]));
     seen.add(text.replace(/\d+ %/, "N %").replace(/about \d+ s/, "about N s"));
-    state = await estimateState();
+    state = panel.state;
+    if (state === "running" && !pct) runningWithoutPercent.push(text);
     if (state === "running" && !seen.has("shot")) {
       seen.add("shot");
       await page.locator("#jobs-h").locator("..").screenshot({ path: path.join(ART, "05-estimate-running.png") });
@@ -344,11 +351,15 @@ await step("two synthetic trials with pressure, markers and GRF upload through t
     await page.waitForTimeout(150);
   }
   assert(state === "succeeded", `estimate job ended ${state}: ${[...seen].join(" | ")}`);
-  // The real job's running state was shown with its percentage. (In the
-  // release build an estimate takes a few seconds, so the page's 600 ms
-  // polls may catch a single percentage; the rising percentage is checked on
-  // the longer predict job below.)
-  assert(percents.size >= 1, `running percentage shown: ${[...seen].join(" | ")}`);
+  // Whenever the page showed the real job running, it showed its
+  // percentage. Whether a poll catches it running at all depends on the
+  // machine: in the release build an estimate takes 0.2-1 s, less than the
+  // page's 600 ms poll interval can be sure to see, so that is not asserted
+  // here (a timed check); the percentage display is checked with mocked job
+  // answers above and the live, rising percentage on the longer predict job
+  // below.
+  assert(runningWithoutPercent.length === 0, `running without a percentage: ${runningWithoutPercent.join(" | ")}`);
+  if (percents.size === 0) console.log(`     (the estimate finished between two polls: ${[...seen].join(" | ")})`);
   // The charts replace the pending note without a reload.
   await page.locator("#kinematics-charts svg.chart").first().waitFor({ timeout: 20_000 });
   // The first trial's estimate has finished too (it started first).

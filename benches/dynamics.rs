@@ -25,7 +25,7 @@ fn main() {
         // One barefoot stance first, with its integrator statistics.
         let summary = std::fs::read_to_string(std::path::Path::new(&dir).join("summary.json"))
             .expect("DIR/summary.json");
-        let k: podokin::estimator::trial::TrialKinematics =
+        let k: podokin::estimator::TrialKinematics =
             serde_json::from_str(&summary).expect("summary.json");
         let model = podokin::model::builtin_for_side(k.side);
         let trial = podokin::insoles::StanceTrial::from_kinematics(&k, model).expect("stance");

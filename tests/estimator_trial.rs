@@ -38,7 +38,7 @@ fn python() -> Option<std::path::PathBuf> {
 /// negative one is refused.
 #[test]
 fn the_marker_scale_balances_pressure_and_marker_errors() {
-    use podokin::estimator::trial::MarkerScale;
+    use podokin::estimator::MarkerScale;
     let trial = synth_input(3).unwrap();
     let k = estimate_trial(&trial.input(), &EstimateOptions::default(), &mut |_| true).unwrap();
     assert!(k.marker_scale.is_finite() && k.marker_scale > 0.0);

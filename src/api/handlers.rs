@@ -676,7 +676,7 @@ pub async fn get_kinematics(state: St, Auth(caller): Auth, PathIn(id): PathIn<St
         resp.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static("application/json"));
         return Ok(resp);
     }
-    let k: crate::estimator::trial::TrialKinematics = serde_json::from_str(&text).map_err(|e| ApiError::internal(&e))?;
+    let k: crate::estimator::TrialKinematics = serde_json::from_str(&text).map_err(|e| ApiError::internal(&e))?;
     let (body, ct) = if format == "mot" {
         let mut out = Vec::new();
         crate::formats::write_mot(&k.to_mot(), &mut out);

@@ -25,7 +25,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use super::trial::{estimate_trial, EstimateOptions, TrialInput, TrialKinematics};
+use super::{estimate_trial, EstimateOptions, TrialInput, TrialKinematics};
 use super::MarkerSet;
 use crate::model::{FootCoord, Model};
 use crate::outcomes::normalise;
@@ -230,7 +230,7 @@ pub fn accuracy_table_with_progress(
     // generator's own sole (an inverse crime: only to tell the contact
     // model's share of the error from the rest)
     let oracle = std::env::var("PODOKIN_ACCURACY_ORACLE").is_ok_and(|v| v != "0");
-    let mut contact_options = super::trial::ContactBuildOptions::default();
+    let mut contact_options = super::ContactBuildOptions::default();
     if let Some(f) = std::env::var("PODOKIN_ACCURACY_CAP")
         .ok()
         .and_then(|v| v.parse::<f64>().ok())
@@ -299,8 +299,8 @@ pub fn accuracy_table_with_progress(
         .ok()
         .and_then(|v| v.parse::<f64>().ok())
         .map_or(
-            super::trial::MarkerScale::Balanced,
-            super::trial::MarkerScale::Fixed,
+            super::MarkerScale::Balanced,
+            super::MarkerScale::Fixed,
         );
     let mut failures = Vec::new();
     // curves[method][trial] = (est 8 x 101, truth 8 x 101)
@@ -319,7 +319,7 @@ pub fn accuracy_table_with_progress(
             }
         };
         if verbose {
-            match super::trial::fit_diagnosis(
+            match super::fit_diagnosis(
                 &trial.input(),
                 &contact_options.virtual_points,
                 &[0.0, 0.2, 0.4, 0.6],
@@ -368,7 +368,7 @@ pub fn accuracy_table_with_progress(
                     );
                     if used_model.is_none() {
                         used_model = Some((
-                            super::trial::default_model(&trial.input()),
+                            super::default_model(&trial.input()),
                             k.stance.frames.clone(),
                         ));
                     }
@@ -482,7 +482,7 @@ pub fn accuracy_table_with_progress(
 /// inverse crime SCIENCE.md 8 warns of.
 pub fn generator_sole(trial: &SynthInput) -> Option<crate::contact::ContactModel> {
     use crate::contact::{BodyIndex, ContactEllipsoid, ContactModel, Region};
-    let model = super::trial::default_model(&trial.input());
+    let model = super::default_model(&trial.input());
     let mut kin = crate::model::KinematicsWorkspace::new(&model);
     kin.update(&model, &vec![0.0; model.coordinate_count()])
         .ok()?;
@@ -772,7 +772,7 @@ pub struct PipelineBenchmark {
     /// Plate cells.
     pub plate_cells: usize,
     /// Wall time per stage, s.
-    pub stages: super::trial::StageTimes,
+    pub stages: super::StageTimes,
     /// Wall time of the whole call, s.
     pub seconds: f64,
     /// On-CPU time of the calling thread over the call, s (Linux
@@ -810,11 +810,11 @@ pub fn pipeline_benchmark(
     };
     let mut best: Option<PipelineBenchmark> = None;
     for _ in 0..repeats.max(1) {
-        let mut stages = super::trial::StageTimes::default();
+        let mut stages = super::StageTimes::default();
         let cpu0 = thread_cpu_seconds();
         let t = Instant::now();
         let k =
-            super::trial::estimate_trial_timed(&trial.input(), &opts, &mut |_| true, &mut stages)
+            super::estimate_trial_timed(&trial.input(), &opts, &mut |_| true, &mut stages)
                 .map_err(|e| e.to_string())?;
         let seconds = t.elapsed().as_secs_f64();
         let cpu_seconds = cpu0.and_then(|c0| thread_cpu_seconds().map(|c1| c1 - c0));

@@ -16,7 +16,7 @@
 //! missing DFI leaves the MTP coordinates to the pressure alone (3 deg off
 //! in the tracking test); the 0/0 deficit pulls every ellipsoid with a
 //! footprint over the plate, whether or not its region is loaded. The
-//! trial pipeline is [`trial`]; its accuracy on synthetic trials with their
+//! trial pipeline is [`pipeline`]; its accuracy on synthetic trials with their
 //! own soles and marker artefacts ([`accuracy`], docs/accuracy.md) meets
 //! the PiGe goal on all 8 foot coordinates on each of seven sets of 20
 //! trials. The absolute midtarsal AP angle is barely seen by the PiGe
@@ -28,8 +28,9 @@
 pub mod accuracy;
 pub mod bench;
 pub mod marker_sets;
+pub mod pipeline;
+pub mod result;
 pub mod solver;
-pub mod trial;
 
 pub use marker_sets::{
     MarkerSet, Weights, DEFAULT_PRIOR_WEIGHT, FIRST_FRAME_PRIOR_WEIGHT, FORCE_WEIGHT, TIBIA_MARKERS,
@@ -38,10 +39,14 @@ pub use solver::{
     auto_marker_scale, Estimator, EstimatorWorkspace, FrameEstimate, FrameObservation,
     SolverOptions, DEFAULT_MARKER_SCALE_PER_M2,
 };
-pub use trial::{
-    default_model, estimate_trial, resample_pressure, resample_vertical_force, run_estimate_cli,
-    scaled_model, CliError, EstimateOptions, EstimateTrialError, FrameKinematics, StanceInfo,
-    TrialInput, TrialKinematics,
+pub use pipeline::{
+    default_model, estimate_trial, estimate_trial_timed, resample_pressure,
+    resample_vertical_force, scaled_model, fit_diagnosis, ContactBuildOptions, EstimateOptions, MarkerScale,
+    StageTimes, TrialInput,
+};
+pub use result::{
+    ContactModelSummary, EllipsoidSummary, EstimateTrialError, FrameKinematics, FullContact,
+    StanceInfo, TrialKinematics,
 };
 
 use crate::contact::ContactError;

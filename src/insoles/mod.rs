@@ -1147,7 +1147,7 @@ pub fn run_predict_cli(
             .map_err(|e| PredictError::Trial(format!("predict_input.json: {e}")))?;
         input.to_trial(model_for(input.side)?)?
     } else {
-        let k: crate::estimator::trial::TrialKinematics =
+        let k: crate::estimator::TrialKinematics =
             serde_json::from_str(&read("summary.json")?)
                 .map_err(|e| PredictError::Trial(format!("summary.json: {e}")))?;
         StanceTrial::from_kinematics(&k, model_for(k.side)?)?
@@ -1199,7 +1199,7 @@ impl StanceTrial {
     /// kept), coordinates that do not match the model, fewer than 5 frames,
     /// or frame times that are missing or not evenly spaced (within 1 %).
     pub fn from_kinematics(
-        k: &crate::estimator::trial::TrialKinematics,
+        k: &crate::estimator::TrialKinematics,
         model: Model,
     ) -> Result<StanceTrial, PredictError> {
         let full = k.contact_full.as_ref().ok_or_else(|| {

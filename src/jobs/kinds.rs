@@ -5,7 +5,7 @@
 //! - `ingest`: re-reads the stored pressure (and markers, forces), runs the
 //!   pressure analysis, stores it as result `pressure_analysis`.
 //! - `estimate`: the PiGe (or chosen marker set) kinematics estimator over
-//!   the trial's stance ([`crate::estimator::trial::estimate_trial`]),
+//!   the trial's stance ([`crate::estimator::estimate_trial`]),
 //!   stored as result `kinematics`; queued by `ingest` when markers are
 //!   present and the marker set is not `none`.
 //! - `predict`: the insole prediction ([`crate::insoles`]): barefoot plus
@@ -251,7 +251,7 @@ fn ingest(metadata: &TrialMetadata, files: &[FileRow], progress: &Progress) -> R
 }
 
 fn estimate(metadata: &TrialMetadata, files: &[FileRow], progress: &Progress) -> Result<JobOutput, JobError> {
-    use crate::estimator::trial::{estimate_trial, EstimateOptions, EstimateTrialError, TrialInput};
+    use crate::estimator::{estimate_trial, EstimateOptions, EstimateTrialError, TrialInput};
     let stored = |name: &str| {
         part(files, name).ok_or_else(|| JobError::fatal(&format!("{name}.missing"), format!("The trial has no {name} file."), "part not stored"))
     };
@@ -287,7 +287,7 @@ fn estimate(metadata: &TrialMetadata, files: &[FileRow], progress: &Progress) ->
 
 fn predict(metadata: &TrialMetadata, kinematics: &str, params: &Value, progress: &Progress) -> Result<JobOutput, JobError> {
     use crate::insoles::{default_threads, run_sweep_with_progress, ControllerMode, Insole, PredictError, Prediction, StanceTrial};
-    let k: crate::estimator::trial::TrialKinematics = serde_json::from_str(kinematics)
+    let k: crate::estimator::TrialKinematics = serde_json::from_str(kinematics)
         .map_err(|e| JobError::fatal("predict.kinematics_unreadable", "The trial's stored kinematics are unreadable.", e.to_string()))?;
     let insoles: Vec<Insole> = serde_json::from_value(params.get("insoles").cloned().unwrap_or(Value::Null))
         .map_err(|e| JobError::fatal("predict.invalid", "The prediction's insole list is invalid.", e.to_string()))?;
@@ -353,7 +353,7 @@ fn recommend(trials: &[(String, TrialMetadata, String)], params: &Value, progres
     options.threads = default_threads();
     let mut stances = Vec::with_capacity(trials.len());
     for (id, metadata, text) in trials {
-        let k: crate::estimator::trial::TrialKinematics = serde_json::from_str(text).map_err(|e| {
+        let k: crate::estimator::TrialKinematics = serde_json::from_str(text).map_err(|e| {
             JobError::fatal("predict.kinematics_unreadable", "A trial's stored kinematics are unreadable.", format!("trial {id}: {e}"))
         })?;
         let stance = StanceTrial::from_kinematics(&k, crate::model::builtin_for_side(metadata.side)).map_err(|e| {

@@ -6,6 +6,9 @@ use crate::store::Db;
 use clap::{Args, Parser, Subcommand};
 use std::time::Duration;
 
+mod estimate;
+pub use estimate::EstimateArgs;
+
 /// podokin: plantar pressure + four markers to foot kinematics and insole predictions.
 #[derive(Debug, Parser)]
 #[command(name = "podokin", version, about)]
@@ -128,35 +131,6 @@ fn run_synth(args: SynthArgs) -> Result<(), String> {
     Ok(())
 }
 
-/// `estimate` flags.
-#[derive(Debug, Clone, Args)]
-pub struct EstimateArgs {
-    /// Pressure file (any accepted format).
-    #[arg(long)]
-    pub pressure: std::path::PathBuf,
-    /// Markers (TRC or C3D).
-    #[arg(long)]
-    pub markers: std::path::PathBuf,
-    /// Ground reaction force (.mot/.sto or C3D).
-    #[arg(long)]
-    pub grf: Option<std::path::PathBuf>,
-    /// mo | amp | pig | pige | 2m | 1m (default pige).
-    #[arg(long)]
-    pub marker_set: Option<String>,
-    /// `builtin` or an OpenSim `.osim` file.
-    #[arg(long)]
-    pub model: Option<String>,
-    /// Plate pose JSON `{origin, row_axis, col_axis}` (default: CONVENTIONS.md).
-    #[arg(long)]
-    pub plate_pose: Option<std::path::PathBuf>,
-    /// `L` or `R` (default: the pressure file's).
-    #[arg(long)]
-    pub side: Option<String>,
-    /// Output directory: kinematics.mot and summary.json.
-    #[arg(long)]
-    pub out: std::path::PathBuf,
-}
-
 /// `predict` flags.
 #[derive(Debug, Clone, Args)]
 pub struct PredictArgs {
@@ -200,7 +174,7 @@ pub struct MomentsArgs {
     pub out: std::path::PathBuf,
 }
 
-fn parse_side(s: Option<&str>) -> Result<Option<crate::recording::Side>, String> {
+pub(crate) fn parse_side(s: Option<&str>) -> Result<Option<crate::recording::Side>, String> {
     use crate::recording::Side;
     match s {
         None => Ok(None),
@@ -208,23 +182,6 @@ fn parse_side(s: Option<&str>) -> Result<Option<crate::recording::Side>, String>
         Some("R") | Some("r") => Ok(Some(Side::R)),
         Some(o) => Err(format!("--side {o}: expected L or R")),
     }
-}
-
-fn run_estimate(a: EstimateArgs) -> Result<(), String> {
-    let side = parse_side(a.side.as_deref())?;
-    let summary = crate::estimator::trial::run_estimate_cli(
-        &a.pressure,
-        &a.markers,
-        a.grf.as_deref(),
-        a.marker_set.as_deref(),
-        a.model.as_deref(),
-        a.plate_pose.as_deref(),
-        side,
-        &a.out,
-    )
-    .map_err(|e| e.to_string())?;
-    println!("{summary}");
-    Ok(())
 }
 
 fn run_moments(a: MomentsArgs) -> Result<(), String> {
@@ -544,7 +501,7 @@ pub async fn run(cli: Cli) -> Result<(), String> {
         Command::Model { action } => run_model(action),
         Command::Lmm(args) => run_lmm(args),
         Command::Synth(args) => run_synth(args),
-        Command::Estimate(args) => run_estimate(args),
+        Command::Estimate(args) => estimate::run_estimate(args),
         Command::Moments(args) => run_moments(args),
         Command::Predict(args) => run_predict(args),
         Command::Bench { which } => run_bench(which),

@@ -319,8 +319,11 @@ def draw_subject(sid, fm):
     for name in MARKERS:
         off[name] = (random_unit(rng) * rng.uniform(2e-3, 5e-3)).tolist()
     s["marker_offsets_m"] = off
-    s["sole_kind"] = str(rng.choice(["ellipsoids", "spheres", "heightfield"]))
-    s["tissue_law"] = str(rng.choice(["linear", "power1.5"]))
+    # sole kind and tissue law cycle with the id, so that any 6 consecutive
+    # ids hold all six combinations (the tuning, held-out and CI sets each
+    # see every kind)
+    s["sole_kind"] = ["ellipsoids", "spheres", "heightfield"][int(sid) % 3]
+    s["tissue_law"] = ["linear", "power1.5"][(int(sid) // 3) % 2]
     s["k_linear_pa_per_m"] = float(math.exp(rng.uniform(math.log(2e7), math.log(8e7))))
     s["k_region_scale"] = {r: float(rng.uniform(0.7, 1.3)) for r in REGIONS}
     s["d_ref_m"] = 4e-3  # power law scaled to give the linear law's pressure at 4 mm
@@ -896,6 +899,8 @@ def simulate(fm, subject, contact, kind, rng, walk_index=0):
     truth = np.zeros((n_m, len(COORDS)))
     marker_true = np.zeros((n_m, len(MARKERS), 3))
     moff = {n: np.array(subject["marker_offsets_m"][n]) for n in MARKERS}
+    if subject.get("_ideal_markers"):
+        moff = {n: np.zeros(3) for n in MARKERS}
     for j in range(n_m):
         qd = {n: qfm[n][j] for n in FOOT}
         T0 = fm.fk(qd)
@@ -923,6 +928,8 @@ def simulate(fm, subject, contact, kind, rng, walk_index=0):
         art[:, i] = a
         art_info[name] = peak
     markers = marker_true + art + rng.normal(0, 0.3e-3, size=marker_true.shape)
+    if subject.get("_ideal_markers"):
+        markers = marker_true
 
     # pressure sensor model
     clean = frames.copy()
@@ -965,17 +972,20 @@ def write_apd(path, ncm2, dt_s, side):
              f"SensCountX={ROWS}", f"SensCountY={COLS}",
              f"LDistX={ROW_PITCH * 1000:g}", f"LDistY={COL_PITCH * 1000:g}", ""]
 
+    # values are multiples of the quantum: print them from a lookup table
+    steps = np.rint(ncm2 / QUANT_NCM2).astype(np.int64)
+    lut = np.array(["0"] + [f"{i * QUANT_NCM2:.2f}".rstrip("0").rstrip(".") for i in range(1, int(steps.max()) + 2)],
+                   dtype=object)
+    pk = np.rint(peak / QUANT_NCM2).astype(np.int64)
+
     def block(a):
-        txt = np.char.mod("%.2f", a)
-        txt = np.char.rstrip(np.char.rstrip(txt, "0"), ".")
-        txt = np.where(a == 0, "0", txt)
-        return ["\t".join(row) for row in txt]
+        return ["\t".join(row) for row in lut[a].tolist()]
 
     lines.append("[Data]")
-    lines += block(peak)
+    lines += block(pk)
     for k in range(n):
         lines.append(f"[Data{k + 1}]")
-        lines += block(ncm2[k])
+        lines += block(steps[k])
     with open(path, "w", newline="") as f:
         f.write("\r\n".join(lines) + "\r\n")
 
@@ -1150,6 +1160,9 @@ def main(argv=None):
     ap.add_argument("--subjects", required=True, help="comma-separated subject ids (= seeds)")
     ap.add_argument("--trials", type=int, default=10, help="walking trials per subject")
     ap.add_argument("--no-ik", action="store_true", help="skip OpenSim IK (ik_all.mot)")
+    ap.add_argument("--ideal-markers", action="store_true",
+                    help="check only: markers at the model's positions, no artefact, no jitter "
+                         "(OpenSim IK must then recover truth.mot)")
     args = ap.parse_args(argv)
     fm = FootModel(args.model)
     fm.check_shank_decomposition(Generator(PCG64(0)))
@@ -1158,6 +1171,8 @@ def main(argv=None):
         t0 = time.perf_counter()
         subject, rng = draw_subject(sid, fm)
         subject["_signs"] = signs
+        subject["_ideal_markers"] = args.ideal_markers
+        subject["ideal_markers"] = bool(args.ideal_markers)
         contact = Contact(subject, fm)
         sdir = os.path.join(args.out, f"subject_{sid}")
         os.makedirs(sdir, exist_ok=True)

@@ -324,7 +324,10 @@ def draw_subject(sid, fm):
     # see every kind)
     s["sole_kind"] = ["ellipsoids", "spheres", "heightfield"][int(sid) % 3]
     s["tissue_law"] = ["linear", "power1.5"][(int(sid) // 3) % 2]
-    s["k_linear_pa_per_m"] = float(math.exp(rng.uniform(math.log(2e7), math.log(8e7))))
+    # linear-law stiffness: log-uniform 4e7-1e8 Pa/m (plantar tissue,
+    # E ~ 0.4-1 MPa over a ~10 mm layer); peak pressures of 400-500 kPa then
+    # compress the sole by ~4-12 mm, within a heel pad's thickness
+    s["k_linear_pa_per_m"] = float(math.exp(rng.uniform(math.log(4e7), math.log(1e8))))
     s["k_region_scale"] = {r: float(rng.uniform(0.7, 1.3)) for r in REGIONS}
     s["d_ref_m"] = 4e-3  # power law scaled to give the linear law's pressure at 4 mm
     # lowest points of the pads at neutral, above the plane y = 0 (m); the
@@ -335,8 +338,13 @@ def draw_subject(sid, fm):
         "calcaneus": 0.0,
         "forefoot": fore,
         "toes": fore + float(rng.uniform(2e-3, 6e-3)),
-        "midfoot": float(rng.uniform(0.0, 2.5e-3) if flat else rng.uniform(3.5e-3, 8e-3)),
+        # the lateral midfoot band touches in most feet (arch index 0.21-0.26
+        # is normal: Cavanagh & Rodgers 1987), lightly unless the foot is
+        # flat; drawn as its height above the line joining the heel and
+        # forefoot pads' lowest points (made absolute in draw_sole)
+        "midfoot": float(rng.uniform(-1.5e-3, 0.5e-3) if flat else rng.uniform(0.5e-3, 2.5e-3)),
     }
+    s["midfoot_above_heel_forefoot_line_m"] = s["pad_lowest_y_m"]["midfoot"]
     s["plate_heel_x_m"] = float(rng.uniform(0.07, 0.11))
     s["plate_heel_z_m"] = float(rng.uniform(0.12, 0.17))
     s["sole"] = draw_sole(rng, s, fm)
@@ -378,6 +386,10 @@ def draw_sole(rng, s, fm):
     for r in reg.values():
         for k in list(r):
             r[k] = float(r[k])
+    low = s["pad_lowest_y_m"]
+    f = (reg["midfoot"]["cx"] - reg["calcaneus"]["cx"]) / (reg["forefoot"]["cx"] - reg["calcaneus"]["cx"])
+    low["midfoot"] = float(low["calcaneus"] + f * (low["forefoot"] - low["calcaneus"])
+                           + s["midfoot_above_heel_forefoot_line_m"])
     sole = {"kind": s["sole_kind"], "regions": reg, "pads": []}
     kind = s["sole_kind"]
     if kind == "ellipsoids":
@@ -403,7 +415,8 @@ def draw_sole(rng, s, fm):
                 x = r["cx"] + cy * u + sy * v
                 z = r["cz"] - sy * u + cy * v
                 # the region's surface rises towards its rim (a rounded pad)
-                low = s["pad_lowest_y_m"][name] + 4e-3 * rr ** 2 + rng.uniform(0.0, 1.5e-3)
+                rise = 1.5e-3 if name == "midfoot" else 4e-3  # the band is flatter than the pads
+                low = s["pad_lowest_y_m"][name] + rise * rr ** 2 + rng.uniform(0.0, 1.5e-3)
                 sole["pads"].append({"body": name, "type": "sphere", "radius_m": rad,
                                      "lowest": [x, low, z]})
     else:
@@ -500,6 +513,7 @@ class Contact:
         self.body_pts = [pts[b] for b in self.bodies]
         self.n_pts = sum(len(p) for p in self.body_pts)
         self.region_of_pt = np.concatenate([np.full(len(pts[b]), i) for i, b in enumerate(self.bodies)])
+        self.all_pts = np.concatenate(self.body_pts)
         self.nx, self.nz = ROWS * SUB, COLS * SUB
         self.bx, self.bz = ROW_PITCH / SUB, COL_PITCH / SUB
         self.bin_area = self.bx * self.bz
@@ -524,9 +538,18 @@ class Contact:
         R, p = self.fm.neutral[body]
         return R.T @ (P - p)
 
-    def points_lab0(self, T0):
-        """Sole points in the lab at shank coordinates 0 (N x 3)."""
-        return np.concatenate([P @ T0[b][0].T + T0[b][1] for b, P in zip(self.bodies, self.body_pts)])
+    def points_lab0(self, T0, idx=None):
+        """Sole points in the lab at shank coordinates 0 (N x 3), or only
+        the points idx (in the concatenated order)."""
+        if idx is None:
+            return np.concatenate([P @ T0[b][0].T + T0[b][1] for b, P in zip(self.bodies, self.body_pts)])
+        out = np.empty((len(idx), 3))
+        reg = self.region_of_pt[idx]
+        for i, b in enumerate(self.bodies):
+            m = reg == i
+            if m.any():
+                out[m] = self.all_pts[idx[m]] @ T0[b][0].T + T0[b][1]
+        return out
 
     def refs_lab0(self, T0):
         out = []
@@ -542,14 +565,22 @@ class Contact:
         iz = np.floor(P[:, 2] / self.bz).astype(np.int64)
         ok = (ix >= 0) & (ix < self.nx) & (iz >= 0) & (iz < self.nz)
         if not ok.all():
-            raise RuntimeError("the sole left the plate; place the foot further inside")
+            # points off the plate may be in the air (swing margins), never
+            # near the contact
+            if (P[~ok, 1] < 0.005).any():
+                raise RuntimeError("the sole's contact left the plate; place the foot further inside")
+            keep = np.nonzero(ok)[0]
+            P, ix, iz = P[ok], ix[ok], iz[ok]
+        else:
+            keep = None
         flat = ix * self.nz + iz
         y = np.full(self.nx * self.nz, np.inf)
         np.minimum.at(y, flat, P[:, 1])
         # which point is lowest per bin: the one whose height equals the min
         is_low = P[:, 1] == y[flat]
         owner = np.full(self.nx * self.nz, -1, dtype=np.int64)
-        owner[flat[is_low]] = np.nonzero(is_low)[0]
+        low = np.nonzero(is_low)[0]
+        owner[flat[is_low]] = low if keep is None else keep[low]
         return y, owner
 
     def solve_dy(self, y, owner, force):
@@ -741,7 +772,16 @@ def simulate(fm, subject, contact, kind, rng, walk_index=0):
         toe_t = np.zeros(n_p)
         beta = np.zeros(n_p)
     T0s = [fm.fk({n: qf[n][k] for n in FOOT}) for k in range(n_p)]
-    P0s = [contact.points_lab0(T0) for T0 in T0s]
+    _p0 = {}
+
+    def P0(k):
+        """Sole points at shank coordinates 0 for frame k (last few cached)."""
+        if k not in _p0:
+            if len(_p0) > 3:
+                _p0.pop(next(iter(_p0)))
+            _p0[k] = contact.points_lab0(T0s[k])
+        return _p0[k]
+
     refs = [contact.refs_lab0(T0) for T0 in T0s]
     # prescribed pitch: heel strike -> flat; late stance: the toes stay flat
     if kind == "walk":
@@ -764,7 +804,7 @@ def simulate(fm, subject, contact, kind, rng, walk_index=0):
 
     def evaluate(k, pitch, Sh):
         RG = pose_RG(T0s[k], pitch, roll[k], toe_out)
-        P = P0s[k] @ RG.T + Sh
+        P = P0(k) @ RG.T + Sh
         y, owner = contact.bins(P)
         dy, p = contact.solve_dy(y, owner, force[k])
         return RG, P, y, owner, dy, p
@@ -828,12 +868,16 @@ def simulate(fm, subject, contact, kind, rng, walk_index=0):
     dys = np.zeros(n_p)
     regions = []
     cops = []
+    max_pen = 0.0
     for k in range(n_p):
         refs_k = refs[k]
         RG, P, y, owner, dy, p = evaluate(k, pitch[k], S)
         frames[k] = contact.cells(p)
         Sx[k] = S
         dys[k] = dy
+        fin = np.isfinite(y)
+        if fin.any():
+            max_pen = max(max_pen, float(-(y[fin] + dy).min()))
         regions.append(contact.region_force(p, owner))
         c = contact.cop(p)
         cops.append(None if c is None else frac(RG, S, p))
@@ -843,7 +887,7 @@ def simulate(fm, subject, contact, kind, rng, walk_index=0):
                 idx = owner[m]
                 wts = p[m]
                 RGn = pose_RG(T0s[k + 1], pitch[k + 1], roll[k + 1], toe_out)
-                Pn = P0s[k + 1][idx] @ RGn.T + S
+                Pn = contact.points_lab0(T0s[k + 1], idx) @ RGn.T + S
                 disp = Pn - P[idx]
                 mv = (disp * wts[:, None]).sum(axis=0) / wts.sum()
                 S = S - np.array([mv[0], 0.0, mv[2]])
@@ -873,7 +917,7 @@ def simulate(fm, subject, contact, kind, rng, walk_index=0):
         j = 0 if tau < 0 else n_p - 1
         tr = trans[j] + (v_pre * tau if tau < 0 else v_post * (tau - T))
         RG = pose_RG(T0s[j], pitch[j], roll[j], toe_out)
-        y, owner = contact.bins(P0s[j] @ RG.T + tr)
+        y, owner = contact.bins(P0(j) @ RG.T + tr)
         m = np.isfinite(y)
         p = np.zeros_like(y)
         p[m] = contact.k_pt[owner[m]] * np.maximum(0.0, -y[m]) ** contact.n_exp
@@ -942,7 +986,7 @@ def simulate(fm, subject, contact, kind, rng, walk_index=0):
            "force_target": force, "truth": truth, "markers": markers, "regions": regions,
            "cop_frac": cops, "cop_target": cop_t, "toe_share_target": toe_t, "pitch_deg": np.degrees(pitch),
            "grf": grf_info, "artefact_peak_m": art_info, "toe_out_deg": math.degrees(toe_out),
-           "roll_deg": math.degrees(roll0), "delta_deg": np.degrees(delta)}
+           "roll_deg": math.degrees(roll0), "delta_deg": np.degrees(delta), "max_penetration_m": max_pen}
     if kind == "walk":
         out["trial_variation_deg"] = tv
         out["_grf_rng"] = Generator(PCG64(rng.integers(2 ** 63)))
@@ -1015,6 +1059,8 @@ def write_grf(path, res):
     bw = res["_bw"]
     ap = -res["_shear_ap"] * bw * np.sin(2 * np.pi * s) * on
     ml = -res["_shear_ml"] * bw * np.sin(np.pi * s) * on
+    if res.get("mirrored"):
+        ml = -ml  # medial is -z for a right foot, +z for a left one
     Fv = np.where(on, Fv + rng.normal(0, 1.0, size=Fv.shape), 0.0)
     cols = ["ground_force_vx", "ground_force_vy", "ground_force_vz", "ground_force_px", "ground_force_py",
             "ground_force_pz", "ground_torque_x", "ground_torque_y", "ground_torque_z"]
@@ -1057,6 +1103,83 @@ def truth_degrees(truth):
         if n not in ("shank_tx", "shank_ty", "shank_tz"):
             d[:, i] = np.degrees(d[:, i])
     return d
+
+
+# -------------------------------------------------------------- left feet
+PLATE_WIDTH = COLS * COL_PITCH
+
+
+def mirror_osim(src, dst):
+    """The left foot's model from the right one's .osim, as CONVENTIONS.md
+    "Left feet" describes it: the lab mirror z -> -z; rotation axes a become
+    -M a (M = diag(1, 1, -1)) so every coordinate keeps its anatomical
+    meaning; translation axes become M t except the ground joint's (lab
+    axes); offsets, markers, centres of mass and path points get z -> -z;
+    offset orientations (body-fixed x-y-z angles a, b, c) become -a, -b, c."""
+    import xml.etree.ElementTree as ET
+
+    tree = ET.parse(src)
+    root = tree.getroot()
+
+    def vec(el):
+        return [float(v) for v in el.text.split()]
+
+    def put(el, v):
+        el.text = " ".join(repr(float(x)) for x in v)
+
+    for m in root.iter("Model"):
+        m.set("name", m.get("name", "").replace("right", "left"))
+    for b in root.iter("Body"):
+        mc = b.find("mass_center")
+        if mc is not None:
+            v = vec(mc)
+            put(mc, [v[0], v[1], -v[2]])
+        ine = b.find("inertia")
+        if ine is not None:
+            v = vec(ine)
+            put(ine, [v[0], v[1], v[2], v[3], -v[4], -v[5]])
+    for f in root.iter("PhysicalOffsetFrame"):
+        t = f.find("translation")
+        if t is not None:
+            v = vec(t)
+            put(t, [v[0], v[1], -v[2]])
+        o = f.find("orientation")
+        if o is not None:
+            v = vec(o)
+            put(o, [-v[0], -v[1], v[2]])
+    for j in root.iter("CustomJoint"):
+        parent = j.find("frames/PhysicalOffsetFrame/socket_parent")
+        ground = parent is not None and parent.text.strip() == "/ground"
+        for ax in j.iter("TransformAxis"):
+            a = ax.find("axis")
+            v = vec(a)
+            if ax.get("name", "").startswith("rotation"):
+                put(a, [-v[0], -v[1], v[2]])
+            elif not ground:
+                put(a, [v[0], v[1], -v[2]])
+    for tag in ("Marker", "PathPoint"):
+        for m in root.iter(tag):
+            loc = m.find("location")
+            if loc is not None:
+                v = vec(loc)
+                put(loc, [v[0], v[1], -v[2]])
+    tree.write(dst, xml_declaration=True, encoding="UTF-8")
+
+
+def mirror_result(res):
+    """A right-foot trial as the same subject's left foot on the same plate:
+    lab z -> PLATE_WIDTH - z, so plate column c becomes column 63 - c; the
+    coordinates keep their values except shank_tz (the mirrored model's
+    ground translations stay lab axes)."""
+    res["pressure_ncm2"] = res["pressure_ncm2"][:, :, ::-1].copy()
+    res["clean_pa"] = res["clean_pa"][:, :, ::-1].copy()
+    res["markers"] = res["markers"].copy()
+    res["markers"][..., 2] = PLATE_WIDTH - res["markers"][..., 2]
+    tz = COORDS.index("shank_tz")
+    res["truth"] = res["truth"].copy()
+    res["truth"][:, tz] = PLATE_WIDTH - res["truth"][:, tz]
+    res["mirrored"] = True
+    return res
 
 
 # ----------------------------------------------------------------------- IK
@@ -1138,7 +1261,7 @@ def write_trial(fm, subject, tdir, kind, res, args):
             "pressure_hz": PRESSURE_HZ, "marker_hz": MARKER_HZ,
             "coordinates": COORDS, "grf": res["grf"], "toe_out_deg": res["toe_out_deg"],
             "roll_deg": res["roll_deg"],
-            "peak_force_bw": float(F.max() / bw),
+            "peak_force_bw": float(F.max() / bw), "max_penetration_m": res["max_penetration_m"],
             "region_peak_force_bw": {b: float(v.max() / bw) for b, v in regions.items()},
             "artefact_peak_m": res["artefact_peak_m"],
             "pitch_deg_min_max": [float(res["pitch_deg"].min()), float(res["pitch_deg"].max())],
@@ -1159,6 +1282,8 @@ def main(argv=None):
     ap.add_argument("--out", required=True)
     ap.add_argument("--subjects", required=True, help="comma-separated subject ids (= seeds)")
     ap.add_argument("--trials", type=int, default=10, help="walking trials per subject")
+    ap.add_argument("--side", default="R", choices=["R", "L"],
+                    help="R (default), or L: the same subjects' trials mirrored (z -> -z) as left feet")
     ap.add_argument("--no-ik", action="store_true", help="skip OpenSim IK (ik_all.mot)")
     ap.add_argument("--ideal-markers", action="store_true",
                     help="check only: markers at the model's positions, no artefact, no jitter "
@@ -1172,18 +1297,27 @@ def main(argv=None):
         subject, rng = draw_subject(sid, fm)
         subject["_signs"] = signs
         subject["_ideal_markers"] = args.ideal_markers
+        subject["side"] = args.side
         subject["ideal_markers"] = bool(args.ideal_markers)
         contact = Contact(subject, fm)
         sdir = os.path.join(args.out, f"subject_{sid}")
         os.makedirs(sdir, exist_ok=True)
+        ik_model = fm.path
+        if args.side == "L":
+            ik_model = os.path.join(sdir, "model_left.osim")
+            mirror_osim(fm.path, ik_model)
         res = simulate(fm, subject, contact, "static", rng)
+        if args.side == "L":
+            res = mirror_result(res)
         write_trial(fm, subject, os.path.join(sdir, "static"), "static", res, args)
         for k in range(1, args.trials + 1):
             res = simulate(fm, subject, contact, "walk", rng, k)
+            if args.side == "L":
+                res = mirror_result(res)
             tdir = os.path.join(sdir, f"walk_{k:02d}")
             write_trial(fm, subject, tdir, "walk", res, args)
             if not args.no_ik:
-                run_ik(fm.path, tdir)
+                run_ik(ik_model, tdir)
         rec = dict(subject)
         rec["anatomical_signs"] = signs
         rec["coordinate_axes_in_parent"] = axes

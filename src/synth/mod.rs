@@ -43,10 +43,64 @@
 //! right foot's canonical trial, placed on the plate at the same distance
 //! from its column origin; the truth q uses the mirrored model's
 //! coordinates (anatomical values, so `tz` changes sign).
+//!
+//! # The static standing trial
+//!
+//! [`generate_static`] / [`write_static_trial`]: the patient stands still
+//! on the plate with every marker of the full set, for the patient
+//! calibration (SCIENCE.md 4, "Calibration from a static trial"). The same
+//! subject ([`SubjectParams`]: side, foot type, body mass, coordinate
+//! offsets, foot progression), the same sole, plate, rates and noise model
+//! as the walking trials, and the same machinery ([`gait`]'s closed-chain
+//! shank and vertical placement into the sole, the shared rasteriser and
+//! noise code). What it is:
+//!
+//! - the foot flat on the plate in the subject's standing pose (the foot
+//!   coordinates are its offsets, no trial spread; heading its foot
+//!   progression; the footprint's centre within 15 mm x 10 mm of the
+//!   plate's centre, and checked to leave at least one free cell at every
+//!   edge, else an `InvalidOption` "grid" error);
+//! - loaded with about half the body weight (mean drawn in 0.45-0.55 BW per
+//!   trial, swaying by at most 4 %), every frame loaded;
+//! - postural sway: ankle (<= 0.5 deg), subtalar (<= 0.25 deg) and the
+//!   foot's pitch about the fixed MTP centre (<= 0.2 deg), so the shank
+//!   tilts under 1 deg while the foot rocks a fraction of a degree and
+//!   never slides;
+//! - 1.5 s; pressure at the options' plate rate, markers at the options'
+//!   rate (200 Hz by default), all 16 markers, skin artefact of the same
+//!   model at 1-2 mm (standing still) and the same 0.3 mm jitter;
+//! - the files of a walking trial ([`FILES`]; `grf.mot` with zero shear),
+//!   `metadata.json` with `"kind": "static"` and `"marker_set": "mo"`,
+//!   `truth.json` with a `standing` key ([`StandingParams`]); its `gait`
+//!   holds the standing motion in the walking form (one "stance" from
+//!   0.05 s before the first frame to 0.05 s after the last).
+//!
+//! Its randomness comes from its own stream of the seed, so adding it
+//! changes no byte of the walking trials of the same seed. In a cohort
+//! ([`write_cohort_with`], CLI `podokin synth --static`) it is
+//! `DIR/static/` beside `DIR/trial_000/`, `DIR/trial_001/`, ...
+//!
+//! Known limits ([`standing`] for the details): one foot on the plate, the
+//! other not modelled; the sway is independent smooth noise per coordinate,
+//! not a balance model, so the centre of pressure moves only a few mm; no
+//! shear; the midfoot of a normal foot is loaded as the generator's sole
+//! makes it (its lateral band carries ~15-20 % of the force standing, more
+//! than the few % of many real normal feet).
+//!
+//! # Source files
+//!
+//! `mod.rs` (options, trial generation, rasteriser and noise, writers,
+//! cohorts, CLI entry), [`gait`] (walking motion), [`standing`] (the static
+//! trial's standing motion), [`sole`] (the generator's sole), [`blob`] (a
+//! minimal pressure recording for service tests), `tests.rs` (unit tests of
+//! the static trial and the cohort's `static/`).
 
 pub mod blob;
 pub mod gait;
 pub mod sole;
+pub mod standing;
+#[cfg(test)]
+mod tests;
 
 pub use blob::blob_walk_apd;
 
@@ -65,6 +119,7 @@ use crate::recording::{
 
 pub use gait::{GaitParams, SubjectParams};
 pub use sole::{sole_pads, SolePad};
+pub use standing::{StandingParams, StaticOptions};
 
 /// Foot type of a synthetic subject.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -278,6 +333,12 @@ fn subject_seed(seed: u64) -> u64 {
     seed ^ 0x9E37_79B9_7F4A_7C15
 }
 
+fn static_seed(seed: u64) -> u64 {
+    // The static trial's own stream (another SplitMix64 constant), so that
+    // it draws nothing from the walking trials' streams.
+    seed ^ 0xD1B5_4A32_D192_ED03
+}
+
 fn trial_seed(cohort_seed: u64, index: usize) -> u64 {
     cohort_seed
         .wrapping_mul(1_000_003)
@@ -344,6 +405,10 @@ pub struct TrialTruth {
     pub artefacts: Vec<MarkerArtefact>,
     /// The files, relative to the trial directory.
     pub files: Vec<String>,
+    /// Static standing trials only ([`generate_static`]): the standing pose
+    /// and its sway. Absent from a walking trial's `truth.json`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub standing: Option<StandingParams>,
 }
 
 /// A generated trial in memory.
@@ -403,15 +468,136 @@ pub fn generate(opts: &SynthOptions) -> Result<SynthData, SynthError> {
     let mut rng = StdRng::seed_from_u64(opts.seed);
     let params = GaitParams::draw(&mut rng, subject)?;
     let pads = sole_pads(subject.foot);
-    let model = crate::model::try_builtin().map_err(|e| SynthError::Model(e.to_string()))?;
-    let model = match subject.side {
-        Side::R => model,
-        Side::L => model.mirrored(),
-    };
-    // The plate's z on the lab: the foot lies in the plate's middle band.
+    let model = side_model(subject.side)?;
     let mut motion = gait::Motion::new(&model, subject.side, &params, &pads)?;
     let duration = params.duration_s();
+    let r = render(opts, &opts.noise, &mut rng, &model, &mut motion, duration)?;
+    let truth = TrialTruth {
+        generator: format!("podokin {} synth", env!("CARGO_PKG_VERSION")),
+        options: opts.clone(),
+        stance_start_s: params.contact_s,
+        stance_end_s: params.toe_off_s(),
+        peak_force_n: r.peak_force_n,
+        body_weight_n: params.body_weight_n,
+        gait: params,
+        sole: pads,
+        artefacts: r.artefacts,
+        files: FILES.iter().map(|s| s.to_string()).collect(),
+        standing: None,
+    };
+    Ok(SynthData {
+        pressure: r.pressure,
+        markers: r.markers,
+        truth_q: r.truth_q,
+        clean_markers: r.clean_markers,
+        grf_times_s: r.grf_times_s,
+        grf: r.grf,
+        truth,
+    })
+}
 
+/// Generates a static standing trial in memory with the default
+/// [`StaticOptions`] (module docs, "The static standing trial").
+pub fn generate_static(opts: &SynthOptions) -> Result<SynthData, SynthError> {
+    generate_static_with(opts, &StaticOptions::default())
+}
+
+/// [`generate_static`] with given static options. The subject, sole,
+/// plate, rates and noise are `opts`'s, except the skin-artefact amplitude
+/// (`st.artefact_mm`, recorded in the truth's options); the randomness
+/// comes from its own stream of `opts.seed`.
+pub fn generate_static_with(
+    opts: &SynthOptions,
+    st: &StaticOptions,
+) -> Result<SynthData, SynthError> {
+    opts.validate()?;
+    st.validate()?;
+    let mut opts = opts.clone();
+    opts.noise.artefact_mm = st.artefact_mm;
+    let subject = &opts.subject;
+    let mut rng = StdRng::seed_from_u64(static_seed(opts.seed));
+    let [rows, cols] = opts.grid;
+    let extent = [rows as f64 * opts.pitch_m[0], cols as f64 * opts.pitch_m[1]];
+    let (params, standing) = standing::draw(&mut rng, subject, st, extent)?;
+    let pads = sole_pads(subject.foot);
+    let model = side_model(subject.side)?;
+    let mut motion = gait::Motion::new(&model, subject.side, &params, &pads)?;
+    let r = render(&opts, &opts.noise, &mut rng, &model, &mut motion, st.duration_s)?;
+    // The whole footprint on the plate, one free cell at every edge.
+    let inside = r
+        .loaded_cells
+        .is_some_and(|[r0, r1, c0, c1]| r0 >= 1 && c0 >= 1 && r1 + 2 <= rows && c1 + 2 <= cols);
+    if !inside {
+        return Err(SynthError::InvalidOption {
+            what: "grid".into(),
+            value: format!(
+                "{rows} x {cols} cells: the standing footprint (loaded rows, columns {:?}) does not fit one cell inside the edge",
+                r.loaded_cells
+            ),
+        });
+    }
+    let truth = TrialTruth {
+        generator: format!("podokin {} synth", env!("CARGO_PKG_VERSION")),
+        options: opts.clone(),
+        stance_start_s: 0.0,
+        stance_end_s: st.duration_s,
+        peak_force_n: r.peak_force_n,
+        body_weight_n: params.body_weight_n,
+        gait: params,
+        sole: pads,
+        artefacts: r.artefacts,
+        files: FILES.iter().map(|s| s.to_string()).collect(),
+        standing: Some(standing),
+    };
+    Ok(SynthData {
+        pressure: r.pressure,
+        markers: r.markers,
+        truth_q: r.truth_q,
+        clean_markers: r.clean_markers,
+        grf_times_s: r.grf_times_s,
+        grf: r.grf,
+        truth,
+    })
+}
+
+/// The built-in model of a side (left: mirrored).
+fn side_model(side: Side) -> Result<crate::model::Model, SynthError> {
+    let model = crate::model::try_builtin().map_err(|e| SynthError::Model(e.to_string()))?;
+    Ok(match side {
+        Side::R => model,
+        Side::L => model.mirrored(),
+    })
+}
+
+/// What [`render`] makes of a motion.
+struct Rendered {
+    markers: MarkerTrajectories,
+    clean_markers: MarkerTrajectories,
+    truth_q: Vec<[f64; 14]>,
+    artefacts: Vec<MarkerArtefact>,
+    pressure: PressureRecording,
+    /// Rows and columns of the noise-free loaded cells over every frame,
+    /// `[row_min, row_max, col_min, col_max]`; None when nothing is loaded.
+    loaded_cells: Option<[usize; 4]>,
+    grf_times_s: Vec<f64>,
+    grf: Vec<GrfSample>,
+    peak_force_n: f64,
+}
+
+/// The recordings of a motion over `[0, duration]` s, shared by walking and
+/// static trials: the truth and the markers at the marker frames (skin
+/// artefact and jitter of `noise`), the pressure frames (rasterised sole,
+/// sensor noise), the GRF. The random draws, in this order: the artefacts,
+/// the jitter, the pressure noise (the GRF draws nothing).
+fn render(
+    opts: &SynthOptions,
+    noise: &NoiseOptions,
+    rng: &mut StdRng,
+    model: &crate::model::Model,
+    motion: &mut gait::Motion<'_>,
+    duration: f64,
+) -> Result<Rendered, SynthError> {
+    let subject = &opts.subject;
     // Markers and the truth at the marker frames.
     let n_markers = model.markers().len();
     let names: Vec<String> = model.markers().iter().map(|m| m.name.clone()).collect();
@@ -430,7 +616,6 @@ pub fn generate(opts: &SynthOptions) -> Result<SynthData, SynthError> {
     }
     // Skin artefact (smooth, per marker) and jitter.
     let n01 = |rng: &mut StdRng| -> f64 { rng.sample(StandardNormal) };
-    let noise = &opts.noise;
     let mut artefacts = Vec::with_capacity(n_markers);
     for name in &names {
         let amp = 1e-3
@@ -477,7 +662,7 @@ pub fn generate(opts: &SynthOptions) -> Result<SynthData, SynthError> {
                 continue;
             };
             let a = art.at(t);
-            let j = [n01(&mut rng), n01(&mut rng), n01(&mut rng)];
+            let j = [n01(rng), n01(rng), n01(rng)];
             noisy.push(Some([
                 p[0] + a[0] + jitter * j[0],
                 p[1] + a[1] + jitter * j[1],
@@ -516,16 +701,22 @@ pub fn generate(opts: &SynthOptions) -> Result<SynthData, SynthError> {
         .collect();
     let mut frames = vec![0.0; pframes * rows * cols];
     let mut clean_frame = vec![0.0; rows * cols];
+    let mut loaded_cells: Option<[usize; 4]> = None;
     for (k, &tp) in ptimes.iter().enumerate() {
         motion.state_at(tp + opts.pressure_start_s)?;
         rasterise(motion.placed(), &grid, &mut clean_frame);
+        for (i, _) in clean_frame.iter().enumerate().filter(|(_, &p)| p > 0.0) {
+            let (r, c) = (i / cols, i % cols);
+            let b = loaded_cells.get_or_insert([r, r, c, c]);
+            *b = [b[0].min(r), b[1].max(r), b[2].min(c), b[3].max(c)];
+        }
         let out = frames
             .get_mut(k * rows * cols..(k + 1) * rows * cols)
             .unwrap_or(&mut []);
         for (o, &p) in out.iter_mut().zip(&clean_frame) {
             let v = if p > 0.0 {
-                p * (1.0 + noise.pressure_relative * n01(&mut rng))
-                    + noise.pressure_additive_pa * n01(&mut rng)
+                p * (1.0 + noise.pressure_relative * n01(rng))
+                    + noise.pressure_additive_pa * n01(rng)
             } else {
                 0.0
             };
@@ -561,27 +752,16 @@ pub fn generate(opts: &SynthOptions) -> Result<SynthData, SynthError> {
             cop_xz: st.cop_xz,
         });
     }
-
-    let truth = TrialTruth {
-        generator: format!("podokin {} synth", env!("CARGO_PKG_VERSION")),
-        options: opts.clone(),
-        stance_start_s: params.contact_s,
-        stance_end_s: params.toe_off_s(),
-        peak_force_n,
-        body_weight_n: params.body_weight_n,
-        gait: params,
-        sole: pads,
-        artefacts,
-        files: FILES.iter().map(|s| s.to_string()).collect(),
-    };
-    Ok(SynthData {
-        pressure,
+    Ok(Rendered {
         markers,
-        truth_q,
         clean_markers,
+        truth_q,
+        artefacts,
+        pressure,
+        loaded_cells,
         grf_times_s: gtimes,
         grf,
-        truth,
+        peak_force_n,
     })
 }
 
@@ -630,6 +810,17 @@ pub fn metadata_json(opts: &SynthOptions) -> serde_json::Value {
         "plate_pose": {"origin": [0.0, 0.0, 0.0], "row_axis": [1.0, 0.0, 0.0], "col_axis": [0.0, 0.0, 1.0]},
         "pressure_start_s": opts.pressure_start_s,
     })
+}
+
+/// The `metadata.json` of a static trial: [`metadata_json`] with
+/// `"kind": "static"` and `"marker_set": "mo"` (CONVENTIONS.md "Upload metadata").
+pub fn static_metadata_json(opts: &SynthOptions) -> serde_json::Value {
+    let mut m = metadata_json(opts);
+    if let Some(o) = m.as_object_mut() {
+        o.insert("kind".into(), "static".into());
+        o.insert("marker_set".into(), "mo".into());
+    }
+    m
 }
 
 /// The true motion as an OpenSim table (degrees for rotations, metres for translations).
@@ -691,6 +882,31 @@ pub fn grf_mot(data: &SynthData) -> MotTable {
 /// Writes one trial into `dir` (created if needed): the files of the module docs.
 pub fn write_trial(dir: &Path, opts: &SynthOptions) -> Result<SynthTrial, SynthError> {
     let data = generate(opts)?;
+    write_data(dir, &data, &metadata_json(opts))
+}
+
+/// Writes a static standing trial into `dir` (created if needed): the same
+/// files as [`write_trial`] ([`FILES`]), `metadata.json` from
+/// [`static_metadata_json`] (`"kind": "static"`, `"marker_set": "mo"`).
+pub fn write_static_trial(dir: &Path, opts: &SynthOptions) -> Result<SynthTrial, SynthError> {
+    write_static_trial_with(dir, opts, &StaticOptions::default())
+}
+
+/// [`write_static_trial`] with given static options.
+pub fn write_static_trial_with(
+    dir: &Path,
+    opts: &SynthOptions,
+    st: &StaticOptions,
+) -> Result<SynthTrial, SynthError> {
+    let data = generate_static_with(opts, st)?;
+    write_data(dir, &data, &static_metadata_json(opts))
+}
+
+fn write_data(
+    dir: &Path,
+    data: &SynthData,
+    metadata: &serde_json::Value,
+) -> Result<SynthTrial, SynthError> {
     std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
     let mut files = Vec::with_capacity(FILES.len());
     let mut put = |name: &str, bytes: &[u8]| -> Result<(), SynthError> {
@@ -706,12 +922,12 @@ pub fn write_trial(dir: &Path, opts: &SynthOptions) -> Result<SynthTrial, SynthE
     write_trc(&data.markers, TrcUnits::Mm, &mut buf);
     put("markers.trc", &buf)?;
     buf.clear();
-    write_mot(&grf_mot(&data), &mut buf);
+    write_mot(&grf_mot(data), &mut buf);
     put("grf.mot", &buf)?;
     buf.clear();
-    write_mot(&truth_mot(&data), &mut buf);
+    write_mot(&truth_mot(data), &mut buf);
     put("truth.mot", &buf)?;
-    let meta = serde_json::to_vec_pretty(&metadata_json(opts)).unwrap_or_default();
+    let meta = serde_json::to_vec_pretty(metadata).unwrap_or_default();
     put("metadata.json", &meta)?;
     let truth = serde_json::to_vec_pretty(&data.truth).map_err(|e| SynthError::Io {
         path: dir.join("truth.json"),
@@ -721,7 +937,7 @@ pub fn write_trial(dir: &Path, opts: &SynthOptions) -> Result<SynthTrial, SynthE
     Ok(SynthTrial {
         dir: dir.to_path_buf(),
         files,
-        truth: data.truth,
+        truth: data.truth.clone(),
     })
 }
 
@@ -747,6 +963,38 @@ pub fn write_cohort_at(
     foot: Option<FootType>,
     marker_rate_hz: Option<f64>,
 ) -> Result<Vec<SynthTrial>, SynthError> {
+    Ok(write_cohort_with(dir, seed, n_trials, side, foot, marker_rate_hz, false)?.trials)
+}
+
+/// What [`write_cohort_with`] wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SynthCohort {
+    /// The walking trials, `dir/trial_000`, `dir/trial_001`, ...
+    pub trials: Vec<SynthTrial>,
+    /// The static standing trial, `dir/static`, when asked for.
+    pub static_trial: Option<SynthTrial>,
+}
+
+/// [`write_cohort_at`], and with `with_static` the subject's static standing
+/// trial too ([`write_static_trial`], seed `seed`, the same marker rate):
+///
+/// ```text
+/// dir/static/      pressure.apd markers.trc grf.mot truth.mot metadata.json truth.json
+/// dir/trial_000/   the same files (walking)
+/// dir/trial_001/   ...
+/// ```
+///
+/// The walking trials are byte for byte those written without `with_static`
+/// (the static trial draws from its own stream).
+pub fn write_cohort_with(
+    dir: &Path,
+    seed: u64,
+    n_trials: usize,
+    side: Option<Side>,
+    foot: Option<FootType>,
+    marker_rate_hz: Option<f64>,
+    with_static: bool,
+) -> Result<SynthCohort, SynthError> {
     if n_trials == 0 || n_trials > 10_000 {
         return Err(SynthError::InvalidOption {
             what: "trials".into(),
@@ -755,16 +1003,31 @@ pub fn write_cohort_at(
     }
     let mut rng = StdRng::seed_from_u64(subject_seed(seed));
     let subject = draw_subject(&mut rng, side, foot);
-    let mut out = Vec::with_capacity(n_trials);
-    for i in 0..n_trials {
-        let mut opts = SynthOptions::with_subject(trial_seed(seed, i), subject.clone());
+    let with_rate = |mut opts: SynthOptions| {
         if let Some(r) = marker_rate_hz {
             opts.marker_rate_hz = r;
         }
-        out.push(write_trial(&dir.join(format!("trial_{i:03}")), &opts)?);
+        opts
+    };
+    let mut trials = Vec::with_capacity(n_trials);
+    for i in 0..n_trials {
+        let opts = with_rate(SynthOptions::with_subject(trial_seed(seed, i), subject.clone()));
+        trials.push(write_trial(&dir.join(format!("trial_{i:03}")), &opts)?);
     }
-    Ok(out)
+    let static_trial = if with_static {
+        let opts = with_rate(SynthOptions::with_subject(seed, subject));
+        Some(write_static_trial(&dir.join(STATIC_DIR), &opts)?)
+    } else {
+        None
+    };
+    Ok(SynthCohort {
+        trials,
+        static_trial,
+    })
 }
+
+/// The static trial's directory inside a cohort directory.
+pub const STATIC_DIR: &str = "static";
 
 /// The CLI's `podokin synth --out DIR --seed N [--trials K] [--side L|R]
 /// [--foot normal|flat]`: one trial straight into `out` when `trials <= 1`,
@@ -791,14 +1054,43 @@ pub fn run_cli_at(
     foot: Option<FootType>,
     marker_rate_hz: Option<f64>,
 ) -> Result<String, SynthError> {
-    let written = if trials <= 1 {
+    run_cli_with(out, seed, trials, side, foot, marker_rate_hz, false)
+}
+
+/// [`run_cli_at`] with `--static`: the subject's static standing trial
+/// too, always in the cohort layout of [`write_cohort_with`]:
+///
+/// - `--trials 1 --static`: `out/static/` and `out/trial_000/`, the latter
+///   byte for byte what `--trials 1` without `--static` writes straight into
+///   `out` (seed N's single trial);
+/// - `--trials K --static` (K >= 2): `out/static/` and `out/trial_000/` ..
+///   `out/trial_{K-1}/`, the walking trials as without `--static`.
+///
+/// The static trial is the same bytes in both cases (same subject, seed N).
+pub fn run_cli_with(
+    out: &Path,
+    seed: u64,
+    trials: usize,
+    side: Option<Side>,
+    foot: Option<FootType>,
+    marker_rate_hz: Option<f64>,
+    with_static: bool,
+) -> Result<String, SynthError> {
+    let (written, static_trial) = if trials <= 1 {
         let mut opts = SynthOptions::from_seed(seed, side, foot);
         if let Some(r) = marker_rate_hz {
             opts.marker_rate_hz = r;
         }
-        vec![write_trial(out, &opts)?]
+        if with_static {
+            let walking = write_trial(&out.join("trial_000"), &opts)?;
+            let st = write_static_trial(&out.join(STATIC_DIR), &opts)?;
+            (vec![walking], Some(st))
+        } else {
+            (vec![write_trial(out, &opts)?], None)
+        }
     } else {
-        write_cohort_at(out, seed, trials, side, foot, marker_rate_hz)?
+        let c = write_cohort_with(out, seed, trials, side, foot, marker_rate_hz, with_static)?;
+        (c.trials, c.static_trial)
     };
     let mut s = String::new();
     for t in &written {
@@ -813,6 +1105,20 @@ pub fn run_cli_at(
             tr.stance_end_s,
             tr.peak_force_n,
             tr.peak_force_n / tr.body_weight_n.max(f64::MIN_POSITIVE),
+        ));
+    }
+    if let Some(t) = &static_trial {
+        let tr = &t.truth;
+        let load = tr.standing.as_ref().map_or(0.0, |st| st.load_bw);
+        s.push_str(&format!(
+            "{}: static standing, side {:?}, {:?} foot, body mass {:.1} kg, {:.2} s, load {:.2} BW (peak {:.0} N)\n",
+            t.dir.display(),
+            tr.options.subject.side,
+            tr.options.subject.foot,
+            tr.options.subject.body_mass_kg,
+            tr.stance_end_s - tr.stance_start_s,
+            load,
+            tr.peak_force_n,
         ));
     }
     Ok(s)

@@ -258,9 +258,9 @@ class FootModel:
                  "tmt_ray1": "forefoot", "tmt_ray5": "forefoot",
                  "mtp_flexion": "toes", "mtp_abduction": "toes"}
         # anatomical direction as a rotation vector in the (lab-parallel)
-        # parent frame: +z is toes up (dorsiflexion); for a right foot +x
-        # lifts the lateral border... no: +x turns the sole to face medially
-        # (inversion), +y turns the toes medially (adduction).
+        # parent frame, right foot: +z is toes up (dorsiflexion), +x turns
+        # the sole to face medially (inversion), +y turns the toes medially
+        # (adduction).
         want = {"ankle_angle": np.array([0, 0, -1.0]),       # plantarflexion
                 "subtalar_angle": np.array([-1.0, 0, 0]),    # eversion
                 "midtarsal_ap": np.array([-1.0, 0, 0]),      # eversion
@@ -348,7 +348,6 @@ def draw_subject(sid, fm):
     s["plate_heel_x_m"] = float(rng.uniform(0.07, 0.11))
     s["plate_heel_z_m"] = float(rng.uniform(0.12, 0.17))
     s["sole"] = draw_sole(rng, s, fm)
-    s["rng_state_after_draw"] = None
     return s, rng
 
 
@@ -714,10 +713,6 @@ def draw_trial_var(rng):
                 "warp": rng.normal(0, 0.02)} for n in FOOT}
 
 
-class Trial:
-    pass
-
-
 def pose_RG(T0, pitch, roll, toe_out):
     """Whole-model rotation that gives the calcaneus the global orientation
     Ry(-toe_out) Rz(pitch) Rx(roll) relative to its neutral (right foot:
@@ -726,7 +721,7 @@ def pose_RG(T0, pitch, roll, toe_out):
     return Rcal @ T0["calcaneus"][0].T
 
 
-def simulate(fm, subject, contact, kind, rng, walk_index=0):
+def simulate(fm, subject, contact, kind, rng):
     """One trial: returns dict with pressure frames, marker frames, truth q."""
     bw = subject["body_mass_kg"] * G
     signs = subject["_signs"]
@@ -999,10 +994,6 @@ def simulate(fm, subject, contact, kind, rng, walk_index=0):
 
 
 # ------------------------------------------------------------------ writers
-def fmt(v):
-    return repr(float(v))
-
-
 def write_apd(path, ncm2, dt_s, side):
     """footscan 'CadCam' APD with frames, the layout podokin's reader
     documents (src/formats/apd.rs) and `podokin synth` writes: CRLF lines,
@@ -1311,7 +1302,7 @@ def main(argv=None):
             res = mirror_result(res)
         write_trial(fm, subject, os.path.join(sdir, "static"), "static", res, args)
         for k in range(1, args.trials + 1):
-            res = simulate(fm, subject, contact, "walk", rng, k)
+            res = simulate(fm, subject, contact, "walk", rng)
             if args.side == "L":
                 res = mirror_result(res)
             tdir = os.path.join(sdir, f"walk_{k:02d}")

@@ -84,6 +84,29 @@ pub enum StanceSelector {
     Window([f64; 2]),
 }
 
+/// What a trial is for (CONVENTIONS.md "Upload metadata", `kind`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrialKind {
+    /// One stance of walking: estimated (the default).
+    #[default]
+    Walking,
+    /// The patient standing still on the plate with every marker of the
+    /// full set: calibrates the patient's sole
+    /// ([`crate::estimator::calibrate_sole`]).
+    Static,
+}
+
+impl TrialKind {
+    /// The metadata spelling.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TrialKind::Walking => "walking",
+            TrialKind::Static => "static",
+        }
+    }
+}
+
 /// Validated upload metadata.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrialMetadata {
@@ -103,6 +126,10 @@ pub struct TrialMetadata {
     pub units: BTreeMap<String, String>,
     /// Stance choice; None = the first complete stance.
     pub stance: Option<StanceSelector>,
+    /// Walking (estimated) or static (calibrates the patient's sole);
+    /// metadata stored before this field existed are walking trials.
+    #[serde(default)]
+    pub kind: TrialKind,
 }
 
 /// A metadata field that is wrong: which, and why.
@@ -119,8 +146,8 @@ fn field_err(field: &str, message: impl Into<String>) -> FieldError {
     FieldError { field: field.to_string(), message: message.into() }
 }
 
-const KNOWN_FIELDS: [&str; 8] =
-    ["side", "condition", "marker_set", "marker_map", "plate_pose", "pressure_start_s", "units", "stance"];
+const KNOWN_FIELDS: [&str; 9] =
+    ["side", "condition", "marker_set", "marker_map", "plate_pose", "pressure_start_s", "units", "stance", "kind"];
 
 /// Units a file may be declared in, per part.
 pub const PRESSURE_UNITS: [&str; 5] = ["N/cm2", "kPa", "MPa", "Pa", "N/mm2"];
@@ -146,7 +173,15 @@ pub fn parse_metadata(text: &[u8]) -> Result<TrialMetadata, FieldError> {
         Some(Value::String(s)) if !s.trim().is_empty() && s.len() <= 100 => s.trim().to_string(),
         Some(_) => return Err(field_err("condition", "expected a non-empty label of at most 100 characters")),
     };
+    let kind = match obj.get("kind") {
+        None => TrialKind::Walking,
+        Some(Value::String(s)) if s == "walking" => TrialKind::Walking,
+        Some(Value::String(s)) if s == "static" => TrialKind::Static,
+        Some(_) => return Err(field_err("kind", "expected \"walking\" or \"static\"")),
+    };
     let marker_set = match obj.get("marker_set") {
+        // a static trial calibrates from every marker of the full set
+        None if kind == TrialKind::Static => MarkerSetName::Mo,
         None => MarkerSetName::Pige,
         Some(Value::String(s)) => MarkerSetName::parse(s)
             .ok_or_else(|| field_err("marker_set", "expected one of mo, amp, pig, pige, 2m, 1m, none"))?,
@@ -216,7 +251,10 @@ pub fn parse_metadata(text: &[u8]) -> Result<TrialMetadata, FieldError> {
         }
         Some(_) => return Err(field_err("stance", "expected a stance index (0, 1, ...) or [t0, t1]")),
     };
-    Ok(TrialMetadata { side, condition, marker_set, marker_map, plate_pose, pressure_start_s, units, stance })
+    if kind == TrialKind::Static && marker_set == MarkerSetName::None {
+        return Err(field_err("marker_set", "a static trial calibrates from its markers: expected mo (the default), amp or pige, not none"));
+    }
+    Ok(TrialMetadata { side, condition, marker_set, marker_map, plate_pose, pressure_start_s, units, stance, kind })
 }
 
 /// Parse and check a plate pose (`--plate-pose FILE.json` or the metadata field).

@@ -5,6 +5,7 @@
 //! A clinic sees only its own rows: every lookup is scoped by the caller's
 //! clinic, and anything else is a 404 (not 403, which would confirm it exists).
 
+mod calibration;
 mod cohort;
 mod handlers;
 mod openapi;
@@ -110,6 +111,7 @@ pub fn router(state: AppState) -> Router {
         .route("/healthz", get(handlers::healthz))
         .route("/readyz", get(handlers::readyz))
         .route("/metrics", get(handlers::metrics))
+        .merge(calibration::router())
         .layer(DefaultBodyLimit::max(json_limit));
     let mut app = Router::new()
         .merge(upload)

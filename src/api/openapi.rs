@@ -2,6 +2,7 @@
 //! offline Swagger UI at `/docs`; committed as `openapi/openapi.json`
 //! (a test fails when the committed copy is stale).
 
+use super::calibration;
 use super::cohort;
 use super::handlers;
 use super::predictions;
@@ -15,7 +16,8 @@ use utoipa::{Modify, OpenApi};
 #[openapi(
     info(title = "podokin", description = "Plantar pressure + four markers to multi-segment foot kinematics and insole predictions. \
 Errors are application/problem+json with a stable `code`; job error codes: pressure.parse, pressure.analysis, markers.missing, \
-markers.units, plate_pose.inconsistent, estimate.diverged, estimate.in_shoe, predict.no_kinematics, predict.kinematics_incomplete, predict.reference_failed, predict.integration_failed, predict.simulation_failed, recommend.invalid, recommend.no_usable_trials, patient.gone, store.unavailable, worker.lost, internal.panic."),
+markers.units, plate_pose.inconsistent, estimate.diverged, estimate.in_shoe, predict.no_kinematics, predict.kinematics_incomplete, predict.reference_failed, predict.integration_failed, predict.simulation_failed, recommend.invalid, recommend.no_usable_trials, patient.gone, store.unavailable, worker.lost, internal.panic, \
+calibration.foot_off_plate, calibration.no_load, calibration.not_still, calibration.mismatch, calibration.not_static, calibration.unreadable, estimate.static_trial."),
     paths(
         handlers::create_patient, handlers::list_patients, handlers::get_patient, handlers::delete_patient,
         upload::create_trial, handlers::list_trials, handlers::get_trial, handlers::get_pressure_analysis,
@@ -23,6 +25,7 @@ markers.units, plate_pose.inconsistent, estimate.diverged, estimate.in_shoe, pre
         handlers::revoke_key, handlers::list_audit, cohort::compare,
         predictions::create_prediction, predictions::get_trial_predictions, predictions::get_patient_predictions,
         recommendation::create_recommendation, recommendation::get_recommendation, handlers::healthz, handlers::readyz, handlers::metrics,
+        calibration::get_calibration, calibration::re_estimate,
     ),
     components(schemas(super::Problem, crate::store::KeyRow, crate::store::AuditRow, predictions::PredictionIn, predictions::InsoleIn,
         recommendation::RecommendationIn, recommendation::RecommendOptionsIn)),

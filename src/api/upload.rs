@@ -111,6 +111,13 @@ pub async fn create_trial(
     })?;
     let pressure = take("pressure").ok_or_else(|| ApiError::part("upload.missing_part", "pressure", "The `pressure` part is required."))?;
     let markers = take("markers");
+    if metadata.kind == crate::trial::TrialKind::Static && markers.is_none() {
+        return Err(ApiError::part(
+            "upload.missing_part",
+            "markers",
+            "A static trial calibrates the patient's sole from its markers: the `markers` part (every marker of the set) is required.",
+        ));
+    }
     let grf = take("grf");
     let meta = metadata.clone();
     let checked = tokio::task::spawn_blocking(move || check_files(&meta, pressure, markers, grf))

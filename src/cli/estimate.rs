@@ -1,12 +1,16 @@
-//! `podokin estimate`: the files of one trial read, the pipeline
-//! ([`crate::estimator::estimate_trial`]) run, its results written.
+//! `podokin estimate` and `podokin calibrate`: the files of one trial read,
+//! the pipeline ([`crate::estimator::estimate_trial`],
+//! [`crate::estimator::calibrate_sole`]) run, its results written.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use clap::Args;
 
-use crate::estimator::{estimate_trial, EstimateOptions, EstimateTrialError, MarkerSet, TrialInput};
+use crate::estimator::{
+    calibrate_sole, estimate_trial, CalibrateOptions, Calibration, EstimateOptions,
+    EstimateTrialError, MarkerSet, TrialInput,
+};
 use crate::recording::{ForceRecording, MarkerTrajectories, PressureRecording};
 use crate::trial::{MarkerSetName, TrialMetadata};
 
@@ -34,7 +38,45 @@ pub struct EstimateArgs {
     /// `L` or `R` (default: the pressure file's).
     #[arg(long)]
     pub side: Option<String>,
+    /// The patient's calibrated sole (`sole.json` of `podokin calibrate`);
+    /// without it the sole is fitted to this trial alone.
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
     /// Output directory: kinematics.mot and summary.json.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `calibrate` flags.
+#[derive(Debug, Clone, Args)]
+pub struct CalibrateArgs {
+    /// The static trial's pressure file (any accepted format).
+    #[arg(long)]
+    pub pressure: PathBuf,
+    /// Its markers (TRC or C3D), every marker of the set.
+    #[arg(long)]
+    pub markers: PathBuf,
+    /// mo | amp | pige ... (default mo: every marker of the full set).
+    #[arg(long, default_value = "mo")]
+    pub marker_set: String,
+    /// `builtin` or an OpenSim `.osim` file.
+    #[arg(long)]
+    pub model: Option<String>,
+    /// Plate pose JSON `{origin, row_axis, col_axis}` (default: CONVENTIONS.md).
+    #[arg(long)]
+    pub plate_pose: Option<PathBuf>,
+    /// `L` or `R` (default: the pressure file's).
+    #[arg(long)]
+    pub side: Option<String>,
+    /// The patient's body mass, kg (checks the load: about half the weight
+    /// on the plate foot).
+    #[arg(long)]
+    pub body_mass: Option<f64>,
+    /// The trial is a walking trial with the full marker set (the thesis'
+    /// placement frame), not a static one.
+    #[arg(long)]
+    pub walking: bool,
+    /// Output directory: sole.json and summary.json.
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -117,6 +159,7 @@ impl TrialFiles {
             pressure_start_s: 0.0,
             units: BTreeMap::new(),
             stance: None,
+            kind: crate::trial::TrialKind::Walking,
         };
         Ok(TrialFiles {
             pressure: prec,
@@ -164,9 +207,14 @@ pub fn run_estimate(a: EstimateArgs) -> Result<(), String> {
         a.side.as_deref(),
         MarkerSetName::Pige,
     )?;
+    let calibration = match &a.calibration {
+        Some(p) => Some(Calibration::from_json(&read(p)?).map_err(|e| parse_err(p, e))?),
+        None => None,
+    };
     let opts = EstimateOptions {
         model: files.model.clone(),
         marker_set: Some(set),
+        calibration,
         ..EstimateOptions::default()
     };
     let k = estimate_trial(&files.input(), &opts, &mut |_| true).map_err(estimate_err)?;
@@ -180,14 +228,59 @@ pub fn run_estimate(a: EstimateArgs) -> Result<(), String> {
         write(&a.out, "model.osim", xml.as_bytes())?;
     }
     println!(
-        "estimated {} frames of stance ({:.3}-{:.3} s) with marker set {}; {} did not converge; wrote {} and {}",
+        "estimated {} frames of stance ({:.3}-{:.3} s) with marker set {}{}; {} did not converge; wrote {} and {}",
         k.frames.len(),
         k.stance.t0_s,
         k.stance.t1_s,
         k.marker_set.name(),
+        if k.calibration.is_some() { ", calibrated" } else { ", uncalibrated" },
         k.non_converged_frames.len(),
         a.out.join("kinematics.mot").display(),
         a.out.join("summary.json").display()
     );
+    Ok(())
+}
+
+/// `podokin calibrate`: the patient's sole from a static trial
+/// ([`crate::estimator::calibrate_sole`]), written as `out/sole.json` (the
+/// versioned [`Calibration`]) and `out/summary.json` (its summary: pose,
+/// fit residuals, warnings).
+pub fn run_calibrate(a: CalibrateArgs) -> Result<(), String> {
+    let set = marker_set(Some(&a.marker_set))?;
+    let files = TrialFiles::read(
+        &a.pressure,
+        &a.markers,
+        None,
+        a.model.as_deref(),
+        a.plate_pose.as_deref(),
+        a.side.as_deref(),
+        MarkerSetName::Mo,
+    )?;
+    let opts = CalibrateOptions {
+        estimate: EstimateOptions {
+            model: files.model.clone(),
+            marker_set: Some(set),
+            ..EstimateOptions::default()
+        },
+        body_mass_kg: a.body_mass,
+        from_walking: a.walking,
+        ..CalibrateOptions::default()
+    };
+    let cal = calibrate_sole(&files.input(), &opts).map_err(estimate_err)?;
+    let sole = serde_json::to_vec_pretty(&cal).map_err(|e| e.to_string())?;
+    write(&a.out, "sole.json", &sole)?;
+    let summary = serde_json::to_vec_pretty(&cal.summary).map_err(|e| e.to_string())?;
+    write(&a.out, "summary.json", &summary)?;
+    println!(
+        "calibrated {} ellipsoids from {} frames (marker RMS {:.1} mm, mean force {:.0} N); wrote {}",
+        cal.contact.ellipsoids.len(),
+        cal.summary.fit_frames,
+        cal.summary.marker_rms_m * 1e3,
+        cal.summary.mean_force_n,
+        a.out.join("sole.json").display()
+    );
+    for w in &cal.summary.warnings {
+        println!("warning: {w}");
+    }
     Ok(())
 }

@@ -7,7 +7,8 @@ use clap::{Args, Parser, Subcommand};
 use std::time::Duration;
 
 mod estimate;
-pub use estimate::EstimateArgs;
+pub mod family;
+pub use estimate::{CalibrateArgs, EstimateArgs};
 
 /// podokin: plantar pressure + four markers to foot kinematics and insole predictions.
 #[derive(Debug, Parser)]
@@ -46,6 +47,8 @@ pub enum Command {
     Synth(SynthArgs),
     /// Estimate the 14 coordinates over a trial's stance from pressure and markers.
     Estimate(EstimateArgs),
+    /// Calibrate a patient's sole from a static standing trial (pressure + every marker).
+    Calibrate(CalibrateArgs),
     /// Predict insole effects: barefoot plus each (k_B, k_T) as forward simulations over stance.
     Predict(PredictArgs),
     /// Joint moments (Nm/kg) of a trial directory (pressure.apd, grf.mot, kinematics.mot or truth.mot).
@@ -113,6 +116,11 @@ pub struct SynthArgs {
     /// Marker rate, Hz (default 200; fewer frames, a quicker estimate).
     #[arg(long)]
     pub marker_rate_hz: Option<f64>,
+    /// Also write the subject's static standing trial (patient calibration):
+    /// `out/static/` beside `out/trial_000/`, ... (with `--trials 1` too:
+    /// then `out/trial_000/` holds the trial written into `out` without it).
+    #[arg(long = "static")]
+    pub with_static: bool,
 }
 
 fn run_synth(args: SynthArgs) -> Result<(), String> {
@@ -126,7 +134,7 @@ fn run_synth(args: SynthArgs) -> Result<(), String> {
     if args.trials == 0 || args.trials > 10_000 {
         return Err("--trials: expected 1 to 10000".into());
     }
-    let summary = crate::synth::run_cli_at(&args.out, args.seed, args.trials, side, foot, args.marker_rate_hz).map_err(|e| e.to_string())?;
+    let summary = crate::synth::run_cli_with(&args.out, args.seed, args.trials, side, foot, args.marker_rate_hz, args.with_static).map_err(|e| e.to_string())?;
     print!("{summary}");
     Ok(())
 }
@@ -209,6 +217,9 @@ pub enum BenchWhich {
         #[arg(long, default_value_t = 120)]
         frames: usize,
     },
+    /// The accuracy table of a family of trial directories (static + walking trials per
+    /// subject), calibrated and uncalibrated, with OpenSim IK on all markers (`ik_all.mot`).
+    Family(family::FamilyArgs),
 }
 
 /// The reference python (OpenSim): `PODOKIN_PYTHON`, else tests/python/ensure_venv.sh's.
@@ -222,8 +233,12 @@ fn reference_python() -> Option<std::path::PathBuf> {
 }
 
 fn run_bench(which: BenchWhich) -> Result<(), String> {
+    if let BenchWhich::Family(a) = which {
+        return family::run_family(a);
+    }
     let python = reference_python();
     match which {
+        BenchWhich::Family(_) => {}
         BenchWhich::Accuracy { trials, seed } => {
             let report = crate::estimator::accuracy::accuracy_table_with_progress(trials, seed, python.as_deref(), &mut |line| eprintln!("{line}"));
             println!("{report}");
@@ -502,6 +517,7 @@ pub async fn run(cli: Cli) -> Result<(), String> {
         Command::Lmm(args) => run_lmm(args),
         Command::Synth(args) => run_synth(args),
         Command::Estimate(args) => estimate::run_estimate(args),
+        Command::Calibrate(args) => estimate::run_calibrate(args),
         Command::Moments(args) => run_moments(args),
         Command::Predict(args) => run_predict(args),
         Command::Bench { which } => run_bench(which),

@@ -87,7 +87,8 @@ pub use placement::{
 };
 pub use plate::{ContactPlate, PlatePose};
 pub use refine::{
-    refine_contact, refine_contact_on_plane, RefineFrame, RefineOptions, RefineReport, SolePlane,
+    refine_contact, refine_contact_on_plane, refine_contact_with_priors, ParameterPrior,
+    RefineFrame, RefineOptions, RefineReport, SolePlane,
 };
 pub use stiffness::{
     fit_stiffnesses, fit_stiffnesses_ridge, StiffnessFit, StiffnessFrame,

@@ -553,7 +553,82 @@ pub fn refine_contact_on_plane(
     options: &RefineOptions,
     plane: Option<&SolePlane<'_>>,
 ) -> Result<RefineReport, ContactError> {
+    refine_contact_with_priors(model, plate, frames, ground_height_m, options, plane, None)
+}
+
+/// A Gaussian prior on each ellipsoid's parameters (a calibrated sole's,
+/// [`crate::estimator::pipeline::calibrate`]): per ellipsoid, its centre in
+/// the body (m), its ln semi-axes and its ln stiffness, each with a
+/// standard deviation. Residual per parameter i: (theta_i - mean_i) / sd_i,
+/// so its Jacobian row is 1 / sd_i at i (exact). A non-finite or
+/// non-positive sd leaves that parameter free.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParameterPrior {
+    /// Per ellipsoid: centre x, y, z in the body (m), ln semi-axes (3), ln k.
+    pub mean: Vec<[f64; 7]>,
+    /// Their standard deviations (m for the centre, ln units for the rest).
+    pub sd: Vec<[f64; 7]>,
+}
+
+impl ParameterPrior {
+    /// The prior centred on `model`'s parameters with the same
+    /// `sd` per ellipsoid.
+    pub fn around(model: &ContactModel, sd: Vec<[f64; 7]>) -> ParameterPrior {
+        let t = params(model);
+        let mean = (0..model.ellipsoids.len())
+            .map(|e| std::array::from_fn(|k| t[PER * e + k]))
+            .collect();
+        ParameterPrior { mean, sd }
+    }
+
+    /// Its cost, 0.5 sum r^2, at `theta`.
+    fn cost(&self, theta: &DVector<f64>) -> f64 {
+        let mut c = 0.0;
+        for (e, (m, s)) in self.mean.iter().zip(&self.sd).enumerate() {
+            for k in 0..PER {
+                if s[k].is_finite() && s[k] > 0.0 {
+                    c += 0.5 * ((theta[PER * e + k] - m[k]) / s[k]).powi(2);
+                }
+            }
+        }
+        c
+    }
+
+    /// Adds its rows to the normal equations at `theta` (diagonal: one
+    /// parameter a row).
+    fn add(&self, theta: &DVector<f64>, jtj: &mut DMatrix<f64>, jtr: &mut DVector<f64>) {
+        for (e, (m, s)) in self.mean.iter().zip(&self.sd).enumerate() {
+            for k in 0..PER {
+                if s[k].is_finite() && s[k] > 0.0 {
+                    let i = PER * e + k;
+                    let w = 1.0 / (s[k] * s[k]);
+                    jtj[(i, i)] += w;
+                    jtr[i] += w * (theta[i] - m[k]);
+                }
+            }
+        }
+    }
+}
+
+/// [`refine_contact_on_plane`] with a [`ParameterPrior`] too (its length
+/// must match the model's ellipsoids).
+pub fn refine_contact_with_priors(
+    model: &mut ContactModel,
+    plate: &ContactPlate,
+    frames: &[RefineFrame<'_>],
+    ground_height_m: f64,
+    options: &RefineOptions,
+    plane: Option<&SolePlane<'_>>,
+    prior: Option<&ParameterPrior>,
+) -> Result<RefineReport, ContactError> {
     model.validate()?;
+    if let Some(p) = prior {
+        if p.mean.len() != model.ellipsoids.len() || p.sd.len() != model.ellipsoids.len() {
+            return Err(ContactError::NonFinite {
+                what: "parameter prior (one entry per ellipsoid expected)",
+            });
+        }
+    }
     if let Some(p) = plane {
         if !(p.sd_m.is_finite() && p.sd_m > 0.0) {
             return Err(ContactError::NonFinite {
@@ -615,7 +690,8 @@ pub fn refine_contact_on_plane(
         plane_terms(&trial, p, &mut plane_buffers, &mut r_plane, None)?;
     }
     let plane_cost = |r: &[f64]| 0.5 * r.iter().map(|v| v * v).sum::<f64>();
-    let mut cost = 0.5 * r.norm_squared() + plane_cost(&r_plane);
+    let prior_cost = |theta: &DVector<f64>| prior.map_or(0.0, |p| p.cost(theta));
+    let mut cost = 0.5 * r.norm_squared() + plane_cost(&r_plane) + prior_cost(&theta);
     let initial_cost = cost;
     let mut jacobian = Jacobian::new(model, plate, &active, frames.len(), bodies);
     let mut jtj = DMatrix::<f64>::zeros(np, np);
@@ -662,6 +738,9 @@ pub fn refine_contact_on_plane(
                 jtj[(i, j)] = jtj[(j, i)];
             }
         }
+        if let Some(p) = prior {
+            p.add(&theta, &mut jtj, &mut jtr);
+        }
         let max_diag = (0..np).map(|i| jtj[(i, i)]).fold(0.0, f64::max).max(1e-300);
         let mut accepted = false;
         let mut rel = f64::INFINITY;
@@ -704,7 +783,7 @@ pub fn refine_contact_on_plane(
             if let Some(p) = plane {
                 plane_terms(&trial, p, &mut plane_buffers, &mut r_plane_pert, None)?;
             }
-            let c_new = 0.5 * r_pert.norm_squared() + plane_cost(&r_plane_pert);
+            let c_new = 0.5 * r_pert.norm_squared() + plane_cost(&r_plane_pert) + prior_cost(&cand);
             if c_new.is_finite() && c_new < cost {
                 rel = (cost - c_new) / cost.max(1e-300);
                 theta = cand;
@@ -985,5 +1064,76 @@ mod tests {
                 "column {i} ({what}): error {err:e} of {scale:e}"
             );
         }
+    }
+
+    /// The prior's gradient and Gauss-Newton matrix in closed form: r_i =
+    /// (theta_i - mean_i) / sd_i gives J^T J = diag(1 / sd^2) and J^T r =
+    /// (theta - mean) / sd^2; an infinite sd leaves the parameter free; the
+    /// cost is 0.5 sum r^2 (checked against central differences of it).
+    #[test]
+    fn parameter_prior_terms_in_closed_form() {
+        let model = two_tilted_ellipsoids();
+        let mut sd = vec![[0.002, 0.002, 0.002, 0.1, 0.1, 0.1, 1.0]; 2];
+        sd[1] = [f64::INFINITY; 7];
+        let prior = ParameterPrior::around(&model, sd.clone());
+        let mut theta = params(&model);
+        theta[0] += 0.001;
+        theta[4] -= 0.05;
+        theta[PER] += 0.01; // ellipsoid 1 is free: no cost
+        let c = prior.cost(&theta);
+        let want = 0.5 * ((0.001 / 0.002f64).powi(2) + (0.05 / 0.1f64).powi(2));
+        assert!((c - want).abs() < 1e-12, "{c} vs {want}");
+        let np = theta.len();
+        let (mut jtj, mut jtr) = (DMatrix::zeros(np, np), DVector::zeros(np));
+        prior.add(&theta, &mut jtj, &mut jtr);
+        for i in 0..np {
+            let h = 1e-6;
+            let (mut tp, mut tm) = (theta.clone(), theta.clone());
+            tp[i] += h;
+            tm[i] -= h;
+            let grad = (prior.cost(&tp) - prior.cost(&tm)) / (2.0 * h);
+            assert!((jtr[i] - grad).abs() < 1e-6 * (1.0 + grad.abs()), "gradient {i}: {} vs {grad}", jtr[i]);
+            let s = sd[i / PER][i % PER];
+            let want = if s.is_finite() { 1.0 / (s * s) } else { 0.0 };
+            assert!((jtj[(i, i)] - want).abs() < 1e-9 * want.max(1.0), "diag {i}");
+        }
+        assert_eq!(jtj.iter().filter(|v| **v != 0.0).count(), PER, "only ellipsoid 0's diagonal");
+    }
+
+    /// A prior far tighter than the data holds the refinement at its mean;
+    /// a wrong prior length is refused.
+    #[test]
+    fn a_tight_prior_holds_the_sole() {
+        let grid = PressureGrid {
+            rows: 48,
+            cols: 40,
+            row_pitch_m: 0.005,
+            col_pitch_m: 0.005,
+            first_cell: (0, 0),
+            active: vec![true; 48 * 40],
+        };
+        let plate = ContactPlate::new(&grid, PlatePose::default()).unwrap();
+        let model = two_tilted_ellipsoids();
+        let poses = vec![
+            Isometry3::from_parts(Translation3::new(0.07, 0.047, 0.1), UnitQuaternion::from_euler_angles(0.05, 0.3, -0.1)),
+            Isometry3::from_parts(Translation3::new(0.16, 0.046, 0.11), UnitQuaternion::from_euler_angles(-0.1, -0.2, 0.0)),
+        ];
+        // a measured pressure of another sole: the data pull the model away
+        let measured: Vec<f64> = (0..grid.cell_count()).map(|c| 2e4 * ((c % 7) as f64)).collect();
+        let frames = [RefineFrame { body_to_world: &poses, measured_pa: &measured }];
+        let prior = ParameterPrior::around(&model, vec![[1e-9; 7]; 2]);
+        let mut held = model.clone();
+        refine_contact_with_priors(&mut held, &plate, &frames, 0.0, &RefineOptions::default(), None, Some(&prior)).unwrap();
+        let (a, b) = (params(&model), params(&held));
+        let moved = (0..a.len()).map(|i| (a[i] - b[i]).abs()).fold(0.0, f64::max);
+        assert!(moved < 1e-6, "moved {moved}");
+        let mut free = model.clone();
+        refine_contact_on_plane(&mut free, &plate, &frames, 0.0, &RefineOptions::default(), None).unwrap();
+        let c = params(&free);
+        let moved_free = (0..a.len()).map(|i| (a[i] - c[i]).abs()).fold(0.0, f64::max);
+        assert!(moved_free > 1e-3, "without the prior the data move it ({moved_free})");
+        let short = ParameterPrior::around(&model, vec![[1.0; 7]; 1]);
+        let short = ParameterPrior { mean: short.mean[..1].to_vec(), sd: short.sd };
+        assert!(refine_contact_with_priors(&mut model.clone(), &plate, &frames, 0.0, &RefineOptions::default(), None, Some(&short)).is_err());
     }
 }

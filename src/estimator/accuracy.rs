@@ -343,6 +343,8 @@ pub fn accuracy_table_with_progress(
                     None
                 },
                 marker_scale,
+                calibration: None,
+                calibration_prior: Default::default(),
             };
             let t = Instant::now();
             match estimate_trial(&trial.input(), &opts, &mut |_| true) {

@@ -40,6 +40,8 @@ pub use solver::{
     SolverOptions, DEFAULT_MARKER_SCALE_PER_M2,
 };
 pub use pipeline::{
+    calibrate_sole, AppliedCalibration, CalibrateOptions, Calibration, CalibrationPrior,
+    CalibrationSummary,
     default_model, estimate_trial, estimate_trial_timed, resample_pressure,
     resample_vertical_force, scaled_model, fit_diagnosis, ContactBuildOptions, EstimateOptions, MarkerScale,
     StageTimes, TrialInput,
@@ -207,6 +209,12 @@ pub fn first_frame_start(
     let shank_coords: Vec<bool> = (0..n)
         .map(|j| model.coordinate_moves_body(CoordId(j), root))
         .collect();
+    // the foot at the prior's centre (a calibrated patient's standing pose)
+    if let Some(c) = estimator.prior_centre() {
+        for j in (0..n).filter(|&j| !shank_coords[j]) {
+            q[j] = c[j];
+        }
+    }
     // tracked markers on the shank present in this frame
     let on_shank: Vec<_> = estimator
         .tracked_markers()

@@ -130,6 +130,11 @@ pub struct TrialKinematics {
     /// was kept.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub contact_full: Option<FullContact>,
+    /// The patient calibration the sole came from
+    /// ([`crate::estimator::pipeline::calibrate`]); `None`: the sole was
+    /// fitted to this trial alone (uncalibrated).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<crate::estimator::pipeline::calibrate::AppliedCalibration>,
 }
 
 /// The estimated contact in full (ellipsoid axes and bodies included), in
@@ -222,6 +227,34 @@ pub enum EstimateTrialError {
     /// The progress callback asked to stop.
     #[error("cancelled")]
     Cancelled,
+    /// A static trial's foot is partly off the plate.
+    #[error("the foot is partly off the plate: {loaded_edge_cells} loaded readings lie on the plate's outer rows or columns; stand with the whole foot inside the plate")]
+    FootOffPlate {
+        /// Loaded edge cells, summed over the frames.
+        loaded_edge_cells: usize,
+    },
+    /// A static trial carries too little load.
+    #[error("the plate carried {mean_force_n:.0} N on average{}; stand with about half the body weight on the plate foot", fraction_of_body_weight.map(|f| format!(" ({:.0} % of body weight)", f * 100.0)).unwrap_or_default())]
+    NoLoad {
+        /// Mean plate force, N.
+        mean_force_n: f64,
+        /// That over body weight, when known.
+        fraction_of_body_weight: Option<f64>,
+    },
+    /// A static trial's person moved.
+    #[error("the person did not stand still: marker {marker} moved {:.0} mm from its mean position (at most {:.0} mm); record the static trial again, standing still", excursion_m * 1e3, crate::estimator::pipeline::STATIC_MAX_MARKER_EXCURSION_M * 1e3)]
+    NotStill {
+        /// The marker that moved most.
+        marker: String,
+        /// Its largest excursion, m.
+        excursion_m: f64,
+    },
+    /// A calibration does not fit the trial (other foot, other model).
+    #[error("the calibration does not fit this trial: {reason}")]
+    CalibrationMismatch {
+        /// Why.
+        reason: String,
+    },
     /// The estimator refused its inputs.
     #[error("estimator: {0}")]
     Estimator(EstimatorError),
@@ -242,6 +275,10 @@ impl EstimateTrialError {
             Self::ContactModel { .. } => "estimate.contact_model",
             Self::Diverged { .. } => "estimate.diverged",
             Self::Cancelled => "job.cancelled",
+            Self::FootOffPlate { .. } => "calibration.foot_off_plate",
+            Self::NoLoad { .. } => "calibration.no_load",
+            Self::NotStill { .. } => "calibration.not_still",
+            Self::CalibrationMismatch { .. } => "calibration.mismatch",
             Self::Estimator(_) => "estimate.failed",
         }
     }

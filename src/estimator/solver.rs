@@ -104,6 +104,9 @@ pub struct Estimator<'a> {
     pub options: SolverOptions,
     tracked: Vec<MarkerId>,
     prior_coord: Vec<bool>,
+    /// The prior's centre per coordinate (f_K = sum ((q - centre) / ROM)^2);
+    /// None: the model's neutral (zero), thesis (6.8).
+    prior_centre: Option<Vec<f64>>,
     rom: Vec<f64>,
     lower: Vec<f64>,
     upper: Vec<f64>,
@@ -231,10 +234,28 @@ impl<'a> Estimator<'a> {
             options: SolverOptions::default(),
             tracked,
             prior_coord,
+            prior_centre: None,
             rom,
             lower,
             upper,
         })
+    }
+
+    /// Centres the prior on `q` (model order; e.g. a calibrated patient's
+    /// standing pose: its joints' neutral is not the model's), instead of
+    /// the model's neutral. A wrong length is refused.
+    pub fn with_prior_centre(mut self, q: &[f64]) -> Result<Self, EstimatorError> {
+        let n = self.model.coordinate_count();
+        if q.len() != n || !q.iter().all(|v| v.is_finite()) {
+            return Err(EstimatorError::LengthMismatch { what: "prior centre", expected: n, got: q.len() });
+        }
+        self.prior_centre = Some(q.to_vec());
+        Ok(self)
+    }
+
+    /// The prior's centre, if not the model's neutral.
+    pub fn prior_centre(&self) -> Option<&[f64]> {
+        self.prior_centre.as_deref()
     }
 
     /// Model markers tracked by the set.
@@ -570,7 +591,8 @@ impl<'a> Estimator<'a> {
                 if !self.prior_coord[j] {
                     continue;
                 }
-                let v = ws.q[j] / self.rom[j];
+                let centre = self.prior_centre.as_ref().map_or(0.0, |c| c[j]);
+                let v = if self.prior_centre.is_some() { (ws.q[j] - centre) / self.rom[j] } else { ws.q[j] / self.rom[j] };
                 parts.f_k += v * v;
                 if normal {
                     ws.jtj[j * n + j] += sk * sk / (self.rom[j] * self.rom[j]);

@@ -7,7 +7,18 @@
 //! - `estimate`: the PiGe (or chosen marker set) kinematics estimator over
 //!   the trial's stance ([`crate::estimator::estimate_trial`]),
 //!   stored as result `kinematics`; queued by `ingest` when markers are
-//!   present and the marker set is not `none`.
+//!   present and the marker set is not `none`. It uses the patient's latest
+//!   calibration (result `calibration`) when there is one, and says which
+//!   (`calibration_trial_id` in the result; null: uncalibrated). While a
+//!   static trial of the same patient is still being ingested or
+//!   calibrated, the queue holds the estimate back
+//!   ([`crate::store`]'s claim), so uploads seconds apart on many workers
+//!   still use the calibration that is coming.
+//! - `calibrate`: the patient's sole from a static trial
+//!   ([`crate::estimator::calibrate_sole`], body mass from the patient),
+//!   stored as result `calibration` of that trial; queued by `ingest` for
+//!   trials whose metadata says `"kind": "static"`, and by `POST
+//!   /v1/trials/{id}/estimate` on a static trial.
 //! - `predict`: the insole prediction ([`crate::insoles`]): barefoot plus
 //!   the requested insoles simulated over the trial's estimated stance on
 //!   the worker's cores, stored as result `insole_predictions`; queued by
@@ -135,8 +146,11 @@ pub struct JobOutput {
 pub enum JobInput {
     /// Trial files and metadata.
     Ingest { metadata: TrialMetadata, files: Vec<FileRow> },
-    /// Trial files and metadata for the estimator.
-    Estimate { metadata: TrialMetadata, files: Vec<FileRow> },
+    /// Trial files and metadata for the estimator, and the patient's latest
+    /// calibration (static trial id, `calibration` result JSON text).
+    Estimate { metadata: TrialMetadata, files: Vec<FileRow>, calibration: Option<(String, String)> },
+    /// A static trial's files and metadata, its id and the patient's body mass.
+    Calibrate { metadata: TrialMetadata, files: Vec<FileRow>, trial_id: String, body_mass_kg: f64 },
     /// The trial's stored kinematics (JSON text) and the sweep's parameters.
     Predict { metadata: TrialMetadata, kinematics: String, params: Value },
     /// A patient's usable trials (id, metadata, kinematics JSON text) and the
@@ -149,7 +163,7 @@ pub enum JobInput {
 /// Load what a job needs.
 pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
     match job.kind.as_str() {
-        "ingest" | "estimate" => {
+        "ingest" | "estimate" | "calibrate" => {
             let trial_id = job
                 .trial_id
                 .as_deref()
@@ -161,7 +175,20 @@ pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
             let metadata: TrialMetadata = serde_json::from_str(&trial.metadata)
                 .map_err(|_| JobError::fatal("trial.metadata", "The trial's stored metadata is unreadable.", "metadata json"))?;
             let files = db.trial_files(&job.clinic_id, trial_id).await?;
-            Ok(if job.kind == "ingest" { JobInput::Ingest { metadata, files } } else { JobInput::Estimate { metadata, files } })
+            Ok(match job.kind.as_str() {
+                "ingest" => JobInput::Ingest { metadata, files },
+                "calibrate" => {
+                    let patient = db
+                        .get_patient(&job.clinic_id, &trial.patient_id)
+                        .await?
+                        .ok_or_else(|| JobError::fatal("patient.gone", "The patient was deleted.", "patient not found"))?;
+                    JobInput::Calibrate { metadata, files, trial_id: trial_id.to_string(), body_mass_kg: patient.body_mass_kg }
+                }
+                _ => {
+                    let calibration = db.latest_calibration(&job.clinic_id, &trial.patient_id).await?;
+                    JobInput::Estimate { metadata, files, calibration }
+                }
+            })
         }
         "predict" => {
             let trial_id = job
@@ -217,7 +244,8 @@ pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
 pub fn compute(input: JobInput, progress: &Progress) -> Result<JobOutput, JobError> {
     match input {
         JobInput::Ingest { metadata, files } => ingest(&metadata, &files, progress),
-        JobInput::Estimate { metadata, files } => estimate(&metadata, &files, progress),
+        JobInput::Estimate { metadata, files, calibration } => estimate(&metadata, &files, calibration.as_ref(), progress),
+        JobInput::Calibrate { metadata, files, trial_id, body_mass_kg } => calibrate(&metadata, &files, &trial_id, body_mass_kg, progress),
         JobInput::Predict { metadata, kinematics, params } => predict(&metadata, &kinematics, &params, progress),
         JobInput::Recommend { trials, params } => recommend(&trials, &params, progress),
         JobInput::Diagnostic { params, attempt } => diagnostic(&params, attempt, progress),
@@ -245,13 +273,23 @@ fn ingest(metadata: &TrialMetadata, files: &[FileRow], progress: &Progress) -> R
     progress.set(0.9);
     let mut follow_ups = Vec::new();
     if part(files, "markers").is_some() && metadata.marker_set.estimator_set().is_some() {
-        follow_ups.push(("estimate".to_string(), json!({})));
+        let next = match metadata.kind {
+            crate::trial::TrialKind::Static => "calibrate",
+            crate::trial::TrialKind::Walking => "estimate",
+        };
+        follow_ups.push((next.to_string(), json!({})));
     }
     Ok(JobOutput { result: Some(("pressure_analysis".into(), analysis)), follow_ups })
 }
 
-fn estimate(metadata: &TrialMetadata, files: &[FileRow], progress: &Progress) -> Result<JobOutput, JobError> {
-    use crate::estimator::{estimate_trial, EstimateOptions, EstimateTrialError, TrialInput};
+/// A trial's stored recordings, parsed again.
+struct StoredRecordings {
+    pressure: crate::recording::PressureRecording,
+    markers: crate::recording::MarkerTrajectories,
+    forces: Option<crate::recording::ForceRecording>,
+}
+
+fn stored_recordings(metadata: &TrialMetadata, files: &[FileRow]) -> Result<StoredRecordings, JobError> {
     let stored = |name: &str| {
         part(files, name).ok_or_else(|| JobError::fatal(&format!("{name}.missing"), format!("The trial has no {name} file."), "part not stored"))
     };
@@ -269,20 +307,74 @@ fn estimate(metadata: &TrialMetadata, files: &[FileRow], progress: &Progress) ->
                 .forces,
         ),
     };
+    Ok(StoredRecordings { pressure, markers, forces })
+}
+
+impl StoredRecordings {
+    fn input<'a>(&'a self, meta: &'a TrialMetadata) -> crate::estimator::TrialInput<'a> {
+        crate::estimator::TrialInput { pressure: &self.pressure, markers: &self.markers, forces: self.forces.as_ref(), meta }
+    }
+}
+
+fn estimate_error(e: crate::estimator::EstimateTrialError) -> JobError {
+    match e {
+        crate::estimator::EstimateTrialError::Cancelled => JobError::Cancelled,
+        e => JobError::fatal(e.code(), e.user_message(), format!("{e:?}")),
+    }
+}
+
+fn estimate(metadata: &TrialMetadata, files: &[FileRow], calibration: Option<&(String, String)>, progress: &Progress) -> Result<JobOutput, JobError> {
+    use crate::estimator::{estimate_trial, Calibration, EstimateOptions};
+    if metadata.kind == crate::trial::TrialKind::Static {
+        return Err(JobError::fatal(
+            "estimate.static_trial",
+            "This is a static trial: it calibrates the patient's sole and has no stance to estimate.",
+            "estimate job on a static trial",
+        ));
+    }
+    let rec = stored_recordings(metadata, files)?;
+    let calibration = match calibration {
+        None => None,
+        Some((trial_id, text)) => {
+            let mut c = Calibration::from_json(text.as_bytes()).map_err(|e| {
+                JobError::fatal("calibration.unreadable", "The patient's stored calibration is unreadable; calibrate again.", e)
+            })?;
+            c.source = Some(trial_id.clone());
+            Some(c)
+        }
+    };
     progress.set(0.02);
-    let input = TrialInput { pressure: &pressure, markers: &markers, forces: forces.as_ref(), meta: metadata };
     let mut report = |f: f64| {
         progress.set(0.02 + 0.96 * f);
         !progress.is_cancelled()
     };
-    let kinematics = match estimate_trial(&input, &EstimateOptions::default(), &mut report) {
-        Ok(k) => k,
-        Err(EstimateTrialError::Cancelled) => return Err(JobError::Cancelled),
-        Err(e) => return Err(JobError::fatal(e.code(), e.user_message(), format!("{e:?}"))),
-    };
-    let value = serde_json::to_value(&kinematics)
+    let calibration_trial_id = calibration.as_ref().and_then(|c| c.source.clone());
+    let opts = EstimateOptions { calibration, ..EstimateOptions::default() };
+    let kinematics = estimate_trial(&rec.input(metadata), &opts, &mut report).map_err(estimate_error)?;
+    let mut value = serde_json::to_value(&kinematics)
         .map_err(|e| JobError::fatal("internal.serialize", "The result could not be stored.", e.to_string()))?;
+    value["calibration_trial_id"] = json!(calibration_trial_id);
     Ok(JobOutput { result: Some(("kinematics".into(), value)), follow_ups: Vec::new() })
+}
+
+fn calibrate(metadata: &TrialMetadata, files: &[FileRow], trial_id: &str, body_mass_kg: f64, progress: &Progress) -> Result<JobOutput, JobError> {
+    use crate::estimator::{calibrate_sole, CalibrateOptions};
+    if metadata.kind != crate::trial::TrialKind::Static {
+        return Err(JobError::fatal(
+            "calibration.not_static",
+            "Only a static trial (metadata \"kind\": \"static\") calibrates the patient's sole.",
+            "calibrate job on a walking trial",
+        ));
+    }
+    let rec = stored_recordings(metadata, files)?;
+    progress.set(0.1);
+    let opts = CalibrateOptions { body_mass_kg: Some(body_mass_kg), ..CalibrateOptions::default() };
+    let mut cal = calibrate_sole(&rec.input(metadata), &opts).map_err(estimate_error)?;
+    cal.source = Some(trial_id.to_string());
+    progress.set(0.95);
+    let value = serde_json::to_value(&cal)
+        .map_err(|e| JobError::fatal("internal.serialize", "The result could not be stored.", e.to_string()))?;
+    Ok(JobOutput { result: Some(("calibration".into(), value)), follow_ups: Vec::new() })
 }
 
 fn predict(metadata: &TrialMetadata, kinematics: &str, params: &Value, progress: &Progress) -> Result<JobOutput, JobError> {

@@ -89,11 +89,14 @@ impl From<sqlx::Error> for StoreError {
 }
 
 /// Embedded migrations: (version, sqlite SQL, postgres SQL).
-const MIGRATIONS: &[(i64, &str, &str)] = &[(
-    1,
-    include_str!("../../migrations/sqlite/0001_init.sql"),
-    include_str!("../../migrations/postgres/0001_init.sql"),
-)];
+const MIGRATIONS: &[(i64, &str, &str)] = &[
+    (1, include_str!("../../migrations/sqlite/0001_init.sql"), include_str!("../../migrations/postgres/0001_init.sql")),
+    (
+        2,
+        include_str!("../../migrations/sqlite/0002_trial_kind.sql"),
+        include_str!("../../migrations/postgres/0002_trial_kind.sql"),
+    ),
+];
 
 impl Db {
     /// Connect to `url` (`sqlite://file.db`, created if missing, or

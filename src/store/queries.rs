@@ -394,8 +394,8 @@ impl Db {
         super::quota::check(&mut tx, clinic_id, incoming, quota).await?;
         let now = now_ms();
         sqlx::query(
-            "INSERT INTO trial (id, clinic_id, patient_id, side, condition, metadata, parse_summary, idempotency_key, created_ms) \
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)",
+            "INSERT INTO trial (id, clinic_id, patient_id, side, condition, metadata, parse_summary, idempotency_key, created_ms, kind) \
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10)",
         )
         .bind(&trial_id)
         .bind(clinic_id)
@@ -406,6 +406,7 @@ impl Db {
         .bind(t.parse_summary.to_string())
         .bind(&t.idempotency_key)
         .bind(now)
+        .bind(t.metadata.get("kind").and_then(|k| k.as_str()).unwrap_or("walking"))
         .execute(&mut *tx)
         .await?;
         for f in &t.files {
@@ -436,6 +437,20 @@ impl Db {
             .await?;
         tx.commit().await?;
         Ok((trial_id, job_id))
+    }
+
+    /// The patient's latest calibration (result `calibration` of a static
+    /// trial): (static trial id, content JSON text), or None.
+    pub async fn latest_calibration(&self, clinic_id: &str, patient_id: &str) -> Result<Option<(String, String)>, StoreError> {
+        Ok(sqlx::query_as(
+            "SELECT r.trial_id, r.content FROM result r JOIN trial t ON t.id = r.trial_id \
+             WHERE r.clinic_id = $1 AND t.clinic_id = $1 AND t.patient_id = $2 AND r.kind = 'calibration' \
+             ORDER BY r.created_ms DESC, r.id DESC LIMIT 1",
+        )
+        .bind(clinic_id)
+        .bind(patient_id)
+        .fetch_optional(&self.pool)
+        .await?)
     }
 
     /// One trial of the clinic.

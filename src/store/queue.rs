@@ -76,6 +76,16 @@ pub enum LeaseCheck {
     Lost,
 }
 
+/// The claim's condition that holds an `estimate` job back while a static
+/// trial of the same patient is still being ingested or calibrated (queued,
+/// or running), so that the estimate uses the calibration that is coming
+/// (issue 16: many workers, uploads seconds apart). Not a deadlock: the
+/// jobs it waits for are never held back themselves.
+const WAITS_FOR_CALIBRATION: &str = "job.kind = 'estimate' AND EXISTS (\
+     SELECT 1 FROM job c JOIN trial tc ON tc.id = c.trial_id JOIN trial te ON te.id = job.trial_id \
+     WHERE tc.patient_id = te.patient_id AND tc.kind = 'static' AND c.id <> job.id \
+     AND c.kind IN ('ingest', 'calibrate') AND c.state IN ('queued', 'running'))";
+
 /// A LIKE pattern (escape character `\`) matching job params that hold
 /// `"patient_id":"<id>"` as serde_json writes it.
 pub fn patient_params_pattern(patient_id: &str) -> String {
@@ -229,16 +239,17 @@ impl Db {
         .await?;
         let pick = match self.backend {
             Backend::Postgres => {
-                "SELECT id FROM job WHERE (state = 'queued' AND run_after_ms <= $3) \
-                 OR (state = 'running' AND lease_expires_ms < $3) \
+                "SELECT id FROM job WHERE ((state = 'queued' AND run_after_ms <= $3) \
+                 OR (state = 'running' AND lease_expires_ms < $3)) AND NOT (WAITS_FOR_CALIBRATION) \
                  ORDER BY created_ms, id LIMIT 1 FOR UPDATE SKIP LOCKED"
             }
             Backend::Sqlite => {
-                "SELECT id FROM job WHERE (state = 'queued' AND run_after_ms <= $3) \
-                 OR (state = 'running' AND lease_expires_ms < $3) \
+                "SELECT id FROM job WHERE ((state = 'queued' AND run_after_ms <= $3) \
+                 OR (state = 'running' AND lease_expires_ms < $3)) AND NOT (WAITS_FOR_CALIBRATION) \
                  ORDER BY created_ms, id LIMIT 1"
             }
         };
+        let pick = pick.replace("WAITS_FOR_CALIBRATION", WAITS_FOR_CALIBRATION);
         let sql = format!(
             "UPDATE job SET state = 'running', attempts = attempts + 1, lease_owner = $1, \
              lease_expires_ms = $2, fencing_token = fencing_token + 1, \

@@ -52,6 +52,7 @@
 // the check like a value out of bounds.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod calibrate;
 pub mod contact_build;
 pub mod observe;
 mod options;
@@ -63,6 +64,11 @@ pub mod track;
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
+pub use calibrate::{
+    calibrate_sole, AppliedCalibration, CalibrateOptions, Calibration, CalibrationPrior,
+    CalibrationSummary,
+    CALIBRATION_SCHEMA_VERSION, STATIC_MAX_MARKER_EXCURSION_M,
+};
 pub use contact_build::fit_diagnosis;
 pub use observe::{resample_pressure, resample_vertical_force};
 pub use options::{
@@ -182,6 +188,10 @@ pub(crate) struct TrialContext<'a> {
     pub shape_weights: Weights,
     /// Things the user should know.
     pub warnings: Vec<String>,
+    /// The prior's centre (a calibrated patient's standing pose,
+    /// [`calibrate::CalibrationPrior::standing_prior`]); None: the model's
+    /// neutral.
+    pub prior_centre: Option<Vec<f64>>,
 }
 
 /// The weights of the marker-only poses: markers and the strong prior.
@@ -257,7 +267,34 @@ impl<'a> TrialContext<'a> {
             obs,
             plate,
             warnings,
+            prior_centre: None,
         })
+    }
+
+    /// An estimator of this trial with `contact`, its prior centred as the
+    /// context says.
+    pub fn estimator<'e>(
+        &'e self,
+        contact: &'e ContactModel,
+        ground_m: f64,
+        weights: Weights,
+        marker_scale: f64,
+    ) -> Result<Estimator<'e>, EstimateTrialError> {
+        let est = Estimator::new(
+            &self.model,
+            contact,
+            &self.plate,
+            ground_m,
+            self.set,
+            weights,
+            marker_scale,
+            self.obs.force_scale_n,
+        )
+        .map_err(EstimateTrialError::Estimator)?;
+        match &self.prior_centre {
+            None => Ok(est),
+            Some(c) => est.with_prior_centre(c).map_err(EstimateTrialError::Estimator),
+        }
     }
 
     /// Number of marker frames of stance.
@@ -270,17 +307,7 @@ impl<'a> TrialContext<'a> {
         &'e self,
         no_contact: &'e ContactModel,
     ) -> Result<Estimator<'e>, EstimateTrialError> {
-        Estimator::new(
-            &self.model,
-            no_contact,
-            &self.plate,
-            0.0,
-            self.set,
-            MARKER_ONLY_WEIGHTS,
-            DEFAULT_MARKER_SCALE_PER_M2,
-            self.obs.force_scale_n,
-        )
-        .map_err(EstimateTrialError::Estimator)
+        self.estimator(no_contact, 0.0, MARKER_ONLY_WEIGHTS, DEFAULT_MARKER_SCALE_PER_M2)
     }
 
     /// Frame `i`'s pose from the tracked markers alone, solved from the
@@ -333,17 +360,7 @@ impl<'a> TrialContext<'a> {
         starts: Option<&[Vec<f64>]>,
         neutral: bool,
     ) -> Result<PickSolves, EstimateTrialError> {
-        let est = Estimator::new(
-            &self.model,
-            contact,
-            &self.plate,
-            ground_m,
-            self.set,
-            self.shape_weights,
-            marker_scale,
-            self.obs.force_scale_n,
-        )
-        .map_err(EstimateTrialError::Estimator)?;
+        let est = self.estimator(contact, ground_m, self.shape_weights, marker_scale)?;
         let mut ws = est.workspace();
         let n = self.picks.len();
         let mut out = PickSolves {
@@ -408,19 +425,31 @@ pub fn estimate_trial_timed(
     let mut lap = Lap::start();
     let mut ctx = TrialContext::open(input, opts, progress, &mut lap, times)?;
     let mut kin = KinematicsWorkspace::new(&ctx.model);
-    let placed = contact_build::place_sole(&mut ctx, &opts.contact, &mut kin, &mut lap, times)?;
-    if !progress(0.06) {
-        return Err(EstimateTrialError::Cancelled);
-    }
-    lap.lap(&mut times.placement_s);
-    let sole = stiffness::stiffen(&mut ctx, opts, placed, &mut kin)?;
+    let (sole, applied) = match &opts.calibration {
+        None => {
+            let placed =
+                contact_build::place_sole(&mut ctx, &opts.contact, &mut kin, &mut lap, times)?;
+            if !progress(0.06) {
+                return Err(EstimateTrialError::Cancelled);
+            }
+            lap.lap(&mut times.placement_s);
+            (stiffness::stiffen(&mut ctx, opts, placed, &mut kin)?, None)
+        }
+        Some(cal) => {
+            if opts.calibration_prior.standing_prior {
+                ctx.prior_centre = Some(calibrate::standing_prior_centre(&ctx, cal));
+            }
+            let (sole, applied) = calibrate::calibrated_sole(&mut ctx, opts, cal, &mut kin)?;
+            (sole, Some(applied))
+        }
+    };
     if !progress(0.1) {
         return Err(EstimateTrialError::Cancelled);
     }
     lap.lap(&mut times.stiffness_s);
     let out = track::track_stance(&ctx, &sole, progress)?;
     lap.lap(&mut times.stance_s);
-    let k = outcomes::assemble(ctx, sole, &out, &mut kin)?;
+    let k = outcomes::assemble(ctx, sole, applied, &out, &mut kin)?;
     lap.lap(&mut times.outcomes_s);
     Ok(k)
 }

@@ -44,6 +44,12 @@ pub struct EstimateOptions {
     /// The marker scale s_M of the stance (5.5); default
     /// [`MarkerScale::Balanced`].
     pub marker_scale: MarkerScale,
+    /// The patient's calibrated sole ([`super::calibrate`]): used instead
+    /// of a sole fitted to this trial (stages 3-4 then only scale its
+    /// stiffnesses to the trial's force); None = uncalibrated.
+    pub calibration: Option<super::calibrate::Calibration>,
+    /// How a calibrated sole is adapted to the trial.
+    pub calibration_prior: super::calibrate::CalibrationPrior,
 }
 
 /// How s_M (5.5) is chosen for a trial's stance.

@@ -84,6 +84,7 @@ fn ellipsoid_summaries(sole: &FittedSole) -> Vec<EllipsoidSummary> {
 pub(crate) fn assemble(
     ctx: TrialContext,
     sole: FittedSole,
+    calibration: Option<super::calibrate::AppliedCalibration>,
     out: &[FrameEstimate],
     kin: &mut KinematicsWorkspace,
 ) -> Result<TrialKinematics, EstimateTrialError> {
@@ -159,5 +160,6 @@ pub(crate) fn assemble(
             plate_pose: input.meta.plate_pose,
             ground_height_m: sole.ground_m,
         }),
+        calibration,
     })
 }

@@ -59,7 +59,7 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
 /// Turns each ellipsoid's axes onto its body's axes (forward, up, lateral
 /// in the built-in model), its semi-axes re-ordered to the nearest of
 /// them ([`super::ContactBuildOptions::refine_body_axes`]).
-fn align_with_body_axes(contact: &mut ContactModel) {
+pub(crate) fn align_with_body_axes(contact: &mut ContactModel) {
     for e in contact.ellipsoids.iter_mut() {
         // the semi-axis whose direction is nearest each body axis
         let m = e.axes_in_body.matrix();
@@ -181,7 +181,7 @@ fn refine_sole(
 
 /// s_M of the options; for [`MarkerScale::Balanced`] the default, to be
 /// balanced by [`balance_marker_scale`].
-fn initial_marker_scale(scale: MarkerScale) -> Result<f64, EstimateTrialError> {
+pub(crate) fn initial_marker_scale(scale: MarkerScale) -> Result<f64, EstimateTrialError> {
     match scale {
         MarkerScale::Fixed(s) if s.is_finite() && s > 0.0 => Ok(s),
         MarkerScale::Fixed(s) => Err(EstimateTrialError::Estimator(EstimatorError::NonFinite {

@@ -15,17 +15,7 @@ pub(crate) fn track_stance(
     sole: &FittedSole,
     progress: &mut dyn FnMut(f64) -> bool,
 ) -> Result<Vec<FrameEstimate>, EstimateTrialError> {
-    let est = Estimator::new(
-        &ctx.model,
-        &sole.contact,
-        &ctx.plate,
-        sole.ground_m,
-        ctx.set,
-        ctx.weights,
-        sole.marker_scale,
-        ctx.obs.force_scale_n,
-    )
-    .map_err(EstimateTrialError::Estimator)?;
+    let est = ctx.estimator(&sole.contact, sole.ground_m, ctx.weights, sole.marker_scale)?;
     let obs: Vec<FrameObservation> = (0..ctx.frame_count())
         .map(|i| FrameObservation {
             pressure_pa: Some(&ctx.obs.pressure_pa[i]),

@@ -35,8 +35,15 @@ cargo test --locked --no-fail-fast -- --test-threads 2
 # The insole simulations and the 20-trial estimate over HTTP take seconds
 # optimised but minutes in a debug build: their tests are ignored in debug
 # and run here, optimised.
-cargo test --release --locked --no-fail-fast --test insoles_predict --test insoles_cli --test api_predict --test api_recommendation --test api_estimate -- --test-threads 2
+cargo test --release --locked --no-fail-fast --test insoles_predict --test insoles_cli --test api_predict --test api_recommendation --test api_estimate --test api_calibration --test indep_family -- --test-threads 2
 cargo test --release --locked --no-fail-fast --test faults -- worker_killed_mid_sweep --test-threads 1
+
+# The independent trial generator's own self-check (conventions between its
+# files and the model: OpenSim IK and podokin MO recover ideal markers).
+indep_out="$(mktemp -d)"
+"$CARGO_TARGET_DIR/release/podokin" model export --out "$indep_out/foot.osim"
+"$PODOKIN_PYTHON" tests/python/indep/check.py --model "$indep_out/foot.osim" --podokin "$CARGO_TARGET_DIR/release/podokin"
+rm -rf "$indep_out"
 
 # OpenSim must open what our TRC and .mot/.sto writers produce.
 writer_out="$(mktemp -d)"

@@ -76,6 +76,11 @@ pub struct FamilyArgs {
     /// The static refinement's ln semi-axis spread (0: free).
     #[arg(long, default_value_t = crate::estimator::pipeline::calibrate::DEFAULT_STATIC_AXIS_SD)]
     pub static_axis_sd: f64,
+    /// A python with OpenSim 4.6: trials without `ik_all.mot` get OpenSim
+    /// IK on all markers computed here (default: none, column only where
+    /// the files hold it).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
     /// Calibrate from the subject's first walking trial (all its markers)
     /// instead of the static trial.
     #[arg(long)]
@@ -196,6 +201,20 @@ fn estimate_rows(k: &TrialKinematics) -> (Vec<Vec<f64>>, Vec<f64>) {
         }
     }
     (out, k.frames.iter().map(|f| f.time_s).collect())
+}
+
+/// OpenSim IK with all markers on the estimate's frames (the trial's
+/// side's built-in model), deg per foot coordinate.
+fn opensim_ik_rows(py: &Path, trial: &WalkingTrial, k: &TrialKinematics) -> Result<Vec<Vec<f64>>, String> {
+    let model = crate::model::builtin_for_side(trial.meta.side);
+    let (q, _) = crate::estimator::accuracy::opensim_ik(py, &model, &trial.markers, &k.stance.frames)?;
+    let mut out = vec![Vec::with_capacity(q.len()); 8];
+    for row in &q {
+        for (c, coord) in FootCoord::FOOT.iter().enumerate() {
+            out[c].push(row.get(coord.index()).copied().unwrap_or(f64::NAN).to_degrees());
+        }
+    }
+    Ok(out)
 }
 
 /// Share of the loaded marker frames (between the first and the last
@@ -380,11 +399,14 @@ pub fn family_report(a: &FamilyArgs, log: &mut dyn FnMut(&str)) -> Result<Family
                                 Err(e) => failures.push((method.clone(), tname.clone(), e)),
                             }
                             if set == MarkerSet::Mo && cal.is_none() {
-                                if let Some(ik) = &trial.ik_all {
-                                    match (foot_rows_at(ik, &times), foot_rows_at(&trial.truth, &times)) {
-                                        (Ok(i), Ok(tr)) => curves.entry("opensim_ik_all".into()).or_default().push((i, tr)),
-                                        (Err(e), _) | (_, Err(e)) => failures.push(("opensim_ik_all".into(), tname.clone(), e)),
-                                    }
+                                let ik = match (&trial.ik_all, &a.python) {
+                                    (Some(t), _) => foot_rows_at(t, &times),
+                                    (None, Some(py)) => opensim_ik_rows(py, &trial, &kin),
+                                    (None, None) => Err("no ik_all.mot and no --python".into()),
+                                };
+                                match (ik, foot_rows_at(&trial.truth, &times)) {
+                                    (Ok(i), Ok(tr)) => curves.entry("opensim_ik_all".into()).or_default().push((i, tr)),
+                                    (Err(e), _) | (_, Err(e)) => failures.push(("opensim_ik_all".into(), tname.clone(), e)),
                                 }
                             }
                         }

@@ -38,6 +38,15 @@ cargo test --locked --no-fail-fast -- --test-threads 2
 cargo test --release --locked --no-fail-fast --test insoles_predict --test insoles_cli --test api_predict --test api_recommendation --test api_estimate -- --test-threads 2
 cargo test --release --locked --no-fail-fast --test faults -- worker_killed_mid_sweep --test-threads 1
 
+# The API contract (issue 22), on the release binary the tests above built:
+# the served /openapi.json equal to the committed one and valid OpenAPI 3.1
+# (openapi-spec-validator), a client generated from it (openapi-python-client)
+# running a clinic's workflow on SQLite and on Postgres, then schemathesis
+# against seeded data, gating on its conformance checks. Their tools live in
+# their own venv (tests/python/ensure_api_venv.sh, ~/.cache/podokin-venv-api).
+bash tests/python/api_client.sh
+bash tests/python/schemathesis.sh
+
 # OpenSim must open what our TRC and .mot/.sto writers produce.
 writer_out="$(mktemp -d)"
 PODOKIN_WRITER_OUT="$writer_out" cargo test --locked --test formats_motion writers_emit -- --quiet

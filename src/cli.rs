@@ -549,8 +549,7 @@ pub async fn run(cli: Cli) -> Result<(), String> {
         Command::Predict(args) => run_predict(args),
         Command::Bench { which } => run_bench(which),
         Command::Openapi => {
-            use utoipa::OpenApi;
-            let doc = crate::api::ApiDoc::openapi().to_pretty_json().map_err(|e| e.to_string())?;
+            let doc = crate::api::openapi_document_pretty();
             println!("{doc}");
             Ok(())
         }

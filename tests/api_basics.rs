@@ -121,6 +121,7 @@ async fn health_metrics_openapi(b: Backend) {
     assert!(m.contains("podokin_queue_depth{state=\"queued\"} 0"));
     let doc: serde_json::Value = app.client.get(app.url("/openapi.json")).send().await.unwrap().json().await.unwrap();
     assert!(doc["paths"]["/v1/patients/{id}/trials"]["post"].is_object());
+    assert_eq!(doc, podokin::api::openapi_document(), "the served /openapi.json is the committed document's source");
     let docs = app.client.get(app.url("/docs/")).send().await.unwrap();
     assert_eq!(docs.status(), 200);
     assert!(docs.text().await.unwrap().contains("swagger"));
@@ -135,8 +136,7 @@ both_backends!(auth_required, clinics_are_isolated, patient_validation, keys_rol
 /// (regenerate: `cargo run -- openapi > openapi/openapi.json`).
 #[test]
 fn committed_openapi_is_current() {
-    use utoipa::OpenApi;
-    let current = podokin::api::ApiDoc::openapi().to_pretty_json().unwrap();
+    let current = podokin::api::openapi_document_pretty();
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/openapi/openapi.json");
     if std::env::var("PODOKIN_UPDATE_OPENAPI").is_ok_and(|v| v == "1") {
         std::fs::write(path, format!("{current}\n")).unwrap();

@@ -4,7 +4,7 @@
 //! from the pressure analysis.
 
 use super::handlers::JsonIn;
-use super::{ApiError, Auth, Problem, St};
+use super::{ApiError, Auth, St};
 use crate::stats::cohort::{compare_conditions, CohortComparison, CohortRow};
 use axum::Json;
 use serde::{Deserialize, Serialize};
@@ -65,7 +65,7 @@ fn phase_means(content: &Value) -> Vec<(String, String, String, f64)> {
 
 /// Compare conditions across the clinic's patients.
 #[utoipa::path(post, path = "/v1/cohort/comparisons", request_body = CohortIn, tag = "analysis",
-    responses((status = 503, body = Problem, content_type = "application/problem+json"), (status = 415, body = Problem, content_type = "application/problem+json"), (status = 200, body = CohortOut), (status = 401, body = Problem, content_type = "application/problem+json"), (status = 409, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json")),
+    responses((status = 200, description = "The comparison per joint, plane and phase", body = CohortOut)),
     security(("bearer" = [])))]
 pub async fn compare(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<CohortIn>) -> Result<Json<CohortOut>, ApiError> {
     let reference = body.reference.unwrap_or_else(|| "barefoot".into());

@@ -1,6 +1,6 @@
 //! JSON handlers: patients, trials, results, jobs, keys, audit, health.
 
-use super::{require_admin, ApiError, Auth, Problem, St};
+use super::{require_admin, ApiError, Auth, St};
 use crate::store::{AuditRow, JobRow, KeyRow, NewPatient, PatientRow, Role, TrialRow};
 use axum::extract::{Path, Query};
 use axum::http::{header, HeaderValue, StatusCode};
@@ -258,6 +258,7 @@ impl<T: serde::de::DeserializeOwned, S: Send + Sync> axum::extract::FromRequest<
 
 /// Pagination.
 #[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct Page {
     /// At most this many (default 100, max 1000).
     pub limit: Option<i64>,
@@ -267,7 +268,7 @@ pub struct Page {
 
 /// Create a patient.
 #[utoipa::path(post, path = "/v1/patients", request_body = PatientIn, tag = "patients",
-    responses((status = 503, body = Problem, content_type = "application/problem+json"), (status = 415, body = Problem, content_type = "application/problem+json"), (status = 201, body = PatientOut), (status = 401, body = Problem, content_type = "application/problem+json"), (status = 409, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json")),
+    responses((status = 201, description = "The patient, created", body = PatientOut)),
     security(("bearer" = [])))]
 pub async fn create_patient(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<PatientIn>) -> Result<Response, ApiError> {
     let p = validate_patient(&body)?;
@@ -283,7 +284,7 @@ pub async fn create_patient(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<
 
 /// List the clinic's patients.
 #[utoipa::path(get, path = "/v1/patients", params(Page), tag = "patients",
-    responses((status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = [PatientOut]), (status = 401, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
+    responses((status = 200, description = "The clinic's patients, oldest first", body = [PatientOut])), security(("bearer" = [])))]
 pub async fn list_patients(state: St, Auth(caller): Auth, QueryIn(page): QueryIn<Page>) -> Result<Json<Vec<PatientOut>>, ApiError> {
     let limit = page.limit.unwrap_or(100).clamp(1, 1000);
     let offset = page.offset.unwrap_or(0).max(0);
@@ -304,7 +305,7 @@ pub struct PatientDetail {
 
 /// One patient.
 #[utoipa::path(get, path = "/v1/patients/{id}", params(("id" = String, Path)), tag = "patients",
-    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = PatientDetail), (status = 404, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
+    responses((status = 200, description = "The patient and its trials", body = PatientDetail)), security(("bearer" = [])))]
 pub async fn get_patient(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<PatientDetail>, ApiError> {
     let p = state.db.get_patient(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("patient"))?;
     let trials = state.db.list_trials(&caller.clinic_id, &id).await?;
@@ -314,7 +315,7 @@ pub async fn get_patient(state: St, Auth(caller): Auth, PathIn(id): PathIn<Strin
 
 /// Erase a patient, its trials, files, jobs and results (admin keys).
 #[utoipa::path(delete, path = "/v1/patients/{id}", params(("id" = String, Path)), tag = "patients",
-    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 204), (status = 403, body = Problem, content_type = "application/problem+json"), (status = 404, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
+    responses((status = 204, description = "Erased")), security(("bearer" = [])))]
 pub async fn delete_patient(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<StatusCode, ApiError> {
     require_admin(&caller)?;
     if !state.db.delete_patient(&caller.clinic_id, &id).await? {
@@ -326,7 +327,7 @@ pub async fn delete_patient(state: St, Auth(caller): Auth, PathIn(id): PathIn<St
 
 /// A patient's trials.
 #[utoipa::path(get, path = "/v1/patients/{id}/trials", params(("id" = String, Path)), tag = "trials",
-    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = [TrialOut]), (status = 404, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
+    responses((status = 200, description = "The patient's trials", body = [TrialOut])), security(("bearer" = [])))]
 pub async fn list_trials(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<Vec<TrialOut>>, ApiError> {
     state.db.get_patient(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("patient"))?;
     let trials = state.db.list_trials(&caller.clinic_id, &id).await?;
@@ -367,7 +368,7 @@ async fn load_trial(state: &St, clinic_id: &str, id: &str) -> Result<TrialRow, A
 
 /// One trial.
 #[utoipa::path(get, path = "/v1/trials/{id}", params(("id" = String, Path)), tag = "trials",
-    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = TrialDetail), (status = 404, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
+    responses((status = 200, description = "The trial with its files and jobs", body = TrialDetail)), security(("bearer" = [])))]
 pub async fn get_trial(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<TrialDetail>, ApiError> {
     let trial = load_trial(&state, &caller.clinic_id, &id).await?;
     let files = state.db.trial_files(&caller.clinic_id, &id).await?;
@@ -410,7 +411,7 @@ async fn result_or_pending(state: &St, caller: &crate::store::Caller, trial: &Tr
 
 /// The trial's pressure analysis (stance, force, COP, zones, arch index).
 #[utoipa::path(get, path = "/v1/trials/{id}/pressure-analysis", params(("id" = String, Path)), tag = "trials",
-    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = Object), (status = 404, body = Problem, content_type = "application/problem+json"), (status = 409, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
+    responses((status = 200, description = "The pressure analysis: stance, force, centre of pressure, zones, arch index", body = Object)), security(("bearer" = [])))]
 pub async fn get_pressure_analysis(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<Value>, ApiError> {
     let trial = load_trial(&state, &caller.clinic_id, &id).await?;
     let v = result_or_pending(&state, &caller, &trial, "pressure_analysis").await?;
@@ -420,6 +421,7 @@ pub async fn get_pressure_analysis(state: St, Auth(caller): Auth, PathIn(id): Pa
 
 /// Which pressure frames.
 #[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct PressureQuery {
     /// Frame index (0-based); omitted = the peak image.
     pub frame: Option<usize>,
@@ -431,7 +433,7 @@ pub struct PressureQuery {
 
 /// Pressure frames of a trial.
 #[utoipa::path(get, path = "/v1/trials/{id}/pressure", params(("id" = String, Path), PressureQuery), tag = "trials",
-    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = Object), (status = 404, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
+    responses((status = 200, description = "The peak image or one frame (JSON), or every frame (`format=binary`)", body = Object)), security(("bearer" = [])))]
 pub async fn get_pressure(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>, QueryIn(q): QueryIn<PressureQuery>) -> Result<Response, ApiError> {
     let trial = load_trial(&state, &caller.clinic_id, &id).await?;
     let files = state.db.trial_files(&caller.clinic_id, &id).await?;
@@ -493,7 +495,7 @@ pub async fn get_pressure(state: St, Auth(caller): Auth, PathIn(id): PathIn<Stri
 
 /// One job.
 #[utoipa::path(get, path = "/v1/jobs/{id}", params(("id" = String, Path)), tag = "jobs",
-    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = JobOut), (status = 404, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
+    responses((status = 200, description = "The job", body = JobOut)), security(("bearer" = [])))]
 pub async fn get_job(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<JobOut>, ApiError> {
     let job = state.db.get_job(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("job"))?;
     Ok(Json(job_out(&state, job).await?))
@@ -501,7 +503,7 @@ pub async fn get_job(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) 
 
 /// Cancel a job: queued jobs at once, running ones at their next heartbeat.
 #[utoipa::path(post, path = "/v1/jobs/{id}/cancel", params(("id" = String, Path)), tag = "jobs",
-    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = JobOut), (status = 404, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
+    responses((status = 200, description = "The job, cancelled or marked for cancelling (a finished job is returned unchanged)", body = JobOut)), security(("bearer" = [])))]
 pub async fn cancel_job(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<JobOut>, ApiError> {
     let job = state.db.request_cancel(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("job"))?;
     state.db.audit(&caller, "job.cancel", None, Some(&id)).await?;
@@ -531,7 +533,7 @@ pub struct KeyCreated {
 
 /// Create an uploader key (admin keys).
 #[utoipa::path(post, path = "/v1/keys", request_body = KeyIn, tag = "keys",
-    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 415, body = Problem, content_type = "application/problem+json"), (status = 201, body = KeyCreated), (status = 403, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
+    responses((status = 201, description = "The key, shown once", body = KeyCreated)), security(("bearer" = [])))]
 pub async fn create_key(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<KeyIn>) -> Result<Response, ApiError> {
     require_admin(&caller)?;
     if body.role != "uploader" {
@@ -546,7 +548,7 @@ pub async fn create_key(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<KeyI
 }
 
 /// The clinic's keys (admin keys).
-#[utoipa::path(get, path = "/v1/keys", tag = "keys", responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = [KeyRow]), (status = 403, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
+#[utoipa::path(get, path = "/v1/keys", tag = "keys", responses((status = 200, description = "The clinic's keys (never the secrets)", body = [KeyRow])), security(("bearer" = [])))]
 pub async fn list_keys(state: St, Auth(caller): Auth) -> Result<Json<Vec<KeyRow>>, ApiError> {
     require_admin(&caller)?;
     Ok(Json(state.db.list_keys(&caller.clinic_id).await?))
@@ -554,7 +556,7 @@ pub async fn list_keys(state: St, Auth(caller): Auth) -> Result<Json<Vec<KeyRow>
 
 /// Revoke a key (admin keys).
 #[utoipa::path(delete, path = "/v1/keys/{id}", params(("id" = String, Path)), tag = "keys",
-    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 204), (status = 403, body = Problem, content_type = "application/problem+json"), (status = 404, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
+    responses((status = 204, description = "Revoked")), security(("bearer" = [])))]
 pub async fn revoke_key(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<StatusCode, ApiError> {
     require_admin(&caller)?;
     if !state.db.revoke_key(&caller.clinic_id, &id).await? {
@@ -566,6 +568,7 @@ pub async fn revoke_key(state: St, Auth(caller): Auth, PathIn(id): PathIn<String
 
 /// Audit paging.
 #[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct AuditQuery {
     /// Entries after this sequence number.
     pub after: Option<i64>,
@@ -575,27 +578,27 @@ pub struct AuditQuery {
 
 /// Who read or changed which patient's data (admin keys).
 #[utoipa::path(get, path = "/v1/audit", params(AuditQuery), tag = "keys",
-    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = [AuditRow]), (status = 403, body = Problem, content_type = "application/problem+json")), security(("bearer" = [])))]
+    responses((status = 200, description = "Audit entries in sequence order", body = [AuditRow])), security(("bearer" = [])))]
 pub async fn list_audit(state: St, Auth(caller): Auth, QueryIn(q): QueryIn<AuditQuery>) -> Result<Json<Vec<AuditRow>>, ApiError> {
     require_admin(&caller)?;
     Ok(Json(state.db.list_audit(&caller.clinic_id, q.after.unwrap_or(0), q.limit.unwrap_or(500).clamp(1, 5000)).await?))
 }
 
 /// Liveness: the process answers.
-#[utoipa::path(get, path = "/healthz", tag = "operations", responses((status = 200, body = Object)))]
+#[utoipa::path(get, path = "/healthz", tag = "operations", responses((status = 200, description = "The process answers: `{\"status\": \"ok\"}`", body = Object)))]
 pub async fn healthz() -> Json<Value> {
     Json(json!({"status": "ok"}))
 }
 
 /// Readiness: the database answers.
-#[utoipa::path(get, path = "/readyz", tag = "operations", responses((status = 200, body = Object), (status = 503, body = Problem, content_type = "application/problem+json")))]
+#[utoipa::path(get, path = "/readyz", tag = "operations", responses((status = 200, description = "The database answers: `{\"status\": \"ready\"}`", body = Object)))]
 pub async fn readyz(state: St) -> Result<Json<Value>, ApiError> {
     state.db.ping().await?;
     Ok(Json(json!({"status": "ready"})))
 }
 
 /// Prometheus metrics.
-#[utoipa::path(get, path = "/metrics", tag = "operations", responses((status = 200, content_type = "text/plain")))]
+#[utoipa::path(get, path = "/metrics", tag = "operations", responses((status = 200, description = "Prometheus text exposition format", body = String, content_type = "text/plain")))]
 pub async fn metrics(state: St) -> Response {
     let (queued, running) = state.db.queue_depth().await.unwrap_or((-1, -1));
     let mut resp = crate::telemetry::render(queued, running).into_response();
@@ -633,6 +636,7 @@ impl<T: serde::de::DeserializeOwned + Send, S: Send + Sync> axum::extract::FromR
 
 /// Kinematics download format.
 #[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct KinematicsQuery {
     /// `json` (default), `mot` (OpenSim motion: all 14 coordinates, rotations
     /// in degrees, one row per marker frame of stance) or `csv`.
@@ -643,7 +647,7 @@ pub struct KinematicsQuery {
 /// convergence and residuals, joint angles per frame and on 101 points,
 /// phase means P1-P4.
 #[utoipa::path(get, path = "/v1/trials/{id}/kinematics", params(("id" = String, Path), KinematicsQuery), tag = "trials",
-    responses((status = 401, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json"), (status = 200, body = Object), (status = 404, body = Problem, content_type = "application/problem+json"), (status = 409, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json")),
+    responses((status = 200, description = "The kinematics (JSON), or an OpenSim motion (`format=mot`) or CSV (`format=csv`) download", body = Object)),
     security(("bearer" = [])))]
 pub async fn get_kinematics(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>, QueryIn(q): QueryIn<KinematicsQuery>) -> Result<Response, ApiError> {
     let trial = load_trial(&state, &caller.clinic_id, &id).await?;

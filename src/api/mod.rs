@@ -6,6 +6,7 @@
 //! clinic, and anything else is a 404 (not 403, which would confirm it exists).
 
 mod cohort;
+mod contract;
 mod handlers;
 mod openapi;
 mod predictions;
@@ -14,7 +15,7 @@ mod ratelimit;
 mod recommendation;
 mod upload;
 
-pub use openapi::ApiDoc;
+pub use openapi::{document as openapi_document, document_pretty as openapi_document_pretty, ApiDoc};
 pub use problem::{ApiError, Problem};
 
 use crate::config::Config;
@@ -24,7 +25,6 @@ use axum::extract::{DefaultBodyLimit, FromRequestParts, MatchedPath, Request, St
 use axum::http::{header, request::Parts, HeaderName, HeaderValue, StatusCode};
 use axum::middleware::{self, Next};
 use axum::response::Response;
-use utoipa::OpenApi;
 use axum::routing::{get, post};
 use axum::Router;
 use std::sync::Arc;
@@ -114,7 +114,7 @@ pub fn router(state: AppState) -> Router {
     let mut app = Router::new()
         .merge(upload)
         .merge(api)
-        .merge(utoipa_swagger_ui::SwaggerUi::new("/docs").url("/openapi.json", ApiDoc::openapi()))
+        .merge(utoipa_swagger_ui::SwaggerUi::new("/docs").external_url_unchecked("/openapi.json", openapi::document()))
         .method_not_allowed_fallback(method_not_allowed)
         .fallback_service(tower_http::services::ServeDir::new(static_dir).not_found_service(axum::routing::any(not_found)))
         .with_state(state.clone())

@@ -30,6 +30,22 @@ markers.units, plate_pose.inconsistent, estimate.diverged, estimate.in_shoe, pre
 )]
 pub struct ApiDoc;
 
+/// The document as served at `/openapi.json`, printed by `podokin openapi`
+/// and committed as `openapi/openapi.json`: [`ApiDoc`] (the handlers'
+/// attributes: operations, parameters, success answers, schemas) amended by
+/// [`super::contract::apply`] (every problem answer, the codes, headers,
+/// media types and bounds the attributes cannot express).
+pub fn document() -> serde_json::Value {
+    let mut doc = serde_json::to_value(ApiDoc::openapi()).expect("the OpenAPI document serialises");
+    super::contract::apply(&mut doc);
+    doc
+}
+
+/// [`document`], pretty-printed.
+pub fn document_pretty() -> String {
+    serde_json::to_string_pretty(&document()).expect("the OpenAPI document serialises")
+}
+
 struct BearerAuth;
 
 impl Modify for BearerAuth {

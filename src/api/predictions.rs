@@ -11,7 +11,7 @@
 //! n < 2). For cohorts use the mixed model of `POST /v1/cohort/comparisons`.
 
 use super::handlers::{accept_job, JobOut, JsonIn, PathIn};
-use super::{ApiError, Auth, Problem, St};
+use super::{ApiError, Auth, St};
 use crate::insoles::{thesis_69, ControllerMode, Insole};
 use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
@@ -34,7 +34,6 @@ pub struct PredictionIn {
     /// `thesis-69`: T = 1..6 (B = 0), B = 10..90 step 10 (T = 0) and all 54 combinations.
     pub grid: Option<String>,
     /// Insoles `[{bending, torsion}]`, N m/rad, 0..1000, at most 200.
-    #[schema(value_type = Option<Vec<Object>>)]
     pub insoles: Option<Vec<InsoleIn>>,
     /// `passive` (default; k_p 0.01, k_v 0.2) or `adapting` (k_p 100, k_v 20).
     pub controller: Option<String>,
@@ -104,9 +103,7 @@ async fn missing_result(state: &St, clinic_id: &str, trial_id: &str, job_kind: &
 
 /// Queue a prediction of insoles' effects on the trial (202 with the job).
 #[utoipa::path(post, path = "/v1/trials/{id}/insole-predictions", params(("id" = String, Path)), request_body = PredictionIn, tag = "insoles",
-    responses((status = 202, body = JobOut), (status = 401, body = Problem, content_type = "application/problem+json"), (status = 404, body = Problem, content_type = "application/problem+json"),
-        (status = 409, body = Problem, content_type = "application/problem+json"), (status = 415, body = Problem, content_type = "application/problem+json"),
-        (status = 422, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json")),
+    responses((status = 202, description = "The queued `predict` job", body = JobOut, headers(("Location" = String, description = "The job: `/v1/jobs/{id}`")))),
     security(("bearer" = [])))]
 pub async fn create_prediction(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>, JsonIn(body): JsonIn<PredictionIn>) -> Result<Response, ApiError> {
     let trial = state.db.get_trial(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("trial"))?;
@@ -138,8 +135,7 @@ pub async fn create_prediction(state: St, Auth(caller): Auth, PathIn(id): PathIn
 /// barefoot per joint, plane and phase (degrees, insole - barefoot, signs of
 /// CONVENTIONS.md) and the 101-point joint-angle curves; barefoot curves.
 #[utoipa::path(get, path = "/v1/trials/{id}/insole-predictions", params(("id" = String, Path)), tag = "insoles",
-    responses((status = 200, body = Object), (status = 401, body = Problem, content_type = "application/problem+json"), (status = 404, body = Problem, content_type = "application/problem+json"),
-        (status = 409, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json")),
+    responses((status = 200, description = "The trial's latest insole prediction", body = Object)),
     security(("bearer" = [])))]
 pub async fn get_trial_predictions(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Response, ApiError> {
     let trial = state.db.get_trial(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("trial"))?;
@@ -243,8 +239,7 @@ pub fn patient_summary(sweeps: &[Value]) -> Vec<Value> {
 /// per insole, joint, plane and phase the mean +- SD of the difference from
 /// barefoot and a one-sample t-test (module docs).
 #[utoipa::path(get, path = "/v1/patients/{id}/insole-predictions", params(("id" = String, Path)), tag = "insoles",
-    responses((status = 200, body = Object), (status = 401, body = Problem, content_type = "application/problem+json"), (status = 404, body = Problem, content_type = "application/problem+json"),
-        (status = 409, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json")),
+    responses((status = 200, description = "The patient's predictions pooled over trials and legs", body = Object)),
     security(("bearer" = [])))]
 pub async fn get_patient_predictions(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<Value>, ApiError> {
     state.db.get_patient(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("patient"))?;

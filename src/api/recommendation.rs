@@ -13,7 +13,7 @@
 
 use super::handlers::{accept_job, JobOut, JsonIn, PathIn};
 use super::predictions::{InsoleIn, MAX_STIFFNESS_N_M_PER_RAD};
-use super::{ApiError, Auth, Problem, St};
+use super::{ApiError, Auth, St};
 use crate::insoles::{ControllerMode, Insole};
 use crate::recommend::{RecommendError, RecommendOptions, Target, MAX_GRID_POINTS, MAX_REFINEMENT_POINTS};
 use axum::http::StatusCode;
@@ -45,7 +45,6 @@ pub struct RecommendationIn {
 pub struct RecommendOptionsIn {
     /// Starting grid `[{bending, torsion}]`, N m/rad, 1 to 400 points (default: the thesis' 54
     /// combinations k_B 10..90 x k_T 1..6). Points outside the box are dropped.
-    #[schema(value_type = Option<Vec<Object>>)]
     pub grid: Option<Vec<InsoleIn>>,
     /// k_B box `[lo, hi]`, N m/rad (default [10, 90]).
     pub bending_range: Option<[f64; 2]>,
@@ -173,9 +172,7 @@ fn validate(body: RecommendationIn) -> Result<(Target, RecommendOptions), ApiErr
 /// (k_B, k_T) that meets the target with the largest margin over the
 /// patient's trials, or, if none does, the closest one.
 #[utoipa::path(post, path = "/v1/patients/{id}/insole-recommendation", params(("id" = String, Path)), request_body = RecommendationIn, tag = "insoles",
-    responses((status = 202, body = JobOut), (status = 401, body = Problem, content_type = "application/problem+json"), (status = 404, body = Problem, content_type = "application/problem+json"),
-        (status = 409, body = Problem, content_type = "application/problem+json"), (status = 415, body = Problem, content_type = "application/problem+json"),
-        (status = 422, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json")),
+    responses((status = 202, description = "The queued `recommend` job", body = JobOut, headers(("Location" = String, description = "The job: `/v1/jobs/{id}`")))),
     security(("bearer" = [])))]
 pub async fn create_recommendation(
     state: St,
@@ -217,8 +214,7 @@ pub async fn create_recommendation(
 /// over trials), margin and shortfall, the predicted effect per joint, plane
 /// and phase, every simulated point, the target and the trials used.
 #[utoipa::path(get, path = "/v1/patients/{id}/insole-recommendation", params(("id" = String, Path)), tag = "insoles",
-    responses((status = 200, body = Object), (status = 401, body = Problem, content_type = "application/problem+json"), (status = 404, body = Problem, content_type = "application/problem+json"),
-        (status = 409, body = Problem, content_type = "application/problem+json"), (status = 503, body = Problem, content_type = "application/problem+json")),
+    responses((status = 200, description = "The latest recommendation", body = Object)),
     security(("bearer" = [])))]
 pub async fn get_recommendation(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Response, ApiError> {
     state.db.get_patient(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("patient"))?;

@@ -8,7 +8,7 @@
 //! `quota.uploads_per_day`).
 
 use super::handlers::{job_out, JobOut, TrialOut};
-use super::{ApiError, Auth, Problem, St};
+use super::{ApiError, Auth, St};
 use crate::store::{NewFile, NewTrial, StoreError};
 use crate::trial::TrialMetadata;
 use axum::extract::multipart::{Multipart, MultipartRejection};
@@ -61,11 +61,8 @@ fn multipart_error(e: &axum::extract::multipart::MultipartError) -> ApiError {
 #[utoipa::path(post, path = "/v1/patients/{id}/trials", params(("id" = String, Path),
         ("Idempotency-Key" = Option<String>, Header, description = "Posting the same key again returns the first trial")),
     request_body(content = TrialUpload, content_type = "multipart/form-data"), tag = "trials",
-    responses((status = 202, body = TrialCreated), (status = 400, body = Problem, content_type = "application/problem+json"), (status = 401, body = Problem, content_type = "application/problem+json"),
-        (status = 403, description = "`quota.storage`: the clinic's storage quota would be exceeded; nothing stored", body = Problem, content_type = "application/problem+json"),
-        (status = 404, body = Problem, content_type = "application/problem+json"), (status = 413, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json"),
-        (status = 429, description = "`quota.uploads_per_day` or `rate_limited`; see Retry-After; nothing stored", body = Problem, content_type = "application/problem+json"),
-        (status = 503, body = Problem, content_type = "application/problem+json")),
+    responses((status = 202, description = "The trial, accepted, and its `ingest` job (also the answer to a replayed `Idempotency-Key`)", body = TrialCreated,
+        headers(("Idempotent-Replayed" = String, description = "`true` when this answer replays an earlier post with the same `Idempotency-Key`")))),
     security(("bearer" = [])))]
 pub async fn create_trial(
     state: St,

@@ -103,10 +103,15 @@ assert r.status_code == 200, (r.status_code, r.content[:200])
 kin = json.loads(r.content)
 assert kin, "empty kinematics"
 step(f"kinematics JSON: {len(r.content)} bytes, keys {sorted(kin)[:6]}")
-r = get_kinematics.sync_detailed(id=trial_id, client=client, format_=GetKinematicsFormat.MOT)
-assert r.status_code == 200, (r.status_code, r.content[:200])
-assert r.headers["content-type"].startswith("text/plain")
-mot = r.content.decode()
+# openapi-python-client parses a response by its first media type only
+# (application/json here), so the generated `sync_detailed` cannot return the
+# text/plain .mot of the same operation; the generated request (URL, query,
+# key) is sent through the generated client's own httpx client instead.
+kwargs = get_kinematics._get_kwargs(id=trial_id, format_=GetKinematicsFormat.MOT)
+raw = client.get_httpx_client().request(**kwargs)
+assert raw.status_code == 200, (raw.status_code, raw.content[:200])
+assert raw.headers["content-type"].startswith("text/plain"), raw.headers
+mot = raw.text
 assert "inDegrees=yes" in mot and "endheader" in mot, mot[:300]
 rows = [line for line in mot.split("endheader", 1)[1].splitlines() if line.strip()]
 step(f".mot: {len(rows) - 1} rows of {len(rows[0].split())} columns")

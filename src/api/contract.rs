@@ -275,7 +275,9 @@ fn amend_operation(id: &str, op: &mut Value) {
         }
         "create_trial" => {
             if let Some(p) = param_mut(op, "Idempotency-Key") {
-                p["schema"] = json!({"type": "string", "minLength": 1, "maxLength": 200});
+                // What the server takes: 1 to 200 visible ASCII characters
+                // (spaces inside; HTTP strips them at the ends).
+                p["schema"] = json!({"type": "string", "minLength": 1, "maxLength": 200, "pattern": "^[!-~]([ -~]*[!-~])?$"});
             }
             if let Some(c) = op.pointer_mut("/requestBody/content/multipart~1form-data") {
                 c["encoding"] = json!({

@@ -6,7 +6,7 @@ Creates two patients (one to be erased by DELETE /v1/patients/{id}), uploads
 SYNTH_DIR's pressure.apd, markers.trc and metadata.json as a trial of the
 first, waits for its ingest and estimate jobs, runs a one-insole prediction
 on it, creates an uploader key (to be revoked by DELETE /v1/keys/{id}), and
-writes a schemathesis config that pins each operation's path `id` to a real
+appends to OUT.toml (a schemathesis config) the overrides that pin each operation's path `id` to a real
 one, so that generated calls reach the handlers instead of a 404.
 """
 
@@ -96,7 +96,7 @@ def main():
         "job": ["get_job", "cancel_job"],
         "key": ["revoke_key"],
     }
-    with open(out, "w") as f:
+    with open(out, "a") as f:
         for what, ops in by_op.items():
             for op in ops:
                 f.write(f'[[operations]]\ninclude-operation-id = "{op}"\nparameters = {{ "path.id" = "{ids[what]}" }}\n\n')

@@ -19,7 +19,7 @@
 # Passes (exit 0) when schemathesis reports no failed check, no answer is a
 # 5xx, the server log has no panic, every 4xx is a problem body, and fewer
 # than half of the calls were answered 404.
-# Usage: bash tests/python/schemathesis.sh
+# Usage: bash tests/python/schemathesis.sh [more schemathesis run options]
 # Venv: tests/python/ensure_api_venv.sh (~/.cache/podokin-venv-api).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -67,6 +67,11 @@ start_server() {
 key="$("$bin" clinic create "Schemathesis clinic" --database-url "$db" | tail -n 1)"
 "$bin" synth --out "$tmp/synth" --seed 3 >/dev/null
 start_server 1
+# Header values: HTTP forbids control characters in them (RFC 9110 5.5), and
+# the server's HTTP layer answers such a request with a bare 400 before any
+# handler sees it; schemathesis would generate them (all of 0-255 but CR, LF).
+ctl="$("$py" -c 'print("".join("\\u%04x" % c for c in [*range(0, 9), *range(10, 32), 127]))')"
+printf '[generation]\nallow-x00 = false\nexclude-header-characters = "%s"\n\n' "$ctl" >"$tmp/schemathesis.toml"
 "$py" tests/python/api_seed.py "$base" "$key" "$tmp/synth" "$tmp/schemathesis.toml"
 stop_server
 start_server 0
@@ -74,7 +79,8 @@ start_server 0
 checks="not_a_server_error,status_code_conformance,content_type_conformance,response_headers_conformance,response_schema_conformance"
 set +e
 # From the temp dir: schemathesis writes a .schemathesis/ cache in its cwd.
-(cd "$tmp" && timeout --signal=INT --kill-after=20 "$wall" "$st" --config-file "$tmp/schemathesis.toml" run "$base/openapi.json" \
+hooks_dir="$(pwd)/tests/python"
+(cd "$tmp" && PYTHONPATH="$hooks_dir" SCHEMATHESIS_HOOKS=schemathesis_hooks timeout --signal=INT --kill-after=20 "$wall" "$st" --config-file "$tmp/schemathesis.toml" run "$base/openapi.json" \
   --checks "$checks" \
   --continue-on-failure \
   --max-examples "$max_examples" \
@@ -86,7 +92,7 @@ set +e
   --request-timeout 30 \
   -H "Authorization: Bearer $key" \
   --report har --report-har-path "$tmp/main.har" \
-  --no-color >"$tmp/main.out" 2>&1)
+  --no-color "$@" >"$tmp/main.out" 2>&1)
 rc=$?
 set -e
 echo "--- schemathesis"

@@ -244,6 +244,10 @@ pub fn apply(doc: &mut Value) {
         ));
         code["examples"] = json!(["not_found", "pressure.parse", "result.pending"]);
     }
+    // The upload takes no part but these (`upload.unknown_part`).
+    if let Some(upload) = doc.pointer_mut("/components/schemas/TrialUpload") {
+        upload["additionalProperties"] = json!(false);
+    }
     let job_codes: Vec<String> = JOB_ERROR_CODES.iter().map(|c| format!("`{c}`")).collect();
     if let Some(code) = doc.pointer_mut("/components/schemas/JobErrorOut/properties/code") {
         code["description"] = json!(format!("Stable machine code. One of: {}.", job_codes.join(", ")));

@@ -16,12 +16,15 @@ pub struct PatientIn {
     /// The clinic's pseudonym for the patient (1-100 characters).
     pub external_ref: String,
     /// Body mass, kg (> 0).
+    #[schema(exclusive_minimum = 0.0, exclusive_maximum = 500.0)]
     pub body_mass_kg: f64,
     /// Height, m.
+    #[schema(exclusive_minimum = 0.3, exclusive_maximum = 2.8)]
     pub height_m: Option<f64>,
     /// "female" | "male" | "other".
     pub sex: Option<String>,
     /// Birth year (a year, not a date).
+    #[schema(minimum = 1900, maximum = 2100)]
     pub birth_year: Option<i64>,
 }
 

@@ -14,8 +14,11 @@ use utoipa::{Modify, OpenApi};
 #[derive(OpenApi)]
 #[openapi(
     info(title = "podokin", description = "Plantar pressure + four markers to multi-segment foot kinematics and insole predictions. \
-Errors are application/problem+json with a stable `code`; job error codes: pressure.parse, pressure.analysis, markers.missing, \
-markers.units, plate_pose.inconsistent, estimate.diverged, estimate.in_shoe, predict.no_kinematics, predict.kinematics_incomplete, predict.reference_failed, predict.integration_failed, predict.simulation_failed, recommend.invalid, recommend.no_usable_trials, patient.gone, store.unavailable, worker.lost, internal.panic."),
+Authenticate with `Authorization: Bearer <key>`. Every error is an RFC 9457 problem body (`application/problem+json`, schema \
+`Problem`) with a stable `code`; each operation lists the statuses and codes it can answer, and the `Problem` schema lists \
+every code. A failed job carries `error.code` (schema `JobErrorOut`). 429 and 503 answers carry `Retry-After` (seconds). \
+Outside the operations: a path that does not exist is a 404 `not_found` problem, a method a path does not have a 405 \
+`method_not_allowed` problem."),
     paths(
         handlers::create_patient, handlers::list_patients, handlers::get_patient, handlers::delete_patient,
         upload::create_trial, handlers::list_trials, handlers::get_trial, handlers::get_pressure_analysis,

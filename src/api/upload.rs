@@ -29,7 +29,8 @@ pub struct TrialCreated {
     pub job: JobOut,
 }
 
-/// The upload form (documentation only: multipart/form-data).
+/// The upload form (`multipart/form-data`): the parts `pressure` and
+/// `metadata` (required), `markers` and `grf` (optional); no other part.
 #[derive(utoipa::ToSchema)]
 #[allow(dead_code)]
 pub struct TrialUpload {
@@ -42,8 +43,12 @@ pub struct TrialUpload {
     /// Ground reaction force (OpenSim .mot/.sto or C3D), optional.
     #[schema(value_type = Option<String>, format = Binary)]
     grf: Option<Vec<u8>>,
-    /// Upload metadata JSON (CONVENTIONS.md): side, condition, marker_set,
-    /// marker_map, plate_pose, pressure_start_s, units, stance.
+    /// Upload metadata, a JSON object as text: `side` ("L" | "R", required),
+    /// `condition` (label, e.g. "barefoot"), `marker_set` ("pige" (default),
+    /// "mo", "none"), `marker_map` (file name -> thesis name), `plate_pose`
+    /// (`{"origin": [x, y, z], "row_axis": [..], "col_axis": [..]}`, lab
+    /// metres), `pressure_start_s`, `units` (per part), `stance` (index or
+    /// [t0, t1]), `kind` ("walking" (default) or "static"). Unknown fields are a 422.
     metadata: String,
 }
 

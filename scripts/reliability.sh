@@ -113,10 +113,10 @@ mkdir -p "$root/docs"
   echo
   echo "\`bash tests/python/schemathesis.sh\`: $(verdict schemathesis) in $(secs_of schemathesis) s."
   echo
-  echo "Schemathesis 4 (phases examples, coverage, fuzzing; the coverage phase also sends calls without the key, hence the 401s), a real admin key, a temp SQLite database, one in-process worker."
-  echo "Checks run: \`not_a_server_error\`, \`status_code_conformance\`, \`content_type_conformance\`, \`response_headers_conformance\`, \`response_schema_conformance\`, \`missing_required_header\`, \`unsupported_method\`."
-  echo "Not run: \`negative_data_rejection\` and \`positive_data_acceptance\` (the schema does not state every rule the server applies, e.g. the multipart parts are checked by content, so they give false positives), and the stateful checks (the schema declares no links)."
-  echo "The gate (exit status) is: no 5xx, no panic in the server log, every 4xx an application/problem+json body. Conformance failures are listed below and gate only with SCHEMATHESIS_STRICT=1."
+  echo "Schemathesis 4 (pinned in tests/python/ensure_api_venv.sh; phases coverage and fuzzing; the coverage phase also sends calls without the key, hence the 401s, and methods a path does not have, hence the 405s), a real admin key, a temp SQLite database seeded with two patients, a trial with pressure and markers, its ingest and estimate jobs, a one-insole prediction and an uploader key (tests/python/api_seed.py); every operation's path id is pinned to a real one, and the server runs without workers after seeding."
+  echo "Checks run: \`not_a_server_error\`, \`status_code_conformance\`, \`content_type_conformance\`, \`response_headers_conformance\`, \`response_schema_conformance\`."
+  echo "Not run: \`negative_data_rejection\` and \`positive_data_acceptance\` (the schema does not state every rule the server applies, e.g. the multipart parts are checked by content), and the stateful checks (the schema declares no links). Cases with a control character in a header value are not sent (HTTP forbids them; hyper answers them with a bare 400 before any handler)."
+  echo "The gate (exit status) is: no failed check, no 5xx, no panic in the server log, every 4xx an application/problem+json body, fewer than half of the calls answered 404."
   echo
   echo '```'
   sed -n '/^=* SUMMARY =*$/,$p' "$logs/schemathesis.log"

@@ -76,7 +76,7 @@ pub const PROBLEM_CODES: &[(&str, &str)] = &[
 pub const JOB_ERROR_CODES: &[&str] = &[
     "pressure.parse", "pressure.invalid", "pressure.missing", "pressure.analysis", "pressure.no_stance", "pressure.stance",
     "markers.parse", "markers.trc", "markers.missing", "markers.units", "markers.stance_not_covered", "grf.parse",
-    "plate_pose.inconsistent", "plate_pose.col_axis", "estimate.no_marker_set", "estimate.contact_model", "estimate.diverged",
+    "plate_pose.inconsistent", "plate_pose.col_axis", "model.invalid", "estimate.no_marker_set", "estimate.contact_model", "estimate.diverged",
     "estimate.in_shoe", "estimate.failed", "predict.invalid", "predict.no_kinematics", "predict.kinematics_unreadable",
     "predict.kinematics_incomplete", "predict.reference_failed", "predict.integration_failed", "predict.simulation_failed",
     "predict.failed", "recommend.invalid", "recommend.no_usable_trials", "patient.gone", "job.invalid", "job.unknown_kind",

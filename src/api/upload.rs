@@ -83,9 +83,13 @@ pub async fn create_trial(
             _ => return Err(ApiError::field("upload.idempotency_key", "Idempotency-Key", "Expected 1 to 200 visible ASCII characters.")),
         },
     };
-    state.db.get_patient(&caller.clinic_id, &patient_id).await?.ok_or_else(|| ApiError::not_found("patient"))?;
+    if state.db.get_patient(&caller.clinic_id, &patient_id).await?.is_none() {
+        drain(multipart).await;
+        return Err(ApiError::not_found("patient"));
+    }
     if let Some(key) = &idempotency_key {
         if let Some(existing) = state.db.trial_by_idempotency_key(&caller.clinic_id, key).await? {
+            drain(multipart).await;
             return replay(&state, &caller, existing).await;
         }
     }
@@ -150,6 +154,21 @@ pub async fn create_trial(
     let job = state.db.get_job(&caller.clinic_id, &job_id).await?.ok_or_else(|| ApiError::not_found("job"))?;
     let body = TrialCreated { trial: trial.into(), job: job_out(&state, job).await? };
     Ok((StatusCode::ACCEPTED, Json(body)).into_response())
+}
+
+/// Reads the rest of an upload that is answered without it (a replay, an
+/// unknown patient) and drops it. An answer sent while the request body is
+/// still unread makes the HTTP layer close the connection after it, without
+/// saying so in the answer: a client that re-posts with its
+/// `Idempotency-Key` then found its next request on that kept-alive
+/// connection cut off ("server disconnected", seen with the generated
+/// Python client). Bounded by the upload limit like any upload.
+async fn drain(multipart: Result<Multipart, MultipartRejection>) {
+    if let Ok(mut m) = multipart {
+        while let Ok(Some(mut field)) = m.next_field().await {
+            while let Ok(Some(_)) = field.chunk().await {}
+        }
+    }
 }
 
 async fn replay(state: &St, caller: &crate::store::Caller, trial: crate::store::TrialRow) -> Result<Response, ApiError> {

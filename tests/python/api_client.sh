@@ -5,7 +5,9 @@
 #  2. openapi-python-client generates a client from the served document
 #     (at test time, into a temp dir; nothing of it is committed or edited);
 #  3. tests/python/client_workflow.py runs a clinic's workflow through that
-#     client against `podokin serve` with its in-process workers.
+#     client against `podokin serve` with its in-process workers, and
+#     tests/python/keepalive_check.py checks that uploads answered before
+#     their body is read leave the connection usable.
 # Builds the release binary unless PODOKIN_BIN is set; Postgres at
 # PODOKIN_TEST_POSTGRES (default postgres://postgres@127.0.0.1:5432/test),
 # where each run creates and drops a database of its own.
@@ -72,6 +74,7 @@ for backend in $backends; do
     echo "api_client.sh: generated $(find "$gen/podokin_client" -name '*.py' | wc -l) modules with $("$venv/bin/openapi-python-client" --version)"
     # 3. The workflow through it.
     if PYTHONPATH="$gen" "$py" tests/python/client_workflow.py "$base" "$key" "$tmp/synth"; then :; else ok=0; fi
+    if "$py" tests/python/keepalive_check.py "$base" "$key" "$tmp/synth"; then :; else ok=0; fi
   else
     cat "$gen/generate.log"
     echo "api_client.sh: openapi-python-client refused the document"

@@ -80,7 +80,10 @@ pub async fn create_trial(
         None => None,
         Some(v) => match v.to_str() {
             Ok(s) if !s.is_empty() && s.len() <= 200 => Some(s.to_string()),
-            _ => return Err(ApiError::field("upload.idempotency_key", "Idempotency-Key", "Expected 1 to 200 visible ASCII characters.")),
+            _ => {
+                drain(multipart).await;
+                return Err(ApiError::field("upload.idempotency_key", "Idempotency-Key", "Expected 1 to 200 visible ASCII characters."));
+            }
         },
     };
     if state.db.get_patient(&caller.clinic_id, &patient_id).await?.is_none() {
@@ -157,7 +160,7 @@ pub async fn create_trial(
 }
 
 /// Reads the rest of an upload that is answered without it (a replay, an
-/// unknown patient) and drops it. An answer sent while the request body is
+/// unknown patient, an invalid `Idempotency-Key`) and drops it. An answer sent while the request body is
 /// still unread makes the HTTP layer close the connection after it, without
 /// saying so in the answer: a client that re-posts with its
 /// `Idempotency-Key` then found its next request on that kept-alive

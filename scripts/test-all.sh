@@ -45,6 +45,15 @@ indep_out="$(mktemp -d)"
 "$PODOKIN_PYTHON" tests/python/indep/check.py --model "$indep_out/foot.osim" --podokin "$CARGO_TARGET_DIR/release/podokin"
 rm -rf "$indep_out"
 
+# The API contract (issue 22), on the release binary the tests above built:
+# the served /openapi.json equal to the committed one and valid OpenAPI 3.1
+# (openapi-spec-validator), a client generated from it (openapi-python-client)
+# running a clinic's workflow on SQLite and on Postgres, then schemathesis
+# against seeded data, gating on its conformance checks. Their tools live in
+# their own venv (tests/python/ensure_api_venv.sh, ~/.cache/podokin-venv-api).
+bash tests/python/api_client.sh
+bash tests/python/schemathesis.sh
+
 # OpenSim must open what our TRC and .mot/.sto writers produce.
 writer_out="$(mktemp -d)"
 PODOKIN_WRITER_OUT="$writer_out" cargo test --locked --test formats_motion writers_emit -- --quiet

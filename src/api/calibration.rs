@@ -7,7 +7,7 @@
 //! patient's current calibration (or calibrates again from a static trial).
 
 use super::handlers::{accept_job, PathIn};
-use super::{ApiError, Auth, Problem, St};
+use super::{ApiError, Auth, St};
 use axum::http::StatusCode;
 use axum::response::Response;
 use axum::routing::{get, post};
@@ -36,10 +36,7 @@ pub fn router() -> Router<super::AppState> {
 /// The patient's latest successful calibration. 404 `calibration.none`
 /// (its detail says whether one is being computed) when there is none.
 #[utoipa::path(get, path = "/v1/patients/{id}/calibration", params(("id" = String, Path)), tag = "patients",
-    responses((status = 200, description = "The patient's latest calibration.", body = CalibrationOut),
-        (status = 401, description = "No or an unknown key.", body = Problem, content_type = "application/problem+json"),
-        (status = 404, description = "No such patient, or no calibration yet (`calibration.none`).", body = Problem, content_type = "application/problem+json"),
-        (status = 503, description = "The database is unavailable.", body = Problem, content_type = "application/problem+json")),
+    responses((status = 200, description = "The patient's latest calibration.", body = CalibrationOut)),
     security(("bearer" = [])))]
 pub async fn get_calibration(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<CalibrationOut>, ApiError> {
     state.db.get_patient(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("patient"))?;
@@ -69,11 +66,7 @@ pub async fn get_calibration(state: St, Auth(caller): Auth, PathIn(id): PathIn<S
 /// (a `estimate` job), or calibrate again from a static trial (a
 /// `calibrate` job). 202 with the job and its `Location`.
 #[utoipa::path(post, path = "/v1/trials/{id}/estimate", params(("id" = String, Path)), tag = "trials",
-    responses((status = 202, description = "The job was queued.", body = super::handlers::JobOut),
-        (status = 401, description = "No or an unknown key.", body = Problem, content_type = "application/problem+json"),
-        (status = 404, description = "No such trial.", body = Problem, content_type = "application/problem+json"),
-        (status = 409, description = "The trial has no markers or its marker set is `none` (`estimate.no_markers`).", body = Problem, content_type = "application/problem+json"),
-        (status = 503, description = "The database is unavailable.", body = Problem, content_type = "application/problem+json")),
+    responses((status = 202, description = "The job was queued.", body = super::handlers::JobOut)),
     security(("bearer" = [])))]
 pub async fn re_estimate(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Response, ApiError> {
     let trial = state.db.get_trial(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("trial"))?;

@@ -15,9 +15,11 @@ use utoipa::{Modify, OpenApi};
 #[derive(OpenApi)]
 #[openapi(
     info(title = "podokin", description = "Plantar pressure + four markers to multi-segment foot kinematics and insole predictions. \
-Errors are application/problem+json with a stable `code`; job error codes: pressure.parse, pressure.analysis, markers.missing, \
-markers.units, plate_pose.inconsistent, estimate.diverged, estimate.in_shoe, predict.no_kinematics, predict.kinematics_incomplete, predict.reference_failed, predict.integration_failed, predict.simulation_failed, recommend.invalid, recommend.no_usable_trials, patient.gone, store.unavailable, worker.lost, internal.panic, \
-calibration.foot_off_plate, calibration.no_load, calibration.not_still, calibration.mismatch, calibration.not_static, calibration.unreadable, estimate.static_trial."),
+Authenticate with `Authorization: Bearer <key>`. Every error is an RFC 9457 problem body (`application/problem+json`, schema \
+`Problem`) with a stable `code`; each operation lists the statuses and codes it can answer, and the `Problem` schema lists \
+every code. A failed job carries `error.code` (schema `JobErrorOut`). 429 and 503 answers carry `Retry-After` (seconds). \
+Outside the operations: a path that does not exist is a 404 `not_found` problem, a method a path does not have a 405 \
+`method_not_allowed` problem."),
     paths(
         handlers::create_patient, handlers::list_patients, handlers::get_patient, handlers::delete_patient,
         upload::create_trial, handlers::list_trials, handlers::get_trial, handlers::get_pressure_analysis,
@@ -32,6 +34,22 @@ calibration.foot_off_plate, calibration.no_load, calibration.not_still, calibrat
     modifiers(&BearerAuth),
 )]
 pub struct ApiDoc;
+
+/// The document as served at `/openapi.json`, printed by `podokin openapi`
+/// and committed as `openapi/openapi.json`: [`ApiDoc`] (the handlers'
+/// attributes: operations, parameters, success answers, schemas) amended by
+/// [`super::contract::apply`] (every problem answer, the codes, headers,
+/// media types and bounds the attributes cannot express).
+pub fn document() -> serde_json::Value {
+    let mut doc = serde_json::to_value(ApiDoc::openapi()).expect("the OpenAPI document serialises");
+    super::contract::apply(&mut doc);
+    doc
+}
+
+/// [`document`], pretty-printed.
+pub fn document_pretty() -> String {
+    serde_json::to_string_pretty(&document()).expect("the OpenAPI document serialises")
+}
 
 struct BearerAuth;
 

@@ -8,7 +8,7 @@
 //! `quota.uploads_per_day`).
 
 use super::handlers::{job_out, JobOut, TrialOut};
-use super::{ApiError, Auth, Problem, St};
+use super::{ApiError, Auth, St};
 use crate::store::{NewFile, NewTrial, StoreError};
 use crate::trial::TrialMetadata;
 use axum::extract::multipart::{Multipart, MultipartRejection};
@@ -29,7 +29,8 @@ pub struct TrialCreated {
     pub job: JobOut,
 }
 
-/// The upload form (documentation only: multipart/form-data).
+/// The upload form (`multipart/form-data`): the parts `pressure` and
+/// `metadata` (required), `markers` and `grf` (optional); no other part.
 #[derive(utoipa::ToSchema)]
 #[allow(dead_code)]
 pub struct TrialUpload {
@@ -42,8 +43,12 @@ pub struct TrialUpload {
     /// Ground reaction force (OpenSim .mot/.sto or C3D), optional.
     #[schema(value_type = Option<String>, format = Binary)]
     grf: Option<Vec<u8>>,
-    /// Upload metadata JSON (CONVENTIONS.md): side, condition, marker_set,
-    /// marker_map, plate_pose, pressure_start_s, units, stance.
+    /// Upload metadata, a JSON object as text: `side` ("L" | "R", required),
+    /// `condition` (label, e.g. "barefoot"), `marker_set` ("pige" (default),
+    /// "mo", "none"), `marker_map` (file name -> thesis name), `plate_pose`
+    /// (`{"origin": [x, y, z], "row_axis": [..], "col_axis": [..]}`, lab
+    /// metres), `pressure_start_s`, `units` (per part), `stance` (index or
+    /// [t0, t1]), `kind` ("walking" (default) or "static"). Unknown fields are a 422.
     metadata: String,
 }
 
@@ -61,11 +66,8 @@ fn multipart_error(e: &axum::extract::multipart::MultipartError) -> ApiError {
 #[utoipa::path(post, path = "/v1/patients/{id}/trials", params(("id" = String, Path),
         ("Idempotency-Key" = Option<String>, Header, description = "Posting the same key again returns the first trial")),
     request_body(content = TrialUpload, content_type = "multipart/form-data"), tag = "trials",
-    responses((status = 202, body = TrialCreated), (status = 400, body = Problem, content_type = "application/problem+json"), (status = 401, body = Problem, content_type = "application/problem+json"),
-        (status = 403, description = "`quota.storage`: the clinic's storage quota would be exceeded; nothing stored", body = Problem, content_type = "application/problem+json"),
-        (status = 404, body = Problem, content_type = "application/problem+json"), (status = 413, body = Problem, content_type = "application/problem+json"), (status = 422, body = Problem, content_type = "application/problem+json"),
-        (status = 429, description = "`quota.uploads_per_day` or `rate_limited`; see Retry-After; nothing stored", body = Problem, content_type = "application/problem+json"),
-        (status = 503, body = Problem, content_type = "application/problem+json")),
+    responses((status = 202, description = "The trial, accepted, and its `ingest` job (also the answer to a replayed `Idempotency-Key`)", body = TrialCreated,
+        headers(("Idempotent-Replayed" = String, description = "`true` when this answer replays an earlier post with the same `Idempotency-Key`")))),
     security(("bearer" = [])))]
 pub async fn create_trial(
     state: St,
@@ -78,12 +80,19 @@ pub async fn create_trial(
         None => None,
         Some(v) => match v.to_str() {
             Ok(s) if !s.is_empty() && s.len() <= 200 => Some(s.to_string()),
-            _ => return Err(ApiError::field("upload.idempotency_key", "Idempotency-Key", "Expected 1 to 200 visible ASCII characters.")),
+            _ => {
+                drain(multipart).await;
+                return Err(ApiError::field("upload.idempotency_key", "Idempotency-Key", "Expected 1 to 200 visible ASCII characters."));
+            }
         },
     };
-    state.db.get_patient(&caller.clinic_id, &patient_id).await?.ok_or_else(|| ApiError::not_found("patient"))?;
+    if state.db.get_patient(&caller.clinic_id, &patient_id).await?.is_none() {
+        drain(multipart).await;
+        return Err(ApiError::not_found("patient"));
+    }
     if let Some(key) = &idempotency_key {
         if let Some(existing) = state.db.trial_by_idempotency_key(&caller.clinic_id, key).await? {
+            drain(multipart).await;
             return replay(&state, &caller, existing).await;
         }
     }
@@ -155,6 +164,21 @@ pub async fn create_trial(
     let job = state.db.get_job(&caller.clinic_id, &job_id).await?.ok_or_else(|| ApiError::not_found("job"))?;
     let body = TrialCreated { trial: trial.into(), job: job_out(&state, job).await? };
     Ok((StatusCode::ACCEPTED, Json(body)).into_response())
+}
+
+/// Reads the rest of an upload that is answered without it (a replay, an
+/// unknown patient, an invalid `Idempotency-Key`) and drops it. An answer sent while the request body is
+/// still unread makes the HTTP layer close the connection after it, without
+/// saying so in the answer: a client that re-posts with its
+/// `Idempotency-Key` then found its next request on that kept-alive
+/// connection cut off ("server disconnected", seen with the generated
+/// Python client). Bounded by the upload limit like any upload.
+async fn drain(multipart: Result<Multipart, MultipartRejection>) {
+    if let Ok(mut m) = multipart {
+        while let Ok(Some(mut field)) = m.next_field().await {
+            while let Ok(Some(_)) = field.chunk().await {}
+        }
+    }
 }
 
 async fn replay(state: &St, caller: &crate::store::Caller, trial: crate::store::TrialRow) -> Result<Response, ApiError> {

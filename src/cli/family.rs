@@ -103,19 +103,19 @@ impl FamilyArgs {
     }
 }
 
-/// One walking trial read from its directory.
-struct WalkingTrial {
-    name: String,
-    pressure: PressureRecording,
-    markers: MarkerTrajectories,
-    forces: Option<ForceRecording>,
-    meta: TrialMetadata,
-    truth: MotTable,
-    ik_all: Option<MotTable>,
+/// One trial read from its directory.
+pub(crate) struct WalkingTrial {
+    pub(crate) name: String,
+    pub(crate) pressure: PressureRecording,
+    pub(crate) markers: MarkerTrajectories,
+    pub(crate) forces: Option<ForceRecording>,
+    pub(crate) meta: TrialMetadata,
+    pub(crate) truth: MotTable,
+    pub(crate) ik_all: Option<MotTable>,
 }
 
 impl WalkingTrial {
-    fn input(&self) -> TrialInput<'_> {
+    pub(crate) fn input(&self) -> TrialInput<'_> {
         TrialInput {
             pressure: &self.pressure,
             markers: &self.markers,
@@ -130,7 +130,7 @@ fn read(p: &Path) -> Result<Vec<u8>, String> {
 }
 
 /// Reads a trial directory (`grf.mot` and `ik_all.mot` optional).
-fn read_trial(dir: &Path) -> Result<WalkingTrial, String> {
+pub(crate) fn read_trial(dir: &Path) -> Result<WalkingTrial, String> {
     let err = |f: &str, e: &dyn std::fmt::Display| format!("{}/{f}: {e}", dir.display());
     let meta = crate::trial::parse_metadata(&read(&dir.join("metadata.json"))?)
         .map_err(|e| err("metadata.json", &e))?;

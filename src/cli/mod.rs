@@ -8,6 +8,7 @@ use std::time::Duration;
 
 mod estimate;
 pub mod family;
+pub mod study;
 pub use estimate::{CalibrateArgs, EstimateArgs};
 
 /// podokin: plantar pressure + four markers to foot kinematics and insole predictions.
@@ -61,6 +62,22 @@ pub enum Command {
     },
     /// Fit a linear mixed model `y ~ 1 + A + B + (1 | G)` to a CSV file.
     Lmm(LmmArgs),
+    /// Studies over generated cohorts.
+    Study {
+        /// Which.
+        #[command(subcommand)]
+        which: StudyWhich,
+    },
+}
+
+/// `podokin study` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum StudyWhich {
+    /// The insole study (thesis chapter 6): generated subjects with a static
+    /// trial each, their walking trials estimated (PiGe, calibrated) and
+    /// simulated with every insole, a mixed model per joint x plane x phase
+    /// (P1-P3); writes study.json, study.csv and study.html.
+    Insoles(study::StudyInsolesArgs),
 }
 
 /// `model` actions.
@@ -520,6 +537,7 @@ pub async fn run(cli: Cli) -> Result<(), String> {
         Command::Calibrate(args) => estimate::run_calibrate(args),
         Command::Moments(args) => run_moments(args),
         Command::Predict(args) => run_predict(args),
+        Command::Study { which: StudyWhich::Insoles(args) } => study::run_study_cli(args),
         Command::Bench { which } => run_bench(which),
         Command::Openapi => {
             let doc = crate::api::openapi_document_pretty();

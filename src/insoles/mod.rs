@@ -36,6 +36,7 @@
 //! frames.
 
 pub mod opensim;
+pub mod study;
 mod synthetic;
 
 pub use synthetic::{synthetic_trial, SyntheticTrialOptions};

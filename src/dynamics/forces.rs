@@ -489,11 +489,24 @@ impl Bushing {
         self.frame2_in_forefoot
     }
 
-    /// Deflection angles (X, Y, Z body-fixed, rad) of frame 2 relative to frame 1.
-    pub fn deflection(&self, ws: &DynamicsWorkspace) -> Option<Vector3<f64>> {
+    /// Orientation of frame 2 relative to frame 1 at the workspace state
+    /// (`R_1^T R_2`; it maps frame-2 components to frame-1 components).
+    pub fn relative_rotation(&self, ws: &DynamicsWorkspace) -> Option<UnitQuaternion<f64>> {
         let r1 = ws.body_to_world(self.calcaneus)?.rotation * self.frame1_in_calcaneus;
         let r2 = ws.body_to_world(self.forefoot)?.rotation * self.frame2_in_forefoot;
-        Some(xyz_angles(&(r1.inverse() * r2)))
+        Some(r1.inverse() * r2)
+    }
+
+    /// Deflection angles (X, Y, Z body-fixed, rad) of a relative orientation
+    /// `rel` of frame 2 in frame 1: the one deflection function of the
+    /// bushing (OpenSim's `BushingForce::computeDeflection`, rotations).
+    pub fn deflection_of(rel: &UnitQuaternion<f64>) -> Vector3<f64> {
+        xyz_angles(rel)
+    }
+
+    /// Deflection angles (X, Y, Z body-fixed, rad) of frame 2 relative to frame 1.
+    pub fn deflection(&self, ws: &DynamicsWorkspace) -> Option<Vector3<f64>> {
+        Some(Self::deflection_of(&self.relative_rotation(ws)?))
     }
 
     /// Elastic energy `1/2 sum k_i theta_i^2`, J.
@@ -502,21 +515,58 @@ impl Bushing {
         Some(0.5 * (0..3).map(|i| self.stiffness[i] * t[i] * t[i]).sum::<f64>())
     }
 
-    /// Moment on the forefoot in the lab frame, N m (the calcaneus gets its negative).
-    pub fn moment_on_forefoot(&self, ws: &DynamicsWorkspace) -> Option<Vector3<f64>> {
-        let r1 = ws.body_to_world(self.calcaneus)?.rotation * self.frame1_in_calcaneus;
-        let r2 = ws.body_to_world(self.forefoot)?.rotation * self.frame2_in_forefoot;
-        let theta = xyz_angles(&(r1.inverse() * r2));
+    /// Moment on the forefoot in frame 2's axes, N m, for the relative
+    /// orientation `rel` of frame 2 in frame 1 and the relative angular
+    /// velocity `w_rel_2` (forefoot minus calcaneus, frame-2 axes, rad/s):
+    /// `m_2 = N(theta)^T (-K theta - D theta_dot)` (type docs). None at the
+    /// Euler map's singularity (`theta_Y = +-90 deg`).
+    pub fn moment_in_frame2(
+        &self,
+        rel: &UnitQuaternion<f64>,
+        w_rel_2: &Vector3<f64>,
+    ) -> Option<Vector3<f64>> {
+        let theta = Self::deflection_of(rel);
         let h = xyz_rate_matrix(&theta);
         let n = h.try_inverse()?;
-        let w_rel_world =
-            ws.angular_velocity(self.forefoot)? - ws.angular_velocity(self.calcaneus)?;
-        let w_rel_2 = r2.inverse() * w_rel_world;
         let theta_dot = n * w_rel_2;
         let f =
             Vector3::from_fn(|i, _| -self.stiffness[i] * theta[i] - self.damping[i] * theta_dot[i]);
-        let m2 = n.transpose() * f;
+        Some(n.transpose() * f)
+    }
+
+    /// Relative orientation, frame 2 in the lab, and moment on the forefoot
+    /// in frame 2's axes at the workspace state.
+    fn moment_parts(
+        &self,
+        ws: &DynamicsWorkspace,
+    ) -> Option<(UnitQuaternion<f64>, UnitQuaternion<f64>, Vector3<f64>)> {
+        let r1 = ws.body_to_world(self.calcaneus)?.rotation * self.frame1_in_calcaneus;
+        let r2 = ws.body_to_world(self.forefoot)?.rotation * self.frame2_in_forefoot;
+        let rel = r1.inverse() * r2;
+        let w_rel_world =
+            ws.angular_velocity(self.forefoot)? - ws.angular_velocity(self.calcaneus)?;
+        let w_rel_2 = r2.inverse() * w_rel_world;
+        let m2 = self.moment_in_frame2(&rel, &w_rel_2)?;
+        Some((rel, r2, m2))
+    }
+
+    /// Moment on the forefoot in the lab frame, N m (the calcaneus gets its negative).
+    pub fn moment_on_forefoot(&self, ws: &DynamicsWorkspace) -> Option<Vector3<f64>> {
+        let (_, r2, m2) = self.moment_parts(ws)?;
         Some(r2 * m2)
+    }
+
+    /// Moment on the forefoot in frame 1's axes (the calcaneus-fixed
+    /// bushing frame: X antero-posterior, Y vertical, Z medio-lateral at
+    /// heel strike), N m. Same vector as [`Bushing::moment_on_forefoot`].
+    pub fn moment_on_forefoot_in_frame1(&self, ws: &DynamicsWorkspace) -> Option<Vector3<f64>> {
+        let (rel, _, m2) = self.moment_parts(ws)?;
+        Some(rel * m2)
+    }
+
+    /// Stiffness `[k_T, 0, k_B]` about frame X, Y, Z, N m/rad.
+    pub fn stiffness(&self) -> [f64; 3] {
+        self.stiffness
     }
 
     /// Adds the bushing's generalised forces into `tau`.

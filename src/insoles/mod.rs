@@ -35,17 +35,20 @@
 //! reference torques are evaluated on the cubic Hermite reference between
 //! frames.
 
+pub mod mechanism;
 pub mod opensim;
 mod synthetic;
 
+pub use mechanism::{
+    heel_strike_bushing, BendingTorsion, BendingTorsionPhases, BushingReadout, PhaseMeans,
+};
 pub use synthetic::{synthetic_trial, SyntheticTrialOptions};
 
 use crate::contact::{visit_contact, ContactModel, ContactPlate};
 use crate::dynamics::integrate::IntegratorStats;
 use crate::dynamics::rosenbrock::{Rosenbrock, RosenbrockSettings};
 use crate::dynamics::{
-    Bushing, BushingParameters, Controllers, CoordinateLimits, DynamicsError, DynamicsWorkspace,
-    LigamentParameters, Ligaments,
+    Controllers, CoordinateLimits, DynamicsError, DynamicsWorkspace, LigamentParameters, Ligaments,
 };
 use crate::model::{joint_angles, BodyId, FootJoint, KinematicsWorkspace, Model, Plane};
 use nalgebra::{Isometry3, Vector3, Vector6};
@@ -719,6 +722,8 @@ pub struct Prediction<'a> {
 pub struct StanceResult {
     /// Simulated q at the reference frames.
     pub q: Vec<Vec<f64>>,
+    /// Simulated qdot at the reference frames (the shank's: the reference's).
+    pub qdot: Vec<Vec<f64>>,
     /// Integrator statistics.
     pub stats: IntegratorStats,
 }
@@ -761,17 +766,8 @@ impl<'a> Prediction<'a> {
         let limits = CoordinateLimits::from_model(model, &foot);
         let ligaments = Ligaments::new(model, &self.ligament_params)?;
         let mut ws = DynamicsWorkspace::new(model);
-        ws.update(model, &r.q[0], &r.qdot[0])?;
         let bushing = match insole {
-            Some(i) => Some(Bushing::aligned_at(
-                model,
-                &ws,
-                &BushingParameters {
-                    torsion_n_m_per_rad: i.torsion,
-                    bending_n_m_per_rad: i.bending,
-                    damping_n_m_s_per_rad: [0.0; 3],
-                },
-            )?),
+            Some(i) => Some(self.bushing(i)?),
             None => None,
         };
         let mut contact = ContactForces::new(self.trial);
@@ -788,6 +784,8 @@ impl<'a> Prediction<'a> {
         let mut integ = Rosenbrock::new(2 * nfoot, self.settings);
         let mut out = Vec::with_capacity(nf);
         out.push(r.q[0].clone());
+        let mut out_qdot = Vec::with_capacity(nf);
+        out_qdot.push(r.qdot[0].clone());
         let mut stats = IntegratorStats::default();
         let mut contact_err: Option<PredictError> = None;
         // The reference part of the forces depends on t only; the Jacobian's
@@ -868,8 +866,15 @@ impl<'a> Prediction<'a> {
             let mut frame = r.q[k + 1].clone();
             frame[SHANK_COORDINATES..].copy_from_slice(&y[..nfoot]);
             out.push(frame);
+            let mut frame_qdot = r.qdot[k + 1].clone();
+            frame_qdot[SHANK_COORDINATES..].copy_from_slice(&y[nfoot..]);
+            out_qdot.push(frame_qdot);
         }
-        Ok(StanceResult { q: out, stats })
+        Ok(StanceResult {
+            q: out,
+            qdot: out_qdot,
+            stats,
+        })
     }
 }
 
@@ -884,6 +889,25 @@ pub struct InsoleOutcome {
     pub differences: serde_json::Value,
     /// Simulated joint angles (101 points over stance, degrees), `{JOINT: {PLANE: [..]}}`.
     pub joint_angles_deg: serde_json::Value,
+    /// The mechanism, part 1: the **barefoot** rotation of the forefoot
+    /// relative to the calcaneus from their heel-strike alignment, per phase
+    /// (`{bending: {P1..P4}, torsion: {P1..P4}}`), degrees: exactly the
+    /// deflection this insole's bushing would resist (the bushing's own
+    /// deflection, [`crate::dynamics::Bushing::deflection_of`], on the
+    /// barefoot simulation's frames; the same for every insole of a sweep).
+    /// Bending about the calcaneus' medio-lateral axis, forefoot
+    /// plantarflexion +; torsion about its antero-posterior axis, forefoot
+    /// eversion +; both sides alike ([`mechanism`] module docs).
+    pub forefoot_to_calcaneus_deflection_deg: BendingTorsionPhases,
+    /// The mechanism, part 2: the moment of this insole's bushing on the
+    /// forefoot in this insole's simulation, per phase, N m
+    /// ([`crate::dynamics::Bushing::moment_on_forefoot_in_frame1`], components
+    /// on the calcaneus-fixed bushing axes): bending + plantarflexes the
+    /// forefoot, torsion + everts it (the calcaneus gets the opposite
+    /// moment). Roughly `-k_B` times the insole run's own bending
+    /// deflection (and `-k_T` times its torsion), which the insole makes
+    /// smaller than the barefoot one.
+    pub bushing_moment_nm: BendingTorsionPhases,
 }
 
 /// The sweep's result (`sweep.json`).
@@ -939,7 +963,8 @@ pub fn run_sweep_with_progress(
     let next = std::sync::atomic::AtomicUsize::new(0);
     let done = std::sync::atomic::AtomicUsize::new(0);
     let stop = std::sync::atomic::AtomicBool::new(false);
-    let mut results: Vec<Option<Result<AngleCurves, PredictError>>> =
+    type RunOutcome = (AngleCurves, Vec<BendingTorsion>, Vec<BendingTorsion>);
+    let mut results: Vec<Option<Result<RunOutcome, PredictError>>> =
         (0..jobs.len()).map(|_| None).collect();
     std::thread::scope(|s| {
         let handles: Vec<_> = (0..threads)
@@ -954,7 +979,21 @@ pub fn run_sweep_with_progress(
                         let Some(job) = jobs.get(i) else { break };
                         let r = prediction
                             .simulate(*job, mode)
-                            .and_then(|res| AngleCurves::from_frames(model, &res.q))
+                            .and_then(|res| {
+                                let curves = AngleCurves::from_frames(model, &res.q)?;
+                                // Barefoot: the deflection (a stiffness-free
+                                // bushing has the same frames and no moment).
+                                let bushing = job.unwrap_or(Insole {
+                                    bending: 0.0,
+                                    torsion: 0.0,
+                                });
+                                let mech = prediction.mechanism_frames(bushing, &res)?;
+                                Ok((
+                                    curves,
+                                    mech.iter().map(|m| m.deflection_deg).collect(),
+                                    mech.iter().map(|m| m.moment_nm).collect(),
+                                ))
+                            })
                             .map_err(|e| PredictError::Run {
                                 bending: job.map(|i| i.bending),
                                 torsion: job.map(|i| i.torsion),
@@ -993,10 +1032,11 @@ pub fn run_sweep_with_progress(
             r.unwrap_or_else(|| Err(PredictError::Trial("a simulation thread panicked".into())))?,
         );
     }
-    let bare = curves[0].phase_means();
+    let bare = curves[0].0.phase_means();
+    let deflection = BendingTorsionPhases::of_frames(&curves[0].1)?;
     let mut outcomes = Vec::with_capacity(insoles.len());
     for (k, ins) in insoles.iter().enumerate() {
-        let c = &curves[k + 1];
+        let (c, _, moment) = &curves[k + 1];
         let pm = c.phase_means();
         let mut jm = serde_json::Map::new();
         for (j, (_, jn)) in JOINTS.iter().enumerate() {
@@ -1015,11 +1055,13 @@ pub fn run_sweep_with_progress(
             torsion: ins.torsion,
             differences: serde_json::Value::Object(jm),
             joint_angles_deg: curves_json(c),
+            forefoot_to_calcaneus_deflection_deg: deflection,
+            bushing_moment_nm: BendingTorsionPhases::of_frames(moment)?,
         });
     }
     Ok(SweepResult {
         controller: mode,
-        barefoot: curves_json(&curves[0]),
+        barefoot: curves_json(&curves[0].0),
         insoles: outcomes,
         residual_rms: prediction.reference.residual_rms,
     })

@@ -1,6 +1,7 @@
 """OpenSim 4.6 as referee for podokin's dynamics (issue 6).
 
 Usage: python opensim_dynamics.py CASE_DIR
+       python opensim_dynamics.py --bushing CASE_DIR
 
 CASE_DIR holds what podokin wrote:
   model.osim      podokin's export of the model (no contact, no forces)
@@ -22,6 +23,18 @@ PhysicalOffsetFrames (rotational stiffness only), then
      opensim_traj.csv (first column t).
 Comparison and tolerances live in the Rust test (tests/dynamics_opensim.rs).
 Prints one JSON line with timings.
+
+With --bushing (the insole mechanism, tests/insoles_opensim.rs), CASE_DIR
+holds model.osim, forces.json (with a bushing) and
+  bushing_states.csv  header q:<name>..., u:<name>...; one state per row
+and the script writes opensim_bushing.csv, one row per state:
+  deflection_x, _y, _z   BushingForce::computeDeflection, rotations (rad:
+                         body-fixed X-Y-Z angles of frame2 in frame1)
+  moment_f1_x, _y, _z    the record value "<frame2>.torque.X/Y/Z" (the
+                         bushing's moment on frame2, expressed in ground)
+                         re-expressed in frame1 with
+                         Ground::expressVectorInAnotherFrame (N m)
+  moment_g_x, _y, _z     that record value as OpenSim gives it (ground)
 """
 import csv
 import json
@@ -74,6 +87,58 @@ def add_forces(model, spec):
                 osim.Vec3(0, 0, 0),
             )
         )
+
+
+def bushing_mode(case):
+    with open(os.path.join(case, "forces.json")) as f:
+        spec = json.load(f)
+    if spec.get("bushing") is None:
+        raise SystemExit("forces.json has no bushing")
+    model = osim.Model(os.path.join(case, "model.osim"))
+    add_forces(model, spec)
+    state = model.initSystem()
+    names = spec["coordinates"]
+    cs = model.getCoordinateSet()
+    bushing = osim.BushingForce.safeDownCast(model.getForceSet().get("insole"))
+    frame1 = bushing.getFrame1()
+    labels = bushing.getRecordLabels()
+    labels = [labels.get(i) for i in range(labels.getSize())]
+    frame2_name = bushing.getFrame2().getName()
+    torque_at = [
+        labels.index("insole.%s.torque.%s" % (frame2_name, a)) for a in ("X", "Y", "Z")
+    ]
+    with open(os.path.join(case, "bushing_states.csv")) as f:
+        rows = list(csv.reader(f))
+    nq = len(names)
+    if rows[0] != ["q:" + n for n in names] + ["u:" + n for n in names]:
+        raise SystemExit("bushing_states.csv header differs from the coordinates")
+    out = []
+    for r in rows[1:]:
+        v = [float(x) for x in r]
+        for n, x in zip(names, v[:nq]):
+            cs.get(n).setValue(state, x, False)
+        for n, x in zip(names, v[nq : 2 * nq]):
+            cs.get(n).setSpeedValue(state, x)
+        model.realizeDynamics(state)
+        d = bushing.computeDeflection(state)
+        rec = bushing.getRecordValues(state)
+        tg = osim.Vec3(*[rec.get(i) for i in torque_at])
+        t1 = model.getGround().expressVectorInAnotherFrame(state, tg, frame1)
+        out.append(
+            [d.get(i) for i in range(3)]
+            + [t1.get(i) for i in range(3)]
+            + [tg.get(i) for i in range(3)]
+        )
+    with open(os.path.join(case, "opensim_bushing.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(
+            ["deflection_x", "deflection_y", "deflection_z"]
+            + ["moment_f1_x", "moment_f1_y", "moment_f1_z"]
+            + ["moment_g_x", "moment_g_y", "moment_g_z"]
+        )
+        for r in out:
+            w.writerow(["%.17g" % x for x in r])
+    print(json.dumps({"case": case, "bushing_states": len(out)}))
 
 
 def main(case):
@@ -154,6 +219,9 @@ def main(case):
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
+    if len(sys.argv) == 3 and sys.argv[1] == "--bushing":
+        bushing_mode(sys.argv[2])
+    elif len(sys.argv) == 2:
+        main(sys.argv[1])
+    else:
         raise SystemExit(__doc__)
-    main(sys.argv[1])

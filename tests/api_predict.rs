@@ -1,8 +1,9 @@
 //! Insole predictions over HTTP, on SQLite and Postgres: a synthetic trial
 //! uploaded with markers is estimated, then `POST
 //! /v1/trials/{id}/insole-predictions` queues a `predict` job whose result
-//! (per insole, joint, plane and phase: insole - barefoot) comes back on the
-//! trial and, pooled, on the patient. Bad requests are 422s naming the
+//! (per insole, joint, plane and phase: insole - barefoot; beside it the
+//! mechanism, barefoot deflection and bushing moment per phase) comes back
+//! on the trial and, pooled, on the patient. Bad requests are 422s naming the
 //! field; a trial without kinematics is a 409.
 #![cfg(feature = "service")]
 
@@ -107,6 +108,24 @@ async fn predictions_round_trip(b: Backend) {
             }
         }
     }
+    // The mechanism beside the differences (issue 17): the barefoot
+    // deflection is the same for both insoles; the pure-bending insole has
+    // no torsion moment and some bending moment.
+    for ins in insoles {
+        for field in ["forefoot_to_calcaneus_deflection_deg", "bushing_moment_nm"] {
+            for c in ["bending", "torsion"] {
+                for ph in ["P1", "P2", "P3", "P4"] {
+                    let x = ins[field][c][ph].as_f64().unwrap_or(f64::NAN);
+                    assert!(x.is_finite() && x.abs() < 1e3, "{field} {c} {ph}: {}", ins[field]);
+                }
+            }
+        }
+    }
+    assert_eq!(insoles[0]["forefoot_to_calcaneus_deflection_deg"], insoles[1]["forefoot_to_calcaneus_deflection_deg"]);
+    let moment = |i: usize, c: &str| -> Vec<f64> { ["P1", "P2", "P3", "P4"].iter().map(|ph| insoles[i]["bushing_moment_nm"][c][ph].as_f64().unwrap()).collect() };
+    assert!(moment(0, "torsion").iter().all(|m| m.abs() < 1e-9), "k_T = 0: {}", insoles[0]["bushing_moment_nm"]);
+    assert!(moment(0, "bending").iter().any(|m| m.abs() > 1e-3), "k_B = 90: {}", insoles[0]["bushing_moment_nm"]);
+
     // A stiff insole changes the foot: not every difference is zero.
     let any_effect = JOINTS.iter().any(|j| PLANES.iter().any(|p| insoles[0]["differences"][j][p]["P3"].as_f64().unwrap().abs() > 1e-3));
     assert!(any_effect, "a 90 N m/rad insole moved nothing: {}", insoles[0]["differences"]);
@@ -123,6 +142,13 @@ async fn predictions_round_trip(b: Backend) {
     assert!(cell["sd_deg"].is_null() && cell["significant"].is_null(), "{cell}");
     let from_trial = insoles[1]["differences"]["midfoot_forefoot"]["sagittal"]["P3"].as_f64().unwrap();
     assert!((cell["mean_deg"].as_f64().unwrap() - from_trial).abs() < 1e-12);
+    // And the mechanism: mean, SD (none for one trial) and n per cell.
+    let m = &pv["insoles"][0]["bushing_moment_nm"]["bending"]["P3"];
+    assert_eq!(m["n"], 1, "{m}");
+    assert!(m["sd"].is_null(), "{m}");
+    assert_eq!(m["mean"], insoles[1]["bushing_moment_nm"]["bending"]["P3"]);
+    let d = &pv["insoles"][0]["forefoot_to_calcaneus_deflection_deg"]["torsion"]["P2"];
+    assert_eq!(d["mean"], insoles[1]["forefoot_to_calcaneus_deflection_deg"]["torsion"]["P2"]);
     // A patient without predictions.
     let empty = app.patient(&app.admin_key, "SYN-NONE").await;
     let r = app.client.get(app.url(&format!("/v1/patients/{empty}/insole-predictions"))).bearer_auth(&app.admin_key).send().await.unwrap();

@@ -1,6 +1,8 @@
 //! `run_predict_cli` end to end on the synthetic stance: the input file
 //! round-trips, sweep.json has the schema of issue 6 (insoles with bending,
-//! torsion and differences JOINT -> PLANE -> P1..P4, finite degrees).
+//! torsion and differences JOINT -> PLANE -> P1..P4, finite degrees) and
+//! the mechanism of issue 17 (`forefoot_to_calcaneus_deflection_deg`,
+//! `bushing_moment_nm`: bending / torsion -> P1..P4, finite).
 //! Optimised builds only (scripts/test-all.sh runs it with `--release`): a
 //! stance simulation takes seconds optimised, minutes in debug. (A stance
 //! squeezed into 0.12 s, which debug builds could afford, moves the sole
@@ -50,6 +52,31 @@ fn predict_cli_writes_the_sweep_schema() {
             println!("{j} {p}: {}", ins["differences"][j][p]);
         }
     }
+    // The mechanism beside the differences: per phase, bending and torsion
+    // of the barefoot deflection (deg) and of the bushing's moment (N m).
+    let mut largest: f64 = 0.0;
+    for field in ["forefoot_to_calcaneus_deflection_deg", "bushing_moment_nm"] {
+        for c in ["bending", "torsion"] {
+            for ph in ["P1", "P2", "P3", "P4"] {
+                let x = ins[field][c][ph].as_f64().unwrap_or(f64::NAN);
+                assert!(x.is_finite(), "{field} {c} {ph}: {}", ins[field]);
+                if field == "bushing_moment_nm" {
+                    largest = largest.max(x.abs());
+                }
+            }
+        }
+        println!("{field}: {}", ins[field]);
+    }
+    assert!(
+        largest > 0.01,
+        "a 90:6 insole puts no moment on the forefoot: {}",
+        ins["bushing_moment_nm"]
+    );
+    assert_eq!(
+        serde_json::to_value(res.insoles[0].bushing_moment_nm).unwrap(),
+        ins["bushing_moment_nm"],
+        "the file is the result"
+    );
     // A bad spec is an error, not a panic.
     assert!(run_predict_cli(&dir, "oops", ControllerMode::Passive, &out).is_err());
     assert!(run_predict_cli(&dir.join("missing"), "10:1", ControllerMode::Passive, &out).is_err());

@@ -1,5 +1,5 @@
 //! Insole prediction tests: smoothing closed form, insole grids, replay of
-//! the barefoot case, and the 70-run sweep on a synthetic trial.
+//! the barefoot case, contact reuse, and the mechanism a sweep reports.
 
 use podokin::dynamics::LigamentParameters;
 use podokin::insoles::{
@@ -124,4 +124,87 @@ fn reused_contact_wrenches_equal_fresh_ones() {
         assert_eq!(a, b, "state {k}");
         assert_eq!(reused.last_force_n, fresh.last_force_n);
     }
+}
+
+/// The mechanism in a sweep (issue 17 item 2): a stiffness-free "insole"
+/// changes nothing and has no moment; every insole reports the same
+/// barefoot deflection; a stiff insole's moment follows `-K theta` of its
+/// own run to first order, so it is not zero.
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "needs an optimised build: cargo test --release --test insoles_predict"
+)]
+fn sweep_reports_the_mechanism() {
+    use podokin::insoles::{run_sweep, Insole};
+    let model = model::builtin();
+    let trial = synthetic_trial(&model, &SyntheticTrialOptions::default()).unwrap();
+    let pred = Prediction::new(&trial, LigamentParameters::default()).unwrap();
+    let insoles = [
+        Insole {
+            bending: 0.0,
+            torsion: 0.0,
+        },
+        Insole {
+            bending: 90.0,
+            torsion: 0.0,
+        },
+        Insole {
+            bending: 0.0,
+            torsion: 6.0,
+        },
+    ];
+    let sweep = run_sweep(&pred, &insoles, ControllerMode::Passive, 2).unwrap();
+    let [none, bend, twist] = [&sweep.insoles[0], &sweep.insoles[1], &sweep.insoles[2]];
+    for o in [bend, twist] {
+        assert_eq!(
+            o.forefoot_to_calcaneus_deflection_deg,
+            none.forefoot_to_calcaneus_deflection_deg
+        );
+    }
+    let all = |p: &podokin::insoles::BendingTorsionPhases| {
+        let mut v = p.bending.as_array().to_vec();
+        v.extend(p.torsion.as_array());
+        v
+    };
+    assert!(
+        all(&none.bushing_moment_nm).iter().all(|m| *m == 0.0),
+        "{:?}",
+        none.bushing_moment_nm
+    );
+    for (jn, planes) in none.differences.as_object().unwrap() {
+        for (pn, phases) in planes.as_object().unwrap() {
+            for (ph, d) in phases.as_object().unwrap() {
+                assert!(
+                    d.as_f64().unwrap().abs() < 1e-9,
+                    "k = 0 moved {jn} {pn} {ph}: {d}"
+                );
+            }
+        }
+    }
+    println!(
+        "barefoot deflection, deg: {:?}",
+        none.forefoot_to_calcaneus_deflection_deg
+    );
+    println!("B 90 moment, N m: {:?}", bend.bushing_moment_nm);
+    println!("T 6 moment, N m: {:?}", twist.bushing_moment_nm);
+    // A pure-bending bushing has no torsion moment on the calcaneus-fixed
+    // axes (mechanism module docs).
+    assert!(bend
+        .bushing_moment_nm
+        .torsion
+        .as_array()
+        .iter()
+        .all(|m| m.abs() < 1e-9));
+    let largest = |v: [f64; 4]| v.iter().map(|x| x.abs()).fold(0.0, f64::max);
+    assert!(
+        largest(bend.bushing_moment_nm.bending.as_array()) > 0.5,
+        "{:?}",
+        bend.bushing_moment_nm
+    );
+    assert!(
+        largest(twist.bushing_moment_nm.torsion.as_array()) > 0.01,
+        "{:?}",
+        twist.bushing_moment_nm
+    );
 }

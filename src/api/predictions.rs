@@ -9,6 +9,15 @@
 //! difference" over those trials (df = n - 1, alpha 0.05, no correction:
 //! it marks cells, it does not claim a finding; `significant` is null when
 //! n < 2). For cohorts use the mixed model of `POST /v1/cohort/comparisons`.
+//!
+//! The mechanism beside each effect ([`crate::insoles::mechanism`]): each
+//! insole of a trial's prediction carries `forefoot_to_calcaneus_deflection_deg`
+//! (the barefoot rotation of the forefoot relative to the calcaneus from
+//! heel strike, degrees) and `bushing_moment_nm` (the insole bushing's moment
+//! on the forefoot in that insole's simulation, N m), each `{bending: {P1..P4},
+//! torsion: {P1..P4}}`, bending plantarflexion +, torsion eversion +. The
+//! patient view gives their mean, SD and n over the trials that have them
+//! ([`MechanismCell`]; no test: they are not differences from zero).
 
 use super::handlers::{accept_job, JobOut, JsonIn, PathIn};
 use super::{ApiError, Auth, St};
@@ -134,6 +143,13 @@ pub async fn create_prediction(state: St, Auth(caller): Auth, PathIn(id): PathIn
 /// The trial's latest insole prediction: per insole the difference from
 /// barefoot per joint, plane and phase (degrees, insole - barefoot, signs of
 /// CONVENTIONS.md) and the 101-point joint-angle curves; barefoot curves.
+/// Beside the differences, per insole and phase, the mechanism:
+/// `forefoot_to_calcaneus_deflection_deg` (the barefoot rotation of the
+/// forefoot relative to the calcaneus from heel strike: what the insole
+/// resists; degrees) and `bushing_moment_nm` (the insole's moment on the
+/// forefoot in its simulation; N m), each `{bending: {P1..P4}, torsion:
+/// {P1..P4}}` on the calcaneus-fixed insole axes, bending plantarflexion +,
+/// torsion eversion + (docs/insoles.md, "The mechanism").
 #[utoipa::path(get, path = "/v1/trials/{id}/insole-predictions", params(("id" = String, Path)), tag = "insoles",
     responses((status = 200, description = "The trial's latest insole prediction", body = Object)),
     security(("bearer" = [])))]
@@ -181,26 +197,74 @@ pub fn summarise_cell(values: &[f64]) -> PatientCell {
     PatientCell { mean_deg: mean, sd_deg: Some(sd), n, p, significant: p.map(|p| p < 0.05) }
 }
 
-/// Gathers stored sweep results: per (k_B, k_T), JOINT -> PLANE -> PHASE -> values.
+/// One cell of the patient's mechanism summary (unit: the field's, deg or N m).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct MechanismCell {
+    /// Mean over the trials.
+    pub mean: f64,
+    /// Sample SD over the trials (null for one trial).
+    pub sd: Option<f64>,
+    /// Trials.
+    pub n: usize,
+}
+
+/// Mean, SD and n of one mechanism cell.
+pub fn summarise_mechanism_cell(values: &[f64]) -> MechanismCell {
+    let n = values.len();
+    let mean = values.iter().sum::<f64>() / n.max(1) as f64;
+    let sd = (n >= 2).then(|| (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt());
+    MechanismCell { mean, sd, n }
+}
+
+/// The mechanism fields of an insole outcome (crate::insoles::InsoleOutcome).
+pub const MECHANISM_FIELDS: [&str; 2] = ["forefoot_to_calcaneus_deflection_deg", "bushing_moment_nm"];
+
+/// Gathers stored sweep results: per (k_B, k_T), JOINT -> PLANE -> PHASE -> values
+/// (or, for the mechanism, FIELD -> COMPONENT -> PHASE -> values).
 type Gathered = BTreeMap<(u64, u64), BTreeMap<String, BTreeMap<String, BTreeMap<String, Vec<f64>>>>>;
+
+/// Adds `tree`'s numbers (`{A: {B: {C: number}}}`) into `cell`, under `prefix` -> A -> B -> C
+/// when `prefix` is given, else A -> B -> C.
+fn gather_tree(cell: &mut BTreeMap<String, BTreeMap<String, BTreeMap<String, Vec<f64>>>>, prefix: Option<&str>, tree: Option<&Value>) {
+    match prefix {
+        Some(p) => {
+            for (b, cs) in tree.and_then(Value::as_object).into_iter().flatten() {
+                for (c, v) in cs.as_object().into_iter().flatten() {
+                    if let Some(x) = v.as_f64().filter(|x| x.is_finite()) {
+                        cell.entry(p.to_string()).or_default().entry(b.clone()).or_default().entry(c.clone()).or_default().push(x);
+                    }
+                }
+            }
+        }
+        None => {
+            for (a, bs) in tree.and_then(Value::as_object).into_iter().flatten() {
+                for (b, cs) in bs.as_object().into_iter().flatten() {
+                    for (c, v) in cs.as_object().into_iter().flatten() {
+                        if let Some(x) = v.as_f64().filter(|x| x.is_finite()) {
+                            cell.entry(a.clone()).or_default().entry(b.clone()).or_default().entry(c.clone()).or_default().push(x);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
 
 /// The patient's summary from stored sweeps (each a trial's result JSON).
 pub fn patient_summary(sweeps: &[Value]) -> Vec<Value> {
     let mut gathered: Gathered = BTreeMap::new();
+    let mut mechanism: Gathered = BTreeMap::new();
     for sweep in sweeps {
         for ins in sweep.get("insoles").and_then(Value::as_array).into_iter().flatten() {
             let (Some(b), Some(t)) = (ins.get("bending").and_then(Value::as_f64), ins.get("torsion").and_then(Value::as_f64)) else {
                 continue;
             };
-            let cell = gathered.entry((b.to_bits(), t.to_bits())).or_default();
-            for (joint, planes) in ins.get("differences").and_then(Value::as_object).into_iter().flatten() {
-                for (plane, phases) in planes.as_object().into_iter().flatten() {
-                    for (phase, v) in phases.as_object().into_iter().flatten() {
-                        if let Some(x) = v.as_f64().filter(|x| x.is_finite()) {
-                            cell.entry(joint.clone()).or_default().entry(plane.clone()).or_default().entry(phase.clone()).or_default().push(x);
-                        }
-                    }
-                }
+            let key = (b.to_bits(), t.to_bits());
+            gather_tree(gathered.entry(key).or_default(), None, ins.get("differences"));
+            // Results stored before the mechanism was reported have none.
+            let mech = mechanism.entry(key).or_default();
+            for field in MECHANISM_FIELDS {
+                gather_tree(mech, Some(field), ins.get(field));
             }
         }
     }
@@ -228,7 +292,19 @@ pub fn patient_summary(sweeps: &[Value]) -> Vec<Value> {
                     (joint, Value::Object(planes))
                 })
                 .collect();
-            (b, t, json!({"bending": b, "torsion": t, "trials": n, "differences": differences}))
+            let mut out = json!({"bending": b, "torsion": t, "trials": n, "differences": differences});
+            for (field, components) in mechanism.remove(&(b.to_bits(), t.to_bits())).unwrap_or_default() {
+                let components: serde_json::Map<String, Value> = components
+                    .into_iter()
+                    .map(|(component, phases)| {
+                        let phases: serde_json::Map<String, Value> =
+                            phases.into_iter().map(|(phase, values)| (phase, json!(summarise_mechanism_cell(&values)))).collect();
+                        (component, Value::Object(phases))
+                    })
+                    .collect();
+                out[field] = Value::Object(components);
+            }
+            (b, t, out)
         })
         .collect();
     out.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
@@ -237,7 +313,9 @@ pub fn patient_summary(sweeps: &[Value]) -> Vec<Value> {
 
 /// A patient's insole predictions over all predicted trials (both legs):
 /// per insole, joint, plane and phase the mean +- SD of the difference from
-/// barefoot and a one-sample t-test (module docs).
+/// barefoot and a one-sample t-test (module docs); per insole the mechanism
+/// (`forefoot_to_calcaneus_deflection_deg`, `bushing_moment_nm`: component
+/// -> phase -> `{mean, sd, n}`, degrees and N m) over the trials that have it.
 #[utoipa::path(get, path = "/v1/patients/{id}/insole-predictions", params(("id" = String, Path)), tag = "insoles",
     responses((status = 200, description = "The patient's predictions pooled over trials and legs", body = Object)),
     security(("bearer" = [])))]
@@ -292,5 +370,30 @@ mod tests {
         assert_eq!(out.len(), 1);
         assert_eq!(out[0]["trials"], 2);
         assert_eq!(out[0]["differences"]["midfoot_forefoot"]["sagittal"]["P2"]["mean_deg"], 4.0);
+        // Sweeps stored before the mechanism was reported have none.
+        assert!(out[0].get("bushing_moment_nm").is_none(), "{}", out[0]);
+    }
+
+    #[test]
+    fn summaries_pool_the_mechanism() {
+        let sweep = |d: f64, m: Option<f64>| {
+            let mut ins = json!({"bending": 90.0, "torsion": 0.0,
+                "differences": {"midfoot_forefoot": {"sagittal": {"P3": d}}},
+                "forefoot_to_calcaneus_deflection_deg": {"bending": {"P3": -d}, "torsion": {"P3": 0.5}}});
+            if let Some(m) = m {
+                ins["bushing_moment_nm"] = json!({"bending": {"P3": m}, "torsion": {"P3": 0.0}});
+            }
+            json!({"insoles": [ins]})
+        };
+        let out = patient_summary(&[sweep(1.0, Some(2.0)), sweep(3.0, Some(4.0)), sweep(5.0, None)]);
+        let d = &out[0]["forefoot_to_calcaneus_deflection_deg"]["bending"]["P3"];
+        assert_eq!((d["mean"].as_f64(), d["n"].as_u64()), (Some(-3.0), Some(3)), "{d}");
+        assert!((d["sd"].as_f64().unwrap() - 2.0).abs() < 1e-12);
+        let m = &out[0]["bushing_moment_nm"]["bending"]["P3"];
+        assert_eq!((m["mean"].as_f64(), m["n"].as_u64()), (Some(3.0), Some(2)), "{m}");
+        let t = &out[0]["bushing_moment_nm"]["torsion"]["P3"];
+        assert_eq!((t["mean"].as_f64(), t["sd"].as_f64()), (Some(0.0), Some(0.0)));
+        let one = summarise_mechanism_cell(&[1.5]);
+        assert_eq!((one.mean, one.sd, one.n), (1.5, None, 1));
     }
 }

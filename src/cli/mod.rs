@@ -165,6 +165,16 @@ fn run_predict(a: PredictArgs) -> Result<(), String> {
     };
     let sweep = crate::insoles::run_predict_cli(&a.trial, &a.insoles, controller, &a.out).map_err(|e| e.to_string())?;
     println!("wrote {} ({} insoles)", a.out.display(), sweep.insoles.len());
+    // The mechanism (docs/insoles.md): what the insoles resist, barefoot.
+    if let Some(first) = sweep.insoles.first() {
+        let d = &first.forefoot_to_calcaneus_deflection_deg;
+        let f = |p: &crate::insoles::PhaseMeans| p.as_array().map(|v| format!("{v:+.2}")).join(" ");
+        println!(
+            "barefoot forefoot-to-calcaneus deflection, deg, P1 P2 P3 P4: bending (plantarflexion +) {}; torsion (eversion +) {}",
+            f(&d.bending),
+            f(&d.torsion)
+        );
+    }
     Ok(())
 }
 

@@ -17,7 +17,14 @@
 // panel of app.js and polled. GET /v1/trials/{id}/insole-predictions answers
 //   {controller, phases: {P1: [0, 16], ...}, barefoot: {JOINT: {PLANE: [101]}},
 //    insoles: [{bending, torsion, joint_angles_deg: {JOINT: {PLANE: [101]}},
-//      differences: {JOINT: {PLANE: {P1..P4: deg}}}}], simulations, elapsed_s, residual_rms}
+//      differences: {JOINT: {PLANE: {P1..P4: deg}}},
+//      forefoot_to_calcaneus_deflection_deg: {bending: {P1..P4}, torsion: {P1..P4}},
+//      bushing_moment_nm: {bending: {P1..P4}, torsion: {P1..P4}}}],
+//    simulations, elapsed_s, residual_rms}
+// (the mechanism, issue 17: the barefoot rotation of the forefoot relative to
+// the calcaneus from heel strike, which the insole resists, and the insole's
+// moment on the forefoot in its own simulation; bending plantarflexion +,
+// torsion eversion +; drawn as a table for the insole chosen for the curves)
 // (a cell may also be {mean_deg, significant}; an optional
 // recommendation {bending, torsion, target} is printed), 409 while nothing
 // was requested or the job runs: "not available yet".
@@ -374,7 +381,29 @@ async function drawPrediction(box, trial, deps) {
           h("figcaption", { class: "muted" }, `Blue: ${bareName}; orange, dashed: predicted with the insole k_B ${ins.bending}, k_T ${ins.torsion} (N m/rad).`))
       : h("p", { class: "muted" }, "No curve for this joint and plane."));
   };
+  // The mechanism beside the effect: what the insole resists (barefoot) and
+  // the moment it puts on the forefoot, per phase.
+  const mechBox = h("div", { id: "insole-mechanism" });
+  const drawMechanism = () => {
+    const ins = withCurves.length ? withCurves[Number(curveSel.value) || 0] : insoles[0];
+    const d = ins?.forefoot_to_calcaneus_deflection_deg, m = ins?.bushing_moment_nm;
+    if (!d || !m) {
+      mechBox.replaceChildren(h("p", { class: "muted" }, "This prediction was stored before the mechanism was reported."));
+      return;
+    }
+    const phaseNames = ["P1", "P2", "P3", "P4"];
+    const fmt = (v) => (Number.isFinite(Number(v)) ? Number(v).toFixed(2) : "–");
+    const row = (name, unit, tree, comp) => h("tr", { "data-row": `${name}-${comp}` }, h("th", { scope: "row" }, `${comp === "bending" ? "Bending (plantarflexion +)" : "Torsion (eversion +)"}: ${name}, ${unit}`),
+      ...phaseNames.map((ph) => h("td", { "data-phase": ph }, fmt(tree?.[comp]?.[ph]))));
+    mechBox.replaceChildren(h("table", { class: "mechanism" },
+      h("caption", {}, `Mechanism for k_B ${ins.bending}, k_T ${ins.torsion}: the barefoot forefoot-to-calcaneus rotation from heel strike (what the insole resists) and the insole's moment on the forefoot, phase means`),
+      h("thead", {}, h("tr", {}, h("th", { scope: "col" }, ""), ...phaseNames.map((ph) => h("th", { scope: "col" }, ph)))),
+      h("tbody", {},
+        row("deflection", "deg", d, "bending"), row("deflection", "deg", d, "torsion"),
+        row("moment", "N m", m, "bending"), row("moment", "N m", m, "torsion"))));
+  };
   curveSel.addEventListener("change", drawCurves);
+  curveSel.addEventListener("change", drawMechanism);
   jointSel.addEventListener("change", draw);
   planeSel.addEventListener("change", draw);
   box.append(
@@ -384,7 +413,8 @@ async function drawPrediction(box, trial, deps) {
     h("p", { class: "muted" }, "Mean difference from barefoot per phase over bending (k_B) and torsional (k_T) stiffness; a struck-through cell is not significant."),
     heading, maps, legendBox,
     withCurves.length ? h("div", { class: "field" }, h("label", { for: "insole-curve" }, "Insole for the curves"), curveSel) : null,
-    curveBox);
+    curveBox, mechBox);
+  drawMechanism();
   const rec = r.value.recommendation;
   if (rec) box.append(h("p", { class: "panel", id: "recommendation" }, `Recommended insole: k_B ${rec.bending}, k_T ${rec.torsion}${rec.target ? ` (target: ${typeof rec.target === "string" ? rec.target : JSON.stringify(rec.target)})` : ""}.`));
   draw();

@@ -522,6 +522,15 @@ await step("insole form on the real estimated trial: a malformed list shows the 
   assert((await paths.count()) === 2, "insole and barefoot curves");
   const pts = await paths.evaluateAll((ps) => ps.map((p) => p.getAttribute("d").split("L").length));
   assert(pts.every((n) => n === 101), `101 points per curve: ${pts}`);
+  // The mechanism of the chosen insole: the server's barefoot deflection and bushing moment per phase.
+  await page.locator("#insole-mechanism caption").filter({ hasText: "k_B 90, k_T 6" }).waitFor();
+  const chosen = real.insoles.find((x) => x.bending === 90 && x.torsion === 6);
+  for (const [row, tree, comp] of [["deflection-bending", chosen.forefoot_to_calcaneus_deflection_deg, "bending"], ["moment-torsion", chosen.bushing_moment_nm, "torsion"]]) {
+    for (const ph of ["P1", "P2", "P3", "P4"]) {
+      const shown = await page.locator(`#insole-mechanism tr[data-row="${row}"] td[data-phase="${ph}"]`).textContent();
+      assert(shown === tree[comp][ph].toFixed(2), `mechanism ${row} ${ph}: ${shown} vs ${tree[comp][ph]}`);
+    }
+  }
   await page.getByLabel("Plane").selectOption("coronal");
   await page.locator("#insole-heading").filter({ hasText: "coronal" }).waitFor();
   await page.locator("#insoles").screenshot({ path: path.join(ART, "06-insoles.png") });

@@ -72,11 +72,15 @@ fn predict_cli_writes_the_sweep_schema() {
         "a 90:6 insole puts no moment on the forefoot: {}",
         ins["bushing_moment_nm"]
     );
-    assert_eq!(
-        serde_json::to_value(res.insoles[0].bushing_moment_nm).unwrap(),
-        ins["bushing_moment_nm"],
-        "the file is the result"
-    );
+    // The file is the result (to the last bit or so: serde_json's default
+    // float parser is not exactly round-trip, `float_roundtrip` is off).
+    let computed = res.insoles[0].bushing_moment_nm;
+    for (c, phases) in [("bending", computed.bending), ("torsion", computed.torsion)] {
+        for (ph, want) in ["P1", "P2", "P3", "P4"].iter().zip(phases.as_array()) {
+            let got = ins["bushing_moment_nm"][c][ph].as_f64().unwrap();
+            assert!((got - want).abs() <= 1e-14 * want.abs().max(1.0), "the file is the result: {c} {ph} {got} vs {want}");
+        }
+    }
     // A bad spec is an error, not a panic.
     assert!(run_predict_cli(&dir, "oops", ControllerMode::Passive, &out).is_err());
     assert!(run_predict_cli(&dir.join("missing"), "10:1", ControllerMode::Passive, &out).is_err());

@@ -55,7 +55,14 @@ fn a_small_study_runs_resumes_and_matches_statsmodels() {
         assert!(r.ci_low <= r.estimate && r.estimate <= r.ci_high, "{r:?}");
         assert!((0.0..=1.0).contains(&r.p_corrected) && r.p_corrected >= r.p);
     }
-    for f in ["study.json", "study.csv", "study.html"] {
+    // The mechanism per insole x phase; the barefoot deflection is the same for both insoles.
+    assert_eq!(s.mechanism.len(), 2 * 3);
+    for (a, b) in s.mechanism[..3].iter().zip(&s.mechanism[3..]) {
+        assert_eq!((a.deflection_bending_deg, a.deflection_torsion_deg), (b.deflection_bending_deg, b.deflection_torsion_deg));
+    }
+    assert!(s.mechanism.iter().all(|m| m.moment_bending_nm[0].is_finite() && m.moment_torsion_nm[0].is_finite()));
+    assert!(s.mechanism.iter().any(|m| m.moment_bending_nm[0].abs() > 1e-3), "{:?}", s.mechanism);
+    for f in ["study.json", "study.csv", "study.html", "mechanism.csv"] {
         assert!(out.join(f).exists(), "{f}");
     }
     let csv = std::fs::read_to_string(out.join("study.csv")).unwrap();
@@ -66,6 +73,7 @@ fn a_small_study_runs_resumes_and_matches_statsmodels() {
     let second = run_study(&args(&out), &mut |_| {}).unwrap();
     assert!(second.trials.iter().all(|t| t.resumed));
     assert_eq!(second.study.rows, first.study.rows);
+    assert_eq!(second.study.mechanism, first.study.mechanism);
 
     // One cell against statsmodels.
     let Some(py) = python::reference_python("the study's mixed model against statsmodels") else { return };

@@ -12,7 +12,10 @@
 //! walking trial `sweep.json`), `study.json` (the run's settings, the
 //! subjects and trials with what calibrated them, the per-trial and total
 //! run times, and the study), `study.csv` (one row per insole x joint x
-//! plane x phase) and `study.html` (heat maps per joint and plane).
+//! plane x phase), `mechanism.csv` (per insole x phase: the barefoot
+//! forefoot-to-calcaneus deflection and the bushing moment, mean and SD
+//! over the trials) and `study.html` (heat maps per joint and plane, and
+//! the mechanism table).
 //!
 //! Resumable: a walking trial whose `sweep.json` exists with the same
 //! insoles and controller is not simulated again, so a killed run loses no
@@ -29,7 +32,7 @@ use serde::Serialize;
 
 use super::family::{read_trial, WalkingTrial};
 use crate::estimator::{calibrate_sole, estimate_trial, CalibrateOptions, Calibration, EstimateOptions, MarkerSet};
-use crate::insoles::study::{fit_insole_study, study_csv, InsoleStudy, StudyTrial, STUDY_PHASES};
+use crate::insoles::study::{fit_insole_study, mechanism_csv, study_csv, InsoleStudy, StudyTrial, STUDY_PHASES};
 use crate::insoles::{parse_insoles, run_sweep, ControllerMode, Insole, Prediction, StanceTrial, SweepResult, JOINTS, PLANES};
 
 /// `study insoles` flags.
@@ -230,6 +233,7 @@ pub fn run_study(a: &StudyInsolesArgs, log: &mut dyn FnMut(&str)) -> Result<Stud
     };
     write(&a.out.join("study.json"), &serde_json::to_vec_pretty(&report).map_err(|e| e.to_string())?)?;
     write(&a.out.join("study.csv"), study_csv(&report.study).as_bytes())?;
+    write(&a.out.join("mechanism.csv"), mechanism_csv(&report.study).as_bytes())?;
     write(&a.out.join("study.html"), study_page(&report).as_bytes())?;
     Ok(report)
 }
@@ -317,6 +321,7 @@ Signs (SCIENCE.md 7): sagittal plantarflexion +, coronal eversion +, transverse 
             h.push_str("</tr></table>");
         }
     }
+    mechanism_table(&mut h, s);
     if !s.failed_cells.is_empty() {
         h.push_str("<h2>Cells without a fit</h2><ul>");
         for f in &s.failed_cells {
@@ -326,6 +331,33 @@ Signs (SCIENCE.md 7): sagittal plantarflexion +, coronal eversion +, transverse 
     }
     h.push_str("</body></html>\n");
     h
+}
+
+/// The mechanism beside the effects: per insole and phase, mean +- SD over
+/// the trials of the barefoot deflection (deg) and of the bushing moment (N m).
+fn mechanism_table(h: &mut String, s: &InsoleStudy) {
+    use std::fmt::Write;
+    h.push_str(
+        "<h2>Mechanism</h2><p>Per insole and phase, mean &plusmn; SD over the trials: the barefoot rotation of the forefoot \
+relative to the calcaneus from heel strike (what the insole resists; the same for every insole) and the insole's moment on the \
+forefoot in its own simulation. Bending plantarflexion +, torsion eversion +.</p><table border=\"1\"><tr><th>B</th><th>T</th>\
+<th>phase</th><th>deflection bending, deg</th><th>deflection torsion, deg</th><th>moment bending, N m</th><th>moment torsion, N m</th></tr>",
+    );
+    let f = |v: [f64; 2]| format!("{:+.2} &plusmn; {:.2}", v[0], v[1]);
+    for r in &s.mechanism {
+        let _ = write!(
+            h,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            r.bending,
+            r.torsion,
+            r.phase,
+            f(r.deflection_bending_deg),
+            f(r.deflection_torsion_deg),
+            f(r.moment_bending_nm),
+            f(r.moment_torsion_nm)
+        );
+    }
+    h.push_str("</table>");
 }
 
 fn html_escape(s: &str) -> String {

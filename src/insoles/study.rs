@@ -140,6 +140,79 @@ pub struct InsoleStudy {
     pub rows: Vec<StudyRow>,
     /// Cells without rows, and why.
     pub failed_cells: Vec<StudyCellFailure>,
+    /// The mechanism beside the effects: one row per insole x phase.
+    pub mechanism: Vec<StudyMechanismRow>,
+}
+
+/// The mechanism of one insole in one phase over the study's trials
+/// (crate::insoles::mechanism): the barefoot forefoot-to-calcaneus
+/// deflection from heel strike (what the insole resists, deg) and the
+/// insole's bushing moment on the forefoot in its own simulation (N m),
+/// bending plantarflexion +, torsion eversion +; mean and sample SD over
+/// the trials (SD 0 for one trial). Descriptive: no test, they are not
+/// differences from barefoot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StudyMechanismRow {
+    /// k_B, N m/rad.
+    pub bending: f64,
+    /// k_T, N m/rad.
+    pub torsion: f64,
+    /// `P1`..`P3`.
+    pub phase: String,
+    /// Barefoot deflection, bending component: mean, SD (deg).
+    pub deflection_bending_deg: [f64; 2],
+    /// Barefoot deflection, torsion component: mean, SD (deg).
+    pub deflection_torsion_deg: [f64; 2],
+    /// Bushing moment, bending component: mean, SD (N m).
+    pub moment_bending_nm: [f64; 2],
+    /// Bushing moment, torsion component: mean, SD (N m).
+    pub moment_torsion_nm: [f64; 2],
+}
+
+/// Mean and sample SD (0 for fewer than two values).
+fn mean_sd(v: &[f64]) -> [f64; 2] {
+    let n = v.len().max(1) as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let sd = if v.len() < 2 { 0.0 } else { (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() };
+    [mean, sd]
+}
+
+/// The mechanism rows: per insole (the sweeps' order) and phase P1-P3.
+fn study_mechanism(trials: &[StudyTrial], insoles: &[Insole]) -> Vec<StudyMechanismRow> {
+    let mut out = Vec::new();
+    for (i, insole) in insoles.iter().enumerate() {
+        for (k, phase) in STUDY_PHASES.iter().enumerate() {
+            let pick = |f: &dyn Fn(&super::InsoleOutcome) -> [f64; 4]| -> [f64; 2] {
+                let v: Vec<f64> = trials.iter().filter_map(|t| t.sweep.insoles.get(i)).map(|o| f(o)[k]).collect();
+                mean_sd(&v)
+            };
+            out.push(StudyMechanismRow {
+                bending: insole.bending,
+                torsion: insole.torsion,
+                phase: phase.to_string(),
+                deflection_bending_deg: pick(&|o| o.forefoot_to_calcaneus_deflection_deg.bending.as_array()),
+                deflection_torsion_deg: pick(&|o| o.forefoot_to_calcaneus_deflection_deg.torsion.as_array()),
+                moment_bending_nm: pick(&|o| o.bushing_moment_nm.bending.as_array()),
+                moment_torsion_nm: pick(&|o| o.bushing_moment_nm.torsion.as_array()),
+            });
+        }
+    }
+    out
+}
+
+/// mechanism.csv: a header and one line per [`StudyMechanismRow`].
+pub fn mechanism_csv(study: &InsoleStudy) -> String {
+    let mut s = String::from(
+        "bending,torsion,phase,deflection_bending_deg,deflection_bending_sd,deflection_torsion_deg,deflection_torsion_sd,moment_bending_nm,moment_bending_sd,moment_torsion_nm,moment_torsion_sd\n",
+    );
+    for r in &study.mechanism {
+        let [a, b, c, d] = [r.deflection_bending_deg, r.deflection_torsion_deg, r.moment_bending_nm, r.moment_torsion_nm];
+        s.push_str(&format!(
+            "{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}\n",
+            r.bending, r.torsion, r.phase, a[0], a[1], b[0], b[1], c[0], c[1], d[0], d[1]
+        ));
+    }
+    s
 }
 
 /// The label of an insole's condition level (`B30_T2`, N m/rad).
@@ -257,6 +330,7 @@ pub fn fit_insole_study(trials: &[StudyTrial]) -> Result<InsoleStudy, StudyError
     rows.sort_by_key(order);
     let subjects: std::collections::BTreeSet<&str> = trials.iter().map(|t| t.subject.as_str()).collect();
     let sides: std::collections::BTreeSet<&str> = trials.iter().map(|t| side_label(t.side)).collect();
+    let mechanism = study_mechanism(trials, &insoles);
     Ok(InsoleStudy {
         formula: comparison.formula,
         method: comparison.method,
@@ -267,6 +341,7 @@ pub fn fit_insole_study(trials: &[StudyTrial]) -> Result<InsoleStudy, StudyError
         phases: STUDY_PHASES.iter().map(|s| s.to_string()).collect(),
         rows,
         failed_cells,
+        mechanism,
     })
 }
 
@@ -295,6 +370,7 @@ pub fn cell_csv(observations: &[CohortRow], joint: &str, plane: &str, phase: &st
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::insoles::mechanism::{BendingTorsionPhases, PhaseMeans};
     use crate::insoles::{ControllerMode, InsoleOutcome};
     use serde_json::json;
 
@@ -320,7 +396,15 @@ mod tests {
                     }
                     diffs.insert(j.into(), serde_json::Value::Object(planes));
                 }
-                InsoleOutcome { bending: b, torsion: t, differences: serde_json::Value::Object(diffs), joint_angles_deg: json!({}) }
+                let all = |v: f64| PhaseMeans { p1: v, p2: v, p3: v, p4: 99.0 };
+                InsoleOutcome {
+                    bending: b,
+                    torsion: t,
+                    differences: serde_json::Value::Object(diffs),
+                    joint_angles_deg: json!({}),
+                    forefoot_to_calcaneus_deflection_deg: BendingTorsionPhases { bending: all(base), torsion: all(-base) },
+                    bushing_moment_nm: BendingTorsionPhases { bending: all(d), torsion: all(0.0) },
+                }
             })
             .collect();
         SweepResult { controller: ControllerMode::Passive, barefoot: serde_json::Value::Object(curves), insoles, residual_rms: [0.0; 6] }
@@ -367,6 +451,23 @@ mod tests {
             assert!(r.ci_low < r.estimate && r.estimate < r.ci_high);
             assert!((r.p_corrected - (2.0 * r.p).min(1.0)).abs() <= 1e-12 * r.p.max(1e-300));
         }
+    }
+
+    #[test]
+    fn the_mechanism_is_pooled_per_insole_and_phase() {
+        let trials = cohort();
+        let study = fit_insole_study(&trials).unwrap();
+        assert_eq!(study.mechanism.len(), 2 * 3);
+        let bases: Vec<f64> = trials.iter().map(|t| t.sweep.barefoot["tibia_calcaneus"]["sagittal"][0].as_f64().unwrap()).collect();
+        let [mean, sd] = mean_sd(&bases);
+        for r in &study.mechanism {
+            assert!(r.phase != "P4");
+            assert!((r.deflection_bending_deg[0] - mean).abs() < 1e-12 && (r.deflection_bending_deg[1] - sd).abs() < 1e-12, "{r:?}");
+            assert!((r.deflection_torsion_deg[0] + mean).abs() < 1e-12, "{r:?}");
+            assert_eq!(r.moment_torsion_nm, [0.0, 0.0]);
+        }
+        assert_eq!(mean_sd(&[2.0]), [2.0, 0.0]);
+        assert_eq!(mechanism_csv(&study).lines().count(), 1 + 6);
     }
 
     #[test]

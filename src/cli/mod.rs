@@ -8,6 +8,7 @@ use std::time::Duration;
 
 mod estimate;
 pub mod family;
+pub mod study;
 pub use estimate::{CalibrateArgs, EstimateArgs};
 
 /// podokin: plantar pressure + four markers to foot kinematics and insole predictions.
@@ -61,6 +62,22 @@ pub enum Command {
     },
     /// Fit a linear mixed model `y ~ 1 + A + B + (1 | G)` to a CSV file.
     Lmm(LmmArgs),
+    /// Studies over generated cohorts.
+    Study {
+        /// Which.
+        #[command(subcommand)]
+        which: StudyWhich,
+    },
+}
+
+/// `podokin study` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum StudyWhich {
+    /// The insole study (thesis chapter 6): generated subjects with a static
+    /// trial each, their walking trials estimated (PiGe, calibrated) and
+    /// simulated with every insole, a mixed model per joint x plane x phase
+    /// (P1-P3); writes study.json, study.csv and study.html.
+    Insoles(study::StudyInsolesArgs),
 }
 
 /// `model` actions.
@@ -165,6 +182,16 @@ fn run_predict(a: PredictArgs) -> Result<(), String> {
     };
     let sweep = crate::insoles::run_predict_cli(&a.trial, &a.insoles, controller, &a.out).map_err(|e| e.to_string())?;
     println!("wrote {} ({} insoles)", a.out.display(), sweep.insoles.len());
+    // The mechanism (docs/insoles.md): what the insoles resist, barefoot.
+    if let Some(first) = sweep.insoles.first() {
+        let d = &first.forefoot_to_calcaneus_deflection_deg;
+        let f = |p: &crate::insoles::PhaseMeans| p.as_array().map(|v| format!("{v:+.2}")).join(" ");
+        println!(
+            "barefoot forefoot-to-calcaneus deflection, deg, P1 P2 P3 P4: bending (plantarflexion +) {}; torsion (eversion +) {}",
+            f(&d.bending),
+            f(&d.torsion)
+        );
+    }
     Ok(())
 }
 
@@ -520,6 +547,7 @@ pub async fn run(cli: Cli) -> Result<(), String> {
         Command::Calibrate(args) => estimate::run_calibrate(args),
         Command::Moments(args) => run_moments(args),
         Command::Predict(args) => run_predict(args),
+        Command::Study { which: StudyWhich::Insoles(args) } => study::run_study_cli(args),
         Command::Bench { which } => run_bench(which),
         Command::Openapi => {
             let doc = crate::api::openapi_document_pretty();

@@ -8,7 +8,7 @@
 #![cfg(feature = "service")]
 
 mod common;
-use common::{footscan_walk, problem, Backend, TempDir, TestApp};
+use common::{footscan_walk, problem, short_synthetic_trial, Backend, TempDir, TestApp};
 use reqwest::multipart::{Form, Part};
 use serde_json::{json, Value};
 
@@ -169,4 +169,110 @@ async fn sqlite_predictions_round_trip() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn postgres_predictions_round_trip() {
     predictions_round_trip(Backend::Postgres).await
+}
+
+async fn post_study(app: &TestApp, body: Value) -> reqwest::Response {
+    app.client.post(app.url("/v1/cohort/insole-study")).bearer_auth(&app.admin_key).json(&body).send().await.unwrap()
+}
+
+/// The insole study over HTTP (issue 17 item 3): two patients, three
+/// barefoot trials, two insoles. Before any estimate and for bad requests
+/// nothing is queued; then one `insole_study` job gives, per insole x joint
+/// x plane x phase P1-P3, the estimate with its CI and corrected p, the
+/// same as fitting the job's stored per-trial sweeps here; the CSV has one
+/// line per row; the mechanism per insole x phase is there.
+async fn insole_study_round_trip(b: Backend) {
+    use podokin::recording::Side;
+    let app = TestApp::spawn(b).await;
+    let a = app.patient(&app.admin_key, "STUDY-A").await;
+    let bp = app.patient(&app.admin_key, "STUDY-B").await;
+    let mut trials = Vec::new();
+    for (pid, seed) in [(&a, 11), (&a, 13), (&bp, 12)] {
+        let dir = TempDir::new(&format!("study-{seed}"));
+        trials.push(upload(&app, pid, short_synthetic_trial(&dir.0, seed, Side::R)).await);
+    }
+    let body = json!({"patient_ids": [a, bp], "insoles": [{"bending": 30, "torsion": 2}, {"bending": 90, "torsion": 6}]});
+    problem(post_study(&app, body.clone()).await, 409, "cohort.no_data").await;
+    assert_eq!(app.drain().await, 6, "three ingests, three estimates");
+    let jobs_before = app.count("job").await;
+    for (bad, code, field) in [
+        (json!({"patient_ids": [], "grid": "thesis-69"}), "cohort.invalid", "patient_ids"),
+        (json!({"patient_ids": [a, "nobody"], "grid": "thesis-69"}), "cohort.invalid", "patient_ids[1]"),
+        (json!({"insoles": []}), "prediction.invalid", "insoles"),
+        (json!({"insoles": [{"bending": 10, "torsion": -1}]}), "prediction.invalid", "insoles[0].torsion"),
+        (json!({"grid": "thesis-69", "controller": "lazy"}), "prediction.invalid", "controller"),
+    ] {
+        let p = problem(post_study(&app, bad.clone()).await, 422, code).await;
+        assert_eq!(p["field"], field, "{bad}: {p}");
+    }
+    assert_eq!(app.count("job").await, jobs_before, "bad requests queue nothing");
+
+    let r = post_study(&app, body).await;
+    assert_eq!(r.status(), 202);
+    let job_id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    let url = app.url(&format!("/v1/cohort/insole-study/{job_id}"));
+    problem(app.client.get(&url).bearer_auth(&app.admin_key).send().await.unwrap(), 409, "result.pending").await;
+    assert_eq!(app.drain().await, 1, "one study job");
+    let v: Value = app.client.get(&url).bearer_auth(&app.admin_key).send().await.unwrap().json().await.unwrap();
+    let study: podokin::insoles::study::InsoleStudy = serde_json::from_value(v["study"].clone()).unwrap();
+    assert_eq!((study.n_subjects, study.n_trials, study.insoles.len()), (2, 3, 2), "{}", v["trials"]);
+    assert!(study.failed_cells.is_empty(), "{:?}", study.failed_cells);
+    assert_eq!(study.rows.len(), 2 * 3 * 3 * 3);
+    assert_eq!(study.mechanism.len(), 2 * 3);
+    assert_eq!(v["simulations"], 3 * 3);
+    assert!(v["trials"].as_array().unwrap().iter().all(|t| t["resumed"] == false));
+
+    // The same as fitting the job's stored sweeps here.
+    let stored: Vec<(String, String)> = sqlx::query_as("SELECT trial_id, content FROM study_sweep WHERE job_id = $1")
+        .bind(&job_id)
+        .fetch_all(&app.db.pool)
+        .await
+        .unwrap();
+    assert_eq!(stored.len(), 3);
+    let mut local = Vec::new();
+    for tid in &trials {
+        let (_, text) = stored.iter().find(|(t, _)| t == tid).expect("every trial's sweep stored");
+        let subject = if tid == &trials[2] { bp.clone() } else { a.clone() };
+        local.push(podokin::insoles::study::StudyTrial { subject, side: Side::R, trial: tid.clone(), sweep: serde_json::from_str(text).unwrap() });
+    }
+    let here = podokin::insoles::study::fit_insole_study(&local).unwrap();
+    assert_eq!(here.rows.len(), study.rows.len());
+    for (h, s) in here.rows.iter().zip(&study.rows) {
+        assert_eq!((h.bending, h.torsion, &h.joint, &h.plane, &h.phase), (s.bending, s.torsion, &s.joint, &s.plane, &s.phase));
+        for (x, y) in [(h.estimate, s.estimate), (h.ci_low, s.ci_low), (h.ci_high, s.ci_high), (h.p_corrected, s.p_corrected)] {
+            assert!((x - y).abs() <= 1e-9 * x.abs().max(1.0), "{h:?} vs {s:?}");
+        }
+    }
+
+    let r = app.client.get(format!("{url}?format=csv")).bearer_auth(&app.admin_key).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    assert!(r.headers()["content-type"].to_str().unwrap().starts_with("text/csv"));
+    let csv = r.text().await.unwrap();
+    assert!(csv.starts_with("bending,torsion,joint,plane,phase,estimate,ci_low,ci_high,se,df,p,p_corrected\n"), "{csv}");
+    assert_eq!(csv.lines().count(), 1 + study.rows.len());
+    let p = problem(app.client.get(format!("{url}?format=xml")).bearer_auth(&app.admin_key).send().await.unwrap(), 422, "query.invalid").await;
+    assert_eq!(p["field"], "format");
+    // Another job's id is not a study.
+    let other: (String,) = sqlx::query_as("SELECT id FROM job WHERE kind = 'estimate' LIMIT 1").fetch_one(&app.db.pool).await.unwrap();
+    problem(app.client.get(app.url(&format!("/v1/cohort/insole-study/{}", other.0))).bearer_auth(&app.admin_key).send().await.unwrap(), 404, "not_found").await;
+    // Erasing a patient erases the studies that used their trials.
+    let r = app.client.delete(app.url(&format!("/v1/patients/{bp}"))).bearer_auth(&app.admin_key).send().await.unwrap();
+    assert!(r.status().is_success(), "{}", r.status());
+    problem(app.client.get(&url).bearer_auth(&app.admin_key).send().await.unwrap(), 404, "not_found").await;
+    let (left,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM study_sweep").fetch_one(&app.db.pool).await.unwrap();
+    let (results,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM result WHERE kind = 'insole_study'").fetch_one(&app.db.pool).await.unwrap();
+    assert_eq!((left, results), (0, 0), "the study and its kept sweeps are gone");
+    app.stop().await;
+}
+
+#[cfg_attr(debug_assertions, ignore = "needs an optimised build: cargo test --release --test api_predict")]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sqlite_insole_study_round_trip() {
+    insole_study_round_trip(Backend::Sqlite).await
+}
+
+#[cfg_attr(debug_assertions, ignore = "needs an optimised build: cargo test --release --test api_predict")]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn postgres_insole_study_round_trip() {
+    insole_study_round_trip(Backend::Postgres).await
 }

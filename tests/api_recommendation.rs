@@ -23,22 +23,12 @@
 
 mod common;
 use common::{problem, Backend, TempDir, TestApp};
-use reqwest::multipart::{Form, Part};
 use serde_json::{json, Value};
 use std::time::Instant;
 
-/// A short synthetic trial with PiGe markers and GRF (as tests/faults.rs):
-/// 50 Hz markers, so the debug-build estimate and simulations take seconds.
-fn short_synthetic_trial(dir: &std::path::Path) -> Form {
-    let mut opts = podokin::synth::SynthOptions::from_seed(11, Some(podokin::recording::Side::R), Some(podokin::synth::FootType::Normal));
-    opts.marker_rate_hz = 50.0;
-    podokin::synth::write_trial(dir, &opts).expect("synthetic trial");
-    let read = |n: &str| std::fs::read(dir.join(n)).expect("synthetic file");
-    Form::new()
-        .part("pressure", Part::bytes(read("pressure.apd")))
-        .part("markers", Part::bytes(read("markers.trc")))
-        .part("grf", Part::bytes(read("grf.mot")))
-        .text("metadata", String::from_utf8(read("metadata.json")).expect("utf-8 metadata"))
+/// The short synthetic trial of seed 11, right foot (common::short_synthetic_trial).
+fn short_synthetic_trial(dir: &std::path::Path) -> reqwest::multipart::Form {
+    common::short_synthetic_trial(dir, 11, podokin::recording::Side::R)
 }
 
 async fn post(app: &TestApp, path: &str, body: Value) -> reqwest::Response {

@@ -308,18 +308,9 @@ fn spawn_worker(url: &str) -> KillOnDrop {
         .expect("spawn podokin worker"))
 }
 
-/// A short synthetic trial with PiGe markers and GRF (crate::synth): 50 Hz
-/// markers (about 35 stance frames), so a debug-build estimate takes seconds.
+/// The short synthetic trial of seed 11, right foot (common::short_synthetic_trial).
 fn short_synthetic_trial(dir: &std::path::Path) -> Form {
-    let mut opts = podokin::synth::SynthOptions::from_seed(11, Some(podokin::recording::Side::R), Some(podokin::synth::FootType::Normal));
-    opts.marker_rate_hz = 50.0;
-    podokin::synth::write_trial(dir, &opts).expect("synthetic trial");
-    let read = |n: &str| std::fs::read(dir.join(n)).expect("synthetic file");
-    Form::new()
-        .part("pressure", Part::bytes(read("pressure.apd")))
-        .part("markers", Part::bytes(read("markers.trc")))
-        .part("grf", Part::bytes(read("grf.mot")))
-        .text("metadata", String::from_utf8(read("metadata.json")).expect("utf-8 metadata"))
+    common::short_synthetic_trial(dir, 11, podokin::recording::Side::R)
 }
 
 /// A real `podokin worker` (pool of 1) is killed (SIGKILL) in the middle of
@@ -483,6 +474,95 @@ async fn worker_killed_mid_sweep(b: Backend) {
     let v: serde_json::Value = r.json().await.unwrap();
     assert_eq!(v["insoles"].as_array().map(Vec::len), Some(7), "every insole predicted");
     app.stop().await;
+}
+
+/// How many trials' sweeps the insole study `job_id` has stored.
+async fn study_sweeps_stored(db: &Db, job_id: &str) -> i64 {
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM study_sweep WHERE job_id = $1")
+        .bind(job_id)
+        .fetch_one(&db.pool)
+        .await
+        .unwrap();
+    n
+}
+
+/// A real `podokin worker` is killed (SIGKILL) in the middle of an
+/// `insole_study` job over three trials (two patients), once at least one
+/// trial's sweep is stored and before the last; a second worker re-claims
+/// the job after the lease expires and simulates only the trials not yet
+/// stored: succeeded on attempt 2, one stored sweep per trial (none done
+/// twice), the result says which trials were resumed, and its simulation
+/// count is that of the others.
+async fn worker_killed_mid_study(b: Backend) {
+    let app = TestApp::spawn(b).await;
+    let a = app.patient(&app.admin_key, "KILL-STUDY-A").await;
+    let bp = app.patient(&app.admin_key, "KILL-STUDY-B").await;
+    let mut trials = Vec::new();
+    for (pid, seed) in [(&a, 11), (&a, 13), (&bp, 12)] {
+        let dir = TempDir::new(&format!("kill-study-{seed}"));
+        let form = common::short_synthetic_trial(&dir.0, seed, podokin::recording::Side::R);
+        let r = app.client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&app.admin_key).multipart(form).send().await.unwrap();
+        assert_eq!(r.status(), 202, "{}", r.text().await.unwrap_or_default());
+        trials.push(r.json::<serde_json::Value>().await.unwrap()["trial"]["id"].as_str().unwrap().to_string());
+    }
+    assert_eq!(app.drain().await, 6, "three ingests, three estimates");
+    let insoles: Vec<serde_json::Value> = (1..=5).map(|k| json!({"bending": 15 * k, "torsion": k})).collect();
+    let r = app.client.post(app.url("/v1/cohort/insole-study")).bearer_auth(&app.admin_key).json(&json!({"insoles": insoles})).send().await.unwrap();
+    assert_eq!(r.status(), 202, "{}", r.text().await.unwrap_or_default());
+    let job_id = r.json::<serde_json::Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    let t0 = Instant::now();
+    let mut first = spawn_worker(&app.database_url);
+    while study_sweeps_stored(&app.db, &job_id).await == 0 {
+        assert!(t0.elapsed() < Duration::from_secs(120), "no trial of the study finished");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    first.kill().expect("kill -9");
+    let kept = study_sweeps_stored(&app.db, &job_id).await;
+    let (state, attempts): (String, i64) = sqlx::query_as("SELECT state, attempts FROM job WHERE id = $1").bind(&job_id).fetch_one(&app.db.pool).await.unwrap();
+    assert_eq!((state.as_str(), attempts), ("running", 1), "killed mid-study");
+    assert!((1..3).contains(&kept), "killed after {kept} of 3 trials: add insoles");
+    let mut second = spawn_worker(&app.database_url);
+    let j = loop {
+        let j: serde_json::Value = app.client.get(app.url(&format!("/v1/jobs/{job_id}"))).bearer_auth(&app.admin_key).send().await.unwrap().json().await.unwrap();
+        if j["state"] != "running" && j["state"] != "queued" {
+            break j;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(300), "the study was not finished by the second worker: {j}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    second.kill().expect("kill the second worker");
+    assert_eq!((j["state"].as_str(), j["attempts"].as_i64()), (Some("succeeded"), Some(2)), "{j}");
+    let per_trial: Vec<(String, i64)> = sqlx::query_as(
+        "SELECT trial_id, COUNT(*) FROM study_sweep WHERE job_id = $1 GROUP BY trial_id ORDER BY trial_id",
+    )
+    .bind(&job_id)
+    .fetch_all(&app.db.pool)
+    .await
+    .unwrap();
+    let mut want: Vec<(String, i64)> = trials.iter().map(|t| (t.clone(), 1)).collect();
+    want.sort();
+    assert_eq!(per_trial, want, "every trial's sweep kept");
+    let r = app.client.get(app.url(&format!("/v1/cohort/insole-study/{job_id}"))).bearer_auth(&app.admin_key).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let v: serde_json::Value = r.json().await.unwrap();
+    let resumed = v["trials"].as_array().unwrap().iter().filter(|t| t["resumed"] == true).count() as i64;
+    assert_eq!(resumed, kept, "the second attempt read back what the first stored: {}", v["trials"]);
+    assert_eq!(v["simulations"].as_i64(), Some((3 - kept) * 6), "only the other trials simulated");
+    assert_eq!((v["study"]["n_subjects"].as_i64(), v["study"]["n_trials"].as_i64()), (Some(2), Some(3)));
+    println!("{b:?}: study killed after {kept} of 3 trials; finished by the second worker after {:.1} s", t0.elapsed().as_secs_f64());
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[cfg_attr(debug_assertions, ignore = "18 stance simulations: minutes each in a debug build; run with --release")]
+async fn worker_killed_mid_study_sqlite() {
+    worker_killed_mid_study(Backend::Sqlite).await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[cfg_attr(debug_assertions, ignore = "18 stance simulations: minutes each in a debug build; run with --release")]
+async fn worker_killed_mid_study_postgres() {
+    worker_killed_mid_study(Backend::Postgres).await
 }
 
 // A debug-build stance simulation takes minutes of CPU (measured: over 3

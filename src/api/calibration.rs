@@ -83,5 +83,5 @@ pub async fn re_estimate(state: St, Auth(caller): Auth, PathIn(id): PathIn<Strin
         crate::trial::TrialKind::Static => "calibrate",
         crate::trial::TrialKind::Walking => "estimate",
     };
-    accept_job(&state, &caller, Some(&id), kind, &json!({}), &format!("{kind}.request"), &trial.patient_id, None).await
+    accept_job(&state, &caller, Some(&id), kind, &json!({}), &format!("{kind}.request"), Some(&trial.patient_id), None).await
 }

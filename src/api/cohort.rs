@@ -122,3 +122,119 @@ pub async fn compare(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<CohortI
     let groups = arch.into_iter().map(|(patient_id, t)| PatientGroup { patient_id, arch_types: t.into_iter().collect() }).collect();
     Ok(Json(CohortOut { comparison, trials: trials.len(), groups }))
 }
+
+/// Request body of the insole study: a named grid or a list of insoles,
+/// the controller, and optionally which patients.
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct InsoleStudyIn {
+    /// Only these patients (default: all of the clinic's); 1 to 1000 ids.
+    pub patient_ids: Option<Vec<String>>,
+    /// `thesis-69`: T = 1..6 (B = 0), B = 10..90 step 10 (T = 0) and all 54 combinations.
+    pub grid: Option<String>,
+    /// Insoles `[{bending, torsion}]`, N m/rad, 0..1000, at most 200.
+    pub insoles: Option<Vec<super::predictions::InsoleIn>>,
+    /// `passive` (default; k_p 0.01, k_v 0.2) or `adapting` (k_p 100, k_v 20).
+    pub controller: Option<String>,
+}
+
+/// Most patients one study may list.
+pub const MAX_STUDY_PATIENTS: usize = 1000;
+
+/// Queue the insole study over the clinic's patients (thesis chapter 6;
+/// SCIENCE.md 7): every barefoot walking trial with estimated kinematics
+/// (as stored: PiGe or the trial's marker set, calibrated where the patient
+/// has a calibration) is simulated barefoot and with each insole, and per
+/// joint x plane x phase P1-P3 the linear mixed model `y ~ 1 +
+/// C(Condition, Treatment('barefoot')) [+ Side] + (1 | Subject)` (REML,
+/// each patient a subject) gives each insole's difference from barefoot
+/// with its 95 % CI and a p-value Bonferroni-corrected over the insoles.
+/// The job reports progress; each trial's sweep is stored as it finishes,
+/// so a worker that dies mid-study loses at most the trial it was
+/// simulating. The trials are those with kinematics when the job runs.
+#[utoipa::path(post, path = "/v1/cohort/insole-study", request_body = InsoleStudyIn, tag = "analysis",
+    responses((status = 202, description = "The queued `insole_study` job", body = super::handlers::JobOut, headers(("Location" = String, description = "The job: `/v1/jobs/{id}`")))),
+    security(("bearer" = [])))]
+pub async fn create_insole_study(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<InsoleStudyIn>) -> Result<axum::response::Response, ApiError> {
+    let (insoles, grid) = super::predictions::requested_insoles(&body.grid, &body.insoles)?;
+    let controller = super::predictions::requested_controller(body.controller.as_deref())?;
+    if let Some(ids) = &body.patient_ids {
+        if ids.is_empty() || ids.len() > MAX_STUDY_PATIENTS {
+            return Err(ApiError::field("cohort.invalid", "patient_ids", "Expected 1 to 1000 patient ids."));
+        }
+        for (i, id) in ids.iter().enumerate() {
+            if state.db.get_patient(&caller.clinic_id, id).await?.is_none() {
+                return Err(ApiError::field("cohort.invalid", &format!("patient_ids[{i}]"), "No patient of this clinic has this id."));
+            }
+        }
+    }
+    let only: Option<BTreeSet<&String>> = body.patient_ids.as_ref().map(|v| v.iter().collect());
+    let usable = state.db.cohort_results(&caller.clinic_id, "kinematics").await?.into_iter().any(|r| {
+        only.as_ref().is_none_or(|p| p.contains(&r.patient_id))
+            && crate::jobs::is_study_condition(&r.condition)
+            && crate::jobs::has_full_contact(&r.content)
+    });
+    if !usable {
+        return Err(ApiError::new(
+            axum::http::StatusCode::CONFLICT,
+            "cohort.no_data",
+            "None of the selected patients has a barefoot walking trial with estimated kinematics that can be simulated yet.",
+        ));
+    }
+    let params = serde_json::json!({"patient_ids": body.patient_ids, "insoles": insoles, "controller": controller, "grid": grid});
+    super::handlers::accept_job(&state, &caller, None, "insole_study", &params, "cohort.insole_study", None, None).await
+}
+
+/// Study download format.
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct StudyQuery {
+    /// `json` (default) or `csv` (one row per insole x joint x plane x
+    /// phase: bending, torsion, joint, plane, phase, estimate, ci_low,
+    /// ci_high, se, df, p, p_corrected).
+    pub format: Option<String>,
+}
+
+/// The result of an insole study job: `study` (formula, subjects, trials,
+/// insoles, `rows`: per insole x joint x plane x phase P1-P3 `estimate`,
+/// `ci_low`, `ci_high` (deg, insole - barefoot), `se`, `df`, `p`,
+/// `p_corrected`; `mechanism`: per insole x phase the barefoot deflection
+/// and the bushing moment, mean and SD), the trials used (and which were
+/// resumed from an earlier attempt), run time and method; or the rows as
+/// CSV.
+#[utoipa::path(get, path = "/v1/cohort/insole-study/{id}", params(("id" = String, Path), StudyQuery), tag = "analysis",
+    responses((status = 200, description = "The study (JSON) or its table (`format=csv`)", body = Object)),
+    security(("bearer" = [])))]
+pub async fn get_insole_study(
+    state: St,
+    Auth(caller): Auth,
+    super::handlers::PathIn(id): super::handlers::PathIn<String>,
+    super::handlers::QueryIn(q): super::handlers::QueryIn<StudyQuery>,
+) -> Result<axum::response::Response, ApiError> {
+    use axum::http::{header, HeaderValue, StatusCode};
+    use axum::response::IntoResponse;
+    let format = q.format.unwrap_or_else(|| "json".into());
+    if !["json", "csv"].contains(&format.as_str()) {
+        return Err(ApiError::field("query.invalid", "format", "Expected `json` or `csv`."));
+    }
+    let job = state.db.get_job(&caller.clinic_id, &id).await?.filter(|j| j.kind == "insole_study").ok_or_else(|| ApiError::not_found("insole study"))?;
+    match job.state.as_str() {
+        "succeeded" => {}
+        "failed" | "cancelled" => return Err(ApiError::new(StatusCode::CONFLICT, "result.failed", "The insole study job did not succeed; see its error.")),
+        _ => return Err(ApiError::new(StatusCode::CONFLICT, "result.pending", "Not computed yet: poll the study's job.")),
+    }
+    let text = state.db.job_result(&caller.clinic_id, &job.id, "insole_study").await?.ok_or_else(|| ApiError::internal(&"succeeded insole_study job without a result"))?;
+    state.db.audit(&caller, "cohort.insole_study.read", None, Some(&job.id)).await?;
+    let mut v: Value = serde_json::from_str(&text).map_err(|e| ApiError::internal(&e))?;
+    if format == "csv" {
+        let study: crate::insoles::study::InsoleStudy = serde_json::from_value(v["study"].take()).map_err(|e| ApiError::internal(&e))?;
+        let mut resp = crate::insoles::study::study_csv(&study).into_response();
+        resp.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static("text/csv; charset=utf-8"));
+        resp.headers_mut().insert(header::CONTENT_DISPOSITION, HeaderValue::from_static("attachment; filename=\"study.csv\""));
+        return Ok(resp);
+    }
+    if let Value::Object(m) = &mut v {
+        m.insert("job_id".into(), serde_json::json!(job.id));
+    }
+    Ok(Json(v).into_response())
+}

@@ -64,7 +64,7 @@ pub const PROBLEM_CODES: &[(&str, &str)] = &[
     ("prediction.invalid", "422: the prediction request is wrong (`field`)"),
     ("recommendation.invalid", "422: the recommendation request is wrong (`field`)"),
     ("recommendation.no_usable_trials", "409: none of the patient's trials has usable kinematics"),
-    ("cohort.invalid", "422: the comparison request is wrong (`field`)"),
+    ("cohort.invalid", "422: the comparison or insole-study request is wrong (`field`)"),
     ("cohort.no_data", "409: no estimated kinematics among the selected trials"),
     ("key.invalid", "422: the key request is wrong (`field`)"),
     ("calibration.none", "404: the patient has no calibration yet (the detail says whether one is being computed)"),
@@ -84,7 +84,8 @@ pub const JOB_ERROR_CODES: &[&str] = &[
     "predict.failed", "recommend.invalid", "recommend.no_usable_trials", "patient.gone", "job.invalid", "job.unknown_kind",
     "job.cancelled", "job.lease_lost", "store.unavailable", "worker.lost", "internal.panic", "internal.serialize",
     "calibration.foot_off_plate", "calibration.no_load", "calibration.not_still", "calibration.mismatch", "calibration.not_static",
-    "calibration.unreadable", "estimate.static_trial", "trial.gone", "trial.metadata",
+    "calibration.unreadable", "estimate.static_trial", "trial.gone", "trial.metadata", "insole_study.invalid",
+    "insole_study.no_trials", "insole_study.sweep_unreadable", "insole_study.fit",
 ];
 
 const ADMIN: (u16, &[&str]) = (403, &["auth.admin_required"]);
@@ -126,6 +127,8 @@ pub const OWN: &[(&str, &[(u16, &[&str])])] = &[
     ("revoke_key", &[ADMIN]),
     ("list_audit", &[ADMIN]),
     ("compare", &[(409, &["cohort.no_data"]), (422, &["cohort.invalid"])]),
+    ("create_insole_study", &[(409, &["cohort.no_data"]), (422, &["cohort.invalid", "prediction.invalid"])]),
+    ("get_insole_study", &[(409, &["result.pending", "result.failed"])]),
     ("create_prediction", &[(409, &["result.pending", "result.failed", "result.not_requested", "kinematics.outdated"]), (422, &["prediction.invalid"])]),
     ("get_trial_predictions", &[(409, RESULT)]),
     ("get_patient_predictions", &[(409, &["result.not_requested"])]),
@@ -275,6 +278,14 @@ fn amend_operation(id: &str, op: &mut Value) {
             r["content"]["text/plain"] = json!({"schema": {"type": "string", "description": "OpenSim motion (.mot, inDegrees=yes)"}});
             r["content"]["text/csv"] = json!({"schema": {"type": "string"}});
             r["headers"] = json!({"Content-Disposition": {"description": "`attachment` for the .mot and CSV downloads", "schema": {"type": "string"}}});
+        }
+        "get_insole_study" => {
+            if let Some(p) = param_mut(op, "format") {
+                p["schema"] = json!({"type": "string", "enum": ["json", "csv"], "default": "json"});
+            }
+            let r = &mut op["responses"]["200"];
+            r["content"]["text/csv"] = json!({"schema": {"type": "string"}});
+            r["headers"] = json!({"Content-Disposition": {"description": "`attachment` for the CSV download", "schema": {"type": "string"}}});
         }
         "get_pressure" => {
             if let Some(p) = param_mut(op, "format") {

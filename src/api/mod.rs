@@ -108,6 +108,8 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/keys/{id}", axum::routing::delete(handlers::revoke_key))
         .route("/v1/audit", get(handlers::list_audit))
         .route("/v1/cohort/comparisons", post(cohort::compare))
+        .route("/v1/cohort/insole-study", post(cohort::create_insole_study))
+        .route("/v1/cohort/insole-study/{id}", get(cohort::get_insole_study))
         .route("/healthz", get(handlers::healthz))
         .route("/readyz", get(handlers::readyz))
         .route("/metrics", get(handlers::metrics))

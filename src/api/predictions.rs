@@ -58,9 +58,10 @@ pub struct InsoleIn {
     pub torsion: f64,
 }
 
-/// The insoles of a request, validated; errors name the field.
-fn requested_insoles(body: &PredictionIn) -> Result<(Vec<Insole>, Value), ApiError> {
-    match (&body.grid, &body.insoles) {
+/// The insoles of a request (`grid` or `insoles`), validated; errors
+/// name the field (problem code `prediction.invalid`).
+pub(super) fn requested_insoles(grid: &Option<String>, insoles: &Option<Vec<InsoleIn>>) -> Result<(Vec<Insole>, Value), ApiError> {
+    match (grid, insoles) {
         (Some(_), Some(_)) | (None, None) => Err(ApiError::field(
             "prediction.invalid",
             "grid",
@@ -95,6 +96,15 @@ fn requested_insoles(body: &PredictionIn) -> Result<(Vec<Insole>, Value), ApiErr
     }
 }
 
+/// The controller of a request (default `passive`).
+pub(super) fn requested_controller(controller: Option<&str>) -> Result<ControllerMode, ApiError> {
+    match controller.unwrap_or("passive") {
+        "passive" => Ok(ControllerMode::Passive),
+        "adapting" => Ok(ControllerMode::Adapting),
+        _ => Err(ApiError::field("prediction.invalid", "controller", "Expected `passive` or `adapting`.")),
+    }
+}
+
 /// Why a trial has no result of `result_kind` yet, from its `job_kind` jobs.
 async fn missing_result(state: &St, clinic_id: &str, trial_id: &str, job_kind: &str, what: &str) -> Result<ApiError, ApiError> {
     let jobs = state.db.trial_jobs(clinic_id, trial_id).await?;
@@ -116,12 +126,8 @@ async fn missing_result(state: &St, clinic_id: &str, trial_id: &str, job_kind: &
     security(("bearer" = [])))]
 pub async fn create_prediction(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>, JsonIn(body): JsonIn<PredictionIn>) -> Result<Response, ApiError> {
     let trial = state.db.get_trial(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("trial"))?;
-    let (insoles, grid) = requested_insoles(&body)?;
-    let controller = match body.controller.as_deref().unwrap_or("passive") {
-        "passive" => ControllerMode::Passive,
-        "adapting" => ControllerMode::Adapting,
-        _ => return Err(ApiError::field("prediction.invalid", "controller", "Expected `passive` or `adapting`.")),
-    };
+    let (insoles, grid) = requested_insoles(&body.grid, &body.insoles)?;
+    let controller = requested_controller(body.controller.as_deref())?;
     let Some(text) = state.db.trial_result(&caller.clinic_id, &trial.id, "kinematics").await? else {
         return Err(missing_result(&state, &caller.clinic_id, &trial.id, "estimate", "estimated kinematics").await?);
     };
@@ -137,7 +143,7 @@ pub async fn create_prediction(state: St, Auth(caller): Auth, PathIn(id): PathIn
         ));
     }
     let params = json!({"insoles": insoles, "controller": controller, "grid": grid});
-    accept_job(&state, &caller, Some(&trial.id), "predict", &params, "prediction.create", &trial.patient_id, Some(&trial.id)).await
+    accept_job(&state, &caller, Some(&trial.id), "predict", &params, "prediction.create", Some(&trial.patient_id), Some(&trial.id)).await
 }
 
 /// The trial's latest insole prediction: per insole the difference from

@@ -205,7 +205,7 @@ pub async fn create_recommendation(
         return Err(ApiError::new(StatusCode::CONFLICT, "recommendation.no_usable_trials", detail));
     }
     let params = json!({"patient_id": id, "target": target, "options": options});
-    accept_job(&state, &caller, None, "recommend", &params, "recommendation.create", &id, None).await
+    accept_job(&state, &caller, None, "recommend", &params, "recommendation.create", Some(&id), None).await
 }
 
 /// The outcome of the patient's latest recommendation request: `verdict`
@@ -229,7 +229,7 @@ pub async fn get_recommendation(state: St, Auth(caller): Auth, PathIn(id): PathI
         }
         _ => return Err(ApiError::new(StatusCode::CONFLICT, "result.pending", "Not computed yet: poll the patient's recommend job.")),
     }
-    let text = state.db.job_result(&caller.clinic_id, &job.id).await?.ok_or_else(|| ApiError::internal(&"succeeded recommend job without a result"))?;
+    let text = state.db.job_result(&caller.clinic_id, &job.id, "insole_recommendation").await?.ok_or_else(|| ApiError::internal(&"succeeded recommend job without a result"))?;
     state.db.audit(&caller, "recommendation.read", Some(&id), Some(&job.id)).await?;
     let mut v: Value = serde_json::from_str(&text).map_err(|e| ApiError::internal(&e))?;
     if let Value::Object(m) = &mut v {

@@ -31,6 +31,18 @@
 //!   stiffness search; stored as result `insole_recommendation` (trial_id
 //!   null, found by its job); queued by `POST
 //!   /v1/patients/{id}/insole-recommendation`.
+//! - `insole_study`: the insole study over a cohort ([`crate::insoles::study`],
+//!   thesis chapter 6; the job has no trial; params: `patient_ids` (null:
+//!   every patient of the clinic), `insoles`, `controller`, `grid`): every
+//!   barefoot walking trial of those patients whose `kinematics` result
+//!   keeps the full contact model, at the time the job runs, is simulated
+//!   barefoot and with each insole, then the mixed model per joint x plane
+//!   x phase P1-P3 is fitted with each patient a subject; stored as result
+//!   `insole_study` (trial_id null, found by its job). Each trial's sweep
+//!   is stored as it finishes (table `study_sweep`, [`Progress::keep`]), so a worker killed mid-study loses at
+//!   most the trial it was simulating: the re-claimed job reads the stored
+//!   sweeps back and simulates only the others. Queued by `POST
+//!   /v1/cohort/insole-study`.
 //! - `diagnostic`: exercises the queue machinery for benchmarks and fault
 //!   tests (busy work for `duration_ms` with progress; optionally fails the
 //!   first `fail_attempts` attempts with a retryable or fatal error). Only the
@@ -104,11 +116,24 @@ impl From<StoreError> for JobError {
     }
 }
 
-/// Progress and cancellation shared between the compute and the heartbeat.
+/// A trial's sweep a running insole study keeps before it completes
+/// ([`Progress::keep`]); the worker stores it at once (table
+/// `study_sweep`), fenced by the lease.
+#[derive(Debug, Clone)]
+pub struct PartialResult {
+    /// The trial the sweep belongs to.
+    pub trial_id: String,
+    /// The sweep (crate::insoles::SweepResult as JSON).
+    pub content: Value,
+}
+
+/// Progress and cancellation shared between the compute and the heartbeat,
+/// and the channel of the compute's partial results.
 #[derive(Clone, Default)]
 pub struct Progress {
     fraction_bits: Arc<AtomicU64>,
     cancelled: Arc<AtomicBool>,
+    partials: Option<tokio::sync::mpsc::UnboundedSender<PartialResult>>,
 }
 
 impl Progress {
@@ -130,6 +155,20 @@ impl Progress {
     /// Should the compute stop?
     pub fn is_cancelled(&self) -> bool {
         self.cancelled.load(Ordering::Relaxed)
+    }
+
+    /// Progress whose [`Progress::keep`] sends to `tx`.
+    pub fn with_partials(tx: tokio::sync::mpsc::UnboundedSender<PartialResult>) -> Progress {
+        Progress { partials: Some(tx), ..Progress::default() }
+    }
+
+    /// Hand a finished part of the job's work to the worker to store now
+    /// (dropped when nothing listens: the compute's own result is complete
+    /// without it).
+    pub fn keep(&self, trial_id: &str, content: Value) {
+        if let Some(tx) = &self.partials {
+            let _ = tx.send(PartialResult { trial_id: trial_id.into(), content });
+        }
     }
 }
 
@@ -156,8 +195,24 @@ pub enum JobInput {
     /// A patient's usable trials (id, metadata, kinematics JSON text) and the
     /// recommendation's parameters.
     Recommend { trials: Vec<(String, TrialMetadata, String)>, params: Value },
+    /// The study's trials and parameters.
+    InsoleStudy { trials: Vec<StudyTrialInput>, params: Value },
     /// Queue exercise.
     Diagnostic { params: Value, attempt: i64 },
+}
+
+/// One trial of an insole study, as loaded.
+pub struct StudyTrialInput {
+    /// Trial id.
+    pub id: String,
+    /// Its patient (the study's subject).
+    pub patient_id: String,
+    /// Trial metadata (side).
+    pub metadata: TrialMetadata,
+    /// The stored kinematics (JSON text).
+    pub kinematics: String,
+    /// This job's stored sweep of the trial from an earlier attempt (JSON text).
+    pub done: Option<String>,
 }
 
 /// Load what a job needs.
@@ -235,9 +290,50 @@ pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
             }
             Ok(JobInput::Recommend { trials, params: job.params.clone() })
         }
+        "insole_study" => load_study(db, job).await,
         "diagnostic" => Ok(JobInput::Diagnostic { params: job.params.clone(), attempt: job.attempt }),
         other => Err(JobError::fatal("job.unknown_kind", "This job kind is not known to this worker.", format!("kind {other}"))),
     }
+}
+
+/// The trials of an insole study (module docs): the clinic's (or the
+/// listed patients') barefoot walking trials with simulatable kinematics,
+/// with this job's sweeps stored by earlier attempts.
+async fn load_study(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
+    let only: Option<std::collections::BTreeSet<String>> = match job.params.get("patient_ids") {
+        None | Some(Value::Null) => None,
+        Some(v) => Some(
+            serde_json::from_value(v.clone())
+                .map_err(|e| JobError::fatal("insole_study.invalid", "The study's patient list is invalid.", e.to_string()))?,
+        ),
+    };
+    let done: std::collections::BTreeMap<String, String> =
+        db.study_sweeps(&job.clinic_id, &job.id).await?.into_iter().collect();
+    let mut trials = Vec::new();
+    for r in db.cohort_results(&job.clinic_id, "kinematics").await? {
+        if only.as_ref().is_some_and(|p| !p.contains(&r.patient_id)) || !is_study_condition(&r.condition) || !has_full_contact(&r.content) {
+            continue;
+        }
+        let Some(trial) = db.get_trial(&job.clinic_id, &r.trial_id).await? else { continue };
+        let metadata: TrialMetadata = serde_json::from_str(&trial.metadata)
+            .map_err(|_| JobError::fatal("trial.metadata", "A trial's stored metadata is unreadable.", "metadata json"))?;
+        let done = done.get(&r.trial_id).cloned();
+        trials.push(StudyTrialInput { id: r.trial_id, patient_id: r.patient_id, metadata, kinematics: r.content, done });
+    }
+    if trials.is_empty() {
+        return Err(JobError::fatal(
+            "insole_study.no_trials",
+            "None of the selected patients has a barefoot walking trial with estimated kinematics that can be simulated.",
+            "no usable kinematics result",
+        ));
+    }
+    Ok(JobInput::InsoleStudy { trials, params: job.params.clone() })
+}
+
+/// The insole study simulates barefoot trials: the insole is added to the
+/// barefoot foot (SCIENCE.md 6), so shod trials are not its input.
+pub fn is_study_condition(condition: &str) -> bool {
+    condition.eq_ignore_ascii_case("barefoot")
 }
 
 /// Run a job's compute (blocking thread).
@@ -248,6 +344,7 @@ pub fn compute(input: JobInput, progress: &Progress) -> Result<JobOutput, JobErr
         JobInput::Calibrate { metadata, files, trial_id, body_mass_kg } => calibrate(&metadata, &files, &trial_id, body_mass_kg, progress),
         JobInput::Predict { metadata, kinematics, params } => predict(&metadata, &kinematics, &params, progress),
         JobInput::Recommend { trials, params } => recommend(&trials, &params, progress),
+        JobInput::InsoleStudy { trials, params } => insole_study(&trials, &params, progress),
         JobInput::Diagnostic { params, attempt } => diagnostic(&params, attempt, progress),
     }
 }
@@ -377,35 +474,43 @@ fn calibrate(metadata: &TrialMetadata, files: &[FileRow], trial_id: &str, body_m
     Ok(JobOutput { result: Some(("calibration".into(), value)), follow_ups: Vec::new() })
 }
 
-fn predict(metadata: &TrialMetadata, kinematics: &str, params: &Value, progress: &Progress) -> Result<JobOutput, JobError> {
-    use crate::insoles::{default_threads, run_sweep_with_progress, ControllerMode, Insole, PredictError, Prediction, StanceTrial};
-    let k: crate::estimator::TrialKinematics = serde_json::from_str(kinematics)
-        .map_err(|e| JobError::fatal("predict.kinematics_unreadable", "The trial's stored kinematics are unreadable.", e.to_string()))?;
-    let insoles: Vec<Insole> = serde_json::from_value(params.get("insoles").cloned().unwrap_or(Value::Null))
+/// The insoles and controller of a `predict` or `insole_study` job.
+fn sweep_params(params: &Value) -> Result<(Vec<crate::insoles::Insole>, crate::insoles::ControllerMode), JobError> {
+    let insoles = serde_json::from_value(params.get("insoles").cloned().unwrap_or(Value::Null))
         .map_err(|e| JobError::fatal("predict.invalid", "The prediction's insole list is invalid.", e.to_string()))?;
-    let controller: ControllerMode = serde_json::from_value(params.get("controller").cloned().unwrap_or(json!("passive")))
+    let controller = serde_json::from_value(params.get("controller").cloned().unwrap_or(json!("passive")))
         .map_err(|e| JobError::fatal("predict.invalid", "The prediction's controller mode is invalid.", e.to_string()))?;
-    let model = crate::model::builtin_for_side(metadata.side);
-    let trial = StanceTrial::from_kinematics(&k, model).map_err(|e| {
+    Ok((insoles, controller))
+}
+
+/// The stance to simulate from a trial's stored kinematics (`trial`
+/// prefixes the details: "" or "trial ID: ").
+fn stance_of(metadata: &TrialMetadata, kinematics: &str, trial: &str) -> Result<crate::insoles::StanceTrial, JobError> {
+    let k: crate::estimator::TrialKinematics = serde_json::from_str(kinematics).map_err(|e| {
+        JobError::fatal("predict.kinematics_unreadable", "The trial's stored kinematics are unreadable.", format!("{trial}{e}"))
+    })?;
+    crate::insoles::StanceTrial::from_kinematics(&k, crate::model::builtin_for_side(metadata.side)).map_err(|e| {
         JobError::fatal(
             "predict.kinematics_incomplete",
             "The trial's kinematics cannot be simulated (estimate the trial again).",
-            e.to_string(),
+            format!("{trial}{e}"),
         )
-    })?;
-    let prediction = Prediction::new(&trial, crate::dynamics::LigamentParameters::default())
-        .map_err(|e| JobError::fatal("predict.reference_failed", "The reference torques of the trial could not be computed.", e.to_string()))?;
-    progress.set(0.05);
-    let threads = default_threads();
-    let started = std::time::Instant::now();
-    let report = |done: usize, total: usize| {
-        progress.set(0.05 + 0.95 * done as f64 / total.max(1) as f64);
-        !progress.is_cancelled()
-    };
-    let sweep = match run_sweep_with_progress(&prediction, &insoles, controller, threads, &report) {
-        Ok(s) => s,
-        Err(PredictError::Cancelled) => return Err(JobError::Cancelled),
-        Err(PredictError::Run { bending, torsion, source }) => {
+    })
+}
+
+/// The prediction (reference torques) over a stance.
+fn prediction_of<'a>(stance: &'a crate::insoles::StanceTrial, trial: &str) -> Result<crate::insoles::Prediction<'a>, JobError> {
+    crate::insoles::Prediction::new(stance, crate::dynamics::LigamentParameters::default()).map_err(|e| {
+        JobError::fatal("predict.reference_failed", "The reference torques of the trial could not be computed.", format!("{trial}{e}"))
+    })
+}
+
+/// A failed sweep as a job error (which simulation, and when).
+fn sweep_error(e: crate::insoles::PredictError) -> JobError {
+    use crate::insoles::PredictError;
+    match e {
+        PredictError::Cancelled => JobError::Cancelled,
+        PredictError::Run { bending, torsion, source } => {
             let what = match (bending, torsion) {
                 (Some(b), Some(t)) => format!("the insole k_B {b} N m/rad, k_T {t} N m/rad"),
                 _ => "barefoot".to_string(),
@@ -416,14 +521,32 @@ fn predict(metadata: &TrialMetadata, kinematics: &str, params: &Value, progress:
                 }
                 _ => ("predict.simulation_failed", String::new()),
             };
-            return Err(JobError::fatal(code, format!("The simulation of {what} failed{when}."), source.to_string()));
+            JobError::fatal(code, format!("The simulation of {what} failed{when}."), source.to_string())
         }
-        Err(e) => return Err(JobError::fatal("predict.failed", "The insole prediction failed.", e.to_string())),
+        e => JobError::fatal("predict.failed", "The insole prediction failed.", e.to_string()),
+    }
+}
+
+fn to_json_value<T: serde::Serialize>(v: &T) -> Result<Value, JobError> {
+    serde_json::to_value(v).map_err(|e| JobError::fatal("internal.serialize", "The result could not be stored.", e.to_string()))
+}
+
+fn predict(metadata: &TrialMetadata, kinematics: &str, params: &Value, progress: &Progress) -> Result<JobOutput, JobError> {
+    use crate::insoles::{default_threads, run_sweep_with_progress};
+    let (insoles, controller) = sweep_params(params)?;
+    let stance = stance_of(metadata, kinematics, "")?;
+    let prediction = prediction_of(&stance, "")?;
+    progress.set(0.05);
+    let threads = default_threads();
+    let started = std::time::Instant::now();
+    let report = |done: usize, total: usize| {
+        progress.set(0.05 + 0.95 * done as f64 / total.max(1) as f64);
+        !progress.is_cancelled()
     };
+    let sweep = run_sweep_with_progress(&prediction, &insoles, controller, threads, &report).map_err(sweep_error)?;
     let phases: serde_json::Map<String, Value> =
         crate::outcomes::PHASES.iter().map(|(name, a, b)| (name.to_string(), json!([a, b]))).collect();
-    let mut value = serde_json::to_value(&sweep)
-        .map_err(|e| JobError::fatal("internal.serialize", "The result could not be stored.", e.to_string()))?;
+    let mut value = to_json_value(&sweep)?;
     if let Value::Object(m) = &mut value {
         m.insert("phases".into(), Value::Object(phases));
         m.insert("simulations".into(), json!(insoles.len() + 1));
@@ -433,6 +556,66 @@ fn predict(metadata: &TrialMetadata, kinematics: &str, params: &Value, progress:
         m.insert("model".into(), json!("builtin"));
     }
     Ok(JobOutput { result: Some(("insole_predictions".into(), value)), follow_ups: Vec::new() })
+}
+
+/// The insole study (module docs): each trial's sweep (read back when an
+/// earlier attempt stored it, else simulated and kept at once), then the
+/// mixed model over all of them.
+fn insole_study(trials: &[StudyTrialInput], params: &Value, progress: &Progress) -> Result<JobOutput, JobError> {
+    use crate::insoles::study::{fit_insole_study, StudyTrial};
+    use crate::insoles::{default_threads, run_sweep_with_progress, SweepResult};
+    let (insoles, controller) = sweep_params(params)?;
+    let threads = default_threads();
+    let started = std::time::Instant::now();
+    let total = trials.len() as f64;
+    let mut study_trials = Vec::with_capacity(trials.len());
+    let mut records = Vec::with_capacity(trials.len());
+    for (i, t) in trials.iter().enumerate() {
+        let unreadable = |e: serde_json::Error| {
+            JobError::fatal("insole_study.sweep_unreadable", "A stored sweep of the study is unreadable.", format!("trial {}: {e}", t.id))
+        };
+        let t0 = std::time::Instant::now();
+        // The study fits each sweep as stored (parsed from its JSON text), so
+        // a resumed attempt fits exactly what a fresh one would.
+        let text = match &t.done {
+            Some(text) => text.clone(),
+            None => {
+                let label = format!("trial {}: ", t.id);
+                let stance = stance_of(&t.metadata, &t.kinematics, &label)?;
+                let prediction = prediction_of(&stance, &label)?;
+                let report = |done: usize, n: usize| {
+                    progress.set((i as f64 + done as f64 / n.max(1) as f64) / total * 0.99);
+                    !progress.is_cancelled()
+                };
+                let sweep = run_sweep_with_progress(&prediction, &insoles, controller, threads, &report).map_err(sweep_error)?;
+                let value = to_json_value(&sweep)?;
+                progress.keep(&t.id, value.clone());
+                value.to_string()
+            }
+        };
+        let sweep: SweepResult = serde_json::from_str(&text).map_err(unreadable)?;
+        records.push(json!({"trial_id": t.id, "patient_id": t.patient_id, "side": t.metadata.side,
+            "resumed": t.done.is_some(), "sweep_s": t0.elapsed().as_secs_f64()}));
+        study_trials.push(StudyTrial { subject: t.patient_id.clone(), side: t.metadata.side, trial: t.id.clone(), sweep });
+        progress.set((i + 1) as f64 / total * 0.99);
+    }
+    let study = fit_insole_study(&study_trials)
+        .map_err(|e| JobError::fatal("insole_study.fit", "The study's mixed model could not be fitted.", e.to_string()))?;
+    let value = json!({
+        "study": to_json_value(&study)?,
+        "trials": records,
+        "controller": controller,
+        "grid": params.get("grid").cloned().unwrap_or(Value::Null),
+        "simulations": trials.iter().filter(|t| t.done.is_none()).count() * (insoles.len() + 1),
+        "threads": threads,
+        "elapsed_s": started.elapsed().as_secs_f64(),
+        "model": "builtin",
+        "method": "Each patient a subject; every barefoot walking trial with estimated kinematics (as stored: PiGe or the \
+trial's marker set, calibrated where the patient has a calibration) simulated barefoot and with each insole; per joint x \
+plane x phase (P1-P3) y ~ 1 + C(Condition, Treatment('barefoot')) [+ Side] + (1 | Subject), REML, Bonferroni over the insoles. \
+Simulations are deterministic: read the estimates and their intervals first.",
+    });
+    Ok(JobOutput { result: Some(("insole_study".into(), value)), follow_ups: Vec::new() })
 }
 
 fn recommend(trials: &[(String, TrialMetadata, String)], params: &Value, progress: &Progress) -> Result<JobOutput, JobError> {

@@ -8,7 +8,7 @@
 
 mod kinds;
 
-pub use kinds::{has_full_contact, JobError, JobOutput, Progress};
+pub use kinds::{has_full_contact, is_study_condition, JobError, JobOutput, PartialResult, Progress};
 
 use crate::config::Config;
 use crate::store::{ClaimedJob, Db, LeaseCheck, StoreError};
@@ -137,10 +137,24 @@ where
     f().await
 }
 
-/// Load inputs, run the compute on a blocking thread while heartbeating.
+/// Keep a trial's sweep of the study `job` (fenced); false when the lease is lost.
+async fn keep_partial(db: &Db, job: &ClaimedJob, p: &PartialResult) -> bool {
+    match with_retry(|| db.store_study_sweep(job, &p.trial_id, &p.content)).await {
+        Ok(held) => held,
+        Err(e) => {
+            // The work is not lost for good: a later attempt redoes it.
+            tracing::warn!(job_id = %job.id, error = %e, "partial result not stored");
+            true
+        }
+    }
+}
+
+/// Load inputs, run the compute on a blocking thread while heartbeating
+/// and storing the partial results it hands over ([`Progress::keep`]).
 async fn execute(db: &Db, cfg: &Config, job: &ClaimedJob) -> Result<JobOutput, JobError> {
     let input = kinds::load(db, job).await?;
-    let progress = Progress::default();
+    let (partial_tx, mut partials) = tokio::sync::mpsc::unbounded_channel();
+    let progress = Progress::with_partials(partial_tx);
     let compute_progress = progress.clone();
     let mut compute = tokio::task::spawn_blocking(move || kinds::compute(input, &compute_progress));
     let mut ticker = tokio::time::interval(cfg.heartbeat);
@@ -150,6 +164,12 @@ async fn execute(db: &Db, cfg: &Config, job: &ClaimedJob) -> Result<JobOutput, J
     let result = loop {
         tokio::select! {
             r = &mut compute => break r,
+            Some(p) = partials.recv() => {
+                if !keep_partial(db, job, &p).await {
+                    lost = true;
+                    progress.cancel();
+                }
+            }
             _ = ticker.tick() => {
                 match db.heartbeat(job, lease_ms, progress.get()).await {
                     Ok(LeaseCheck::Held) => {}
@@ -160,6 +180,12 @@ async fn execute(db: &Db, cfg: &Config, job: &ClaimedJob) -> Result<JobOutput, J
             }
         }
     };
+    // What the compute kept just before it returned.
+    while let Ok(p) = partials.try_recv() {
+        if !lost && !keep_partial(db, job, &p).await {
+            lost = true;
+        }
+    }
     if lost {
         return Err(JobError::LeaseLost);
     }

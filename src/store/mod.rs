@@ -96,6 +96,11 @@ const MIGRATIONS: &[(i64, &str, &str)] = &[
         include_str!("../../migrations/sqlite/0002_trial_kind.sql"),
         include_str!("../../migrations/postgres/0002_trial_kind.sql"),
     ),
+    (
+        3,
+        include_str!("../../migrations/sqlite/0003_study_sweep.sql"),
+        include_str!("../../migrations/postgres/0003_study_sweep.sql"),
+    ),
 ];
 
 impl Db {

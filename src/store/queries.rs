@@ -337,6 +337,7 @@ impl Db {
         // Explicit deletes, children first: the same on both backends whether
         // or not foreign-key cascades are enforced.
         for sql in [
+            "DELETE FROM study_sweep WHERE clinic_id = $1 AND trial_id IN (SELECT id FROM trial WHERE patient_id = $2)",
             "DELETE FROM result WHERE clinic_id = $1 AND trial_id IN (SELECT id FROM trial WHERE patient_id = $2)",
             "DELETE FROM job WHERE clinic_id = $1 AND trial_id IN (SELECT id FROM trial WHERE patient_id = $2)",
             "DELETE FROM trial_file WHERE clinic_id = $1 AND trial_id IN (SELECT id FROM trial WHERE patient_id = $2)",
@@ -344,9 +345,16 @@ impl Db {
         ] {
             sqlx::query(sql).bind(clinic_id).bind(id).execute(&mut *tx).await?;
         }
-        // Patient-scoped jobs (no trial: `recommend`) and their results.
+        // Patient-scoped jobs (no trial: `recommend`) and their results;
+        // insole studies whose result used the patient's trials (the result
+        // lists `"patient_id":"<id>"` per trial), with their kept sweeps.
         let pattern = super::queue::patient_params_pattern(id);
         for sql in [
+            "DELETE FROM study_sweep WHERE clinic_id = $1 AND job_id IN \
+             (SELECT job_id FROM result WHERE clinic_id = $1 AND kind = 'insole_study' AND content LIKE $2 ESCAPE '\\')",
+            "DELETE FROM job WHERE clinic_id = $1 AND kind = 'insole_study' AND id IN \
+             (SELECT job_id FROM result WHERE clinic_id = $1 AND kind = 'insole_study' AND content LIKE $2 ESCAPE '\\')",
+            "DELETE FROM result WHERE clinic_id = $1 AND kind = 'insole_study' AND content LIKE $2 ESCAPE '\\'",
             "DELETE FROM result WHERE clinic_id = $1 AND job_id IN \
              (SELECT id FROM job WHERE clinic_id = $1 AND trial_id IS NULL AND params LIKE $2 ESCAPE '\\')",
             "DELETE FROM job WHERE clinic_id = $1 AND trial_id IS NULL AND params LIKE $2 ESCAPE '\\'",
@@ -501,11 +509,12 @@ impl Db {
         Ok(row.map(|r| r.0))
     }
 
-    /// A result by its job.
-    pub async fn job_result(&self, clinic_id: &str, job_id: &str) -> Result<Option<String>, StoreError> {
-        let row: Option<(String,)> = sqlx::query_as("SELECT content FROM result WHERE clinic_id = $1 AND job_id = $2")
+    /// A job's result of `kind` (the one it completed with).
+    pub async fn job_result(&self, clinic_id: &str, job_id: &str, kind: &str) -> Result<Option<String>, StoreError> {
+        let row: Option<(String,)> = sqlx::query_as("SELECT content FROM result WHERE clinic_id = $1 AND job_id = $2 AND kind = $3")
             .bind(clinic_id)
             .bind(job_id)
+            .bind(kind)
             .fetch_optional(&self.pool)
             .await?;
         Ok(row.map(|r| r.0))

@@ -338,6 +338,47 @@ impl Db {
         Ok(true)
     }
 
+    /// Keep one trial's sweep of a running insole study (table
+    /// `study_sweep`) before the job completes, so a re-claimed job resumes
+    /// without redoing it; only if the fencing token is current (the row
+    /// lock of the job's UPDATE orders it against a re-claim). A sweep
+    /// already kept for the trial stays. Returns false (and writes nothing)
+    /// when the lease was lost.
+    pub async fn store_study_sweep(&self, job: &ClaimedJob, trial_id: &str, content: &serde_json::Value) -> Result<bool, StoreError> {
+        let mut tx = self.pool.begin().await?;
+        let r = sqlx::query("UPDATE job SET progress = progress WHERE id = $1 AND fencing_token = $2 AND state = 'running'")
+            .bind(&job.id)
+            .bind(job.token)
+            .execute(&mut *tx)
+            .await?;
+        if r.rows_affected() != 1 {
+            tx.rollback().await?;
+            return Ok(false);
+        }
+        sqlx::query(
+            "INSERT INTO study_sweep (job_id, trial_id, clinic_id, content, created_ms) VALUES ($1, $2, $3, $4, $5) \
+             ON CONFLICT (job_id, trial_id) DO NOTHING",
+        )
+        .bind(&job.id)
+        .bind(trial_id)
+        .bind(&job.clinic_id)
+        .bind(content.to_string())
+        .bind(now_ms())
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(true)
+    }
+
+    /// The sweeps an insole study job has kept: (trial_id, content).
+    pub async fn study_sweeps(&self, clinic_id: &str, job_id: &str) -> Result<Vec<(String, String)>, StoreError> {
+        Ok(sqlx::query_as("SELECT trial_id, content FROM study_sweep WHERE clinic_id = $1 AND job_id = $2 ORDER BY created_ms, trial_id")
+            .bind(clinic_id)
+            .bind(job_id)
+            .fetch_all(&self.pool)
+            .await?)
+    }
+
     /// Record a failed attempt. Retryable errors go back to the queue after
     /// `backoff_ms` while attempts remain; fatal ones (and the last attempt)
     /// fail the job with its error kept. Returns the new state, or None if

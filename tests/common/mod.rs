@@ -204,6 +204,23 @@ macro_rules! both_backends {
 /// A small footscan APD walk: 40 x 20 cells, 100 frames at 100 Hz, one
 /// stance (frames 10..70) with unloaded frames around it
 /// (podokin::synth::blob_walk_apd).
+/// A short synthetic trial with PiGe markers and GRF (crate::synth) of
+/// `seed`, a normal arch on `side`: 50 Hz markers (about 35 stance
+/// frames), so a debug-build estimate takes seconds and an optimised
+/// stance simulation well under one.
+pub fn short_synthetic_trial(dir: &std::path::Path, seed: u64, side: podokin::recording::Side) -> reqwest::multipart::Form {
+    use reqwest::multipart::{Form, Part};
+    let mut opts = podokin::synth::SynthOptions::from_seed(seed, Some(side), Some(podokin::synth::FootType::Normal));
+    opts.marker_rate_hz = 50.0;
+    podokin::synth::write_trial(dir, &opts).expect("synthetic trial");
+    let read = |n: &str| std::fs::read(dir.join(n)).expect("synthetic file");
+    Form::new()
+        .part("pressure", Part::bytes(read("pressure.apd")))
+        .part("markers", Part::bytes(read("markers.trc")))
+        .part("grf", Part::bytes(read("grf.mot")))
+        .text("metadata", String::from_utf8(read("metadata.json")).expect("utf-8 metadata"))
+}
+
 pub fn footscan_walk() -> Vec<u8> {
     podokin::synth::blob_walk_apd(40, 20, 1).expect("write apd")
 }

@@ -84,10 +84,14 @@ def main():
     assert s == 202, (s, pj)
     pj = wait_job(base, key, pj["id"])
     assert pj["state"] == "succeeded", pj
+    s, sj = call(base, key, "POST", "/v1/cohort/insole-study", {"insoles": [{"bending": 30, "torsion": 2}]})
+    assert s == 202, (s, sj)
+    sj = wait_job(base, key, sj["id"])
+    assert sj["state"] == "succeeded", sj
     s, k = call(base, key, "POST", "/v1/keys", {"role": "uploader", "label": "to revoke"})
     assert s == 201, (s, k)
     ids = {
-        "patient": p["id"], "erase_patient": gone["id"], "trial": trial_id, "job": ingest_id, "key": k["id"],
+        "patient": p["id"], "erase_patient": gone["id"], "trial": trial_id, "job": ingest_id, "key": k["id"], "study": sj["id"],
     }
     by_op = {
         "patient": ["get_patient", "list_trials", "create_trial", "get_patient_predictions", "create_recommendation", "get_recommendation",
@@ -96,6 +100,7 @@ def main():
         "trial": ["get_trial", "get_pressure_analysis", "get_pressure", "get_kinematics", "create_prediction", "get_trial_predictions", "re_estimate"],
         "job": ["get_job", "cancel_job"],
         "key": ["revoke_key"],
+        "study": ["get_insole_study"],
     }
     with open(out, "a") as f:
         for what, ops in by_op.items():

@@ -21,7 +21,6 @@ fn main() {
     // PODOKIN_BENCH_TRIAL=DIR: the thesis-69 sweep of an estimated trial
     // (`podokin estimate --out DIR`) instead of the synthetic stance.
     if let Ok(dir) = std::env::var("PODOKIN_BENCH_TRIAL") {
-        let out = std::env::temp_dir().join(format!("podokin-bench-sweep-{}.json", std::process::id()));
         // One barefoot stance first, with its integrator statistics.
         let summary = std::fs::read_to_string(std::path::Path::new(&dir).join("summary.json"))
             .expect("DIR/summary.json");
@@ -41,11 +40,11 @@ fn main() {
             Err(e) => println!("one stance simulation of {dir} failed after {:?}: {e}", t.elapsed()),
         }
         let t = Instant::now();
-        match podokin::insoles::run_predict_cli(
-            std::path::Path::new(&dir),
-            "thesis-69",
+        match podokin::insoles::run_sweep(
+            &pred,
+            &podokin::insoles::thesis_69(),
             ControllerMode::Passive,
-            &out,
+            default_threads(),
         ) {
             Ok(sweep) => println!(
                 "thesis-69 sweep of {dir}: {} runs on {} threads in {:?}",
@@ -55,7 +54,6 @@ fn main() {
             ),
             Err(e) => println!("thesis-69 sweep of {dir} failed after {:?}: {e}", t.elapsed()),
         }
-        let _ = std::fs::remove_file(&out);
         return;
     }
     let model = podokin::model::builtin();

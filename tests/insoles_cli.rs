@@ -7,8 +7,10 @@
 //! stance simulation takes seconds optimised, minutes in debug. (A stance
 //! squeezed into 0.12 s, which debug builds could afford, moves the sole
 //! faster than walking does and failed to integrate at 0.09 s.)
+#![cfg(feature = "service")]
 
-use podokin::insoles::{run_predict_cli, synthetic_trial, ControllerMode, SyntheticTrialOptions};
+use podokin::cli::predict::run_predict_cli;
+use podokin::insoles::{synthetic_trial, ControllerMode, SyntheticTrialOptions};
 use podokin::recording::PressureGrid;
 
 #[test]

@@ -8,6 +8,7 @@ use std::time::Duration;
 
 mod estimate;
 pub mod family;
+pub mod predict;
 pub mod study;
 pub use estimate::{CalibrateArgs, EstimateArgs};
 
@@ -173,27 +174,6 @@ pub struct PredictArgs {
     pub out: std::path::PathBuf,
 }
 
-fn run_predict(a: PredictArgs) -> Result<(), String> {
-    use crate::insoles::ControllerMode;
-    let controller = match a.controller.as_str() {
-        "passive" => ControllerMode::Passive,
-        "adapting" => ControllerMode::Adapting,
-        o => return Err(format!("--controller {o}: expected passive or adapting")),
-    };
-    let sweep = crate::insoles::run_predict_cli(&a.trial, &a.insoles, controller, &a.out).map_err(|e| e.to_string())?;
-    println!("wrote {} ({} insoles)", a.out.display(), sweep.insoles.len());
-    // The mechanism (docs/insoles.md): what the insoles resist, barefoot.
-    if let Some(first) = sweep.insoles.first() {
-        let d = &first.forefoot_to_calcaneus_deflection_deg;
-        let f = |p: &crate::insoles::PhaseMeans| p.as_array().map(|v| format!("{v:+.2}")).join(" ");
-        println!(
-            "barefoot forefoot-to-calcaneus deflection, deg, P1 P2 P3 P4: bending (plantarflexion +) {}; torsion (eversion +) {}",
-            f(&d.bending),
-            f(&d.torsion)
-        );
-    }
-    Ok(())
-}
 
 /// `moments` flags.
 #[derive(Debug, Clone, Args)]
@@ -546,7 +526,7 @@ pub async fn run(cli: Cli) -> Result<(), String> {
         Command::Estimate(args) => estimate::run_estimate(args),
         Command::Calibrate(args) => estimate::run_calibrate(args),
         Command::Moments(args) => run_moments(args),
-        Command::Predict(args) => run_predict(args),
+        Command::Predict(args) => predict::run_predict(args),
         Command::Study { which: StudyWhich::Insoles(args) } => study::run_study_cli(args),
         Command::Bench { which } => run_bench(which),
         Command::Openapi => {

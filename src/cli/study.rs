@@ -31,6 +31,7 @@ use clap::Args;
 use serde::Serialize;
 
 use super::family::{read_trial, WalkingTrial};
+use super::predict::parse_controller;
 use crate::estimator::{calibrate_sole, estimate_trial, CalibrateOptions, Calibration, EstimateOptions, MarkerSet};
 use crate::insoles::study::{fit_insole_study, mechanism_csv, study_csv, InsoleStudy, StudyTrial, STUDY_PHASES};
 use crate::insoles::{parse_insoles, run_sweep, ControllerMode, Insole, Prediction, StanceTrial, SweepResult, JOINTS, PLANES};
@@ -107,13 +108,6 @@ marker set (8 markers + pressure + GRF) and the subject's calibration from its s
 and with each insole; per joint x plane x phase (P1-P3) y ~ 1 + C(Condition, Treatment('barefoot')) [+ Side] + \
 (1 | Subject), REML, Bonferroni over the insoles.";
 
-fn parse_controller(s: &str) -> Result<ControllerMode, String> {
-    match s {
-        "passive" => Ok(ControllerMode::Passive),
-        "adapting" => Ok(ControllerMode::Adapting),
-        o => Err(format!("--controller {o}: expected passive or adapting")),
-    }
-}
 
 /// A sweep.json from an earlier run, if it matches these insoles and controller.
 fn resumed_sweep(path: &Path, insoles: &[Insole], controller: ControllerMode) -> Option<SweepResult> {

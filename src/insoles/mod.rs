@@ -1075,7 +1075,7 @@ pub fn default_threads() -> usize {
         .unwrap_or(1)
 }
 
-/// The input file of [`run_predict_cli`]: `TRIAL_DIR/predict_input.json`,
+/// The input file of `podokin predict` (`crate::cli`): `TRIAL_DIR/predict_input.json`,
 /// what `podokin estimate` (or a test) writes for the prediction. When
 /// `TRIAL_DIR/model.osim` exists it is the model; otherwise the built-in
 /// model of `side`.
@@ -1154,54 +1154,6 @@ impl PredictInput {
     }
 }
 
-/// `podokin predict --trial DIR --insoles SPEC [--controller passive|adapting] --out FILE`:
-/// reads the stance from `DIR/summary.json` (what `podokin estimate --out DIR`
-/// writes) or `DIR/predict_input.json`, the model from `DIR/model.osim` if
-/// present (`podokin estimate --model FILE.osim` copies it there), runs
-/// barefoot plus the insoles of `insoles_spec` (`thesis-69` or `B:T[,B:T...]`)
-/// on all cores, writes the [`SweepResult`] JSON to `out`, and returns it.
-pub fn run_predict_cli(
-    trial_dir: &std::path::Path,
-    insoles_spec: &str,
-    controller: ControllerMode,
-    out: &std::path::Path,
-) -> Result<SweepResult, PredictError> {
-    let insoles = parse_insoles(insoles_spec)?;
-    let read = |name: &str| {
-        let p = trial_dir.join(name);
-        std::fs::read_to_string(&p).map_err(|e| PredictError::Io(format!("{}: {e}", p.display())))
-    };
-    let osim = trial_dir.join("model.osim");
-    let model_for = |side: crate::recording::Side| -> Result<Model, PredictError> {
-        if osim.exists() {
-            let xml =
-                std::fs::read_to_string(&osim).map_err(|e| PredictError::Io(e.to_string()))?;
-            Ok(crate::model::import_osim(&xml)
-                .map_err(|e| PredictError::Model(e.to_string()))?
-                .0)
-        } else {
-            Ok(crate::model::builtin_for_side(side))
-        }
-    };
-    // `podokin estimate --out DIR` writes summary.json; predict_input.json
-    // (a test's or another tool's stance) takes precedence when present.
-    let trial = if trial_dir.join("predict_input.json").exists() {
-        let input: PredictInput = serde_json::from_str(&read("predict_input.json")?)
-            .map_err(|e| PredictError::Trial(format!("predict_input.json: {e}")))?;
-        input.to_trial(model_for(input.side)?)?
-    } else {
-        let k: crate::estimator::TrialKinematics =
-            serde_json::from_str(&read("summary.json")?)
-                .map_err(|e| PredictError::Trial(format!("summary.json: {e}")))?;
-        StanceTrial::from_kinematics(&k, model_for(k.side)?)?
-    };
-    let prediction = Prediction::new(&trial, LigamentParameters::default())?;
-    let result = run_sweep(&prediction, &insoles, controller, default_threads())?;
-    let json =
-        serde_json::to_string_pretty(&result).map_err(|e| PredictError::Io(e.to_string()))?;
-    std::fs::write(out, json).map_err(|e| PredictError::Io(format!("{}: {e}", out.display())))?;
-    Ok(result)
-}
 
 impl StanceTrial {
     /// The [`PredictInput`] of this trial (for writing a trial directory).

@@ -2,7 +2,7 @@
 //! throughput (MB/s) ... for Gait.c3d").
 //!
 //! Run: `cargo bench --no-default-features --bench parse_c3d`
-//! (optionally with file paths as arguments; default: ../shared/data/c3d/Gait.c3d).
+//! (optionally with file paths as arguments; default: tests/data/c3d/Gait.c3d).
 //! For each file it times `read_markers` (parameter walk, header checks,
 //! scrub, c3dio decode, frame rotation) and `read_forces` (the same plus
 //! the plate wrench per analog sample) over repeated runs for at least one
@@ -32,7 +32,7 @@ fn main() {
         .filter(|a| !a.starts_with('-'))
         .collect();
     if paths.is_empty() {
-        paths.push(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/c3d/Gait.c3d").to_string());
+        paths.push(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/c3d/Gait.c3d").to_string());
     }
     for path in paths {
         let bytes = match std::fs::read(&path) {

@@ -5,7 +5,7 @@
 #![cfg(feature = "service")]
 
 mod common;
-use common::{problem, shared_data, Backend, TempDir, TestApp};
+use common::{problem, test_data, Backend, TempDir, TestApp};
 use reqwest::multipart::{Form, Part};
 use serde_json::{json, Value};
 
@@ -117,7 +117,7 @@ async fn unusable_recordings_are_job_errors(b: Backend) {
     let shifted_trial = v["trial"]["id"].as_str().unwrap().to_string();
     // An in-shoe recording with markers.
     let f = Form::new()
-        .part("pressure", Part::bytes(std::fs::read(shared_data("tekscan-asf/FrasP01L.asf")).unwrap()))
+        .part("pressure", Part::bytes(std::fs::read(test_data("tekscan-asf/FrasP01L.asf")).unwrap()))
         .part("markers", Part::bytes(std::fs::read(dir.0.join("markers.trc")).unwrap()))
         .text("metadata", json!({"side": "L", "marker_set": "pige"}).to_string());
     let v = upload(&app, &pid, f).await;

@@ -4,7 +4,7 @@
 #![cfg(feature = "service")]
 
 mod common;
-use common::{footscan_walk, problem, shared_data, Backend, TestApp};
+use common::{footscan_walk, problem, test_data, Backend, TestApp};
 use reqwest::multipart::{Form, Part};
 use serde_json::{json, Value};
 
@@ -78,11 +78,11 @@ async fn real_files_upload_and_ingest(b: Backend) {
     let app = TestApp::spawn(b).await;
     let pid = app.patient(&app.admin_key, "P-8").await;
     for (file, side) in [("tekscan-asf/FrasP01L.asf", "L"), ("zebris-apd/MDwalk2_1.apd", "R")] {
-        let bytes = std::fs::read(shared_data(file)).unwrap();
+        let bytes = std::fs::read(test_data(file)).unwrap();
         let r = post_trial(&app, &pid, form(Some(bytes), None, Some(json!({"side": side, "condition": "shoe"})))).await;
         assert_eq!(r.status(), 202, "{file}: {}", r.text().await.unwrap());
     }
-    let trc = std::fs::read(shared_data("trc/walk.trc")).unwrap();
+    let trc = std::fs::read(test_data("trc/walk.trc")).unwrap();
     let r = post_trial(&app, &pid, form(Some(footscan_walk()), Some(trc), Some(json!({"side": "R", "marker_set": "none"})))).await;
     assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
     app.drain().await;
@@ -132,11 +132,11 @@ async fn broken_uploads_store_nothing(b: Backend) {
     // Markers: unparsable, or missing the PiGe markers.
     let v = problem(post_trial(&app, &pid, form(Some(footscan_walk()), Some(b"PathFileType\t4\n".to_vec()), Some(meta.clone()))).await, 422, "markers.parse").await;
     assert_eq!(v["part"], "markers");
-    let trc = std::fs::read(shared_data("trc/walk.trc")).unwrap();
+    let trc = std::fs::read(test_data("trc/walk.trc")).unwrap();
     let v = problem(post_trial(&app, &pid, form(Some(footscan_walk()), Some(trc), Some(json!({"side": "R", "marker_set": "pige"})))).await, 422, "markers.missing").await;
     assert!(v["detail"].as_str().unwrap().contains("CMTII"), "{v}");
     // Markers in the wrong units: millimetre values declared as metres.
-    let trc = String::from_utf8(std::fs::read(shared_data("multisegment-running/S46_trial02.trc")).unwrap()).unwrap();
+    let trc = String::from_utf8(std::fs::read(test_data("multisegment-running/S46_trial02.trc")).unwrap()).unwrap();
     let wrong = trc.replacen("\t80\t41\tmm\t", "\t80\t41\tm\t", 1);
     assert_ne!(wrong, trc);
     let v = problem(post_trial(&app, &pid, form(Some(footscan_walk()), Some(wrong.into_bytes()), Some(json!({"side": "R", "marker_set": "none"})))).await, 422, "markers.units").await;
@@ -202,18 +202,18 @@ async fn every_format_uploads_and_ingests(b: Backend) {
         let r = post_trial(&app, &pid, form(Some(p), None, Some(json!({"side": "R"})))).await;
         assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
     }
-    let c3d = std::fs::read(shared_data("c3d/Gait.c3d")).unwrap();
+    let c3d = std::fs::read(test_data("c3d/Gait.c3d")).unwrap();
     let r = post_trial(&app, &pid, form(Some(footscan_walk()), Some(c3d), Some(json!({"side": "R", "marker_set": "none"})))).await;
     assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
     // C3D force plates as the grf part (Eb015pi.c3d: two type-2 plates).
-    let c3d_plates = std::fs::read(shared_data("c3d/Eb015pi.c3d")).unwrap();
+    let c3d_plates = std::fs::read(test_data("c3d/Eb015pi.c3d")).unwrap();
     let f = form(Some(footscan_walk()), None, Some(json!({"side": "R", "marker_set": "none"}))).part("grf", Part::bytes(c3d_plates));
     let r = post_trial(&app, &pid, f).await;
     assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
     let v: Value = r.json().await.unwrap();
     assert_eq!(v["trial"]["parse_summary"]["grf"]["plates"], 2);
-    let trc = std::fs::read(shared_data("multisegment-running/S46_trial02.trc")).unwrap();
-    let grf = std::fs::read(shared_data("multisegment-running/S46_trial02_grf.mot")).unwrap();
+    let trc = std::fs::read(test_data("multisegment-running/S46_trial02.trc")).unwrap();
+    let grf = std::fs::read(test_data("multisegment-running/S46_trial02_grf.mot")).unwrap();
     let f = form(Some(footscan_walk()), Some(trc), Some(json!({"side": "R", "marker_set": "none"})))
         .part("grf", Part::bytes(grf).file_name("S46.mot"));
     let r = post_trial(&app, &pid, f).await;

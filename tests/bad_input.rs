@@ -7,7 +7,7 @@
 #![cfg(feature = "service")]
 
 mod common;
-use common::{footscan_walk, shared_data, Backend, TestApp};
+use common::{footscan_walk, test_data, Backend, TestApp};
 use rand::{Rng, SeedableRng};
 use reqwest::multipart::{Form, Part};
 use serde_json::json;
@@ -67,11 +67,11 @@ async fn corrupted_uploads_and_calls_never_5xx() {
     let pid = app.patient(&app.admin_key, "fuzz").await;
     let sources: Vec<(&str, Vec<u8>)> = vec![
         ("pressure", footscan_walk()),
-        ("pressure", std::fs::read(shared_data("tekscan-asf/FrasP01L.asf")).unwrap()),
-        ("pressure", std::fs::read(shared_data("zebris-apd/MDwalk2_1.apd")).unwrap()),
-        ("markers", std::fs::read(shared_data("multisegment-running/S46_trial02.trc")).unwrap()),
-        ("markers", std::fs::read(shared_data("c3d/Eb015pi.c3d")).unwrap()),
-        ("grf", std::fs::read(shared_data("multisegment-running/S46_trial02_grf.mot")).unwrap()),
+        ("pressure", std::fs::read(test_data("tekscan-asf/FrasP01L.asf")).unwrap()),
+        ("pressure", std::fs::read(test_data("zebris-apd/MDwalk2_1.apd")).unwrap()),
+        ("markers", std::fs::read(test_data("multisegment-running/S46_trial02.trc")).unwrap()),
+        ("markers", std::fs::read(test_data("c3d/Eb015pi.c3d")).unwrap()),
+        ("grf", std::fs::read(test_data("multisegment-running/S46_trial02_grf.mot")).unwrap()),
         ("metadata", json!({"side": "R", "condition": "barefoot", "marker_set": "none", "plate_pose": {"origin": [0, 0, 0], "row_axis": [1, 0, 0], "col_axis": [0, 0, 1]}, "stance": 0}).to_string().into_bytes()),
     ];
     let mut rng = rand::rngs::StdRng::seed_from_u64(20261213);

@@ -1,6 +1,6 @@
 //! Marker and force formats (issue 3): TRC, C3D, OpenSim .mot/.sto.
 //!
-//! Real files from ../shared/data (credits in its README): `trc/walk.trc`
+//! Real files from tests/data (credits in its README): `trc/walk.trc`
 //! and `c3d/Gait.c3d` (BMClab/BMC, CC-BY-4.0), `c3d/Eb015pi.c3d` (c3d.org
 //! Sample01 via kineticstoolkit, Apache-2.0), `multisegment-running/*`
 //! (HannahRice/Multi-segment-foot, MIT). Expected values are read from the
@@ -13,7 +13,7 @@ use podokin::formats::{
 use podokin::recording::MarkerTrajectories;
 use proptest::prelude::*;
 
-const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data");
+const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data");
 
 fn read(rel: &str) -> Vec<u8> {
     std::fs::read(format!("{DATA}/{rel}")).unwrap()

@@ -1,7 +1,7 @@
 //! Pressure file readers and the footscan APD writer, against real files,
 //! hand-made quirky files and malformed variants.
 //!
-//! Real files (credited as ../shared/data/README.md asks):
+//! Real files (credited as tests/data/README.md asks):
 //! - zebris-apd/MDwalk2*.apd: BMClab/BMC, `data/`, CC-BY-4.0.
 //! - tekscan-asf/FrasP01L.asf, FrasP01R.asf: GallVp/footPress,
 //!   `Example Data/`, MIT.
@@ -14,7 +14,7 @@ use podokin::recording::{PressureFormat, PressureGrid, PressureRecording, Sensor
 use proptest::prelude::*;
 
 fn data(path: &str) -> Vec<u8> {
-    let full = format!("{}/../shared/data/{path}", env!("CARGO_MANIFEST_DIR"));
+    let full = format!("{}/tests/data/{path}", env!("CARGO_MANIFEST_DIR"));
     std::fs::read(&full).unwrap_or_else(|e| panic!("{full}: {e}"))
 }
 

@@ -25,7 +25,7 @@ fn cases() -> u32 {
 }
 
 fn data(path: &str) -> Vec<u8> {
-    let full = format!("{}/../shared/data/{path}", env!("CARGO_MANIFEST_DIR"));
+    let full = format!("{}/tests/data/{path}", env!("CARGO_MANIFEST_DIR"));
     std::fs::read(&full).unwrap_or_else(|e| panic!("{full}: {e}"))
 }
 

@@ -3,7 +3,7 @@
 //! one real recording.
 //!
 //! Every recording here is built in code; the real-file check reads
-//! `FrasP01L.asf` (GallVp/footPress, MIT; see shared/data/README.md) with a
+//! `FrasP01L.asf` (GallVp/footPress, MIT; see tests/data/README.md) with a
 //! tiny reader of its own so it does not depend on the format parsers.
 
 use podokin::pressure::{
@@ -1058,7 +1058,7 @@ fn read_tekscan(text: &str) -> PressureRecording {
 fn tekscan_file_total_force_at_its_peak_frame_by_hand() {
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../shared/data/tekscan-asf/FrasP01L.asf"
+        "/tests/data/tekscan-asf/FrasP01L.asf"
     );
     let Ok(text) = std::fs::read_to_string(path) else {
         eprintln!("skipped: {path} not present");
@@ -1156,7 +1156,7 @@ fn tekscan_file_total_force_at_its_peak_frame_by_hand() {
 fn tekscan_right_insole_medial_side() {
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../shared/data/tekscan-asf/FrasP01R.asf"
+        "/tests/data/tekscan-asf/FrasP01R.asf"
     );
     let Ok(text) = std::fs::read_to_string(path) else {
         eprintln!("skipped: {path} not present");

@@ -4,10 +4,10 @@
 //!   pedcad layout below plus `MinIdx=`, `MaxIdx=` (frame range),
 //!   `TimeDiff=` with `UnitTime=` (frame interval) and `FootSide=L|R`, and
 //!   one section `[Data<k>]` per frame, k = MinIdx..=MaxIdx. No public
-//!   sample exists: the layout is ../shared/data/README.md's, and
+//!   sample exists: the layout is tests/data/README.md's, and
 //!   [`write_footscan_apd`] writes it.
 //! - **pedcad / Zebris "pedcad Importfile"**: a peak-pressure image only
-//!   (../shared/data/zebris-apd/, BMClab/BMC, CC-BY-4.0).
+//!   (tests/data/zebris-apd/, BMClab/BMC, CC-BY-4.0).
 //!
 //! Accepted layout (docs/formats.md has the long version):
 //!

@@ -1,5 +1,5 @@
 //! Tekscan ASCII movie (`.asf`), as F-Scan research software exports it
-//! (../shared/data/tekscan-asf/, GallVp/footPress, MIT).
+//! (tests/data/tekscan-asf/, GallVp/footPress, MIT).
 //!
 //! Layout (CRLF in the real files; LF is accepted too):
 //!

@@ -225,7 +225,8 @@ pub fn footscan_walk() -> Vec<u8> {
     podokin::synth::blob_walk_apd(40, 20, 1).expect("write apd")
 }
 
-/// Path of a file in ../shared/data.
-pub fn shared_data(rel: &str) -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data").join(rel)
+/// Path of a file in tests/data (real recordings of other labs, with their
+/// licences: tests/data/README.md).
+pub fn test_data(rel: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(rel)
 }

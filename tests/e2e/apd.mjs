@@ -1,5 +1,5 @@
 // A small writer of RSscan footscan "CadCam" APD files (the layout in
-// shared/data/README.md and src/formats/apd.rs): [General] with
+// tests/data/README.md and src/formats/apd.rs): [General] with
 // MinIdx/MaxIdx/TimeDiff (ms) and FootSide, [Technical] with the sensor
 // counts and pitches in mm, [Data] the peak image and [Data<k>] one frame
 // each; values in N/cm2, rows tab-separated, CRLF.

@@ -3,7 +3,7 @@
 //
 // Environment: PODOKIN_BASE (http://127.0.0.1:PORT), PODOKIN_KEY (a clinic
 // admin key), PODOKIN_ARTIFACTS (screenshot folder, default
-// tests/artifacts), PODOKIN_SHARED_DATA (default ../../../shared/data).
+// tests/artifacts), PODOKIN_SHARED_DATA (default tests/data).
 // Run through tests/e2e/run.sh, which builds and starts the server.
 
 import { chromium } from "playwright-core";
@@ -17,7 +17,7 @@ const here = path.dirname(fileURLToPath(import.meta.url));
 const BASE = process.env.PODOKIN_BASE || "http://127.0.0.1:8080";
 const KEY = process.env.PODOKIN_KEY;
 const ART = process.env.PODOKIN_ARTIFACTS || path.join(here, "..", "artifacts");
-const SHARED = process.env.PODOKIN_SHARED_DATA || path.join(here, "..", "..", "..", "shared", "data");
+const SHARED = process.env.PODOKIN_SHARED_DATA || path.join(here, "..", "data");
 const STEP_MS = 20_000;
 // Synthetic trials with pressure, markers and GRF written by `podokin synth`
 // (run.sh): SYNTH/trial_000, SYNTH/trial_001, one subject, right foot.

@@ -85,7 +85,7 @@ log "server at $base"
 # 6. The tests (bounded).
 status=0
 PODOKIN_BASE="$base" PODOKIN_KEY="$key" PODOKIN_ARTIFACTS="$repo/tests/artifacts" \
-  PODOKIN_SHARED_DATA="${PODOKIN_SHARED_DATA:-$repo/../shared/data}" PODOKIN_SYNTH="$work/synth" \
+  PODOKIN_SHARED_DATA="${PODOKIN_SHARED_DATA:-$repo/tests/data}" PODOKIN_SYNTH="$work/synth" \
   timeout 600 node "$here/pages.test.mjs" || status=$?
 if [ "$status" != 0 ]; then
   echo "[e2e] FAILED (status $status); server log tail:" >&2

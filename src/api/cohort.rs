@@ -171,8 +171,7 @@ pub async fn create_insole_study(state: St, Auth(caller): Auth, JsonIn(body): Js
     let only: Option<BTreeSet<&String>> = body.patient_ids.as_ref().map(|v| v.iter().collect());
     let usable = state.db.cohort_results(&caller.clinic_id, "kinematics").await?.into_iter().any(|r| {
         only.as_ref().is_none_or(|p| p.contains(&r.patient_id))
-            && crate::jobs::is_study_condition(&r.condition)
-            && crate::jobs::has_full_contact(&r.content)
+            && crate::jobs::is_study_trial(&r.condition, &r.content)
     });
     if !usable {
         return Err(ApiError::new(

@@ -188,12 +188,10 @@ pub struct PatientCell {
 /// Mean, SD and t-test of one cell's values (module docs).
 pub fn summarise_cell(values: &[f64]) -> PatientCell {
     let n = values.len();
-    let mean = values.iter().sum::<f64>() / n.max(1) as f64;
+    let [mean, sd] = crate::stats::mean_sd(values);
     if n < 2 {
         return PatientCell { mean_deg: mean, sd_deg: None, n, p: None, significant: None };
     }
-    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
-    let sd = var.sqrt();
     let p = if sd > 0.0 {
         let t = mean / (sd / (n as f64).sqrt());
         Some(crate::stats::special::student_t_two_sided_p(t, (n - 1) as f64))
@@ -216,10 +214,8 @@ pub struct MechanismCell {
 
 /// Mean, SD and n of one mechanism cell.
 pub fn summarise_mechanism_cell(values: &[f64]) -> MechanismCell {
-    let n = values.len();
-    let mean = values.iter().sum::<f64>() / n.max(1) as f64;
-    let sd = (n >= 2).then(|| (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt());
-    MechanismCell { mean, sd, n }
+    let [mean, sd] = crate::stats::mean_sd(values);
+    MechanismCell { mean, sd: (values.len() >= 2).then_some(sd), n: values.len() }
 }
 
 /// The mechanism fields of an insole outcome (crate::insoles::InsoleOutcome).

@@ -29,7 +29,7 @@
 use super::{Insole, SweepResult, JOINTS, PHASES, PLANES};
 use crate::recording::Side;
 use crate::stats::cohort::{compare_conditions, CohortRow};
-use crate::stats::Method;
+use crate::stats::{mean_sd, Method};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -167,14 +167,6 @@ pub struct StudyMechanismRow {
     pub moment_bending_nm: [f64; 2],
     /// Bushing moment, torsion component: mean, SD (N m).
     pub moment_torsion_nm: [f64; 2],
-}
-
-/// Mean and sample SD (0 for fewer than two values).
-fn mean_sd(v: &[f64]) -> [f64; 2] {
-    let n = v.len().max(1) as f64;
-    let mean = v.iter().sum::<f64>() / n;
-    let sd = if v.len() < 2 { 0.0 } else { (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() };
-    [mean, sd]
 }
 
 /// The mechanism rows: per insole (the sweeps' order) and phase P1-P3.

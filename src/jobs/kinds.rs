@@ -311,7 +311,7 @@ async fn load_study(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
         db.study_sweeps(&job.clinic_id, &job.id).await?.into_iter().collect();
     let mut trials = Vec::new();
     for r in db.cohort_results(&job.clinic_id, "kinematics").await? {
-        if only.as_ref().is_some_and(|p| !p.contains(&r.patient_id)) || !is_study_condition(&r.condition) || !has_full_contact(&r.content) {
+        if only.as_ref().is_some_and(|p| !p.contains(&r.patient_id)) || !is_study_trial(&r.condition, &r.content) {
             continue;
         }
         let Some(trial) = db.get_trial(&job.clinic_id, &r.trial_id).await? else { continue };
@@ -330,10 +330,13 @@ async fn load_study(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
     Ok(JobInput::InsoleStudy { trials, params: job.params.clone() })
 }
 
-/// The insole study simulates barefoot trials: the insole is added to the
-/// barefoot foot (SCIENCE.md 6), so shod trials are not its input.
-pub fn is_study_condition(condition: &str) -> bool {
-    condition.eq_ignore_ascii_case("barefoot")
+/// Whether a trial (its condition label and stored `kinematics` result)
+/// enters an insole study: the study simulates barefoot trials, the insole
+/// added to the barefoot foot (SCIENCE.md 6), so shod trials are not its
+/// input; and only kinematics that keep the full contact model can be
+/// simulated.
+pub fn is_study_trial(condition: &str, kinematics: &str) -> bool {
+    condition.eq_ignore_ascii_case("barefoot") && has_full_contact(kinematics)
 }
 
 /// Run a job's compute (blocking thread).

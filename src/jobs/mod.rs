@@ -8,7 +8,7 @@
 
 mod kinds;
 
-pub use kinds::{has_full_contact, is_study_condition, JobError, JobOutput, PartialResult, Progress};
+pub use kinds::{has_full_contact, is_study_trial, JobError, JobOutput, PartialResult, Progress};
 
 use crate::config::Config;
 use crate::store::{ClaimedJob, Db, LeaseCheck, StoreError};

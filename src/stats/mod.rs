@@ -56,3 +56,12 @@ pub fn run_cli(
     let data = read_csv(data_csv_text)?;
     Ok(fit_formula(&data, formula, method)?.to_json())
 }
+
+/// Mean and sample standard deviation (n - 1 denominator; 0 for fewer
+/// than two values, mean 0 for none): `[mean, sd]`.
+pub fn mean_sd(v: &[f64]) -> [f64; 2] {
+    let n = v.len().max(1) as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let sd = if v.len() < 2 { 0.0 } else { (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() };
+    [mean, sd]
+}

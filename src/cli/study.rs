@@ -33,7 +33,7 @@ use serde::Serialize;
 use super::family::{read_trial, WalkingTrial};
 use super::predict::parse_controller;
 use crate::estimator::{calibrate_sole, estimate_trial, CalibrateOptions, Calibration, EstimateOptions, MarkerSet};
-use crate::insoles::study::{fit_insole_study, mechanism_csv, study_csv, InsoleStudy, StudyTrial, STUDY_PHASES};
+use crate::insoles::study::{fit_insole_study, mechanism_csv, study_csv, InsoleStudy, StudyTrial, STUDY_MODEL_METHOD, STUDY_PHASES};
 use crate::insoles::{parse_insoles, run_sweep, ControllerMode, Insole, Prediction, StanceTrial, SweepResult, JOINTS, PLANES};
 
 /// `study insoles` flags.
@@ -102,12 +102,9 @@ pub struct StudyReport {
     pub study: InsoleStudy,
 }
 
-const METHOD: &str = "Subjects from `podokin synth` (src/synth: its walking pattern, sole and noise; not real-shaped \
+const TRIALS_METHOD: &str = "Subjects from `podokin synth` (src/synth: its walking pattern, sole and noise; not real-shaped \
 stances yet, issue 17 item 1), each with a static trial; every walking trial estimated from its files with the PiGe \
-marker set (8 markers + pressure + GRF) and the subject's calibration from its static trial, then simulated barefoot \
-and with each insole; per joint x plane x phase (P1-P3) y ~ 1 + C(Condition, Treatment('barefoot')) [+ Side] + \
-(1 | Subject), REML, Bonferroni over the insoles.";
-
+marker set (8 markers + pressure + GRF) and the subject's calibration from its static trial, then";
 
 /// A sweep.json from an earlier run, if it matches these insoles and controller.
 fn resumed_sweep(path: &Path, insoles: &[Insole], controller: ControllerMode) -> Option<SweepResult> {
@@ -218,7 +215,7 @@ pub fn run_study(a: &StudyInsolesArgs, log: &mut dyn FnMut(&str)) -> Result<Stud
         seed: a.seed,
         subject_seeds,
         controller,
-        method: METHOD.into(),
+        method: format!("{TRIALS_METHOD} {STUDY_MODEL_METHOD}"),
         calibration_notes: notes,
         trials: records,
         run_time_s: started.elapsed().as_secs_f64(),
@@ -265,7 +262,7 @@ pub fn study_page(r: &StudyReport) -> String {
 <h1>Insole study: insole - barefoot, degrees</h1><p>{} subjects, {} trials (sides {}); controller {:?}; {} insoles; run time {:.0} s on {} threads.</p>\
 <p>{}</p><p>Cells: the fixed effect of the insole (estimate, deg); <b>*</b> = Bonferroni-corrected p &lt; 0.05 over the insoles. \
 Simulations are deterministic, so p-values shrink with more trials: read the estimates and their 95 % intervals (study.csv) first. \
-Signs (SCIENCE.md 7): sagittal plantarflexion +, coronal eversion +, transverse abduction +.</p>",
+Signs (docs/method.md 7): sagittal plantarflexion +, coronal eversion +, transverse abduction +.</p>",
         s.n_subjects,
         s.n_trials,
         s.sides.join(", "),

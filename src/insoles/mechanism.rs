@@ -23,7 +23,7 @@
 //! calcaneus is in its neutral pose): **bending** about Z (the axis of k_B),
 //! **torsion** about X (the axis of k_T); the vertical (Y) component is not
 //! reported. Signs are anatomical and the same on both sides, as the joint
-//! angles' (CONVENTIONS.md, `crate::model::joint_angles`): bending
+//! angles' (docs/conventions.md, `crate::model::joint_angles`): bending
 //! **plantarflexion +** (forefoot tip down relative to the calcaneus;
 //! `-Z` on both sides), torsion **eversion +** (`-X` on a right foot, whose
 //! Z points laterally; `+X` on a left foot, the mirror image). A moment
@@ -43,7 +43,7 @@
 //! cos(theta_Y)`, and a small vertical one.
 
 use super::{Insole, PredictError, Prediction, StanceResult};
-use crate::dynamics::{Bushing, BushingParameters, DynamicsWorkspace};
+use crate::dynamics::{Bushing, DynamicsWorkspace};
 use crate::model::{Model, Side};
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
@@ -184,15 +184,7 @@ pub fn heel_strike_bushing(
 ) -> Result<Bushing, PredictError> {
     let mut ws = DynamicsWorkspace::new(model);
     ws.update(model, q_heel_strike, &vec![0.0; model.coordinate_count()])?;
-    Ok(Bushing::aligned_at(
-        model,
-        &ws,
-        &BushingParameters {
-            torsion_n_m_per_rad: insole.torsion,
-            bending_n_m_per_rad: insole.bending,
-            damping_n_m_s_per_rad: [0.0; 3],
-        },
-    )?)
+    Ok(Bushing::aligned_at(model, &ws, &insole.bushing_parameters())?)
 }
 
 impl Prediction<'_> {

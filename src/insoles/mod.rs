@@ -1,4 +1,4 @@
-//! Insole prediction (SCIENCE.md section 6, thesis chapter 6): reference
+//! Insole prediction (docs/method.md section 6, thesis chapter 6): reference
 //! torques from estimated kinematics, forward simulation of stance with an
 //! insole bushing, the `thesis-69` sweep and its outcomes.
 //!
@@ -23,7 +23,7 @@
 //!    frames' smoothed q and qdot; the reference torques are evaluated on it at
 //!    every integrator stage (inverse dynamics minus the ligament and contact
 //!    forces met at the reference), and the shank follows it exactly.
-//! 4. **Outcomes**: the joint angles of SCIENCE.md section 7
+//! 4. **Outcomes**: the joint angles of docs/method.md section 7
 //!    ([`crate::model::joint_angles`]) at every frame, normalised to 101
 //!    points over stance, phase means P1 0-16 %, P2 17-42 %, P3 43-66 %,
 //!    P4 67-100 % (inclusive point ranges of the 101-point curve), and
@@ -539,6 +539,18 @@ pub struct Insole {
     pub torsion: f64,
 }
 
+impl Insole {
+    /// The insole as bushing parameters: its two stiffnesses, no damping
+    /// (the insole model of thesis 6.3.7 is purely elastic).
+    pub fn bushing_parameters(self) -> crate::dynamics::BushingParameters {
+        crate::dynamics::BushingParameters {
+            torsion_n_m_per_rad: self.torsion,
+            bending_n_m_per_rad: self.bending,
+            damping_n_m_s_per_rad: [0.0; 3],
+        }
+    }
+}
+
 /// The thesis' 69 insoles: pure torsion T = 1..6 (B = 0), pure bending
 /// B = 10..90 step 10 (T = 0), and all 54 combinations (thesis 6.3.2, 6.3.7).
 pub fn thesis_69() -> Vec<Insole> {
@@ -616,7 +628,7 @@ pub const PLANES: [(Plane, &str); 3] = [
     (Plane::Coronal, "coronal"),
     (Plane::Transverse, "transverse"),
 ];
-/// Phase bounds on the 101-point curve, inclusive (SCIENCE.md section 7).
+/// Phase bounds on the 101-point curve, inclusive (docs/method.md section 7).
 pub const PHASES: [(usize, usize); 4] = {
     // One home for the phase boundaries: crate::outcomes::PHASES.
     let p = crate::outcomes::PHASES;

@@ -74,7 +74,7 @@
 //! The fit:
 //! 1. **Stations**: per ellipsoid, its longest semi-axis among those within
 //!    45 deg of horizontal at the fit pose (the frame nearest 50 % stance,
-//!    foot flat, as the contact placement of SCIENCE.md 4.5); [`SPHERES_PER_ELLIPSOID`]
+//!    foot flat, as the contact placement of docs/method.md 4.5); [`SPHERES_PER_ELLIPSOID`]
 //!    stations evenly on it over `s = -f a .. +f a` ([`STATION_FRACTION`] f) (one at
 //!    the centre when the ellipsoid is nearly round, longest / shortest
 //!    semi-axis < [`ROUND_RATIO`]).
@@ -464,7 +464,7 @@ pub fn fit_spheres(
         }
     }
     // Placement frame: 50 % stance, foot flat (the contact placement's frame,
-    // SCIENCE.md 4.5). Placing each ellipsoid's spheres at its own peak-load
+    // docs/method.md 4.5). Placing each ellipsoid's spheres at its own peak-load
     // frame was tried: the toes' fit got worse (75 N RMS against 25 N).
     let fit_frames: Vec<usize> = vec![nf / 2; ne];
     let ground_level_m = trial.plate.surface_height_m() + trial.ground_height_m;
@@ -746,17 +746,8 @@ pub fn write_case(
     std::fs::write(dir.join("model.osim"), export_osim(model)).map_err(io)?;
 
     let ligaments = Ligaments::new(model, &pred.ligament_params)?;
-    let mut ws = DynamicsWorkspace::new(model);
-    ws.update(model, &r.q[0], &r.qdot[0])?;
     let bushing = match insole {
-        Some(i) => {
-            let p = BushingParameters {
-                torsion_n_m_per_rad: i.torsion,
-                bending_n_m_per_rad: i.bending,
-                damping_n_m_s_per_rad: [0.0; 3],
-            };
-            Some((Bushing::aligned_at(model, &ws, &p)?, p))
-        }
+        Some(i) => Some((pred.bushing(i)?, i.bushing_parameters())),
         None => None,
     };
     let forces = forces_spec(

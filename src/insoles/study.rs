@@ -1,5 +1,5 @@
 //! The insole study over a cohort (issue 17 item 3; thesis chapter 6,
-//! SCIENCE.md section 7): every trial of every subject simulated barefoot
+//! docs/method.md section 7): every trial of every subject simulated barefoot
 //! and with each insole ([`super::run_sweep`]), then, per joint x plane x
 //! stance phase P1-P3, the linear mixed model
 //!
@@ -41,6 +41,11 @@ pub const BAREFOOT: &str = "barefoot";
 
 /// Family-wise alpha of the corrected p-values' reading (0.05).
 pub const STUDY_ALPHA: f64 = 0.05;
+
+/// How every cell of a study is fitted, as its reports state it (the CLI
+/// and the HTTP job prefix where their trials come from).
+pub const STUDY_MODEL_METHOD: &str = "simulated barefoot and with each insole; per joint x plane x phase (P1-P3) \
+y ~ 1 + C(Condition, Treatment('barefoot')) [+ Side] + (1 | Subject), REML, Bonferroni over the insoles.";
 
 /// One simulated trial of the cohort.
 #[derive(Debug, Clone)]
@@ -90,7 +95,7 @@ pub struct StudyRow {
     pub plane: String,
     /// `P1`, `P2` or `P3`.
     pub phase: String,
-    /// Insole - barefoot, degrees (the fixed effect; signs of SCIENCE.md 7).
+    /// Insole - barefoot, degrees (the fixed effect; signs of docs/method.md 7).
     pub estimate: f64,
     /// 95 % confidence interval, degrees.
     pub ci_low: f64,

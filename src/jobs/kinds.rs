@@ -332,7 +332,7 @@ async fn load_study(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
 
 /// Whether a trial (its condition label and stored `kinematics` result)
 /// enters an insole study: the study simulates barefoot trials, the insole
-/// added to the barefoot foot (SCIENCE.md 6), so shod trials are not its
+/// added to the barefoot foot (docs/method.md 6), so shod trials are not its
 /// input; and only kinematics that keep the full contact model can be
 /// simulated.
 pub fn is_study_trial(condition: &str, kinematics: &str) -> bool {
@@ -565,7 +565,7 @@ fn predict(metadata: &TrialMetadata, kinematics: &str, params: &Value, progress:
 /// earlier attempt stored it, else simulated and kept at once), then the
 /// mixed model over all of them.
 fn insole_study(trials: &[StudyTrialInput], params: &Value, progress: &Progress) -> Result<JobOutput, JobError> {
-    use crate::insoles::study::{fit_insole_study, StudyTrial};
+    use crate::insoles::study::{fit_insole_study, StudyTrial, STUDY_MODEL_METHOD};
     use crate::insoles::{default_threads, run_sweep_with_progress, SweepResult};
     let (insoles, controller) = sweep_params(params)?;
     let threads = default_threads();
@@ -613,10 +613,9 @@ fn insole_study(trials: &[StudyTrialInput], params: &Value, progress: &Progress)
         "threads": threads,
         "elapsed_s": started.elapsed().as_secs_f64(),
         "model": "builtin",
-        "method": "Each patient a subject; every barefoot walking trial with estimated kinematics (as stored: PiGe or the \
-trial's marker set, calibrated where the patient has a calibration) simulated barefoot and with each insole; per joint x \
-plane x phase (P1-P3) y ~ 1 + C(Condition, Treatment('barefoot')) [+ Side] + (1 | Subject), REML, Bonferroni over the insoles. \
-Simulations are deterministic: read the estimates and their intervals first.",
+        "method": format!("Each patient a subject; every barefoot walking trial with estimated kinematics (as stored: PiGe or \
+the trial's marker set, calibrated where the patient has a calibration) {STUDY_MODEL_METHOD} Simulations are deterministic: \
+read the estimates and their intervals first."),
     });
     Ok(JobOutput { result: Some(("insole_study".into(), value)), follow_ups: Vec::new() })
 }

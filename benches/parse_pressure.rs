@@ -2,7 +2,7 @@
 //!
 //! The workload of issue 3: a 1-second footscan "CadCam" APD export of a
 //! 64 x 64 plate (7.62 mm x 5.08 mm cells, the footscan class of
-//! SCIENCE.md section 2) at 500 Hz, written by our own writer (no public
+//! docs/method.md section 2) at 500 Hz, written by our own writer (no public
 //! footscan sample exists). The load is a synthetic heel-to-toe roll: two
 //! elliptical pressure blobs moving along the plate, 0.5 N/cm2 steps as
 //! footscan rounds, cells that never load written as -1.

@@ -186,7 +186,7 @@ impl PressureAnalysisError {
 
 /// The analysis options a trial's metadata gives: its side, and its stance
 /// choice moved from the marker clock to the pressure file's clock
-/// (CONVENTIONS.md "Time": pressure frame time + `pressure_start_s`).
+/// (docs/conventions.md "Time": pressure frame time + `pressure_start_s`).
 pub fn analysis_options(meta: &TrialMetadata) -> crate::pressure::AnalysisOptions {
     use crate::pressure::StanceChoice;
     use crate::trial::StanceSelector;

@@ -1,21 +1,21 @@
 //! podokin: plantar pressure plus a few markers to multi-segment foot
 //! kinematics, and predictions of what an insole's stiffness does to the foot.
 //!
-//! The science modules (no axum, sqlx or tokio; each a stage of SCIENCE.md):
+//! The science modules (no axum, sqlx or tokio; each a stage of docs/method.md):
 //! - [`recording`]: the in-memory trial (pressure grid and frames, markers, forces).
 //! - [`formats`]: readers and writers of every accepted file format.
-//! - [`pressure`]: stance, centre of pressure, masks and zones, arch index (SCIENCE.md 2, 7).
-//! - [`model`]: the multibody foot model, kinematics, Jacobians, OpenSim interchange (SCIENCE.md 3).
-//! - [`contact`]: the ellipsoid contact model and elastic-foundation pressure (SCIENCE.md 4).
-//! - [`estimator`]: the PiGe kinematics estimator (SCIENCE.md 5).
-//! - [`dynamics`]: rigid-body dynamics, ligaments, bushing, integrator (SCIENCE.md 6).
-//! - [`insoles`]: reference torques, stance simulations, sweeps (SCIENCE.md 6).
-//! - [`moments`]: joint moments from the GRF split over the pressure regions and inverse dynamics, Nm/kg (SCIENCE.md 7, chapter 4).
-//! - [`outcomes`]: stance phases P1-P4, 101-point curves, phase means, insole - barefoot differences (SCIENCE.md 7).
+//! - [`pressure`]: stance, centre of pressure, masks and zones, arch index (docs/method.md 2, 7).
+//! - [`model`]: the multibody foot model, kinematics, Jacobians, OpenSim interchange (docs/method.md 3).
+//! - [`contact`]: the ellipsoid contact model and elastic-foundation pressure (docs/method.md 4).
+//! - [`estimator`]: the PiGe kinematics estimator (docs/method.md 5).
+//! - [`dynamics`]: rigid-body dynamics, ligaments, bushing, integrator (docs/method.md 6).
+//! - [`insoles`]: reference torques, stance simulations, sweeps (docs/method.md 6).
+//! - [`moments`]: joint moments from the GRF split over the pressure regions and inverse dynamics, Nm/kg (docs/method.md 7, chapter 4).
+//! - [`outcomes`]: stance phases P1-P4, 101-point curves, phase means, insole - barefoot differences (docs/method.md 7).
 //! - [`recommend`]: the insole recommendation: a stiffness meeting a target on the predicted effects (issue 7).
-//! - [`stats`]: the linear mixed model (SCIENCE.md 7).
+//! - [`stats`]: the linear mixed model (docs/method.md 7).
 //! - [`synth`]: synthetic trials with known truth (markers, pressure, motion) for accuracy tests.
-//! - [`trial`]: the upload metadata schema, plate pose and marker sets (CONVENTIONS.md).
+//! - [`trial`]: the upload metadata schema, plate pose and marker sets (docs/conventions.md).
 //! - [`analysis`]: per-trial glue: parse summaries, marker checks, the pressure analysis with the trial's options.
 //!
 //! The service (feature `service`, on by default) calls them:

@@ -1,5 +1,5 @@
 //! Joint moments from measured kinematics, ground reaction and plantar
-//! pressure (SCIENCE.md section 7 "Joint moments"; thesis chapter 4.3).
+//! pressure (docs/method.md section 7 "Joint moments"; thesis chapter 4.3).
 //!
 //! # Method
 //!
@@ -22,7 +22,7 @@
 //! 3. **Split over the foot (thesis 4.3).** At each marker frame the
 //!    pressure field is linearly interpolated between the two bracketing
 //!    pressure frames (frame time = `pressure_start_s` + file time,
-//!    CONVENTIONS.md "Time"). For each region r of the mask (calcaneus,
+//!    docs/conventions.md "Time"). For each region r of the mask (calcaneus,
 //!    midfoot, forefoot, toes) the pressure force `P_r = sum p_i A` and the
 //!    region's centre of pressure `c_r = sum p_i A x_i / P_r` (cell centres,
 //!    plate frame) give the share `s_r = P_r / sum P`; the part
@@ -47,7 +47,7 @@
 //!    `shank_generalized_forces`, with their peak magnitudes over stance.
 //! 5. **Normalisation.** Foot moments divided by body mass (N m/kg); the
 //!    stance (longest run of frames whose vertical GRF is at least the
-//!    threshold, default 20 N, SCIENCE.md 2) is resampled to 101 points and
+//!    threshold, default 20 N, docs/method.md 2) is resampled to 101 points and
 //!    averaged per phase P1-P4 ([`crate::outcomes`]).
 //!
 //! # Sign convention
@@ -246,7 +246,7 @@ pub struct PressureInput<'a> {
     pub recording: &'a PressureRecording,
     /// Per-cell regions (`rows * cols`).
     pub masks: &'a RegionMasks,
-    /// Plate in the lab (CONVENTIONS.md "Plate pose").
+    /// Plate in the lab (docs/conventions.md "Plate pose").
     pub plate_pose: PlatePose,
     /// Marker-clock time of pressure file time 0, s (metadata, default 0).
     pub pressure_start_s: f64,
@@ -258,7 +258,7 @@ pub struct MomentOptions {
     /// Savitzky-Golay half window, s; default [`DEFAULT_HALF_WINDOW_S`].
     pub half_window_s: f64,
     /// Stance threshold on the vertical GRF, N; default 20 N
-    /// ([`DEFAULT_FORCE_THRESHOLD_N`], SCIENCE.md 2).
+    /// ([`DEFAULT_FORCE_THRESHOLD_N`], docs/method.md 2).
     pub force_threshold_n: f64,
     /// Gravity in the lab, m/s^2; default [`gravity_in_world`] (9.80665 along -y).
     pub gravity_in_world: [f64; 3],

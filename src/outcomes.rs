@@ -1,4 +1,4 @@
-//! Outcomes per stance (SCIENCE.md section 7): the stance phases, time
+//! Outcomes per stance (docs/method.md section 7): the stance phases, time
 //! normalisation to 101 points, phase means, and insole - barefoot
 //! differences. One home, used by the estimator's trial results, the insole
 //! sweeps and the statistics.
@@ -10,7 +10,7 @@ use std::collections::BTreeMap;
 /// Points of a time-normalised stance curve (0, 1, ..., 100 % stance).
 pub const STANCE_POINTS: usize = 101;
 
-/// The stance phases of SCIENCE.md section 7 (thesis chapter 4/6), as
+/// The stance phases of docs/method.md section 7 (thesis chapter 4/6), as
 /// inclusive ranges of % stance on the 101-point curve: P1 0-16 (initial
 /// contact to foot flat), P2 17-42 (to midstance), P3 43-66 (to heel off),
 /// P4 67-100 (to toe off).
@@ -38,7 +38,7 @@ pub fn phase_means(curve: &[f64]) -> Option<BTreeMap<String, f64>> {
     )
 }
 
-/// Stable names of the joints and planes in results (CONVENTIONS.md).
+/// Stable names of the joints and planes in results (docs/conventions.md).
 pub fn joint_name(j: FootJoint) -> &'static str {
     match j {
         FootJoint::TibiaCalcaneus => "tibia_calcaneus",

@@ -1,4 +1,4 @@
-//! Insole recommendation (issue 7; SCIENCE.md sections 6-7): given a
+//! Insole recommendation (issue 7; docs/method.md sections 6-7): given a
 //! patient's stance trials and a target on the insole - barefoot joint-angle
 //! differences, search the stiffness plane for the (k_B, k_T) that meets it.
 //!
@@ -6,7 +6,7 @@
 //! A [`Target`] is a list of [`Constraint`]s, each on the insole - barefoot
 //! difference of one joint and plane, **averaged over the listed phases**
 //! (the mean of the per-phase differences of [`crate::insoles::PHASES`]),
-//! degrees. Signs are SCIENCE.md section 7's: sagittal plantarflexion + /
+//! degrees. Signs are docs/method.md section 7's: sagittal plantarflexion + /
 //! dorsiflexion -, coronal eversion + / inversion -, transverse abduction + /
 //! adduction -. So "increase forefoot adduction in P2-P3 by at least 2 deg"
 //! is `{"joint": "midfoot_forefoot", "plane": "transverse", "phases": ["P2",
@@ -55,7 +55,7 @@
 //! leaves that point out, recorded in [`Recommendation::search`] with its
 //! error; only if every grid point fails is the answer an error.
 //!
-//! Known limits: the effect is the model's prediction (SCIENCE.md 6); the
+//! Known limits: the effect is the model's prediction (docs/method.md 6); the
 //! spread is over the given trials only (no model-parameter uncertainty).
 
 use crate::dynamics::LigamentParameters;
@@ -426,7 +426,7 @@ fn validate(c: RawConstraint, model: &Model) -> Result<Constraint, String> {
 #[serde(default)]
 pub struct RecommendOptions {
     /// Starting grid (default: the thesis' 54 combinations k_B 10..90 step 10,
-    /// k_T 1..6 step 1; SCIENCE.md 6). Points outside the box are dropped.
+    /// k_T 1..6 step 1; docs/method.md 6). Points outside the box are dropped.
     pub grid: Vec<Insole>,
     /// k_B box, N m/rad (default [10, 90], the thesis' tested range).
     pub bending_range: [f64; 2],

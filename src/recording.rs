@@ -1,5 +1,5 @@
 //! The in-memory trial: what the format readers produce and every later
-//! stage consumes (SCIENCE.md section 2, CONVENTIONS.md "Frames and units").
+//! stage consumes (docs/method.md section 2, docs/conventions.md "Frames and units").
 //!
 //! Everything here is SI: metres, seconds, newtons, pascals. Readers convert
 //! from the file's declared units; writers convert back at the edge.
@@ -21,7 +21,7 @@ pub enum Side {
 }
 
 /// Where the pressure sensor sits: decides whether the ground-plane contact
-/// model applies (CONVENTIONS.md "Recordings that do not fit the contact model").
+/// model applies (docs/conventions.md "Recordings that do not fit the contact model").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SensorPlacement {

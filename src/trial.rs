@@ -1,5 +1,5 @@
-//! The upload metadata of a trial (CONVENTIONS.md "Upload metadata") and
-//! the plate pose (CONVENTIONS.md "Plate"), with validation that names the
+//! The upload metadata of a trial (docs/conventions.md "Upload metadata") and
+//! the plate pose (docs/conventions.md "Plate"), with validation that names the
 //! field at fault. Used by the API at upload and by the CLI's
 //! `--plate-pose FILE.json`.
 
@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 /// The pressure plate's pose in the lab frame (one home: the contact model's).
 pub use crate::contact::PlatePose;
 
-/// Which marker set the estimator tracks (SCIENCE.md section 3 table).
+/// Which marker set the estimator tracks (docs/method.md section 3 table).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum MarkerSetName {
@@ -84,7 +84,7 @@ pub enum StanceSelector {
     Window([f64; 2]),
 }
 
-/// What a trial is for (CONVENTIONS.md "Upload metadata", `kind`).
+/// What a trial is for (docs/conventions.md "Upload metadata", `kind`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TrialKind {
@@ -154,7 +154,7 @@ pub const PRESSURE_UNITS: [&str; 5] = ["N/cm2", "kPa", "MPa", "Pa", "N/mm2"];
 /// Length units for marker files that do not declare them.
 pub const LENGTH_UNITS: [&str; 3] = ["mm", "m", "cm"];
 
-/// Validate the `metadata` part. Unknown fields are errors (CONVENTIONS.md).
+/// Validate the `metadata` part. Unknown fields are errors (docs/conventions.md).
 pub fn parse_metadata(text: &[u8]) -> Result<TrialMetadata, FieldError> {
     let value: Value = serde_json::from_slice(text)
         .map_err(|e| field_err("metadata", format!("not valid JSON at line {} column {}", e.line(), e.column())))?;

@@ -83,7 +83,7 @@ async fn synthetic_trial_round_trip(b: Backend) {
         means.push(mean);
     }
     println!("estimate over HTTP vs truth: {}", report.join(", "));
-    // The SCIENCE.md 5 goal is defined on mean curves over trials
+    // The docs/method.md 5 goal is defined on mean curves over trials
     // (`pige_goal_over_http` checks it on 20); one trial's own error also
     // carries its offsets, which the markers cannot see. This trial (seed
     // 11): 0.8-4.6 deg per coordinate, mean |err| per frame, over this
@@ -148,7 +148,7 @@ async fn synthetic_trial_round_trip_sqlite() {
 /// accuracy table's, each its own subject) uploaded as files (APD, TRC,
 /// GRF .mot, metadata with the PiGe set) come back as kinematics whose
 /// mean curves are compared with their truth (truth.mot) per foot
-/// coordinate (SCIENCE.md 5, `estimator::accuracy::metrics`; the goal is
+/// coordinate (docs/method.md 5, `estimator::accuracy::metrics`; the goal is
 /// defined over trials, so one trial alone cannot show it). Asserted: the
 /// whole goal on all 8, mean |diff| <= 3 deg, |max a - max b| <= 5 deg and
 /// withinstd >= 75 %. (Before the standing-sole prior of the contact

@@ -10,7 +10,7 @@ use podokin::contact::{
 };
 use podokin::recording::PressureGrid;
 
-/// RSscan footscan grid: 64 x 64 sensors of 7.62 mm x 5.08 mm (SCIENCE.md 2).
+/// RSscan footscan grid: 64 x 64 sensors of 7.62 mm x 5.08 mm (docs/method.md 2).
 fn plate() -> ContactPlate {
     let grid = PressureGrid {
         rows: 64,

@@ -1,4 +1,4 @@
-//! Patient calibration (issue 16, SCIENCE.md 4 "Calibration from a static
+//! Patient calibration (issue 16, docs/method.md 4 "Calibration from a static
 //! trial"): a static trial calibrates the sole, which later estimates use;
 //! static trials that cannot calibrate are errors with stable codes; the
 //! calibration's JSON refuses other versions; the refinement's parameter

@@ -429,7 +429,7 @@ fn deficit_pulls_a_lifted_foot_into_contact() {
     }
 }
 
-/// s_M from the first frame (SCIENCE.md 8): the ratio that makes the two
+/// s_M from the first frame (docs/method.md 8): the ratio that makes the two
 /// terms equal at the start pose; the default where the markers fit exactly.
 #[test]
 fn auto_marker_scale_balances_the_terms() {

@@ -4,7 +4,7 @@
 //! crate::synth::gait step 5), the pressure of `pressure.apd`, through
 //! [`run_moments_cli`].
 //!
-//! Published reference (SCIENCE.md 7): peak internal ankle plantarflexion
+//! Published reference (docs/method.md 7): peak internal ankle plantarflexion
 //! moment in walking about 1.2-1.7 N m/kg (Winter DA 1991, *The
 //! Biomechanics and Motor Control of Human Gait: Normal, Elderly and
 //! Pathological*, 2nd ed., Waterloo Biomechanics: ensemble ankle moment of
@@ -81,7 +81,7 @@ fn synthetic_walking_trial_moments() {
     // values at the low end of the range is the lever arm: the unscaled
     // built-in foot is short (ankle axis to MTP axis 0.115 m along x).
     assert!((1.1..=1.7).contains(&peak), "{peak}");
-    // SCIENCE.md 7: the midfoot joints' moments are a fraction of the ankle's.
+    // docs/method.md 7: the midfoot joints' moments are a fraction of the ankle's.
     for key in ["midtarsal_ap", "midtarsal_oblique", "tmt_ray1", "tmt_ray5"] {
         let e = &v["stance_extremes_nm_per_kg"][key];
         let big = f(&e[0]).abs().max(f(&e[1]).abs());

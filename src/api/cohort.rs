@@ -142,7 +142,7 @@ pub struct InsoleStudyIn {
 pub const MAX_STUDY_PATIENTS: usize = 1000;
 
 /// Queue the insole study over the clinic's patients (thesis chapter 6;
-/// SCIENCE.md 7): every barefoot walking trial with estimated kinematics
+/// docs/method.md 7): every barefoot walking trial with estimated kinematics
 /// (as stored: PiGe or the trial's marker set, calibrated where the patient
 /// has a calibration) is simulated barefoot and with each insole, and per
 /// joint x plane x phase P1-P3 the linear mixed model `y ~ 1 +

@@ -9,7 +9,7 @@ use axum::Json;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 
-/// `POST /v1/patients` body (CONVENTIONS.md "Patients"). No names, no dates of birth.
+/// `POST /v1/patients` body (docs/conventions.md "Patients"). No names, no dates of birth.
 #[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PatientIn {

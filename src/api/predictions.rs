@@ -30,7 +30,7 @@ use serde_json::{json, Value};
 use std::collections::BTreeMap;
 
 /// Largest stiffness accepted, N m/rad: ten times the thesis' largest
-/// bending stiffness (90 N m/rad, SCIENCE.md section 6); beyond it the
+/// bending stiffness (90 N m/rad, docs/method.md section 6); beyond it the
 /// insole is rigid for the model.
 pub const MAX_STIFFNESS_N_M_PER_RAD: f64 = 1000.0;
 /// Most insoles in one request (the thesis grid has 69).
@@ -148,7 +148,7 @@ pub async fn create_prediction(state: St, Auth(caller): Auth, PathIn(id): PathIn
 
 /// The trial's latest insole prediction: per insole the difference from
 /// barefoot per joint, plane and phase (degrees, insole - barefoot, signs of
-/// CONVENTIONS.md) and the 101-point joint-angle curves; barefoot curves.
+/// docs/conventions.md) and the 101-point joint-angle curves; barefoot curves.
 /// Beside the differences, per insole and phase, the mechanism:
 /// `forefoot_to_calcaneus_deflection_deg` (the barefoot rotation of the
 /// forefoot relative to the calcaneus from heel strike: what the insole

@@ -7,7 +7,7 @@
 //! saying it is pending, failed or was never requested.
 //!
 //! The target is [`crate::recommend::Target`]'s JSON (`{"constraints":
-//! [...]}`, signs of SCIENCE.md section 7); the options are those of
+//! [...]}`, signs of docs/method.md section 7); the options are those of
 //! [`crate::recommend::RecommendOptions`] except the thread count, which the
 //! worker sets from its cores.
 

@@ -32,7 +32,7 @@ pub struct EstimateArgs {
     /// `builtin` or an OpenSim `.osim` file.
     #[arg(long)]
     pub model: Option<String>,
-    /// Plate pose JSON `{origin, row_axis, col_axis}` (default: CONVENTIONS.md).
+    /// Plate pose JSON `{origin, row_axis, col_axis}` (default: docs/conventions.md).
     #[arg(long)]
     pub plate_pose: Option<PathBuf>,
     /// `L` or `R` (default: the pressure file's).
@@ -62,7 +62,7 @@ pub struct CalibrateArgs {
     /// `builtin` or an OpenSim `.osim` file.
     #[arg(long)]
     pub model: Option<String>,
-    /// Plate pose JSON `{origin, row_axis, col_axis}` (default: CONVENTIONS.md).
+    /// Plate pose JSON `{origin, row_axis, col_axis}` (default: docs/conventions.md).
     #[arg(long)]
     pub plate_pose: Option<PathBuf>,
     /// `L` or `R` (default: the pressure file's).
@@ -195,7 +195,7 @@ fn marker_set(s: Option<&str>) -> Result<MarkerSet, String> {
 /// [`crate::estimator::TrialKinematics`], with the full contact model
 /// `podokin predict` needs) and, for an `.osim` model, a copy as
 /// `out/model.osim`. Without `--plate-pose` the default pose applies
-/// (CONVENTIONS.md: origin 0, rows along lab x, columns along lab z).
+/// (docs/conventions.md: origin 0, rows along lab x, columns along lab z).
 pub fn run_estimate(a: EstimateArgs) -> Result<(), String> {
     let set = marker_set(a.marker_set.as_deref())?;
     let files = TrialFiles::read(

@@ -11,7 +11,7 @@
 //! `ik_all.mot`. Per walking trial and method, the estimate's foot
 //! coordinates are compared with `truth.mot` at the estimate's marker
 //! frames (matched by time); the metrics are those of
-//! [`crate::estimator::accuracy::metrics`] (SCIENCE.md 5), plus the RMS
+//! [`crate::estimator::accuracy::metrics`] (docs/method.md 5), plus the RMS
 //! error pooled over every frame of every trial (the figure the goal
 //! compares with OpenSim IK's) and the share of loaded frames covered.
 
@@ -243,7 +243,7 @@ pub struct FamilyRow {
     pub method: String,
     /// Trials estimated.
     pub trials: usize,
-    /// Per foot coordinate: the metrics of SCIENCE.md 5 against the truth.
+    /// Per foot coordinate: the metrics of docs/method.md 5 against the truth.
     pub per_coordinate: BTreeMap<String, Metrics>,
     /// Per foot coordinate: RMS error pooled over every frame, deg.
     pub pooled_rms_deg: BTreeMap<String, f64>,

@@ -1,5 +1,5 @@
 //! A contact ellipsoid on a body, and its penetration of the ground along
-//! a vertical line (SCIENCE.md 8).
+//! a vertical line (docs/method.md 8).
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -13,7 +13,7 @@ use super::{BodyIndex, ContactError, Region};
 /// in the body frame `c` = `centre_in_body_m`, `R` = `axes_in_body` (its
 /// columns are the directions of the semi-axes) and `a` = `semi_axes_m`.
 /// Elastic foundation stiffness `k` = `stiffness_pa_per_m`: pressure per
-/// metre of penetration, Pa/m (SCIENCE.md 4.6: of the order 1e7-1e8 for
+/// metre of penetration, Pa/m (docs/method.md 4.6: of the order 1e7-1e8 for
 /// plantar soft tissue).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ContactEllipsoid {
@@ -173,7 +173,7 @@ impl WorldEllipsoid {
     /// the line misses the ellipsoid or the ellipsoid lies above the ground
     /// on that line.
     ///
-    /// Equation (SCIENCE.md 8): with u = lab up and w = x - c, the line
+    /// Equation (docs/method.md 8): with u = lab up and w = x - c, the line
     /// x + y u meets the surface where a2 y^2 + b y + c0 = 0, a2 = u^T A u,
     /// b = 2 u^T A w, c0 = w^T A w - 1. Roots y_low <= y_high (heights of
     /// the sole's lower and upper surface above the cell). Penetration

@@ -1,5 +1,5 @@
 //! Ellipsoid fit by linear least squares on the quadric (thesis 5.2 / A.2,
-//! as corrected in SCIENCE.md 4.4).
+//! as corrected in docs/method.md 4.4).
 //!
 //! The printed form A x^2 + B y^2 + C z^2 + 2D xy + 2E xz + 2F yz + 2G x +
 //! 2H y + 2I z + J = 1 has the trivial solution J = 1. We fit on

@@ -1,4 +1,4 @@
-//! Elastic foundation pressure on the plate cells (SCIENCE.md 4 "Elastic
+//! Elastic foundation pressure on the plate cells (docs/method.md 4 "Elastic
 //! foundation" and 8).
 //!
 //! Each ellipsoid e is a bed of independent springs of stiffness k_e (Pa/m)
@@ -48,7 +48,7 @@ pub struct ContactModel {
     /// The ellipsoids (one per region as built by the pipeline).
     pub ellipsoids: Vec<ContactEllipsoid>,
     /// Hunt-Crossley damping c, s/m (p = k d (1 + c d')); 0 = purely
-    /// elastic, the default for the estimator (static, SCIENCE.md 4).
+    /// elastic, the default for the estimator (static, docs/method.md 4).
     pub damping_s_per_m: f64,
 }
 
@@ -498,7 +498,7 @@ where
 }
 
 /// The unnormalised penetration deficit of an ellipsoid that presses no
-/// cell (SCIENCE.md 5: pulls a solver into contact): the smallest height of
+/// cell (docs/method.md 5: pulls a solver into contact): the smallest height of
 /// its lower surface above a cell centre of its footprint (> 0), with
 /// d/d(body twist) `[omega; v]`; `None` if no cell lies under it or it
 /// already reaches below a cell. Ground at `ground_height_m` above the

@@ -278,7 +278,7 @@ pub fn pressure_jacobian(
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum InitialCentre {
-    /// The model slot's anatomical guess (thesis A.1 / SCIENCE.md 4.5:
+    /// The model slot's anatomical guess (thesis A.1 / docs/method.md 4.5:
     /// centre of calcaneus, centre of midfoot, 3rd metatarsal head, hallux).
     Anatomical,
     /// Over the fitted footprint: the fit's horizontal position, lowered so

@@ -1,22 +1,22 @@
 //! contact: the ellipsoid contact model and its elastic-foundation pressure
-//! (SCIENCE.md sections 4 and 8; thesis 5.3.3 and appendix A).
+//! (docs/method.md sections 4 and 8; thesis 5.3.3 and appendix A).
 //!
 //! The stages, each in its own file:
 //! - [`virtual_points`]: summed, normalised stance pressure (5.1) -> one
 //!   virtual point per loaded sensor, `s * pp_norm` below the plate
-//!   (SCIENCE.md 4.1-4.2), grouped by [`RegionMasks`].
+//!   (docs/method.md 4.1-4.2), grouped by [`RegionMasks`].
 //! - [`fit`]: one ellipsoid per region by linear least squares on the
 //!   quadric (5.2), on centred and scaled coordinates, with fallbacks to an
-//!   axis-aligned ellipsoid and a sphere (SCIENCE.md 4.4).
+//!   axis-aligned ellipsoid and a sphere (docs/method.md 4.4).
 //! - [`pads`]: several ellipsoids per region, one per pad the summed
 //!   pressure shows (our addition; the estimator's default).
 //! - [`refine`]: centres, semi-axes and stiffnesses against the pressure in
 //!   Pa of several frames (our addition).
-//! - [`plate`]: the plate pose (CONVENTIONS.md) and the plate cells as
+//! - [`plate`]: the plate pose (docs/conventions.md) and the plate cells as
 //!   points on the ground plane.
 //! - [`ellipsoid`]: a contact ellipsoid attached to a body, and the
 //!   penetration of an ellipsoid along a vertical line with its exact
-//!   derivatives (SCIENCE.md 8).
+//!   derivatives (docs/method.md 8).
 //! - [`foundation`]: the elastic foundation p = k d (optionally
 //!   Hunt-Crossley p = k d (1 + c d')) on every plate cell, vertical force,
 //!   centre of pressure, and the gradients with respect to each body's
@@ -24,12 +24,12 @@
 //! - [`kinematic`]: dp/dq and dF/dq through the model's body Jacobians,
 //!   and conversions to and from the model's contact slots.
 //! - [`stiffness`]: the four stiffnesses from the vertical force
-//!   (appendix A.2-A.6, SCIENCE.md 4.6), non-negative linear least squares.
+//!   (appendix A.2-A.6, docs/method.md 4.6), non-negative linear least squares.
 //! - [`placement`]: ellipsoid centres (in body frames) and ground height
 //!   against the measured normalised pressure at 50 % stance (appendix A.1,
-//!   SCIENCE.md 4.5), for given body poses.
+//!   docs/method.md 4.5), for given body poses.
 //!
-//! Frames: everything is in the lab frame of CONVENTIONS.md (x forward,
+//! Frames: everything is in the lab frame of docs/conventions.md (x forward,
 //! y up, z right, metres). The plate's cells are registered to the lab
 //! through the trial's [`plate::PlatePose`]; the ground plane is the plate
 //! surface shifted along lab up by a ground height (m) that placement fits.
@@ -115,7 +115,7 @@ impl Region {
     }
 }
 
-/// Which region each plate cell belongs to (SCIENCE.md 4.3).
+/// Which region each plate cell belongs to (docs/method.md 4.3).
 ///
 /// `region_of_cell` has one entry per cell of the recording's
 /// [`crate::recording::PressureGrid`], row-major like the pressure frames;

@@ -1,5 +1,5 @@
 //! Several ellipsoids per region, one per pad the summed pressure shows
-//! (our addition where SCIENCE.md 4.4 fits one ellipsoid per region).
+//! (our addition where docs/method.md 4.4 fits one ellipsoid per region).
 //!
 //! Why: a sole is not four smooth bumps. The forefoot carries the first
 //! metatarsal head apart from the lesser heads, the toes carry the hallux
@@ -17,7 +17,7 @@
 //! [`PadOptions::min_peak_fraction`] of the region's largest. The highest
 //! peaks (at most [`PadOptions::max_pads`] for the region) keep the
 //! region's points nearest them (plate plane), and each such group is
-//! fitted as SCIENCE.md 4.4 fits a region ([`fit_ellipsoid`], with its
+//! fitted as docs/method.md 4.4 fits a region ([`fit_ellipsoid`], with its
 //! fallbacks). A group whose fit fails is merged into the region's single
 //! fit; a region with one peak is fitted as before.
 //!
@@ -200,7 +200,7 @@ mod tests {
     use crate::contact::virtual_points::{fit_regions, VirtualPoint};
 
     /// A forefoot cloud on a 5 mm grid: the sum of Gaussian bumps
-    /// (centre x, z in m, width m), depth 2 cm x pp_norm as SCIENCE.md 4.2.
+    /// (centre x, z in m, width m), depth 2 cm x pp_norm as docs/method.md 4.2.
     fn cloud(bumps: &[(f64, f64, f64)]) -> VirtualPointCloud {
         let mut points = Vec::new();
         let mut pp = Vec::new();

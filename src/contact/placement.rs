@@ -1,15 +1,15 @@
 //! Placement of the ellipsoids on their bodies (thesis appendix A.1,
-//! SCIENCE.md 4.5): for given body poses, the ellipsoid centres (body
+//! docs/method.md 4.5): for given body poses, the ellipsoid centres (body
 //! frames) and the ground height that make the simulated normalised
 //! pressure match the measured one at one frame (50 % stance).
 //!
 //! Cost (half the sum of squares):
 //! - one residual per active cell, p^_i / max p^ - p_i / max p (5.4); the
-//!   derivative of max p is that of the cell attaining it (SCIENCE.md 8,
+//!   derivative of max p is that of the cell attaining it (docs/method.md 8,
 //!   "The max normaliser");
 //! - one residual per ellipsoid that does not touch the ground,
 //!   (lowest point height - ground height) / `gap_scale_m`, which pulls it
-//!   into contact (the pressure residual has no gradient there: SCIENCE.md
+//!   into contact (the pressure residual has no gradient there: docs/method.md
 //!   5, "use the unnormalised penetration deficit"). It is zero once the
 //!   ellipsoid touches, so it does not bias the optimum.
 //!
@@ -277,7 +277,7 @@ pub struct PlacementFrame<'a> {
 /// the frames' costs (each frame's pressure normalised by its own
 /// maximum), so a region that carries load in only part of the stance
 /// (the heel early, the forefoot late) is placed where it does. Our
-/// extension of appendix A.1 (one frame, 50 % stance), where SCIENCE.md
+/// extension of appendix A.1 (one frame, 50 % stance), where docs/method.md
 /// 4.5 is silent on the number of frames: at 50 % stance the heel carries
 /// little load and its place is poorly determined.
 pub fn place_ellipsoids_on_frames(

@@ -1,4 +1,4 @@
-//! The plate in the lab: its pose (CONVENTIONS.md "Plate pose") and its
+//! The plate in the lab: its pose (docs/conventions.md "Plate pose") and its
 //! cells as points on the ground plane.
 
 use nalgebra::Vector3;
@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use super::ContactError;
 use crate::recording::PressureGrid;
 
-/// Lab up (CONVENTIONS.md: lab frame = OpenSim's, y up).
+/// Lab up (docs/conventions.md: lab frame = OpenSim's, y up).
 pub const LAB_UP: Vector3<f64> = Vector3::new(0.0, 1.0, 0.0);
 
 /// Tolerance on unit length, orthogonality and horizontality of the plate
@@ -15,7 +15,7 @@ pub const LAB_UP: Vector3<f64> = Vector3::new(0.0, 1.0, 0.0);
 /// a wrong pose, not rounding).
 pub const PLATE_AXIS_TOLERANCE: f64 = 1e-6;
 
-/// The plate's pose in the lab (CONVENTIONS.md): `origin` is the outer
+/// The plate's pose in the lab (docs/conventions.md): `origin` is the outer
 /// corner of plate cell (0, 0), lab metres; rows grow along `row_axis`,
 /// columns along `col_axis`, both unit and horizontal; the surface normal is
 /// lab up. JSON: `{"origin": [x, y, z], "row_axis": [..], "col_axis": [..]}`.
@@ -30,7 +30,7 @@ pub struct PlatePose {
 }
 
 impl Default for PlatePose {
-    /// CONVENTIONS.md default: origin (0, 0, 0), rows along lab x (walking
+    /// docs/conventions.md default: origin (0, 0, 0), rows along lab x (walking
     /// direction), columns along lab z, surface at lab y = 0.
     fn default() -> Self {
         PlatePose {

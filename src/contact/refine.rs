@@ -1,5 +1,5 @@
 //! Refinement of the contact ellipsoids against the measured pressure of
-//! several stance frames (our addition to SCIENCE.md 4.4-4.6, where it is
+//! several stance frames (our addition to docs/method.md 4.4-4.6, where it is
 //! silent on refining the fitted shapes).
 //!
 //! The quadric fit of 4.4 sees only the summed pressure turned into a
@@ -58,7 +58,7 @@ pub struct RefineOptions {
     pub min_semi_axis_m: f64,
     /// Largest semi-axis, m; default 0.15 (more than half a foot's length).
     pub max_semi_axis_m: f64,
-    /// Stiffness box, Pa/m; default 1e6..1e9 (SCIENCE.md 4.6's 1e7-1e8
+    /// Stiffness box, Pa/m; default 1e6..1e9 (docs/method.md 4.6's 1e7-1e8
     /// widened tenfold each way: a bound, not a prior).
     pub stiffness_range_pa_per_m: [f64; 2],
     /// Largest change of a centre coordinate per step, m; default 0.003.
@@ -405,7 +405,7 @@ impl Jacobian {
 /// (rotating the midfoot about the foot's long axis and moving its pad the
 /// other way gives the same pressure), and markers on the calcaneus,
 /// forefoot and hallux barely see that rotation. The thesis broke the
-/// trade with a full-marker pose at its placement frame (SCIENCE.md 4.5);
+/// trade with a full-marker pose at its placement frame (docs/method.md 4.5);
 /// an upload has only the PiGe markers. A standing foot's heel, lateral
 /// midfoot, metatarsal heads and toes rest on one floor, and the model's
 /// neutral is its anatomical standing pose (all body frames parallel to

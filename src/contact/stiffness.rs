@@ -1,5 +1,5 @@
 //! The contact stiffnesses from the vertical force (thesis appendix A.2,
-//! (A.3)-(A.6); SCIENCE.md 4.6).
+//! (A.3)-(A.6); docs/method.md 4.6).
 //!
 //! For fixed poses the vertical force is linear in the stiffnesses:
 //! F_t = sum_e k_e V_te, V_te the penetration volume of ellipsoid e at
@@ -20,7 +20,7 @@ use super::ContactError;
 
 /// Starting stiffness, Pa/m: elastic-foundation modulus of plantar soft
 /// tissue, E ~ 0.1-1 MPa over a ~10 mm layer gives 1e7-1e8 Pa/m
-/// (SCIENCE.md 4.6); this is the geometric mean of that range, used for
+/// (docs/method.md 4.6); this is the geometric mean of that range, used for
 /// regions the force cannot identify and before the fit.
 pub const DEFAULT_STIFFNESS_PA_PER_M: f64 = 3.162_277_660_168_379e7;
 

@@ -1,5 +1,5 @@
-//! Virtual points from a trial's summed pressure (thesis (5.1), SCIENCE.md
-//! 4.1-4.2), and one ellipsoid fit per region (SCIENCE.md 4.4).
+//! Virtual points from a trial's summed pressure (thesis (5.1), docs/method.md
+//! 4.1-4.2), and one ellipsoid fit per region (docs/method.md 4.4).
 
 use std::ops::Range;
 
@@ -19,12 +19,12 @@ pub struct VirtualPointOptions {
     /// smallest mean cost of 2, 2.5 and 3 cm).
     pub depth_scale_m: f64,
     /// A sensor is kept if its force-time integral over stance,
-    /// sum_k p_k A_s dt_k, exceeds this, N s. Default 0.01 (SCIENCE.md 4.2:
+    /// sum_k p_k A_s dt_k, exceeds this, N s. Default 0.01 (docs/method.md 4.2:
     /// the thesis' "summed force above 5 N" at 500 Hz, rate-free).
     pub min_impulse_n_s: f64,
     /// Depth normalised per region (each region's most loaded kept sensor
     /// lies s below the plate) instead of over the whole footprint
-    /// (SCIENCE.md 4.2); default false. With the trial-wide maximum, a
+    /// (docs/method.md 4.2); default false. With the trial-wide maximum, a
     /// region that carries less summed load than the most loaded one (the
     /// arch always, the heel when the forefoot dominates) gets a cloud a
     /// few millimetres deep, and its quadric a 1-2 mm thick "pancake".

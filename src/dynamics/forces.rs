@@ -1,4 +1,4 @@
-//! Passive and control forces of the insole prediction (SCIENCE.md section 6):
+//! Passive and control forces of the insole prediction (docs/method.md section 6):
 //! ligaments, the insole bushing, correction controllers, coordinate limits.
 //! Each adds generalised forces (N m / N, positive = doing positive work on
 //! positive qdot) into a `tau` slice at the state of the last
@@ -19,7 +19,7 @@ pub const TOE_STRAIN: f64 = 0.03;
 pub const YIELD_STRAIN: f64 = 0.16;
 /// Default ligament cross-section, m^2 (10 mm^2). The thesis took areas from
 /// in-vivo data (its refs. 143, 165) that are not available to podokin; this
-/// is SCIENCE.md section 6's worked value (a = 10 mm^2 with L0 = 10 mm gives
+/// is docs/method.md section 6's worked value (a = 10 mm^2 with L0 = 10 mm gives
 /// 130 N/mm), used for every ligament unless [`LigamentParameters::cross_sections`]
 /// gives per-ligament values. An assumption, not thesis data.
 pub const DEFAULT_CROSS_SECTION_M2: f64 = 10e-6;
@@ -98,7 +98,7 @@ struct LigamentData {
 
 /// The model's ligaments as Blankevoort springs along their polyline paths.
 ///
-/// Stiffness reading (SCIENCE.md section 6, stated here as required): thesis
+/// Stiffness reading (docs/method.md section 6, stated here as required): thesis
 /// eq. (6.2) `k_L = p1 a / L0 + p2` is an axial stiffness in N/m (a in m^2,
 /// L0 in m, p1 in Pa, p2 in N/m); the strain-based curve uses
 /// `k = k_L L0 = p1 a + p2 L0` in N per unit strain. State units: lengths m,

@@ -3,7 +3,7 @@
 //!
 //! Step control: local error estimate `err = || (y5 - y4) / (atol + rtol |y|) ||_rms`,
 //! accepted when `err <= 1`, next step `h * clamp(0.9 err^(-1/5), 0.2, 5)`.
-//! Step-size limits (documented as SCIENCE.md section 8 asks): `max_step_s`
+//! Step-size limits (documented as docs/method.md section 8 asks): `max_step_s`
 //! (default 1e-3 s) and a floor `min_step_s` (default 1e-8 s). The stiff
 //! elastic-foundation contact typically drives steps to ~1e-5 s; if the
 //! controller asks for a step below the floor, or the derivative is not

@@ -1,5 +1,5 @@
 //! Rigid-body dynamics of the foot model and the forces of the insole
-//! prediction (SCIENCE.md sections 6 and 8; thesis chapter 6).
+//! prediction (docs/method.md sections 6 and 8; thesis chapter 6).
 //!
 //! # API
 //!

@@ -31,7 +31,7 @@ use nalgebra::{
     Isometry3, Matrix3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6,
 };
 
-/// Standard gravity, m/s^2, along lab -y (CONVENTIONS.md: lab y up).
+/// Standard gravity, m/s^2, along lab -y (docs/conventions.md: lab y up).
 /// Value: CGPM 1901 standard acceleration of gravity, also OpenSim's default.
 pub const STANDARD_GRAVITY: f64 = 9.80665;
 

@@ -1,4 +1,4 @@
-//! Accuracy benchmark on synthetic truth (issue 5 "Done means"; SCIENCE.md
+//! Accuracy benchmark on synthetic truth (issue 5 "Done means"; docs/method.md
 //! 5): trials from [`crate::synth`] (the generator's own sole and its
 //! realistic noise, fixed seeds) estimated with every marker set, compared
 //! per foot coordinate against the truth and against the AMP estimate, and
@@ -481,7 +481,7 @@ pub fn accuracy_table_with_progress(
 /// The generator's own sole as a contact model of the trial's side
 /// (each pad on its body, axes along the body's, its own stiffness; ground
 /// at the plate surface). Diagnosis only: estimating with it is the
-/// inverse crime SCIENCE.md 8 warns of.
+/// inverse crime docs/method.md 8 warns of.
 pub fn generator_sole(trial: &SynthInput) -> Option<crate::contact::ContactModel> {
     use crate::contact::{BodyIndex, ContactEllipsoid, ContactModel, Region};
     let model = super::default_model(&trial.input());

@@ -1,14 +1,14 @@
-//! Marker sets and cost weights (SCIENCE.md 3 "Marker sets" table and 5;
+//! Marker sets and cost weights (docs/method.md 3 "Marker sets" table and 5;
 //! thesis 5.3.5).
 
 use serde::{Deserialize, Serialize};
 
-/// The four tibia markers every set tracks (SCIENCE.md 3; thesis 5.3.5:
+/// The four tibia markers every set tracks (docs/method.md 3; thesis 5.3.5:
 /// lateral knee epicondyle, upper posterior, lower anterior and lower
 /// posterior tibia-cluster markers).
 pub const TIBIA_MARKERS: [&str; 4] = ["EPILB", "CrDOB", "CaVOB", "CaDOB"];
 
-/// The 12 foot markers of the full set (SCIENCE.md 3; LM sits on the shank).
+/// The 12 foot markers of the full set (docs/method.md 3; LM sits on the shank).
 pub const FULL_FOOT_MARKERS: [&str; 12] = [
     "LM", "CCrD", "CCaD", "Cu", "Na", "CM", "BMTII", "CMTII", "CMTI", "CMTV", "LDFI", "DFI",
 ];
@@ -100,7 +100,7 @@ impl MarkerSet {
 }
 
 /// Weights of the four cost terms, fractions of 1 over the terms in use
-/// (SCIENCE.md 5).
+/// (docs/method.md 5).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Weights {
     /// w_P: normalised pressure.
@@ -113,13 +113,13 @@ pub struct Weights {
     pub prior: f64,
 }
 
-/// w_K of every frame but the first (SCIENCE.md 5: 1 %).
+/// w_K of every frame but the first (docs/method.md 5: 1 %).
 pub const DEFAULT_PRIOR_WEIGHT: f64 = 0.01;
-/// w_K of the first frame: ten times the default. Our choice: SCIENCE.md
+/// w_K of the first frame: ten times the default. Our choice: docs/method.md
 /// asks for a "stronger" prior at the first frame without a number; ten
 /// times keeps it below the marker and pressure terms of every set.
 pub const FIRST_FRAME_PRIOR_WEIGHT: f64 = 0.1;
-/// w_F when a GRF is given (SCIENCE.md 5; chapter 6 used 5 %).
+/// w_F when a GRF is given (docs/method.md 5; chapter 6 used 5 %).
 pub const FORCE_WEIGHT: f64 = 0.05;
 
 impl Weights {

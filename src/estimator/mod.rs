@@ -1,5 +1,5 @@
 //! estimator: full foot kinematics from pressure and a few markers
-//! (SCIENCE.md 5 and 8; thesis 5.3.4, (5.3)-(5.5), (6.7)-(6.8)).
+//! (docs/method.md 5 and 8; thesis 5.3.4, (5.3)-(5.5), (6.7)-(6.8)).
 //!
 //! Per frame i, q_i minimises f_i = w_P f_pp + w_M f_M + w_F f_F + w_K f_K
 //! within the coordinate ranges ([`solver`]); the marker sets and their
@@ -111,7 +111,7 @@ pub struct TrackingOptions {
     /// Warm start from q_{i-1} + (q_{i-1} - q_{i-2}) (constant velocity)
     /// instead of q_{i-1}; default true.
     pub extrapolate: bool,
-    /// w_K of the first frame (SCIENCE.md 5: stronger); default
+    /// w_K of the first frame (docs/method.md 5: stronger); default
     /// [`FIRST_FRAME_PRIOR_WEIGHT`].
     pub first_frame_prior: f64,
 }
@@ -193,7 +193,7 @@ pub fn reweight_prior(w: &Weights, prior: f64) -> Weights {
     }
 }
 
-/// The first frame's start (SCIENCE.md 8): the neutral pose (model
+/// The first frame's start (docs/method.md 8): the neutral pose (model
 /// defaults), translated so the tracked shank markers' centroid matches
 /// the measured one, then the six shank coordinates solved on the tracked
 /// markers alone with the foot coordinates held at zero.

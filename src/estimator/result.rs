@@ -104,7 +104,7 @@ pub struct TrialKinematics {
     pub coordinate_is_rotation: Vec<bool>,
     /// One per marker frame of stance.
     pub frames: Vec<FrameKinematics>,
-    /// JOINT -> PLANE -> one angle per frame, degrees (CONVENTIONS.md signs).
+    /// JOINT -> PLANE -> one angle per frame, degrees (docs/conventions.md signs).
     pub joint_angles_deg: PerJointPlane<Vec<f64>>,
     /// 101-point curves and phase means P1-P4.
     pub outcomes: StanceOutcomes,

@@ -1,5 +1,5 @@
 //! One frame of the estimator: a bounded Levenberg-Marquardt solve of the
-//! residual form of SCIENCE.md 8.
+//! residual form of docs/method.md 8.
 //!
 //! Residuals (their squares sum to the cost f = w_P f_pp + w_M f_M + w_F
 //! f_F + w_K f_K):
@@ -76,7 +76,7 @@ impl Default for SolverOptions {
 }
 
 /// Default marker scale s_M, 1/m^2: a 1 cm marker error weighs like a
-/// unit normalised-pressure error on one cell. SCIENCE.md 8 suggests the
+/// unit normalised-pressure error on one cell. docs/method.md 8 suggests the
 /// ratio of the two terms at the first frame; [`auto_marker_scale`] gives
 /// that, this is the fallback when either term is zero there.
 pub const DEFAULT_MARKER_SCALE_PER_M2: f64 = 1e4;
@@ -676,7 +676,7 @@ fn cholesky_solve(a: &mut [f64], n: usize, b: &mut [f64]) -> bool {
     true
 }
 
-/// s_M as SCIENCE.md 8 suggests: f_pp / (sum of squared tracked-marker
+/// s_M as docs/method.md 8 suggests: f_pp / (sum of squared tracked-marker
 /// distances) at a start pose, so both terms start equal; falls back to
 /// [`DEFAULT_MARKER_SCALE_PER_M2`] where either is zero.
 pub fn auto_marker_scale(

@@ -2,7 +2,7 @@
 //! parameter-section walker of our own in front of it.
 //!
 //! Why our own walker: `c3dio` 0.8 removes each parameter it consumes
-//! (CRATES.md trap 10), loses `FORCE_PLATFORM:CAL_MATRIX` for type-4 plates
+//! (`POINT:RATE` is then gone from its map), loses `FORCE_PLATFORM:CAL_MATRIX` for type-4 plates
 //! (it appends the matrices after `used` empty slots), computes a
 //! type-2 COP from a corner's lab z, and can panic or allocate without bound
 //! on a hostile file. The walker (C3D User Guide, "The parameter section")
@@ -18,7 +18,7 @@
 //! Frames. C3D has no fixed lab frame; `POINT:X_SCREEN` / `POINT:Y_SCREEN`
 //! name the lab axes shown horizontal and vertical on screen (e.g. `+X`,
 //! `+Z` for a z-up lab). When both are present, every position, force and
-//! moment is rotated into OpenSim's lab frame (CONVENTIONS.md): the
+//! moment is rotated into OpenSim's lab frame (docs/conventions.md): the
 //! `Y_SCREEN` axis becomes lab y (up), the `X_SCREEN` axis lab x (taken as
 //! forward), and their cross product lab z (right). When either is missing
 //! the data stay in the C3D's own frame and a warning says so.

@@ -1,6 +1,6 @@
 //! Workers: claim jobs from the database queue, run their compute on
 //! blocking threads, keep the lease alive with heartbeats, and record the
-//! outcome (CONVENTIONS.md "Jobs": `ingest` -> `estimate` -> `predict`).
+//! outcome (docs/conventions.md "Jobs": `ingest` -> `estimate` -> `predict`).
 //!
 //! A worker that dies mid-job loses nothing: its lease expires and another
 //! worker re-claims the job; the dead worker's fencing token is stale, so

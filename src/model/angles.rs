@@ -1,4 +1,4 @@
-//! Joint angles of SCIENCE.md section 7 (CONVENTIONS.md "Joint angles").
+//! Joint angles of docs/method.md section 7 (docs/conventions.md "Joint angles").
 //!
 //! For a proximal body P and a distal body D, each body's anatomical frame is
 //! its body frame rotated back by its orientation at zero

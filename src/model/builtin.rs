@@ -281,7 +281,7 @@ pub(crate) fn model_from_json(text: &str) -> Result<Model, ModelError> {
     })
 }
 
-/// The built-in right-foot model (SCIENCE.md section 3).
+/// The built-in right-foot model (docs/method.md section 3).
 ///
 /// The data file is embedded and checked by the tests, so this cannot fail
 /// at run time; should the embedded file ever be broken, the error surfaces

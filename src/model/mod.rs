@@ -1,4 +1,4 @@
-//! The multibody shank-and-foot model (SCIENCE.md section 3): data, forward
+//! The multibody shank-and-foot model (docs/method.md section 3): data, forward
 //! kinematics with exact Jacobians, joint angles, OpenSim interchange,
 //! scaling and mirroring.
 //!
@@ -32,7 +32,7 @@
 //! - Ligaments: [`KinematicsWorkspace::ligament_length`] and
 //!   [`KinematicsWorkspace::ligament_length_gradient`] (dL/dq, exact).
 //! - [`joint_angles`]: tibia-calcaneus, calcaneus-midfoot, midfoot-forefoot
-//!   Cardan angles (CONVENTIONS.md "Joint angles").
+//!   Cardan angles (docs/conventions.md "Joint angles").
 //! - [`export_osim`], [`import_osim`]: OpenSim 4.x `.osim` interchange.
 //! - [`scale_to_foot`] (footprint length/width from pressure, body mass),
 //!   [`scale_to_static_trial`], [`model_footprint`]: subject scaling.
@@ -224,7 +224,7 @@ pub struct Ligament {
     pub rest_length: f64,
 }
 
-/// The four contact regions of SCIENCE.md section 4.
+/// The four contact regions of docs/method.md section 4.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ContactRegion {
     /// Heel: calcaneus.
@@ -268,7 +268,7 @@ pub struct ContactSlot {
     pub region: ContactRegion,
     /// The body carrying the geometry.
     pub body: BodyId,
-    /// Initial guess of the ellipsoid centre in the body frame, m (SCIENCE.md 4.5).
+    /// Initial guess of the ellipsoid centre in the body frame, m (docs/method.md 4.5).
     pub initial_centre_in_body: Point3<f64>,
     /// The fitted ellipsoid, once the contact model has been built.
     pub ellipsoid: Option<ContactEllipsoid>,
@@ -580,7 +580,7 @@ impl Model {
             moves_body,
         };
         model.foot_bodies = model.find_foot_bodies();
-        // Anatomical frames are the body frames at zero coordinates (CONVENTIONS.md).
+        // Anatomical frames are the body frames at zero coordinates (docs/conventions.md).
         let q0 = vec![0.0; nc];
         let mut ws = KinematicsWorkspace::new(&model);
         ws.update(&model, &q0)
@@ -744,7 +744,7 @@ impl Model {
         Some(m)
     }
 
-    /// The mirror image (z -> -z, CONVENTIONS.md "Left feet"): a left foot
+    /// The mirror image (z -> -z, docs/conventions.md "Left feet"): a left foot
     /// from a right one and back. Rotation axes become `-M a` (M = diag(1, 1, -1)),
     /// so each coordinate value keeps its anatomical meaning; translation axes
     /// become `M t`, except the ground joint's, which stay lab axes so the

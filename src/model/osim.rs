@@ -322,7 +322,7 @@ pub fn export_osim(model: &Model) -> String {
                 );
             }
             let _ = writeln!(s, "        </objects></PathPointSet></GeometryPath>");
-            // Normalised Blankevoort curve (SCIENCE.md 6.1, e_l = 0.03) sampled in
+            // Normalised Blankevoort curve (docs/method.md 6.1, e_l = 0.03) sampled in
             // strain; the force scale is 0 (forces are podokin's dynamics).
             let xs = [0.9, 1.0, 1.015, 1.03, 1.045, 1.06, 1.1, 1.16, 1.3];
             let ys: Vec<f64> = xs

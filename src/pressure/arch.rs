@@ -1,4 +1,4 @@
-//! Arch index and foot type (SCIENCE.md 7).
+//! Arch index and foot type (docs/method.md 7).
 //!
 //! Arch index (Cavanagh & Rodgers 1987, J Biomech 20(5):547-551):
 //! `AI = B / (A + B + C)`, the loaded area of the middle third (B) of the

@@ -30,7 +30,7 @@
 //!    high-arched prints (no midfoot contact) leave it to rule 2.
 //! 2. grid convention and the trial's side: seen from above, a floor
 //!    plate's second axis (columns) points 90 degrees clockwise from its
-//!    first (rows), as in the default plate pose of CONVENTIONS.md (rows
+//!    first (rows), as in the default plate pose of docs/conventions.md (rows
 //!    forward, columns to the right); an in-shoe grid is printed as seen
 //!    from above with columns 90 degrees counter-clockwise from rows
 //!    (Tekscan's layout: in FrasP01L/R.asf the midfoot contact lies at

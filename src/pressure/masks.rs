@@ -1,4 +1,4 @@
-//! Automatic masks: the four regions of the contact model (SCIENCE.md 4
+//! Automatic masks: the four regions of the contact model (docs/method.md 4
 //! step 3: calcaneus, midfoot, forefoot, toes) and the clinical ten zones.
 //!
 //! Which cells are labelled: every loaded cell, and every cell whose centre
@@ -48,7 +48,7 @@ use crate::recording::PressureRecording;
 use super::footprint::{half_extent_m, Footprint};
 use super::stance::{centre_m, is_active};
 
-/// The four regions of the contact model (SCIENCE.md 4 step 3).
+/// The four regions of the contact model (docs/method.md 4 step 3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Region {

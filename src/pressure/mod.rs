@@ -1,5 +1,5 @@
 //! The pressure-plate analysis a clinician expects before any modelling
-//! (issue 3, SCIENCE.md 2, 4 step 3 and 7): stance detection, total force,
+//! (issue 3, docs/method.md 2, 4 step 3 and 7): stance detection, total force,
 //! centre of pressure, contact area, time normalisation, footprint and foot
 //! axis, foot length and width, the four contact-model regions and the
 //! clinical ten zones with their measures, arch index and foot type.
@@ -53,7 +53,7 @@ pub use zones::ZoneMetrics;
 use stance::{cell_area_m2, cell_count, clean_pa, frame_slice, is_active};
 
 /// Number of points of the time-normalised curves: every whole percent of
-/// stance, 0..=100 (the thesis' 101-point curves, SCIENCE.md 5).
+/// stance, 0..=100 (the thesis' 101-point curves, docs/method.md 5).
 pub const NORMALISED_POINTS: usize = 101;
 
 /// Largest plate extent accepted, m (see [`AnalysisError::InvalidGrid`]).
@@ -86,7 +86,7 @@ pub enum StanceChoice {
 /// Options of [`analyse`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AnalysisOptions {
-    /// Stance threshold on total force, N; default 20 N (SCIENCE.md 2).
+    /// Stance threshold on total force, N; default 20 N (docs/method.md 2).
     pub force_threshold_n: f64,
     /// Which stance; default the first complete one.
     pub stance: StanceChoice,
@@ -208,7 +208,7 @@ pub struct PressureAnalysis {
     /// Floor plate or in-shoe.
     pub placement: SensorPlacement,
     /// Whether the floor-plate contact model can use this recording (false
-    /// for in-shoe sensors, CONVENTIONS.md).
+    /// for in-shoe sensors, docs/conventions.md).
     pub contact_model_applicable: bool,
     /// Stance threshold used, N.
     pub force_threshold_n: f64,

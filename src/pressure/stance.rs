@@ -1,5 +1,5 @@
 //! Total vertical force, stance detection and time normalisation
-//! (SCIENCE.md 2: "stance is where the total plantar force exceeds a
+//! (docs/method.md 2: "stance is where the total plantar force exceeds a
 //! threshold (default 20 N); normalise stance to 0-100 %").
 //!
 //! These helpers are the one home of each transform: the estimator and the
@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::recording::PressureRecording;
 
-/// Default stance threshold on the total plantar force, N (SCIENCE.md 2).
+/// Default stance threshold on the total plantar force, N (docs/method.md 2).
 pub const DEFAULT_FORCE_THRESHOLD_N: f64 = 20.0;
 
 /// Largest pressure accepted, Pa: 1 GPa, three orders of magnitude above
@@ -89,7 +89,7 @@ pub(crate) fn is_active(rec: &PressureRecording, i: usize) -> bool {
 /// Total vertical force of frame `frame`, N:
 /// `F = sum over active cells of p_i * A`, with `p_i` the cell pressure (Pa,
 /// negatives and non-finite values counted as 0) and `A = row_pitch_m *
-/// col_pitch_m` the cell area (m^2). SCIENCE.md 2: "the vertical GRF is the
+/// col_pitch_m` the cell area (m^2). docs/method.md 2: "the vertical GRF is the
 /// pressure summed over the sensors times the sensor area".
 ///
 /// A frame index past the end gives 0 N.

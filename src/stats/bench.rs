@@ -1,6 +1,6 @@
 //! Speed figures of the mixed-model fit, for the CLI's `bench` command.
 //!
-//! Data: the thesis design (SCIENCE.md 7) scaled up, `n_subjects` x 3
+//! Data: the thesis design (docs/method.md 7) scaled up, `n_subjects` x 3
 //! conditions x 2 sides x 5 trials, `y = -4 + b_subject + condition + side + e`
 //! in degrees (σ_b = 3, σ = 1.5), from a fixed seed. Each fit is timed
 //! with `std::time::Instant` over `repeats` runs; the figure is the median.

@@ -1,4 +1,4 @@
-//! Cohort comparisons (SCIENCE.md section 7; thesis 4.1, 6.9): for every
+//! Cohort comparisons (docs/method.md section 7; thesis 4.1, 6.9): for every
 //! joint, plane and phase, `y ~ 1 + C(Condition, Treatment('<reference>')) +
 //! Side + (1 | Subject)` over the phase means of a clinic's trials, with
 //! estimates, 95 % confidence intervals, p-values and Bonferroni-corrected

@@ -1,4 +1,4 @@
-//! Linear mixed model for the outcome statistics (SCIENCE.md section 7;
+//! Linear mixed model for the outcome statistics (docs/method.md section 7;
 //! thesis 4.1 and 6.9): `X_phase ~ 1 + Condition + Side + (1 | Subject)` and
 //! any formula of that family (categorical or numeric fixed effects, one
 //! random intercept), fitted by REML (default) or ML.

@@ -1,7 +1,8 @@
 //! The database: SQLite (embedded default) or Postgres (many workers on many
 //! machines), through sqlx's `Any` driver so one code path serves both.
 //!
-//! Conventions (CRATES.md trap 2): `$1` placeholders, ids as UUID text, JSON
+//! Conventions (sqlx's `query!` macros check one database at build time,
+//! so plain `sqlx::query` over `Any`): `$1` placeholders, ids as UUID text, JSON
 //! as text, times as Unix milliseconds, integers as BIGINT, blobs as
 //! BLOB/BYTEA. Each backend has its own migrations folder
 //! (`migrations/sqlite`, `migrations/postgres`), embedded in the binary and

@@ -1,4 +1,4 @@
-//! The durable job queue, in the database (CONVENTIONS.md "Jobs").
+//! The durable job queue, in the database (docs/conventions.md "Jobs").
 //!
 //! A job is claimed with a lease: Postgres picks it with
 //! `FOR UPDATE SKIP LOCKED` (concurrent workers never block on each other's

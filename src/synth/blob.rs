@@ -9,7 +9,7 @@ use crate::formats::{write_footscan_apd, ApdWriteError};
 use crate::recording::{PressureFormat, PressureGrid, PressureRecording, SensorPlacement, Side};
 
 /// A footscan APD of `steps` such steps on a `rows` x `cols` grid of
-/// 7.62 x 5.08 mm cells (the RSscan pitch, SCIENCE.md 2).
+/// 7.62 x 5.08 mm cells (the RSscan pitch, docs/method.md 2).
 pub fn blob_walk_apd(rows: usize, cols: usize, steps: usize) -> Result<Vec<u8>, ApdWriteError> {
     let frames = steps * 100;
     let mut frames_pa = vec![0.0; rows * cols * frames];

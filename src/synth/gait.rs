@@ -15,7 +15,7 @@
 //!    Analysis, 2nd ed., ch. 4 (plantarflexion to ~5 deg in loading response,
 //!    dorsiflexion to ~10 deg in terminal stance, ~15 deg plantarflexion at
 //!    toe off). They are mapped onto this model's axes by sign and size
-//!    (SCIENCE.md 3 signs), not fitted: the model's joints are not the RFM's
+//!    (docs/method.md 3 signs), not fitted: the model's joints are not the RFM's
 //!    segments. Flat feet (pes planus) get more rearfoot eversion and
 //!    midfoot pronation and a later resupination (Hösl M et al. (2014)
 //!    Gait Posture 39:23-28, flexible flatfoot kinematics, shape only).
@@ -342,7 +342,7 @@ impl GaitParams {
     /// curves N(0, 1) deg plus a trial offset N(0, 1.5) deg per coordinate
     /// (trial-to-trial SDs of a few degrees, Leardini 2007); placement on the
     /// plate: heel pad at x U(0.09, 0.13) m, centre line at z U(0.14, 0.18) m
-    /// (the 0.488 x 0.325 m plate of SCIENCE.md 2).
+    /// (the 0.488 x 0.325 m plate of docs/method.md 2).
     pub fn draw(rng: &mut impl Rng, subject: &SubjectParams) -> Result<GaitParams, SynthError> {
         let mut draws = [0.0; 12];
         for d in &mut draws {

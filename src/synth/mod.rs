@@ -1,15 +1,15 @@
-//! Synthetic trials with known truth (issue 4, SCIENCE.md 5 and 8): what a
+//! Synthetic trials with known truth (issue 4, docs/method.md 5 and 8): what a
 //! clinic would upload, generated from a known stance-phase motion.
 //!
 //! # What a trial directory holds
 //!
 //! | file | content |
 //! |---|---|
-//! | `pressure.apd` | footscan "CadCam" APD with frames, 64 x 64 cells of 7.62 mm (rows, lab x) x 5.08 mm (columns, lab z), 250 Hz, plate in its default pose (CONVENTIONS.md) |
+//! | `pressure.apd` | footscan "CadCam" APD with frames, 64 x 64 cells of 7.62 mm (rows, lab x) x 5.08 mm (columns, lab z), 250 Hz, plate in its default pose (docs/conventions.md) |
 //! | `markers.trc` | the 16 markers (12 foot + 4 tibia, thesis names) at 200 Hz, mm, with skin-marker artefact and jitter |
 //! | `grf.mot` | GRF at 1000 Hz: the vertical force of the same sole plus the published walking shear ([`gait`] step 5) (OpenSim GRF columns `ground_force_*`, `ground_torque_*`) |
 //! | `truth.mot` | the true q(t) at the marker frames (`inDegrees=yes`: rotations deg, translations m, the model's coordinate names) |
-//! | `metadata.json` | upload metadata (CONVENTIONS.md "Upload metadata") |
+//! | `metadata.json` | upload metadata (docs/conventions.md "Upload metadata") |
 //! | `truth.json` | every generator parameter ([`TrialTruth`]) |
 //!
 //! The `metadata.json`, `pressure.apd`, `markers.trc` and `grf.mot` parts
@@ -22,7 +22,7 @@
 //!   placement into the sole under a target force).
 //! - Pressure: the generator's **own** sole ([`sole`]: seven pads, eight for a flat foot, of its own
 //!   sizes, places and stiffnesses, in parallel), never the estimator's
-//!   fitted contact model (SCIENCE.md 8, inverse crime). Each cell is the
+//!   fitted contact model (docs/method.md 8, inverse crime). Each cell is the
 //!   mean of 2 x 2 point samples of `k * penetration`; then sensor noise
 //!   ([`NoiseOptions`]): relative and additive Gaussian noise, the plate's
 //!   threshold and its quantisation.
@@ -48,7 +48,7 @@
 //!
 //! [`generate_static`] / [`write_static_trial`]: the patient stands still
 //! on the plate with every marker of the full set, for the patient
-//! calibration (SCIENCE.md 4, "Calibration from a static trial"). The same
+//! calibration (docs/method.md 4, "Calibration from a static trial"). The same
 //! subject ([`SubjectParams`]: side, foot type, body mass, coordinate
 //! offsets, foot progression), the same sole, plate, rates and noise model
 //! as the walking trials, and the same machinery ([`gait`]'s closed-chain
@@ -184,13 +184,13 @@ pub enum SynthError {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct NoiseOptions {
     /// Skin-marker artefact amplitude range (largest excursion per marker), mm;
-    /// default 2-5 mm (SCIENCE.md 8; soft-tissue artefact of foot markers,
+    /// default 2-5 mm (docs/method.md 8; soft-tissue artefact of foot markers,
     /// Leardini A et al. (2005) Gait Posture 21:212-225, review).
     pub artefact_mm: [f64; 2],
     /// Artefact frequency band, Hz; default 0.7-3 Hz (artefact follows the
     /// movement, below ~5 Hz; our choice within that).
     pub artefact_band_hz: [f64; 2],
-    /// Marker jitter, SD per axis, mm; default 0.3 (SCIENCE.md 8).
+    /// Marker jitter, SD per axis, mm; default 0.3 (docs/method.md 8).
     pub jitter_mm: f64,
     /// Relative pressure noise, SD; default 0.03 (our choice: a few percent,
     /// the order of a resistive plate's cell-to-cell scatter).
@@ -227,13 +227,13 @@ pub struct SynthOptions {
     pub subject: SubjectParams,
     /// Marker rate, Hz; default 200.
     pub marker_rate_hz: f64,
-    /// Pressure rate, Hz; default 250 (SCIENCE.md 2: 250-500 Hz).
+    /// Pressure rate, Hz; default 250 (docs/method.md 2: 250-500 Hz).
     pub pressure_rate_hz: f64,
-    /// GRF rate, Hz; default 1000 (SCIENCE.md 2).
+    /// GRF rate, Hz; default 1000 (docs/method.md 2).
     pub grf_rate_hz: f64,
     /// Pressure grid rows (along lab x) and columns (along lab z); default 64 x 64.
     pub grid: [usize; 2],
-    /// Pitch along rows and along columns, m; default 7.62 mm x 5.08 mm (SCIENCE.md 2).
+    /// Pitch along rows and along columns, m; default 7.62 mm x 5.08 mm (docs/method.md 2).
     pub pitch_m: [f64; 2],
     /// Time of the first pressure frame on the marker clock, s (metadata); default 0.
     pub pressure_start_s: f64,
@@ -767,7 +767,7 @@ fn render(
 
 /// Cell pressures (Pa) of placed pads: each cell is the mean of 2 x 2 point
 /// samples at its quarter points (plate in the default pose: row axis lab x,
-/// column axis lab z, surface at y = 0, CONVENTIONS.md).
+/// column axis lab z, surface at y = 0, docs/conventions.md).
 fn rasterise(pads: &[sole::PlacedPad], grid: &PressureGrid, out: &mut [f64]) {
     out.iter_mut().for_each(|v| *v = 0.0);
     let (rp, cp) = (grid.row_pitch_m, grid.col_pitch_m);
@@ -801,7 +801,7 @@ fn io_err(path: &Path, e: std::io::Error) -> SynthError {
     }
 }
 
-/// The `metadata.json` of a trial (CONVENTIONS.md "Upload metadata").
+/// The `metadata.json` of a trial (docs/conventions.md "Upload metadata").
 pub fn metadata_json(opts: &SynthOptions) -> serde_json::Value {
     serde_json::json!({
         "side": match opts.subject.side { Side::L => "L", Side::R => "R" },
@@ -813,7 +813,7 @@ pub fn metadata_json(opts: &SynthOptions) -> serde_json::Value {
 }
 
 /// The `metadata.json` of a static trial: [`metadata_json`] with
-/// `"kind": "static"` and `"marker_set": "mo"` (CONVENTIONS.md "Upload metadata").
+/// `"kind": "static"` and `"marker_set": "mo"` (docs/conventions.md "Upload metadata").
 pub fn static_metadata_json(opts: &SynthOptions) -> serde_json::Value {
     let mut m = metadata_json(opts);
     if let Some(o) = m.as_object_mut() {
@@ -1043,7 +1043,7 @@ pub fn run_cli(
 }
 
 /// [`run_cli`] with `--marker-rate-hz` (None: 200 Hz). A lower rate gives
-/// fewer marker frames over the same stance, so a quicker estimate (SCIENCE.md
+/// fewer marker frames over the same stance, so a quicker estimate (docs/method.md
 /// 2: markers at 100-200 Hz). The rate is checked like every option
 /// (10-2000 Hz).
 pub fn run_cli_at(

@@ -1,7 +1,7 @@
 //! The generator's own sole: soft-tissue pads and an elastic-foundation
 //! pressure written for the synthetic trials only.
 //!
-//! **Not the estimator's contact model** (SCIENCE.md 8, "inverse crime"):
+//! **Not the estimator's contact model** (docs/method.md 8, "inverse crime"):
 //! nothing here is shared with `crate::contact`. The estimator fits four
 //! ellipsoids to the measured pressure and four stiffnesses to the force;
 //! this sole has its own seven pads (heel, lateral midfoot, three
@@ -19,7 +19,7 @@
 //! `(d + y u)^T A (d + y u) = 1`, `d = x - c`:
 //! `a2 y^2 + b y + c0 = 0`, `a2 = u^T A u`, `b = 2 u^T A d`, `c0 = d^T A d - 1`.
 //! The penetration is the thickness of the pad below the ground,
-//! `pen = max(0, min(0, y_high) - y_low)` (SCIENCE.md 8), and the pad's
+//! `pen = max(0, min(0, y_high) - y_low)` (docs/method.md 8), and the pad's
 //! pressure is the elastic foundation `p = k pen` (Pa, k in Pa/m).
 //!
 //! The total force of a pad over the whole (continuous) ground is `k V`, V
@@ -68,7 +68,7 @@ pub struct SolePad {
 /// of the ground, so the foot sinks into them under load. Sizes:
 /// heel imprint ~ 60-70 mm long and ~ 55 mm wide, forefoot pads ~ 35 mm,
 /// typical barefoot footprints (Cavanagh PR, Rodgers MM (1987) J Biomech
-/// 20(5):547-551, figure 1). Stiffness: within SCIENCE.md 4's range for
+/// 20(5):547-551, figure 1). Stiffness: within docs/method.md 4's range for
 /// plantar soft tissue (E ~ 0.1-1 MPa over ~10 mm: 1e7-1e8 Pa/m), heel
 /// and metatarsal heads stiffer than the arch; chosen here, not fitted.
 ///

@@ -1,6 +1,6 @@
 //! The standing motion of a static trial ([`super::generate_static`]): the
 //! patient stands still on the plate, one foot on it, for the patient
-//! calibration (SCIENCE.md 4, "Calibration from a static trial").
+//! calibration (docs/method.md 4, "Calibration from a static trial").
 //!
 //! # How the standing motion is built
 //!

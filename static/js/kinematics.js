@@ -28,7 +28,7 @@
 // (a cell may also be {mean_deg, significant}; an optional
 // recommendation {bending, torsion, target} is printed), 409 while nothing
 // was requested or the job runs: "not available yet".
-// Signs (CONVENTIONS.md): plantarflexion +, eversion +, abduction +; degrees.
+// Signs (docs/conventions.md): plantarflexion +, eversion +, abduction +; degrees.
 
 import { lineChart, sweepHeatmap, differenceLegend } from "./draw.js";
 

@@ -1,4 +1,4 @@
-//! Patient calibration (SCIENCE.md 4, "Calibration from a static trial";
+//! Patient calibration (docs/method.md 4, "Calibration from a static trial";
 //! the thesis' placement frame had a full-marker pose, 5.2 / appendix A.1):
 //! the patient stands still on the plate, about half the body weight on the
 //! plate foot, with every marker of the full set. Each frame's pose comes
@@ -169,7 +169,7 @@ pub struct CalibrateOptions {
     /// The patient's body mass, kg, for the load check.
     pub body_mass_kg: Option<f64>,
     /// Calibrate from a walking trial with the full marker set (the
-    /// thesis' placement frame, SCIENCE.md 4.5) instead of a static one:
+    /// thesis' placement frame, docs/method.md 4.5) instead of a static one:
     /// no stillness or load check; the ten fit frames span the stance, so
     /// the sole is seen over the whole roll-over.
     pub from_walking: bool,

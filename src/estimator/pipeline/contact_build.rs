@@ -1,4 +1,4 @@
-//! Stage 3: the contact model from the trial's own pressure (SCIENCE.md
+//! Stage 3: the contact model from the trial's own pressure (docs/method.md
 //! 4.1-4.5): virtual points from the stance's summed pressure, one
 //! ellipsoid per region or per pad, attached to their bodies at the 50 %
 //! stance pose (from the markers) and placed against the placement frames'
@@ -45,7 +45,7 @@ fn contact_masks(m: &crate::pressure::masks::RegionMasks) -> RegionMasks {
 }
 
 /// The virtual points of the stance's summed pressure in the analysis'
-/// region masks (SCIENCE.md 4.1-4.3).
+/// region masks (docs/method.md 4.1-4.3).
 pub(crate) fn stance_cloud(
     rec: &PressureRecording,
     stance: &TrialStance,

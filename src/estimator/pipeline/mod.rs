@@ -1,4 +1,4 @@
-//! The trial-level pipeline (SCIENCE.md 4 and 5, CONVENTIONS.md "Time"):
+//! The trial-level pipeline (docs/method.md 4 and 5, docs/conventions.md "Time"):
 //! one uploaded trial (pressure, markers, optional GRF, metadata) in, all
 //! 14 coordinates and the joint angles of every marker frame of stance out.
 //!
@@ -16,12 +16,12 @@
 //!    against the markers (the footprint must lie under the foot markers);
 //! 3. [`contact_build`]: the contact model from the trial's own pressure:
 //!    virtual points, one ellipsoid per pad the summed pressure shows (by
-//!    default; [`crate::contact::pads`], our addition where SCIENCE.md 4.4
+//!    default; [`crate::contact::pads`], our addition where docs/method.md 4.4
 //!    fits one per region), attached at the 50 % stance pose and placed
 //!    against that frame's pressure; the pose and the placement are solved
 //!    together by alternation (pose from the tracked markers with the strong
 //!    first-frame prior -> placement -> pose from markers + pressure ->
-//!    placement again; SCIENCE.md 4.5);
+//!    placement again; docs/method.md 4.5);
 //! 4. [`stiffness`]: on ten evenly spaced stance frames: by default the
 //!    ellipsoids are refined against those frames' pressure in Pa
 //!    ([`crate::contact::refine_contact_on_plane`]: centres, semi-axes,
@@ -95,7 +95,7 @@ pub const STIFFNESS_FRAMES: usize = 10;
 /// must stay a valid spring; 5 % keeps it nearly unloaded).
 pub const STIFFNESS_FLOOR_FRACTION: f64 = 0.05;
 /// RMS tracked-marker distance, m, above which a frame is called diverged
-/// (our choice: ten times the largest skin-marker artefact of SCIENCE.md 8).
+/// (our choice: ten times the largest skin-marker artefact of docs/method.md 8).
 pub const DIVERGED_MARKER_RMS_M: f64 = 0.05;
 /// Largest horizontal distance, m, between the footprint's centroid (lab,
 /// through the plate pose) and the centroid of the tracked foot markers at

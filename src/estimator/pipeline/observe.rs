@@ -1,5 +1,5 @@
 //! Stage 2: the markers, pressure and GRF put on the marker frames of
-//! stance (SCIENCE.md 2 "Time", CONVENTIONS.md "Time"): pressure frame k is
+//! stance (docs/method.md 2 "Time", docs/conventions.md "Time"): pressure frame k is
 //! at `pressure_start_s + t_k` on the marker clock; pressure and GRF are
 //! interpolated linearly onto the marker frames.
 

@@ -78,12 +78,12 @@ pub const DEFAULT_SOLE_PLANE_SD_M: f64 = 0.003;
 /// Options of the contact model built from a trial's pressure.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ContactBuildOptions {
-    /// The virtual points (SCIENCE.md 4.1-4.2).
+    /// The virtual points (docs/method.md 4.1-4.2).
     pub virtual_points: VirtualPointOptions,
-    /// The quadric fits (SCIENCE.md 4.4).
+    /// The quadric fits (docs/method.md 4.4).
     pub fit: FitOptions,
     /// Stance fractions (0 = first, 1 = last estimated frame) of the frames
-    /// the placement matches at once (SCIENCE.md 4.5 and appendix A.1:
+    /// the placement matches at once (docs/method.md 4.5 and appendix A.1:
     /// one frame, 50 %).
     pub placement_fractions: Vec<f64>,
     /// Rounds of [`crate::contact::refine_contact`] (centres, semi-axes and
@@ -115,7 +115,7 @@ pub struct ContactBuildOptions {
     /// deg. (With the fixed s_M it was worse: mean |diff| 4.0 vs 3.4 deg.)
     pub refine_marker_poses: bool,
     /// After a refinement, fit each region's stiffness to the vertical
-    /// force (SCIENCE.md 4.6 as is). When false, the refined stiffnesses'
+    /// force (docs/method.md 4.6 as is). When false, the refined stiffnesses'
     /// split between regions (from the pressure in Pa, which sees each
     /// region) is kept and only their common scale is fitted to the force
     /// (least squares, one factor): the force alone cannot split itself
@@ -123,7 +123,7 @@ pub struct ContactBuildOptions {
     pub stiffness_from_force_after_refine: bool,
     /// Several ellipsoids per region where the summed pressure shows
     /// several pads ([`crate::contact::pads`]); None = one per region
-    /// (SCIENCE.md 4.4). Default: the pads of [`crate::contact::PadOptions`]
+    /// (docs/method.md 4.4). Default: the pads of [`crate::contact::PadOptions`]
     /// (measured before the walking-range prior and the two starts, on 40
     /// trials, PiGe: goal met on 8 and 7 of 8 coordinates, mean per-trial
     /// RMS 4.0 / 4.0 deg; with one ellipsoid per region 3 and 5 of 8,

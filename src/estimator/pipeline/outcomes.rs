@@ -1,4 +1,4 @@
-//! Stage 6: the joint angles of SCIENCE.md 7 per frame, the stance
+//! Stage 6: the joint angles of docs/method.md 7 per frame, the stance
 //! outcomes ([`crate::outcomes`]) and the result of the trial.
 
 use super::stiffness::FittedSole;

@@ -1,5 +1,5 @@
 //! Stage 4: the sole's shape refined and its stiffnesses fitted on ten
-//! evenly spaced stance frames (SCIENCE.md 4.6, appendix A.2-A.6; the
+//! evenly spaced stance frames (docs/method.md 4.6, appendix A.2-A.6; the
 //! refinement against the pressure in Pa and the standing-sole prior are
 //! ours, [`super::ContactBuildOptions`]), and the marker scale s_M of the
 //! stance chosen ([`super::MarkerScale`]).
@@ -248,7 +248,7 @@ pub(crate) fn scale_stiffnesses_to_force(
     crate::contact::stiffness::force_rms(contact, &ctx.plate, sframes, ground_m).unwrap_or(f64::NAN)
 }
 
-/// Each region's stiffness fitted to the force (SCIENCE.md 4.6). Returns
+/// Each region's stiffness fitted to the force (docs/method.md 4.6). Returns
 /// which were fitted and the RMS force error, N.
 fn fit_each_stiffness(
     ctx: &mut TrialContext,

@@ -80,7 +80,7 @@ MARKERS = ["LM", "CCrD", "CCaD", "Cu", "Na", "CM", "BMTII", "CMTII", "CMTI", "CM
            "LDFI", "DFI", "EPILB", "CrDOB", "CaVOB", "CaDOB"]
 G = 9.80665
 
-# Plate (CONVENTIONS.md "Plate", default pose): 64 x 64 cells, rows along
+# Plate (docs/conventions.md "Plate", default pose): 64 x 64 cells, rows along
 # lab x with pitch 7.62 mm, columns along lab z with pitch 5.08 mm, cell
 # (0, 0)'s outer corner at the lab origin, surface at y = 0.
 ROWS, COLS = 64, 64
@@ -291,7 +291,7 @@ def landmarks(fm):
     """Foot landmarks at the model's neutral pose (lab, m), from the model's
     bone-fixed marker positions: where the heel, the metatarsal heads and
     the hallux are. The plantar surface of the neutral model is at y = 0
-    (the lab frame's standing pose, CONVENTIONS.md)."""
+    (the lab frame's standing pose, docs/conventions.md)."""
     mk = {}
     for name in MARKERS:
         R, p = fm.neutral[fm.marker_body[name]]
@@ -1101,7 +1101,7 @@ PLATE_WIDTH = COLS * COL_PITCH
 
 
 def mirror_osim(src, dst):
-    """The left foot's model from the right one's .osim, as CONVENTIONS.md
+    """The left foot's model from the right one's .osim, as docs/conventions.md
     "Left feet" describes it: the lab mirror z -> -z; rotation axes a become
     -M a (M = diag(1, 1, -1)) so every coordinate keeps its anatomical
     meaning; translation axes become M t except the ground joint's (lab

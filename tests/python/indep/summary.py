@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Load figures of generated trials: peak plate force / body weight, and the
 load each region of the sole carries (mean and peak, in body weights) in
-each stance phase of SCIENCE.md section 7 (P1 0-16 %, P2 17-42 %, P3
+each stance phase of docs/method.md section 7 (P1 0-16 %, P2 17-42 %, P3
 43-66 %, P4 67-100 %), from each trial's generator_series.npz (the clean
 force of the generator's own sole, before sensor noise).
 

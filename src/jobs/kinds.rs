@@ -227,8 +227,7 @@ pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
                 .get_trial(&job.clinic_id, trial_id)
                 .await?
                 .ok_or_else(|| JobError::fatal("trial.gone", "The trial was deleted.", "trial not found"))?;
-            let metadata: TrialMetadata = serde_json::from_str(&trial.metadata)
-                .map_err(|_| JobError::fatal("trial.metadata", "The trial's stored metadata is unreadable.", "metadata json"))?;
+            let metadata = stored_metadata(&trial.metadata)?;
             let files = db.trial_files(&job.clinic_id, trial_id).await?;
             Ok(match job.kind.as_str() {
                 "ingest" => JobInput::Ingest { metadata, files },
@@ -254,8 +253,7 @@ pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
                 .get_trial(&job.clinic_id, trial_id)
                 .await?
                 .ok_or_else(|| JobError::fatal("trial.gone", "The trial was deleted.", "trial not found"))?;
-            let metadata: TrialMetadata = serde_json::from_str(&trial.metadata)
-                .map_err(|_| JobError::fatal("trial.metadata", "The trial's stored metadata is unreadable.", "metadata json"))?;
+            let metadata = stored_metadata(&trial.metadata)?;
             let kinematics = db.trial_result(&job.clinic_id, trial_id, "kinematics").await?.ok_or_else(|| {
                 JobError::fatal("predict.no_kinematics", "The trial has no estimated kinematics to predict from.", "no kinematics result")
             })?;
@@ -277,8 +275,7 @@ pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
                 if !has_full_contact(&text) {
                     continue;
                 }
-                let metadata: TrialMetadata = serde_json::from_str(&t.metadata)
-                    .map_err(|_| JobError::fatal("trial.metadata", "A trial's stored metadata is unreadable.", "metadata json"))?;
+                let metadata = stored_metadata(&t.metadata)?;
                 trials.push((t.id, metadata, text));
             }
             if trials.is_empty() {
@@ -294,6 +291,13 @@ pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
         "diagnostic" => Ok(JobInput::Diagnostic { params: job.params.clone(), attempt: job.attempt }),
         other => Err(JobError::fatal("job.unknown_kind", "This job kind is not known to this worker.", format!("kind {other}"))),
     }
+}
+
+/// A trial's metadata as the upload stored it (validated then, so a
+/// failure here is a damaged row: fatal, not retried).
+fn stored_metadata(text: &str) -> Result<TrialMetadata, JobError> {
+    serde_json::from_str(text)
+        .map_err(|_| JobError::fatal("trial.metadata", "A trial's stored metadata is unreadable.", "metadata json"))
 }
 
 /// The trials of an insole study (module docs): the clinic's (or the
@@ -315,8 +319,7 @@ async fn load_study(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
             continue;
         }
         let Some(trial) = db.get_trial(&job.clinic_id, &r.trial_id).await? else { continue };
-        let metadata: TrialMetadata = serde_json::from_str(&trial.metadata)
-            .map_err(|_| JobError::fatal("trial.metadata", "A trial's stored metadata is unreadable.", "metadata json"))?;
+        let metadata = stored_metadata(&trial.metadata)?;
         let done = done.get(&r.trial_id).cloned();
         trials.push(StudyTrialInput { id: r.trial_id, patient_id: r.patient_id, metadata, kinematics: r.content, done });
     }

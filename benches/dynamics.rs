@@ -6,6 +6,9 @@
 //! `PODOKIN_OSIM_CASE_DIR=DIR` keeps its case in DIR);
 //! `PODOKIN_BENCH_TRIAL=DIR` sweeps an estimated trial
 //! (`podokin estimate --out DIR`) instead.
+//! `PODOKIN_BENCH_SUBJECTS=N` is issue 17 item 4's benchmark instead
+//! ([`estimated_sweeps`]): the sweep of an estimated trial on N generated
+//! subjects, its median, the tolerance check and OpenSim's stance time.
 
 use podokin::dynamics::LigamentParameters;
 use podokin::insoles::{
@@ -18,6 +21,10 @@ use std::time::Instant;
 mod opensim_stance;
 
 fn main() {
+    if let Ok(n) = std::env::var("PODOKIN_BENCH_SUBJECTS") {
+        estimated_sweeps(n.parse().expect("PODOKIN_BENCH_SUBJECTS=N"));
+        return;
+    }
     // PODOKIN_BENCH_TRIAL=DIR: the thesis-69 sweep of an estimated trial
     // (`podokin estimate --out DIR`) instead of the synthetic stance.
     if let Ok(dir) = std::env::var("PODOKIN_BENCH_TRIAL") {
@@ -321,4 +328,132 @@ fn opensim_comparison(
     if keep.is_none() {
         let _ = std::fs::remove_dir_all(&dir);
     }
+}
+
+/// Issue 17 item 4's benchmark. For `subjects` generated subjects (`podokin
+/// synth` seeds 7001, 7002, ...: seeds no doc or default used), one walking
+/// trial each is written to files and read back as a clinic's upload would
+/// be, estimated with PiGe (8 markers + pressure + GRF, uncalibrated), and
+/// its thesis-69 sweep (70 simulations, passive) timed on this machine's
+/// cores. Each sweep is run again at 30x tighter integrator tolerances
+/// (rtol, atol and the speeds' atol all / 30): the largest change of any
+/// insole's difference from barefoot (joint x plane x phase) must stay
+/// within 0.05 deg for the default tolerances to count. The first subject's
+/// trial also gets one barefoot stance simulation timed beside OpenSim
+/// 4.6's ([`opensim_comparison`]). Goal: median sweep <= 10 s on 2 cores.
+fn estimated_sweeps(subjects: usize) {
+    use podokin::estimator::{estimate_trial, EstimateOptions, MarkerSet, TrialInput};
+    let threads = default_threads();
+    let insoles = thesis_69();
+    let mut sweep_times = Vec::new();
+    for k in 0..subjects {
+        let seed = 7001 + k as u64;
+        let dir = std::env::temp_dir().join(format!("podokin-bench-subject-{}-{seed}", std::process::id()));
+        let opts = podokin::synth::SynthOptions::from_seed(seed, None, None);
+        podokin::synth::write_trial(&dir, &opts).expect("synth trial");
+        let read = |f: &str| std::fs::read(dir.join(f)).expect(f);
+        let meta = podokin::trial::parse_metadata(&read("metadata.json")).expect("metadata.json");
+        let pressure = podokin::formats::read_pressure(&read("pressure.apd"), None).expect("pressure.apd").recording;
+        let markers = podokin::formats::read_markers(&read("markers.trc"), None).expect("markers.trc").trajectories;
+        let forces = podokin::formats::read_forces(&read("grf.mot"), None).expect("grf.mot").forces;
+        let _ = std::fs::remove_dir_all(&dir);
+        let input = TrialInput { pressure: &pressure, markers: &markers, forces: Some(&forces), meta: &meta };
+        let estimate = EstimateOptions { marker_set: Some(MarkerSet::Pige), ..EstimateOptions::default() };
+        let t = Instant::now();
+        let kin = match estimate_trial(&input, &estimate, &mut |_| true) {
+            Ok(kin) => kin,
+            Err(e) => {
+                println!("seed {seed}: estimate failed: {e}");
+                continue;
+            }
+        };
+        let estimate_s = t.elapsed().as_secs_f64();
+        let model = podokin::model::builtin_for_side(kin.side);
+        let trial = podokin::insoles::StanceTrial::from_kinematics(&kin, model.clone()).expect("stance");
+        let mut pred = Prediction::new(&trial, LigamentParameters::default()).expect("reference torques");
+        if k == 0 {
+            let t = Instant::now();
+            let stance = pred.simulate(None, ControllerMode::Passive).ok().map(|r| (t.elapsed().as_secs_f64(), r.q));
+            opensim_comparison(&model, &pred, stance.as_ref());
+        }
+        let t = Instant::now();
+        let sweep = match run_sweep(&pred, &insoles, ControllerMode::Passive, threads) {
+            Ok(s) => s,
+            Err(e) => {
+                println!("seed {seed}: sweep failed after {:?}: {e}", t.elapsed());
+                continue;
+            }
+        };
+        let sweep_s = t.elapsed().as_secs_f64();
+        let settings = pred.settings.clone();
+        pred.settings.rtol = settings.rtol / 30.0;
+        pred.settings.atol = settings.atol / 30.0;
+        pred.settings.atol_speeds = Some(settings.atol_speeds.unwrap_or(settings.atol) / 30.0);
+        let t = Instant::now();
+        let worst = match run_sweep(&pred, &insoles, ControllerMode::Passive, threads) {
+            Ok(tight) => format!(
+                "{:.1e} deg (barefoot curves themselves: {:.1e} deg)",
+                largest_difference_change(&sweep, &tight),
+                largest_curve_change(&sweep.barefoot, &tight.barefoot)
+            ),
+            Err(e) => format!("not measured (tight sweep failed: {e})"),
+        };
+        println!(
+            "seed {seed} ({:?}, {:?} foot, {} frames): estimate {estimate_s:.2} s, sweep of {} simulations {sweep_s:.1} s on {threads} threads; \
+             at 30x tighter tolerances {:.1} s, largest change of a difference {worst} (goal <= 0.05 deg)",
+            kin.side,
+            opts.subject.foot,
+            trial.q.len(),
+            insoles.len() + 1,
+            t.elapsed().as_secs_f64()
+        );
+        sweep_times.push(sweep_s);
+    }
+    sweep_times.sort_by(f64::total_cmp);
+    match sweep_times.len() {
+        0 => println!("no sweep finished"),
+        n => println!(
+            "sweep of an estimated trial over {n} of {subjects} subjects: median {:.1} s (min {:.1}, max {:.1}); goal <= 10 s on 2 cores",
+            if n % 2 == 1 { sweep_times[n / 2] } else { 0.5 * (sweep_times[n / 2 - 1] + sweep_times[n / 2]) },
+            sweep_times[0],
+            sweep_times[n - 1]
+        ),
+    }
+}
+
+/// Largest |a - b| over every insole x joint x plane x phase difference of
+/// two sweeps of the same insoles, deg.
+fn largest_difference_change(a: &podokin::insoles::SweepResult, b: &podokin::insoles::SweepResult) -> f64 {
+    let mut worst = 0.0f64;
+    for (oa, ob) in a.insoles.iter().zip(&b.insoles) {
+        for (_, jn) in JOINTS {
+            for (_, pn) in PLANES {
+                for p in ["P1", "P2", "P3", "P4"] {
+                    let x = oa.differences[jn][pn][p].as_f64().unwrap_or(f64::NAN);
+                    let y = ob.differences[jn][pn][p].as_f64().unwrap_or(f64::NAN);
+                    // a missing difference is no agreement
+                    let d = (x - y).abs();
+                    worst = if d.is_nan() { f64::INFINITY } else { worst.max(d) };
+                }
+            }
+        }
+    }
+    worst
+}
+
+/// Largest |a - b| over two sets of curves `{JOINT: {PLANE: [..]}}`, deg.
+fn largest_curve_change(a: &serde_json::Value, b: &serde_json::Value) -> f64 {
+    let mut worst = 0.0f64;
+    for (_, jn) in JOINTS {
+        for (_, pn) in PLANES {
+            let (Some(x), Some(y)) = (a[jn][pn].as_array(), b[jn][pn].as_array()) else {
+                return f64::INFINITY;
+            };
+            for (u, v) in x.iter().zip(y) {
+                let d = (u.as_f64().unwrap_or(f64::NAN) - v.as_f64().unwrap_or(f64::NAN)).abs();
+                worst = if d.is_nan() { f64::INFINITY } else { worst.max(d) };
+            }
+        }
+    }
+    worst
 }

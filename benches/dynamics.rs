@@ -409,14 +409,13 @@ fn estimated_sweeps(subjects: usize) {
         );
         sweep_times.push(sweep_s);
     }
-    sweep_times.sort_by(f64::total_cmp);
-    match sweep_times.len() {
-        0 => println!("no sweep finished"),
-        n => println!(
-            "sweep of an estimated trial over {n} of {subjects} subjects: median {:.1} s (min {:.1}, max {:.1}); goal <= 10 s on 2 cores",
-            if n % 2 == 1 { sweep_times[n / 2] } else { 0.5 * (sweep_times[n / 2 - 1] + sweep_times[n / 2]) },
+    match podokin::stats::median(&mut sweep_times) {
+        None => println!("no sweep finished"),
+        Some(median) => println!(
+            "sweep of an estimated trial over {} of {subjects} subjects: median {median:.1} s (min {:.1}, max {:.1}); goal <= 10 s on 2 cores",
+            sweep_times.len(),
             sweep_times[0],
-            sweep_times[n - 1]
+            sweep_times[sweep_times.len() - 1]
         ),
     }
 }
@@ -428,12 +427,8 @@ fn largest_difference_change(a: &podokin::insoles::SweepResult, b: &podokin::ins
     for (oa, ob) in a.insoles.iter().zip(&b.insoles) {
         for (_, jn) in JOINTS {
             for (_, pn) in PLANES {
-                for p in ["P1", "P2", "P3", "P4"] {
-                    let x = oa.differences[jn][pn][p].as_f64().unwrap_or(f64::NAN);
-                    let y = ob.differences[jn][pn][p].as_f64().unwrap_or(f64::NAN);
-                    // a missing difference is no agreement
-                    let d = (x - y).abs();
-                    worst = if d.is_nan() { f64::INFINITY } else { worst.max(d) };
+                for (p, _, _) in podokin::outcomes::PHASES {
+                    worst = worse(worst, &oa.differences[jn][pn][p], &ob.differences[jn][pn][p]);
                 }
             }
         }
@@ -450,10 +445,18 @@ fn largest_curve_change(a: &serde_json::Value, b: &serde_json::Value) -> f64 {
                 return f64::INFINITY;
             };
             for (u, v) in x.iter().zip(y) {
-                let d = (u.as_f64().unwrap_or(f64::NAN) - v.as_f64().unwrap_or(f64::NAN)).abs();
-                worst = if d.is_nan() { f64::INFINITY } else { worst.max(d) };
+                worst = worse(worst, u, v);
             }
         }
     }
     worst
+}
+
+/// `worst` or |u - v| if larger; a missing or non-numeric value is no
+/// agreement (infinite).
+fn worse(worst: f64, u: &serde_json::Value, v: &serde_json::Value) -> f64 {
+    match (u.as_f64(), v.as_f64()) {
+        (Some(x), Some(y)) if (x - y).is_finite() => worst.max((x - y).abs()),
+        _ => f64::INFINITY,
+    }
 }

@@ -267,13 +267,10 @@ pub struct FamilyReport {
 }
 
 fn median_max(mut v: Vec<f64>) -> (f64, f64) {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        return (f64::NAN, f64::NAN);
+    match crate::stats::median(&mut v) {
+        Some(med) => (med, v[v.len() - 1]),
+        None => (f64::NAN, f64::NAN),
     }
-    let med = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
-    (med, v[n - 1])
 }
 
 fn subject_dirs(dir: &Path, only: Option<&str>) -> Result<Vec<PathBuf>, String> {

@@ -57,6 +57,18 @@ pub fn run_cli(
     Ok(fit_formula(&data, formula, method)?.to_json())
 }
 
+/// The median of `v` (sorted in place; the mean of the two middle values
+/// for an even count), None when `v` is empty.
+pub fn median(v: &mut [f64]) -> Option<f64> {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(v[n / 2]),
+        _ => Some(0.5 * (v[n / 2 - 1] + v[n / 2])),
+    }
+}
+
 /// Mean and sample standard deviation (n - 1 denominator; 0 for fewer
 /// than two values, mean 0 for none): `[mean, sd]`.
 pub fn mean_sd(v: &[f64]) -> [f64; 2] {
@@ -64,4 +76,24 @@ pub fn mean_sd(v: &[f64]) -> [f64; 2] {
     let mean = v.iter().sum::<f64>() / n;
     let sd = if v.len() < 2 { 0.0 } else { (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() };
     [mean, sd]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{mean_sd, median};
+
+    #[test]
+    fn median_of_odd_even_and_empty_lists() {
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), Some(2.5));
+        assert_eq!(median(&mut []), None);
+    }
+
+    #[test]
+    fn mean_and_sample_sd_by_hand() {
+        // 2, 4, 4, 4, 5, 5, 7, 9: mean 5, sum of squares 32, sd sqrt(32 / 7)
+        let [m, s] = mean_sd(&[2.0, 4.0, 4.0, 4.0, 5.0, 5.0, 7.0, 9.0]);
+        assert_eq!(m, 5.0);
+        assert!((s - (32.0f64 / 7.0).sqrt()).abs() < 1e-15);
+    }
 }

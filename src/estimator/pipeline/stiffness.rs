@@ -44,16 +44,7 @@ pub(crate) struct FittedSole {
 /// The median of the finite positive values, None if there are none.
 fn median(mut v: Vec<f64>) -> Option<f64> {
     v.retain(|x| x.is_finite() && *x > 0.0);
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
+    crate::stats::median(&mut v)
 }
 
 /// Turns each ellipsoid's axes onto its body's axes (forward, up, lateral

@@ -13,6 +13,9 @@
 //! is printed to every digit so two builds can be checked for the same
 //! results as well as compared for speed. `scripts/interleave-bench.sh`
 //! runs two builds of this benchmark alternately and prints the medians.
+//! With `PODOKIN_BENCH_RESULTS=FILE` it also writes the simulated stance,
+//! a three-insole sweep's curves and differences and the LMM fit to FILE
+//! (JSON), for comparing two builds' results number by number.
 //! `cargo bench --no-default-features --bench linalg`.
 
 use podokin::dynamics::LigamentParameters;
@@ -20,9 +23,14 @@ use podokin::insoles::{synthetic_trial, ControllerMode, Prediction, SyntheticTri
 use std::time::Instant;
 
 fn main() {
+    let results = std::env::var("PODOKIN_BENCH_RESULTS").ok();
     estimator_stance();
-    stance_simulation();
-    lmm_fit();
+    let stance = stance_simulation(results.is_some());
+    let fit = lmm_fit();
+    if let Some(path) = results {
+        let json = serde_json::json!({"stance": stance, "lmm": fit});
+        std::fs::write(&path, json.to_string()).expect("PODOKIN_BENCH_RESULTS");
+    }
 }
 
 /// The estimator on one synthetic stance; fingerprint: its largest
@@ -36,8 +44,9 @@ fn estimator_stance() {
 }
 
 /// One barefoot passive stance; fingerprint: the sum of the simulated
-/// coordinates over all frames and the accepted steps.
-fn stance_simulation() {
+/// coordinates over all frames and the accepted steps. With `sweep`, also
+/// a sweep of three insoles (for the results file).
+fn stance_simulation(sweep: bool) -> serde_json::Value {
     let model = podokin::model::builtin();
     let trial = synthetic_trial(&model, &SyntheticTrialOptions::default()).expect("synthetic trial");
     let pred = Prediction::new(&trial, LigamentParameters::default()).expect("reference torques");
@@ -49,12 +58,20 @@ fn stance_simulation() {
         "figure stance_simulation {seconds:.6} q_sum={sum:e} stats={:?}",
         res.stats
     );
+    let mut out = serde_json::json!({"q": res.q});
+    if sweep {
+        let insoles = podokin::insoles::parse_insoles("20:2,90:2,20:14").expect("insole list");
+        let sweep = podokin::insoles::run_sweep(&pred, &insoles, ControllerMode::Passive, 1).expect("sweep");
+        out["barefoot"] = sweep.barefoot.clone();
+        out["differences"] = serde_json::json!(sweep.insoles.iter().map(|o| o.differences.clone()).collect::<Vec<_>>());
+    }
+    out
 }
 
 const FORMULA: &str = "y ~ 1 + Condition + Side + (1 | Subject)";
 
 /// One REML fit (median of 31); fingerprint: the log-likelihood and the fixed effects.
-fn lmm_fit() {
+fn lmm_fit() -> serde_json::Value {
     let data = podokin::stats::bench::thesis_design_data(400, 7_400).expect("design data");
     // One fit takes milliseconds: the median of 31 is the figure.
     let mut times = Vec::with_capacity(31);
@@ -74,4 +91,9 @@ fn lmm_fit() {
         fit.log_likelihood,
         beta.join(",")
     );
+    serde_json::json!({
+        "log_likelihood": fit.log_likelihood,
+        "estimates": fit.fixed.iter().map(|f| f.estimate).collect::<Vec<_>>(),
+        "se": fit.fixed.iter().map(|f| f.se).collect::<Vec<_>>(),
+    })
 }

@@ -14,6 +14,7 @@
 //! - [`outcomes`]: stance phases P1-P4, 101-point curves, phase means, insole - barefoot differences (docs/method.md 7).
 //! - [`recommend`]: the insole recommendation: a stiffness meeting a target on the predicted effects (issue 7).
 //! - [`stats`]: the linear mixed model (docs/method.md 7).
+//! - [`linalg`]: the dense factorisations (Cholesky, LU) every module above solves with, on faer.
 //! - [`synth`]: synthetic trials with known truth (markers, pressure, motion) for accuracy tests.
 //! - [`trial`]: the upload metadata schema, plate pose and marker sets (docs/conventions.md).
 //! - [`analysis`]: per-trial glue: parse summaries, marker checks, the pressure analysis with the trial's options.
@@ -27,6 +28,7 @@ pub mod dynamics;
 pub mod estimator;
 pub mod formats;
 pub mod insoles;
+pub mod linalg;
 pub mod model;
 pub mod moments;
 pub mod outcomes;

@@ -264,8 +264,9 @@ proptest! {
                 prop_assert!((a - b).abs() <= 1e-13 * (1.0 + a.abs()));
             }
         }
-        let mut l = m.clone();
-        prop_assert!(podokin::dynamics::cholesky_in_place(&mut l, n).is_ok());
+        let mut chol = podokin::linalg::Cholesky::new(n);
+        chol.matrix_mut(n).copy_from_slice(&m);
+        prop_assert!(chol.factor().is_ok());
         // Kinetic energy from body velocities equals 1/2 qdot^T M qdot.
         let mut ke = 0.0;
         for i in 0..n { for j in 0..n { ke += 0.5 * qd[i] * m[i * n + j] * qd[j]; } }

@@ -50,7 +50,7 @@ pub use forces::{
     P2_STIFFNESS_N_PER_M, TOE_STRAIN, YIELD_STRAIN,
 };
 pub use rigid::{
-    cholesky_in_place, cholesky_solve, gravity_in_world, DynamicsWorkspace, STANDARD_GRAVITY,
+    gravity_in_world, DynamicsWorkspace, STANDARD_GRAVITY,
 };
 
 /// Errors of the dynamics code.

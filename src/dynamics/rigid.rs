@@ -26,6 +26,7 @@
 //! `M(q) qddot + b(q, qdot) = tau`, `b` = Coriolis, centrifugal and gravity.
 
 use super::DynamicsError;
+use crate::linalg::{Cholesky, FactorError};
 use crate::model::{AxisKind, BodyId, Model};
 use nalgebra::{
     Isometry3, Matrix3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6,
@@ -97,7 +98,8 @@ pub struct DynamicsWorkspace {
     acceleration: Vec<Vector6<f64>>,
     force: Vec<Vector6<f64>>,
     mass_matrix: Vec<f64>,
-    cholesky: Vec<f64>,
+    /// The mass matrix' (or its free block's) factorisation (crate::linalg).
+    cholesky: Cholesky,
     rhs: Vec<f64>,
     bias: Vec<f64>,
     gravity: Vector3<f64>,
@@ -140,7 +142,7 @@ impl DynamicsWorkspace {
             acceleration: vec![Vector6::zeros(); nb],
             force: vec![Vector6::zeros(); nb],
             mass_matrix: vec![0.0; n * n],
-            cholesky: vec![0.0; n * n],
+            cholesky: Cholesky::new(n),
             rhs: vec![0.0; n],
             bias: vec![0.0; n],
             gravity: gravity_in_world(),
@@ -408,9 +410,10 @@ impl DynamicsWorkspace {
         for i in 0..n {
             self.rhs[i] = tau[i] - self.bias[i];
         }
-        self.cholesky.copy_from_slice(&self.mass_matrix);
-        cholesky_in_place(&mut self.cholesky, n)?;
-        cholesky_solve(&self.cholesky, n, &mut self.rhs);
+        // M is symmetric: its row-major array is the column-major one.
+        self.cholesky.matrix_mut(n).copy_from_slice(&self.mass_matrix);
+        self.cholesky.factor().map_err(mass_matrix_error)?;
+        self.cholesky.solve_in_place(&mut self.rhs);
         qddot.copy_from_slice(&self.rhs);
         Ok(())
     }
@@ -433,36 +436,30 @@ impl DynamicsWorkspace {
         self.bias_forces();
         self.mass_matrix();
         let n = self.n;
-        // Free index list packed into the front of `rhs` scratch via a second pass.
-        let mut nf = 0;
+        // The free block M_ff (symmetric, so row- and column-major alike)
+        // and its right-hand side, packed into the front of `rhs`.
+        let nf = prescribed.iter().filter(|p| !**p).count();
+        let m_ff = self.cholesky.matrix_mut(nf);
+        let mut rf = 0;
         for i in 0..n {
             if prescribed[i] {
                 continue;
             }
             let mut r = tau[i] - self.bias[i];
+            let mut cf = 0;
             for j in 0..n {
                 if prescribed[j] {
                     r -= self.mass_matrix[i * n + j] * qddot[j];
-                }
-            }
-            self.rhs[nf] = r;
-            let mut cf = 0;
-            for j in 0..n {
-                if !prescribed[j] {
-                    self.cholesky[nf * n + cf] = self.mass_matrix[i * n + j];
+                } else {
+                    m_ff[rf * nf + cf] = self.mass_matrix[i * n + j];
                     cf += 1;
                 }
             }
-            nf += 1;
+            self.rhs[rf] = r;
+            rf += 1;
         }
-        // Repack the nf x nf block contiguously (row stride n -> nf).
-        for r in 0..nf {
-            for c in 0..nf {
-                self.cholesky[r * nf + c] = self.cholesky[r * n + c];
-            }
-        }
-        cholesky_in_place(&mut self.cholesky[..nf * nf], nf)?;
-        cholesky_solve(&self.cholesky[..nf * nf], nf, &mut self.rhs[..nf]);
+        self.cholesky.factor().map_err(mass_matrix_error)?;
+        self.cholesky.solve_in_place(&mut self.rhs[..nf]);
         let mut k = 0;
         for i in 0..n {
             if !prescribed[i] {
@@ -558,44 +555,13 @@ impl DynamicsWorkspace {
     }
 }
 
-/// In-place Cholesky `M = L L^T` of a row-major symmetric n x n matrix (lower
-/// triangle of `a` becomes L). Fails if a pivot is not positive.
-pub fn cholesky_in_place(a: &mut [f64], n: usize) -> Result<(), DynamicsError> {
-    for j in 0..n {
-        let mut d = a[j * n + j];
-        for k in 0..j {
-            d -= a[j * n + k] * a[j * n + k];
+/// The dynamics' error for a mass matrix (or free block) the Cholesky
+/// factorisation refuses; `coordinate` is the pivot's index in the matrix
+/// factorised.
+fn mass_matrix_error(e: FactorError) -> DynamicsError {
+    match e {
+        FactorError::NotPositiveDefinite { pivot } | FactorError::Singular { pivot } => {
+            DynamicsError::MassMatrixNotPositive { coordinate: pivot }
         }
-        if !(d > 0.0) || !d.is_finite() {
-            return Err(DynamicsError::MassMatrixNotPositive { coordinate: j });
-        }
-        let d = d.sqrt();
-        a[j * n + j] = d;
-        for i in j + 1..n {
-            let mut s = a[i * n + j];
-            for k in 0..j {
-                s -= a[i * n + k] * a[j * n + k];
-            }
-            a[i * n + j] = s / d;
-        }
-    }
-    Ok(())
-}
-
-/// Solves `L L^T x = b` in place given the factor of [`cholesky_in_place`].
-pub fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[i * n + k] * b[k];
-        }
-        b[i] = s / l[i * n + i];
-    }
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in i + 1..n {
-            s -= l[k * n + i] * b[k];
-        }
-        b[i] = s / l[i * n + i];
     }
 }

@@ -47,6 +47,7 @@
 
 use super::integrate::IntegratorStats;
 use super::DynamicsError;
+use crate::linalg::Lu;
 
 /// `gamma = 1 + 1/sqrt(2)` of ROS2 (Verwer et al. 1999): L-stable.
 pub const ROS2_GAMMA: f64 = 1.0 + std::f64::consts::FRAC_1_SQRT_2;
@@ -102,9 +103,8 @@ pub struct Rosenbrock {
     jacobian: Vec<f64>,
     /// df/dt at the Jacobian's point.
     f_t: Vec<f64>,
-    /// LU factors of W, row-major, with the row permutation.
-    lu: Vec<f64>,
-    pivots: Vec<usize>,
+    /// The LU factorisation of W (crate::linalg).
+    lu: Lu,
     f0: Vec<f64>,
     f1: Vec<f64>,
     k1: Vec<f64>,
@@ -125,8 +125,7 @@ impl Rosenbrock {
             n,
             jacobian: vec![0.0; n * n],
             f_t: vec![0.0; n],
-            lu: vec![0.0; n * n],
-            pivots: vec![0; n],
+            lu: Lu::new(n),
             f0: vec![0.0; n],
             f1: vec![0.0; n],
             k1: vec![0.0; n],
@@ -217,7 +216,7 @@ impl Rosenbrock {
                 for i in 0..n {
                     self.k1[i] = self.f0[i] + ROS2_GAMMA * h_try * self.f_t[i];
                 }
-                lu_solve(&self.lu, &self.pivots, n, &mut self.k1);
+                self.lu.solve_in_place(&mut self.k1);
                 for i in 0..n {
                     self.y_stage[i] = y[i] + h_try * self.k1[i];
                 }
@@ -228,7 +227,7 @@ impl Rosenbrock {
                         self.k2[i] =
                             self.f1[i] - 2.0 * self.k1[i] - ROS2_GAMMA * h_try * self.f_t[i];
                     }
-                    lu_solve(&self.lu, &self.pivots, n, &mut self.k2);
+                    self.lu.solve_in_place(&mut self.k2);
                 }
             }
             let mut err = f64::INFINITY;
@@ -238,7 +237,7 @@ impl Rosenbrock {
                     // y_new - y_low, filtered by W^-1 (below) into f1 as scratch.
                     self.f1[i] = 0.5 * h_try * (self.k1[i] + self.k2[i]);
                 }
-                lu_solve(&self.lu, &self.pivots, n, &mut self.f1);
+                self.lu.solve_in_place(&mut self.f1);
                 let mut acc = 0.0;
                 for i in 0..n {
                     let atol = match s.atol_speeds {
@@ -355,13 +354,15 @@ impl Rosenbrock {
     /// LU of `W = I - gamma h J`; false when singular.
     fn factor_w(&mut self, h: f64) -> bool {
         let n = self.n;
+        // the factorisation takes column-major storage: (i, j) at i + n j
+        let w = self.lu.matrix_mut(n);
         for i in 0..n {
             for j in 0..n {
                 let id = if i == j { 1.0 } else { 0.0 };
-                self.lu[i * n + j] = id - ROS2_GAMMA * h * self.jacobian[i * n + j];
+                w[i + n * j] = id - ROS2_GAMMA * h * self.jacobian[i * n + j];
             }
         }
-        lu_in_place(&mut self.lu, &mut self.pivots, n)
+        self.lu.factor().is_ok()
     }
 }
 
@@ -385,96 +386,10 @@ where
     }
 }
 
-/// In-place LU with partial pivoting of the row-major `n x n` matrix `a`
-/// (`P A = L U`, unit-diagonal L below, U on and above the diagonal);
-/// false when a pivot is zero or not finite.
-pub fn lu_in_place(a: &mut [f64], pivots: &mut [usize], n: usize) -> bool {
-    for k in 0..n {
-        let mut p = k;
-        let mut best = a[k * n + k].abs();
-        for i in k + 1..n {
-            let v = a[i * n + k].abs();
-            if v > best {
-                best = v;
-                p = i;
-            }
-        }
-        if !(best > 0.0 && best.is_finite()) {
-            return false;
-        }
-        pivots[k] = p;
-        if p != k {
-            for j in 0..n {
-                a.swap(k * n + j, p * n + j);
-            }
-        }
-        let pivot = a[k * n + k];
-        for i in k + 1..n {
-            let l = a[i * n + k] / pivot;
-            a[i * n + k] = l;
-            if l != 0.0 {
-                for j in k + 1..n {
-                    a[i * n + j] -= l * a[k * n + j];
-                }
-            }
-        }
-    }
-    true
-}
-
-/// Solves `A x = b` in place on `b` with the factors of [`lu_in_place`].
-pub fn lu_solve(lu: &[f64], pivots: &[usize], n: usize, b: &mut [f64]) {
-    for k in 0..n {
-        b.swap(k, pivots[k]);
-    }
-    for i in 0..n {
-        let mut acc = b[i];
-        for j in 0..i {
-            acc -= lu[i * n + j] * b[j];
-        }
-        b[i] = acc;
-    }
-    for i in (0..n).rev() {
-        let mut acc = b[i];
-        for j in i + 1..n {
-            acc -= lu[i * n + j] * b[j];
-        }
-        b[i] = acc / lu[i * n + i];
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    #[test]
-    fn lu_solves_a_permuted_system() {
-        let a0 = [0.0, 2.0, 1.0, 1.0, 1.0, 0.0, 3.0, 0.0, 1.0];
-        let x = [1.0, -2.0, 0.5];
-        let mut b = [0.0; 3];
-        for i in 0..3 {
-            for j in 0..3 {
-                b[i] += a0[i * 3 + j] * x[j];
-            }
-        }
-        let mut a = a0;
-        let mut piv = [0; 3];
-        assert!(lu_in_place(&mut a, &mut piv, 3));
-        lu_solve(&a, &piv, 3, &mut b);
-        for i in 0..3 {
-            assert!((b[i] - x[i]).abs() < 1e-14, "{b:?}");
-        }
-        let mut singular = [1.0, 2.0, 2.0, 4.0];
-        assert!(!lu_in_place(&mut singular, &mut [0; 2], 2));
-    }
-
-    /// A stiff spring-damper tracking a slow target, y'' + c y' + k y =
-    /// k sin(w t) (k = 1e8 1/s^2, c = 2.5e4 1/s: the contact's scale; roots
-    /// -5e3 and -2e4 1/s), started on its periodic solution, against the
-    /// closed form y_p = Re(Y) sin wt + Im(Y) cos wt, Y = k / (k - w^2 + i c w).
-    /// An explicit Runge-Kutta method needs h < ~2.8 / 2e4 = 1.4e-4 s there,
-    /// over 7000 steps for the second; ROS2 takes the accuracy-limited step
-    /// (~2400 here: Rosenbrock methods lose order on forced stiff problems).
     #[test]
     fn stiff_tracking_spring_matches_the_closed_form() {
         let (k, c, w) = (1e8_f64, 2.5e4_f64, 2.0 * std::f64::consts::PI * 2.0);

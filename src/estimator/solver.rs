@@ -33,6 +33,7 @@ use nalgebra::Vector3;
 
 use super::marker_sets::{MarkerSet, Weights};
 use super::EstimatorError;
+use crate::linalg::Cholesky;
 use crate::contact::foundation::nearest_gap;
 use crate::contact::{
     evaluate, pressure_jacobian, ContactModel, ContactPlate, ContactWorkspace,
@@ -161,7 +162,8 @@ pub struct EstimatorWorkspace {
     jtr: Vec<f64>,
     jtj_spare: Vec<f64>,
     jtr_spare: Vec<f64>,
-    a: Vec<f64>,
+    /// The damped normal equations' factorisation (crate::linalg).
+    normal: Cholesky,
     step: Vec<f64>,
     q: Vec<f64>,
     trial: Vec<f64>,
@@ -280,7 +282,7 @@ impl<'a> Estimator<'a> {
             jtr: vec![0.0; n],
             jtj_spare: vec![0.0; n * n],
             jtr_spare: vec![0.0; n],
-            a: vec![0.0; n * n],
+            normal: Cholesky::new(n),
             step: vec![0.0; n],
             q: vec![0.0; n],
             trial: vec![0.0; n],
@@ -367,26 +369,30 @@ impl<'a> Estimator<'a> {
             let mut accepted = false;
             let mut done = false;
             for _ in 0..40 {
+                // J^T J is symmetric: its row-major array is the
+                // column-major one the factorisation takes.
+                let a = ws.normal.matrix_mut(n);
                 for i in 0..n {
                     for j in 0..n {
-                        ws.a[i * n + j] = if ws.hold[i] || ws.hold[j] {
+                        a[i * n + j] = if ws.hold[i] || ws.hold[j] {
                             0.0
                         } else {
                             ws.jtj[i * n + j]
                         };
                     }
                     let d = ws.jtj[i * n + i];
-                    ws.a[i * n + i] = if ws.hold[i] {
+                    a[i * n + i] = if ws.hold[i] {
                         1.0
                     } else {
                         d + lambda * d.max(1e-12)
                     };
                     ws.step[i] = if ws.hold[i] { 0.0 } else { -ws.jtr[i] };
                 }
-                if !cholesky_solve(&mut ws.a, n, &mut ws.step) {
+                if ws.normal.factor().is_err() {
                     lambda *= 10.0;
                     continue;
                 }
+                ws.normal.solve_in_place(&mut ws.step);
                 let mut biggest: f64 = 0.0;
                 for j in 0..n {
                     ws.trial[j] = (ws.q[j] + ws.step[j]).clamp(self.lower[j], self.upper[j]);
@@ -637,45 +643,6 @@ fn accumulate(jtj: &mut [f64], jtr: &mut [f64], row: &[f64], resid: f64, n: usiz
     }
 }
 
-/// Solves A x = b in place (A symmetric positive definite, n x n
-/// row-major, overwritten by its Cholesky factor; b by x). False if A is not
-/// positive definite. In place so the per-step solve does not allocate.
-fn cholesky_solve(a: &mut [f64], n: usize, b: &mut [f64]) -> bool {
-    for j in 0..n {
-        let mut d = a[j * n + j];
-        for k in 0..j {
-            d -= a[j * n + k] * a[j * n + k];
-        }
-        if !(d > 0.0 && d.is_finite()) {
-            return false;
-        }
-        let l = d.sqrt();
-        a[j * n + j] = l;
-        for i in j + 1..n {
-            let mut s = a[i * n + j];
-            for k in 0..j {
-                s -= a[i * n + k] * a[j * n + k];
-            }
-            a[i * n + j] = s / l;
-        }
-    }
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= a[i * n + k] * b[k];
-        }
-        b[i] = s / a[i * n + i];
-    }
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in i + 1..n {
-            s -= a[k * n + i] * b[k];
-        }
-        b[i] = s / a[i * n + i];
-    }
-    true
-}
-
 /// s_M as docs/method.md 8 suggests: f_pp / (sum of squared tracked-marker
 /// distances) at a start pose, so both terms start equal; falls back to
 /// [`DEFAULT_MARKER_SCALE_PER_M2`] where either is zero.
@@ -704,27 +671,4 @@ pub fn auto_marker_scale(
     } else {
         DEFAULT_MARKER_SCALE_PER_M2
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn cholesky_solves_a_small_spd_system() {
-        let mut a = vec![4.0, 2.0, 0.6, 2.0, 5.0, 1.0, 0.6, 1.0, 3.0];
-        let x = [1.0, -2.0, 0.5];
-        let mut b = vec![0.0; 3];
-        for i in 0..3 {
-            for j in 0..3 {
-                b[i] += a[i * 3 + j] * x[j];
-            }
-        }
-        assert!(cholesky_solve(&mut a, 3, &mut b));
-        for i in 0..3 {
-            assert!((b[i] - x[i]).abs() < 1e-14);
-        }
-        let mut not_pd = vec![1.0, 2.0, 2.0, 1.0];
-        assert!(!cholesky_solve(&mut not_pd, 2, &mut [1.0, 1.0]));
-    }
 }

@@ -36,6 +36,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::design::Design;
+use crate::linalg::Cholesky;
 use super::error::LmmError;
 use super::special::{bonferroni_significant, student_t_two_sided_p};
 
@@ -188,8 +189,9 @@ pub struct ProfileModel<'a> {
 /// Preallocated buffers of one profile evaluation.
 #[derive(Debug, Clone)]
 pub struct ProfileWorkspace {
-    /// A = X'H⁻¹X, then its Cholesky factor L (lower triangle).
-    a: DMatrix<f64>,
+    /// A = X'H⁻¹X (lower triangle, column-major), then its Cholesky
+    /// factor L (crate::linalg).
+    a: Cholesky,
     /// X'H⁻¹y, then β.
     beta: DVector<f64>,
     /// Solve buffer for s_g' A⁻¹ s_g.
@@ -211,50 +213,6 @@ pub struct ProfilePoint {
     pub score: f64,
     /// q = r'H⁻¹r.
     pub quadratic_form: f64,
-}
-
-/// In-place Cholesky of the lower triangle of a symmetric p x p matrix;
-/// false if not positive definite.
-fn cholesky_in_place(a: &mut DMatrix<f64>) -> bool {
-    let p = a.nrows();
-    for j in 0..p {
-        let mut d = a[(j, j)];
-        for k in 0..j {
-            d -= a[(j, k)] * a[(j, k)];
-        }
-        if d.is_nan() || d <= 0.0 {
-            return false;
-        }
-        let d = d.sqrt();
-        a[(j, j)] = d;
-        for i in (j + 1)..p {
-            let mut s = a[(i, j)];
-            for k in 0..j {
-                s -= a[(i, k)] * a[(j, k)];
-            }
-            a[(i, j)] = s / d;
-        }
-    }
-    true
-}
-
-/// Solves L L' x = b in place with L the lower triangle of `l`.
-fn cholesky_solve_in_place(l: &DMatrix<f64>, x: &mut DVector<f64>) {
-    let p = l.nrows();
-    for i in 0..p {
-        let mut s = x[i];
-        for k in 0..i {
-            s -= l[(i, k)] * x[k];
-        }
-        x[i] = s / l[(i, i)];
-    }
-    for i in (0..p).rev() {
-        let mut s = x[i];
-        for k in (i + 1)..p {
-            s -= l[(k, i)] * x[k];
-        }
-        x[i] = s / l[(i, i)];
-    }
 }
 
 impl<'a> ProfileModel<'a> {
@@ -323,7 +281,7 @@ impl<'a> ProfileModel<'a> {
     pub fn workspace(&self) -> ProfileWorkspace {
         let p = self.xtx.nrows();
         ProfileWorkspace {
-            a: DMatrix::zeros(p, p),
+            a: Cholesky::new(p),
             beta: DVector::zeros(p),
             u: DVector::zeros(p),
             residual_sums: vec![0.0; self.group_sizes.len()],
@@ -355,7 +313,7 @@ impl<'a> ProfileModel<'a> {
     ) -> Result<ProfilePoint, LmmError> {
         let p = self.xtx.nrows();
         let x = &self.x_scaled;
-        if ws.a.nrows() != p
+        if ws.a.capacity() != p
             || ws.residual_sums.len() != self.group_sizes.len()
             || ws.residuals.len() != self.response_centred.len()
         {
@@ -363,7 +321,8 @@ impl<'a> ProfileModel<'a> {
                 reason: "workspace made for another model".into(),
             });
         }
-        ws.a.copy_from(&self.xtx);
+        let a = ws.a.matrix_mut(p);
+        a.copy_from_slice(self.xtx.as_slice());
         ws.beta.copy_from(&self.xty);
         let mut log_det_h = 0.0;
         for (g, &n_g) in self.group_sizes.iter().enumerate() {
@@ -374,17 +333,17 @@ impl<'a> ProfileModel<'a> {
                 let s_j = self.group_x_sums[(j, g)];
                 ws.beta[j] -= w * s_j * t_g;
                 for i in j..p {
-                    ws.a[(i, j)] -= w * self.group_x_sums[(i, g)] * s_j;
+                    a[i + p * j] -= w * self.group_x_sums[(i, g)] * s_j;
                 }
             }
         }
         let not_finite = LmmError::NonFiniteLikelihood {
             variance_ratio: gamma,
         };
-        if !cholesky_in_place(&mut ws.a) {
+        if ws.a.factor().is_err() {
             return Err(not_finite);
         }
-        cholesky_solve_in_place(&ws.a, &mut ws.beta);
+        ws.a.solve_in_place(ws.beta.as_mut_slice());
         // Residual sums R_g = t_g - s_g'β and r'r = y'y - 2β'X'y + β'X'Xβ
         // from the sufficient statistics: O(G p + p²), independent of n.
         let mut explained = 0.0;
@@ -444,7 +403,7 @@ impl<'a> ProfileModel<'a> {
                 for j in 0..p {
                     ws.u[j] = self.group_x_sums[(j, g)];
                 }
-                cholesky_solve_in_place(&ws.a, &mut ws.u);
+                ws.a.solve_in_place(ws.u.as_mut_slice());
                 let quad: f64 = (0..p).map(|j| self.group_x_sums[(j, g)] * ws.u[j]).sum();
                 score_a += quad / (d * d);
             }
@@ -463,7 +422,7 @@ impl<'a> ProfileModel<'a> {
         let mut score = 0.5 * k / q * score_r - 0.5 * score_h;
         if self.method == Method::Reml {
             let log_det_a: f64 =
-                (0..p).map(|j| 2.0 * ws.a[(j, j)].ln()).sum::<f64>() - self.log_det_scaling;
+                (0..p).map(|j| 2.0 * ws.a.factor_diagonal(j).ln()).sum::<f64>() - self.log_det_scaling;
             ll -= 0.5 * log_det_a;
             score += 0.5 * score_a;
         }
@@ -482,7 +441,7 @@ impl<'a> ProfileModel<'a> {
 impl ProfileModel<'_> {
     /// β and (X'H⁻¹X)⁻¹ in the original parametrisation, from the state
     /// [`ProfileModel::evaluate`] left in `ws`.
-    fn fixed_effects(&self, ws: &ProfileWorkspace) -> (DVector<f64>, DMatrix<f64>) {
+    fn fixed_effects(&self, ws: &mut ProfileWorkspace) -> (DVector<f64>, DMatrix<f64>) {
         let p = ws.beta.len();
         // T = M D: column j >= 1 is d_j (e_j - m_j e_0).
         let mut t = DMatrix::<f64>::identity(p, p);
@@ -495,7 +454,7 @@ impl ProfileModel<'_> {
         for j in 0..p {
             unit.fill(0.0);
             unit[j] = 1.0;
-            cholesky_solve_in_place(&ws.a, &mut unit);
+            ws.a.solve_in_place(unit.as_mut_slice());
             a_inv.set_column(j, &unit);
         }
         let mut beta_scaled = ws.beta.clone();
@@ -694,7 +653,7 @@ pub fn fit(design: &Design, method: Method) -> Result<LmmFit, LmmError> {
     let p = design.n_fixed();
     let residual_variance = point.quadratic_form / model.criterion_dof();
     let random_intercept_variance = gamma * residual_variance;
-    let (beta, a_inv) = model.fixed_effects(&ws);
+    let (beta, a_inv) = model.fixed_effects(&mut ws);
     let covariance = a_inv * residual_variance;
     let df = (n - p) as f64;
     let fixed = (0..p)

@@ -259,7 +259,7 @@ fn accuracy_table_prints() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(20);
     let py = python();
-    let report = accuracy_table_with_progress(n, 1000, py.as_deref(), &mut |l| eprintln!("{l}"));
+    let report = accuracy_table_with_progress(n, 1000, py.as_deref(), &Default::default(), &mut |l| eprintln!("{l}"));
     println!("{report}");
     let speed = speed_benchmark(120, py.as_deref()).unwrap();
     println!("{speed}");

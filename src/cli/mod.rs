@@ -6,7 +6,9 @@ use crate::store::Db;
 use clap::{Args, Parser, Subcommand};
 use std::time::Duration;
 
+pub mod accuracy;
 mod estimate;
+pub mod moments;
 pub mod family;
 pub mod predict;
 pub mod study;
@@ -200,7 +202,7 @@ pub(crate) fn parse_side(s: Option<&str>) -> Result<Option<crate::recording::Sid
 }
 
 fn run_moments(a: MomentsArgs) -> Result<(), String> {
-    let summary = crate::moments::run_moments_cli(&a.trial, a.body_mass, &a.out).map_err(|e| e.to_string())?;
+    let summary = moments::run_moments_cli(&a.trial, a.body_mass, &a.out)?;
     println!("{summary}");
     Ok(())
 }
@@ -217,6 +219,9 @@ pub enum BenchWhich {
         /// First seed.
         #[arg(long, default_value_t = 1000)]
         seed: u64,
+        /// What the study varies from the product's estimator.
+        #[command(flatten)]
+        study: accuracy::AccuracyStudyArgs,
     },
     /// Estimation time per stance (120 frames, 64 x 64 plate), the whole pipeline (estimate_trial) per stage on a synthetic trial, and OpenSim IK's time on the same frames.
     Estimate {
@@ -246,8 +251,9 @@ fn run_bench(which: BenchWhich) -> Result<(), String> {
     let python = reference_python();
     match which {
         BenchWhich::Family(_) => {}
-        BenchWhich::Accuracy { trials, seed } => {
-            let report = crate::estimator::accuracy::accuracy_table_with_progress(trials, seed, python.as_deref(), &mut |line| eprintln!("{line}"));
+        BenchWhich::Accuracy { trials, seed, study } => {
+            let options = study.options()?;
+            let report = crate::estimator::accuracy::accuracy_table_with_progress(trials, seed, python.as_deref(), &options, &mut |line| eprintln!("{line}"));
             println!("{report}");
         }
         BenchWhich::Estimate { frames } => {

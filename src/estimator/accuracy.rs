@@ -200,108 +200,40 @@ type TrialCurves = (Vec<Vec<f64>>, Vec<Vec<f64>>);
 /// `seed, seed + 1, ...`; `python`: the interpreter with opensim 4.6
 /// (None: no OpenSim column).
 pub fn accuracy_table(n_trials: usize, seed: u64, python: Option<&Path>) -> AccuracyReport {
-    accuracy_table_with_progress(n_trials, seed, python, &mut |_| {})
+    accuracy_table_with_progress(n_trials, seed, python, &AccuracyStudyOptions::default(), &mut |_| {})
 }
 
-/// [`accuracy_table`], telling `progress` one line per estimate done.
+/// What an accuracy study may vary (`podokin bench accuracy`'s flags, see
+/// `cli::accuracy`); the default is the product's estimator on every marker
+/// set.
+#[derive(Debug, Clone, Default)]
+pub struct AccuracyStudyOptions {
+    /// Estimate only these marker sets (None: all of [`MarkerSet::ALL`]).
+    pub sets: Option<Vec<MarkerSet>>,
+    /// Progress lines also give each trial's virtual point clouds, fitted
+    /// contact model and per-trial RMS.
+    pub verbose: bool,
+    /// Give the estimator the generator's own sole: an inverse crime, only
+    /// to tell the contact model's share of the error from the rest.
+    pub oracle: bool,
+    /// The contact build (default: the product's [`super::ContactBuildOptions`]).
+    pub contact: super::ContactBuildOptions,
+    /// s_M: balanced per trial (default) or fixed.
+    pub marker_scale: super::MarkerScale,
+}
+
+/// [`accuracy_table`] with `options`, telling `progress` one line per
+/// estimate done.
 pub fn accuracy_table_with_progress(
     n_trials: usize,
     seed: u64,
     python: Option<&Path>,
+    options: &AccuracyStudyOptions,
     progress: &mut dyn FnMut(&str),
 ) -> AccuracyReport {
     let seeds: Vec<u64> = (0..n_trials as u64).map(|i| seed + i).collect();
-    // quick runs: PODOKIN_ACCURACY_SETS=pige,amp estimates only those sets;
-    // PODOKIN_ACCURACY_VERBOSE=1 adds the contact model and per-trial RMS
-    // of each estimate to the progress lines
-    let sets_filter: Option<Vec<MarkerSet>> =
-        std::env::var("PODOKIN_ACCURACY_SETS").ok().map(|v| {
-            MarkerSet::ALL
-                .iter()
-                .copied()
-                .filter(|m| {
-                    v.split(',')
-                        .any(|n| n.trim().eq_ignore_ascii_case(m.name()))
-                })
-                .collect()
-        });
-    let verbose = std::env::var("PODOKIN_ACCURACY_VERBOSE").is_ok_and(|v| v != "0");
-    // diagnosis: PODOKIN_ACCURACY_ORACLE=1 gives the estimator the
-    // generator's own sole (an inverse crime: only to tell the contact
-    // model's share of the error from the rest)
-    let oracle = std::env::var("PODOKIN_ACCURACY_ORACLE").is_ok_and(|v| v != "0");
-    let mut contact_options = super::ContactBuildOptions::default();
-    if let Some(f) = std::env::var("PODOKIN_ACCURACY_CAP")
-        .ok()
-        .and_then(|v| v.parse::<f64>().ok())
-    {
-        contact_options.fit.min_region_pp_fraction = f;
-    }
-    if std::env::var("PODOKIN_ACCURACY_REGION_DEPTH").is_ok_and(|v| v != "0") {
-        contact_options.virtual_points.per_region_depth = true;
-    }
-    if let Some(r) = std::env::var("PODOKIN_ACCURACY_REFINE")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok())
-    {
-        contact_options.refine_rounds = r;
-    }
-    if std::env::var("PODOKIN_ACCURACY_REFINE_AXES").is_ok_and(|v| v != "0") {
-        contact_options.refine_body_axes = true;
-    }
-    if let Ok(v) = std::env::var("PODOKIN_ACCURACY_REFINE_MARKERS") {
-        contact_options.refine_marker_poses = v != "0";
-    }
-    if let Some(n) = std::env::var("PODOKIN_ACCURACY_REFINE_ITER")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok())
-    {
-        contact_options.refine.max_iterations = n;
-    }
-    if let Some(t) = std::env::var("PODOKIN_ACCURACY_REFINE_TOL")
-        .ok()
-        .and_then(|v| v.parse::<f64>().ok())
-    {
-        contact_options.refine.cost_tolerance = t;
-    }
-    if let Some(a) = std::env::var("PODOKIN_ACCURACY_REFINE_MAX_AXIS")
-        .ok()
-        .and_then(|v| v.parse::<f64>().ok())
-    {
-        contact_options.refine.max_semi_axis_m = a;
-    }
-    if let Ok(v) = std::env::var("PODOKIN_ACCURACY_REFINE_FORCE") {
-        contact_options.stiffness_from_force_after_refine = v != "0";
-    }
-    if let Ok(v) = std::env::var("PODOKIN_ACCURACY_PADS") {
-        let mut p = crate::contact::PadOptions::default();
-        let f: Vec<usize> = v.split(',').filter_map(|x| x.trim().parse().ok()).collect();
-        if f.len() == 4 {
-            p.max_pads = [f[0], f[1], f[2], f[3]];
-        }
-        contact_options.pads = (v != "0").then_some(p);
-    }
-    if let Some(sd) = std::env::var("PODOKIN_ACCURACY_SOLE_PLANE")
-        .ok()
-        .and_then(|v| v.parse::<f64>().ok())
-    {
-        // 0 switches the standing-sole prior off
-        contact_options.sole_plane_sd_m = (sd > 0.0).then_some(sd);
-    }
-    if let Ok(v) = std::env::var("PODOKIN_ACCURACY_PLACEMENT") {
-        let f: Vec<f64> = v.split(',').filter_map(|x| x.trim().parse().ok()).collect();
-        if !f.is_empty() {
-            contact_options.placement_fractions = f;
-        }
-    }
-    // PODOKIN_ACCURACY_MARKER_SCALE=S fixes s_M (1/m^2) instead of balancing it
-    let marker_scale = std::env::var("PODOKIN_ACCURACY_MARKER_SCALE")
-        .ok()
-        .and_then(|v| v.parse::<f64>().ok())
-        .map_or(
-            super::MarkerScale::Balanced,
-            super::MarkerScale::Fixed,
-        );
+    let AccuracyStudyOptions { sets: sets_filter, verbose, oracle, contact: contact_options, marker_scale } = options;
+    let (verbose, oracle, marker_scale) = (*verbose, *oracle, *marker_scale);
     let mut failures = Vec::new();
     // curves[method][trial] = (est 8 x 101, truth 8 x 101)
     let mut curves: BTreeMap<String, BTreeMap<u64, TrialCurves>> = BTreeMap::new();
@@ -420,6 +352,24 @@ pub fn accuracy_table_with_progress(
             }
         }
     }
+    let rows = accuracy_rows(&curves);
+    AccuracyReport {
+        seeds,
+        rows,
+        failures,
+        non_converged,
+        seconds_per_trial: seconds
+            .into_iter()
+            .map(|(k, (s, n))| (k, s / n.max(1) as f64))
+            .collect(),
+        opensim_note,
+    }
+}
+
+/// The table's rows from each method's curves per trial: every method
+/// against the truth, then every other method against AMP (on the trials
+/// both have).
+fn accuracy_rows(curves: &BTreeMap<String, BTreeMap<u64, TrialCurves>>) -> Vec<AccuracyRow> {
     let mut rows = Vec::new();
     let methods: Vec<String> = MarkerSet::ALL
         .iter()
@@ -465,17 +415,7 @@ pub fn accuracy_table_with_progress(
             });
         }
     }
-    AccuracyReport {
-        seeds,
-        rows,
-        failures,
-        non_converged,
-        seconds_per_trial: seconds
-            .into_iter()
-            .map(|(k, (s, n))| (k, s / n.max(1) as f64))
-            .collect(),
-        opensim_note,
-    }
+    rows
 }
 
 /// The generator's own sole as a contact model of the trial's side

@@ -303,49 +303,7 @@ impl<'a> Estimator<'a> {
         ws: &mut EstimatorWorkspace,
     ) -> Result<FrameEstimate, EstimatorError> {
         let n = self.model.coordinate_count();
-        if q_start.len() != n {
-            return Err(EstimatorError::LengthMismatch {
-                what: "start coordinates",
-                expected: n,
-                got: q_start.len(),
-            });
-        }
-        if obs.markers_m.len() != self.model.markers().len() {
-            return Err(EstimatorError::LengthMismatch {
-                what: "markers",
-                expected: self.model.markers().len(),
-                got: obs.markers_m.len(),
-            });
-        }
-        if q_start.iter().any(|v| !v.is_finite()) {
-            return Err(EstimatorError::NonFinite {
-                what: "start coordinates",
-            });
-        }
-        // measured pressure, normalised by its maximum
-        let mut has_pressure = false;
-        if let Some(p) = obs.pressure_pa {
-            if p.len() != self.plate.cell_count() {
-                return Err(EstimatorError::LengthMismatch {
-                    what: "pressure cells",
-                    expected: self.plate.cell_count(),
-                    got: p.len(),
-                });
-            }
-            let max = p
-                .iter()
-                .copied()
-                .filter(|v| v.is_finite())
-                .fold(0.0, f64::max);
-            has_pressure = max > 0.0;
-            for (m, v) in ws.measured_norm.iter_mut().zip(p) {
-                *m = if has_pressure && v.is_finite() && *v > 0.0 {
-                    v / max
-                } else {
-                    0.0
-                };
-            }
-        }
+        let has_pressure = self.check_and_normalise(obs, q_start, ws)?;
         let use_pressure = has_pressure && weights.pressure > 0.0;
         let force = obs
             .vertical_force_n
@@ -452,6 +410,163 @@ impl<'a> Estimator<'a> {
         })
     }
 
+    /// Checks a frame's inputs against the model and plate, and writes the
+    /// measured pressure, normalised by its maximum, into the workspace.
+    /// Returns whether the frame has any pressure.
+    fn check_and_normalise(
+        &self,
+        obs: &FrameObservation<'_>,
+        q_start: &[f64],
+        ws: &mut EstimatorWorkspace,
+    ) -> Result<bool, EstimatorError> {
+        let n = self.model.coordinate_count();
+        if q_start.len() != n {
+            return Err(EstimatorError::LengthMismatch {
+                what: "start coordinates",
+                expected: n,
+                got: q_start.len(),
+            });
+        }
+        if obs.markers_m.len() != self.model.markers().len() {
+            return Err(EstimatorError::LengthMismatch {
+                what: "markers",
+                expected: self.model.markers().len(),
+                got: obs.markers_m.len(),
+            });
+        }
+        if q_start.iter().any(|v| !v.is_finite()) {
+            return Err(EstimatorError::NonFinite {
+                what: "start coordinates",
+            });
+        }
+        // measured pressure, normalised by its maximum
+        let mut has_pressure = false;
+        if let Some(p) = obs.pressure_pa {
+            if p.len() != self.plate.cell_count() {
+                return Err(EstimatorError::LengthMismatch {
+                    what: "pressure cells",
+                    expected: self.plate.cell_count(),
+                    got: p.len(),
+                });
+            }
+            let max = p
+                .iter()
+                .copied()
+                .filter(|v| v.is_finite())
+                .fold(0.0, f64::max);
+            has_pressure = max > 0.0;
+            for (m, v) in ws.measured_norm.iter_mut().zip(p) {
+                *m = if has_pressure && v.is_finite() && *v > 0.0 {
+                    v / max
+                } else {
+                    0.0
+                };
+            }
+        }
+        Ok(has_pressure)
+    }
+
+    /// f_pp (docs/method.md 5: the squared differences of measured and
+    /// simulated pressure, each normalised by its maximum; a deficit term
+    /// pulling the sole into contact when nothing touches) at ws's state;
+    /// with `normal`, its rows into J^T J and J^T r, weighted by `w_pressure`.
+    fn pressure_term(&self, w_pressure: f64, normal: bool, ws: &mut EstimatorWorkspace) -> f64 {
+        let n = self.model.coordinate_count();
+        let mut f_pp = 0.0;
+        let sp = w_pressure.sqrt();
+        let p = ws.contact.pressure_pa();
+        let (mut pmax, mut imax) = (0.0, usize::MAX);
+        for (r, &c) in ws.contact.contact_cells().iter().enumerate() {
+            if p[c] > pmax {
+                pmax = p[c];
+                imax = r;
+            }
+        }
+        if pmax > 0.0 {
+            for (c, (&m, &active)) in
+                ws.measured_norm.iter().zip(self.plate.active()).enumerate()
+            {
+                if active {
+                    // p = 0 on most cells: m - 0 / pmax is m exactly
+                    let pc = p[c];
+                    let d = if pc == 0.0 { m } else { m - pc / pmax };
+                    f_pp += d * d;
+                }
+            }
+            if normal {
+                let rows = ws.jac.rows().len();
+                for r in 0..rows {
+                    let (Some(cell), Some(jr), Some(jm)) = (
+                        ws.jac.rows().get(r).copied(),
+                        ws.jac.row(r),
+                        ws.jac.row(imax),
+                    ) else {
+                        continue;
+                    };
+                    let pc = p[cell];
+                    let resid = sp * (ws.measured_norm[cell] - pc / pmax);
+                    for j in 0..n {
+                        ws.row[j] = -sp * (jr[j] / pmax - pc * jm[j] / (pmax * pmax));
+                    }
+                    accumulate(&mut ws.jtj, &mut ws.jtr, &ws.row, resid, n);
+                }
+            }
+        } else {
+            // 0/0: the measured part is a constant, the deficit pulls into contact
+            f_pp += ws.measured_norm.iter().map(|m| m * m).sum::<f64>();
+            for e in 0..self.contact.ellipsoids.len() {
+                let Some(we) = ws.contact.world_ellipsoids().get(e).copied() else {
+                    continue;
+                };
+                let Some((gap, d_twist)) = nearest_gap(&we, self.plate, self.ground_height_m)
+                else {
+                    continue;
+                };
+                let g = (gap + self.options.contact_margin_m) / self.options.gap_scale_m;
+                f_pp += g * g;
+                if normal {
+                    ws.row.iter_mut().for_each(|v| *v = 0.0);
+                    let body = self.contact.ellipsoids[e].body;
+                    let scaled = d_twist.map(|d| sp * d / self.options.gap_scale_m);
+                    ws.jac.add_twist_gradient(body, &scaled, &mut ws.row);
+                    accumulate(&mut ws.jtj, &mut ws.jtr, &ws.row, sp * g, n);
+                }
+            }
+        }
+        f_pp
+    }
+
+    /// f_m (s_M times the squared tracked-marker distances) at ws's state;
+    /// with `normal`, its rows into J^T J and J^T r, weighted by `w_markers`.
+    fn marker_term(&self, obs: &FrameObservation<'_>, w_markers: f64, normal: bool, ws: &mut EstimatorWorkspace) -> f64 {
+        let n = self.model.coordinate_count();
+        let model = self.model;
+        let mut f_m = 0.0;
+        let sm = (w_markers * self.marker_scale_per_m2).sqrt();
+        if normal {
+            ws.kin.update_marker_jacobian(model);
+        }
+        for &m in &self.tracked {
+            let (Some(Some(meas)), Some(sim)) =
+                (obs.markers_m.get(m.0), ws.kin.markers_in_world().get(m.0))
+            else {
+                continue;
+            };
+            let d = meas - sim.coords;
+            f_m += self.marker_scale_per_m2 * d.norm_squared();
+            if normal {
+                let jac = ws.kin.marker_jacobian();
+                for k in 0..3 {
+                    for j in 0..n {
+                        ws.row[j] = -sm * jac[(3 * m.0 + k, j)];
+                    }
+                    accumulate(&mut ws.jtj, &mut ws.jtr, &ws.row, sm * d[k], n);
+                }
+            }
+        }
+        f_m
+    }
+
     /// Cost at ws.q; with `normal`, also J^T J and J^T r into ws.
     fn cost(
         &self,
@@ -488,93 +603,11 @@ impl<'a> Estimator<'a> {
                 pressure_jacobian(model, &ws.kin, &ws.contact, &mut ws.jac)?;
             }
         }
-        // pressure
         if use_pressure {
-            let sp = w.pressure.sqrt();
-            let p = ws.contact.pressure_pa();
-            let (mut pmax, mut imax) = (0.0, usize::MAX);
-            for (r, &c) in ws.contact.contact_cells().iter().enumerate() {
-                if p[c] > pmax {
-                    pmax = p[c];
-                    imax = r;
-                }
-            }
-            if pmax > 0.0 {
-                for (c, (&m, &active)) in
-                    ws.measured_norm.iter().zip(self.plate.active()).enumerate()
-                {
-                    if active {
-                        // p = 0 on most cells: m - 0 / pmax is m exactly
-                        let pc = p[c];
-                        let d = if pc == 0.0 { m } else { m - pc / pmax };
-                        parts.f_pp += d * d;
-                    }
-                }
-                if normal {
-                    let rows = ws.jac.rows().len();
-                    for r in 0..rows {
-                        let (Some(cell), Some(jr), Some(jm)) = (
-                            ws.jac.rows().get(r).copied(),
-                            ws.jac.row(r),
-                            ws.jac.row(imax),
-                        ) else {
-                            continue;
-                        };
-                        let pc = p[cell];
-                        let resid = sp * (ws.measured_norm[cell] - pc / pmax);
-                        for j in 0..n {
-                            ws.row[j] = -sp * (jr[j] / pmax - pc * jm[j] / (pmax * pmax));
-                        }
-                        accumulate(&mut ws.jtj, &mut ws.jtr, &ws.row, resid, n);
-                    }
-                }
-            } else {
-                // 0/0: the measured part is a constant, the deficit pulls into contact
-                parts.f_pp += ws.measured_norm.iter().map(|m| m * m).sum::<f64>();
-                for e in 0..self.contact.ellipsoids.len() {
-                    let Some(we) = ws.contact.world_ellipsoids().get(e).copied() else {
-                        continue;
-                    };
-                    let Some((gap, d_twist)) = nearest_gap(&we, self.plate, self.ground_height_m)
-                    else {
-                        continue;
-                    };
-                    let g = (gap + self.options.contact_margin_m) / self.options.gap_scale_m;
-                    parts.f_pp += g * g;
-                    if normal {
-                        ws.row.iter_mut().for_each(|v| *v = 0.0);
-                        let body = self.contact.ellipsoids[e].body;
-                        let scaled = d_twist.map(|d| sp * d / self.options.gap_scale_m);
-                        ws.jac.add_twist_gradient(body, &scaled, &mut ws.row);
-                        accumulate(&mut ws.jtj, &mut ws.jtr, &ws.row, sp * g, n);
-                    }
-                }
-            }
+            parts.f_pp = self.pressure_term(w.pressure, normal, ws);
         }
-        // markers
         if w.markers > 0.0 {
-            let sm = (w.markers * self.marker_scale_per_m2).sqrt();
-            if normal {
-                ws.kin.update_marker_jacobian(model);
-            }
-            for &m in &self.tracked {
-                let (Some(Some(meas)), Some(sim)) =
-                    (obs.markers_m.get(m.0), ws.kin.markers_in_world().get(m.0))
-                else {
-                    continue;
-                };
-                let d = meas - sim.coords;
-                parts.f_m += self.marker_scale_per_m2 * d.norm_squared();
-                if normal {
-                    let jac = ws.kin.marker_jacobian();
-                    for k in 0..3 {
-                        for j in 0..n {
-                            ws.row[j] = -sm * jac[(3 * m.0 + k, j)];
-                        }
-                        accumulate(&mut ws.jtj, &mut ws.jtr, &ws.row, sm * d[k], n);
-                    }
-                }
-            }
+            parts.f_m = self.marker_term(obs, w.markers, normal, ws);
         }
         // force
         if let Some(f_meas) = force {

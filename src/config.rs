@@ -24,6 +24,11 @@ pub struct Config {
     pub max_upload_bytes: usize,
     /// Largest accepted JSON body, bytes.
     pub max_json_bytes: usize,
+    /// Uploads read and parsed at once; one more is answered 503
+    /// `upload.busy` with `Retry-After` instead of waiting in a queue
+    /// (each holds up to `max_upload_bytes` while it is read and checked).
+    /// Default: 4 per core, at least 4 ([`default_max_concurrent_uploads`]).
+    pub max_concurrent_uploads: usize,
     /// Requests per window per clinic (0 = unlimited); see `api::ratelimit`.
     pub rate_limit_per_minute: u32,
     /// The rate limit's window: one minute (tests shorten it).
@@ -50,6 +55,7 @@ impl Default for Config {
             retry_backoff: Duration::from_secs(2),
             max_upload_bytes: 50 * 1024 * 1024,
             max_json_bytes: 1024 * 1024,
+            max_concurrent_uploads: default_max_concurrent_uploads(),
             rate_limit_per_minute: 0,
             rate_limit_window: Duration::from_secs(60),
             quota_stored_bytes: 0,
@@ -58,6 +64,14 @@ impl Default for Config {
             worker_name: default_worker_name(),
         }
     }
+}
+
+/// 4 uploads per core, at least 4: parsing is CPU-bound on the blocking
+/// pool, so more at once only makes each slower, while a clinic's plate
+/// software posts one trial at a time. On this project's 2-core machine: 8,
+/// i.e. at most 8 x 50 MB of upload bodies held at once.
+pub fn default_max_concurrent_uploads() -> usize {
+    4 * std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).max(1)
 }
 
 /// `host:pid`, for telling workers apart in leases and logs.

@@ -2,7 +2,8 @@
 //! limit (429 `rate_limited` with a truthful Retry-After, per clinic, health
 //! endpoints exempt) and the upload quotas (403 `quota.storage`, 429
 //! `quota.uploads_per_day`), which store nothing when they refuse and which
-//! concurrent uploads cannot slip past together.
+//! concurrent uploads cannot slip past together; and the server-wide cap on
+//! uploads read at once (503 `upload.busy` with Retry-After, nothing stored).
 #![cfg(feature = "service")]
 
 mod common;
@@ -219,4 +220,62 @@ async fn uploads_per_day_quota(b: Backend) {
     app.stop().await;
 }
 
-both_backends!(rate_limit_per_clinic, storage_quota, uploads_per_day_quota);
+/// `podokin_uploads_in_progress` from /metrics.
+async fn uploads_in_progress(app: &TestApp) -> usize {
+    let text = app.client.get(app.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    let line = text.lines().find(|l| l.starts_with("podokin_uploads_in_progress ")).expect("podokin_uploads_in_progress in /metrics");
+    line.rsplit(' ').next().and_then(|v| v.parse().ok()).expect("a count")
+}
+
+/// Polls /metrics (no sleeps, a bounded number of requests) until `n`
+/// uploads are in progress.
+async fn wait_for_uploads_in_progress(app: &TestApp, n: usize) {
+    for _ in 0..20_000 {
+        if uploads_in_progress(app).await == n {
+            return;
+        }
+        tokio::task::yield_now().await;
+    }
+    panic!("never {n} uploads in progress");
+}
+
+/// With one upload slot (`max_concurrent_uploads = 1`) held by an upload
+/// whose body is still arriving, another upload is answered 503
+/// `upload.busy` with Retry-After and stores nothing; when the first
+/// upload's client goes away its slot is free again, and an upload is
+/// accepted.
+async fn upload_over_the_concurrency_cap(b: Backend) {
+    use std::io::Write;
+    let app = TestApp::spawn_with(b, |c| c.max_concurrent_uploads = 1).await;
+    let key = app.admin_key.clone();
+    let pid = new_patient(&app, &app.clinic_id, "C-1").await;
+    assert_eq!(uploads_in_progress(&app).await, 0);
+    // A raw HTTP upload that sends its head and its first part, then waits.
+    let addr = app.base.trim_start_matches("http://").to_string();
+    // (a blocking std socket: two small writes into an empty send buffer)
+    let mut slow = std::net::TcpStream::connect(&addr).unwrap();
+    let boundary = "podokin-slow-upload";
+    let first_part =
+        format!("--{boundary}\r\nContent-Disposition: form-data; name=\"metadata\"\r\n\r\n{{\"side\":\"R\",\"condition\":\"slow\"}}\r\n");
+    let head = format!(
+        "POST /v1/patients/{pid}/trials HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {key}\r\nContent-Type: multipart/form-data; boundary={boundary}\r\nContent-Length: {}\r\n\r\n",
+        first_part.len() + 100_000
+    );
+    slow.write_all(head.as_bytes()).unwrap();
+    slow.write_all(first_part.as_bytes()).unwrap();
+    slow.flush().unwrap();
+    wait_for_uploads_in_progress(&app, 1).await;
+    let r = post_trial(&app.client, &app.base, &key, &pid, upload_form("second")).await;
+    assert_eq!(retry_after(&r), 1);
+    let v = problem(r, 503, "upload.busy").await;
+    assert!(v["detail"].as_str().unwrap_or("").contains("nothing was stored"), "{v}");
+    assert_eq!(stored(&app).await, (0, 0, 0));
+    drop(slow);
+    wait_for_uploads_in_progress(&app, 0).await;
+    let r = post_trial(&app.client, &app.base, &key, &pid, upload_form("third")).await;
+    assert_eq!(r.status(), 202, "{}", r.text().await.unwrap_or_default());
+    assert_eq!(stored(&app).await, (1, 1, 1));
+    app.stop().await;
+}
+
+both_backends!(rate_limit_per_clinic, storage_quota, uploads_per_day_quota, upload_over_the_concurrency_cap);

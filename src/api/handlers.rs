@@ -604,7 +604,10 @@ pub async fn readyz(state: St) -> Result<Json<Value>, ApiError> {
 #[utoipa::path(get, path = "/metrics", tag = "operations", responses((status = 200, description = "Prometheus text exposition format", body = String, content_type = "text/plain")))]
 pub async fn metrics(state: St) -> Response {
     let (queued, running) = state.db.queue_depth().await.unwrap_or((-1, -1));
-    let mut resp = crate::telemetry::render(queued, running).into_response();
+    let mut text = crate::telemetry::render(queued, running);
+    text.push_str("# HELP podokin_uploads_in_progress Uploads being read, checked or stored (at most --max-concurrent-uploads).\n# TYPE podokin_uploads_in_progress gauge\n");
+    text.push_str(&format!("podokin_uploads_in_progress {}\n", state.uploads_in_progress()));
+    let mut resp = text.into_response();
     resp.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static("text/plain; version=0.0.4"));
     resp
 }

@@ -62,6 +62,10 @@ fn multipart_error(e: &axum::extract::multipart::MultipartError) -> ApiError {
     }
 }
 
+/// Seconds a client is asked to wait when every upload slot is taken: a
+/// typical upload is read and checked in well under a second.
+const UPLOAD_BUSY_RETRY_S: u64 = 1;
+
 /// Upload a trial.
 #[utoipa::path(post, path = "/v1/patients/{id}/trials", params(("id" = String, Path),
         ("Idempotency-Key" = Option<String>, Header, description = "Posting the same key again returns the first trial")),
@@ -76,6 +80,16 @@ pub async fn create_trial(
     headers: HeaderMap,
     multipart: Result<Multipart, MultipartRejection>,
 ) -> Result<Response, ApiError> {
+    // Over the cap the answer is immediate: a queue of uploads would hold
+    // their bodies in memory while they wait.
+    let Ok(_slot) = state.uploads.clone().try_acquire_owned() else {
+        drain(multipart).await;
+        let detail = format!(
+            "The server is reading {} uploads, as many as it takes at once; nothing was stored. Retry after {UPLOAD_BUSY_RETRY_S} s (Retry-After).",
+            state.cfg.max_concurrent_uploads
+        );
+        return Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "upload.busy", detail).retry_after(UPLOAD_BUSY_RETRY_S));
+    };
     let idempotency_key = match headers.get("idempotency-key") {
         None => None,
         Some(v) => match v.to_str() {

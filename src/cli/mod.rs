@@ -374,6 +374,9 @@ pub struct ServeArgs {
     /// Largest upload, bytes (default 50 MB).
     #[arg(long, env = "PODOKIN_MAX_UPLOAD_BYTES", default_value_t = 50 * 1024 * 1024)]
     pub max_upload_bytes: usize,
+    /// Uploads read and parsed at once (default 4 per core, at least 4); one more is answered 503 `upload.busy` with Retry-After.
+    #[arg(long, env = "PODOKIN_MAX_CONCURRENT_UPLOADS", default_value_t = crate::config::default_max_concurrent_uploads(), value_parser = clap::value_parser!(usize))]
+    pub max_concurrent_uploads: usize,
     /// Requests per minute per clinic (0 = unlimited); over it, 429 with Retry-After.
     #[arg(long, env = "PODOKIN_RATE_LIMIT_PER_MINUTE", default_value_t = 0)]
     pub rate_limit_per_minute: u32,
@@ -465,6 +468,7 @@ pub async fn run(cli: Cli) -> Result<(), String> {
             let mut cfg = Config { database_url: args.db.database_url.clone(), ..Config::default() };
             args.pool.apply(&mut cfg);
             cfg.max_upload_bytes = args.max_upload_bytes;
+            cfg.max_concurrent_uploads = args.max_concurrent_uploads.max(1);
             cfg.rate_limit_per_minute = args.rate_limit_per_minute;
             cfg.quota_stored_bytes = args.quota_stored_bytes;
             cfg.quota_uploads_per_day = args.quota_uploads_per_day;

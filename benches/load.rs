@@ -16,15 +16,23 @@
 //! not exist yet; ingest is the heaviest compute a worker runs today.
 //! The `diagnostic` job kind only sleeps in 5 ms steps, so it would not
 //! load the CPU and is not used here. The background jobs/s each level
-//! reached is printed.
+//! reached is printed, and beside it its share of the rate the same
+//! workers reach with no requests at all (measured first, per
+//! configuration). Two configurations run one after the other in the same
+//! run, each on a fresh database: compute threads at nice 0 (the API's
+//! priority; the default, and the only way before 2026-12-24) and at nice
+//! 10 (`--compute-nice 10`).
+//! Uploads over `--max-concurrent-uploads` (default 4 per core) are
+//! answered 503 `upload.busy`; they show among the failures by code.
 //!
 //! Memory: the process's VmRSS / VmHWM (/proc/self/status; the process holds
 //! the API and the pool) at start and after the load, then, with the API
 //! idle, sampled every 5 ms while one worker ingests a heavy upload (a
 //! 64 x 32 cell, 20 s, 100 Hz footscan walk of ten steps).
 //!
-//! Database: a temp SQLite file, or `PODOKIN_BENCH_DATABASE=postgres://...`
-//! (an empty database; the bench adds one clinic). Bounded:
+//! Database: a fresh temp SQLite file per configuration, or
+//! `PODOKIN_BENCH_DATABASE=postgres://...` (an empty database; the bench
+//! adds one clinic per configuration, and both configurations share it). Bounded:
 //! `PODOKIN_BENCH_SECONDS` per level and operation (default 3).
 
 use podokin::config::Config;
@@ -181,26 +189,31 @@ async fn succeeded_jobs(db: &Db) -> i64 {
         .unwrap_or(-1)
 }
 
-#[tokio::main(flavor = "multi_thread")]
-async fn main() {
-    let seconds: f64 = std::env::var("PODOKIN_BENCH_SECONDS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(3.0);
-    let cores = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(2);
-    let workers: usize = std::env::var("PODOKIN_LOAD_WORKERS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(cores);
-    let dir = std::env::temp_dir().join(format!("podokin-load-{}", std::process::id()));
+/// One configuration's server: a fresh database with one clinic, 32
+/// patients and the trial the background jobs re-ingest, the API on a
+/// loopback port, and the topper that keeps >= 4 ingest jobs per worker
+/// queued. Its workers are started by the caller.
+struct Server {
+    db: Db,
+    cfg: Config,
+    wakeup: podokin::jobs::Wakeup,
+    target: Arc<Target>,
+    busy: Arc<AtomicBool>,
+    /// Ends when `busy` is cleared.
+    _topper: tokio::task::JoinHandle<()>,
+    dir: std::path::PathBuf,
+}
+
+async fn start_server(client: &reqwest::Client, workers: usize, tag: &str) -> Server {
+    let dir = std::env::temp_dir().join(format!("podokin-load-{}-{tag}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
-    let url = std::env::var("PODOKIN_BENCH_DATABASE")
-        .unwrap_or_else(|_| format!("sqlite://{}/load.db", dir.display()));
+    let url = match std::env::var("PODOKIN_BENCH_DATABASE") {
+        Ok(u) => u,
+        Err(_) => format!("sqlite://{}/load.db", dir.display()),
+    };
     let db = Db::connect(&url, 64).await.expect("database");
     db.migrate().await.expect("migrate");
-    let (clinic, key) = db.create_clinic("load bench").await.expect("clinic");
+    let (clinic, key) = db.create_clinic(&format!("load bench {tag}")).await.expect("clinic");
     let cfg = Config {
         database_url: url.clone(),
         workers,
@@ -209,23 +222,12 @@ async fn main() {
         lease: Duration::from_secs(30),
         ..Config::default()
     };
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
-        .await
-        .expect("bind");
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.expect("bind");
     let addr = listener.local_addr().expect("addr");
     let wakeup = podokin::jobs::Wakeup::default();
     let state = podokin::api::AppState::new(db.clone(), cfg.clone(), wakeup.clone());
     tokio::spawn(podokin::api::serve(listener, state, std::future::pending()));
-    let (stop_pool, pool_rx) = tokio::sync::watch::channel(false);
-    let pool = podokin::jobs::spawn_pool(db.clone(), cfg.clone(), wakeup.clone(), pool_rx);
-    let client = reqwest::Client::builder()
-        .pool_max_idle_per_host(512)
-        .timeout(Duration::from_secs(60))
-        .build()
-        .expect("client");
     let base = format!("http://{addr}");
-    let (rss0, _) = rss_mib("self");
-
     let mut patients = Vec::new();
     for i in 0..32 {
         let v: serde_json::Value = client
@@ -240,50 +242,21 @@ async fn main() {
             .expect("patient json");
         patients.push(v["id"].as_str().expect("patient id").to_string());
     }
-    let apd = Arc::new(footscan_walk(40, 20, 1));
-    let target = Arc::new(Target {
-        base: base.clone(),
-        key: key.clone(),
-        patients,
-        apd: apd.clone(),
-    });
+    let target = Arc::new(Target { base: base.clone(), key: key.clone(), patients, apd: Arc::new(footscan_walk(40, 20, 1)) });
     // One trial whose stored pressure the background ingest jobs re-analyse:
     // a 4-step 64 x 32 cell walk, so each job is mostly compute.
-    let background = Target {
-        base: base.clone(),
-        key: key.clone(),
-        patients: target.patients.clone(),
-        apd: Arc::new(footscan_walk(64, 32, 4)),
-    };
-    let first = one_request(&client, &background, Op::Upload, 0, 0)
-        .await
-        .expect("first upload");
+    let background = Target { base, key, patients: target.patients.clone(), apd: Arc::new(footscan_walk(64, 32, 4)) };
+    let first = one_request(client, &background, Op::Upload, 0, 0).await.expect("first upload");
     assert_eq!(first, 202, "first upload refused");
-    let (trial_id,): (String,) = sqlx::query_as("SELECT id FROM trial LIMIT 1")
-        .fetch_one(&db.pool)
-        .await
-        .expect("trial");
-
-    // Background compute: keep >= 4 ingest jobs per worker queued.
+    let (trial_id,): (String,) = sqlx::query_as("SELECT id FROM trial LIMIT 1").fetch_one(&db.pool).await.expect("trial");
     let busy = Arc::new(AtomicBool::new(true));
     let topper = {
-        let db = db.clone();
-        let busy = busy.clone();
-        let clinic = clinic.clone();
-        let wakeup = wakeup.clone();
+        let (db, busy, wakeup) = (db.clone(), busy.clone(), wakeup.clone());
         tokio::spawn(async move {
             while busy.load(Ordering::Relaxed) {
                 if let Ok((queued, _)) = db.queue_depth().await {
                     for _ in queued..(4 * workers as i64) {
-                        let _ = db
-                            .enqueue(
-                                &clinic,
-                                Some(&trial_id),
-                                "ingest",
-                                &serde_json::json!({}),
-                                3,
-                            )
-                            .await;
+                        let _ = db.enqueue(&clinic, Some(&trial_id), "ingest", &serde_json::json!({}), 3).await;
                     }
                     wakeup.notify();
                 }
@@ -291,41 +264,42 @@ async fn main() {
             }
         })
     };
+    Server { db, cfg, wakeup, target, busy, _topper: topper, dir }
+}
 
-    let backend = if url.starts_with("sqlite") {
-        "SQLite"
-    } else {
-        "Postgres"
-    };
+/// Runs the read and upload levels against `server` with its workers at
+/// `nice`; prints one table; returns (ok, failed) requests.
+async fn run_configuration(client: &reqwest::Client, server: &Server, nice: i32, seconds: f64) -> (usize, usize) {
+    let (stop, rx) = tokio::sync::watch::channel(false);
+    let cfg = Config { compute_nice: nice, ..server.cfg.clone() };
+    let handles = podokin::jobs::spawn_pool(server.db.clone(), cfg, server.wakeup.clone(), rx);
+    // The workers' rate with no requests at all: what reads must not starve.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let jobs0 = succeeded_jobs(&server.db).await;
+    let t0 = Instant::now();
+    tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    let idle_rate = (succeeded_jobs(&server.db).await - jobs0) as f64 / t0.elapsed().as_secs_f64();
+    println!("compute threads at nice {nice} (fresh database): {idle_rate:.1} background jobs/s with no requests");
     println!(
-        "podokin bench load ({backend}; {seconds} s per level; {workers} in-process workers busy on ingest jobs; upload = {} KiB footscan APD; loopback)",
-        apd.len() / 1024
+        "{:>7} {:>8} {:>8} {:>9} {:>9} {:>9} {:>8} {:>10} {:>8}  failures",
+        "op", "clients", "req/s", "p50 ms", "p99 ms", "p999 ms", "ok", "bg jobs/s", "vs idle"
     );
-    println!(
-        "{:>7} {:>8} {:>8} {:>9} {:>9} {:>9} {:>8} {:>10}  failures",
-        "op", "clients", "req/s", "p50 ms", "p99 ms", "p999 ms", "ok", "bg jobs/s"
-    );
-    let mut total_ok = 0usize;
-    let mut total_fail = 0usize;
+    let (mut total_ok, mut total_fail) = (0, 0);
     for op in [Op::Read, Op::Upload] {
         for clients in [16usize, 64, 256] {
-            let jobs0 = succeeded_jobs(&db).await;
-            let r = run_level(&client, target.clone(), op, clients, seconds).await;
-            let jobs1 = succeeded_jobs(&db).await;
-            let n_fail: usize = r.failures.values().sum();
+            let jobs0 = succeeded_jobs(&server.db).await;
+            let r = run_level(client, server.target.clone(), op, clients, seconds).await;
+            let jobs1 = succeeded_jobs(&server.db).await;
             total_ok += r.ok.len();
-            total_fail += n_fail;
+            total_fail += r.failures.values().sum::<usize>();
             let failures = if r.failures.is_empty() {
                 "none".to_string()
             } else {
-                r.failures
-                    .iter()
-                    .map(|(k, v)| format!("{k}: {v}"))
-                    .collect::<Vec<_>>()
-                    .join(", ")
+                r.failures.iter().map(|(k, v)| format!("{k}: {v}")).collect::<Vec<_>>().join(", ")
             };
+            let rate = (jobs1 - jobs0) as f64 / r.elapsed;
             println!(
-                "{:>7} {:>8} {:>8.1} {:>9.2} {:>9.2} {:>9.2} {:>8} {:>10.1}  {}",
+                "{:>7} {:>8} {:>8.1} {:>9.2} {:>9.2} {:>9.2} {:>8} {:>10.1} {:>7.0}%  {}",
                 if op == Op::Read { "read" } else { "upload" },
                 clients,
                 r.ok.len() as f64 / r.elapsed,
@@ -333,18 +307,58 @@ async fn main() {
                 percentile(&r.ok, 0.99),
                 percentile(&r.ok, 0.999),
                 r.ok.len(),
-                (jobs1 - jobs0) as f64 / r.elapsed,
+                rate,
+                100.0 * rate / idle_rate,
                 failures
             );
         }
     }
-    busy.store(false, Ordering::Relaxed);
-    let _ = topper.await;
-    let (rss1, hwm1) = rss_mib("self");
-    println!("requests: {total_ok} ok, {total_fail} failed");
-    println!("process memory (API + {workers} workers): VmRSS {rss0:.1} MiB at start, {rss1:.1} MiB after the load, VmHWM {hwm1:.1} MiB");
+    let _ = stop.send(true);
+    for h in handles {
+        let _ = h.await;
+    }
+    (total_ok, total_fail)
+}
 
+#[tokio::main(flavor = "multi_thread")]
+async fn main() {
+    let seconds: f64 = std::env::var("PODOKIN_BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(3.0);
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
+    let workers: usize = std::env::var("PODOKIN_LOAD_WORKERS").ok().and_then(|s| s.parse().ok()).unwrap_or(cores);
+    let client = reqwest::Client::builder().pool_max_idle_per_host(512).timeout(Duration::from_secs(60)).build().expect("client");
+    let (rss0, _) = rss_mib("self");
+    let backend = if std::env::var("PODOKIN_BENCH_DATABASE").is_ok() { "Postgres" } else { "SQLite" };
+    println!(
+        "podokin bench load ({backend}; {seconds} s per level; {workers} in-process workers busy on ingest jobs; upload = {} KiB footscan APD; loopback)",
+        footscan_walk(40, 20, 1).len() / 1024
+    );
+    let (mut total_ok, mut total_fail) = (0, 0);
+    let mut last = None;
+    // Compute at nice 0 (the default, and the only way before 2026-12-24)
+    // and at nice 10 (`--compute-nice 10`), each on a fresh database, in
+    // the same run.
+    for nice in [0, 10] {
+        let server = start_server(&client, workers, &format!("nice{nice}")).await;
+        let (ok, fail) = run_configuration(&client, &server, nice, seconds).await;
+        total_ok += ok;
+        total_fail += fail;
+        server.busy.store(false, Ordering::Relaxed);
+        if let Some(previous) = last.replace(server) {
+            let previous: Server = previous;
+            previous.db.pool.close().await;
+            let _ = std::fs::remove_dir_all(&previous.dir);
+        }
+    }
+    let server = last.expect("a configuration ran");
+    let db = server.db.clone();
+    let target = server.target.clone();
+    let (rss1, hwm1) = rss_mib("self");
+    println!("requests: {total_ok} ok, {total_fail} failed (503 upload.busy is the upload cap at work)");
+    println!("process memory (API + {workers} workers, both configurations): VmRSS {rss0:.1} MiB at start, {rss1:.1} MiB after the load, VmHWM {hwm1:.1} MiB");
+    let (base, key, cfg, wakeup, dir) = (target.base.clone(), target.key.clone(), server.cfg.clone(), server.wakeup.clone(), server.dir.clone());
     // Let the queue drain (bounded), then one heavy ingest with the API idle.
+    let (stop_pool, pool_rx) = tokio::sync::watch::channel(false);
+    let pool = podokin::jobs::spawn_pool(db.clone(), cfg.clone(), wakeup.clone(), pool_rx);
     let drain_deadline = Instant::now() + Duration::from_secs(120);
     while db.unfinished_jobs().await.unwrap_or(0) > 0 && Instant::now() < drain_deadline {
         tokio::time::sleep(Duration::from_millis(50)).await;

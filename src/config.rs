@@ -16,6 +16,16 @@ pub struct Config {
     pub heartbeat: Duration,
     /// How often an idle worker looks for jobs other processes queued.
     pub poll: Duration,
+    /// Nice value of the workers' compute threads (Linux `setpriority`,
+    /// 0-19; default 0, the API's priority). Above 0 the scheduler gives
+    /// the API's threads the cores first when both want them. Measured with
+    /// `cargo bench --bench load` (docs/reliability.md, 2026-12-24) it did
+    /// not pay on this 2-core machine with the load generator in the same
+    /// process: in two runs, reads' p99 at 64 clients was 41.5 and 36.7 ms
+    /// at nice 10 against 33.6 and 45.2 ms at nice 0 (run-to-run noise),
+    /// while the workers kept 23-30 % of their no-request rate under reads
+    /// at nice 10 against 41-49 % at nice 0. So the default stays 0.
+    pub compute_nice: i32,
     /// Attempts allowed for a job whose errors are retryable.
     pub max_attempts: i64,
     /// First retry delay; doubles per attempt.
@@ -51,6 +61,7 @@ impl Default for Config {
             lease: Duration::from_secs(30),
             heartbeat: Duration::from_secs(5),
             poll: Duration::from_millis(500),
+            compute_nice: DEFAULT_COMPUTE_NICE,
             max_attempts: 3,
             retry_backoff: Duration::from_secs(2),
             max_upload_bytes: 50 * 1024 * 1024,
@@ -65,6 +76,10 @@ impl Default for Config {
         }
     }
 }
+
+/// [`Config::compute_nice`]'s default: 0, the API's own priority (see
+/// there for the measurement that kept it).
+pub const DEFAULT_COMPUTE_NICE: i32 = 0;
 
 /// 4 uploads per core, at least 4: parsing is CPU-bound on the blocking
 /// pool, so more at once only makes each slower, while a clinic's plate

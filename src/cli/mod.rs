@@ -351,6 +351,9 @@ pub struct PoolArgs {
     /// Idle poll interval, milliseconds.
     #[arg(long, env = "PODOKIN_POLL_MS", default_value_t = 500)]
     pub poll_ms: u64,
+    /// Nice value (0-19) of the compute threads; above 0 the API gets the cores first when both want them (default 0: measured no gain on 2 cores, docs/reliability.md).
+    #[arg(long, env = "PODOKIN_COMPUTE_NICE", default_value_t = crate::config::DEFAULT_COMPUTE_NICE)]
+    pub compute_nice: i32,
     /// Attempts for jobs failing with retryable errors.
     #[arg(long, env = "PODOKIN_MAX_ATTEMPTS", default_value_t = 3)]
     pub max_attempts: i64,
@@ -432,6 +435,7 @@ impl PoolArgs {
         cfg.heartbeat = Duration::from_secs_f64(self.heartbeat_seconds.max(0.05));
         cfg.poll = Duration::from_millis(self.poll_ms.max(10));
         cfg.max_attempts = self.max_attempts.max(1);
+        cfg.compute_nice = self.compute_nice.clamp(0, 19);
         cfg.retry_backoff = Duration::from_secs_f64(self.retry_backoff_seconds.max(0.0));
     }
 }

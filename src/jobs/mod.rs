@@ -156,7 +156,7 @@ async fn execute(db: &Db, cfg: &Config, job: &ClaimedJob) -> Result<JobOutput, J
     let (partial_tx, mut partials) = tokio::sync::mpsc::unbounded_channel();
     let progress = Progress::with_partials(partial_tx);
     let compute_progress = progress.clone();
-    let mut compute = tokio::task::spawn_blocking(move || kinds::compute(input, &compute_progress));
+    let mut compute = compute_thread(cfg.compute_nice, move || kinds::compute(input, &compute_progress));
     let mut ticker = tokio::time::interval(cfg.heartbeat);
     ticker.tick().await;
     let lease_ms = cfg.lease.as_millis() as i64;
@@ -190,11 +190,92 @@ async fn execute(db: &Db, cfg: &Config, job: &ClaimedJob) -> Result<JobOutput, J
         return Err(JobError::LeaseLost);
     }
     match result {
-        Ok(r) => r,
-        Err(join) => Err(JobError::Fatal {
+        Ok(Ok(r)) => r,
+        Ok(Err(_panic)) => Err(JobError::Fatal {
             code: "internal.panic".into(),
             message: "The computation stopped unexpectedly; the team has been notified.".into(),
-            detail: if join.is_panic() { "worker task panicked".into() } else { "worker task cancelled".into() },
+            detail: "worker compute thread panicked".into(),
         }),
+        Err(_gone) => Err(JobError::Fatal {
+            code: "internal.panic".into(),
+            message: "The computation stopped unexpectedly; the team has been notified.".into(),
+            detail: "worker compute thread could not start or went away".into(),
+        }),
+    }
+}
+
+/// What a compute thread hands back: its value, or the panic that ended it.
+type ComputeOutcome<T> = Result<T, Box<dyn std::any::Any + Send>>;
+
+/// Runs `f` on a thread of its own at nice `nice` (Config::compute_nice)
+/// and answers with its value, or its panic, when it ends. A thread per job
+/// rather than tokio's blocking pool: a thread cannot take back a priority
+/// it gave up without CAP_SYS_NICE, and the pool's threads also parse the
+/// API's uploads. Starting a thread costs tens of microseconds; a job runs
+/// for milliseconds to minutes.
+fn compute_thread<T: Send + 'static>(
+    nice: i32,
+    f: impl FnOnce() -> T + Send + 'static,
+) -> tokio::sync::oneshot::Receiver<ComputeOutcome<T>> {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    let spawned = std::thread::Builder::new().name("podokin-compute".into()).spawn(move || {
+        lower_this_threads_priority(nice);
+        let _ = tx.send(std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
+    });
+    if let Err(e) = spawned {
+        // The receiver then reports the thread as gone.
+        tracing::error!(error = %e, "cannot start a compute thread");
+    }
+    rx
+}
+
+/// Sets the calling thread's nice value (Linux: `setpriority(PRIO_PROCESS,
+/// tid, nice)` acts on one thread). Raising nice needs no privilege; a
+/// failure is logged and the thread computes at its old priority.
+fn lower_this_threads_priority(nice: i32) {
+    if nice <= 0 {
+        return;
+    }
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: gettid and setpriority take and return plain integers.
+        let rc = unsafe {
+            let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+            libc::setpriority(libc::PRIO_PROCESS, tid, nice)
+        };
+        if rc != 0 {
+            tracing::warn!(nice, error = %std::io::Error::last_os_error(), "cannot lower the compute thread's priority");
+        }
+    }
+}
+
+#[cfg(test)]
+mod compute_thread_tests {
+    use super::compute_thread;
+
+    /// The calling thread's nice value: field 19 of /proc/thread-self/stat
+    /// (the 17th after the parenthesised command name).
+    #[cfg(target_os = "linux")]
+    fn this_threads_nice() -> i64 {
+        let stat = std::fs::read_to_string("/proc/thread-self/stat").expect("/proc/thread-self/stat");
+        let after_name = stat.rsplit_once(')').map(|(_, rest)| rest).unwrap_or("");
+        after_name.split_whitespace().nth(16).and_then(|v| v.parse().ok()).expect("nice field")
+    }
+
+    #[tokio::test]
+    async fn compute_threads_return_values_catch_panics_and_run_niced() {
+        assert_eq!(compute_thread(10, || 6 * 7).await.unwrap().unwrap(), 42);
+        let panicked = compute_thread(0, || -> i32 { panic!("a compute panic on purpose") }).await.unwrap();
+        assert!(panicked.is_err());
+        #[cfg(target_os = "linux")]
+        {
+            let base = this_threads_nice();
+            let niced = compute_thread(7, this_threads_nice).await.unwrap().unwrap();
+            // (a test runner already above nice 7 may not come down to it)
+            if base <= 7 {
+                assert_eq!(niced, 7, "the compute thread runs at the nice it was given");
+            }
+            assert_eq!(this_threads_nice(), base, "the caller's thread keeps its priority");
+        }
     }
 }

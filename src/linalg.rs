@@ -43,22 +43,65 @@ pub enum FactorError {
     },
 }
 
-/// Cholesky factorisation `A = L L^T` of symmetric positive definite
-/// matrices of any size up to `capacity`, with its storage and scratch.
-/// Use: write A into [`Cholesky::matrix_mut`], [`Cholesky::factor`], then
-/// [`Cholesky::solve_in_place`] as often as needed.
-pub struct Cholesky {
+/// What both factorisations hold: the matrix (then its factor) in the
+/// leading `dim * dim` entries of `storage`, column-major, and faer's
+/// scratch, both allocated for `capacity`.
+struct Workspace {
     capacity: usize,
-    /// Size of the matrix in `storage` (the leading `dim * dim` entries).
     dim: usize,
     factored: bool,
     storage: Vec<f64>,
+    scratch_req: StackReq,
     scratch: MemBuffer,
 }
 
-impl std::fmt::Debug for Cholesky {
+impl Workspace {
+    fn new(capacity: usize, scratch_req: StackReq) -> Workspace {
+        Workspace {
+            capacity,
+            dim: 0,
+            factored: false,
+            storage: vec![0.0; capacity * capacity],
+            scratch_req,
+            scratch: MemBuffer::new(scratch_req),
+        }
+    }
+
+    fn matrix_mut(&mut self, n: usize, what: &str) -> &mut [f64] {
+        assert!(n <= self.capacity, "{what} workspace of {} asked for {n}", self.capacity);
+        self.dim = n;
+        self.factored = false;
+        &mut self.storage[..n * n]
+    }
+
+    /// Diagonal entry j of the n x n matrix in storage.
+    fn diagonal(&self, j: usize) -> f64 {
+        self.storage[j + self.dim * j]
+    }
+
+    /// The first diagonal index for which `bad` holds.
+    fn first_bad_pivot(&self, bad: impl Fn(f64) -> bool) -> Option<usize> {
+        (0..self.dim).find(|&j| bad(self.diagonal(j)))
+    }
+}
+
+impl Clone for Workspace {
+    /// A fresh scratch of the same size, the same matrix.
+    fn clone(&self) -> Self {
+        Workspace {
+            capacity: self.capacity,
+            dim: self.dim,
+            factored: self.factored,
+            storage: self.storage.clone(),
+            scratch_req: self.scratch_req,
+            scratch: MemBuffer::new(self.scratch_req),
+        }
+    }
+}
+
+impl std::fmt::Debug for Workspace {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Cholesky")
+        f.debug_struct("Workspace")
             .field("capacity", &self.capacity)
             .field("dim", &self.dim)
             .field("factored", &self.factored)
@@ -66,15 +109,13 @@ impl std::fmt::Debug for Cholesky {
     }
 }
 
-impl Clone for Cholesky {
-    /// A fresh workspace of the same capacity holding the same matrix.
-    fn clone(&self) -> Self {
-        let mut c = Cholesky::new(self.capacity);
-        c.dim = self.dim;
-        c.factored = self.factored;
-        c.storage.copy_from_slice(&self.storage);
-        c
-    }
+/// Cholesky factorisation `A = L L^T` of symmetric positive definite
+/// matrices of any size up to `capacity`, with its storage and scratch.
+/// Use: write A into [`Cholesky::matrix_mut`], [`Cholesky::factor`], then
+/// [`Cholesky::solve_in_place`] as often as needed.
+#[derive(Debug, Clone)]
+pub struct Cholesky {
+    ws: Workspace,
 }
 
 impl Cholesky {
@@ -85,18 +126,12 @@ impl Cholesky {
             llt::factor::cholesky_in_place_scratch::<f64>(capacity, par, Default::default()),
             llt::solve::solve_in_place_scratch::<f64>(capacity, 1, par),
         ]);
-        Cholesky {
-            capacity,
-            dim: 0,
-            factored: false,
-            storage: vec![0.0; capacity * capacity],
-            scratch: MemBuffer::new(req),
-        }
+        Cholesky { ws: Workspace::new(capacity, req) }
     }
 
     /// Largest size this workspace takes.
     pub fn capacity(&self) -> usize {
-        self.capacity
+        self.ws.capacity
     }
 
     /// The `n x n` matrix to factorise, column-major (entry (i, j) at
@@ -104,22 +139,18 @@ impl Cholesky {
     /// previous factor. Panics if `n` exceeds the capacity (a caller's bug:
     /// workspaces are made for their model).
     pub fn matrix_mut(&mut self, n: usize) -> &mut [f64] {
-        assert!(n <= self.capacity, "Cholesky workspace of {} asked for {n}", self.capacity);
-        self.dim = n;
-        self.factored = false;
-        &mut self.storage[..n * n]
+        self.ws.matrix_mut(n, "Cholesky")
     }
 
     /// Factorises the matrix written into [`Cholesky::matrix_mut`] in place.
     pub fn factor(&mut self) -> Result<(), FactorError> {
-        let n = self.dim;
-        let a = MatMut::from_column_major_slice_mut(&mut self.storage[..n * n], n, n);
-        let stack = MemStack::new(&mut self.scratch);
+        let n = self.ws.dim;
+        let a = MatMut::from_column_major_slice_mut(&mut self.ws.storage[..n * n], n, n);
         let result = llt::factor::cholesky_in_place(
             a,
             Default::default(),
             Par::Seq,
-            stack,
+            MemStack::new(&mut self.ws.scratch),
             Default::default(),
         );
         if let Err(llt::factor::LltError::NonPositivePivot { index }) = result {
@@ -127,10 +158,10 @@ impl Cholesky {
         }
         // faer rejects pivots <= 0; a NaN pivot passes that test, so check
         // the factor's diagonal too (what the hand-written solvers did).
-        if let Some(pivot) = (0..n).find(|&j| !(self.storage[j + n * j] > 0.0 && self.storage[j + n * j].is_finite())) {
+        if let Some(pivot) = self.ws.first_bad_pivot(|l| !(l > 0.0 && l.is_finite())) {
             return Err(FactorError::NotPositiveDefinite { pivot });
         }
-        self.factored = true;
+        self.ws.factored = true;
         Ok(())
     }
 
@@ -138,17 +169,17 @@ impl Cholesky {
     /// Panics without a successful [`Cholesky::factor`] or on a length
     /// mismatch (callers' bugs).
     pub fn solve_in_place(&mut self, b: &mut [f64]) {
-        assert!(self.factored, "Cholesky::solve_in_place before a successful factor");
-        let n = self.dim;
-        let l = MatRef::from_column_major_slice(&self.storage[..n * n], n, n);
+        assert!(self.ws.factored, "Cholesky::solve_in_place before a successful factor");
+        let n = self.ws.dim;
+        let l = MatRef::from_column_major_slice(&self.ws.storage[..n * n], n, n);
         let rhs = MatMut::from_column_major_slice_mut(b, n, 1);
-        llt::solve::solve_in_place(l, rhs, Par::Seq, MemStack::new(&mut self.scratch));
+        llt::solve::solve_in_place(l, rhs, Par::Seq, MemStack::new(&mut self.ws.scratch));
     }
 
     /// Diagonal entry j of the factor L (after [`Cholesky::factor`]):
     /// ln det A = 2 sum_j ln L_jj.
     pub fn factor_diagonal(&self, j: usize) -> f64 {
-        self.storage[j + self.dim * j]
+        self.ws.diagonal(j)
     }
 }
 
@@ -156,37 +187,11 @@ impl Cholesky {
 /// any size up to `capacity`, with its storage, permutation and scratch.
 /// Use: write A into [`Lu::matrix_mut`], [`Lu::factor`], then
 /// [`Lu::solve_in_place`].
+#[derive(Debug, Clone)]
 pub struct Lu {
-    capacity: usize,
-    dim: usize,
-    factored: bool,
-    storage: Vec<f64>,
+    ws: Workspace,
     row_perm: Vec<usize>,
     row_perm_inverse: Vec<usize>,
-    scratch: MemBuffer,
-}
-
-impl std::fmt::Debug for Lu {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Lu")
-            .field("capacity", &self.capacity)
-            .field("dim", &self.dim)
-            .field("factored", &self.factored)
-            .finish_non_exhaustive()
-    }
-}
-
-impl Clone for Lu {
-    /// A fresh workspace of the same capacity holding the same matrix.
-    fn clone(&self) -> Self {
-        let mut c = Lu::new(self.capacity);
-        c.dim = self.dim;
-        c.factored = self.factored;
-        c.storage.copy_from_slice(&self.storage);
-        c.row_perm.copy_from_slice(&self.row_perm);
-        c.row_perm_inverse.copy_from_slice(&self.row_perm_inverse);
-        c
-    }
 }
 
 impl Lu {
@@ -198,13 +203,9 @@ impl Lu {
             partial_lu::solve::solve_in_place_scratch::<usize, f64>(capacity, 1, par),
         ]);
         Lu {
-            capacity,
-            dim: 0,
-            factored: false,
-            storage: vec![0.0; capacity * capacity],
+            ws: Workspace::new(capacity, req),
             row_perm: (0..capacity).collect(),
             row_perm_inverse: (0..capacity).collect(),
-            scratch: MemBuffer::new(req),
         }
     }
 
@@ -212,47 +213,41 @@ impl Lu {
     /// `i + n j`). Clears the previous factor. Panics if `n` exceeds the
     /// capacity.
     pub fn matrix_mut(&mut self, n: usize) -> &mut [f64] {
-        assert!(n <= self.capacity, "LU workspace of {} asked for {n}", self.capacity);
-        self.dim = n;
-        self.factored = false;
-        &mut self.storage[..n * n]
+        self.ws.matrix_mut(n, "LU")
     }
 
     /// Factorises the matrix written into [`Lu::matrix_mut`] in place.
     pub fn factor(&mut self) -> Result<(), FactorError> {
-        let n = self.dim;
-        let a = MatMut::from_column_major_slice_mut(&mut self.storage[..n * n], n, n);
+        let n = self.ws.dim;
+        let a = MatMut::from_column_major_slice_mut(&mut self.ws.storage[..n * n], n, n);
         partial_lu::factor::lu_in_place(
             a,
             &mut self.row_perm[..n],
             &mut self.row_perm_inverse[..n],
             Par::Seq,
-            MemStack::new(&mut self.scratch),
+            MemStack::new(&mut self.ws.scratch),
             Default::default(),
         );
         // With partial pivoting |U_jj| is the largest remaining entry of
         // column j: zero or not finite means singular (or overflowed).
-        if let Some(pivot) = (0..n).find(|&j| {
-            let u = self.storage[j + n * j];
-            !(u != 0.0 && u.is_finite())
-        }) {
+        if let Some(pivot) = self.ws.first_bad_pivot(|u| !(u != 0.0 && u.is_finite())) {
             return Err(FactorError::Singular { pivot });
         }
-        self.factored = true;
+        self.ws.factored = true;
         Ok(())
     }
 
     /// Solves `A x = b` in place on `b` (length n) with the last factor.
     /// Panics without a successful [`Lu::factor`] or on a length mismatch.
     pub fn solve_in_place(&mut self, b: &mut [f64]) {
-        assert!(self.factored, "Lu::solve_in_place before a successful factor");
-        let n = self.dim;
-        let lu = MatRef::from_column_major_slice(&self.storage[..n * n], n, n);
+        assert!(self.ws.factored, "Lu::solve_in_place before a successful factor");
+        let n = self.ws.dim;
+        let lu = MatRef::from_column_major_slice(&self.ws.storage[..n * n], n, n);
         let perm = PermRef::new_checked(&self.row_perm[..n], &self.row_perm_inverse[..n], n);
         let rhs = MatMut::from_column_major_slice_mut(b, n, 1);
         // L and U share the storage: the solves read only their triangles
         // (L's unit diagonal is implied).
-        partial_lu::solve::solve_in_place(lu, lu, perm, rhs, Par::Seq, MemStack::new(&mut self.scratch));
+        partial_lu::solve::solve_in_place(lu, lu, perm, rhs, Par::Seq, MemStack::new(&mut self.ws.scratch));
     }
 }
 

@@ -2,7 +2,7 @@
 //! normal foot): the true q of `truth.mot`, the GRF of `grf.mot` (the
 //! sole's vertical force plus the generator's published walking shear,
 //! crate::synth::gait step 5), the pressure of `pressure.apd`, through
-//! [`run_moments_cli`].
+//! `podokin moments` (`podokin::cli::moments::run_moments_cli`).
 //!
 //! Published reference (docs/method.md 7): peak internal ankle plantarflexion
 //! moment in walking about 1.2-1.7 N m/kg (Winter DA 1991, *The
@@ -13,9 +13,9 @@
 
 use std::path::PathBuf;
 
-use podokin::moments::{
-    coordinates_from_mot, joint_moments, run_moments_cli, MomentOptions, PressureInput,
-};
+#[cfg(feature = "service")]
+use podokin::cli::moments::run_moments_cli;
+use podokin::moments::{coordinates_from_mot, joint_moments, MomentOptions, PressureInput};
 use podokin::recording::Side;
 use podokin::synth::{write_trial, FootType, SynthOptions};
 
@@ -25,11 +25,13 @@ fn tmp_dir(name: &str) -> PathBuf {
     d
 }
 
+#[cfg(feature = "service")]
 fn f(v: &serde_json::Value) -> f64 {
     v.as_f64().unwrap()
 }
 
 #[test]
+#[cfg(feature = "service")]
 fn synthetic_walking_trial_moments() {
     let dir = tmp_dir("seed7");
     let opts = SynthOptions::from_seed(7, Some(Side::R), Some(FootType::Normal));
@@ -119,6 +121,7 @@ fn synthetic_walking_trial_moments() {
 }
 
 #[test]
+#[cfg(feature = "service")]
 fn cohort_mean_peak_ankle_moment_is_in_the_published_range() {
     // The published 1.2-1.7 N m/kg (module docs) are group means of healthy
     // adults, so the comparison is a group mean too: ten synthetic trials
@@ -198,18 +201,17 @@ fn the_push_off_shear_carries_part_of_the_peak() {
 }
 
 #[test]
+#[cfg(feature = "service")]
 fn cli_reports_missing_files() {
     let dir = tmp_dir("empty");
     std::fs::create_dir_all(&dir).unwrap();
     let err = run_moments_cli(&dir, 70.0, &dir.join("m.json")).unwrap_err();
-    assert!(
-        matches!(err, podokin::moments::MomentsError::Io { .. }),
-        "{err}"
-    );
+    assert!(err.contains("pressure.apd"), "the error names the missing file: {err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
+#[cfg(feature = "service")]
 fn a_left_foot_reports_the_moments_of_its_mirrored_right_foot() {
     // The left trial is the mirror image (lab z -> -z) of the right one
     // (synth module docs); moments are anatomical (mirrored model), so

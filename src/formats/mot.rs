@@ -46,6 +46,16 @@ fn lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
         .map(|(i, l)| (i + 1, l.strip_suffix('\r').unwrap_or(l)))
 }
 
+/// What a `.mot` header says (before `endheader`).
+struct MotHeader {
+    name: String,
+    n_rows: Option<usize>,
+    n_cols: Option<usize>,
+    in_degrees: bool,
+    /// Line of `endheader`.
+    end_line: usize,
+}
+
 /// Reads a `.mot` / `.sto` table.
 pub fn read_mot(bytes: &[u8]) -> Result<MotTable, ParseError> {
     let text = std::str::from_utf8(bytes).map_err(|e| {
@@ -56,14 +66,55 @@ pub fn read_mot(bytes: &[u8]) -> Result<MotTable, ParseError> {
     })?;
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut it = lines(text);
-    let mut name = String::new();
-    let mut n_rows: Option<usize> = None;
-    let mut n_cols: Option<usize> = None;
-    let mut in_degrees = false;
+    let header = read_header(&mut it)?;
+    let (label_ln, labels) = read_labels(&mut it, &header)?;
+    let n = labels.len();
+    let column_names: Vec<String> = labels[1..].iter().map(|s| s.to_string()).collect();
+    let cap = header.n_rows.unwrap_or(0).min(bytes.len() / (2 * n) + 1);
+    let mut times_s = Vec::with_capacity(cap);
+    let mut rows = Vec::with_capacity(cap.saturating_mul(n - 1));
+    let mut last_ln = label_ln;
+    for (ln, line) in it {
+        last_ln = ln;
+        if line.trim().is_empty() {
+            continue;
+        }
+        read_row(ln, line, n, &mut times_s, &mut rows)?;
+        if let Some(r) = header.n_rows {
+            if times_s.len() > r {
+                return Err(ParseError::at_line(
+                    ln,
+                    format!("expected nRows = {r} rows; found more"),
+                ));
+            }
+        }
+    }
+    if let Some(r) = header.n_rows {
+        if times_s.len() != r {
+            return Err(ParseError::at_line(
+                last_ln,
+                format!(
+                    "expected nRows = {r} rows; the file ends after {}",
+                    times_s.len()
+                ),
+            ));
+        }
+    }
+    Ok(MotTable {
+        name: header.name,
+        column_names,
+        times_s,
+        rows,
+        in_degrees: header.in_degrees,
+    })
+}
+
+/// The header lines up to and including `endheader`.
+fn read_header<'a>(it: &mut impl Iterator<Item = (usize, &'a str)>) -> Result<MotHeader, ParseError> {
+    let mut h = MotHeader { name: String::new(), n_rows: None, n_cols: None, in_degrees: false, end_line: 0 };
     let mut saw_end = false;
-    let mut header_line = 0;
     for (ln, line) in it.by_ref() {
-        header_line = ln;
+        h.end_line = ln;
         let t = line.trim();
         if t.eq_ignore_ascii_case("endheader") {
             saw_end = true;
@@ -77,7 +128,7 @@ pub fn read_mot(bytes: &[u8]) -> Result<MotTable, ParseError> {
                 })
             };
             match k {
-                "nRows" | "datarows" => n_rows = Some(count(k)?),
+                "nRows" | "datarows" => h.n_rows = Some(count(k)?),
                 "nColumns" | "datacolumns" => {
                     let c = count(k)?;
                     if c == 0 || c > MAX_COLUMNS {
@@ -86,10 +137,10 @@ pub fn read_mot(bytes: &[u8]) -> Result<MotTable, ParseError> {
                             format!("expected {k} in 1..={MAX_COLUMNS}"),
                         ));
                     }
-                    n_cols = Some(c)
+                    h.n_cols = Some(c)
                 }
                 "inDegrees" => {
-                    in_degrees = match v.to_ascii_lowercase().as_str() {
+                    h.in_degrees = match v.to_ascii_lowercase().as_str() {
                         "yes" | "true" => true,
                         "no" | "false" => false,
                         _ => {
@@ -100,22 +151,31 @@ pub fn read_mot(bytes: &[u8]) -> Result<MotTable, ParseError> {
                         }
                     }
                 }
-                _ if ln == 1 => name = t.to_string(),
+                _ if ln == 1 => h.name = t.to_string(),
                 _ => {}
             }
         } else if ln == 1 {
-            name = t.to_string();
+            h.name = t.to_string();
         }
     }
     if !saw_end {
         return Err(ParseError::at_line(
-            header_line.max(1),
+            h.end_line.max(1),
             "expected a line endheader; file ends",
         ));
     }
+    Ok(h)
+}
+
+/// The column-label line after `endheader`: its line and labels (the
+/// first is `time`; as many as `nColumns` says, if it says).
+fn read_labels<'a>(
+    it: &mut impl Iterator<Item = (usize, &'a str)>,
+    header: &MotHeader,
+) -> Result<(usize, Vec<&'a str>), ParseError> {
     let (label_ln, label_line) = it.next().ok_or_else(|| {
         ParseError::at_line(
-            header_line + 1,
+            header.end_line + 1,
             "expected the column labels after endheader; file ends",
         )
     })?;
@@ -135,7 +195,7 @@ pub fn read_mot(bytes: &[u8]) -> Result<MotTable, ParseError> {
             "expected the first column label to be time",
         ));
     }
-    if let Some(c) = n_cols {
+    if let Some(c) = header.n_cols {
         if c != labels.len() {
             return Err(ParseError::at_line(
                 label_ln,
@@ -146,83 +206,52 @@ pub fn read_mot(bytes: &[u8]) -> Result<MotTable, ParseError> {
             ));
         }
     }
-    let n = labels.len();
-    let column_names: Vec<String> = labels[1..].iter().map(|s| s.to_string()).collect();
-    let cap = n_rows.unwrap_or(0).min(bytes.len() / (2 * n) + 1);
-    let mut times_s = Vec::with_capacity(cap);
-    let mut rows = Vec::with_capacity(cap.saturating_mul(n - 1));
-    let mut last_ln = label_ln;
-    for (ln, line) in it {
-        last_ln = ln;
-        if line.trim().is_empty() {
-            continue;
-        }
-        let mut count = 0;
-        for (k, f) in line
-            .split(['\t', ' '])
-            .filter(|s| !s.is_empty())
-            .enumerate()
-        {
-            if k >= n {
-                return Err(ParseError::at_line(
-                    ln,
-                    format!("expected {n} values; found more"),
-                ));
-            }
-            let v: f64 = f.parse().map_err(|_| {
-                ParseError::at_line(ln, format!("expected a number in column {}", k + 1))
-            })?;
-            if k == 0 {
-                if !v.is_finite() {
-                    return Err(ParseError::at_line(ln, "expected a finite time"));
-                }
-                if let Some(&prev) = times_s.last() {
-                    if v <= prev {
-                        return Err(ParseError::at_line(
-                            ln,
-                            "expected time to increase from row to row",
-                        ));
-                    }
-                }
-                times_s.push(v);
-            } else {
-                rows.push(v);
-            }
-            count += 1;
-        }
-        if count != n {
+    Ok((label_ln, labels))
+}
+
+/// One data row of `n` values (time first, increasing) onto `times_s` and
+/// `rows`.
+fn read_row(ln: usize, line: &str, n: usize, times_s: &mut Vec<f64>, rows: &mut Vec<f64>) -> Result<(), ParseError> {
+    let mut count = 0;
+    for (k, f) in line
+        .split(['\t', ' '])
+        .filter(|s| !s.is_empty())
+        .enumerate()
+    {
+        if k >= n {
             return Err(ParseError::at_line(
                 ln,
-                format!("expected {n} values; found {count}"),
+                format!("expected {n} values; found more"),
             ));
         }
-        if let Some(r) = n_rows {
-            if times_s.len() > r {
-                return Err(ParseError::at_line(
-                    ln,
-                    format!("expected nRows = {r} rows; found more"),
-                ));
+        let v: f64 = f.parse().map_err(|_| {
+            ParseError::at_line(ln, format!("expected a number in column {}", k + 1))
+        })?;
+        if k == 0 {
+            if !v.is_finite() {
+                return Err(ParseError::at_line(ln, "expected a finite time"));
             }
+            if let Some(&prev) = times_s.last() {
+                if v <= prev {
+                    return Err(ParseError::at_line(
+                        ln,
+                        "expected time to increase from row to row",
+                    ));
+                }
+            }
+            times_s.push(v);
+        } else {
+            rows.push(v);
         }
+        count += 1;
     }
-    if let Some(r) = n_rows {
-        if times_s.len() != r {
-            return Err(ParseError::at_line(
-                last_ln,
-                format!(
-                    "expected nRows = {r} rows; the file ends after {}",
-                    times_s.len()
-                ),
-            ));
-        }
+    if count != n {
+        return Err(ParseError::at_line(
+            ln,
+            format!("expected {n} values; found {count}"),
+        ));
     }
-    Ok(MotTable {
-        name,
-        column_names,
-        times_s,
-        rows,
-        in_degrees,
-    })
+    Ok(())
 }
 
 /// Writes `t` as an OpenSim `.mot`/`.sto` (version 1 header, tab separated,

@@ -45,9 +45,11 @@ import threading
 import time
 import urllib.error
 import urllib.request
-import uuid
 
-MIB = 1024 * 1024
+# One multipart encoder for the project's Python clients (the schemathesis
+# seeder's).
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "python"))
+from api_seed import multipart  # noqa: E402
 
 
 def call(base, key, method, path, body=None, raw=None, timeout=60):
@@ -69,16 +71,6 @@ def call(base, key, method, path, body=None, raw=None, timeout=60):
             return e.code, None
     except (urllib.error.URLError, OSError) as e:
         return 0, str(e)
-
-
-def multipart(parts):
-    boundary = "podokin" + uuid.uuid4().hex
-    out = b""
-    for name, filename, content in parts:
-        disp = f'form-data; name="{name}"' + (f'; filename="{filename}"' if filename else "")
-        out += f"--{boundary}\r\nContent-Disposition: {disp}\r\n\r\n".encode() + content + b"\r\n"
-    out += f"--{boundary}--\r\n".encode()
-    return out, "multipart/form-data; boundary=" + boundary
 
 
 def rss_mib(pid):
@@ -256,7 +248,7 @@ def summary(rows, counter, args, backend, path, elapsed_s):
              "| series | first | last | largest | slope over the 2nd half, per 10 min | plateau (within 1 MiB / 10 min) |", "|---|---|---|---|---|---|"]
     for key, unit in (("server_rss_mib", "MiB"), ("generator_rss_mib", "MiB"), ("server_fds", ""), ("db_connections", ""), ("queued", "")):
         s = slope_per_10min(rows, key)
-        verdict = ("yes" if abs(s) <= 1.0 else "**no**") if unit == "MiB" else ("no growth" if abs(s) < 0.5 else "**grows**")
+        verdict = ("yes" if abs(s) <= 1.0 else "**no**") if unit == "MiB" else ("no growth" if s < 0.5 else "**grows**")
         lines.append(f"| {key} | {rows[0][key]:g} {unit} | {rows[-1][key]:g} {unit} | {max(r[key] for r in rows):g} {unit} | {s:+.2f} {unit} | {verdict} |")
     lines += ["", "| requests | status | count |", "|---|---|---|"]
     failed = 0

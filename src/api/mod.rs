@@ -42,22 +42,25 @@ pub struct AppState {
     /// Wakes in-process workers when a job is queued.
     pub wakeup: Wakeup,
     limiter: Arc<ratelimit::RateLimiter>,
-    /// Upload slots (`Config::max_concurrent_uploads`): an upload holds one
-    /// while it is read, checked and stored.
+    /// Upload slots (`Config::max_concurrent_uploads`, at least 1): an
+    /// upload holds one while it is read, checked and stored.
     uploads: Arc<tokio::sync::Semaphore>,
+    /// How many slots `uploads` has.
+    upload_slots: usize,
 }
 
 impl AppState {
     /// Uploads being read, checked or stored now.
     pub fn uploads_in_progress(&self) -> usize {
-        self.cfg.max_concurrent_uploads.max(1) - self.uploads.available_permits()
+        self.upload_slots - self.uploads.available_permits()
     }
 
     /// State for a router.
     pub fn new(db: Db, cfg: Config, wakeup: Wakeup) -> Self {
         let limiter = Arc::new(ratelimit::RateLimiter::new(cfg.rate_limit_per_minute, cfg.rate_limit_window));
-        let uploads = Arc::new(tokio::sync::Semaphore::new(cfg.max_concurrent_uploads.max(1)));
-        AppState { db, cfg: Arc::new(cfg), wakeup, limiter, uploads }
+        let upload_slots = cfg.max_concurrent_uploads.max(1);
+        let uploads = Arc::new(tokio::sync::Semaphore::new(upload_slots));
+        AppState { db, cfg: Arc::new(cfg), wakeup, limiter, uploads, upload_slots }
     }
 }
 

@@ -86,7 +86,7 @@ pub async fn create_trial(
         drain(multipart).await;
         let detail = format!(
             "The server is reading {} uploads, as many as it takes at once; nothing was stored. Retry after {UPLOAD_BUSY_RETRY_S} s (Retry-After).",
-            state.cfg.max_concurrent_uploads
+            state.upload_slots
         );
         return Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "upload.busy", detail).retry_after(UPLOAD_BUSY_RETRY_S));
     };

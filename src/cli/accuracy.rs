@@ -68,12 +68,7 @@ impl AccuracyStudyArgs {
         } else {
             let mut out = Vec::new();
             for name in &self.sets {
-                let set = MarkerSet::ALL
-                    .iter()
-                    .copied()
-                    .find(|m| name.trim().eq_ignore_ascii_case(m.name()))
-                    .ok_or_else(|| format!("--sets: unknown marker set `{name}`"))?;
-                out.push(set);
+                out.push(MarkerSet::parse(name.trim()).ok_or_else(|| format!("--sets: unknown marker set `{name}`"))?);
             }
             Some(out)
         };

@@ -20,7 +20,7 @@
 //! - [`analysis`]: per-trial glue: parse summaries, marker checks, the pressure analysis with the trial's options.
 //!
 //! The service (feature `service`, on by default) calls them:
-//! [`config`], [`telemetry`], [`store`], [`jobs`], [`api`], [`cli`].
+//! [`config`], [`telemetry`], [`memory`], [`store`], [`jobs`], [`api`], [`cli`].
 
 pub mod analysis;
 pub mod contact;
@@ -47,6 +47,8 @@ pub mod cli;
 pub mod config;
 #[cfg(feature = "service")]
 pub mod jobs;
+#[cfg(feature = "service")]
+pub mod memory;
 #[cfg(feature = "service")]
 pub mod store;
 #[cfg(feature = "service")]

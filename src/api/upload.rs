@@ -113,7 +113,7 @@ pub async fn create_trial(
     let mut multipart = multipart.map_err(|_| {
         ApiError::new(StatusCode::BAD_REQUEST, "upload.malformed", "Expected a multipart/form-data body with a boundary.")
     })?;
-    let mut parts: Vec<(String, Vec<u8>)> = Vec::new();
+    let mut parts: Vec<(String, axum::body::Bytes)> = Vec::new();
     while let Some(field) = multipart.next_field().await.map_err(|e| multipart_error(&e))? {
         let name = field.name().unwrap_or("").to_string();
         if !PARTS.contains(&name.as_str()) {
@@ -123,9 +123,10 @@ pub async fn create_trial(
             return Err(ApiError::part("upload.duplicate_part", &name, format!("The part `{name}` was sent twice.")));
         }
         let bytes = field.bytes().await.map_err(|e| multipart_error(&e))?;
-        parts.push((name, bytes.to_vec()));
+        parts.push((name, bytes));
     }
-    let take = |name: &str| parts.iter().find(|(n, _)| n == name).map(|(_, b)| b.clone());
+    // Moves each part out: the body is held once while it is parsed.
+    let mut take = |name: &str| parts.iter().position(|(n, _)| n == name).map(|i| parts.swap_remove(i).1);
     let metadata_bytes = take("metadata").ok_or_else(|| ApiError::part("upload.missing_part", "metadata", "The `metadata` part is required."))?;
     let metadata = crate::trial::parse_metadata(&metadata_bytes).map_err(|e| {
         let mut err = ApiError::field("metadata.invalid", &e.field, format!("metadata.{}: {}", e.field, e.message));
@@ -214,7 +215,7 @@ fn sha256_hex(bytes: &[u8]) -> String {
 }
 
 /// Parse every part and check them against the metadata (blocking thread).
-fn check_files(meta: &TrialMetadata, pressure: Vec<u8>, markers: Option<Vec<u8>>, grf: Option<Vec<u8>>) -> Result<Checked, ApiError> {
+fn check_files(meta: &TrialMetadata, pressure: axum::body::Bytes, markers: Option<axum::body::Bytes>, grf: Option<axum::body::Bytes>) -> Result<Checked, ApiError> {
     let mut files = Vec::new();
     let p = crate::formats::read_pressure(&pressure, meta.units.get("pressure").map(String::as_str))
         .map_err(|e| ApiError::parse("pressure", &e))?;

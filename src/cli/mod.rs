@@ -354,6 +354,9 @@ pub struct PoolArgs {
     /// Nice value (0-19) of the compute threads; above 0 the API gets the cores first when both want them (default 0: measured no gain on 2 cores, docs/reliability.md).
     #[arg(long, env = "PODOKIN_COMPUTE_NICE", default_value_t = crate::config::DEFAULT_COMPUTE_NICE)]
     pub compute_nice: i32,
+    /// glibc malloc arenas the process may use (default 2; 0 = glibc's 8 per core). Fewer arenas keep memory flat over weeks (docs/reliability.md, soak).
+    #[arg(long, env = "PODOKIN_MALLOC_ARENAS", default_value_t = crate::memory::DEFAULT_MALLOC_ARENAS)]
+    pub malloc_arenas: usize,
     /// Attempts for jobs failing with retryable errors.
     #[arg(long, env = "PODOKIN_MAX_ATTEMPTS", default_value_t = 3)]
     pub max_attempts: i64,
@@ -462,6 +465,18 @@ async fn shutdown_signal() {
     #[cfg(not(unix))]
     {
         let _ = ctrl_c.await;
+    }
+}
+
+impl Cli {
+    /// The `--malloc-arenas` of a long-running command (`serve`, `worker`),
+    /// which `main` applies before the runtime starts its threads.
+    pub fn malloc_arenas(&self) -> Option<usize> {
+        match &self.command {
+            Command::Serve(a) => Some(a.pool.malloc_arenas),
+            Command::Worker(a) => Some(a.pool.malloc_arenas),
+            _ => None,
+        }
     }
 }
 

@@ -115,6 +115,9 @@ pub async fn run_one(db: &Db, cfg: &Config, worker: &str) -> Result<bool, StoreE
             with_retry(|| db.fail(&job, &body, retryable, backoff)).await?;
         }
     }
+    // The job's inputs, workspaces and result are dropped by now: hand their
+    // pages back so the process' memory does not keep each job's peak.
+    let _ = tokio::task::spawn_blocking(crate::memory::release_freed_memory).await;
     Ok(true)
 }
 

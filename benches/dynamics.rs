@@ -215,7 +215,7 @@ fn opensim_comparison(
     let dir = keep.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("podokin-bench-osim-{}", std::process::id()))
     });
-    let case = match podokin::insoles::opensim::write_case(
+    let case = match opensim_stance::write_case(
         pred,
         None,
         ControllerMode::Passive,
@@ -350,14 +350,15 @@ fn estimated_sweeps(subjects: usize) {
         let seed = 7001 + k as u64;
         let dir = std::env::temp_dir().join(format!("podokin-bench-subject-{}-{seed}", std::process::id()));
         let opts = podokin::synth::SynthOptions::from_seed(seed, None, None);
-        podokin::synth::write_trial(&dir, &opts).expect("synth trial");
+        podokin::trial_folder::write_trial(&dir, &opts).expect("synth trial");
         let read = |f: &str| std::fs::read(dir.join(f)).expect(f);
         let meta = podokin::trial::parse_metadata(&read("metadata.json")).expect("metadata.json");
         let pressure = podokin::formats::read_pressure(&read("pressure.apd"), None).expect("pressure.apd").recording;
         let markers = podokin::formats::read_markers(&read("markers.trc"), None).expect("markers.trc").trajectories;
         let forces = podokin::formats::read_forces(&read("grf.mot"), None).expect("grf.mot").forces;
         let _ = std::fs::remove_dir_all(&dir);
-        let input = TrialInput { pressure: &pressure, markers: &markers, forces: Some(&forces), meta: &meta };
+        let setup = podokin::analysis::recording_setup(&meta);
+        let input = TrialInput { pressure: &pressure, markers: &markers, forces: Some(&forces), setup: &setup };
         let estimate = EstimateOptions { marker_set: Some(MarkerSet::Pige), ..EstimateOptions::default() };
         let t = Instant::now();
         let kin = match estimate_trial(&input, &estimate, &mut |_| true) {

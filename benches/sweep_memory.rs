@@ -82,7 +82,7 @@ async fn main() {
     let pid = r.json::<Value>().await.expect("json")["id"].as_str().expect("id").to_string();
     let trial_dir = dir.join("trial");
     let opts = podokin::synth::SynthOptions::from_seed(11, Some(podokin::recording::Side::R), Some(podokin::synth::FootType::Normal));
-    podokin::synth::write_trial(&trial_dir, &opts).expect("synthetic trial");
+    podokin::trial_folder::write_trial(&trial_dir, &opts).expect("synthetic trial");
     let read = |n: &str| std::fs::read(trial_dir.join(n)).expect("synthetic file");
     let form = reqwest::multipart::Form::new()
         .part("pressure", reqwest::multipart::Part::bytes(read("pressure.apd")))

@@ -96,12 +96,21 @@ impl MarkerCheckError {
 
 /// Thesis name of each file marker: `marker_map` first, else the file's name.
 pub fn thesis_names(m: &MarkerTrajectories, meta: &TrialMetadata) -> Result<Vec<String>, MarkerCheckError> {
-    for file_name in meta.marker_map.keys() {
-        if m.marker_index(file_name).is_none() {
-            return Err(MarkerCheckError::MapUnknown { file_name: file_name.clone() });
-        }
+    crate::estimator::thesis_names(&m.names, &meta.marker_map)
+        .map_err(|e| MarkerCheckError::MapUnknown { file_name: e.file_name })
+}
+
+/// What the estimator needs of the upload metadata: side, plate pose,
+/// clocks, marker set and names, the pressure analysis' options.
+pub fn recording_setup(meta: &TrialMetadata) -> crate::estimator::RecordingSetup {
+    crate::estimator::RecordingSetup {
+        side: meta.side,
+        plate_pose: meta.plate_pose,
+        pressure_start_s: meta.pressure_start_s,
+        marker_set: meta.marker_set.estimator_set(),
+        marker_map: meta.marker_map.clone(),
+        analysis: analysis_options(meta),
     }
-    Ok(m.names.iter().map(|n| meta.marker_map.get(n).cloned().unwrap_or_else(|| n.clone())).collect())
 }
 
 /// Check the marker file against the metadata's marker set: present names,

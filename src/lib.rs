@@ -17,11 +17,16 @@
 //! - [`linalg`]: the dense factorisations (Cholesky, LU) every module above solves with, on faer.
 //! - [`synth`]: synthetic trials with known truth (markers, pressure, motion) for accuracy tests.
 //! - [`trial`]: the upload metadata schema, plate pose and marker sets (docs/conventions.md).
-//! - [`analysis`]: per-trial glue: parse summaries, marker checks, the pressure analysis with the trial's options.
+//! - [`analysis`]: per-trial glue: parse summaries, marker checks, the pressure analysis with the trial's options,
+//!   the upload metadata as the estimator's [`estimator::RecordingSetup`].
+//! - [`trial_folder`]: synthetic trials written as folders of files (the generator's files on disk).
+//! - [`accuracy`]: the estimator's accuracy study on synthetic trials against OpenSim IK (a harness over
+//!   synth, the pipeline and OpenSim, which it runs through files; docs/accuracy.md).
 //!
 //! The service (feature `service`, on by default) calls them:
 //! [`config`], [`telemetry`], [`memory`], [`store`], [`jobs`], [`api`], [`cli`].
 
+pub mod accuracy;
 pub mod analysis;
 pub mod contact;
 pub mod dynamics;
@@ -38,6 +43,7 @@ pub mod recording;
 pub mod stats;
 pub mod synth;
 pub mod trial;
+pub mod trial_folder;
 
 #[cfg(feature = "service")]
 pub mod api;

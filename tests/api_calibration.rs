@@ -82,7 +82,7 @@ fn estimate_and_truth(k: &Value, dir: &std::path::Path) -> (Vec<Vec<f64>>, Vec<V
 const SEED: u64 = 2024;
 
 async fn calibrated_patient_over_http(b: Backend) {
-    use podokin::estimator::accuracy::{metrics, GOAL_MEAN_DEG, GOAL_PEAK_DEG, GOAL_WITHINSTD_PCT};
+    use podokin::accuracy::{metrics, GOAL_MEAN_DEG, GOAL_PEAK_DEG, GOAL_WITHINSTD_PCT};
     // The goal over HTTP (mean <= 3, peak <= 5, withinstd >= 75 on
     // all 8 foot coordinates) does NOT hold yet on this patient: the
     // printed figures and the goal count are for the record
@@ -92,7 +92,7 @@ async fn calibrated_patient_over_http(b: Backend) {
     let app = TestApp::spawn(b).await;
     let pid = app.patient(&app.admin_key, "CAL-1").await;
     let dir = TempDir::new("calibrated-patient");
-    podokin::synth::write_cohort_with(&dir.0, SEED, 10, None, None, None, true).unwrap();
+    podokin::trial_folder::write_cohort_with(&dir.0, SEED, 10, None, None, None, true).unwrap();
     let st = dir.0.join("static");
     let meta: Value = serde_json::from_slice(&read(&st, "metadata.json")).unwrap();
     assert_eq!(meta["kind"], "static");
@@ -173,7 +173,7 @@ async fn static_trials_that_cannot_calibrate(b: Backend) {
     let app = TestApp::spawn(b).await;
     let pid = app.patient(&app.admin_key, "CAL-BAD").await;
     let dir = TempDir::new("bad-static");
-    podokin::synth::write_cohort_with(&dir.0, SEED + 1, 1, None, None, None, true).unwrap();
+    podokin::trial_folder::write_cohort_with(&dir.0, SEED + 1, 1, None, None, None, true).unwrap();
     let st = dir.0.join("static");
     let meta: Value = serde_json::from_slice(&read(&st, "metadata.json")).unwrap();
     let before = app.count("trial").await;

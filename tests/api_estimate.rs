@@ -60,7 +60,7 @@ async fn synthetic_trial_round_trip(b: Backend) {
     let app = TestApp::spawn(b).await;
     let pid = app.patient(&app.admin_key, "SYN-EST").await;
     let dir = TempDir::new("est");
-    podokin::synth::run_cli(&dir.0, 11, 1, Some(podokin::recording::Side::R), Some(podokin::synth::FootType::Normal)).unwrap();
+    podokin::trial_folder::run_cli(&dir.0, 11, 1, Some(podokin::recording::Side::R), Some(podokin::synth::FootType::Normal)).unwrap();
     let v = upload(&app, &pid, synth_form(&dir.0, None)).await;
     let tid = v["trial"]["id"].as_str().unwrap().to_string();
     let r = app.client.get(app.url(&format!("/v1/trials/{tid}/kinematics"))).bearer_auth(&app.admin_key).send().await.unwrap();
@@ -109,7 +109,7 @@ async fn unusable_recordings_are_job_errors(b: Backend) {
     let app = TestApp::spawn(b).await;
     let pid = app.patient(&app.admin_key, "SYN-ERR").await;
     let dir = TempDir::new("est-err");
-    podokin::synth::run_cli(&dir.0, 5, 1, Some(podokin::recording::Side::R), None).unwrap();
+    podokin::trial_folder::run_cli(&dir.0, 5, 1, Some(podokin::recording::Side::R), None).unwrap();
     // The plate 1 m away from where the markers walk.
     let shifted = json!({"side": "R", "condition": "barefoot", "marker_set": "pige",
         "plate_pose": {"origin": [0.0, 0.0, 1.0], "row_axis": [1, 0, 0], "col_axis": [0, 0, 1]}});
@@ -148,21 +148,21 @@ async fn synthetic_trial_round_trip_sqlite() {
 /// accuracy table's, each its own subject) uploaded as files (APD, TRC,
 /// GRF .mot, metadata with the PiGe set) come back as kinematics whose
 /// mean curves are compared with their truth (truth.mot) per foot
-/// coordinate (docs/method.md 5, `estimator::accuracy::metrics`; the goal is
+/// coordinate (docs/method.md 5, `accuracy::metrics`; the goal is
 /// defined over trials, so one trial alone cannot show it). Asserted: the
 /// whole goal on all 8, mean |diff| <= 3 deg, |max a - max b| <= 5 deg and
 /// withinstd >= 75 %. (Before the standing-sole prior of the contact
 /// refinement, midtarsal AP's withinstd was 58 % here: its mean curve sat
 /// ~3 deg nearer neutral than the truth's; docs/accuracy.md.)
 async fn pige_goal_over_http(b: Backend) {
-    use podokin::estimator::accuracy::metrics;
+    use podokin::accuracy::metrics;
     use podokin::outcomes::normalise;
     let app = TestApp::spawn(b).await;
     let pid = app.patient(&app.admin_key, "SYN-GOAL").await;
     let mut trials = Vec::new();
     for seed in 1000..1020 {
         let dir = TempDir::new(&format!("goal-{seed}"));
-        podokin::synth::run_cli(&dir.0, seed, 1, None, None).unwrap();
+        podokin::trial_folder::run_cli(&dir.0, seed, 1, None, None).unwrap();
         let v = upload(&app, &pid, synth_form(&dir.0, None)).await;
         trials.push((v["trial"]["id"].as_str().unwrap().to_string(), dir));
     }
@@ -207,12 +207,12 @@ async fn pige_goal_over_http(b: Backend) {
     );
     for (name, m) in FOOT.iter().zip(&per) {
         assert!(
-            m.mean_deg <= podokin::estimator::accuracy::GOAL_MEAN_DEG
-                && m.peak_deg <= podokin::estimator::accuracy::GOAL_PEAK_DEG,
+            m.mean_deg <= podokin::accuracy::GOAL_MEAN_DEG
+                && m.peak_deg <= podokin::accuracy::GOAL_PEAK_DEG,
             "{name} misses the PiGe error goal: {m:?}; all: {report:?}"
         );
         assert!(
-            m.withinstd_pct >= podokin::estimator::accuracy::GOAL_WITHINSTD_PCT,
+            m.withinstd_pct >= podokin::accuracy::GOAL_WITHINSTD_PCT,
             "{name}: withinstd {:.0} %; all: {report:?}",
             m.withinstd_pct
         );

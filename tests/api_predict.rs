@@ -30,7 +30,7 @@ async fn predictions_round_trip(b: Backend) {
     let app = TestApp::spawn(b).await;
     let pid = app.patient(&app.admin_key, "SYN-PRED").await;
     let dir = TempDir::new("pred");
-    podokin::synth::run_cli(&dir.0, 11, 1, Some(podokin::recording::Side::R), Some(podokin::synth::FootType::Normal)).unwrap();
+    podokin::trial_folder::run_cli(&dir.0, 11, 1, Some(podokin::recording::Side::R), Some(podokin::synth::FootType::Normal)).unwrap();
     let read = |n: &str| std::fs::read(dir.0.join(n)).unwrap();
     let form = Form::new()
         .part("pressure", Part::bytes(read("pressure.apd")))

@@ -236,7 +236,7 @@ async fn synth_trial_ingests_unchanged(b: Backend) {
     let app = TestApp::spawn(b).await;
     let pid = app.patient(&app.admin_key, "SYN-1").await;
     let dir = common::TempDir::new("synth");
-    podokin::synth::run_cli(&dir.0, 7, 1, None, None).expect("synth");
+    podokin::trial_folder::run_cli(&dir.0, 7, 1, None, None).expect("synth");
     let read = |name: &str| std::fs::read(dir.0.join(name)).unwrap();
     let f = Form::new()
         .part("pressure", Part::bytes(read("pressure.apd")))

@@ -6,10 +6,11 @@
 
 use podokin::estimator::{
     calibrate_sole, estimate_trial, CalibrateOptions, Calibration, EstimateOptions,
-    EstimateTrialError, MarkerSet, TrialInput,
+    EstimateTrialError, MarkerSet, RecordingSetup, TrialInput,
 };
 use podokin::recording::{PressureRecording, Side};
 use podokin::synth::{generate, generate_static, metadata_json, static_metadata_json, SynthOptions};
+use podokin::analysis::recording_setup;
 use podokin::trial::{parse_metadata, TrialMetadata};
 
 /// Seed of the synthetic subject (none of docs/accuracy.md's).
@@ -22,14 +23,14 @@ fn static_trial(seed: u64) -> (podokin::synth::SynthData, TrialMetadata, f64) {
     (data, meta, opts.subject.body_mass_kg)
 }
 
-fn input<'a>(pressure: &'a PressureRecording, data: &'a podokin::synth::SynthData, meta: &'a TrialMetadata) -> TrialInput<'a> {
-    TrialInput { pressure, markers: &data.markers, forces: None, meta }
+fn input<'a>(pressure: &'a PressureRecording, data: &'a podokin::synth::SynthData, setup: &'a RecordingSetup) -> TrialInput<'a> {
+    TrialInput { pressure, markers: &data.markers, forces: None, setup }
 }
 
 fn calibrate(seed: u64) -> Result<Calibration, EstimateTrialError> {
     let (data, meta, mass) = static_trial(seed);
     calibrate_sole(
-        &input(&data.pressure, &data, &meta),
+        &input(&data.pressure, &data, &recording_setup(&meta)),
         &CalibrateOptions { body_mass_kg: Some(mass), ..CalibrateOptions::default() },
     )
 }
@@ -80,7 +81,7 @@ fn a_calibrated_estimate_uses_the_calibration() {
     let walk = generate(&opts).unwrap();
     let meta = parse_metadata(&serde_json::to_vec(&metadata_json(&opts)).unwrap()).unwrap();
     let eo = EstimateOptions { marker_set: Some(MarkerSet::Pige), calibration: Some(cal.clone()), ..EstimateOptions::default() };
-    let k = estimate_trial(&input(&walk.pressure, &walk, &meta), &eo, &mut |_| true).unwrap();
+    let k = estimate_trial(&input(&walk.pressure, &walk, &recording_setup(&meta)), &eo, &mut |_| true).unwrap();
     let applied = k.calibration.as_ref().expect("the calibration is reported");
     assert!(applied.stiffness_scale.is_finite() && applied.stiffness_scale > 0.0);
     let mut worst: f64 = 0.0;
@@ -100,7 +101,7 @@ fn a_calibrated_estimate_uses_the_calibration() {
     let mut other = cal;
     other.side = Side::L;
     let eo = EstimateOptions { marker_set: Some(MarkerSet::Pige), calibration: Some(other), ..EstimateOptions::default() };
-    let e = estimate_trial(&input(&walk.pressure, &walk, &meta), &eo, &mut |_| true).unwrap_err();
+    let e = estimate_trial(&input(&walk.pressure, &walk, &recording_setup(&meta)), &eo, &mut |_| true).unwrap_err();
     assert_eq!(e.code(), "calibration.mismatch", "{e}");
 }
 
@@ -111,7 +112,7 @@ fn a_moving_person_does_not_calibrate() {
     let walk = generate(&opts).unwrap();
     let mut meta = parse_metadata(&serde_json::to_vec(&static_metadata_json(&opts)).unwrap()).unwrap();
     meta.stance = None;
-    let e = calibrate_sole(&input(&walk.pressure, &walk, &meta), &CalibrateOptions::default()).unwrap_err();
+    let e = calibrate_sole(&input(&walk.pressure, &walk, &recording_setup(&meta)), &CalibrateOptions::default()).unwrap_err();
     assert_eq!(e.code(), "calibration.not_still", "{e}");
     assert!(e.to_string().contains("stand still"), "{e}");
 }
@@ -124,7 +125,7 @@ fn an_unloaded_static_trial_does_not_calibrate() {
         *v *= 0.05;
     }
     let e = calibrate_sole(
-        &input(&data.pressure, &data, &meta),
+        &input(&data.pressure, &data, &recording_setup(&meta)),
         &CalibrateOptions { body_mass_kg: Some(mass), ..CalibrateOptions::default() },
     )
     .unwrap_err();
@@ -153,6 +154,6 @@ fn a_foot_partly_off_the_plate_does_not_calibrate() {
     let mut meta = meta;
     // the plate's origin moves with the cut, so the lab geometry is the same
     meta.plate_pose.origin[0] += cut as f64 * rec.grid.row_pitch_m;
-    let e = calibrate_sole(&input(&cropped, &data, &meta), &CalibrateOptions::default()).unwrap_err();
+    let e = calibrate_sole(&input(&cropped, &data, &recording_setup(&meta)), &CalibrateOptions::default()).unwrap_err();
     assert_eq!(e.code(), "calibration.foot_off_plate", "{e}");
 }

@@ -5,7 +5,7 @@
 //! `accuracy_table_prints` and `speed_prints` are the benchmarks (ignored:
 //! run them in release with `--ignored --nocapture`, see docs/accuracy.md).
 
-use podokin::estimator::accuracy::{
+use podokin::accuracy::{
     accuracy_table_with_progress, foot_curves, speed_benchmark, synth_input,
 };
 use podokin::estimator::{estimate_trial, EstimateOptions, EstimateTrialError, MarkerSet};
@@ -204,7 +204,7 @@ fn missing_markers_are_named() {
         e => panic!("{e:?}"),
     }
     // the same file with the name mapped back estimates (only checked up to the set-up)
-    trial.meta.marker_map.insert("TOE".into(), "DFI".into());
+    trial.setup.marker_map.insert("TOE".into(), "DFI".into());
     let mut stop_early = |f: f64| f < 0.05;
     let e =
         estimate_trial(&trial.input(), &EstimateOptions::default(), &mut stop_early).unwrap_err();
@@ -224,7 +224,7 @@ fn missing_markers_are_named() {
 fn a_plate_pose_one_metre_off_is_inconsistent() {
     for shift in [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]] {
         let mut trial = synth_input(4).unwrap();
-        let o = &mut trial.meta.plate_pose.origin;
+        let o = &mut trial.setup.plate_pose.origin;
         for i in 0..3 {
             o[i] += shift[i];
         }

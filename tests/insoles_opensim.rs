@@ -45,7 +45,7 @@
 use podokin::dynamics::{
     Bushing, BushingParameters, DynamicsWorkspace, LigamentParameters, Ligaments, TOE_STRAIN,
 };
-use podokin::insoles::opensim::{forces_spec, write_case, SUBSAMPLES_PER_FRAME};
+use podokin::insoles::opensim::{forces_spec, SUBSAMPLES_PER_FRAME};
 use podokin::insoles::{
     heel_strike_bushing, run_sweep, synthetic_trial, BendingTorsion, BendingTorsionPhases,
     BushingReadout, ControllerMode, Insole, Prediction, SyntheticTrialOptions,
@@ -68,7 +68,7 @@ fn case_is_self_consistent_and_spheres_carry_the_contact_force() {
     let trial = synthetic_trial(&model, &SyntheticTrialOptions::default()).unwrap();
     let pred = Prediction::new(&trial, LigamentParameters::default()).unwrap();
     let dir = case_dir("fit");
-    let case = write_case(&pred, None, ControllerMode::Passive, None, &dir).unwrap();
+    let case = opensim_stance::write_case(&pred, None, ControllerMode::Passive, None, &dir).unwrap();
     let fit = &case.fit;
     let reference = pred.reference();
     let nf = reference.reference.q.len();
@@ -155,7 +155,7 @@ fn opensim_replays_the_first_50_ms_near_the_reference() {
     let trial = synthetic_trial(&model, &SyntheticTrialOptions::default()).unwrap();
     let pred = Prediction::new(&trial, LigamentParameters::default()).unwrap();
     let dir = case_dir("replay");
-    write_case(&pred, None, ControllerMode::Passive, Some(0.05), &dir).unwrap();
+    opensim_stance::write_case(&pred, None, ControllerMode::Passive, Some(0.05), &dir).unwrap();
     let os = opensim_stance::run(&py, &dir, None).unwrap_or_else(|e| panic!("{e}"));
     println!("{}", os.report);
     let r = &pred.reference().reference;

@@ -17,7 +17,8 @@ use std::path::PathBuf;
 use podokin::cli::moments::run_moments_cli;
 use podokin::moments::{coordinates_from_mot, joint_moments, MomentOptions, PressureInput};
 use podokin::recording::Side;
-use podokin::synth::{write_trial, FootType, SynthOptions};
+use podokin::synth::{FootType, SynthOptions};
+use podokin::trial_folder::write_trial;
 
 fn tmp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("podokin_moments_{}_{name}", std::process::id()));

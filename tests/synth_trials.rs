@@ -10,7 +10,8 @@ use podokin::formats::{read_forces, read_markers, read_mot, read_pressure};
 use podokin::model::{self, KinematicsWorkspace};
 use podokin::pressure::{analyse, AnalysisOptions, FootType as ArchType};
 use podokin::recording::Side;
-use podokin::synth::{generate, run_cli, write_trial, FootType, SynthError, SynthOptions, FILES};
+use podokin::synth::{generate, FootType, SynthError, SynthOptions, FILES};
+use podokin::trial_folder::{run_cli, write_trial};
 
 fn tmp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("podokin-synth-test-{}-{name}", std::process::id()));
@@ -364,7 +365,7 @@ fn invalid_options_are_errors_not_panics() {
         Err(SynthError::InvalidOption { .. })
     ));
     assert!(matches!(
-        podokin::synth::write_cohort(&tmp_dir("none"), 1, 0, None, None),
+        podokin::trial_folder::write_cohort(&tmp_dir("none"), 1, 0, None, None),
         Err(SynthError::InvalidOption { .. })
     ));
 }

@@ -73,7 +73,7 @@ const HELD_LIMIT: f64 = 8.0;
 fn every_upload_format_is_parsed_within_the_held_limit() {
     let dir = std::env::temp_dir().join(format!("podokin-upload-memory-{}", std::process::id()));
     let opts = podokin::synth::SynthOptions::from_seed(21, None, None);
-    podokin::synth::write_trial(&dir, &opts).expect("synthetic trial");
+    podokin::trial_folder::write_trial(&dir, &opts).expect("synthetic trial");
     let read = |n: &str| std::fs::read(dir.join(n)).expect(n);
     let metadata = podokin::trial::parse_metadata(&read("metadata.json")).expect("metadata");
     let pressure = |b: &[u8]| {

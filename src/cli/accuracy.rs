@@ -2,7 +2,7 @@
 //! from the product's estimator, parsed by clap into
 //! [`AccuracyStudyOptions`] (the library reads no environment).
 
-use crate::estimator::accuracy::AccuracyStudyOptions;
+use crate::accuracy::AccuracyStudyOptions;
 use crate::estimator::{ContactBuildOptions, MarkerScale, MarkerSet};
 
 /// Flags of `bench accuracy` beyond trials and seed; each left out keeps

@@ -104,7 +104,7 @@ struct TrialFiles {
     pressure: PressureRecording,
     markers: MarkerTrajectories,
     forces: Option<ForceRecording>,
-    meta: TrialMetadata,
+    setup: crate::estimator::RecordingSetup,
     model: Option<crate::model::Model>,
     model_xml: Option<String>,
 }
@@ -165,7 +165,7 @@ impl TrialFiles {
             pressure: prec,
             markers: mrec,
             forces: frec,
-            meta,
+            setup: crate::analysis::recording_setup(&meta),
             model,
             model_xml,
         })
@@ -176,7 +176,7 @@ impl TrialFiles {
             pressure: &self.pressure,
             markers: &self.markers,
             forces: self.forces.as_ref(),
-            meta: &self.meta,
+            setup: &self.setup,
         }
     }
 }

@@ -11,7 +11,7 @@
 //! `ik_all.mot`. Per walking trial and method, the estimate's foot
 //! coordinates are compared with `truth.mot` at the estimate's marker
 //! frames (matched by time); the metrics are those of
-//! [`crate::estimator::accuracy::metrics`] (docs/method.md 5), plus the RMS
+//! [`crate::accuracy::metrics`] (docs/method.md 5), plus the RMS
 //! error pooled over every frame of every trial (the figure the goal
 //! compares with OpenSim IK's) and the share of loaded frames covered.
 
@@ -22,7 +22,7 @@ use std::time::Instant;
 use clap::Args;
 use serde::Serialize;
 
-use crate::estimator::accuracy::{metrics, Metrics};
+use crate::accuracy::{metrics, Metrics};
 use crate::estimator::{
     calibrate_sole, estimate_trial, CalibrateOptions, Calibration, EstimateOptions, MarkerSet,
     TrialInput, TrialKinematics,
@@ -110,6 +110,7 @@ pub(crate) struct WalkingTrial {
     pub(crate) markers: MarkerTrajectories,
     pub(crate) forces: Option<ForceRecording>,
     pub(crate) meta: TrialMetadata,
+    pub(crate) setup: crate::estimator::RecordingSetup,
     pub(crate) truth: MotTable,
     pub(crate) ik_all: Option<MotTable>,
 }
@@ -120,7 +121,7 @@ impl WalkingTrial {
             pressure: &self.pressure,
             markers: &self.markers,
             forces: self.forces.as_ref(),
-            meta: &self.meta,
+            setup: &self.setup,
         }
     }
 }
@@ -155,6 +156,7 @@ pub(crate) fn read_trial(dir: &Path) -> Result<WalkingTrial, String> {
         pressure,
         markers,
         forces,
+        setup: crate::analysis::recording_setup(&meta),
         meta,
         truth,
         ik_all,
@@ -207,7 +209,7 @@ fn estimate_rows(k: &TrialKinematics) -> (Vec<Vec<f64>>, Vec<f64>) {
 /// side's built-in model), deg per foot coordinate.
 fn opensim_ik_rows(py: &Path, trial: &WalkingTrial, k: &TrialKinematics) -> Result<Vec<Vec<f64>>, String> {
     let model = crate::model::builtin_for_side(trial.meta.side);
-    let (q, _) = crate::estimator::accuracy::opensim_ik(py, &model, &trial.markers, &k.stance.frames)?;
+    let (q, _) = crate::accuracy::opensim_ik(py, &model, &trial.markers, &k.stance.frames)?;
     let mut out = vec![Vec::with_capacity(q.len()); 8];
     for row in &q {
         for (c, coord) in FootCoord::FOOT.iter().enumerate() {

@@ -154,7 +154,7 @@ fn run_synth(args: SynthArgs) -> Result<(), String> {
     if args.trials == 0 || args.trials > 10_000 {
         return Err("--trials: expected 1 to 10000".into());
     }
-    let summary = crate::synth::run_cli_with(&args.out, args.seed, args.trials, side, foot, args.marker_rate_hz, args.with_static).map_err(|e| e.to_string())?;
+    let summary = crate::trial_folder::run_cli_with(&args.out, args.seed, args.trials, side, foot, args.marker_rate_hz, args.with_static).map_err(|e| e.to_string())?;
     print!("{summary}");
     Ok(())
 }
@@ -253,11 +253,11 @@ fn run_bench(which: BenchWhich) -> Result<(), String> {
         BenchWhich::Family(_) => {}
         BenchWhich::Accuracy { trials, seed, study } => {
             let options = study.options()?;
-            let report = crate::estimator::accuracy::accuracy_table_with_progress(trials, seed, python.as_deref(), &options, &mut |line| eprintln!("{line}"));
+            let report = crate::accuracy::accuracy_table_with_progress(trials, seed, python.as_deref(), &options, &mut |line| eprintln!("{line}"));
             println!("{report}");
         }
         BenchWhich::Estimate { frames } => {
-            println!("{}", crate::estimator::accuracy::speed_benchmark(frames, python.as_deref())?);
+            println!("{}", crate::accuracy::speed_benchmark(frames, python.as_deref())?);
         }
     }
     Ok(())

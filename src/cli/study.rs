@@ -167,7 +167,7 @@ pub fn run_study(a: &StudyInsolesArgs, log: &mut dyn FnMut(&str)) -> Result<Stud
         let sname = format!("subject_{k:02}");
         let sdir = a.out.join("subjects").join(&sname);
         if !sdir.join("static").join("metadata.json").exists() {
-            crate::synth::write_cohort_with(&sdir, seed, a.trials, None, None, None, true).map_err(|e| e.to_string())?;
+            crate::trial_folder::write_cohort_with(&sdir, seed, a.trials, None, None, None, true).map_err(|e| e.to_string())?;
         }
         let cal = match read_trial(&sdir.join("static")).and_then(|st| calibrate(&st)) {
             Ok(c) => {

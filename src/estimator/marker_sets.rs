@@ -165,3 +165,27 @@ mod tests {
         assert_eq!(MarkerSet::Mo.tracked_markers().count(), 16);
     }
 }
+
+/// A `marker_map` entry that names a marker the file does not have.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("marker_map names `{file_name}`, which is not in the marker file")]
+pub struct UnknownMappedMarker {
+    /// The file-side name.
+    pub file_name: String,
+}
+
+/// The thesis' name of each of a marker file's markers (file order):
+/// `marker_map` maps file names to thesis names, and a name it does not
+/// map is the thesis' already. Every key of the map must be in the file.
+pub fn thesis_names(
+    file_names: &[String],
+    marker_map: &std::collections::BTreeMap<String, String>,
+) -> Result<Vec<String>, UnknownMappedMarker> {
+    if let Some(unknown) = marker_map.keys().find(|k| !file_names.contains(k)) {
+        return Err(UnknownMappedMarker { file_name: unknown.clone() });
+    }
+    Ok(file_names
+        .iter()
+        .map(|n| marker_map.get(n).cloned().unwrap_or_else(|| n.clone()))
+        .collect())
+}

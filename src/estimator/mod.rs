@@ -17,7 +17,7 @@
 //! in the tracking test); the 0/0 deficit pulls every ellipsoid with a
 //! footprint over the plate, whether or not its region is loaded. The
 //! trial pipeline is [`pipeline`]; its accuracy on synthetic trials with their
-//! own soles and marker artefacts ([`accuracy`], docs/accuracy.md) meets
+//! own soles and marker artefacts ([`crate::accuracy`], docs/accuracy.md) meets
 //! the PiGe goal on all 8 foot coordinates on each of seven sets of 20
 //! trials. The absolute midtarsal AP angle is barely seen by the PiGe
 //! markers: the pressure tells it only through a sole held to the model's
@@ -25,7 +25,6 @@
 //! whose assumption the synthetic trials share, so that coordinate is the
 //! one to check first on real recordings.
 
-pub mod accuracy;
 pub mod bench;
 pub mod marker_sets;
 pub mod pipeline;
@@ -33,7 +32,7 @@ pub mod result;
 pub mod solver;
 
 pub use marker_sets::{
-    MarkerSet, Weights, DEFAULT_PRIOR_WEIGHT, FIRST_FRAME_PRIOR_WEIGHT, FORCE_WEIGHT, TIBIA_MARKERS,
+    thesis_names, UnknownMappedMarker, MarkerSet, Weights, DEFAULT_PRIOR_WEIGHT, FIRST_FRAME_PRIOR_WEIGHT, FORCE_WEIGHT, TIBIA_MARKERS,
 };
 pub use solver::{
     auto_marker_scale, Estimator, EstimatorWorkspace, FrameEstimate, FrameObservation,
@@ -44,7 +43,7 @@ pub use pipeline::{
     CalibrationSummary,
     default_model, estimate_trial, estimate_trial_timed, resample_pressure,
     resample_vertical_force, scaled_model, fit_diagnosis, ContactBuildOptions, EstimateOptions, MarkerScale,
-    StageTimes, TrialInput,
+    StageTimes, TrialInput, RecordingSetup,
 };
 pub use result::{
     ContactModelSummary, EllipsoidSummary, EstimateTrialError, FrameKinematics, FullContact,

@@ -3,7 +3,7 @@
 //! `tests/python/opensim_stance.py CASE_DIR` builds and runs the same
 //! stance in OpenSim.
 //!
-//! # What the case holds ([`write_case`])
+//! # What the case holds ([`case`])
 //! - `model.osim`: [`crate::model::export_osim`] of the trial's model.
 //! - `forces.json`: the 36 ligaments as `Blankevoort1991Ligament` (slack
 //!   length = podokin's rest length, linear stiffness = podokin's strain
@@ -139,7 +139,6 @@ use crate::dynamics::{
 use crate::model::{export_osim, BodyId, Model};
 use nalgebra::{Isometry3, Matrix3, Point3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
-use std::path::Path;
 
 /// Dense samples of the reference per frame interval (see module docs).
 pub const SUBSAMPLES_PER_FRAME: usize = 8;
@@ -711,7 +710,17 @@ pub struct LimitSpec {
     pub transition_deg: f64,
 }
 
-/// What [`write_case`] wrote.
+/// The OpenSim case of a stance ([`case`]): its files and what they hold.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OpensimCase {
+    /// File name and text of each file the script reads, to be written
+    /// into one folder: `model.osim`, `forces.json`, `stance.json`.
+    pub files: Vec<(&'static str, String)>,
+    /// What they hold.
+    pub summary: CaseSummary,
+}
+
+/// What an [`OpensimCase`] holds.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CaseSummary {
     /// The sphere fit.
@@ -722,17 +731,16 @@ pub struct CaseSummary {
     pub end_time_s: f64,
 }
 
-/// Writes the OpenSim case of `pred`'s stance (module docs) into `dir`
-/// (created if missing): the stance with `insole` (None = barefoot) under
-/// `mode`'s controllers, simulated by the script up to `end_time_s` (None =
-/// the whole stance; clipped to it).
-pub fn write_case(
+/// The OpenSim case of `pred`'s stance (module docs): the stance with
+/// `insole` (None = barefoot) under `mode`'s controllers, simulated by the
+/// script up to `end_time_s` (None = the whole stance; clipped to it). The
+/// caller writes its files into one folder for the script.
+pub fn case(
     pred: &Prediction<'_>,
     insole: Option<Insole>,
     mode: ControllerMode,
     end_time_s: Option<f64>,
-    dir: &Path,
-) -> Result<CaseSummary, PredictError> {
+) -> Result<OpensimCase, PredictError> {
     let trial = pred.trial;
     let model = &trial.model;
     let n = model.coordinate_count();
@@ -741,9 +749,7 @@ pub fn write_case(
     let dt = r.dt_s;
     let stance_end = (nf - 1) as f64 * dt;
     let end = end_time_s.unwrap_or(stance_end).clamp(0.0, stance_end);
-    let io = |e: std::io::Error| PredictError::Io(format!("{}: {e}", dir.display()));
-    std::fs::create_dir_all(dir).map_err(io)?;
-    std::fs::write(dir.join("model.osim"), export_osim(model)).map_err(io)?;
+    let model_osim = export_osim(model);
 
     let ligaments = Ligaments::new(model, &pred.ligament_params)?;
     let bushing = match insole {
@@ -756,7 +762,6 @@ pub fn write_case(
         pred.ligament_params.toe_strain,
         bushing.as_ref().map(|(b, p)| (b, p)),
     )?;
-    std::fs::write(dir.join("forces.json"), forces.to_string()).map_err(io)?;
 
     let foot: Vec<usize> = (SHANK_COORDINATES..n).collect();
     let controllers = match mode {
@@ -838,10 +843,16 @@ pub fn write_case(
         "integrator": {"method": "RungeKuttaMerson", "accuracy": OPENSIM_ACCURACY},
         "gravity": [0.0, -9.80665, 0.0],
     });
-    std::fs::write(dir.join("stance.json"), stance.to_string()).map_err(io)?;
-    Ok(CaseSummary {
-        fit,
-        contact,
-        end_time_s: end,
+    Ok(OpensimCase {
+        files: vec![
+            ("model.osim", model_osim),
+            ("forces.json", forces.to_string()),
+            ("stance.json", stance.to_string()),
+        ],
+        summary: CaseSummary {
+            fit,
+            contact,
+            end_time_s: end,
+        },
     })
 }

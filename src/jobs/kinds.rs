@@ -414,8 +414,8 @@ fn stored_recordings(metadata: &TrialMetadata, files: &[FileRow]) -> Result<Stor
 }
 
 impl StoredRecordings {
-    fn input<'a>(&'a self, meta: &'a TrialMetadata) -> crate::estimator::TrialInput<'a> {
-        crate::estimator::TrialInput { pressure: &self.pressure, markers: &self.markers, forces: self.forces.as_ref(), meta }
+    fn input<'a>(&'a self, setup: &'a crate::estimator::RecordingSetup) -> crate::estimator::TrialInput<'a> {
+        crate::estimator::TrialInput { pressure: &self.pressure, markers: &self.markers, forces: self.forces.as_ref(), setup }
     }
 }
 
@@ -453,7 +453,7 @@ fn estimate(metadata: &TrialMetadata, files: &[FileRow], calibration: Option<&(S
     };
     let calibration_trial_id = calibration.as_ref().and_then(|c| c.source.clone());
     let opts = EstimateOptions { calibration, ..EstimateOptions::default() };
-    let kinematics = estimate_trial(&rec.input(metadata), &opts, &mut report).map_err(estimate_error)?;
+    let kinematics = estimate_trial(&rec.input(&crate::analysis::recording_setup(metadata)), &opts, &mut report).map_err(estimate_error)?;
     let mut value = serde_json::to_value(&kinematics)
         .map_err(|e| JobError::fatal("internal.serialize", "The result could not be stored.", e.to_string()))?;
     value["calibration_trial_id"] = json!(calibration_trial_id);
@@ -472,7 +472,7 @@ fn calibrate(metadata: &TrialMetadata, files: &[FileRow], trial_id: &str, body_m
     let rec = stored_recordings(metadata, files)?;
     progress.set(0.1);
     let opts = CalibrateOptions { body_mass_kg: Some(body_mass_kg), ..CalibrateOptions::default() };
-    let mut cal = calibrate_sole(&rec.input(metadata), &opts).map_err(estimate_error)?;
+    let mut cal = calibrate_sole(&rec.input(&crate::analysis::recording_setup(metadata)), &opts).map_err(estimate_error)?;
     cal.source = Some(trial_id.to_string());
     progress.set(0.95);
     let value = serde_json::to_value(&cal)

@@ -104,7 +104,7 @@ mod tests;
 
 pub use blob::blob_walk_apd;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -170,7 +170,15 @@ pub enum SynthError {
     /// The pressure recording could not be written.
     #[error("pressure file: {0}")]
     Apd(#[from] ApdWriteError),
-    /// A file could not be written.
+    /// A file's contents could not be encoded.
+    #[error("cannot encode {what}: {message}")]
+    Encode {
+        /// Which file.
+        what: &'static str,
+        /// Why.
+        message: String,
+    },
+    /// A file could not be written (`crate::trial_folder`).
     #[error("cannot write {path}: {message}")]
     Io {
         /// The path.
@@ -439,27 +447,6 @@ pub struct GrfSample {
     /// Centre of pressure on the plate surface, lab (x, z), m; None unloaded.
     pub cop_xz: Option<[f64; 2]>,
 }
-
-/// What [`write_trial`] wrote.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SynthTrial {
-    /// The trial directory.
-    pub dir: PathBuf,
-    /// Files written (absolute or as `dir` was given).
-    pub files: Vec<PathBuf>,
-    /// Side, foot type, stance, body mass and peak force.
-    pub truth: TrialTruth,
-}
-
-/// File names inside a trial directory.
-pub const FILES: [&str; 6] = [
-    "pressure.apd",
-    "markers.trc",
-    "grf.mot",
-    "truth.mot",
-    "metadata.json",
-    "truth.json",
-];
 
 /// Generates a trial in memory.
 pub fn generate(opts: &SynthOptions) -> Result<SynthData, SynthError> {
@@ -794,13 +781,6 @@ fn rasterise(pads: &[sole::PlacedPad], grid: &PressureGrid, out: &mut [f64]) {
     }
 }
 
-fn io_err(path: &Path, e: std::io::Error) -> SynthError {
-    SynthError::Io {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    }
-}
-
 /// The `metadata.json` of a trial (docs/conventions.md "Upload metadata").
 pub fn metadata_json(opts: &SynthOptions) -> serde_json::Value {
     serde_json::json!({
@@ -879,122 +859,59 @@ pub fn grf_mot(data: &SynthData) -> MotTable {
     }
 }
 
-/// Writes one trial into `dir` (created if needed): the files of the module docs.
-pub fn write_trial(dir: &Path, opts: &SynthOptions) -> Result<SynthTrial, SynthError> {
-    let data = generate(opts)?;
-    write_data(dir, &data, &metadata_json(opts))
-}
-
-/// Writes a static standing trial into `dir` (created if needed): the same
-/// files as [`write_trial`] ([`FILES`]), `metadata.json` from
-/// [`static_metadata_json`] (`"kind": "static"`, `"marker_set": "mo"`).
-pub fn write_static_trial(dir: &Path, opts: &SynthOptions) -> Result<SynthTrial, SynthError> {
-    write_static_trial_with(dir, opts, &StaticOptions::default())
-}
-
-/// [`write_static_trial`] with given static options.
-pub fn write_static_trial_with(
-    dir: &Path,
-    opts: &SynthOptions,
-    st: &StaticOptions,
-) -> Result<SynthTrial, SynthError> {
-    let data = generate_static_with(opts, st)?;
-    write_data(dir, &data, &static_metadata_json(opts))
-}
-
-fn write_data(
-    dir: &Path,
+/// The files of a trial (module docs; [`FILES`]), named, in memory: the
+/// footscan APD, the TRC in mm, the GRF and truth `.mot` tables, the
+/// metadata and the truth as JSON. `crate::trial_folder` writes them.
+pub fn render_files(
     data: &SynthData,
     metadata: &serde_json::Value,
-) -> Result<SynthTrial, SynthError> {
-    std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
-    let mut files = Vec::with_capacity(FILES.len());
-    let mut put = |name: &str, bytes: &[u8]| -> Result<(), SynthError> {
-        let p = dir.join(name);
-        std::fs::write(&p, bytes).map_err(|e| io_err(&p, e))?;
-        files.push(p);
-        Ok(())
-    };
-    let mut buf = Vec::new();
-    write_footscan_apd(&data.pressure, &mut buf)?;
-    put("pressure.apd", &buf)?;
-    buf.clear();
-    write_trc(&data.markers, TrcUnits::Mm, &mut buf);
-    put("markers.trc", &buf)?;
-    buf.clear();
-    write_mot(&grf_mot(data), &mut buf);
-    put("grf.mot", &buf)?;
-    buf.clear();
-    write_mot(&truth_mot(data), &mut buf);
-    put("truth.mot", &buf)?;
+) -> Result<Vec<(&'static str, Vec<u8>)>, SynthError> {
+    let mut pressure = Vec::new();
+    write_footscan_apd(&data.pressure, &mut pressure)?;
+    let mut markers = Vec::new();
+    write_trc(&data.markers, TrcUnits::Mm, &mut markers);
+    let mut grf = Vec::new();
+    write_mot(&grf_mot(data), &mut grf);
+    let mut truth_table = Vec::new();
+    write_mot(&truth_mot(data), &mut truth_table);
     let meta = serde_json::to_vec_pretty(metadata).unwrap_or_default();
-    put("metadata.json", &meta)?;
-    let truth = serde_json::to_vec_pretty(&data.truth).map_err(|e| SynthError::Io {
-        path: dir.join("truth.json"),
+    let truth = serde_json::to_vec_pretty(&data.truth).map_err(|e| SynthError::Encode {
+        what: "truth.json",
         message: e.to_string(),
     })?;
-    put("truth.json", &truth)?;
-    Ok(SynthTrial {
-        dir: dir.to_path_buf(),
-        files,
-        truth: data.truth.clone(),
-    })
+    Ok(vec![
+        ("pressure.apd", pressure),
+        ("markers.trc", markers),
+        ("grf.mot", grf),
+        ("truth.mot", truth_table),
+        ("metadata.json", meta),
+        ("truth.json", truth),
+    ])
 }
 
-/// Writes `n_trials` trials of one synthetic subject (drawn from `seed`;
-/// side and foot type as given, else drawn) into `dir/trial_000`, `dir/trial_001`, ...
-pub fn write_cohort(
-    dir: &Path,
-    seed: u64,
-    n_trials: usize,
-    side: Option<Side>,
-    foot: Option<FootType>,
-) -> Result<Vec<SynthTrial>, SynthError> {
-    write_cohort_at(dir, seed, n_trials, side, foot, None)
-}
+/// File names of a trial's [`render_files`], in their order.
+pub const FILES: [&str; 6] = [
+    "pressure.apd",
+    "markers.trc",
+    "grf.mot",
+    "truth.mot",
+    "metadata.json",
+    "truth.json",
+];
 
-/// [`write_cohort`] with the markers at `marker_rate_hz` (None: the default
-/// 200 Hz of [`SynthOptions::with_subject`]).
-pub fn write_cohort_at(
-    dir: &Path,
-    seed: u64,
-    n_trials: usize,
-    side: Option<Side>,
-    foot: Option<FootType>,
-    marker_rate_hz: Option<f64>,
-) -> Result<Vec<SynthTrial>, SynthError> {
-    Ok(write_cohort_with(dir, seed, n_trials, side, foot, marker_rate_hz, false)?.trials)
-}
-
-/// What [`write_cohort_with`] wrote.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SynthCohort {
-    /// The walking trials, `dir/trial_000`, `dir/trial_001`, ...
-    pub trials: Vec<SynthTrial>,
-    /// The static standing trial, `dir/static`, when asked for.
-    pub static_trial: Option<SynthTrial>,
-}
-
-/// [`write_cohort_at`], and with `with_static` the subject's static standing
-/// trial too ([`write_static_trial`], seed `seed`, the same marker rate):
-///
-/// ```text
-/// dir/static/      pressure.apd markers.trc grf.mot truth.mot metadata.json truth.json
-/// dir/trial_000/   the same files (walking)
-/// dir/trial_001/   ...
-/// ```
-///
-/// The walking trials are byte for byte those written without `with_static`
-/// (the static trial draws from its own stream).
-pub fn write_cohort_with(
-    dir: &Path,
+/// The options of a cohort's trials: `n_trials` walking trials of one
+/// subject drawn from `seed` (side and foot type as given, else drawn),
+/// markers at `marker_rate_hz` (None: the default 200 Hz of
+/// [`SynthOptions::with_subject`]), and the same subject's static standing
+/// trial (seed `seed`, drawn from its own stream, so the walking trials do
+/// not depend on whether it is written).
+pub fn cohort_options(
     seed: u64,
     n_trials: usize,
     side: Option<Side>,
     foot: Option<FootType>,
     marker_rate_hz: Option<f64>,
-    with_static: bool,
-) -> Result<SynthCohort, SynthError> {
+) -> Result<(Vec<SynthOptions>, SynthOptions), SynthError> {
     if n_trials == 0 || n_trials > 10_000 {
         return Err(SynthError::InvalidOption {
             what: "trials".into(),
@@ -1009,117 +926,8 @@ pub fn write_cohort_with(
         }
         opts
     };
-    let mut trials = Vec::with_capacity(n_trials);
-    for i in 0..n_trials {
-        let opts = with_rate(SynthOptions::with_subject(trial_seed(seed, i), subject.clone()));
-        trials.push(write_trial(&dir.join(format!("trial_{i:03}")), &opts)?);
-    }
-    let static_trial = if with_static {
-        let opts = with_rate(SynthOptions::with_subject(seed, subject));
-        Some(write_static_trial(&dir.join(STATIC_DIR), &opts)?)
-    } else {
-        None
-    };
-    Ok(SynthCohort {
-        trials,
-        static_trial,
-    })
-}
-
-/// The static trial's directory inside a cohort directory.
-pub const STATIC_DIR: &str = "static";
-
-/// The CLI's `podokin synth --out DIR --seed N [--trials K] [--side L|R]
-/// [--foot normal|flat]`: one trial straight into `out` when `trials <= 1`,
-/// else a cohort (`out/trial_000`, ...). Returns a human-readable summary.
-pub fn run_cli(
-    out: &Path,
-    seed: u64,
-    trials: usize,
-    side: Option<Side>,
-    foot: Option<FootType>,
-) -> Result<String, SynthError> {
-    run_cli_at(out, seed, trials, side, foot, None)
-}
-
-/// [`run_cli`] with `--marker-rate-hz` (None: 200 Hz). A lower rate gives
-/// fewer marker frames over the same stance, so a quicker estimate (docs/method.md
-/// 2: markers at 100-200 Hz). The rate is checked like every option
-/// (10-2000 Hz).
-pub fn run_cli_at(
-    out: &Path,
-    seed: u64,
-    trials: usize,
-    side: Option<Side>,
-    foot: Option<FootType>,
-    marker_rate_hz: Option<f64>,
-) -> Result<String, SynthError> {
-    run_cli_with(out, seed, trials, side, foot, marker_rate_hz, false)
-}
-
-/// [`run_cli_at`] with `--static`: the subject's static standing trial
-/// too, always in the cohort layout of [`write_cohort_with`]:
-///
-/// - `--trials 1 --static`: `out/static/` and `out/trial_000/`, the latter
-///   byte for byte what `--trials 1` without `--static` writes straight into
-///   `out` (seed N's single trial);
-/// - `--trials K --static` (K >= 2): `out/static/` and `out/trial_000/` ..
-///   `out/trial_{K-1}/`, the walking trials as without `--static`.
-///
-/// The static trial is the same bytes in both cases (same subject, seed N).
-pub fn run_cli_with(
-    out: &Path,
-    seed: u64,
-    trials: usize,
-    side: Option<Side>,
-    foot: Option<FootType>,
-    marker_rate_hz: Option<f64>,
-    with_static: bool,
-) -> Result<String, SynthError> {
-    let (written, static_trial) = if trials <= 1 {
-        let mut opts = SynthOptions::from_seed(seed, side, foot);
-        if let Some(r) = marker_rate_hz {
-            opts.marker_rate_hz = r;
-        }
-        if with_static {
-            let walking = write_trial(&out.join("trial_000"), &opts)?;
-            let st = write_static_trial(&out.join(STATIC_DIR), &opts)?;
-            (vec![walking], Some(st))
-        } else {
-            (vec![write_trial(out, &opts)?], None)
-        }
-    } else {
-        let c = write_cohort_with(out, seed, trials, side, foot, marker_rate_hz, with_static)?;
-        (c.trials, c.static_trial)
-    };
-    let mut s = String::new();
-    for t in &written {
-        let tr = &t.truth;
-        s.push_str(&format!(
-            "{}: side {:?}, {:?} foot, body mass {:.1} kg, stance {:.3}-{:.3} s, peak force {:.0} N ({:.2} BW)\n",
-            t.dir.display(),
-            tr.options.subject.side,
-            tr.options.subject.foot,
-            tr.options.subject.body_mass_kg,
-            tr.stance_start_s,
-            tr.stance_end_s,
-            tr.peak_force_n,
-            tr.peak_force_n / tr.body_weight_n.max(f64::MIN_POSITIVE),
-        ));
-    }
-    if let Some(t) = &static_trial {
-        let tr = &t.truth;
-        let load = tr.standing.as_ref().map_or(0.0, |st| st.load_bw);
-        s.push_str(&format!(
-            "{}: static standing, side {:?}, {:?} foot, body mass {:.1} kg, {:.2} s, load {:.2} BW (peak {:.0} N)\n",
-            t.dir.display(),
-            tr.options.subject.side,
-            tr.options.subject.foot,
-            tr.options.subject.body_mass_kg,
-            tr.stance_end_s - tr.stance_start_s,
-            load,
-            tr.peak_force_n,
-        ));
-    }
-    Ok(s)
+    let walking = (0..n_trials)
+        .map(|i| with_rate(SynthOptions::with_subject(trial_seed(seed, i), subject.clone())))
+        .collect();
+    Ok((walking, with_rate(SynthOptions::with_subject(seed, subject))))
 }

@@ -1,7 +1,6 @@
-//! Unit tests of the static standing trial ([`super::generate_static`]) and
-//! of the cohort writer's `static/` directory.
+//! Unit tests of the static standing trial ([`super::generate_static`]);
+//! the cohort writer's `static/` directory is tested in `crate::trial_folder`.
 
-use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use nalgebra::UnitQuaternion;
@@ -40,30 +39,6 @@ fn cases() -> &'static Vec<(SynthData, SynthData)> {
             })
             .collect()
     })
-}
-
-fn tmp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!(
-        "podokin-synth-static-{}-{name}",
-        std::process::id()
-    ));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
-fn assert_same_files(a: &Path, b: &Path) {
-    for name in FILES {
-        let (x, y) = (
-            std::fs::read(a.join(name)).unwrap(),
-            std::fs::read(b.join(name)).unwrap(),
-        );
-        assert!(
-            x == y,
-            "{name} differs between {} and {}",
-            a.display(),
-            b.display()
-        );
-    }
 }
 
 fn frame(d: &SynthData, k: usize) -> &[f64] {
@@ -341,62 +316,3 @@ fn heel_midfoot_and_forefoot_are_loaded() {
     }
 }
 
-#[test]
-fn same_seed_same_bytes_and_walking_trials_unchanged_by_the_static_flag() {
-    // Same seed, same static bytes; the metadata says static / mo.
-    let (a, b) = (tmp_dir("a"), tmp_dir("b"));
-    let opts = SynthOptions::from_seed(9, None, None);
-    write_static_trial(&a, &opts).unwrap();
-    write_static_trial(&b, &opts).unwrap();
-    assert_same_files(&a, &b);
-    let meta: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(a.join("metadata.json")).unwrap()).unwrap();
-    assert_eq!(meta["kind"], "static");
-    assert_eq!(meta["marker_set"], "mo");
-    let truth: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(a.join("truth.json")).unwrap()).unwrap();
-    assert!(truth["standing"]["load_bw"].is_number());
-    // The files parse as a walking trial's do.
-    let read = |n: &str| std::fs::read(a.join(n)).unwrap();
-    let p = crate::formats::read_pressure(&read("pressure.apd"), None).unwrap();
-    assert_eq!(p.recording.frame_count(), 376);
-    let m = crate::formats::read_markers(&read("markers.trc"), None).unwrap();
-    assert!(m.warnings.is_empty(), "{:?}", m.warnings);
-    assert_eq!(
-        (m.trajectories.names.len(), m.trajectories.rate_hz),
-        (16, 200.0)
-    );
-    let q = crate::formats::read_mot(&read("truth.mot")).unwrap();
-    assert_eq!(q.times_s, m.trajectories.times_s);
-    let g = crate::formats::read_forces(&read("grf.mot"), None).unwrap();
-    assert_eq!(g.forces.plates.len(), 1);
-
-    // The CLI with one trial: out/trial_000 is what the plain CLI writes into out.
-    let (plain, flagged) = (tmp_dir("plain"), tmp_dir("flagged"));
-    run_cli(&plain, 9, 1, None, None).unwrap();
-    let summary = run_cli_with(&flagged, 9, 1, None, None, None, true).unwrap();
-    assert!(summary.contains("static standing"), "{summary}");
-    assert_same_files(&plain, &flagged.join("trial_000"));
-    assert_same_files(&a, &flagged.join(STATIC_DIR));
-    let walking: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(plain.join("metadata.json")).unwrap()).unwrap();
-    assert!(walking.get("kind").is_none() && walking["marker_set"] == "pige");
-    let wt: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(plain.join("truth.json")).unwrap()).unwrap();
-    assert!(wt.get("standing").is_none());
-
-    // A cohort of two: the walking trials as without the flag, the same static trial.
-    let (c0, c1) = (tmp_dir("c0"), tmp_dir("c1"));
-    write_cohort(&c0, 9, 2, None, None).unwrap();
-    let c = write_cohort_with(&c1, 9, 2, None, None, None, true).unwrap();
-    assert_eq!(c.trials.len(), 2);
-    assert_eq!(c.static_trial.as_ref().unwrap().dir, c1.join("static"));
-    for t in ["trial_000", "trial_001"] {
-        assert_same_files(&c0.join(t), &c1.join(t));
-    }
-    assert!(!c0.join("static").exists());
-    assert_same_files(&a, &c1.join(STATIC_DIR));
-    for d in [a, b, plain, flagged, c0, c1] {
-        let _ = std::fs::remove_dir_all(d);
-    }
-}

@@ -212,7 +212,7 @@ pub fn short_synthetic_trial(dir: &std::path::Path, seed: u64, side: podokin::re
     use reqwest::multipart::{Form, Part};
     let mut opts = podokin::synth::SynthOptions::from_seed(seed, Some(side), Some(podokin::synth::FootType::Normal));
     opts.marker_rate_hz = 50.0;
-    podokin::synth::write_trial(dir, &opts).expect("synthetic trial");
+    podokin::trial_folder::write_trial(dir, &opts).expect("synthetic trial");
     let read = |n: &str| std::fs::read(dir.join(n)).expect("synthetic file");
     Form::new()
         .part("pressure", Part::bytes(read("pressure.apd")))

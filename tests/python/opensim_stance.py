@@ -3,7 +3,7 @@ and its accuracy against the reference, for the benchmark and the test.
 
 Usage: python opensim_stance.py CASE_DIR [END_TIME_S | check]
 
-CASE_DIR is what podokin::insoles::opensim::write_case writes (its module
+CASE_DIR holds the files of podokin::insoles::opensim::case (its module
 docs describe every choice and mismatch):
   model.osim    the exported model
   forces.json   ligaments (Blankevoort1991Ligament), optional insole bushing

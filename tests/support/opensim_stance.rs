@@ -1,9 +1,26 @@
-//! Runs tests/python/opensim_stance.py on a case written by
-//! `podokin::insoles::opensim::write_case` (shared by
+//! Writes `podokin::insoles::opensim::case`'s files into a folder and runs
+//! tests/python/opensim_stance.py on them (shared by
 //! tests/insoles_opensim.rs and benches/dynamics.rs).
 
 use std::path::Path;
 use std::process::Command;
+
+/// Writes the case of `pred`'s stance (`podokin::insoles::opensim::case`)
+/// into `dir` (created if missing) and answers what it holds.
+pub fn write_case(
+    pred: &podokin::insoles::Prediction<'_>,
+    insole: Option<podokin::insoles::Insole>,
+    mode: podokin::insoles::ControllerMode,
+    end_time_s: Option<f64>,
+    dir: &Path,
+) -> Result<podokin::insoles::opensim::CaseSummary, String> {
+    let case = podokin::insoles::opensim::case(pred, insole, mode, end_time_s).map_err(|e| e.to_string())?;
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    for (name, text) in &case.files {
+        std::fs::write(dir.join(name), text).map_err(|e| format!("{}: {e}", dir.join(name).display()))?;
+    }
+    Ok(case.summary)
+}
 
 /// What the script printed, and its trajectory.
 pub struct OpensimStance {

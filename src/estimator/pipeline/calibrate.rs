@@ -473,7 +473,7 @@ pub fn calibrate_sole(
     let (pose_q, marker_rms_m) = static_poses(&ctx, &weights)?;
     let mut kin = KinematicsWorkspace::new(&ctx.model);
     let poses = ctx.poses_of(&pose_q, &mut kin)?;
-    let plate_pose = input.meta.plate_pose;
+    let plate_pose = input.setup.plate_pose;
     let cloud = stance_cloud(input.pressure, &ctx.stance, &plate_pose, &copts.virtual_points)?;
     let reports = quadric_fits(&cloud, &plate_pose, copts);
     let mid = pose_q.len() / 2;
@@ -541,7 +541,7 @@ pub fn calibrate_sole(
         .collect();
     Ok(Calibration {
         schema_version: CALIBRATION_SCHEMA_VERSION,
-        side: input.meta.side,
+        side: input.setup.side,
         model_bodies: ctx.model.bodies().iter().map(|b| b.name.clone()).collect(),
         contact,
         ground_height_m: ground_m,
@@ -701,7 +701,7 @@ pub(crate) fn calibrated_sole(
     cal: &Calibration,
     kin: &mut KinematicsWorkspace,
 ) -> Result<(FittedSole, AppliedCalibration), EstimateTrialError> {
-    cal.check_fits(&ctx.model, ctx.input.meta.side)?;
+    cal.check_fits(&ctx.model, ctx.input.setup.side)?;
     let mut contact = cal.contact.clone();
     let ground_m = cal.ground_height_m;
     let no_contact = ContactModel {
@@ -850,7 +850,7 @@ fn fill_missing_regions(
     if missing.is_empty() {
         return Ok((missing, Vec::new()));
     }
-    let plate_pose = ctx.input.meta.plate_pose;
+    let plate_pose = ctx.input.setup.plate_pose;
     let cloud = stance_cloud(ctx.input.pressure, &ctx.stance, &plate_pose, &opts.contact.virtual_points)?;
     let reports: Vec<_> = quadric_fits(&cloud, &plate_pose, &opts.contact)
         .into_iter()

@@ -86,7 +86,7 @@ pub(crate) fn place_sole(
     lap: &mut Lap,
     times: &mut StageTimes,
 ) -> Result<PlacedSole, EstimateTrialError> {
-    let plate_pose = ctx.input.meta.plate_pose;
+    let plate_pose = ctx.input.setup.plate_pose;
     let cloud = stance_cloud(ctx.input.pressure, &ctx.stance, &plate_pose, &opts.virtual_points)?;
     lap.lap(&mut times.virtual_points_s);
     let reports = quadric_fits(&cloud, &plate_pose, opts);
@@ -260,7 +260,7 @@ pub fn fit_diagnosis(
     fractions: &[f64],
 ) -> Result<String, EstimateTrialError> {
     use std::fmt::Write;
-    let meta = input.meta;
+    let meta = input.setup;
     let (analysis, window) = stance_analysis(input.pressure, meta)?;
     let stance = TrialStance {
         analysis,

@@ -72,7 +72,8 @@ pub use calibrate::{
 pub use contact_build::fit_diagnosis;
 pub use observe::{resample_pressure, resample_vertical_force};
 pub use options::{
-    ContactBuildOptions, EstimateOptions, MarkerScale, TrialInput, DEFAULT_SOLE_PLANE_SD_M,
+    ContactBuildOptions, EstimateOptions, MarkerScale, RecordingSetup, TrialInput,
+    DEFAULT_SOLE_PLANE_SD_M,
 };
 
 use super::result::{EstimateTrialError, TrialKinematics};
@@ -230,14 +231,14 @@ impl<'a> TrialContext<'a> {
         // the model (see [`EstimateOptions::model`] for why not scaled by default)
         let model = match &opts.model {
             Some(m) => m.clone(),
-            None => builtin_for_side(input.meta.side),
+            None => builtin_for_side(input.setup.side),
         };
         if !progress(0.02) {
             return Err(EstimateTrialError::Cancelled);
         }
         let obs = observe::observe(input, &names, &model, set, &stance, &mut warnings)?;
         lap.lap(&mut times.observations_s);
-        let plate = ContactPlate::new(&input.pressure.grid, input.meta.plate_pose).map_err(|e| {
+        let plate = ContactPlate::new(&input.pressure.grid, input.setup.plate_pose).map_err(|e| {
             EstimateTrialError::PlatePoseInconsistent {
                 reason: e.to_string(),
                 distance_m: f64::NAN,
@@ -247,7 +248,7 @@ impl<'a> TrialContext<'a> {
         contact_build::check_plate_pose(
             &model,
             set,
-            &input.meta.plate_pose,
+            &input.setup.plate_pose,
             &stance.analysis.footprint.centroid_m,
             &obs.markers_m[n / 2],
         )?;
@@ -505,19 +506,16 @@ fn scaled_builtin(
 /// The model [`estimate_trial`] uses by default (built-in, mirrored for a
 /// left foot).
 pub fn default_model(input: &TrialInput) -> Model {
-    builtin_for_side(input.meta.side)
+    builtin_for_side(input.setup.side)
 }
 
 /// The built-in model scaled to the trial's footprint (length and width of
 /// the chosen stance's footprint; [`crate::model::scale_to_foot`]); pass it
 /// as [`EstimateOptions::model`] to use it.
 pub fn scaled_model(input: &TrialInput) -> Result<Model, EstimateTrialError> {
-    let analysis = crate::pressure::analyse(
-        input.pressure,
-        &crate::analysis::analysis_options(input.meta),
-    )
+    let analysis = crate::pressure::analyse(input.pressure, &input.setup.analysis)
     .map_err(|e| EstimateTrialError::Pressure {
         message: e.to_string(),
     })?;
-    Ok(scaled_builtin(input.meta.side, &analysis.footprint).0)
+    Ok(scaled_builtin(input.setup.side, &analysis.footprint).0)
 }

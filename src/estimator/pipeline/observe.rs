@@ -37,7 +37,7 @@ pub(crate) fn observe(
     stance: &TrialStance,
     warnings: &mut Vec<String>,
 ) -> Result<Observations, EstimateTrialError> {
-    let meta = input.meta;
+    let meta = input.setup;
     let rec = input.pressure;
     let mframes = &stance.marker_frames;
     let cells = rec.grid.cell_count();

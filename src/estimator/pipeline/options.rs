@@ -2,14 +2,38 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::contact::{ContactModel, FitOptions, RefineOptions, VirtualPointOptions};
+use std::collections::BTreeMap;
+
+use crate::contact::{ContactModel, FitOptions, PlatePose, RefineOptions, VirtualPointOptions};
 use crate::model::Model;
-use crate::recording::{ForceRecording, MarkerTrajectories, PressureRecording};
-use crate::trial::TrialMetadata;
+use crate::pressure::AnalysisOptions;
+use crate::recording::{ForceRecording, MarkerTrajectories, PressureRecording, Side};
 
 use super::super::MarkerSet;
 
-/// One trial's inputs (marker names are the file's; `meta.marker_map`
+/// How a trial was recorded, beyond its recordings: what the pipeline needs
+/// to know and the files do not say. The service builds it from the upload
+/// metadata (`crate::analysis::recording_setup`, docs/conventions.md); the
+/// science takes only this.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordingSetup {
+    /// The foot on the plate.
+    pub side: Side,
+    /// The plate's pose in the lab frame (docs/conventions.md).
+    pub plate_pose: PlatePose,
+    /// Time of the pressure file's first frame on the marker clock, s.
+    pub pressure_start_s: f64,
+    /// The marker set recorded; None = none the estimator can use (then
+    /// [`EstimateOptions::marker_set`] must say one).
+    pub marker_set: Option<MarkerSet>,
+    /// The marker file's names mapped to the thesis' names (names not in it
+    /// are the thesis' already).
+    pub marker_map: BTreeMap<String, String>,
+    /// The pressure analysis' options (stance threshold and choice, side).
+    pub analysis: AnalysisOptions,
+}
+
+/// One trial's inputs (marker names are the file's; `setup.marker_map`
 /// maps them to the thesis' names).
 #[derive(Debug, Clone, Copy)]
 pub struct TrialInput<'a> {
@@ -19,8 +43,8 @@ pub struct TrialInput<'a> {
     pub markers: &'a MarkerTrajectories,
     /// GRF, marker clock, if recorded.
     pub forces: Option<&'a ForceRecording>,
-    /// Upload metadata.
-    pub meta: &'a TrialMetadata,
+    /// How it was recorded.
+    pub setup: &'a RecordingSetup,
 }
 
 /// Options of [`estimate_trial`].

@@ -122,7 +122,7 @@ pub(crate) fn assemble(
     let ellipsoids = ellipsoid_summaries(&sole);
     let rec = input.pressure;
     Ok(TrialKinematics {
-        side: input.meta.side,
+        side: input.setup.side,
         marker_set: set,
         coordinate_names: model.coordinates().iter().map(|c| c.name.clone()).collect(),
         coordinate_is_rotation: model
@@ -157,7 +157,7 @@ pub(crate) fn assemble(
         contact_full: Some(FullContact {
             model: sole.contact,
             grid: rec.grid.clone(),
-            plate_pose: input.meta.plate_pose,
+            plate_pose: input.setup.plate_pose,
             ground_height_m: sole.ground_m,
         }),
         calibration,

@@ -5,11 +5,10 @@
 //! [`crate::analysis::analysis_options`]) with its chosen stance, and the
 //! marker frames inside that stance on the marker clock.
 
-use super::{EstimateOptions, EstimateTrialError, TrialInput};
+use super::{EstimateOptions, EstimateTrialError, RecordingSetup, TrialInput};
 use crate::estimator::MarkerSet;
 use crate::pressure::{PressureAnalysis, StanceWindow};
 use crate::recording::{PressureRecording, SensorPlacement};
-use crate::trial::TrialMetadata;
 
 /// The stance of a trial on both clocks.
 #[derive(Debug, Clone)]
@@ -37,11 +36,7 @@ pub(crate) fn marker_set(
     }
     match opts.marker_set {
         Some(s) => Ok(s),
-        None => input
-            .meta
-            .marker_set
-            .estimator_set()
-            .ok_or(EstimateTrialError::NoMarkerSet),
+        None => input.setup.marker_set.ok_or(EstimateTrialError::NoMarkerSet),
     }
 }
 
@@ -51,7 +46,7 @@ pub(crate) fn marker_names(
     input: &TrialInput,
     set: MarkerSet,
 ) -> Result<Vec<String>, EstimateTrialError> {
-    let names = crate::analysis::thesis_names(input.markers, input.meta).map_err(|e| {
+    let names = crate::estimator::thesis_names(&input.markers.names, &input.setup.marker_map).map_err(|e| {
         EstimateTrialError::MarkersMissing {
             set: set.name().into(),
             missing: vec![e.to_string()],
@@ -75,9 +70,9 @@ pub(crate) fn marker_names(
 /// errors told apart from other pressure errors.
 pub(crate) fn stance_analysis(
     rec: &PressureRecording,
-    meta: &TrialMetadata,
+    setup: &RecordingSetup,
 ) -> Result<(PressureAnalysis, StanceWindow), EstimateTrialError> {
-    let analysis = crate::pressure::analyse(rec, &crate::analysis::analysis_options(meta))
+    let analysis = crate::pressure::analyse(rec, &setup.analysis)
         .map_err(|e| match e {
             crate::pressure::AnalysisError::NoStance { .. }
             | crate::pressure::AnalysisError::StanceWindowEmpty { .. }
@@ -101,10 +96,10 @@ pub(crate) fn stance_analysis(
 
 /// Stage 1's stance (module docs): at least 3 marker frames inside it.
 pub(crate) fn find_stance(input: &TrialInput) -> Result<TrialStance, EstimateTrialError> {
-    let meta = input.meta;
-    let (analysis, window) = stance_analysis(input.pressure, meta)?;
-    let t0_s = meta.pressure_start_s + window.start_s;
-    let t1_s = meta.pressure_start_s + window.end_s;
+    let setup = input.setup;
+    let (analysis, window) = stance_analysis(input.pressure, setup)?;
+    let t0_s = setup.pressure_start_s + window.start_s;
+    let t1_s = setup.pressure_start_s + window.end_s;
     let marker_frames: Vec<usize> = input
         .markers
         .times_s

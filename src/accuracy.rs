@@ -25,13 +25,13 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use super::{estimate_trial, EstimateOptions, TrialInput, TrialKinematics};
-use super::MarkerSet;
+use crate::estimator::{estimate_trial, EstimateOptions, RecordingSetup, TrialInput, TrialKinematics};
+use crate::estimator::MarkerSet;
 use crate::model::{FootCoord, Model};
 use crate::outcomes::normalise;
 use crate::recording::{ForcePlateSeries, ForceRecording};
 use crate::synth::{generate, metadata_json, SynthData, SynthOptions};
-use crate::trial::{parse_metadata, TrialMetadata};
+use crate::trial::parse_metadata;
 
 /// Goal of issue 5 for PiGe: mean difference, deg.
 pub const GOAL_MEAN_DEG: f64 = 3.0;
@@ -45,8 +45,9 @@ pub const GOAL_WITHINSTD_PCT: f64 = 75.0;
 pub struct SynthInput {
     /// The generated trial (with its truth).
     pub data: SynthData,
-    /// Its metadata, parsed from [`metadata_json`] as an upload would be.
-    pub meta: TrialMetadata,
+    /// Its recording setup, from its metadata parsed as an upload's would be
+    /// ([`metadata_json`]).
+    pub setup: RecordingSetup,
     /// Its GRF as a force recording (vertical force, COP, no free moment).
     pub forces: ForceRecording,
 }
@@ -58,7 +59,7 @@ impl SynthInput {
             pressure: &self.data.pressure,
             markers: &self.data.markers,
             forces: Some(&self.forces),
-            meta: &self.meta,
+            setup: &self.setup,
         }
     }
 }
@@ -82,7 +83,7 @@ pub fn synth_input(seed: u64) -> Result<SynthInput, String> {
             free_moment_nm: vec![0.0; data.grf.len()],
         }],
     };
-    Ok(SynthInput { data, meta, forces })
+    Ok(SynthInput { data, setup: crate::analysis::recording_setup(&meta), forces })
 }
 
 /// Per foot coordinate ([`FootCoord::FOOT`] order), the estimate's and the
@@ -216,10 +217,10 @@ pub struct AccuracyStudyOptions {
     /// Give the estimator the generator's own sole: an inverse crime, only
     /// to tell the contact model's share of the error from the rest.
     pub oracle: bool,
-    /// The contact build (default: the product's [`super::ContactBuildOptions`]).
-    pub contact: super::ContactBuildOptions,
+    /// The contact build (default: the product's [`crate::estimator::ContactBuildOptions`]).
+    pub contact: crate::estimator::ContactBuildOptions,
     /// s_M: balanced per trial (default) or fixed.
-    pub marker_scale: super::MarkerScale,
+    pub marker_scale: crate::estimator::MarkerScale,
 }
 
 /// [`accuracy_table`] with `options`, telling `progress` one line per
@@ -251,7 +252,7 @@ pub fn accuracy_table_with_progress(
             }
         };
         if verbose {
-            match super::fit_diagnosis(
+            match crate::estimator::fit_diagnosis(
                 &trial.input(),
                 &contact_options.virtual_points,
                 &[0.0, 0.2, 0.4, 0.6],
@@ -302,7 +303,7 @@ pub fn accuracy_table_with_progress(
                     );
                     if used_model.is_none() {
                         used_model = Some((
-                            super::default_model(&trial.input()),
+                            crate::estimator::default_model(&trial.input()),
                             k.stance.frames.clone(),
                         ));
                     }
@@ -424,11 +425,11 @@ fn accuracy_rows(curves: &BTreeMap<String, BTreeMap<u64, TrialCurves>>) -> Vec<A
 /// inverse crime docs/method.md 8 warns of.
 pub fn generator_sole(trial: &SynthInput) -> Option<crate::contact::ContactModel> {
     use crate::contact::{BodyIndex, ContactEllipsoid, ContactModel, Region};
-    let model = super::default_model(&trial.input());
+    let model = crate::estimator::default_model(&trial.input());
     let mut kin = crate::model::KinematicsWorkspace::new(&model);
     kin.update(&model, &vec![0.0; model.coordinate_count()])
         .ok()?;
-    let mirror = trial.meta.side == crate::recording::Side::L;
+    let mirror = trial.setup.side == crate::recording::Side::L;
     let mut ellipsoids = Vec::new();
     for p in &trial.data.truth.sole {
         let b = model.body_id(p.body)?;
@@ -679,12 +680,12 @@ pub fn opensim_ik(
 
 static NEXT_DIR: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
 
-/// Speed figures: [`super::bench::synthetic_stance_benchmark`] (120 frames,
+/// Speed figures: [`crate::estimator::bench::synthetic_stance_benchmark`] (120 frames,
 /// 64 x 64 plate) and OpenSim IK on the same frames, markers and model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SpeedReport {
     /// The estimator's figures.
-    pub estimator: super::bench::StanceBenchmark,
+    pub estimator: crate::estimator::bench::StanceBenchmark,
     /// OpenSim IK time on the same frames, s (None: not run, see note).
     pub opensim_seconds: Option<f64>,
     /// OpenSim time / estimator time.
@@ -714,7 +715,7 @@ pub struct PipelineBenchmark {
     /// Plate cells.
     pub plate_cells: usize,
     /// Wall time per stage, s.
-    pub stages: super::StageTimes,
+    pub stages: crate::estimator::StageTimes,
     /// Wall time of the whole call, s.
     pub seconds: f64,
     /// On-CPU time of the calling thread over the call, s (Linux
@@ -752,11 +753,11 @@ pub fn pipeline_benchmark(
     };
     let mut best: Option<PipelineBenchmark> = None;
     for _ in 0..repeats.max(1) {
-        let mut stages = super::StageTimes::default();
+        let mut stages = crate::estimator::StageTimes::default();
         let cpu0 = thread_cpu_seconds();
         let t = Instant::now();
         let k =
-            super::estimate_trial_timed(&trial.input(), &opts, &mut |_| true, &mut stages)
+            crate::estimator::estimate_trial_timed(&trial.input(), &opts, &mut |_| true, &mut stages)
                 .map_err(|e| e.to_string())?;
         let seconds = t.elapsed().as_secs_f64();
         let cpu_seconds = cpu0.and_then(|c0| thread_cpu_seconds().map(|c1| c1 - c0));
@@ -819,7 +820,7 @@ impl std::fmt::Display for PipelineBenchmark {
 pub fn speed_benchmark(frames: usize, python: Option<&Path>) -> Result<SpeedReport, String> {
     let pipeline = pipeline_benchmark(PIPELINE_BENCH_SEED, PIPELINE_BENCH_SET, 3)?;
     let (b, model, markers) =
-        super::bench::synthetic_stance_benchmark_with_data(frames).map_err(|e| e.to_string())?;
+        crate::estimator::bench::synthetic_stance_benchmark_with_data(frames).map_err(|e| e.to_string())?;
     let (opensim_seconds, note) = match python {
         None => (None, Some("no python with opensim given".to_string())),
         Some(py) => {

@@ -366,30 +366,6 @@ fn savitzky_golay_weights(m: usize) -> Option<Vec<f64>> {
     Some(out)
 }
 
-/// Linear interpolation position of `t` in the sorted `times`: `(i, a)` so
-/// that the value is `(1 - a) v_i + a v_(i+1)`; None outside.
-fn bracket(times: &[f64], t: f64) -> Option<(usize, f64)> {
-    let n = times.len();
-    let (first, last) = (*times.first()?, *times.last()?);
-    if !(t >= first && t <= last) {
-        return None;
-    }
-    if n == 1 {
-        return Some((0, 0.0));
-    }
-    let i = times
-        .partition_point(|&x| x <= t)
-        .saturating_sub(1)
-        .min(n - 2);
-    let (a, b) = (times[i], times[i + 1]);
-    let frac = if b > a {
-        ((t - a) / (b - a)).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    Some((i, frac))
-}
-
 /// Per pressure frame and region: `[P, P x_row, P x_col]` (N, N m, N m).
 fn region_sums(p: &PressureInput) -> Result<Vec<[[f64; 3]; 4]>, MomentsError> {
     let rec = p.recording;
@@ -760,10 +736,11 @@ fn grf_at(grf: &ForceRecording, plate: usize, t: f64) -> (Vector3<f64>, f64, Opt
     let Some(series) = grf.plates.get(plate) else {
         return (Vector3::zeros(), 0.0, None);
     };
-    let Some((i, a)) = bracket(&grf.times_s, t) else {
+    let Some(crate::recording::Bracket { before: i, after: j, weight: a }) =
+        crate::recording::Bracket::within(&grf.times_s, t)
+    else {
         return (Vector3::zeros(), 0.0, None);
     };
-    let j = (i + 1).min(grf.times_s.len().saturating_sub(1));
     let (Some(f0), Some(f1)) = (series.force_n.get(i), series.force_n.get(j)) else {
         return (Vector3::zeros(), 0.0, None);
     };
@@ -791,13 +768,12 @@ fn grf_at(grf: &ForceRecording, plate: usize, t: f64) -> (Vector3<f64>, f64, Opt
 /// Region sums at pressure-clock time `t`, interpolated (zero outside).
 fn pressure_at(sums: &[[[f64; 3]; 4]], times: &[f64], t: f64) -> [[f64; 3]; 4] {
     let mut out = [[0.0; 3]; 4];
-    let Some((i, a)) = bracket(times, t) else {
+    let Some(crate::recording::Bracket { before: i, after: j, weight: a }) =
+        crate::recording::Bracket::within(times, t)
+    else {
         return out;
     };
-    let (Some(s0), Some(s1)) = (
-        sums.get(i),
-        sums.get((i + 1).min(sums.len().saturating_sub(1))),
-    ) else {
+    let (Some(s0), Some(s1)) = (sums.get(i), sums.get(j)) else {
         return out;
     };
     for r in 0..4 {
@@ -927,14 +903,5 @@ mod tests {
                 assert!((v2 - ddf(x)).abs() < 1e-10, "m {m} s {s}");
             }
         }
-    }
-
-    #[test]
-    fn bracket_interpolates_and_refuses_outside() {
-        let t = [0.0, 1.0, 2.0];
-        assert_eq!(bracket(&t, 0.5), Some((0, 0.5)));
-        assert_eq!(bracket(&t, 2.0), Some((1, 1.0)));
-        assert_eq!(bracket(&t, -0.1), None);
-        assert_eq!(bracket(&t, f64::NAN), None);
     }
 }

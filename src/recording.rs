@@ -217,3 +217,100 @@ pub struct ForceRecording {
     /// The plates, each with `times_s.len()` samples.
     pub plates: Vec<ForcePlateSeries>,
 }
+
+/// Where a time falls among sorted sample times, for linear resampling
+/// (the one home for it): the samples `before <= after` around it and the
+/// weight of `after`, so that the value there is
+/// `(1 - weight) v_before + weight v_after`. Two policies outside the
+/// samples, each for its callers: [`Bracket::within`] refuses (the joint
+/// moments take zero force outside the force record) and
+/// [`Bracket::clamped`] holds the end sample (the estimator puts pressure
+/// and force on marker frames a little outside the pressure recording).
+/// Inside the samples both give the same value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bracket {
+    /// The sample at or before the time.
+    pub before: usize,
+    /// The sample after it (`before` at the ends and for one sample).
+    pub after: usize,
+    /// Weight of `after`, 0-1.
+    pub weight: f64,
+}
+
+impl Bracket {
+    /// The bracket of `t` in `[first, last]` of `times`; None outside, for a
+    /// NaN `t` or without samples.
+    pub fn within(times: &[f64], t: f64) -> Option<Bracket> {
+        let n = times.len();
+        let (first, last) = (*times.first()?, *times.last()?);
+        if !(t >= first && t <= last) {
+            return None;
+        }
+        if n == 1 {
+            return Some(Bracket { before: 0, after: 0, weight: 0.0 });
+        }
+        let i = times.partition_point(|&x| x <= t).saturating_sub(1).min(n - 2);
+        let (a, b) = (times[i], times[i + 1]);
+        let weight = if b > a { ((t - a) / (b - a)).clamp(0.0, 1.0) } else { 0.0 };
+        Some(Bracket { before: i, after: i + 1, weight })
+    }
+
+    /// The bracket of `t`, the first sample before `times` starts and the
+    /// last after it ends (and sample 0, weight 0, without samples).
+    pub fn clamped(times: &[f64], t: f64) -> Bracket {
+        let last = times.len().saturating_sub(1);
+        let k1 = times.partition_point(|&x| x < t).min(last);
+        if k1 == 0 {
+            return Bracket { before: 0, after: 0, weight: 0.0 };
+        }
+        let k0 = k1 - 1;
+        let (t0, t1) = (times[k0], times[k1]);
+        if !(t1 > t0) || t >= t1 {
+            return Bracket { before: k1, after: k1, weight: 0.0 };
+        }
+        Bracket { before: k0, after: k1, weight: ((t - t0) / (t1 - t0)).clamp(0.0, 1.0) }
+    }
+}
+
+#[cfg(test)]
+mod bracket_tests {
+    use super::Bracket;
+
+    fn b(before: usize, after: usize, weight: f64) -> Bracket {
+        Bracket { before, after, weight }
+    }
+
+    #[test]
+    fn within_interpolates_and_refuses_outside() {
+        let t = [0.0, 1.0, 2.0];
+        assert_eq!(Bracket::within(&t, 0.5), Some(b(0, 1, 0.5)));
+        assert_eq!(Bracket::within(&t, 2.0), Some(b(1, 2, 1.0)));
+        assert_eq!(Bracket::within(&t, -0.1), None);
+        assert_eq!(Bracket::within(&t, f64::NAN), None);
+        assert_eq!(Bracket::within(&[3.0], 3.0), Some(b(0, 0, 0.0)));
+        assert_eq!(Bracket::within(&[], 0.0), None);
+    }
+
+    #[test]
+    fn clamped_interpolates_and_holds_the_ends() {
+        let t = [0.0, 1.0, 2.0];
+        assert_eq!(Bracket::clamped(&t, 0.5), b(0, 1, 0.5));
+        assert_eq!(Bracket::clamped(&t, 1.0), b(1, 1, 0.0));
+        assert_eq!(Bracket::clamped(&t, -0.1), b(0, 0, 0.0));
+        assert_eq!(Bracket::clamped(&t, 2.5), b(2, 2, 0.0));
+        assert_eq!(Bracket::clamped(&[], 1.0), b(0, 0, 0.0));
+    }
+
+    #[test]
+    fn both_policies_give_the_same_value_inside() {
+        let t = [0.0, 0.4, 1.0, 1.5, 3.0];
+        let v = [2.0, -1.0, 4.0, 0.5, 7.0];
+        let value = |x: Bracket| (1.0 - x.weight) * v[x.before] + x.weight * v[x.after];
+        for k in 0..=30 {
+            let s = k as f64 * 0.1;
+            let (a, c) = (value(Bracket::within(&t, s).unwrap()), value(Bracket::clamped(&t, s)));
+            assert!((a - c).abs() < 1e-12, "t {s}: {a} vs {c}");
+        }
+    }
+}
+

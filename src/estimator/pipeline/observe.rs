@@ -125,7 +125,8 @@ pub fn resample_pressure(rec: &PressureRecording, t_s: f64, out: &mut [f64]) -> 
     if frames == 0 || out.len() != n || rec.frames_pa.len() < frames * n {
         return false;
     }
-    let (k0, k1, w) = bracket(&rec.times_s, t_s);
+    let crate::recording::Bracket { before: k0, after: k1, weight: w } =
+        crate::recording::Bracket::clamped(&rec.times_s, t_s);
     let (a, b) = (
         &rec.frames_pa[k0 * n..(k0 + 1) * n],
         &rec.frames_pa[k1 * n..(k1 + 1) * n],
@@ -146,28 +147,14 @@ fn clean(v: f64) -> f64 {
     }
 }
 
-/// Frames `k0 <= k1` around `t` in sorted `times`, and the weight of `k1`.
-fn bracket(times: &[f64], t: f64) -> (usize, usize, f64) {
-    let last = times.len().saturating_sub(1);
-    let k1 = times.partition_point(|&x| x < t).min(last);
-    if k1 == 0 {
-        return (0, 0, 0.0);
-    }
-    let k0 = k1 - 1;
-    let (t0, t1) = (times[k0], times[k1]);
-    if !(t1 > t0) || t >= t1 {
-        return (k1, k1, 0.0);
-    }
-    (k0, k1, ((t - t0) / (t1 - t0)).clamp(0.0, 1.0))
-}
-
 /// Vertical GRF (lab y, summed over plates), N, at `t_s` (marker clock),
 /// linear between samples; None without samples.
 pub fn resample_vertical_force(f: &ForceRecording, t_s: f64) -> Option<f64> {
     if f.times_s.is_empty() || f.plates.is_empty() {
         return None;
     }
-    let (k0, k1, w) = bracket(&f.times_s, t_s);
+    let crate::recording::Bracket { before: k0, after: k1, weight: w } =
+        crate::recording::Bracket::clamped(&f.times_s, t_s);
     let mut sum = 0.0;
     for p in &f.plates {
         let a = p.force_n.get(k0)?[1];

@@ -1,8 +1,8 @@
 //! Stage 1: which trial this is and which of its frames are estimated:
 //! in-shoe recordings refused (the contact model needs a floor plate), the
 //! marker set and its markers checked, the pressure analysis
-//! ([`crate::pressure::analyse`], options from the metadata through
-//! [`crate::analysis::analysis_options`]) with its chosen stance, and the
+//! ([`crate::pressure::analyse`] with [`RecordingSetup::analysis`]) with
+//! its chosen stance, and the
 //! marker frames inside that stance on the marker clock.
 
 use super::{EstimateOptions, EstimateTrialError, RecordingSetup, TrialInput};

@@ -208,35 +208,7 @@ pub fn fit_kind(
         .iter()
         .map(|p| basis.transpose() * (p - mean) / scale)
         .collect();
-    let cols = match kind {
-        FitKind::General => 9,
-        FitKind::AxisAligned => 6,
-        FitKind::Sphere | FitKind::CapSphere => 4,
-    };
-    let mut design = DMatrix::<f64>::zeros(n, cols);
-    for (i, p) in q.iter().enumerate() {
-        let (x, y, z) = (p.x, p.y, p.z);
-        let row: &[f64] = match kind {
-            FitKind::General => &[
-                x * x,
-                y * y,
-                z * z,
-                2.0 * x * y,
-                2.0 * x * z,
-                2.0 * y * z,
-                2.0 * x,
-                2.0 * y,
-                2.0 * z,
-            ],
-            FitKind::AxisAligned => &[x * x, y * y, z * z, 2.0 * x, 2.0 * y, 2.0 * z],
-            FitKind::Sphere | FitKind::CapSphere => {
-                &[x * x + y * y + z * z, 2.0 * x, 2.0 * y, 2.0 * z]
-            }
-        };
-        for (j, v) in row.iter().enumerate() {
-            design[(i, j)] = *v;
-        }
-    }
+    let design = quadric_design(&q, kind);
     let rhs = DVector::<f64>::from_element(n, 1.0);
     let svd = design.clone().svd(true, true);
     let smax = svd.singular_values.max();
@@ -253,22 +225,7 @@ pub fn fit_kind(
             condition_ratio: ratio,
         })?;
     let rms_alg = ((&design * &sol - &rhs).norm_squared() / n as f64).sqrt();
-    let (m, b) = match kind {
-        FitKind::General => (
-            Matrix3::new(
-                sol[0], sol[3], sol[4], sol[3], sol[1], sol[5], sol[4], sol[5], sol[2],
-            ),
-            Vector3::new(sol[6], sol[7], sol[8]),
-        ),
-        FitKind::AxisAligned => (
-            Matrix3::from_diagonal(&Vector3::new(sol[0], sol[1], sol[2])),
-            Vector3::new(sol[3], sol[4], sol[5]),
-        ),
-        FitKind::Sphere | FitKind::CapSphere => (
-            Matrix3::from_diagonal_element(sol[0]),
-            Vector3::new(sol[1], sol[2], sol[3]),
-        ),
-    };
+    let (m, b) = quadric_matrices(&sol, kind);
     let eig = SymmetricEigen::new(m);
     let lam = eig.eigenvalues;
     let not_ellipsoid = |level: f64| FitRejection::NotAnEllipsoid {
@@ -330,6 +287,64 @@ pub fn fit_kind(
         rms_algebraic_residual: Some(rms_alg),
         rms_radial_error_m: rms_radial,
     })
+}
+
+/// The design matrix of the algebraic quadric fit `row(p) . x = 1` over
+/// the normalised points `q`: general
+/// `(x^2, y^2, z^2, 2xy, 2xz, 2yz, 2x, 2y, 2z)`, axis-aligned
+/// `(x^2, y^2, z^2, 2x, 2y, 2z)`, sphere `(x^2 + y^2 + z^2, 2x, 2y, 2z)`.
+fn quadric_design(q: &[Vector3<f64>], kind: FitKind) -> DMatrix<f64> {
+    let cols = match kind {
+        FitKind::General => 9,
+        FitKind::AxisAligned => 6,
+        FitKind::Sphere | FitKind::CapSphere => 4,
+    };
+    let mut design = DMatrix::<f64>::zeros(q.len(), cols);
+    for (i, p) in q.iter().enumerate() {
+        let (x, y, z) = (p.x, p.y, p.z);
+        let row: &[f64] = match kind {
+            FitKind::General => &[
+                x * x,
+                y * y,
+                z * z,
+                2.0 * x * y,
+                2.0 * x * z,
+                2.0 * y * z,
+                2.0 * x,
+                2.0 * y,
+                2.0 * z,
+            ],
+            FitKind::AxisAligned => &[x * x, y * y, z * z, 2.0 * x, 2.0 * y, 2.0 * z],
+            FitKind::Sphere | FitKind::CapSphere => {
+                &[x * x + y * y + z * z, 2.0 * x, 2.0 * y, 2.0 * z]
+            }
+        };
+        for (j, v) in row.iter().enumerate() {
+            design[(i, j)] = *v;
+        }
+    }
+    design
+}
+
+/// The quadric `p^T M p + 2 b . p = 1` of a solution of [`quadric_design`]'s
+/// system: `(M, b)`.
+fn quadric_matrices(sol: &DVector<f64>, kind: FitKind) -> (Matrix3<f64>, Vector3<f64>) {
+    match kind {
+        FitKind::General => (
+            Matrix3::new(
+                sol[0], sol[3], sol[4], sol[3], sol[1], sol[5], sol[4], sol[5], sol[2],
+            ),
+            Vector3::new(sol[6], sol[7], sol[8]),
+        ),
+        FitKind::AxisAligned => (
+            Matrix3::from_diagonal(&Vector3::new(sol[0], sol[1], sol[2])),
+            Vector3::new(sol[3], sol[4], sol[5]),
+        ),
+        FitKind::Sphere | FitKind::CapSphere => (
+            Matrix3::from_diagonal_element(sol[0]),
+            Vector3::new(sol[1], sol[2], sol[3]),
+        ),
+    }
 }
 
 /// The cap-sphere fallback (see [`FitKind::CapSphere`]); `up` is the

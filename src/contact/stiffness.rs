@@ -127,9 +127,63 @@ pub fn fit_stiffnesses_ridge(
             got: 0,
         });
     };
+    let (vol, force) = volumes_and_forces(model, plate, frames, first, ground_height_m)?;
+    let t = frames.len();
+    let identified: Vec<bool> = (0..m)
+        .map(|e| vol.column(e).iter().any(|v| *v > 0.0))
+        .collect();
+    let free: Vec<usize> = (0..m).filter(|e| identified[*e]).collect();
+    // column scaling: volumes are ~1e-6 m^3, stiffnesses ~1e7 Pa/m
+    let scales: Vec<f64> = free.iter().map(|&e| vol.column(e).norm()).collect();
+    let best = best_nonnegative_subset(&vol, &force, &free, &scales, sr, prior_pa_per_m);
+    let mut k = vec![DEFAULT_STIFFNESS_PA_PER_M; m];
+    let mut at_zero = vec![false; m];
+    if let Some((_, ks)) = best {
+        for (j, &e) in free.iter().enumerate() {
+            k[e] = ks[j] / scales[j];
+            at_zero[e] = ks[j] == 0.0;
+        }
+    }
+    let simulated: Vec<f64> = (0..t)
+        .map(|r| {
+            (0..m)
+                .map(|e| {
+                    if identified[e] {
+                        vol[(r, e)] * k[e]
+                    } else {
+                        0.0
+                    }
+                })
+                .sum()
+        })
+        .collect();
+    let rms = ((0..t)
+        .map(|r| (force[r] - simulated[r]).powi(2))
+        .sum::<f64>()
+        / t as f64)
+        .sqrt();
+    Ok(StiffnessFit {
+        stiffness_pa_per_m: k,
+        identified,
+        at_zero_bound: at_zero,
+        rms_force_error_n: rms,
+        simulated_force_n: simulated,
+    })
+}
+
+/// Each ellipsoid's penetration volume (m^3) on each frame (rows) and the
+/// frames' measured forces (N), the poses checked.
+fn volumes_and_forces(
+    model: &ContactModel,
+    plate: &ContactPlate,
+    frames: &[StiffnessFrame],
+    first: &StiffnessFrame,
+    ground_height_m: f64,
+) -> Result<(DMatrix<f64>, DVector<f64>), ContactError> {
     let bodies = first.body_to_world.len();
     let mut ws = ContactWorkspace::new(model, plate, bodies);
     let t = frames.len();
+    let m = model.ellipsoids.len();
     let mut vol = DMatrix::<f64>::zeros(t, m);
     let mut force = DVector::<f64>::zeros(t);
     for (i, f) in frames.iter().enumerate() {
@@ -158,12 +212,23 @@ pub fn fit_stiffnesses_ridge(
         }
         force[i] = f.measured_force_n;
     }
-    let identified: Vec<bool> = (0..m)
-        .map(|e| vol.column(e).iter().any(|v| *v > 0.0))
-        .collect();
-    let free: Vec<usize> = (0..m).filter(|e| identified[*e]).collect();
-    // column scaling: volumes are ~1e-6 m^3, stiffnesses ~1e7 Pa/m
-    let scales: Vec<f64> = free.iter().map(|&e| vol.column(e).norm()).collect();
+    Ok((vol, force))
+}
+
+/// The least-squares ridge fit over every subset of the `free` columns
+/// held at zero (the non-negative optimum is one of them): per subset the
+/// scaled stiffnesses by SVD, kept when all are >= 0; answers the best
+/// cost and its scaled stiffnesses (zero outside the subset), None when no
+/// subset gives a non-negative solution.
+fn best_nonnegative_subset(
+    vol: &DMatrix<f64>,
+    force: &DVector<f64>,
+    free: &[usize],
+    scales: &[f64],
+    sr: f64,
+    prior_pa_per_m: f64,
+) -> Option<(f64, Vec<f64>)> {
+    let t = force.len();
     let mut best: Option<(f64, Vec<f64>)> = None;
     for mask in 0u32..(1u32 << free.len()) {
         let chosen: Vec<usize> = (0..free.len()).filter(|j| mask & (1 << j) != 0).collect();
@@ -216,39 +281,7 @@ pub fn fit_stiffnesses_ridge(
             best = Some((sim, k_scaled));
         }
     }
-    let mut k = vec![DEFAULT_STIFFNESS_PA_PER_M; m];
-    let mut at_zero = vec![false; m];
-    if let Some((_, ks)) = best {
-        for (j, &e) in free.iter().enumerate() {
-            k[e] = ks[j] / scales[j];
-            at_zero[e] = ks[j] == 0.0;
-        }
-    }
-    let simulated: Vec<f64> = (0..t)
-        .map(|r| {
-            (0..m)
-                .map(|e| {
-                    if identified[e] {
-                        vol[(r, e)] * k[e]
-                    } else {
-                        0.0
-                    }
-                })
-                .sum()
-        })
-        .collect();
-    let rms = ((0..t)
-        .map(|r| (force[r] - simulated[r]).powi(2))
-        .sum::<f64>()
-        / t as f64)
-        .sqrt();
-    Ok(StiffnessFit {
-        stiffness_pa_per_m: k,
-        identified,
-        at_zero_bound: at_zero,
-        rms_force_error_n: rms,
-        simulated_force_n: simulated,
-    })
+    best
 }
 
 /// The factor s minimising sum_t (F^_t - s F_t)^2, F_t the simulated

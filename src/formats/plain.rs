@@ -608,8 +608,9 @@ fn json_cells(
     Ok(())
 }
 
-/// Reads the podokin pressure JSON layout (module doc).
-pub fn read_json(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUpload, ParseError> {
+/// The text of a JSON upload: UTF-8 (an invalid byte is an error naming
+/// its line), a leading byte-order mark dropped.
+fn json_text(bytes: &[u8]) -> Result<&str, ParseError> {
     reject_utf16(bytes)?;
     let text = match std::str::from_utf8(bytes) {
         Ok(t) => t,
@@ -624,9 +625,12 @@ pub fn read_json(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureU
         }
     };
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let end_line = last_line_number(bytes);
-    let layout: JsonLayout<'_> =
-        serde_json::from_str(text).map_err(|e| json_error(&e, 1, end_line, "JSON"))?;
+    Ok(text)
+}
+
+/// The version check and the grid, placement, side and units of a JSON
+/// upload; the grid's cell count beside them.
+fn json_meta(text: &str, layout: &JsonLayout<'_>, declared_units: Option<&str>) -> Result<(Meta, usize), ParseError> {
     let missing =
         |k: &str| ParseError::at_line(1, format!("missing key \"{k}\"; expected it in the object"));
     let version_raw = layout
@@ -711,6 +715,17 @@ pub fn read_json(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureU
         side,
         pa_per_unit,
     };
+    Ok((meta, cells))
+}
+
+/// Reads the podokin pressure JSON layout (module doc).
+pub fn read_json(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUpload, ParseError> {
+    let text = json_text(bytes)?;
+    let end_line = last_line_number(bytes);
+    let layout: JsonLayout<'_> =
+        serde_json::from_str(text).map_err(|e| json_error(&e, 1, end_line, "JSON"))?;
+    let (meta, cells) = json_meta(text, &layout, declared_units)?;
+    let pa_per_unit = meta.pa_per_unit;
     let mut b = Builder::new(cells, pa_per_unit);
     let mut values = Vec::new();
     if let Some(raw) = layout.peak {

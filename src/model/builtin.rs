@@ -111,6 +111,57 @@ pub(crate) fn box_inertia(mass: f64, dims: [f64; 3]) -> Matrix3<f64> {
     ))
 }
 
+/// A coordinate of the JSON layout: rotations' ranges in degrees, a gait
+/// range only with its source and only on a rotation.
+fn coordinate_from_spec(c: &CoordSpec) -> Result<Coordinate, ModelError> {
+    let (kind, range) = match (c.kind.as_str(), c.range_deg, c.range) {
+        ("rotation", Some([a, b]), _) => {
+            (AxisKind::Rotation, [a.to_radians(), b.to_radians()])
+        }
+        ("translation", _, Some(r)) => (AxisKind::Translation, r),
+        _ => {
+            return Err(ModelError::Data(format!(
+                "coordinate '{}': kind/range",
+                c.name
+            )))
+        }
+    };
+    if c.gait_range_deg.is_some() != c.gait_range_source.is_some() {
+        return Err(ModelError::Data(format!(
+            "coordinate '{}': gait_range_deg needs its gait_range_source",
+            c.name
+        )));
+    }
+    Ok(Coordinate {
+        name: c.name.clone(),
+        kind,
+        range,
+        default: 0.0,
+        source: c.source.clone(),
+        gait_range: match (kind, c.gait_range_deg) {
+            (AxisKind::Rotation, Some(d)) => Some(d.to_radians()),
+            (_, None) => None,
+            (_, Some(_)) => {
+                return Err(ModelError::Data(format!(
+                    "coordinate '{}': gait_range_deg on a translation",
+                    c.name
+                )))
+            }
+        },
+    })
+}
+
+/// A contact region by its name in the JSON layout.
+fn contact_region(name: &str) -> Result<ContactRegion, ModelError> {
+    match name {
+        "calcaneus" => Ok(ContactRegion::Calcaneus),
+        "midfoot" => Ok(ContactRegion::Midfoot),
+        "forefoot" => Ok(ContactRegion::Forefoot),
+        "toes" => Ok(ContactRegion::Toes),
+        other => Err(ModelError::Data(format!("unknown contact region '{other}'"))),
+    }
+}
+
 /// Builds a model from the JSON layout of `builtin_foot.json`.
 pub(crate) fn model_from_json(text: &str) -> Result<Model, ModelError> {
     let spec: ModelSpec =
@@ -175,43 +226,7 @@ pub(crate) fn model_from_json(text: &str) -> Result<Model, ModelError> {
     let coordinates = spec
         .coordinates
         .iter()
-        .map(|c| {
-            let (kind, range) = match (c.kind.as_str(), c.range_deg, c.range) {
-                ("rotation", Some([a, b]), _) => {
-                    (AxisKind::Rotation, [a.to_radians(), b.to_radians()])
-                }
-                ("translation", _, Some(r)) => (AxisKind::Translation, r),
-                _ => {
-                    return Err(ModelError::Data(format!(
-                        "coordinate '{}': kind/range",
-                        c.name
-                    )))
-                }
-            };
-            if c.gait_range_deg.is_some() != c.gait_range_source.is_some() {
-                return Err(ModelError::Data(format!(
-                    "coordinate '{}': gait_range_deg needs its gait_range_source",
-                    c.name
-                )));
-            }
-            Ok(Coordinate {
-                name: c.name.clone(),
-                kind,
-                range,
-                default: 0.0,
-                source: c.source.clone(),
-                gait_range: match (kind, c.gait_range_deg) {
-                    (AxisKind::Rotation, Some(d)) => Some(d.to_radians()),
-                    (_, None) => None,
-                    (_, Some(_)) => {
-                        return Err(ModelError::Data(format!(
-                            "coordinate '{}': gait_range_deg on a translation",
-                            c.name
-                        )))
-                    }
-                },
-            })
-        })
+        .map(coordinate_from_spec)
         .collect::<Result<Vec<_>, _>>()?;
     let markers = spec
         .markers
@@ -248,19 +263,8 @@ pub(crate) fn model_from_json(text: &str) -> Result<Model, ModelError> {
         .contact_slots
         .iter()
         .map(|s| {
-            let region = match s.region.as_str() {
-                "calcaneus" => ContactRegion::Calcaneus,
-                "midfoot" => ContactRegion::Midfoot,
-                "forefoot" => ContactRegion::Forefoot,
-                "toes" => ContactRegion::Toes,
-                other => {
-                    return Err(ModelError::Data(format!(
-                        "unknown contact region '{other}'"
-                    )))
-                }
-            };
             Ok(ContactSlot {
-                region,
+                region: contact_region(&s.region)?,
                 body: body_index(&s.body)?,
                 initial_centre_in_body: Point3::from(s.initial_centre.value),
                 ellipsoid: None,

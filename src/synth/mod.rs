@@ -584,8 +584,40 @@ fn render(
     motion: &mut gait::Motion<'_>,
     duration: f64,
 ) -> Result<Rendered, SynthError> {
-    let subject = &opts.subject;
-    // Markers and the truth at the marker frames.
+    let m = render_markers(opts, noise, rng, model, motion, duration)?;
+    let (pressure, loaded_cells) = render_pressure(opts, noise, rng, motion, duration)?;
+    let (grf_times_s, grf, peak_force_n) = render_grf(opts, motion, duration)?;
+    Ok(Rendered {
+        markers: m.noisy,
+        clean_markers: m.clean,
+        truth_q: m.truth_q,
+        artefacts: m.artefacts,
+        pressure,
+        loaded_cells,
+        grf_times_s,
+        grf,
+        peak_force_n,
+    })
+}
+
+/// What [`render_markers`] gives.
+struct RenderedMarkers {
+    noisy: MarkerTrajectories,
+    clean: MarkerTrajectories,
+    truth_q: Vec<[f64; 14]>,
+    artefacts: Vec<MarkerArtefact>,
+}
+
+/// The truth and the markers at the marker frames: each marker's skin
+/// artefact drawn first (in marker order), then the jitter (frame by frame).
+fn render_markers(
+    opts: &SynthOptions,
+    noise: &NoiseOptions,
+    rng: &mut StdRng,
+    model: &crate::model::Model,
+    motion: &mut gait::Motion<'_>,
+    duration: f64,
+) -> Result<RenderedMarkers, SynthError> {
     let n_markers = model.markers().len();
     let names: Vec<String> = model.markers().iter().map(|m| m.name.clone()).collect();
     let mframes = (duration * opts.marker_rate_hz).floor() as usize + 1;
@@ -601,45 +633,12 @@ fn render(
             clean.push(Some([p.x, p.y, p.z]));
         }
     }
-    // Skin artefact (smooth, per marker) and jitter.
+    let artefacts: Vec<MarkerArtefact> = names
+        .iter()
+        .map(|name| draw_artefact(name, noise, rng, &mtimes))
+        .collect();
     let n01 = |rng: &mut StdRng| -> f64 { rng.sample(StandardNormal) };
-    let mut artefacts = Vec::with_capacity(n_markers);
-    for name in &names {
-        let amp = 1e-3
-            * (noise.artefact_mm[0]
-                + (noise.artefact_mm[1] - noise.artefact_mm[0]) * rng.random::<f64>());
-        let mut comps = [[[0.0; 3]; 3]; 3];
-        for axis in &mut comps {
-            for c in axis.iter_mut() {
-                let w = 0.5 + 0.5 * rng.random::<f64>();
-                let f = noise.artefact_band_hz[0]
-                    + (noise.artefact_band_hz[1] - noise.artefact_band_hz[0]) * rng.random::<f64>();
-                let ph = std::f64::consts::TAU * rng.random::<f64>();
-                *c = [w, f, ph];
-            }
-        }
-        let mut a = MarkerArtefact {
-            marker: name.clone(),
-            amplitude_m: amp,
-            components: comps,
-        };
-        // Scale so that the largest excursion at the marker frames is `amp`.
-        let peak = mtimes
-            .iter()
-            .map(|&t| {
-                let v = a.at(t);
-                (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
-            })
-            .fold(0.0, f64::max);
-        let scale = if peak > 0.0 { amp / peak } else { 0.0 };
-        for axis in &mut a.components {
-            for c in axis.iter_mut() {
-                c[0] *= scale;
-            }
-        }
-        artefacts.push(a);
-    }
-    let zsign = if subject.side == Side::L { -1.0 } else { 1.0 };
+    let zsign = if opts.subject.side == Side::L { -1.0 } else { 1.0 };
     let jitter = noise.jitter_mm * 1e-3;
     let mut noisy = Vec::with_capacity(clean.len());
     for (k, &t) in mtimes.iter().enumerate() {
@@ -657,20 +656,73 @@ fn render(
             ]));
         }
     }
-    let markers = MarkerTrajectories {
-        names: names.clone(),
-        rate_hz: opts.marker_rate_hz,
-        times_s: mtimes.clone(),
-        positions_m: noisy,
-    };
-    let clean_markers = MarkerTrajectories {
-        names,
-        rate_hz: opts.marker_rate_hz,
-        times_s: mtimes,
-        positions_m: clean,
-    };
+    Ok(RenderedMarkers {
+        noisy: MarkerTrajectories {
+            names: names.clone(),
+            rate_hz: opts.marker_rate_hz,
+            times_s: mtimes.clone(),
+            positions_m: noisy,
+        },
+        clean: MarkerTrajectories {
+            names,
+            rate_hz: opts.marker_rate_hz,
+            times_s: mtimes,
+            positions_m: clean,
+        },
+        truth_q,
+        artefacts,
+    })
+}
 
-    // Pressure frames on the plate grid.
+/// One marker's smooth skin artefact (module docs): an amplitude in
+/// `noise.artefact_mm`, three sinusoids per axis in `noise.artefact_band_hz`,
+/// scaled so that its largest excursion at the marker frames `times` is
+/// that amplitude.
+fn draw_artefact(name: &str, noise: &NoiseOptions, rng: &mut StdRng, times: &[f64]) -> MarkerArtefact {
+    let amp = 1e-3
+        * (noise.artefact_mm[0] + (noise.artefact_mm[1] - noise.artefact_mm[0]) * rng.random::<f64>());
+    let mut comps = [[[0.0; 3]; 3]; 3];
+    for axis in &mut comps {
+        for c in axis.iter_mut() {
+            let w = 0.5 + 0.5 * rng.random::<f64>();
+            let f = noise.artefact_band_hz[0]
+                + (noise.artefact_band_hz[1] - noise.artefact_band_hz[0]) * rng.random::<f64>();
+            let ph = std::f64::consts::TAU * rng.random::<f64>();
+            *c = [w, f, ph];
+        }
+    }
+    let mut a = MarkerArtefact {
+        marker: name.to_string(),
+        amplitude_m: amp,
+        components: comps,
+    };
+    let peak = times
+        .iter()
+        .map(|&t| {
+            let v = a.at(t);
+            (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+        })
+        .fold(0.0, f64::max);
+    let scale = if peak > 0.0 { amp / peak } else { 0.0 };
+    for axis in &mut a.components {
+        for c in axis.iter_mut() {
+            c[0] *= scale;
+        }
+    }
+    a
+}
+
+/// The pressure frames on the plate grid over the marker recording's span
+/// (rasterised sole, then sensor noise, threshold and quantum), and the
+/// noise-free loaded cells' bounds.
+fn render_pressure(
+    opts: &SynthOptions,
+    noise: &NoiseOptions,
+    rng: &mut StdRng,
+    motion: &mut gait::Motion<'_>,
+    duration: f64,
+) -> Result<(PressureRecording, Option<[usize; 4]>), SynthError> {
+    let n01 = |rng: &mut StdRng| -> f64 { rng.sample(StandardNormal) };
     let [rows, cols] = opts.grid;
     let grid = PressureGrid {
         rows,
@@ -680,7 +732,6 @@ fn render(
         first_cell: (0, 0),
         active: vec![true; rows * cols],
     };
-    // The pressure recording covers the marker recording's span.
     let p_end = duration - opts.pressure_start_s;
     let pframes = ((p_end * opts.pressure_rate_hz).floor() as usize + 1).max(2);
     let ptimes: Vec<f64> = (0..pframes)
@@ -722,11 +773,19 @@ fn render(
         frames_pa: frames,
         peak_pa: None,
         placement: SensorPlacement::FloorPlate,
-        side: Some(subject.side),
+        side: Some(opts.subject.side),
         format: PressureFormat::FootscanApd,
     };
+    Ok((pressure, loaded_cells))
+}
 
-    // GRF of the same sole.
+/// The GRF of the same sole at `opts.grf_rate_hz`: times, samples, peak
+/// vertical force (N).
+fn render_grf(
+    opts: &SynthOptions,
+    motion: &mut gait::Motion<'_>,
+    duration: f64,
+) -> Result<(Vec<f64>, Vec<GrfSample>, f64), SynthError> {
     let gframes = (duration * opts.grf_rate_hz).floor() as usize + 1;
     let gtimes: Vec<f64> = (0..gframes).map(|k| k as f64 / opts.grf_rate_hz).collect();
     let mut grf = Vec::with_capacity(gframes);
@@ -739,17 +798,7 @@ fn render(
             cop_xz: st.cop_xz,
         });
     }
-    Ok(Rendered {
-        markers,
-        clean_markers,
-        truth_q,
-        artefacts,
-        pressure,
-        loaded_cells,
-        grf_times_s: gtimes,
-        grf,
-        peak_force_n,
-    })
+    Ok((gtimes, grf, peak_force_n))
 }
 
 /// Cell pressures (Pa) of placed pads: each cell is the mean of 2 x 2 point

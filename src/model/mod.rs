@@ -389,6 +389,171 @@ fn finite(what: impl Fn() -> String, v: f64) -> Result<(), ModelError> {
     }
 }
 
+/// Unique body names; finite, non-negative masses and finite inertial data.
+fn check_bodies(bodies: &[Body]) -> Result<(), ModelError> {
+    let mut names = std::collections::HashSet::new();
+    for b in bodies {
+        if !names.insert(b.name.as_str()) {
+            return Err(ModelError::DuplicateName {
+                kind: "body",
+                name: b.name.clone(),
+            });
+        }
+        if !(b.mass.is_finite() && b.mass >= 0.0) {
+            return Err(ModelError::BadValue {
+                what: format!("mass of {}", b.name),
+                value: b.mass,
+            });
+        }
+        for v in b.com_in_body.iter().chain(b.inertia_about_com.iter()) {
+            finite(|| format!("inertial data of {}", b.name), *v)?;
+        }
+    }
+    Ok(())
+}
+
+/// Unique coordinate names; finite ranges and defaults, ranges in order.
+fn check_coordinates(coordinates: &[Coordinate]) -> Result<(), ModelError> {
+    let mut names = std::collections::HashSet::new();
+    for c in coordinates {
+        if !names.insert(c.name.as_str()) {
+            return Err(ModelError::DuplicateName {
+                kind: "coordinate",
+                name: c.name.clone(),
+            });
+        }
+        for v in [c.range[0], c.range[1], c.default] {
+            finite(|| format!("coordinate {}", c.name), v)?;
+        }
+        if c.range[0] > c.range[1] {
+            return Err(ModelError::BadValue {
+                what: format!("range of {}", c.name),
+                value: c.range[0],
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Unique joint names; joint k moves body k, parents before children; at
+/// most 3 rotations and 3 translations (OpenSim's CustomJoint); finite
+/// frames and axes; coordinates that exist.
+fn check_joints(joints: &[Joint], nc: usize) -> Result<(), ModelError> {
+    let mut names = std::collections::HashSet::new();
+    for (k, j) in joints.iter().enumerate() {
+        if !names.insert(j.name.as_str()) {
+            return Err(ModelError::DuplicateName {
+                kind: "joint",
+                name: j.name.clone(),
+            });
+        }
+        if j.rotations.len() > 3 || j.translations.len() > 3 {
+            // OpenSim's CustomJoint limit; keeps every model exportable.
+            return Err(ModelError::TooManyAxes {
+                joint: j.name.clone(),
+            });
+        }
+        if j.child.0 != k {
+            return Err(ModelError::JointOrder {
+                joint: k,
+                name: j.name.clone(),
+            });
+        }
+        if let Some(p) = j.parent {
+            if p.0 >= k {
+                return Err(ModelError::ParentAfterChild {
+                    name: j.name.clone(),
+                    parent: p.0,
+                    child: k,
+                });
+            }
+        }
+        for fr in [&j.frame_in_parent, &j.frame_in_child] {
+            for v in fr
+                .translation
+                .vector
+                .iter()
+                .chain(fr.rotation.coords.iter())
+            {
+                finite(|| format!("frame of joint {}", j.name), *v)?;
+            }
+        }
+        for ax in j.rotations.iter().chain(j.translations.iter()) {
+            for v in ax.axis.iter().chain([ax.scale, ax.offset].iter()) {
+                finite(|| format!("axis of joint {}", j.name), *v)?;
+            }
+            if let Some(c) = ax.coord {
+                if c.0 >= nc {
+                    return Err(ModelError::BadReference {
+                        what: "joint",
+                        name: j.name.clone(),
+                        kind: "coordinate",
+                        index: c.0,
+                    });
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Markers (unique names), ligament paths (two points or more) and contact
+/// slots on bodies that exist, at finite positions.
+fn check_attachments(markers: &[Marker], ligaments: &[Ligament], contact_slots: &[ContactSlot], nb: usize) -> Result<(), ModelError> {
+    let mut names = std::collections::HashSet::new();
+    for m in markers {
+        if !names.insert(m.name.as_str()) {
+            return Err(ModelError::DuplicateName {
+                kind: "marker",
+                name: m.name.clone(),
+            });
+        }
+        if m.body.0 >= nb {
+            return Err(ModelError::BadReference {
+                what: "marker",
+                name: m.name.clone(),
+                kind: "body",
+                index: m.body.0,
+            });
+        }
+        for v in m.position_in_body.iter() {
+            finite(|| format!("marker {}", m.name), *v)?;
+        }
+    }
+    for l in ligaments {
+        if l.path.len() < 2 {
+            return Err(ModelError::ShortLigament {
+                name: l.name.clone(),
+            });
+        }
+        for p in &l.path {
+            if p.body.0 >= nb {
+                return Err(ModelError::BadReference {
+                    what: "ligament",
+                    name: l.name.clone(),
+                    kind: "body",
+                    index: p.body.0,
+                });
+            }
+            for v in p.position_in_body.iter() {
+                finite(|| format!("ligament {}", l.name), *v)?;
+            }
+        }
+        finite(|| format!("rest length of {}", l.name), l.rest_length)?;
+    }
+    for s in contact_slots {
+        if s.body.0 >= nb {
+            return Err(ModelError::BadReference {
+                what: "contact slot",
+                name: format!("{:?}", s.region),
+                kind: "body",
+                index: s.body.0,
+            });
+        }
+    }
+    Ok(())
+}
+
 impl Model {
     /// Checks the parts and builds the model.
     pub fn new(parts: ModelParts) -> Result<Model, ModelError> {
@@ -410,148 +575,10 @@ impl Model {
                 name: "(count)".into(),
             });
         }
-        let mut names = std::collections::HashSet::new();
-        for b in &bodies {
-            if !names.insert(b.name.as_str()) {
-                return Err(ModelError::DuplicateName {
-                    kind: "body",
-                    name: b.name.clone(),
-                });
-            }
-            if !(b.mass.is_finite() && b.mass >= 0.0) {
-                return Err(ModelError::BadValue {
-                    what: format!("mass of {}", b.name),
-                    value: b.mass,
-                });
-            }
-            for v in b.com_in_body.iter().chain(b.inertia_about_com.iter()) {
-                finite(|| format!("inertial data of {}", b.name), *v)?;
-            }
-        }
-        let mut names = std::collections::HashSet::new();
-        for c in &coordinates {
-            if !names.insert(c.name.as_str()) {
-                return Err(ModelError::DuplicateName {
-                    kind: "coordinate",
-                    name: c.name.clone(),
-                });
-            }
-            for v in [c.range[0], c.range[1], c.default] {
-                finite(|| format!("coordinate {}", c.name), v)?;
-            }
-            if c.range[0] > c.range[1] {
-                return Err(ModelError::BadValue {
-                    what: format!("range of {}", c.name),
-                    value: c.range[0],
-                });
-            }
-        }
-        let mut names = std::collections::HashSet::new();
-        for (k, j) in joints.iter().enumerate() {
-            if !names.insert(j.name.as_str()) {
-                return Err(ModelError::DuplicateName {
-                    kind: "joint",
-                    name: j.name.clone(),
-                });
-            }
-            if j.rotations.len() > 3 || j.translations.len() > 3 {
-                // OpenSim's CustomJoint limit; keeps every model exportable.
-                return Err(ModelError::TooManyAxes {
-                    joint: j.name.clone(),
-                });
-            }
-            if j.child.0 != k {
-                return Err(ModelError::JointOrder {
-                    joint: k,
-                    name: j.name.clone(),
-                });
-            }
-            if let Some(p) = j.parent {
-                if p.0 >= k {
-                    return Err(ModelError::ParentAfterChild {
-                        name: j.name.clone(),
-                        parent: p.0,
-                        child: k,
-                    });
-                }
-            }
-            for fr in [&j.frame_in_parent, &j.frame_in_child] {
-                for v in fr
-                    .translation
-                    .vector
-                    .iter()
-                    .chain(fr.rotation.coords.iter())
-                {
-                    finite(|| format!("frame of joint {}", j.name), *v)?;
-                }
-            }
-            for ax in j.rotations.iter().chain(j.translations.iter()) {
-                for v in ax.axis.iter().chain([ax.scale, ax.offset].iter()) {
-                    finite(|| format!("axis of joint {}", j.name), *v)?;
-                }
-                if let Some(c) = ax.coord {
-                    if c.0 >= nc {
-                        return Err(ModelError::BadReference {
-                            what: "joint",
-                            name: j.name.clone(),
-                            kind: "coordinate",
-                            index: c.0,
-                        });
-                    }
-                }
-            }
-        }
-        let mut names = std::collections::HashSet::new();
-        for m in &markers {
-            if !names.insert(m.name.as_str()) {
-                return Err(ModelError::DuplicateName {
-                    kind: "marker",
-                    name: m.name.clone(),
-                });
-            }
-            if m.body.0 >= nb {
-                return Err(ModelError::BadReference {
-                    what: "marker",
-                    name: m.name.clone(),
-                    kind: "body",
-                    index: m.body.0,
-                });
-            }
-            for v in m.position_in_body.iter() {
-                finite(|| format!("marker {}", m.name), *v)?;
-            }
-        }
-        for l in &ligaments {
-            if l.path.len() < 2 {
-                return Err(ModelError::ShortLigament {
-                    name: l.name.clone(),
-                });
-            }
-            for p in &l.path {
-                if p.body.0 >= nb {
-                    return Err(ModelError::BadReference {
-                        what: "ligament",
-                        name: l.name.clone(),
-                        kind: "body",
-                        index: p.body.0,
-                    });
-                }
-                for v in p.position_in_body.iter() {
-                    finite(|| format!("ligament {}", l.name), *v)?;
-                }
-            }
-            finite(|| format!("rest length of {}", l.name), l.rest_length)?;
-        }
-        for s in &contact_slots {
-            if s.body.0 >= nb {
-                return Err(ModelError::BadReference {
-                    what: "contact slot",
-                    name: format!("{:?}", s.region),
-                    kind: "body",
-                    index: s.body.0,
-                });
-            }
-        }
+        check_bodies(&bodies)?;
+        check_coordinates(&coordinates)?;
+        check_joints(&joints, nc)?;
+        check_attachments(&markers, &ligaments, &contact_slots, nb)?;
         // Which coordinates move which body: walk each body's chain to the ground.
         let mut moves_body = vec![false; nb * nc];
         for b in 0..nb {

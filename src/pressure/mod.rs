@@ -390,6 +390,140 @@ fn choose_stance(
     }
 }
 
+/// The peak image of the chosen stance `window` (the file's own for
+/// peak-only files), Pa per cell, and the force-weighted mean COP over the
+/// first 20 % of that stance (m, plate).
+fn stance_peak(rec: &PressureRecording, window: Option<&StanceWindow>, cells: usize) -> (Vec<f64>, Option<[f64; 2]>) {
+    let mut peak = vec![0.0f64; cells];
+    let mut early_cop: Option<[f64; 2]> = None;
+    match window {
+        Some(w) => {
+            for k in w.start_frame..=w.end_frame {
+                if let Some(frame) = frame_slice(rec, k) {
+                    for (p, &v) in peak.iter_mut().zip(frame) {
+                        *p = (*p).max(clean_pa(v));
+                    }
+                }
+            }
+            // Force-weighted mean COP over the first 20 % of stance.
+            let early_frames =
+                ((w.frame_count() as f64 * EARLY_STANCE_SHARE).ceil() as usize).max(1);
+            let (mut sum_f, mut sum_x) = (0.0, [0.0, 0.0]);
+            for k in w.start_frame..(w.start_frame + early_frames).min(w.end_frame + 1) {
+                if let Some(c) = cop_m(rec, k) {
+                    let f = total_force_n(rec, k);
+                    sum_f += f;
+                    sum_x = [sum_x[0] + f * c[0], sum_x[1] + f * c[1]];
+                }
+            }
+            if sum_f > 0.0 {
+                early_cop = Some([sum_x[0] / sum_f, sum_x[1] / sum_f]);
+            }
+        }
+        None => {
+            if let Some(file_peak) = &rec.peak_pa {
+                for (p, &v) in peak.iter_mut().zip(file_peak) {
+                    *p = clean_pa(v);
+                }
+            }
+        }
+    }
+    (peak, early_cop)
+}
+
+/// The region and zone masks: uploaded parts override automatic ones (zones
+/// derived from uploaded regions say so).
+fn region_masks(
+    rec: &PressureRecording,
+    fp: &Footprint,
+    loaded: &[bool],
+    uploaded: Option<&UploadedMask>,
+) -> RegionMasks {
+    let (regions, regions_source, boundaries) = match uploaded.and_then(|m| m.regions.clone()) {
+        Some(r) => (r, MaskSource::Uploaded, None),
+        None => {
+            let (r, b) = masks::automatic_regions(rec, fp, loaded);
+            (r, MaskSource::Automatic, Some(b))
+        }
+    };
+    let (zones, zones_source) = match uploaded.and_then(|m| m.zones.clone()) {
+        Some(z) => (z, MaskSource::Uploaded),
+        None => {
+            let source = if regions_source == MaskSource::Uploaded {
+                MaskSource::DerivedFromUploadedRegions
+            } else {
+                MaskSource::Automatic
+            };
+            (
+                masks::zones_from_regions(rec, fp, &regions, loaded),
+                source,
+            )
+        }
+    };
+    RegionMasks {
+        regions,
+        zones,
+        regions_source,
+        zones_source,
+        boundaries,
+    }
+}
+
+/// The stance's time series (force, COP in plate and foot coordinates,
+/// contact area per frame) and the same resampled to 0-100 % of stance.
+fn stance_series(rec: &PressureRecording, w: &StanceWindow, fp: &Footprint) -> (StanceSeries, NormalisedSeries) {
+    let frames: Vec<usize> = (w.start_frame..=w.end_frame).collect();
+    let times_s: Vec<f64> = frames
+        .iter()
+        .map(|&k| rec.times_s.get(k).copied().unwrap_or(0.0))
+        .collect();
+    let duration = w.end_s - w.start_s;
+    let percent_stance: Vec<f64> = times_s
+        .iter()
+        .map(|&t| {
+            if duration > 0.0 {
+                (100.0 * (t - w.start_s) / duration).clamp(0.0, 100.0)
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let force_n: Vec<f64> = frames.iter().map(|&k| total_force_n(rec, k)).collect();
+    let cop: Vec<Option<[f64; 2]>> = frames.iter().map(|&k| cop_m(rec, k)).collect();
+    let cop_foot_m = cop.iter().map(|c| c.map(|c| fp.foot_coords(c))).collect();
+    let contact_area: Vec<f64> = frames.iter().map(|&k| contact_area_m2(rec, k)).collect();
+    let cop_all: Option<Vec<[f64; 2]>> = cop.iter().copied().collect();
+    let cop_normalised = cop_all.map(|c| {
+        let a = normalise_to_stance(
+            &c.iter().map(|x| x[0]).collect::<Vec<_>>(),
+            NORMALISED_POINTS,
+        );
+        let b = normalise_to_stance(
+            &c.iter().map(|x| x[1]).collect::<Vec<_>>(),
+            NORMALISED_POINTS,
+        );
+        a.into_iter().zip(b).map(|(a, b)| [a, b]).collect()
+    });
+    let normalised = NormalisedSeries {
+        percent_stance: (0..NORMALISED_POINTS)
+            .map(|i| 100.0 * i as f64 / (NORMALISED_POINTS - 1) as f64)
+            .collect(),
+        force_n: normalise_to_stance(&force_n, NORMALISED_POINTS),
+        cop_m: cop_normalised,
+        contact_area_m2: normalise_to_stance(&contact_area, NORMALISED_POINTS),
+    };
+    let series = StanceSeries {
+        frames,
+        times_s,
+        percent_stance,
+        force_n,
+        cop_m: cop,
+        cop_foot_m,
+        contact_area_m2: contact_area,
+    };
+    (series, normalised)
+}
+
 /// Run the whole pressure analysis on one recording (module docs).
 ///
 /// With frames: stances are found, one is chosen, and the footprint comes
@@ -424,41 +558,7 @@ pub fn analyse(
         None
     };
 
-    // Peak image of the chosen stance (or the file's for peak-only files).
-    let mut peak = vec![0.0f64; cells];
-    let mut early_cop: Option<[f64; 2]> = None;
-    match &chosen {
-        Some((w, _)) => {
-            for k in w.start_frame..=w.end_frame {
-                if let Some(frame) = frame_slice(rec, k) {
-                    for (p, &v) in peak.iter_mut().zip(frame) {
-                        *p = (*p).max(clean_pa(v));
-                    }
-                }
-            }
-            // Force-weighted mean COP over the first 20 % of stance.
-            let early_frames =
-                ((w.frame_count() as f64 * EARLY_STANCE_SHARE).ceil() as usize).max(1);
-            let (mut sum_f, mut sum_x) = (0.0, [0.0, 0.0]);
-            for k in w.start_frame..(w.start_frame + early_frames).min(w.end_frame + 1) {
-                if let Some(c) = cop_m(rec, k) {
-                    let f = total_force_n(rec, k);
-                    sum_f += f;
-                    sum_x = [sum_x[0] + f * c[0], sum_x[1] + f * c[1]];
-                }
-            }
-            if sum_f > 0.0 {
-                early_cop = Some([sum_x[0] / sum_f, sum_x[1] / sum_f]);
-            }
-        }
-        None => {
-            if let Some(file_peak) = &rec.peak_pa {
-                for (p, &v) in peak.iter_mut().zip(file_peak) {
-                    *p = clean_pa(v);
-                }
-            }
-        }
-    }
+    let (peak, early_cop) = stance_peak(rec, chosen.as_ref().map(|(w, _)| w), cells);
     let loaded: Vec<bool> = peak
         .iter()
         .enumerate()
@@ -477,36 +577,7 @@ pub fn analyse(
         warnings.push("the heel-to-toe direction could not be decided from the data".into());
     }
 
-    // Masks: uploaded parts override automatic ones.
-    let uploaded = opts.uploaded_mask.as_ref();
-    let (regions, regions_source, boundaries) = match uploaded.and_then(|m| m.regions.clone()) {
-        Some(r) => (r, MaskSource::Uploaded, None),
-        None => {
-            let (r, b) = masks::automatic_regions(rec, &fp, &loaded);
-            (r, MaskSource::Automatic, Some(b))
-        }
-    };
-    let (zones, zones_source) = match uploaded.and_then(|m| m.zones.clone()) {
-        Some(z) => (z, MaskSource::Uploaded),
-        None => {
-            let source = if regions_source == MaskSource::Uploaded {
-                MaskSource::DerivedFromUploadedRegions
-            } else {
-                MaskSource::Automatic
-            };
-            (
-                masks::zones_from_regions(rec, &fp, &regions, &loaded),
-                source,
-            )
-        }
-    };
-    let masks = RegionMasks {
-        regions,
-        zones,
-        regions_source,
-        zones_source,
-        boundaries,
-    };
+    let masks = region_masks(rec, &fp, &loaded, opts.uploaded_mask.as_ref());
 
     // Time series over the chosen stance.
     let mean_dt = match rec.times_s.as_slice() {
@@ -515,55 +586,7 @@ pub fn analyse(
     };
     let (series, normalised) = match &chosen {
         Some((w, _)) => {
-            let frames: Vec<usize> = (w.start_frame..=w.end_frame).collect();
-            let times_s: Vec<f64> = frames
-                .iter()
-                .map(|&k| rec.times_s.get(k).copied().unwrap_or(0.0))
-                .collect();
-            let duration = w.end_s - w.start_s;
-            let percent_stance: Vec<f64> = times_s
-                .iter()
-                .map(|&t| {
-                    if duration > 0.0 {
-                        (100.0 * (t - w.start_s) / duration).clamp(0.0, 100.0)
-                    } else {
-                        0.0
-                    }
-                })
-                .collect();
-            let force_n: Vec<f64> = frames.iter().map(|&k| total_force_n(rec, k)).collect();
-            let cop: Vec<Option<[f64; 2]>> = frames.iter().map(|&k| cop_m(rec, k)).collect();
-            let cop_foot_m = cop.iter().map(|c| c.map(|c| fp.foot_coords(c))).collect();
-            let contact_area: Vec<f64> = frames.iter().map(|&k| contact_area_m2(rec, k)).collect();
-            let cop_all: Option<Vec<[f64; 2]>> = cop.iter().copied().collect();
-            let cop_normalised = cop_all.map(|c| {
-                let a = normalise_to_stance(
-                    &c.iter().map(|x| x[0]).collect::<Vec<_>>(),
-                    NORMALISED_POINTS,
-                );
-                let b = normalise_to_stance(
-                    &c.iter().map(|x| x[1]).collect::<Vec<_>>(),
-                    NORMALISED_POINTS,
-                );
-                a.into_iter().zip(b).map(|(a, b)| [a, b]).collect()
-            });
-            let normalised = NormalisedSeries {
-                percent_stance: (0..NORMALISED_POINTS)
-                    .map(|i| 100.0 * i as f64 / (NORMALISED_POINTS - 1) as f64)
-                    .collect(),
-                force_n: normalise_to_stance(&force_n, NORMALISED_POINTS),
-                cop_m: cop_normalised,
-                contact_area_m2: normalise_to_stance(&contact_area, NORMALISED_POINTS),
-            };
-            let series = StanceSeries {
-                frames,
-                times_s,
-                percent_stance,
-                force_n,
-                cop_m: cop,
-                cop_foot_m,
-                contact_area_m2: contact_area,
-            };
+            let (series, normalised) = stance_series(rec, w, &fp);
             (Some(series), Some(normalised))
         }
         None => (None, None),

@@ -430,7 +430,177 @@ pub fn joint_moments(
     body_mass_kg: f64,
     opts: &MomentOptions,
 ) -> Result<JointMoments, MomentsError> {
-    // ---- validation
+    let (bodies, dt) = check_inputs(model, q, times_s, pressure, body_mass_kg, opts)?;
+    let nc = model.coordinate_count();
+    let n = times_s.len();
+    let plate = choose_plate(grf, times_s)?;
+    let p_sums = region_sums(pressure)?;
+    let p_times = &pressure.recording.times_s;
+    if p_times.iter().any(|t| !t.is_finite()) {
+        return Err(MomentsError::NotFinite {
+            what: "pressure times",
+            frame: p_times.iter().position(|t| !t.is_finite()).unwrap_or(0),
+        });
+    }
+
+    // ---- smoothing weights
+    let m = ((opts.half_window_s / dt).round() as usize).clamp(2, (n - 1) / 2);
+    let weights =
+        savitzky_golay_weights(m).ok_or(MomentsError::TooFewFrames { got: n, needed: 5 })?;
+
+    // ---- outputs, preallocated
+    let mut per_coord = vec![vec![0.0; n]; nc];
+    let mut share = vec![vec![0.0; n]; 4];
+    let mut grf_n = vec![[0.0; 3]; n];
+    let mut fallback_frames = 0usize;
+    let mut dropped_frames = 0usize;
+
+    let mut ws = DynamicsWorkspace::new(model);
+    ws.set_gravity(Vector3::from(opts.gravity_in_world));
+    let (mut qs, mut qd, mut qdd) = (vec![0.0; nc], vec![0.0; nc], vec![0.0; nc]);
+    let (mut tau, mut ext) = (vec![0.0; nc], vec![0.0; nc]);
+    let pose = pressure.plate_pose;
+
+    for k in 0..n {
+        smooth_at(q, &weights, m, k, dt, [&mut qs, &mut qd, &mut qdd]);
+        ws.update(model, &qs, &qd)
+            .map_err(|source| MomentsError::Dynamics { frame: k, source })?;
+        ws.inverse_dynamics(model, &qdd, &mut tau)
+            .map_err(|source| MomentsError::Dynamics { frame: k, source })?;
+
+        // Ground reaction at this frame.
+        let t = times_s[k];
+        let (force, free_moment, cop) = grf_at(grf, plate, t);
+        grf_n[k] = [force.x, force.y, force.z];
+        ext.iter_mut().for_each(|e| *e = 0.0);
+        if force.norm() > 0.0 {
+            let parts = pressure_at(&p_sums, p_times, t - pressure.pressure_start_s);
+            let total: f64 = parts.iter().map(|r| r[0]).sum();
+            if total > 0.0 {
+                for (r, part) in parts.iter().enumerate() {
+                    if part[0] <= 0.0 {
+                        continue;
+                    }
+                    let sr = part[0] / total;
+                    share[r][k] = sr;
+                    let at = pose.to_lab(part[1] / part[0], part[2] / part[0], 0.0);
+                    ws.add_point_force(bodies[r], &Point3::from(at), &(force * sr), &mut ext);
+                    ws.add_body_moment(
+                        bodies[r],
+                        &Vector3::new(0.0, free_moment * sr, 0.0),
+                        &mut ext,
+                    );
+                }
+            } else if let Some(cop) = cop {
+                match nearest_region(pressure, &cop) {
+                    Some(r) => {
+                        fallback_frames += 1;
+                        share[r][k] = 1.0;
+                        ws.add_point_force(bodies[r], &Point3::from(cop), &force, &mut ext);
+                        ws.add_body_moment(
+                            bodies[r],
+                            &Vector3::new(0.0, free_moment, 0.0),
+                            &mut ext,
+                        );
+                    }
+                    None => dropped_frames += 1,
+                }
+            } else {
+                dropped_frames += 1;
+            }
+        }
+        for c in 0..nc {
+            per_coord[c][k] = tau[c] - ext[c];
+        }
+    }
+
+    // Extreme inputs (e.g. coordinates of 1e200) overflow the dynamics.
+    if let Some(frame) = (0..n).find(|&k| per_coord.iter().any(|c| !c[k].is_finite())) {
+        return Err(MomentsError::NotFinite {
+            what: "joint moments",
+            frame,
+        });
+    }
+
+    // ---- stance and outcomes
+    let stance = find_stance(&grf_n, times_s, opts.force_threshold_n);
+    let foot = foot_moment_curves(&per_coord, stance, body_mass_kg);
+    let (shank_generalized_forces, shank_peak_magnitude) = shank_forces(&per_coord, stance);
+    let region_share = Region::ALL
+        .iter()
+        .map(|r| (region_name(*r).to_string(), share[region_index(*r)].clone()))
+        .collect();
+    let mut warnings = Vec::new();
+    if fallback_frames > 0 {
+        warnings.push(format!(
+            "{fallback_frames} frames had force but no pressure under the masks: the whole GRF was applied at the force plate's COP"
+        ));
+    }
+    if dropped_frames > 0 {
+        warnings.push(format!(
+            "{dropped_frames} frames had force but neither pressure nor a force-plate COP: their GRF was left out"
+        ));
+    }
+    if stance.is_none() {
+        warnings.push("the vertical GRF never reaches the threshold: no stance curves".into());
+    }
+    Ok(JointMoments {
+        body_mass_kg,
+        positive_means: POSITIVE_MEANS
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect(),
+        times_s: times_s.to_vec(),
+        moments_nm_per_kg: foot.series,
+        stance,
+        stance_curves_nm_per_kg: foot.stance_curves,
+        phase_means_nm_per_kg: foot.phase_means,
+        phases: phases_map(),
+        stance_extremes_nm_per_kg: foot.extremes,
+        shank_generalized_forces,
+        shank_peak_magnitude,
+        region_share,
+        grf_n,
+        half_window_frames: m,
+        warnings,
+    })
+}
+
+/// The Savitzky-Golay smoothed coordinates, speeds and accelerations at
+/// frame `k` (half window `m` frames, `weights` of
+/// [`savitzky_golay_weights`], frame interval `dt` s) into `out`
+/// (q, qdot, qddot): the window starts at `a = clamp(k - m, 0, n - 2m - 1)`
+/// and `k` is its evaluation position `k - a`.
+fn smooth_at(q: &[Vec<f64>], weights: &[f64], m: usize, k: usize, dt: f64, out: [&mut Vec<f64>; 3]) {
+    let [qs, qd, qdd] = out;
+    let (n, w) = (q.len(), 2 * m + 1);
+    let a = k.saturating_sub(m).min(n - w);
+    let s = k - a;
+    for c in 0..qs.len() {
+        let (mut v0, mut v1, mut v2) = (0.0, 0.0, 0.0);
+        for i in 0..w {
+            let y = q[a + i][c];
+            v0 += weights[(s * 3) * w + i] * y;
+            v1 += weights[(s * 3 + 1) * w + i] * y;
+            v2 += weights[(s * 3 + 2) * w + i] * y;
+        }
+        qs[c] = v0;
+        qd[c] = v1 / dt;
+        qdd[c] = v2 / (dt * dt);
+    }
+}
+
+/// [`joint_moments`]' inputs checked: body mass, the standard model,
+/// plate pose, one finite q per uniformly spaced frame (at least 5), finite
+/// options. Answers the regions' bodies and the frame interval, s.
+fn check_inputs(
+    model: &Model,
+    q: &[Vec<f64>],
+    times_s: &[f64],
+    pressure: &PressureInput,
+    body_mass_kg: f64,
+    opts: &MomentOptions,
+) -> Result<([BodyId; 4], f64), MomentsError> {
     if !(body_mass_kg.is_finite() && body_mass_kg > 0.0) {
         return Err(MomentsError::InvalidBodyMass(body_mass_kg));
     }
@@ -496,112 +666,20 @@ pub fn joint_moments(
             message: "half window, threshold and gravity must be finite".into(),
         });
     }
-    let plate = choose_plate(grf, times_s)?;
-    let p_sums = region_sums(pressure)?;
-    let p_times = &pressure.recording.times_s;
-    if p_times.iter().any(|t| !t.is_finite()) {
-        return Err(MomentsError::NotFinite {
-            what: "pressure times",
-            frame: p_times.iter().position(|t| !t.is_finite()).unwrap_or(0),
-        });
-    }
+    Ok((bodies, dt))
+}
 
-    // ---- smoothing weights
-    let m = ((opts.half_window_s / dt).round() as usize).clamp(2, (n - 1) / 2);
-    let w = 2 * m + 1;
-    let weights =
-        savitzky_golay_weights(m).ok_or(MomentsError::TooFewFrames { got: n, needed: 5 })?;
+/// The foot moments of [`joint_moments`], Nm/kg with their signs
+/// ([`FOOT_MOMENTS`]): the whole series, and over the stance its 101-point
+/// curve, phase means and extremes.
+struct FootMomentCurves {
+    series: BTreeMap<String, Vec<f64>>,
+    stance_curves: BTreeMap<String, Vec<f64>>,
+    phase_means: BTreeMap<String, BTreeMap<String, f64>>,
+    extremes: BTreeMap<String, [f64; 2]>,
+}
 
-    // ---- outputs, preallocated
-    let mut per_coord = vec![vec![0.0; n]; nc];
-    let mut share = vec![vec![0.0; n]; 4];
-    let mut grf_n = vec![[0.0; 3]; n];
-    let mut fallback_frames = 0usize;
-    let mut dropped_frames = 0usize;
-
-    let mut ws = DynamicsWorkspace::new(model);
-    ws.set_gravity(Vector3::from(opts.gravity_in_world));
-    let (mut qs, mut qd, mut qdd) = (vec![0.0; nc], vec![0.0; nc], vec![0.0; nc]);
-    let (mut tau, mut ext) = (vec![0.0; nc], vec![0.0; nc]);
-    let pose = pressure.plate_pose;
-
-    for k in 0..n {
-        // Savitzky-Golay: window start a, evaluation position s.
-        let a = k.saturating_sub(m).min(n - w);
-        let s = k - a;
-        for c in 0..nc {
-            let (mut v0, mut v1, mut v2) = (0.0, 0.0, 0.0);
-            for i in 0..w {
-                let y = q[a + i][c];
-                v0 += weights[(s * 3) * w + i] * y;
-                v1 += weights[(s * 3 + 1) * w + i] * y;
-                v2 += weights[(s * 3 + 2) * w + i] * y;
-            }
-            qs[c] = v0;
-            qd[c] = v1 / dt;
-            qdd[c] = v2 / (dt * dt);
-        }
-        ws.update(model, &qs, &qd)
-            .map_err(|source| MomentsError::Dynamics { frame: k, source })?;
-        ws.inverse_dynamics(model, &qdd, &mut tau)
-            .map_err(|source| MomentsError::Dynamics { frame: k, source })?;
-
-        // Ground reaction at this frame.
-        let t = times_s[k];
-        let (force, free_moment, cop) = grf_at(grf, plate, t);
-        grf_n[k] = [force.x, force.y, force.z];
-        ext.iter_mut().for_each(|e| *e = 0.0);
-        if force.norm() > 0.0 {
-            let parts = pressure_at(&p_sums, p_times, t - pressure.pressure_start_s);
-            let total: f64 = parts.iter().map(|r| r[0]).sum();
-            if total > 0.0 {
-                for (r, part) in parts.iter().enumerate() {
-                    if part[0] <= 0.0 {
-                        continue;
-                    }
-                    let sr = part[0] / total;
-                    share[r][k] = sr;
-                    let at = pose.to_lab(part[1] / part[0], part[2] / part[0], 0.0);
-                    ws.add_point_force(bodies[r], &Point3::from(at), &(force * sr), &mut ext);
-                    ws.add_body_moment(
-                        bodies[r],
-                        &Vector3::new(0.0, free_moment * sr, 0.0),
-                        &mut ext,
-                    );
-                }
-            } else if let Some(cop) = cop {
-                match nearest_region(pressure, &cop) {
-                    Some(r) => {
-                        fallback_frames += 1;
-                        share[r][k] = 1.0;
-                        ws.add_point_force(bodies[r], &Point3::from(cop), &force, &mut ext);
-                        ws.add_body_moment(
-                            bodies[r],
-                            &Vector3::new(0.0, free_moment, 0.0),
-                            &mut ext,
-                        );
-                    }
-                    None => dropped_frames += 1,
-                }
-            } else {
-                dropped_frames += 1;
-            }
-        }
-        for c in 0..nc {
-            per_coord[c][k] = tau[c] - ext[c];
-        }
-    }
-
-    // Extreme inputs (e.g. coordinates of 1e200) overflow the dynamics.
-    if let Some(frame) = (0..n).find(|&k| per_coord.iter().any(|c| !c[k].is_finite())) {
-        return Err(MomentsError::NotFinite {
-            what: "joint moments",
-            frame,
-        });
-    }
-
-    // ---- stance and outcomes
-    let stance = find_stance(&grf_n, times_s, opts.force_threshold_n);
+fn foot_moment_curves(per_coord: &[Vec<f64>], stance: Option<MomentStance>, body_mass_kg: f64) -> FootMomentCurves {
     let mut moments_nm_per_kg = BTreeMap::new();
     let mut stance_curves = BTreeMap::new();
     let mut means = BTreeMap::new();
@@ -625,6 +703,20 @@ pub fn joint_moments(
         }
         moments_nm_per_kg.insert(key.to_string(), series);
     }
+    FootMomentCurves {
+        series: moments_nm_per_kg,
+        stance_curves,
+        phase_means: means,
+        extremes,
+    }
+}
+
+/// The shank's generalised forces of [`joint_moments`] (N, N m; not
+/// normalised) and their largest magnitude over the stance.
+fn shank_forces(
+    per_coord: &[Vec<f64>],
+    stance: Option<MomentStance>,
+) -> (BTreeMap<String, Vec<f64>>, BTreeMap<String, f64>) {
     let mut shank_generalized_forces = BTreeMap::new();
     let mut shank_peak_magnitude = BTreeMap::new();
     for c in SHANK {
@@ -637,44 +729,7 @@ pub fn joint_moments(
         }
         shank_generalized_forces.insert(c.name().to_string(), series);
     }
-    let region_share = Region::ALL
-        .iter()
-        .map(|r| (region_name(*r).to_string(), share[region_index(*r)].clone()))
-        .collect();
-    let mut warnings = Vec::new();
-    if fallback_frames > 0 {
-        warnings.push(format!(
-            "{fallback_frames} frames had force but no pressure under the masks: the whole GRF was applied at the force plate's COP"
-        ));
-    }
-    if dropped_frames > 0 {
-        warnings.push(format!(
-            "{dropped_frames} frames had force but neither pressure nor a force-plate COP: their GRF was left out"
-        ));
-    }
-    if stance.is_none() {
-        warnings.push("the vertical GRF never reaches the threshold: no stance curves".into());
-    }
-    Ok(JointMoments {
-        body_mass_kg,
-        positive_means: POSITIVE_MEANS
-            .iter()
-            .map(|(k, v)| (k.to_string(), v.to_string()))
-            .collect(),
-        times_s: times_s.to_vec(),
-        moments_nm_per_kg,
-        stance,
-        stance_curves_nm_per_kg: stance_curves,
-        phase_means_nm_per_kg: means,
-        phases: phases_map(),
-        stance_extremes_nm_per_kg: extremes,
-        shank_generalized_forces,
-        shank_peak_magnitude,
-        region_share,
-        grf_n,
-        half_window_frames: m,
-        warnings,
-    })
+    (shank_generalized_forces, shank_peak_magnitude)
 }
 
 /// The plate with the largest vertical impulse within the frames' span.

@@ -187,97 +187,7 @@ pub fn export_osim(model: &Model) -> String {
     // Each coordinate is declared by the first joint that uses it.
     let mut declared = vec![false; model.coordinate_count()];
     for j in model.joints() {
-        let jn = xml_escape(&j.name);
-        let parent_path = match j.parent.and_then(|p| model.bodies().get(p.0)) {
-            Some(p) => format!("/bodyset/{}", xml_escape(&p.name)),
-            None => "/ground".to_string(),
-        };
-        let child_path = model
-            .bodies()
-            .get(j.child.0)
-            .map(|c| format!("/bodyset/{}", xml_escape(&c.name)))
-            .unwrap_or_default();
-        // A joint without any axis is a WeldJoint (OpenSim 4.6 crashes on a
-        // CustomJoint without coordinates).
-        let weld = j.rotations.is_empty() && j.translations.is_empty();
-        let joint_type = if weld { "WeldJoint" } else { "CustomJoint" };
-        let _ = writeln!(s, r#"      <{joint_type} name="{jn}">"#);
-        let _ = writeln!(
-            s,
-            "        <socket_parent_frame>{jn}_parent_offset</socket_parent_frame>"
-        );
-        let _ = writeln!(
-            s,
-            "        <socket_child_frame>{jn}_child_offset</socket_child_frame>"
-        );
-        let _ = writeln!(s, "        <coordinates>");
-        for ax in j.rotations.iter().chain(j.translations.iter()) {
-            if let Some(c) = ax.coord {
-                if let (Some(false), Some(coord)) =
-                    (declared.get(c.0).copied(), model.coordinates().get(c.0))
-                {
-                    declared[c.0] = true;
-                    let _ = writeln!(
-                        s,
-                        r#"          <Coordinate name="{}"><default_value>{}</default_value><default_speed_value>0</default_speed_value><range>{} {}</range><clamped>false</clamped><locked>false</locked></Coordinate>"#,
-                        xml_escape(&coord.name),
-                        coord.default,
-                        coord.range[0],
-                        coord.range[1]
-                    );
-                }
-            }
-        }
-        let _ = writeln!(s, "        </coordinates>");
-        let _ = writeln!(s, "        <frames>");
-        for (suffix, path, x) in [
-            ("parent", &parent_path, &j.frame_in_parent),
-            ("child", &child_path, &j.frame_in_child),
-        ] {
-            let _ = writeln!(
-                s,
-                r#"          <PhysicalOffsetFrame name="{jn}_{suffix}_offset"><socket_parent>{path}</socket_parent><translation>{}</translation><orientation>{}</orientation></PhysicalOffsetFrame>"#,
-                fmt3(&x.translation.vector),
-                fmt3(&xyz_body_fixed(&x.rotation))
-            );
-        }
-        let _ = writeln!(s, "        </frames>");
-        if weld {
-            let _ = writeln!(s, "      </WeldJoint>");
-            continue;
-        }
-        let _ = writeln!(s, "        <SpatialTransform>");
-        for (kind, list) in [("rotation", &j.rotations), ("translation", &j.translations)] {
-            let used: Vec<Vector3<f64>> = list.iter().map(|a| a.axis.into_inner()).collect();
-            let axes = complete_axes(&used);
-            for (k, dir) in axes.iter().enumerate() {
-                let ax = list.get(k);
-                let coord_name = ax
-                    .and_then(|a| a.coord)
-                    .and_then(|c| model.coordinates().get(c.0))
-                    .map(|c| xml_escape(&c.name))
-                    .unwrap_or_default();
-                let func = match ax {
-                    Some(a) if a.coord.is_some() => format!(
-                        r#"<LinearFunction name="function"><coefficients>{} {}</coefficients></LinearFunction>"#,
-                        a.scale, a.offset
-                    ),
-                    Some(a) => format!(
-                        r#"<Constant name="function"><value>{}</value></Constant>"#,
-                        a.offset
-                    ),
-                    None => r#"<Constant name="function"><value>0</value></Constant>"#.to_string(),
-                };
-                let _ = writeln!(
-                    s,
-                    r#"          <TransformAxis name="{kind}{}"><coordinates>{coord_name}</coordinates><axis>{}</axis>{func}</TransformAxis>"#,
-                    k + 1,
-                    fmt3(dir)
-                );
-            }
-        }
-        let _ = writeln!(s, "        </SpatialTransform>");
-        let _ = writeln!(s, "      </CustomJoint>");
+        write_joint(&mut s, model, j, &mut declared);
     }
     let _ = writeln!(s, "    </objects></JointSet>");
     let _ = writeln!(s, r#"    <MarkerSet name="markerset"><objects>"#);
@@ -295,6 +205,111 @@ pub fn export_osim(model: &Model) -> String {
         );
     }
     let _ = writeln!(s, "    </objects></MarkerSet>");
+    write_ligaments(&mut s, model);
+    let _ = writeln!(s, "  </Model>\n</OpenSimDocument>");
+    s
+}
+
+/// One joint of [`export_osim`]: a WeldJoint without axes, else a
+/// CustomJoint with its coordinates (each declared by the first joint that
+/// uses it: `declared`), offset frames and SpatialTransform.
+fn write_joint(s: &mut String, model: &Model, j: &super::Joint, declared: &mut [bool]) {
+    let jn = xml_escape(&j.name);
+    let parent_path = match j.parent.and_then(|p| model.bodies().get(p.0)) {
+        Some(p) => format!("/bodyset/{}", xml_escape(&p.name)),
+        None => "/ground".to_string(),
+    };
+    let child_path = model
+        .bodies()
+        .get(j.child.0)
+        .map(|c| format!("/bodyset/{}", xml_escape(&c.name)))
+        .unwrap_or_default();
+    // A joint without any axis is a WeldJoint (OpenSim 4.6 crashes on a
+    // CustomJoint without coordinates).
+    let weld = j.rotations.is_empty() && j.translations.is_empty();
+    let joint_type = if weld { "WeldJoint" } else { "CustomJoint" };
+    let _ = writeln!(s, r#"      <{joint_type} name="{jn}">"#);
+    let _ = writeln!(
+        s,
+        "        <socket_parent_frame>{jn}_parent_offset</socket_parent_frame>"
+    );
+    let _ = writeln!(
+        s,
+        "        <socket_child_frame>{jn}_child_offset</socket_child_frame>"
+    );
+    let _ = writeln!(s, "        <coordinates>");
+    for ax in j.rotations.iter().chain(j.translations.iter()) {
+        if let Some(c) = ax.coord {
+            if let (Some(false), Some(coord)) =
+                (declared.get(c.0).copied(), model.coordinates().get(c.0))
+            {
+                declared[c.0] = true;
+                let _ = writeln!(
+                    s,
+                    r#"          <Coordinate name="{}"><default_value>{}</default_value><default_speed_value>0</default_speed_value><range>{} {}</range><clamped>false</clamped><locked>false</locked></Coordinate>"#,
+                    xml_escape(&coord.name),
+                    coord.default,
+                    coord.range[0],
+                    coord.range[1]
+                );
+            }
+        }
+    }
+    let _ = writeln!(s, "        </coordinates>");
+    let _ = writeln!(s, "        <frames>");
+    for (suffix, path, x) in [
+        ("parent", &parent_path, &j.frame_in_parent),
+        ("child", &child_path, &j.frame_in_child),
+    ] {
+        let _ = writeln!(
+            s,
+            r#"          <PhysicalOffsetFrame name="{jn}_{suffix}_offset"><socket_parent>{path}</socket_parent><translation>{}</translation><orientation>{}</orientation></PhysicalOffsetFrame>"#,
+            fmt3(&x.translation.vector),
+            fmt3(&xyz_body_fixed(&x.rotation))
+        );
+    }
+    let _ = writeln!(s, "        </frames>");
+    if weld {
+        let _ = writeln!(s, "      </WeldJoint>");
+        return;
+    }
+    let _ = writeln!(s, "        <SpatialTransform>");
+    for (kind, list) in [("rotation", &j.rotations), ("translation", &j.translations)] {
+        let used: Vec<Vector3<f64>> = list.iter().map(|a| a.axis.into_inner()).collect();
+        let axes = complete_axes(&used);
+        for (k, dir) in axes.iter().enumerate() {
+            let ax = list.get(k);
+            let coord_name = ax
+                .and_then(|a| a.coord)
+                .and_then(|c| model.coordinates().get(c.0))
+                .map(|c| xml_escape(&c.name))
+                .unwrap_or_default();
+            let func = match ax {
+                Some(a) if a.coord.is_some() => format!(
+                    r#"<LinearFunction name="function"><coefficients>{} {}</coefficients></LinearFunction>"#,
+                    a.scale, a.offset
+                ),
+                Some(a) => format!(
+                    r#"<Constant name="function"><value>{}</value></Constant>"#,
+                    a.offset
+                ),
+                None => r#"<Constant name="function"><value>0</value></Constant>"#.to_string(),
+            };
+            let _ = writeln!(
+                s,
+                r#"          <TransformAxis name="{kind}{}"><coordinates>{coord_name}</coordinates><axis>{}</axis>{func}</TransformAxis>"#,
+                k + 1,
+                fmt3(dir)
+            );
+        }
+    }
+    let _ = writeln!(s, "        </SpatialTransform>");
+    let _ = writeln!(s, "      </CustomJoint>");
+}
+
+/// The ligaments of [`export_osim`] as OpenSim `Ligament`s (paths only:
+/// their force scale is 0, podokin's dynamics computes the forces).
+fn write_ligaments(s: &mut String, model: &Model) {
     if !model.ligaments().is_empty() {
         let _ = writeln!(s, r#"    <ForceSet name="forceset"><objects>"#);
         for l in model.ligaments() {
@@ -355,8 +370,6 @@ pub fn export_osim(model: &Model) -> String {
         }
         let _ = writeln!(s, "    </objects></ForceSet>");
     }
-    let _ = writeln!(s, "  </Model>\n</OpenSimDocument>");
-    s
 }
 
 // ---------------------------------------------------------------- import

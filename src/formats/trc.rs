@@ -137,38 +137,23 @@ fn parse_f64(field: &str, line: usize, what: &str) -> Result<f64, ParseError> {
     }
 }
 
-/// Reads a TRC file into marker trajectories (metres).
-pub fn read_markers(
-    bytes: &[u8],
-    declared_units: Option<&str>,
-) -> Result<MarkerUpload, ParseError> {
-    let text = std::str::from_utf8(bytes).map_err(|e| {
-        ParseError::file(format!(
-            "expected UTF-8 text (invalid byte at offset {})",
-            e.valid_up_to()
-        ))
-    })?;
-    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let mut warnings = Vec::new();
-    let mut it = lines(text);
+/// What lines 2 and 3 of a TRC file say.
+struct TrcHeader {
+    rate_hz: f64,
+    num_frames: usize,
+    header_markers: Option<usize>,
+    units: TrcUnits,
+}
 
-    // Line 1.
-    let (_, l1) = it
-        .next()
-        .ok_or_else(|| ParseError::at_line(1, "expected PathFileType"))?;
-    if !l1.starts_with("PathFileType") {
-        return Err(ParseError::at_line(
-            1,
-            "expected the line to start with PathFileType",
-        ));
-    }
-    // Lines 2 and 3: header keys and values.
-    let (_, keys_line) = it.next().ok_or_else(|| {
-        ParseError::at_line(2, "expected the header keys (DataRate ...); file ends")
-    })?;
-    let (_, values_line) = it
-        .next()
-        .ok_or_else(|| ParseError::at_line(3, "expected the header values; file ends"))?;
+/// Lines 2 and 3 (header keys and values, tab-separated): the rate
+/// (`DataRate`, else `OrigDataRate` with a warning), `NumFrames`,
+/// `NumMarkers` and the units (the file's, else the declared ones).
+fn trc_header(
+    keys_line: &str,
+    values_line: &str,
+    declared_units: Option<&str>,
+    warnings: &mut Vec<String>,
+) -> Result<TrcHeader, ParseError> {
     let keys: Vec<&str> = keys_line.split('\t').map(str::trim).collect();
     let values: Vec<&str> = values_line.split('\t').map(str::trim).collect();
     if !keys.contains(&"DataRate") {
@@ -240,11 +225,12 @@ pub fn read_markers(
             }
         },
     };
+    Ok(TrcHeader { rate_hz, num_frames, header_markers, units })
+}
 
-    // Line 4: labels, one every third field from field 3.
-    let (_, label_line) = it.next().ok_or_else(|| {
-        ParseError::at_line(4, "expected the label row (Frame# Time names); file ends")
-    })?;
+/// Line 4's marker names: one every third field from field 3, at least one,
+/// at most [`MAX_MARKERS`].
+fn trc_labels(label_line: &str) -> Result<Vec<String>, ParseError> {
     let fields: Vec<&str> = label_line.split('\t').collect();
     if fields.first().map(|f| f.trim()) != Some("Frame#") {
         return Err(ParseError::at_line(
@@ -288,6 +274,82 @@ pub fn read_markers(
     if raw_names.is_empty() {
         return Err(ParseError::at_line(4, "expected at least one marker name"));
     }
+    Ok(raw_names)
+}
+
+/// One data row's markers (`fields`: X Y Z per marker) in metres, pushed
+/// onto `out`: all three empty is a gap, some empty is an error.
+fn trc_row_markers(
+    fields: &[&str],
+    units: TrcUnits,
+    ln: usize,
+    out: &mut Vec<Option<[f64; 3]>>,
+) -> Result<(), ParseError> {
+    for (m, trip) in fields.chunks_exact(3).enumerate() {
+        let empty = trip.iter().filter(|f| f.trim().is_empty()).count();
+        match empty {
+            3 => out.push(None),
+            0 => {
+                let mut p = [0.0; 3];
+                for (k, f) in trip.iter().enumerate() {
+                    p[k] = units.to_metres(parse_f64(f, ln, "a marker coordinate")?);
+                }
+                out.push(Some(p));
+            }
+            _ => {
+                return Err(ParseError::at_line(
+                    ln,
+                    format!(
+                        "expected marker {} X Y Z all present or all empty (a gap)",
+                        m + 1
+                    ),
+                ))
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Reads a TRC file into marker trajectories (metres).
+pub fn read_markers(
+    bytes: &[u8],
+    declared_units: Option<&str>,
+) -> Result<MarkerUpload, ParseError> {
+    let text = std::str::from_utf8(bytes).map_err(|e| {
+        ParseError::file(format!(
+            "expected UTF-8 text (invalid byte at offset {})",
+            e.valid_up_to()
+        ))
+    })?;
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let mut warnings = Vec::new();
+    let mut it = lines(text);
+
+    // Line 1.
+    let (_, l1) = it
+        .next()
+        .ok_or_else(|| ParseError::at_line(1, "expected PathFileType"))?;
+    if !l1.starts_with("PathFileType") {
+        return Err(ParseError::at_line(
+            1,
+            "expected the line to start with PathFileType",
+        ));
+    }
+    // Lines 2 and 3: header keys and values.
+    let (_, keys_line) = it.next().ok_or_else(|| {
+        ParseError::at_line(2, "expected the header keys (DataRate ...); file ends")
+    })?;
+    let (_, values_line) = it
+        .next()
+        .ok_or_else(|| ParseError::at_line(3, "expected the header values; file ends"))?;
+    let TrcHeader { rate_hz, num_frames, header_markers, units } =
+        trc_header(keys_line, values_line, declared_units, &mut warnings)?;
+
+    // Line 4: labels, one every third field from field 3.
+    let (_, label_line) = it.next().ok_or_else(|| {
+        ParseError::at_line(4, "expected the label row (Frame# Time names); file ends")
+    })?;
+    let raw_names = trc_labels(label_line)?;
     let n_markers = raw_names.len();
     if let Some(h) = header_markers {
         if h != n_markers {
@@ -355,29 +417,7 @@ pub fn read_markers(
             }
         }
         times_s.push(t);
-        for m in 0..n_markers {
-            let trip = &fields[2 + 3 * m..5 + 3 * m];
-            let empty = trip.iter().filter(|f| f.trim().is_empty()).count();
-            match empty {
-                3 => positions_m.push(None),
-                0 => {
-                    let mut p = [0.0; 3];
-                    for (k, f) in trip.iter().enumerate() {
-                        p[k] = units.to_metres(parse_f64(f, ln, "a marker coordinate")?);
-                    }
-                    positions_m.push(Some(p));
-                }
-                _ => {
-                    return Err(ParseError::at_line(
-                        ln,
-                        format!(
-                            "expected marker {} X Y Z all present or all empty (a gap)",
-                            m + 1
-                        ),
-                    ))
-                }
-            }
-        }
+        trc_row_markers(&fields[2..expected_fields], units, ln, &mut positions_m)?;
     }
     if times_s.len() != num_frames {
         return Err(ParseError::at_line(

@@ -150,6 +150,25 @@ pub mod c3d;
 pub mod mot;
 pub mod trc;
 
+/// The text of a TRC or `.mot` file: UTF-8 (else an error naming the
+/// offset of the first invalid byte), a leading byte-order mark dropped.
+pub(crate) fn utf8_text(bytes: &[u8]) -> Result<&str, ParseError> {
+    let text = std::str::from_utf8(bytes).map_err(|e| {
+        ParseError::file(format!(
+            "expected UTF-8 text (invalid byte at offset {})",
+            e.valid_up_to()
+        ))
+    })?;
+    Ok(text.strip_prefix('\u{feff}').unwrap_or(text))
+}
+
+/// Text split into numbered lines (from 1), a trailing `\r` dropped (CRLF files).
+pub(crate) fn numbered_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
+    text.split('\n')
+        .enumerate()
+        .map(|(i, l)| (i + 1, l.strip_suffix('\r').unwrap_or(l)))
+}
+
 use crate::recording::{ForceRecording, MarkerTrajectories};
 
 pub use mot::MotTable;

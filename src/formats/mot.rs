@@ -40,11 +40,7 @@ pub const MAX_COLUMNS: usize = 100_000;
 /// always kept.
 pub const COP_MIN_VERTICAL_FORCE_N: f64 = 10.0;
 
-fn lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
-    text.split('\n')
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.strip_suffix('\r').unwrap_or(l)))
-}
+use super::numbered_lines as lines;
 
 /// What a `.mot` header says (before `endheader`).
 struct MotHeader {
@@ -58,13 +54,7 @@ struct MotHeader {
 
 /// Reads a `.mot` / `.sto` table.
 pub fn read_mot(bytes: &[u8]) -> Result<MotTable, ParseError> {
-    let text = std::str::from_utf8(bytes).map_err(|e| {
-        ParseError::file(format!(
-            "expected UTF-8 text (invalid byte at offset {})",
-            e.valid_up_to()
-        ))
-    })?;
-    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let text = super::utf8_text(bytes)?;
     let mut it = lines(text);
     let header = read_header(&mut it)?;
     let (label_ln, labels) = read_labels(&mut it, &header)?;

@@ -119,12 +119,7 @@ pub fn unique_names(raw: Vec<String>) -> (Vec<String>, Vec<String>) {
     (out, warnings)
 }
 
-/// Splits text into lines, dropping a trailing `\r` (CRLF files).
-fn lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
-    text.split('\n')
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.strip_suffix('\r').unwrap_or(l)))
-}
+use super::numbered_lines as lines;
 
 fn parse_f64(field: &str, line: usize, what: &str) -> Result<f64, ParseError> {
     let t = field.trim();
@@ -315,13 +310,7 @@ pub fn read_markers(
     bytes: &[u8],
     declared_units: Option<&str>,
 ) -> Result<MarkerUpload, ParseError> {
-    let text = std::str::from_utf8(bytes).map_err(|e| {
-        ParseError::file(format!(
-            "expected UTF-8 text (invalid byte at offset {})",
-            e.valid_up_to()
-        ))
-    })?;
-    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let text = super::utf8_text(bytes)?;
     let mut warnings = Vec::new();
     let mut it = lines(text);
 

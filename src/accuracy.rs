@@ -424,14 +424,45 @@ fn accuracy_rows(curves: &BTreeMap<String, BTreeMap<u64, TrialCurves>>) -> Vec<A
 /// at the plate surface). Diagnosis only: estimating with it is the
 /// inverse crime docs/method.md 8 warns of.
 pub fn generator_sole(trial: &SynthInput) -> Option<crate::contact::ContactModel> {
-    use crate::contact::{BodyIndex, ContactEllipsoid, ContactModel, Region};
     let model = crate::estimator::default_model(&trial.input());
-    let mut kin = crate::model::KinematicsWorkspace::new(&model);
-    kin.update(&model, &vec![0.0; model.coordinate_count()])
-        .ok()?;
-    let mirror = trial.setup.side == crate::recording::Side::L;
+    let pads = trial.data.truth.sole.iter().map(|p| GeneratorPad {
+        body: p.body,
+        centre_at_neutral_m: p.centre_at_neutral_m,
+        semi_axes_m: p.semi_axes_m,
+        stiffness_pa_per_m: p.stiffness_pa_per_m,
+    });
+    sole_of_pads(&model, trial.setup.side, pads)
+}
+
+/// One pad of a generator's sole as `truth.json` lists it: its body, its
+/// centre in the world at the model's neutral pose (right foot, m), its
+/// semi-axes along the body's axes (m) and its stiffness (Pa/m).
+#[derive(Debug, Clone, Copy)]
+pub struct GeneratorPad<'a> {
+    /// Body name.
+    pub body: &'a str,
+    /// Centre at neutral, world, right foot, m.
+    pub centre_at_neutral_m: [f64; 3],
+    /// Semi-axes, m.
+    pub semi_axes_m: [f64; 3],
+    /// Stiffness, Pa/m.
+    pub stiffness_pa_per_m: f64,
+}
+
+/// [`generator_sole`] from pads (for a generator's sole read back from a
+/// trial folder's `truth.json`); `None` when a pad names a body the model
+/// lacks. Diagnosis only.
+pub fn sole_of_pads<'a>(
+    model: &Model,
+    side: crate::recording::Side,
+    pads: impl Iterator<Item = GeneratorPad<'a>>,
+) -> Option<crate::contact::ContactModel> {
+    use crate::contact::{BodyIndex, ContactEllipsoid, ContactModel, Region};
+    let mut kin = crate::model::KinematicsWorkspace::new(model);
+    kin.update(model, &vec![0.0; model.coordinate_count()]).ok()?;
+    let mirror = side == crate::recording::Side::L;
     let mut ellipsoids = Vec::new();
-    for p in &trial.data.truth.sole {
+    for p in pads {
         let b = model.body_id(p.body)?;
         let mut c = nalgebra::Point3::from(p.centre_at_neutral_m);
         if mirror {

@@ -84,10 +84,9 @@ const SEED: u64 = 2024;
 async fn calibrated_patient_over_http(b: Backend) {
     use podokin::accuracy::{metrics, GOAL_MEAN_DEG, GOAL_PEAK_DEG, GOAL_WITHINSTD_PCT};
     // The goal over HTTP (mean <= 3, peak <= 5, withinstd >= 75 on
-    // all 8 foot coordinates) does NOT hold yet on this patient: the
-    // printed figures and the goal count are for the record
-    // (docs/accuracy.md "Calibrated estimates"); the asserted bounds below
-    // are what holds.
+    // all 8 foot coordinates) does NOT hold yet on this patient (6 of 8):
+    // the printed figures are for the record (docs/accuracy.md, first
+    // section); the asserted bounds below are what holds.
     use podokin::outcomes::normalise;
     let app = TestApp::spawn(b).await;
     let pid = app.patient(&app.admin_key, "CAL-1").await;
@@ -134,12 +133,15 @@ async fn calibrated_patient_over_http(b: Backend) {
     println!("PiGe calibrated over HTTP, 10 trials, withinstd / mean / peak / per-trial RMS: {}", report.join(", "));
     let goal = per.iter().filter(|m| m.mean_deg <= GOAL_MEAN_DEG && m.peak_deg <= GOAL_PEAK_DEG && m.withinstd_pct >= GOAL_WITHINSTD_PCT).count();
     println!("goal met on {goal} of 8 coordinates");
-    // Measured at 4fcdd4d: mean 0.8-4.3 deg, per-trial RMS up to ~7 deg,
-    // withinstd 37-82 % (one subject: its trial-to-trial SD is the band);
-    // the goal holds on 1 of 8. These bounds catch a calibration that is
-    // lost or mis-attached (tens of degrees), not the goal.
+    // Measured with the per-trial pad scale (2026-12-24): mean 0.3-2.1
+    // deg, per-trial RMS 0.9-3.7 deg, the goal met on 6 of 8 (midtarsal
+    // AP withinstd 59 %, tmt_ray5 31 %); before it (4fcdd4d) mean 0.8-4.3,
+    // RMS up to ~7, 1 of 8. The bounds keep a margin over today's figures
+    // and catch the calibration being lost, mis-attached or its pads
+    // mis-scaled.
+    assert!(goal >= 5, "goal met on {goal} of 8: {report:?}");
     for (name, m) in FOOT.iter().zip(&per) {
-        assert!(m.mean_deg <= 6.0 && m.rms_deg <= 10.0, "{name}: {m:?}; all: {report:?}");
+        assert!(m.mean_deg <= 3.0 && m.rms_deg <= 5.0, "{name}: {m:?}; all: {report:?}");
     }
     // one POST estimates a trial again with the current calibration
     let (tid, _) = &walks[0];

@@ -11,7 +11,8 @@
 //! test): every static trial calibrates; every estimate covers all loaded
 //! frames (>= 97 % asked); podokin's MO equals OpenSim IK on the same
 //! markers (pooled RMS within 0.3 deg); PiGe calibrated stays within
-//! 12 deg pooled RMS per foot coordinate (measured 4.1-10.2). The issue's
+//! 12 deg pooled RMS per foot coordinate (measured 4.1-10.2 at 4fcdd4d,
+//! 3.0-8.9 with the per-trial pad scale of 2026-12-24). The issue's
 //! accuracy goal (PiGe calibrated within 1.5x OpenSim IK's RMS, mean <= 3,
 //! peak <= 5, withinstd >= 75) does NOT hold on this family yet; the test
 //! prints the table so that CI logs keep the figures.
@@ -40,23 +41,7 @@ fn independent_family_ci_subjects() {
         .output()
         .expect("run generate.py");
     assert!(out.status.success(), "generate.py failed: {}", String::from_utf8_lossy(&out.stderr));
-    let args = FamilyArgs {
-        dir: dir.join("family"),
-        subjects: None,
-        sets: "pige,amp,mo".into(),
-        calibrated_only: false,
-        json: None,
-        cal_refine: true,
-        cal_marker_poses: true,
-        cal_standing_prior: true,
-        cal_centre_sd_mm: None,
-        cal_axis_sd: None,
-        cal_k_sd: None,
-        cal_well_seen: None,
-        static_axis_sd: podokin::estimator::pipeline::calibrate::DEFAULT_STATIC_AXIS_SD,
-        python: None,
-        cal_walking: false,
-    };
+    let args = FamilyArgs { sets: "pige,amp,mo".into(), ..FamilyArgs::defaults_for(&dir.join("family")) };
     let r = family_report(&args, &mut |_| {}).unwrap();
     println!("{}", family_markdown(&r));
     assert_eq!(r.subjects.len(), 3);

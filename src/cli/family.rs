@@ -61,6 +61,9 @@ pub struct FamilyArgs {
     /// Centre the prior on the static trial's standing pose.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub cal_standing_prior: bool,
+    /// Fit each calibrated pad's self-similar scale on the walking trial.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    pub cal_fit_scale: bool,
     /// The prior's centre spread of a well-seen pad, mm.
     #[arg(long)]
     pub cal_centre_sd_mm: Option<f64>,
@@ -85,14 +88,36 @@ pub struct FamilyArgs {
     /// instead of the static trial.
     #[arg(long)]
     pub cal_walking: bool,
+    /// Diagnosis only (an inverse crime): replace each calibration's sole
+    /// with the generator's own, read from the static trial's `truth.json`
+    /// (`podokin synth` folders), ground at the plate surface.
+    #[arg(long)]
+    pub cal_oracle: bool,
+    /// Study: scale every calibrated pad self-similarly by this factor at
+    /// the static pose ([`crate::contact::ContactEllipsoid::scaled_self_similar`]).
+    #[arg(long)]
+    pub cal_scale: Option<f64>,
 }
 
 impl FamilyArgs {
+    /// The flags' defaults for `dir` (as `bench family --dir DIR` parses
+    /// them), for callers that set a few fields after.
+    pub fn defaults_for(dir: &Path) -> FamilyArgs {
+        use clap::{Args, FromArgMatches};
+        let cmd = FamilyArgs::augment_args(clap::Command::new("family"));
+        let dir = dir.as_os_str().to_owned();
+        let m = cmd
+            .try_get_matches_from([std::ffi::OsString::from("family"), "--dir".into(), dir])
+            .expect("the family flags parse with --dir alone");
+        FamilyArgs::from_arg_matches(&m).expect("the family flags parse with --dir alone")
+    }
+
     fn calibration_prior(&self) -> crate::estimator::CalibrationPrior {
         let d = crate::estimator::CalibrationPrior::default();
         crate::estimator::CalibrationPrior {
             refine: self.cal_refine,
             marker_poses: self.cal_marker_poses,
+            fit_scale: self.cal_fit_scale,
             standing_prior: self.cal_standing_prior,
             centre_sd_m: self.cal_centre_sd_mm.map_or(d.centre_sd_m, |v| v * 1e-3),
             log_axis_sd: self.cal_axis_sd.unwrap_or(d.log_axis_sd),
@@ -161,6 +186,78 @@ pub(crate) fn read_trial(dir: &Path) -> Result<WalkingTrial, String> {
         truth,
         ik_all,
     })
+}
+
+/// One line per ellipsoid: region, body, centre in the body (mm), semi-axes
+/// (mm), its axes' rotation from the body's (deg), stiffness (MPa/m).
+fn sole_lines(c: &crate::contact::ContactModel) -> String {
+    c.ellipsoids
+        .iter()
+        .map(|e| {
+            let (r, p, y) = e.axes_in_body.euler_angles();
+            format!(
+                "  {:?} body {} centre [{:.1} {:.1} {:.1}] axes [{:.1} {:.1} {:.1}] rot [{:.0} {:.0} {:.0}] k {:.1}",
+                e.region,
+                e.body.0,
+                e.centre_in_body_m.x * 1e3,
+                e.centre_in_body_m.y * 1e3,
+                e.centre_in_body_m.z * 1e3,
+                e.semi_axes_m.x * 1e3,
+                e.semi_axes_m.y * 1e3,
+                e.semi_axes_m.z * 1e3,
+                r.to_degrees(),
+                p.to_degrees(),
+                y.to_degrees(),
+                e.stiffness_pa_per_m * 1e-6
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// `--cal-scale`: every pad of `c` scaled by `f` at the static mean pose.
+fn scale_calibration(mut c: Calibration, st: &WalkingTrial, f: f64) -> Result<Calibration, String> {
+    let model = crate::estimator::default_model(&st.input());
+    let mut kin = crate::model::KinematicsWorkspace::new(&model);
+    kin.update(&model, &c.summary.mean_pose).map_err(|e| e.to_string())?;
+    let level = nalgebra::Vector3::from(st.setup.plate_pose.origin).dot(&crate::contact::plate::LAB_UP)
+        + c.ground_height_m;
+    for e in &mut c.contact.ellipsoids {
+        let anchor = e.standing_anchor(&kin.body_poses()[e.body.0], level);
+        *e = e.scaled_self_similar(&anchor, f);
+    }
+    Ok(c)
+}
+
+/// `--cal-oracle`: the calibration with the generator's own sole from
+/// `dir/truth.json` (every pad counted well seen, ground at the plate).
+fn with_generator_sole(mut c: Calibration, dir: &Path, st: &WalkingTrial) -> Result<Calibration, String> {
+    let truth: serde_json::Value = serde_json::from_slice(&read(&dir.join("truth.json"))?)
+        .map_err(|e| format!("{}/truth.json: {e}", dir.display()))?;
+    let pads = truth["sole"].as_array().ok_or("truth.json: no sole")?;
+    let arr3 = |v: &serde_json::Value| -> Option<[f64; 3]> {
+        let a = v.as_array()?;
+        Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?, a.get(2)?.as_f64()?])
+    };
+    let parsed: Option<Vec<_>> = pads
+        .iter()
+        .map(|p| {
+            Some(crate::accuracy::GeneratorPad {
+                body: p["body"].as_str()?,
+                centre_at_neutral_m: arr3(&p["centre_at_neutral_m"])?,
+                semi_axes_m: arr3(&p["semi_axes_m"])?,
+                stiffness_pa_per_m: p["stiffness_pa_per_m"].as_f64()?,
+            })
+        })
+        .collect();
+    let parsed = parsed.ok_or("truth.json: a sole pad lacks a field")?;
+    let model = crate::estimator::default_model(&st.input());
+    c.contact = crate::accuracy::sole_of_pads(&model, st.setup.side, parsed.into_iter())
+        .ok_or("truth.json: a pad's body is not in the model")?;
+    c.ground_height_m = 0.0;
+    c.load_share = Vec::new();
+    c.summary.missing_regions.clear();
+    Ok(c)
 }
 
 /// The foot coordinates of `table` at the row nearest each time, deg
@@ -336,7 +433,18 @@ pub fn family_report(a: &FamilyArgs, log: &mut dyn FnMut(&str)) -> Result<Family
                 };
                 let r = calibrate_sole(&st.input(), &opts);
                 cal_secs.push(t.elapsed().as_secs_f64());
-                match r {
+                match r.map_err(|e| format!("{e} ({})", e.code())).and_then(|c| {
+                    if a.cal_oracle {
+                        log(&format!("{sname} calibrated sole:\n{}", sole_lines(&c.contact)));
+                        let o = with_generator_sole(c, &cal_dir, &st)?;
+                        log(&format!("{sname} generator sole:\n{}", sole_lines(&o.contact)));
+                        Ok(o)
+                    } else if let Some(f) = a.cal_scale {
+                        scale_calibration(c, &st, f)
+                    } else {
+                        Ok(c)
+                    }
+                }) {
                     Ok(c) => {
                         log(&format!(
                             "{sname} calibrated: {} ellipsoids, marker RMS {:.1} mm, pressure RMS {:.0} Pa, force RMS {:.1} N, {:.2} s",
@@ -349,7 +457,7 @@ pub fn family_report(a: &FamilyArgs, log: &mut dyn FnMut(&str)) -> Result<Family
                         Some(c)
                     }
                     Err(e) => {
-                        failures.push(("calibrate".into(), sname.clone(), format!("{e} ({})", e.code())));
+                        failures.push(("calibrate".into(), sname.clone(), e));
                         None
                     }
                 }
@@ -507,4 +615,21 @@ pub fn run_family(a: FamilyArgs) -> Result<(), String> {
         std::fs::write(p, j).map_err(|e| format!("{}: {e}", p.display()))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_flags_defaults() {
+        let a = FamilyArgs::defaults_for(Path::new("/tmp/x"));
+        assert_eq!(a.dir, PathBuf::from("/tmp/x"));
+        assert_eq!(a.sets, "pige,amp,mo");
+        assert!(a.cal_refine && a.cal_marker_poses && a.cal_standing_prior && a.cal_fit_scale);
+        assert!(!a.cal_oracle && a.cal_scale.is_none() && !a.cal_walking && !a.calibrated_only);
+        assert_eq!(a.static_axis_sd, crate::estimator::pipeline::calibrate::DEFAULT_STATIC_AXIS_SD);
+        let p = a.calibration_prior();
+        assert_eq!(p, crate::estimator::CalibrationPrior::default());
+    }
 }

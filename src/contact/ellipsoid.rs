@@ -58,6 +58,48 @@ impl ContactEllipsoid {
         Ok(())
     }
 
+    /// Where this pad stood on the ground at `body_to_world`, with the
+    /// ground at `ground_level_m` (lab up): lab up in the body frame and the
+    /// depth of its lowest point below the ground, m (negative: clear of
+    /// it). The anchor of [`Self::scaled_self_similar`].
+    pub fn standing_anchor(&self, body_to_world: &Isometry3<f64>, ground_level_m: f64) -> StandingAnchor {
+        let w = self.in_world(body_to_world);
+        StandingAnchor {
+            up_in_body: body_to_world.rotation.inverse_transform_vector(&LAB_UP).into(),
+            depth_m: ground_level_m - w.lowest_height_m(),
+        }
+    }
+
+    /// The same pad scaled self-similarly by `s` (> 0) about its lowest
+    /// point at its standing anchor: semi-axes times s, stiffness times s,
+    /// the lowest point moved along the anchor's up so that its depth d
+    /// becomes d / s (a pad clear of the ground keeps its lowest point).
+    ///
+    /// Why: near its lowest point a pad is a paraboloid with radii of
+    /// curvature R = a^2 / b; under a linear foundation its pressure is
+    /// p = k (d - x^2 / 2 R_x - z^2 / 2 R_z), so (k, R, d) and (s k, s R,
+    /// d / s) give the same pressure at that pose and every load. One
+    /// still pose (a static trial) therefore fixes a pad up to this one
+    /// scale; only rolling (the contact moving over the pad as the body
+    /// turns, by R times the angle) tells it (docs/method.md 4,
+    /// "Calibration from a static trial").
+    pub fn scaled_self_similar(&self, anchor: &StandingAnchor, s: f64) -> ContactEllipsoid {
+        let u = Vector3::from(anchor.up_in_body);
+        let r = self.axes_in_body.matrix();
+        let a2 = self.semi_axes_m.component_mul(&self.semi_axes_m);
+        let extent = r * Matrix3::from_diagonal(&a2) * r.transpose();
+        let m = u.dot(&(extent * u)).max(f64::MIN_POSITIVE);
+        let lowest = self.centre_in_body_m - extent * u / m.sqrt();
+        let d = anchor.depth_m;
+        let lift = if d > 0.0 { d * (1.0 - 1.0 / s) } else { 0.0 };
+        ContactEllipsoid {
+            centre_in_body_m: lowest + u * lift + (self.centre_in_body_m - lowest) * s,
+            semi_axes_m: self.semi_axes_m * s,
+            stiffness_pa_per_m: self.stiffness_pa_per_m * s,
+            ..self.clone()
+        }
+    }
+
     /// The ellipsoid in the lab for a body pose.
     pub fn in_world(&self, body_to_world: &Isometry3<f64>) -> WorldEllipsoid {
         let r = body_to_world.rotation.to_rotation_matrix() * self.axes_in_body;
@@ -79,6 +121,16 @@ impl ContactEllipsoid {
             body_origin_m: body_to_world.translation.vector,
         }
     }
+}
+
+/// A pad's standing pose against the ground ([`ContactEllipsoid::standing_anchor`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StandingAnchor {
+    /// Lab up in the pad's body frame at the standing pose (unit).
+    pub up_in_body: [f64; 3],
+    /// Depth of the pad's lowest point below the ground standing, m
+    /// (negative: clear of the ground).
+    pub depth_m: f64,
 }
 
 /// An ellipsoid in the lab frame, ready for evaluation.
@@ -365,6 +417,60 @@ mod tests {
         assert!((w.lowest_height_m() + 0.01).abs() < 1e-15);
         // a line outside the footprint misses
         assert!(w.penetration(&Vector3::new(0.05, 0.0, 0.0)).is_none());
+    }
+
+    /// Self-similar scaling (closed form): the lowest point stays over the
+    /// same ground point, its depth becomes d / s, and the pressure k d of
+    /// every penetrating line stays within 3 % of the peak (the
+    /// paraboloid's approximation: 0.5 mm deep on 30-40 mm semi-axes, a
+    /// patch of ~7 mm radius); a
+    /// pad clear of the ground keeps its lowest point.
+    #[test]
+    fn self_similar_scaling_keeps_the_standing_pressure() {
+        let e = ContactEllipsoid {
+            region: Region::Forefoot,
+            body: BodyIndex(0),
+            centre_in_body_m: Vector3::new(0.01, -0.004, 0.003),
+            axes_in_body: Rotation3::from_euler_angles(0.3, -0.2, 0.5),
+            semi_axes_m: Vector3::new(0.04, 0.03, 0.035),
+            stiffness_pa_per_m: 2e7,
+        };
+        let rot = nalgebra::UnitQuaternion::from_euler_angles(0.1, 0.4, -0.2);
+        let probe = Isometry3::from_parts(nalgebra::Translation3::new(0.0, 0.0, 0.0), rot);
+        let low0 = e.in_world(&probe).lowest_height_m();
+        let pose = Isometry3::from_parts(
+            nalgebra::Translation3::new(0.02, -low0 - 0.0005, -0.01),
+            rot,
+        );
+        let anchor = e.standing_anchor(&pose, 0.0);
+        assert!((anchor.depth_m - 0.0005).abs() < 1e-12);
+        let lowest_point = |e: &ContactEllipsoid| {
+            let w = e.in_world(&pose);
+            w.centre_m - w.extent * LAB_UP / LAB_UP.dot(&(w.extent * LAB_UP)).sqrt()
+        };
+        let before = e.in_world(&pose);
+        let peak = e.stiffness_pa_per_m * 0.0005;
+        for s in [0.8, 1.25, 1.5] {
+            let scaled = e.scaled_self_similar(&anchor, s);
+            let after = scaled.in_world(&pose);
+            assert!((after.lowest_height_m() + 0.0005 / s).abs() < 1e-12, "s {s}");
+            let (p0, p1) = (lowest_point(&e), lowest_point(&scaled));
+            assert!((p0.x - p1.x).abs() < 1e-12 && (p0.z - p1.z).abs() < 1e-12, "s {s}");
+            let mut worst = 0.0f64;
+            for i in -40..=40 {
+                for j in -40..=40 {
+                    let cell = Vector3::new(p0.x + i as f64 * 2.5e-4, 0.0, p0.z + j as f64 * 2.5e-4);
+                    let d = |w: &WorldEllipsoid| w.penetration(&cell).map_or(0.0, |p| p.depth_m);
+                    let diff = scaled.stiffness_pa_per_m * d(&after) - e.stiffness_pa_per_m * d(&before);
+                    worst = worst.max(diff.abs());
+                }
+            }
+            assert!(worst < 0.03 * peak, "s {s}: {worst} Pa of {peak}");
+        }
+        let clear = e.standing_anchor(&pose, -0.005);
+        let scaled = e.scaled_self_similar(&clear, 1.5);
+        let (p0, p1) = (lowest_point(&e), lowest_point(&scaled));
+        assert!((p0 - p1).norm() < 1e-12);
     }
 
     /// The cap window holds every vertical line that penetrates, and is

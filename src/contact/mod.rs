@@ -74,7 +74,7 @@ pub mod virtual_points;
 
 use serde::{Deserialize, Serialize};
 
-pub use ellipsoid::{ContactEllipsoid, LinePenetration, VerticalTerms};
+pub use ellipsoid::{ContactEllipsoid, LinePenetration, StandingAnchor, VerticalTerms};
 pub use fit::{fit_ellipsoid, FitKind, FitOptions, FitRejection, FittedEllipsoid};
 pub use foundation::{
     evaluate, visit_contact, CellContact, ContactModel, ContactSample, ContactSummary,

@@ -9,7 +9,10 @@
 //! the estimator then solves only the pose, and the stiffnesses are scaled
 //! by one common factor to each walking trial's vertical force (a standing
 //! foot sinks its pads differently than a loaded, rolling one) while the
-//! geometry stays.
+//! geometry stays, except for one thing a still pose cannot tell: each
+//! pad's self-similar scale (k, R, d) -> (s k, s R, d / s), fitted per
+//! walking trial from how the pads roll ([`super::pad_scale`];
+//! [`Calibration::anchors`] keeps where each pad stood).
 //!
 //! Why: fitted from a walking trial at poses that are themselves unknown, a
 //! pad's place in its body trades off against that body's roll, which the
@@ -55,7 +58,7 @@ use super::{
 use crate::contact::{
     attach_fits, place_ellipsoids_on_frames, ContactModel,
     InitialCentre, PlacementFrame, PlacementOptions, PlacementReport, RefineFrame, RefineReport,
-    Region, StiffnessFrame, DEFAULT_STIFFNESS_PA_PER_M,
+    Region, StandingAnchor, StiffnessFrame, DEFAULT_STIFFNESS_PA_PER_M,
 };
 use crate::estimator::{
     Estimator, EstimatorWorkspace, FrameObservation, MarkerSet, Weights,
@@ -120,6 +123,12 @@ pub struct Calibration {
     /// before it was kept: every pad counts as well seen.
     #[serde(default)]
     pub load_share: Vec<f64>,
+    /// Per ellipsoid, where it stood on the ground in the static trial
+    /// (at the mean pose): the anchor of the per-trial scale fit
+    /// ([`CalibrationPrior::fit_scale`]). Empty in calibrations written
+    /// before it was kept: no scale is fitted.
+    #[serde(default)]
+    pub anchors: Vec<StandingAnchor>,
     /// Where the calibration came from: an opaque label (the service's
     /// trial id; the CLI leaves it empty).
     #[serde(default)]
@@ -235,6 +244,10 @@ pub struct CalibrationPrior {
     pub max_centre_sd_m: f64,
     /// Largest ln semi-axis spread; default 1.0.
     pub max_log_axis_sd: f64,
+    /// Fit each calibrated pad's self-similar scale on the walking trial
+    /// (the one thing the static trial cannot tell; [`super::pad_scale`])
+    /// before the refinement.
+    pub fit_scale: bool,
 }
 
 impl Default for CalibrationPrior {
@@ -249,6 +262,7 @@ impl Default for CalibrationPrior {
             well_seen_share: 0.15,
             max_centre_sd_m: 0.03,
             max_log_axis_sd: 1.0,
+            fit_scale: true,
         }
     }
 }
@@ -287,6 +301,10 @@ pub struct AppliedCalibration {
     /// ([`CalibrationPrior`]), if it ran.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub refinement: Option<RefineReport>,
+    /// Per calibrated pad, the self-similar scale fitted on this trial
+    /// ([`CalibrationPrior::fit_scale`]); empty when none was fitted.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub pad_scales: Vec<f64>,
 }
 
 impl Calibration {
@@ -536,8 +554,15 @@ pub fn calibrate_sole(
     }
     let n = pose_q.len().max(1) as f64;
     let nq = ctx.model.coordinate_count();
-    let mean_pose = (0..nq)
+    let mean_pose: Vec<f64> = (0..nq)
         .map(|j| pose_q.iter().map(|q| q[j]).sum::<f64>() / n)
+        .collect();
+    kin.update(&ctx.model, &mean_pose).map_err(kin_err)?;
+    let level = ctx.plate.surface_height_m() + ground_m;
+    let anchors = contact
+        .ellipsoids
+        .iter()
+        .map(|e| e.standing_anchor(&kin.body_poses()[e.body.0], level))
         .collect();
     Ok(Calibration {
         schema_version: CALIBRATION_SCHEMA_VERSION,
@@ -547,6 +572,7 @@ pub fn calibrate_sole(
         ground_height_m: ground_m,
         placement,
         load_share,
+        anchors,
         source: None,
         summary: CalibrationSummary {
             marker_set: ctx.set,
@@ -719,6 +745,11 @@ pub(crate) fn calibrated_sole(
     drop(ws);
     ctx.warnings.extend(notes);
     let calibrated = cal.contact.ellipsoids.len();
+    let pad_scales = if opts.calibration_prior.fit_scale && cal.anchors.len() == calibrated {
+        super::pad_scale::fit_pad_scales(ctx, &mut contact, &cal.anchors, ground_m, kin, &marker_q)?
+    } else {
+        Vec::new()
+    };
     let refinement = if opts.calibration_prior.refine && opts.contact.refine_rounds > 0 {
         refine_on_trial(ctx, opts, cal, calibrated, &mut contact, ground_m, kin, &marker_q)?
     } else {
@@ -759,6 +790,7 @@ pub(crate) fn calibrated_sole(
             stiffness_scale,
             filled_regions: filled,
             refinement,
+            pad_scales,
         },
     ))
 }

@@ -57,6 +57,7 @@ pub mod contact_build;
 pub mod observe;
 mod options;
 pub mod outcomes;
+pub mod pad_scale;
 pub mod stance;
 pub mod stiffness;
 pub mod track;

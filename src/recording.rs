@@ -41,6 +41,8 @@ pub enum PressureFormat {
     PedcadApd,
     /// Tekscan ASCII movie (`.asf`).
     TekscanAsf,
+    /// Novel emed ASCII list export (`.lst`, one page per picture).
+    NovelEmed,
     /// podokin's own CSV layout.
     PodokinCsv,
     /// podokin's own JSON layout.

@@ -77,7 +77,7 @@ async fn upload_ingest_result(b: Backend) {
 async fn real_files_upload_and_ingest(b: Backend) {
     let app = TestApp::spawn(b).await;
     let pid = app.patient(&app.admin_key, "P-8").await;
-    for (file, side) in [("tekscan-asf/FrasP01L.asf", "L"), ("zebris-apd/MDwalk2_1.apd", "R")] {
+    for (file, side) in [("tekscan-asf/FrasP01L.asf", "L"), ("zebris-apd/MDwalk2_1.apd", "R"), ("novel-emed/emed_test.lst", "R")] {
         let bytes = std::fs::read(test_data(file)).unwrap();
         let r = post_trial(&app, &pid, form(Some(bytes), None, Some(json!({"side": side, "condition": "shoe"})))).await;
         assert_eq!(r.status(), 202, "{file}: {}", r.text().await.unwrap());
@@ -88,10 +88,14 @@ async fn real_files_upload_and_ingest(b: Backend) {
     app.drain().await;
     let (ok,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE state = 'succeeded'").fetch_one(&app.db.pool).await.unwrap();
     let errors: Vec<(Option<String>,)> = sqlx::query_as("SELECT error FROM job WHERE state <> 'succeeded'").fetch_all(&app.db.pool).await.unwrap();
-    assert_eq!(ok, 3, "{errors:?}");
+    assert_eq!(ok, 4, "{errors:?}");
     // The Tekscan file's FILENAME field (a source path) was removed before storage.
     let (content,): (Vec<u8>,) = sqlx::query_as("SELECT content FROM trial_file WHERE format = 'tekscan_asf'").fetch_one(&app.db.pool).await.unwrap();
     assert!(!String::from_utf8_lossy(&content).contains("FILENAME"));
+    // The emed file's File: path (it names the measurement's date) likewise.
+    let (content,): (Vec<u8>,) = sqlx::query_as("SELECT content FROM trial_file WHERE format = 'novel_emed'").fetch_one(&app.db.pool).await.unwrap();
+    let text = String::from_utf8_lossy(&content);
+    assert!(!text.contains("File:") && !text.contains("20150225") && text.contains("Pict-No."));
     app.stop().await;
 }
 

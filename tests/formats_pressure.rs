@@ -1938,3 +1938,161 @@ fn content_not_a_pressure_file_is_refused_at_line_1() {
         assert!(e.message.contains(fragment), "{e}");
     }
 }
+
+// ---------------------------------------------------------------------------
+// Novel emed ASCII list (tests/data/novel-emed/emed_test.lst: Telfer/pressuRe,
+// `inst/extdata/`, MIT). Facts read off the file's text: 106 pages of 67
+// lines (page k starts on line 2 + 67 (k - 1)); each page's window is plate
+// rows 30-83 (lines 13-66 of page 1) and columns 26-47 (line 12); sensor
+// 0.500 x 0.500 cm, 0.25 cm², 10.0 ms per picture (lines 5, 7); picture 1,
+// row 80 (line 63): columns 28-34 hold 15, 45, 50, 55, 50, 45, 35 kPa and
+// the row force is 7.38 N; picture 62's total force is 818.63 N.
+
+fn emed() -> Vec<u8> {
+    data("novel-emed/emed_test.lst")
+}
+
+/// The emed file's lines (byte strings; the file is Latin-1).
+fn emed_lines() -> Vec<Vec<u8>> {
+    emed().split(|&b| b == b'\n').map(|l| l.to_vec()).collect()
+}
+
+/// The emed file with line `n` (1-based) replaced (`None`: deleted).
+fn emed_with(n: usize, with: Option<&[u8]>) -> Vec<u8> {
+    let mut lines = emed_lines();
+    match with {
+        Some(w) => lines[n - 1] = w.to_vec(),
+        None => {
+            lines.remove(n - 1);
+        }
+    }
+    lines.join(&b'\n')
+}
+
+/// The first `n` lines of the emed file.
+fn emed_first(n: usize) -> Vec<u8> {
+    let mut out = emed_lines()[..n].join(&b'\n');
+    out.push(b'\n');
+    out
+}
+
+/// Line `n` of the emed file with its `k`-th tab-separated token replaced.
+fn emed_token(n: usize, k: usize, token: &[u8]) -> Vec<u8> {
+    let line = &emed_lines()[n - 1];
+    let mut tokens: Vec<&[u8]> = line.split(|&b| b == b'\t').collect();
+    tokens[k] = token;
+    emed_with(n, Some(&tokens.join(&b'\t')))
+}
+
+#[test]
+fn emed_list_reads_its_window_sensor_size_and_pictures() {
+    let up = read_pressure(&emed(), None).unwrap();
+    let r = &up.recording;
+    assert_eq!(r.format, PressureFormat::NovelEmed);
+    assert_eq!((r.grid.rows, r.grid.cols), (54, 22));
+    assert_eq!(r.grid.first_cell, (30, 26));
+    assert_eq!((r.grid.row_pitch_m, r.grid.col_pitch_m), (0.005, 0.005));
+    assert!(r.grid.active.iter().all(|a| *a));
+    assert_eq!(r.placement, SensorPlacement::FloorPlate);
+    assert_eq!(r.frame_count(), 106);
+    assert_eq!(r.times_s[0], 0.0);
+    assert!(close(r.times_s[105], 1.05, 1e-12) && close(r.rate_hz().unwrap(), 100.0, 1e-9));
+    assert!(r.peak_pa.is_none() && r.side.is_none());
+}
+
+#[test]
+fn emed_cells_match_the_file_text_in_pascals() {
+    let r = read_pressure(&emed(), None).unwrap().recording;
+    let cell = |frame: usize, row: usize, col: usize| r.frame(frame)[(row - 30) * 22 + (col - 26)];
+    for (col, kpa) in [(27, 0.0), (28, 15.0), (29, 45.0), (30, 50.0), (31, 55.0), (34, 35.0), (35, 0.0)] {
+        assert_eq!(cell(0, 80, col), kpa * 1e3, "picture 1, row 80, column {col}");
+    }
+    // picture 2, row 83 (line 135): column 30 holds 35.00
+    assert_eq!(cell(1, 83, 30), 35_000.0);
+    assert_eq!(cell(1, 83, 29), 0.0);
+    // row 80 of picture 1: 295 kPa x 0.25 cm² = 7.375 N (the file: 7.38)
+    let row: f64 = (26..=47).map(|c| cell(0, 80, c)).sum();
+    assert!(close(row * 0.25e-4, 7.375, 1e-9));
+}
+
+#[test]
+fn emed_total_force_at_picture_62_matches_the_file() {
+    let r = read_pressure(&emed(), None).unwrap().recording;
+    let force: Vec<f64> = (0..r.frame_count()).map(|k| r.frame(k).iter().sum::<f64>() * 0.25e-4).collect();
+    let (k, peak) = force.iter().enumerate().fold((0, 0.0), |b, (k, f)| if *f > b.1 { (k, *f) } else { b });
+    assert_eq!(k, 61, "the peak is picture 62");
+    assert!((peak - 818.63).abs() < 0.05, "{peak}");
+}
+
+#[test]
+fn emed_file_path_is_removed_and_the_stored_bytes_read_the_same() {
+    let up = read_pressure(&emed(), None).unwrap();
+    assert_eq!(up.removed_fields, vec!["File".to_string()]);
+    let stored = &up.stored_bytes;
+    for secret in [&b"novfile"[..], b"20150225", b"2.dat", b"File:"] {
+        assert!(!stored.windows(secret.len()).any(|w| w == secret), "{:?} stored", String::from_utf8_lossy(secret));
+    }
+    assert!(stored.windows(13).any(|w| w == b"Matrix: 64x95"), "the matrix stays");
+    let again = read_pressure(stored, None).unwrap();
+    assert_same(&again.recording, &up.recording, "emed stored bytes");
+    assert!(again.removed_fields.is_empty());
+}
+
+#[test]
+fn emed_summary_pages_are_skipped() {
+    // a summary page (MVP title instead of Pict-No.) appended after the pictures
+    let lines = emed_lines();
+    let mut page: Vec<Vec<u8>> = lines[1..67].to_vec();
+    page[0] = b"\t\t\t\tPage 107".to_vec();
+    page[8] = b"\tMVP  Force[N]=sum*sensor_area in row/column".to_vec();
+    let mut all = lines.clone();
+    all.push(b"\x0c".to_vec());
+    all.extend(page);
+    let with_summary = all.join(&b'\n');
+    let a = read_pressure(&with_summary, None).unwrap().recording;
+    let b = read_pressure(&emed(), None).unwrap().recording;
+    assert_same(&a, &b, "emed with a summary page");
+}
+
+#[test]
+fn emed_malformed_variants_give_located_errors() {
+    let cases: Vec<Case> = vec![
+        ("truncated in the rows", emed_first(40), 40, "truncated file?"),
+        ("truncated after the column line", emed_first(12), 12, "before its `Force` row"),
+        ("truncated in the header", emed_first(9), 9, "before its `Pict-No.:` line"),
+        ("truncated in page 2", emed_first(100), 100, "truncated file?"),
+        ("garbled value", emed_token(63, 3, b"1x5"), 63, "expected a number"),
+        ("binary garbage in a row", emed_with(63, Some(b"80\t\x00\xff\x13")), 63, "expected a number"),
+        ("negative value", emed_token(63, 3, b"-15.00"), 63, "negative pressure"),
+        ("never-loaded marker", emed_token(63, 3, b"-1"), 63, "is -1"),
+        ("row force off (values not in kPa)", emed_token(63, 23, b"73.75"), 63, "is not its values' sum"),
+        ("a value missing", emed_with(63, Some(b"80\t0.00\t0.00")), 63, "has 2 values"),
+        ("a value too many", emed_token(63, 23, b"7.38\t1.00"), 63, "more than 22 values"),
+        ("row force missing", emed_with(13, Some(&[b"30".as_slice(), &[b'\t'], &b"0.00\t".repeat(21), b"0.00"].concat())), 13, "expected its force"),
+        ("rows out of order", emed_token(14, 0, b"29"), 14, "increasing row indices"),
+        ("row outside the matrix", emed_token(66, 0, b"96"), 66, "outside the 95-row matrix"),
+        ("row index not a number", emed_token(14, 0, b"3l"), 14, "row index"),
+        ("column line without Force", emed_token(12, 23, b"Farce"), 12, "ending in `Force`"),
+        ("columns out of order", emed_token(12, 2, b"26"), 12, "increasing column indices"),
+        ("column outside the matrix", emed_token(12, 22, b"65"), 12, "outside the 64-column matrix"),
+        ("total force off", emed_token(67, 23, b"139.63"), 67, "total force 139.63 N"),
+        ("pictures not consecutive", emed_token(77, 1, b"Pict-No.: 3  Force[N]=sum*sensor_area in row/column"), 77, "expected consecutive pictures"),
+        ("picture number not a number", emed_token(10, 1, b"Pict-No.: one"), 10, "Pict-No.: expected a whole number"),
+        ("time unit unknown", emed_token(5, 2, b"Time/picture:10.0 h"), 5, "expected ms or s"),
+        ("zero time per picture", emed_token(5, 2, b"Time/picture:0.0 ms"), 5, "expected > 0"),
+        ("sensor size garbled", emed_with(7, Some(b"\tSensor size: big")), 7, "Sensor size"),
+        ("sensor area in other units", emed_token(5, 1, b"Sensor area: 25 mm2"), 5, "expected cm"),
+        ("another plate on page 2", emed_token(71, 2, b"Matrix: 64x64 "), 71, "differs from the first page's"),
+        ("another rate on page 2", emed_token(72, 2, b"Time/picture:20.0 ms"), 72, "differs from the first page's"),
+        ("no sensor size at all", {
+            let lines = emed_lines();
+            lines.iter().filter(|l| !l.windows(12).any(|w| w == b"Sensor size:")).cloned().collect::<Vec<_>>().join(&b'\n')
+        }, 9, "no `Sensor size:`"),
+        ("contents before Page 1", emed_with(1, Some(b"hello")), 1, "unrecognised pressure file"),
+        ("content after the Force row", emed_with(68, Some(b"30\t1.00")), 68, "content after the `Force` row"),
+    ];
+    check_cases("Novel emed", cases, None);
+    // no pictures at all: only a header page
+    let e = read_pressure(&emed_first(3), None).unwrap_err();
+    assert!(e.message.contains("truncated file?") || e.message.contains("no picture"), "{e}");
+}

@@ -10,7 +10,8 @@
 //! `PODOKIN_FUZZ_CASES=20000 cargo test --no-default-features --test formats_pressure_fuzz`.
 //!
 //! Seed files: zebris-apd/MDwalk2.apd (BMClab/BMC, CC-BY-4.0) and the first
-//! three frames of tekscan-asf/FrasP01L.asf (GallVp/footPress, MIT), plus
+//! three frames of tekscan-asf/FrasP01L.asf (GallVp/footPress, MIT), the
+//! first three pages of novel-emed/emed_test.lst (Telfer/pressuRe, MIT), plus
 //! footscan, CSV and JSON files written here.
 
 use podokin::formats::{read_pressure, write_footscan_apd, Location};
@@ -79,6 +80,13 @@ fn asf_seed() -> Vec<u8> {
     text.into_bytes()
 }
 
+fn emed_seed() -> Vec<u8> {
+    // The first three pages (67 lines each, after the leading blank line).
+    let real = data("novel-emed/emed_test.lst");
+    let lines: Vec<&[u8]> = real.split(|&b| b == b'\n').take(1 + 3 * 67).collect();
+    lines.join(&b'\n')
+}
+
 const CSV: &str = "podokin-pressure-csv,1\n# note\nunits,kPa\nrows,2\ncols,3\nrow_pitch_m,0.00762\ncol_pitch_m,0.00508\nside,R\npeak,10,20,-1,0,40,-1\nframes\n0,10,0,-1,0,40,-1\n0.002,0,20,-1,0,0,-1\n";
 
 const JSON: &str = "{\n \"podokin_pressure\": 1,\n \"units\": \"kPa\",\n \"rows\": 2,\n \"cols\": 3,\n \"row_pitch_m\": 0.00762,\n \"col_pitch_m\": 0.00508,\n \"peak\": [10, 20, -1, 0, 40, -1],\n \"times_s\": [0, 0.002],\n \"frames\": [[10, 0, -1, 0, 40, -1],\n  [0, 20, -1, 0, 0, -1]]\n}\n";
@@ -88,6 +96,7 @@ fn seeds() -> Vec<Vec<u8>> {
         footscan_seed(),
         data("zebris-apd/MDwalk2.apd"),
         asf_seed(),
+        emed_seed(),
         CSV.into(),
         JSON.into(),
     ];

@@ -92,6 +92,7 @@ fn every_upload_format_is_parsed_within_the_held_limit() {
         ("synthetic footscan APD (pressure.apd)", read("pressure.apd"), &pressure),
         ("zebris APD (MDwalk2.apd)", data("zebris-apd/MDwalk2.apd"), &pressure),
         ("Tekscan ASF (FrasP01L.asf)", data("tekscan-asf/FrasP01L.asf"), &pressure),
+        ("Novel emed list (emed_test.lst)", data("novel-emed/emed_test.lst"), &pressure),
         ("synthetic TRC (markers.trc)", read("markers.trc"), &markers),
         ("TRC (walk.trc)", data("trc/walk.trc"), &markers),
         ("C3D markers (Gait.c3d)", data("c3d/Gait.c3d"), &markers),

@@ -34,7 +34,7 @@ pub struct TrialCreated {
 #[derive(utoipa::ToSchema)]
 #[allow(dead_code)]
 pub struct TrialUpload {
-    /// The pressure file (footscan APD, pedcad/Zebris APD, Tekscan ASF, podokin CSV/JSON).
+    /// The pressure file (footscan APD, pedcad/Zebris APD, Tekscan ASF, Novel emed list, podokin CSV/JSON).
     #[schema(value_type = String, format = Binary)]
     pressure: Vec<u8>,
     /// Marker trajectories (TRC or C3D), optional.

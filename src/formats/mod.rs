@@ -1,5 +1,5 @@
 //! Readers and writers for what clinics record: pressure (footscan APD,
-//! pedcad/Zebris APD, Tekscan ASF, podokin CSV/JSON), markers (TRC, C3D) and
+//! pedcad/Zebris APD, Tekscan ASF, Novel emed list, podokin CSV/JSON), markers (TRC, C3D) and
 //! forces (OpenSim `.mot`/`.sto`, C3D force plates).
 //!
 //! Pure parsers: bytes in, [`crate::recording`] types out, no I/O framework
@@ -61,6 +61,7 @@ impl ParseError {
 // Pressure files (footscan / pedcad APD, Tekscan ASF, podokin CSV / JSON).
 
 pub mod apd;
+pub mod emed;
 pub mod plain;
 pub mod pressure_common;
 pub mod tekscan_asf;
@@ -114,11 +115,13 @@ fn detect_pressure_format(bytes: &[u8]) -> Result<crate::recording::PressureForm
         Ok(F::PodokinCsv)
     } else if tekscan_asf::looks_like_asf(text) {
         Ok(F::TekscanAsf)
+    } else if emed::looks_like_emed(text) {
+        Ok(F::NovelEmed)
     } else {
         Err(ParseError::at_line(
             first.number,
             format!(
-                "unrecognised pressure file, found {}; expected an APD ([General] ...), a Tekscan ASF (DATA_TYPE ...), a podokin CSV ({}) or JSON ({{...}})",
+                "unrecognised pressure file, found {}; expected an APD ([General] ...), a Tekscan ASF (DATA_TYPE ...), a Novel emed list (Page 1 ...), a podokin CSV ({}) or JSON ({{...}})",
                 pressure_common::shown(text),
                 plain::CSV_MAGIC
             ),
@@ -139,6 +142,7 @@ pub fn read_pressure(
     match detect_pressure_format(bytes)? {
         F::FootscanApd | F::PedcadApd => apd::read_apd(bytes, declared_units),
         F::TekscanAsf => tekscan_asf::read_asf(bytes, declared_units),
+        F::NovelEmed => emed::read_emed(bytes),
         F::PodokinCsv => plain::read_csv(bytes, declared_units),
         F::PodokinJson => plain::read_json(bytes, declared_units),
     }

@@ -51,6 +51,10 @@ pub struct Config {
     pub cors_origins: Vec<String>,
     /// A name for this process's workers in leases (host:pid by default).
     pub worker_name: String,
+    /// The podokin binary that parses uploaded Excel workbooks in a child
+    /// process (`crate::isolate`); `None`: this process' own executable.
+    /// Tests running the API inside a test binary point it at podokin.
+    pub pressure_reader_exe: Option<std::path::PathBuf>,
 }
 
 impl Default for Config {
@@ -73,6 +77,7 @@ impl Default for Config {
             quota_uploads_per_day: 0,
             cors_origins: Vec::new(),
             worker_name: default_worker_name(),
+            pressure_reader_exe: None,
         }
     }
 }

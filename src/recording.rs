@@ -43,6 +43,9 @@ pub enum PressureFormat {
     TekscanAsf,
     /// Novel emed ASCII list export (`.lst`, one page per picture).
     NovelEmed,
+    /// footscan's "Dynamic Roll off" Excel export (`.xls`, newtons per
+    /// sensor); stored as a footscan APD written from the recording.
+    FootscanXls,
     /// podokin's own CSV layout.
     PodokinCsv,
     /// podokin's own JSON layout.

@@ -77,7 +77,7 @@ async fn upload_ingest_result(b: Backend) {
 async fn real_files_upload_and_ingest(b: Backend) {
     let app = TestApp::spawn(b).await;
     let pid = app.patient(&app.admin_key, "P-8").await;
-    for (file, side) in [("tekscan-asf/FrasP01L.asf", "L"), ("zebris-apd/MDwalk2_1.apd", "R"), ("novel-emed/emed_test.lst", "R")] {
+    for (file, side) in [("tekscan-asf/FrasP01L.asf", "L"), ("zebris-apd/MDwalk2_1.apd", "R"), ("novel-emed/emed_test.lst", "R"), ("footscan-xls/footscan_test.xls", "R")] {
         let bytes = std::fs::read(test_data(file)).unwrap();
         let r = post_trial(&app, &pid, form(Some(bytes), None, Some(json!({"side": side, "condition": "shoe"})))).await;
         assert_eq!(r.status(), 202, "{file}: {}", r.text().await.unwrap());
@@ -88,7 +88,7 @@ async fn real_files_upload_and_ingest(b: Backend) {
     app.drain().await;
     let (ok,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM job WHERE state = 'succeeded'").fetch_one(&app.db.pool).await.unwrap();
     let errors: Vec<(Option<String>,)> = sqlx::query_as("SELECT error FROM job WHERE state <> 'succeeded'").fetch_all(&app.db.pool).await.unwrap();
-    assert_eq!(ok, 4, "{errors:?}");
+    assert_eq!(ok, 5, "{errors:?}");
     // The Tekscan file's FILENAME field (a source path) was removed before storage.
     let (content,): (Vec<u8>,) = sqlx::query_as("SELECT content FROM trial_file WHERE format = 'tekscan_asf'").fetch_one(&app.db.pool).await.unwrap();
     assert!(!String::from_utf8_lossy(&content).contains("FILENAME"));
@@ -96,6 +96,11 @@ async fn real_files_upload_and_ingest(b: Backend) {
     let (content,): (Vec<u8>,) = sqlx::query_as("SELECT content FROM trial_file WHERE format = 'novel_emed'").fetch_one(&app.db.pool).await.unwrap();
     let text = String::from_utf8_lossy(&content);
     assert!(!text.contains("File:") && !text.contains("20150225") && text.contains("Pict-No."));
+    // The footscan workbook is stored as an APD written from its recording
+    // (parsed in a child process): no name, no date, no workbook.
+    let (content,): (Vec<u8>,) = sqlx::query_as("SELECT content FROM trial_file WHERE format = 'footscan_xls'").fetch_one(&app.db.pool).await.unwrap();
+    let text = String::from_utf8_lossy(&content);
+    assert!(text.starts_with("[General]") && !text.contains("Patient") && !text.contains("07-07-2011") && !text.contains("Barefoot"));
     app.stop().await;
 }
 
@@ -235,6 +240,28 @@ async fn every_format_uploads_and_ingests(b: Backend) {
     app.stop().await;
 }
 
+/// A damaged workbook, and one whose isolated reader dies, are 422s naming
+/// the pressure part; nothing is stored.
+async fn broken_workbooks_store_nothing(b: Backend) {
+    let app = TestApp::spawn(b).await;
+    let pid = app.patient(&app.admin_key, "XLS-1").await;
+    let real = std::fs::read(test_data("footscan-xls/footscan_test.xls")).unwrap();
+    let meta = json!({"side": "R"});
+    let v = problem(post_trial(&app, &pid, form(Some(real[..real.len() / 2].to_vec()), None, Some(meta.clone()))).await, 422, "pressure.parse").await;
+    assert_eq!(v["part"], "pressure");
+    assert!(v["line"].is_null(), "the file as a whole: {v}");
+    assert!(v["detail"].as_str().unwrap().contains(".xls"), "{v}");
+    app.stop().await;
+    // the reader process dies (as a limit would kill it): a 422, not a 5xx
+    let app = TestApp::spawn_with(b, |c| c.pressure_reader_exe = Some("/bin/false".into())).await;
+    let pid = app.patient(&app.admin_key, "XLS-2").await;
+    let v = problem(post_trial(&app, &pid, form(Some(real), None, Some(meta))).await, 422, "pressure.parse").await;
+    assert!(v["detail"].as_str().unwrap().contains("stopped"), "{v}");
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial").fetch_one(&app.db.pool).await.unwrap();
+    assert_eq!(n, 0, "nothing stored");
+    app.stop().await;
+}
+
 /// What `podokin synth` writes is accepted and ingested unchanged.
 async fn synth_trial_ingests_unchanged(b: Backend) {
     let app = TestApp::spawn(b).await;
@@ -260,4 +287,4 @@ async fn synth_trial_ingests_unchanged(b: Backend) {
     app.stop().await;
 }
 
-both_backends!(synth_trial_ingests_unchanged, upload_ingest_result, real_files_upload_and_ingest, broken_uploads_store_nothing, idempotent_repost, every_format_uploads_and_ingests);
+both_backends!(synth_trial_ingests_unchanged, upload_ingest_result, real_files_upload_and_ingest, broken_uploads_store_nothing, broken_workbooks_store_nothing, idempotent_repost, every_format_uploads_and_ingests);

@@ -2096,3 +2096,95 @@ fn emed_malformed_variants_give_located_errors() {
     let e = read_pressure(&emed_first(3), None).unwrap_err();
     assert!(e.message.contains("truncated file?") || e.message.contains("no picture"), "{e}");
 }
+
+// ---------------------------------------------------------------------------
+// footscan "Dynamic Roll off" Excel export (tests/data/footscan-xls/
+// footscan_test.xls: Telfer/pressuRe, `inst/extdata/`, MIT). Facts from
+// tests/data/README.md (read off the workbook in the workshop): one sheet;
+// scanning speed 500 Hz for the right foot; rectangle bottom 6, left 40,
+// width 20, height 38 sensors; 329 frames; values in newtons per sensor,
+// peak frame total 735.3 N at frame 70; at frame 0 the load sits in stored
+// rows 1-5. Frame 0's second stored row (sheet row 20) holds 0.8, 1.6, 1.6,
+// 1.6, 0.8 N in columns J-N (dumped with a separate calamine program).
+
+fn footscan_xls() -> Vec<u8> {
+    data("footscan-xls/footscan_test.xls")
+}
+
+const FOOTSCAN_CELL_M2: f64 = 0.00762 * 0.00508;
+
+#[test]
+fn footscan_xls_reads_its_rectangle_rate_and_frames_in_pascals() {
+    let up = read_pressure(&footscan_xls(), None).unwrap();
+    let r = &up.recording;
+    assert_eq!(r.format, PressureFormat::FootscanXls);
+    assert_eq!((r.grid.rows, r.grid.cols), (38, 20));
+    assert_eq!(r.grid.first_cell, (6, 40));
+    assert_eq!((r.grid.row_pitch_m, r.grid.col_pitch_m), (0.00762, 0.00508));
+    assert_eq!(r.side, Some(Side::R));
+    assert_eq!(r.placement, SensorPlacement::FloorPlate);
+    assert_eq!(r.frame_count(), 329);
+    assert!(close(r.rate_hz().unwrap(), 500.0, 1e-9) && close(r.times_s[328], 0.656, 1e-12));
+    let row1: Vec<f64> = r.frame(0)[20..40].iter().map(|p| p * FOOTSCAN_CELL_M2).collect();
+    for (c, n) in [(8, 0.0), (9, 0.8), (10, 1.6), (11, 1.6), (12, 1.6), (13, 0.8), (14, 0.0)] {
+        assert!(close(row1[c], n, 1e-12), "frame 0, stored row 1, column {c}: {} N", row1[c]);
+    }
+    // at heel strike the load sits in stored rows 1-5
+    let loaded: Vec<usize> = (0..38).filter(|row| r.frame(0)[row * 20..(row + 1) * 20].iter().any(|p| *p > 0.0)).collect();
+    assert!(loaded.iter().all(|row| (1..=5).contains(row)), "{loaded:?}");
+}
+
+#[test]
+fn footscan_xls_peak_force_is_the_workbooks() {
+    let r = read_pressure(&footscan_xls(), None).unwrap().recording;
+    let force: Vec<f64> = (0..r.frame_count()).map(|k| r.frame(k).iter().sum::<f64>() * FOOTSCAN_CELL_M2).collect();
+    let (k, peak) = force.iter().enumerate().fold((0, 0.0), |b, (k, f)| if *f > b.1 { (k, *f) } else { b });
+    assert_eq!(k, 70);
+    assert!((peak - 735.3).abs() < 0.05, "{peak}");
+}
+
+#[test]
+fn footscan_xls_names_and_dates_are_never_stored() {
+    use calamine::Reader;
+    let bytes = footscan_xls();
+    let wb = calamine::Xls::new(std::io::Cursor::new(bytes.clone())).unwrap();
+    let sheet = wb.sheet_names()[0].clone();
+    let up = read_pressure(&bytes, None).unwrap();
+    let stored = &up.stored_bytes;
+    assert!(stored.starts_with(b"[General]"), "stored as a footscan APD");
+    let mut secrets: Vec<Vec<u8>> = vec![b"Patient".to_vec(), b"07-07-2011".to_vec(), b"Barefoot".to_vec(), b"Roll off".to_vec()];
+    secrets.push(sheet.as_bytes().to_vec());
+    secrets.extend(sheet.split(|c: char| !c.is_alphanumeric()).filter(|w| w.len() >= 4).map(|w| w.as_bytes().to_vec()));
+    for s in &secrets {
+        assert!(!stored.windows(s.len()).any(|w| w == s.as_slice()), "a {}-byte identifying string is stored", s.len());
+    }
+    assert!(up.removed_fields.iter().any(|f| f == "sheet name") && up.removed_fields.iter().any(|f| f == "Patient name"));
+    let again = read_pressure(stored, None).unwrap().recording;
+    assert_eq!(again.format, PressureFormat::FootscanApd);
+    let mut want = up.recording.clone();
+    want.format = PressureFormat::FootscanApd;
+    assert_same(&again, &want, "footscan xls stored as APD");
+}
+
+#[test]
+fn footscan_xls_damaged_workbooks_are_errors_not_panics() {
+    let real = footscan_xls();
+    for cut in [8, 512, 4096, real.len() / 2, real.len() - 1000] {
+        let e = read_pressure(&real[..cut], None).unwrap_err();
+        assert_eq!(e.location, Location::File, "cut at {cut}: {e}");
+        assert!(e.message.contains(".xls"), "{e}");
+    }
+    // bytes overwritten in the header, the directory and the sheet's stream
+    for (at, with) in [(30usize, 0xFFu8), (48, 0x7F), (76, 0x00), (512, 0xAB), (1024, 0x13), (40_000, 0xFF), (1_000_000, 0x00)] {
+        let mut bad = real.clone();
+        for b in bad.iter_mut().skip(at).take(16) {
+            *b = with;
+        }
+        match read_pressure(&bad, None) {
+            Ok(up) => assert_eq!(up.recording.grid.cols, 20, "overwritten at {at}"),
+            Err(e) => assert!(matches!(e.location, Location::File | Location::Cell(_)), "overwritten at {at}: {e}"),
+        }
+    }
+    let e = read_pressure(b"\xD0\xCF\x11\xE0\xA1\xB1\x1A\xE1", None).unwrap_err();
+    assert_eq!(e.location, Location::File);
+}

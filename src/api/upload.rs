@@ -34,7 +34,7 @@ pub struct TrialCreated {
 #[derive(utoipa::ToSchema)]
 #[allow(dead_code)]
 pub struct TrialUpload {
-    /// The pressure file (footscan APD, pedcad/Zebris APD, Tekscan ASF, Novel emed list, podokin CSV/JSON).
+    /// The pressure file (footscan APD or Excel export, pedcad/Zebris APD, Tekscan ASF, Novel emed list, podokin CSV/JSON).
     #[schema(value_type = String, format = Binary)]
     pressure: Vec<u8>,
     /// Marker trajectories (TRC or C3D), optional.
@@ -144,7 +144,8 @@ pub async fn create_trial(
     }
     let grf = take("grf");
     let meta = metadata.clone();
-    let checked = tokio::task::spawn_blocking(move || check_files(&meta, pressure, markers, grf))
+    let exe = state.cfg.pressure_reader_exe.clone();
+    let checked = tokio::task::spawn_blocking(move || check_files(&meta, pressure, markers, grf, exe.as_deref()))
         .await
         .map_err(|e| ApiError::internal(&e))??;
     let new_trial = NewTrial {
@@ -215,10 +216,22 @@ fn sha256_hex(bytes: &[u8]) -> String {
 }
 
 /// Parse every part and check them against the metadata (blocking thread).
-fn check_files(meta: &TrialMetadata, pressure: axum::body::Bytes, markers: Option<axum::body::Bytes>, grf: Option<axum::body::Bytes>) -> Result<Checked, ApiError> {
+fn check_files(
+    meta: &TrialMetadata,
+    pressure: axum::body::Bytes,
+    markers: Option<axum::body::Bytes>,
+    grf: Option<axum::body::Bytes>,
+    reader_exe: Option<&std::path::Path>,
+) -> Result<Checked, ApiError> {
     let mut files = Vec::new();
-    let p = crate::formats::read_pressure(&pressure, meta.units.get("pressure").map(String::as_str))
-        .map_err(|e| ApiError::parse("pressure", &e))?;
+    let p = if crate::formats::footscan_xls::looks_like_xls(&pressure) {
+        // a workbook is parsed in a child process (crate::isolate)
+        let own = std::env::current_exe().map_err(|e| ApiError::internal(&e))?;
+        crate::isolate::read_xls_isolated(&pressure, reader_exe.unwrap_or(&own))
+    } else {
+        crate::formats::read_pressure(&pressure, meta.units.get("pressure").map(String::as_str))
+    }
+    .map_err(|e| ApiError::parse("pressure", &e))?;
     let pressure_summary = crate::analysis::pressure_summary(&p.recording);
     if p.recording.frame_count() == 0 && p.recording.peak_pa.is_none() {
         return Err(ApiError::part("pressure.empty", "pressure", "The pressure file holds no frames and no peak image."));

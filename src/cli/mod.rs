@@ -71,6 +71,10 @@ pub enum Command {
         #[command(subcommand)]
         which: StudyWhich,
     },
+    /// Internal: parse an Excel workbook from stdin for the API, in a
+    /// process of its own with memory and CPU limits (`crate::isolate`).
+    #[command(hide = true)]
+    ReadPressureIsolated,
 }
 
 /// `podokin study` subcommands.
@@ -483,6 +487,7 @@ impl Cli {
 /// Run the command line; returns the process exit code.
 pub async fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
+        Command::ReadPressureIsolated => std::process::exit(crate::isolate::child_main()),
         Command::Serve(args) => {
             let mut cfg = Config { database_url: args.db.database_url.clone(), ..Config::default() };
             args.pool.apply(&mut cfg);

@@ -1,5 +1,6 @@
 //! Readers and writers for what clinics record: pressure (footscan APD,
-//! pedcad/Zebris APD, Tekscan ASF, Novel emed list, podokin CSV/JSON), markers (TRC, C3D) and
+//! pedcad/Zebris APD, Tekscan ASF, Novel emed list, footscan Excel export,
+//! podokin CSV/JSON), markers (TRC, C3D) and
 //! forces (OpenSim `.mot`/`.sto`, C3D force plates).
 //!
 //! Pure parsers: bytes in, [`crate::recording`] types out, no I/O framework
@@ -10,7 +11,7 @@
 use std::fmt;
 
 /// Where in a file a problem was found.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case", tag = "kind", content = "at")]
 pub enum Location {
     /// 1-based line number of a text file.
@@ -19,6 +20,8 @@ pub enum Location {
     C3dParameter(String),
     /// A 1-based 512-byte C3D block.
     C3dBlock(usize),
+    /// A spreadsheet cell, `A18` (Excel workbooks).
+    Cell(String),
     /// The file as a whole (empty, wrong encoding, ...).
     File,
 }
@@ -29,13 +32,14 @@ impl fmt::Display for Location {
             Location::Line(n) => write!(f, "line {n}"),
             Location::C3dParameter(p) => write!(f, "parameter {p}"),
             Location::C3dBlock(b) => write!(f, "block {b}"),
+            Location::Cell(c) => write!(f, "cell {c}"),
             Location::File => write!(f, "file"),
         }
     }
 }
 
 /// A file that could not be read: where, and what was expected there.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error, serde::Serialize, serde::Deserialize)]
 #[error("{location}: {message}")]
 pub struct ParseError {
     /// Where the problem is.
@@ -62,6 +66,7 @@ impl ParseError {
 
 pub mod apd;
 pub mod emed;
+pub mod footscan_xls;
 pub mod plain;
 pub mod pressure_common;
 pub mod tekscan_asf;
@@ -84,6 +89,9 @@ pub struct PressureUpload {
 /// Which pressure format some bytes hold, decided from content only.
 fn detect_pressure_format(bytes: &[u8]) -> Result<crate::recording::PressureFormat, ParseError> {
     use crate::recording::PressureFormat as F;
+    if footscan_xls::looks_like_xls(bytes) {
+        return Ok(F::FootscanXls);
+    }
     pressure_common::reject_utf16(bytes)?;
     let first = pressure_common::lines(bytes).find(|l| !pressure_common::trim(l.text).is_empty());
     let Some(first) = first else {
@@ -143,6 +151,7 @@ pub fn read_pressure(
         F::FootscanApd | F::PedcadApd => apd::read_apd(bytes, declared_units),
         F::TekscanAsf => tekscan_asf::read_asf(bytes, declared_units),
         F::NovelEmed => emed::read_emed(bytes),
+        F::FootscanXls => footscan_xls::read_footscan_xls(bytes),
         F::PodokinCsv => plain::read_csv(bytes, declared_units),
         F::PodokinJson => plain::read_json(bytes, declared_units),
     }

@@ -298,7 +298,7 @@ async function viewPatient(id) {
 // ---------------------------------------------------------------- upload
 
 const FILE_PARTS = [
-  ["pressure", "Pressure file", "footscan APD, pedcad/Zebris APD, Tekscan ASF, Novel emed list (.lst), podokin CSV/JSON. Required.", true],
+  ["pressure", "Pressure file", "footscan APD or Excel export (.xls), pedcad/Zebris APD, Tekscan ASF, Novel emed list (.lst), podokin CSV/JSON. Required.", true],
   ["markers", "Marker file", "TRC or C3D. Optional.", false],
   ["grf", "Ground reaction force file", "OpenSim .mot/.sto or C3D. Optional.", false],
 ];

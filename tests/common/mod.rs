@@ -59,6 +59,7 @@ pub fn test_config(url: &str) -> Config {
         poll: Duration::from_millis(50),
         max_attempts: 3,
         retry_backoff: Duration::from_millis(0),
+        pressure_reader_exe: Some(env!("CARGO_BIN_EXE_podokin").into()),
         ..Config::default()
     }
 }

@@ -1948,6 +1948,14 @@ fn content_not_a_pressure_file_is_refused_at_line_1() {
 // row 80 (line 63): columns 28-34 hold 15, 45, 50, 55, 50, 45, 35 kPa and
 // the row force is 7.38 N; picture 62's total force is 818.63 N.
 
+/// A recording's format, grid size (rows, cols), window offset and pitches (m).
+fn assert_grid(r: &PressureRecording, format: PressureFormat, size: (usize, usize), first_cell: (usize, usize), pitch_m: (f64, f64)) {
+    assert_eq!(r.format, format);
+    assert_eq!((r.grid.rows, r.grid.cols), size, "{format:?} grid");
+    assert_eq!(r.grid.first_cell, first_cell, "{format:?} window");
+    assert_eq!((r.grid.row_pitch_m, r.grid.col_pitch_m), pitch_m, "{format:?} pitch");
+}
+
 fn emed() -> Vec<u8> {
     data("novel-emed/emed_test.lst")
 }
@@ -1988,10 +1996,7 @@ fn emed_token(n: usize, k: usize, token: &[u8]) -> Vec<u8> {
 fn emed_list_reads_its_window_sensor_size_and_pictures() {
     let up = read_pressure(&emed(), None).unwrap();
     let r = &up.recording;
-    assert_eq!(r.format, PressureFormat::NovelEmed);
-    assert_eq!((r.grid.rows, r.grid.cols), (54, 22));
-    assert_eq!(r.grid.first_cell, (30, 26));
-    assert_eq!((r.grid.row_pitch_m, r.grid.col_pitch_m), (0.005, 0.005));
+    assert_grid(r, PressureFormat::NovelEmed, (54, 22), (30, 26), (0.005, 0.005));
     assert!(r.grid.active.iter().all(|a| *a));
     assert_eq!(r.placement, SensorPlacement::FloorPlate);
     assert_eq!(r.frame_count(), 106);
@@ -2117,10 +2122,7 @@ const FOOTSCAN_CELL_M2: f64 = 0.00762 * 0.00508;
 fn footscan_xls_reads_its_rectangle_rate_and_frames_in_pascals() {
     let up = read_pressure(&footscan_xls(), None).unwrap();
     let r = &up.recording;
-    assert_eq!(r.format, PressureFormat::FootscanXls);
-    assert_eq!((r.grid.rows, r.grid.cols), (38, 20));
-    assert_eq!(r.grid.first_cell, (6, 40));
-    assert_eq!((r.grid.row_pitch_m, r.grid.col_pitch_m), (0.00762, 0.00508));
+    assert_grid(r, PressureFormat::FootscanXls, (38, 20), (6, 40), (0.00762, 0.00508));
     assert_eq!(r.side, Some(Side::R));
     assert_eq!(r.placement, SensorPlacement::FloorPlate);
     assert_eq!(r.frame_count(), 329);

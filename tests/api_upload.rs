@@ -240,6 +240,70 @@ async fn every_format_uploads_and_ingests(b: Backend) {
     app.stop().await;
 }
 
+/// issue 19's real files over HTTP: the footscan workbook's pressure
+/// analysis gives the force its values sum to (735.3 N at frame 70, within
+/// 1 %), 500 Hz, 329 frames, and the person named in its sheet appears in no
+/// response and no database row (the name is read from the sheet at run
+/// time); the emed list gives its own per-picture total (818.63 N at
+/// picture 62, within 0.5 %), 10 ms per picture.
+async fn footscan_workbook_and_emed_over_http(b: Backend) {
+    use calamine::Reader;
+    let app = TestApp::spawn(b).await;
+    let pid = app.patient(&app.admin_key, "XLS-3").await;
+    let xls = std::fs::read(test_data("footscan-xls/footscan_test.xls")).unwrap();
+    let sheet = calamine::Xls::new(std::io::Cursor::new(xls.clone())).unwrap().sheet_names()[0].clone();
+    // the sheet's name is `<Surname>_<Name> - <measurement> - <date>`
+    let person: Vec<String> = sheet.split(" - ").next().unwrap().split('_').filter(|w| w.len() >= 3).map(String::from).collect();
+    assert!(!person.is_empty());
+    let mut seen = String::new();
+    for (bytes, peak_n, tol, rate_hz, frames, name) in [
+        (xls, 735.3, 0.01, 500.0, 329, "footscan xls"),
+        (std::fs::read(test_data("novel-emed/emed_test.lst")).unwrap(), 818.63, 0.005, 100.0, 106, "emed"),
+    ] {
+        let r = post_trial(&app, &pid, form(Some(bytes), None, Some(json!({"side": "R"})))).await;
+        let text = r.text().await.unwrap();
+        seen.push_str(&text);
+        let v: Value = serde_json::from_str(&text).unwrap();
+        let tid = v["trial"]["id"].as_str().unwrap().to_string();
+        let summary = &v["trial"]["parse_summary"]["pressure"];
+        assert_eq!(summary["frames"], frames, "{name}: {summary}");
+        assert!((summary["rate_hz"].as_f64().unwrap() - rate_hz).abs() < 1e-6, "{name}: {summary}");
+        app.drain().await;
+        for path in [format!("/v1/trials/{tid}"), format!("/v1/trials/{tid}/pressure-analysis"), format!("/v1/patients/{pid}")] {
+            let text = app.client.get(app.url(&path)).bearer_auth(&app.admin_key).send().await.unwrap().text().await.unwrap();
+            seen.push_str(&text);
+        }
+        let a: Value = app.client.get(app.url(&format!("/v1/trials/{tid}/pressure-analysis"))).bearer_auth(&app.admin_key).send().await.unwrap().json().await.unwrap();
+        let peak = a["chosen_stance"]["peak_force_n"].as_f64().unwrap_or_else(|| panic!("{name}: {a}"));
+        assert!((peak - peak_n).abs() <= tol * peak_n, "{name}: peak {peak} N against {peak_n}");
+    }
+    let rows: Vec<(String, String)> = sqlx::query_as("SELECT CAST(metadata AS TEXT), CAST(parse_summary AS TEXT) FROM trial").fetch_all(&app.db.pool).await.unwrap();
+    let files: Vec<(String, Vec<u8>)> = sqlx::query_as("SELECT CAST(removed_fields AS TEXT), content FROM trial_file").fetch_all(&app.db.pool).await.unwrap();
+    let jobs: Vec<(String, Option<String>)> = sqlx::query_as("SELECT CAST(params AS TEXT), CAST(error AS TEXT) FROM job").fetch_all(&app.db.pool).await.unwrap();
+    let results: Vec<(String,)> = sqlx::query_as("SELECT CAST(content AS TEXT) FROM result").fetch_all(&app.db.pool).await.unwrap();
+    for (a, b) in rows {
+        seen.push_str(&a);
+        seen.push_str(&b);
+    }
+    for (a, c) in files {
+        seen.push_str(&a);
+        seen.push_str(&String::from_utf8_lossy(&c));
+    }
+    for (a, e) in jobs {
+        seen.push_str(&a);
+        seen.push_str(&e.unwrap_or_default());
+    }
+    for (c,) in results {
+        seen.push_str(&c);
+    }
+    assert!(seen.len() > 100_000, "the responses and rows were read");
+    for w in &person {
+        assert!(!seen.contains(w.as_str()), "a word of the sheet's name appears in a response or a row");
+    }
+    assert!(!seen.contains("07-07-2011") && !seen.contains("20150225"), "a measurement date appears");
+    app.stop().await;
+}
+
 /// A damaged workbook, and one whose isolated reader dies, are 422s naming
 /// the pressure part; nothing is stored.
 async fn broken_workbooks_store_nothing(b: Backend) {
@@ -251,6 +315,19 @@ async fn broken_workbooks_store_nothing(b: Backend) {
     assert_eq!(v["part"], "pressure");
     assert!(v["line"].is_null(), "the file as a whole: {v}");
     assert!(v["detail"].as_str().unwrap().contains(".xls"), "{v}");
+    // the emed list truncated, garbled, header only, and an empty part
+    let emed = std::fs::read(test_data("novel-emed/emed_test.lst")).unwrap();
+    let mut garbled = emed.clone();
+    garbled[emed.len() / 2..emed.len() / 2 + 40].fill(b'#');
+    let header_only: Vec<u8> = emed.split(|&b| b == b'\n').take(11).collect::<Vec<_>>().join(&b'\n');
+    for (name, bytes) in [("truncated", emed[..emed.len() / 3].to_vec()), ("garbled", garbled), ("header only", header_only), ("empty", Vec::new())] {
+        let r = post_trial(&app, &pid, form(Some(bytes), None, Some(meta.clone()))).await;
+        let status = r.status().as_u16();
+        let v: Value = r.json().await.unwrap();
+        assert!(status == 422 && v["part"] == "pressure", "emed {name}: {status} {v}");
+    }
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial").fetch_one(&app.db.pool).await.unwrap();
+    assert_eq!(n, 0, "nothing stored");
     app.stop().await;
     // the reader process dies (as a limit would kill it): a 422, not a 5xx
     let app = TestApp::spawn_with(b, |c| c.pressure_reader_exe = Some("/bin/false".into())).await;
@@ -287,4 +364,4 @@ async fn synth_trial_ingests_unchanged(b: Backend) {
     app.stop().await;
 }
 
-both_backends!(synth_trial_ingests_unchanged, upload_ingest_result, real_files_upload_and_ingest, broken_uploads_store_nothing, broken_workbooks_store_nothing, idempotent_repost, every_format_uploads_and_ingests);
+both_backends!(synth_trial_ingests_unchanged, upload_ingest_result, real_files_upload_and_ingest, broken_uploads_store_nothing, broken_workbooks_store_nothing, footscan_workbook_and_emed_over_http, idempotent_repost, every_format_uploads_and_ingests);

@@ -69,6 +69,8 @@ async fn corrupted_uploads_and_calls_never_5xx() {
         ("pressure", footscan_walk()),
         ("pressure", std::fs::read(test_data("tekscan-asf/FrasP01L.asf")).unwrap()),
         ("pressure", std::fs::read(test_data("zebris-apd/MDwalk2_1.apd")).unwrap()),
+        ("pressure", std::fs::read(test_data("novel-emed/emed_test.lst")).unwrap()),
+        ("pressure", std::fs::read(test_data("footscan-xls/footscan_test.xls")).unwrap()),
         ("markers", std::fs::read(test_data("multisegment-running/S46_trial02.trc")).unwrap()),
         ("markers", std::fs::read(test_data("c3d/Eb015pi.c3d")).unwrap()),
         ("grf", std::fs::read(test_data("multisegment-running/S46_trial02_grf.mot")).unwrap()),

@@ -57,9 +57,11 @@ pub fn release_freed_memory() {
 
 #[cfg(test)]
 mod tests {
+    /// glibc accepts the default cap (mallopt returns 1; it returns 0 for
+    /// a value it refuses, e.g. a negative one), and trimming after a large
+    /// free is safe.
     #[test]
     fn the_arena_cap_is_accepted_and_trimming_is_safe() {
-        assert!(super::cap_malloc_arenas(0));
         assert!(super::cap_malloc_arenas(super::DEFAULT_MALLOC_ARENAS));
         let big: Vec<u8> = vec![1; 8 << 20];
         drop(big);

@@ -500,6 +500,13 @@ fn check_joints(joints: &[Joint], nc: usize) -> Result<(), ModelError> {
 /// Markers (unique names), ligament paths (two points or more) and contact
 /// slots on bodies that exist, at finite positions.
 fn check_attachments(markers: &[Marker], ligaments: &[Ligament], contact_slots: &[ContactSlot], nb: usize) -> Result<(), ModelError> {
+    // an attachment's body must be one of the model's nb bodies
+    let check_body = |what: &'static str, name: &dyn Fn() -> String, body: BodyId| {
+        if body.0 >= nb {
+            return Err(ModelError::BadReference { what, name: name(), kind: "body", index: body.0 });
+        }
+        Ok(())
+    };
     let mut names = std::collections::HashSet::new();
     for m in markers {
         if !names.insert(m.name.as_str()) {
@@ -508,14 +515,7 @@ fn check_attachments(markers: &[Marker], ligaments: &[Ligament], contact_slots: 
                 name: m.name.clone(),
             });
         }
-        if m.body.0 >= nb {
-            return Err(ModelError::BadReference {
-                what: "marker",
-                name: m.name.clone(),
-                kind: "body",
-                index: m.body.0,
-            });
-        }
+        check_body("marker", &|| m.name.clone(), m.body)?;
         for v in m.position_in_body.iter() {
             finite(|| format!("marker {}", m.name), *v)?;
         }
@@ -527,14 +527,7 @@ fn check_attachments(markers: &[Marker], ligaments: &[Ligament], contact_slots: 
             });
         }
         for p in &l.path {
-            if p.body.0 >= nb {
-                return Err(ModelError::BadReference {
-                    what: "ligament",
-                    name: l.name.clone(),
-                    kind: "body",
-                    index: p.body.0,
-                });
-            }
+            check_body("ligament", &|| l.name.clone(), p.body)?;
             for v in p.position_in_body.iter() {
                 finite(|| format!("ligament {}", l.name), *v)?;
             }
@@ -542,14 +535,7 @@ fn check_attachments(markers: &[Marker], ligaments: &[Ligament], contact_slots: 
         finite(|| format!("rest length of {}", l.name), l.rest_length)?;
     }
     for s in contact_slots {
-        if s.body.0 >= nb {
-            return Err(ModelError::BadReference {
-                what: "contact slot",
-                name: format!("{:?}", s.region),
-                kind: "body",
-                index: s.body.0,
-            });
-        }
+        check_body("contact slot", &|| format!("{:?}", s.region), s.body)?;
     }
     Ok(())
 }

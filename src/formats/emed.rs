@@ -46,6 +46,9 @@ use super::pressure_common::{
 use super::{ParseError, PressureUpload};
 use crate::recording::{PressureFormat, PressureGrid, PressureRecording, SensorPlacement};
 
+/// Cell area when a file states none, cm^2: the emed's 0.5 x 0.5 cm
+/// sensors (tests/data/README.md; the sample's `Sensor area: 0.25 cm²`).
+const EMED_CELL_AREA_CM2: f64 = 0.25;
 /// Force per kPa on one cm^2, N (1 kPa x 1e-4 m^2).
 const NEWTONS_PER_KPA_CM2: f64 = 0.1;
 /// A row force may differ from its values' sum x area by this much, N:
@@ -227,6 +230,15 @@ fn whole(token: &[u8], line: usize, what: &str) -> Result<usize, ParseError> {
         .ok_or_else(|| ParseError::at_line(line, format!("{what}: expected a whole number, found {}", shown(t))))
 }
 
+/// A plate index: digits only (`whole` alone would take `3l` as 3).
+fn index(t: &[u8], line: usize, what: &str) -> Result<usize, ParseError> {
+    let i = whole(t, line, what)?;
+    if trim(t).len() != i.to_string().len() {
+        return Err(ParseError::at_line(line, format!("{what}: expected a whole number, found {}", shown(t))));
+    }
+    Ok(i)
+}
+
 /// Reads `Matrix:`, `Sensor size:`, `Sensor area:` and `Time/picture:`
 /// where a header line has them; a later page must agree with the first.
 fn read_header_fields(line: &RawLine, h: &mut Header) -> Result<(), ParseError> {
@@ -326,10 +338,7 @@ fn column_line(text: &[u8], n: usize, h: &Header) -> Result<Vec<usize>, ParseErr
     }
     let mut out = Vec::with_capacity(cols.len());
     for t in cols {
-        let c = whole(t, n, "column index")?;
-        if t.len() != c.to_string().len() {
-            return Err(ParseError::at_line(n, format!("column index: expected a whole number, found {}", shown(t))));
-        }
+        let c = index(t, n, "column index")?;
         if out.last().is_some_and(|&p| c <= p) {
             return Err(ParseError::at_line(n, format!("column {c}: expected increasing column indices")));
         }
@@ -348,10 +357,7 @@ fn column_line(text: &[u8], n: usize, h: &Header) -> Result<Vec<usize>, ParseErr
 fn data_row(text: &[u8], n: usize, p: &mut Picture, h: &Header) -> Result<(), ParseError> {
     let mut tokens = text.split(|&b| b == b'\t').map(trim).filter(|t| !t.is_empty());
     let row_token = tokens.next().unwrap_or(&[]);
-    let row = whole(row_token, n, "row index")?;
-    if row_token.len() != row.to_string().len() {
-        return Err(ParseError::at_line(n, format!("expected a row index, a value per column and the row force, found {}", shown(row_token))));
-    }
+    let row = index(row_token, n, "row index")?;
     if p.rows.last().is_some_and(|&r| row <= r) {
         return Err(ParseError::at_line(n, format!("row {row}: expected increasing row indices")));
     }
@@ -381,7 +387,7 @@ fn data_row(text: &[u8], n: usize, p: &mut Picture, h: &Header) -> Result<(), Pa
         return Err(ParseError::at_line(n, format!("row {row}: more than {ncols} values and the row force")));
     }
     let force = parse_number(force_token, n, "row force")?;
-    let area = h.area_cm2.map_or(0.25, |a| a.0);
+    let area = h.area_cm2.map_or(EMED_CELL_AREA_CM2, |a| a.0);
     let want = sum * area * NEWTONS_PER_KPA_CM2;
     if (force - want).abs() > FORCE_TOLERANCE_N + FORCE_TOLERANCE_RELATIVE * force.abs() {
         return Err(ParseError::at_line(
@@ -402,7 +408,7 @@ fn data_row(text: &[u8], n: usize, p: &mut Picture, h: &Header) -> Result<(), Pa
 fn total_force(text: &[u8], n: usize, p: &Picture, h: &Header) -> Result<(), ParseError> {
     let last = text.split(|&b| b == b'\t').map(trim).rfind(|t| !t.is_empty()).unwrap_or(&[]);
     let total = parse_number(last, n, "total force")?;
-    let area = h.area_cm2.map_or(0.25, |a| a.0);
+    let area = h.area_cm2.map_or(EMED_CELL_AREA_CM2, |a| a.0);
     let want = p.values.iter().sum::<f64>() * area * NEWTONS_PER_KPA_CM2;
     let tol = FORCE_TOLERANCE_N * (p.rows.len() as f64 + 1.0) + FORCE_TOLERANCE_RELATIVE * total.abs();
     if (total - want).abs() > tol {

@@ -61,6 +61,9 @@ pub const FOOTSCAN_COL_PITCH_M: f64 = 0.00508;
 /// Largest workbook read, bytes (our choice: the sample's 329 frames are
 /// 2 MB; a 10 s recording at 500 Hz of a 40 x 20 window is ~40 MB).
 pub const MAX_WORKBOOK_BYTES: usize = 64 * 1024 * 1024;
+/// Largest sheet copied out of calamine, cells (our choice: [`MAX_VALUES`] sensor values
+/// plus a header row per frame fit; the sample is 13 176 x 20).
+const MAX_SHEET_CELLS: usize = MAX_VALUES;
 /// A frame's stated time may differ from `k / rate` by this much, s (the
 /// sheet gives ms to two decimals).
 const TIME_TOLERANCE_S: f64 = 1e-5 + 1e-9;
@@ -140,8 +143,8 @@ fn open_sheet(bytes: &[u8]) -> Result<Sheet, ParseError> {
         }
         let range = wb.worksheet_range(&first).map_err(|e| e.to_string())?;
         let (h, w) = range.get_size();
-        if h.saturating_mul(w) > MAX_CELLS.saturating_mul(16) {
-            return Err(format!("a sheet of {h} x {w} cells; expected at most {} cells", MAX_CELLS * 16));
+        if h.saturating_mul(w) > MAX_SHEET_CELLS {
+            return Err(format!("a sheet of {h} x {w} cells; expected at most {MAX_SHEET_CELLS} cells"));
         }
         let start = range.start().unwrap_or((0, 0));
         Ok(Sheet { rows: range.rows().map(|r| r.to_vec()).collect(), start })

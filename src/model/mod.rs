@@ -389,16 +389,22 @@ fn finite(what: impl Fn() -> String, v: f64) -> Result<(), ModelError> {
     }
 }
 
+/// The first repeated name among `names` as a [`ModelError::DuplicateName`]
+/// of `kind` (`body`, `coordinate`, `joint`, `marker`).
+fn unique_names<'a>(kind: &'static str, names: impl Iterator<Item = &'a str>) -> Result<(), ModelError> {
+    let mut seen = std::collections::HashSet::new();
+    for name in names {
+        if !seen.insert(name) {
+            return Err(ModelError::DuplicateName { kind, name: name.to_string() });
+        }
+    }
+    Ok(())
+}
+
 /// Unique body names; finite, non-negative masses and finite inertial data.
 fn check_bodies(bodies: &[Body]) -> Result<(), ModelError> {
-    let mut names = std::collections::HashSet::new();
+    unique_names("body", bodies.iter().map(|x| x.name.as_str()))?;
     for b in bodies {
-        if !names.insert(b.name.as_str()) {
-            return Err(ModelError::DuplicateName {
-                kind: "body",
-                name: b.name.clone(),
-            });
-        }
         if !(b.mass.is_finite() && b.mass >= 0.0) {
             return Err(ModelError::BadValue {
                 what: format!("mass of {}", b.name),
@@ -414,14 +420,8 @@ fn check_bodies(bodies: &[Body]) -> Result<(), ModelError> {
 
 /// Unique coordinate names; finite ranges and defaults, ranges in order.
 fn check_coordinates(coordinates: &[Coordinate]) -> Result<(), ModelError> {
-    let mut names = std::collections::HashSet::new();
+    unique_names("coordinate", coordinates.iter().map(|x| x.name.as_str()))?;
     for c in coordinates {
-        if !names.insert(c.name.as_str()) {
-            return Err(ModelError::DuplicateName {
-                kind: "coordinate",
-                name: c.name.clone(),
-            });
-        }
         for v in [c.range[0], c.range[1], c.default] {
             finite(|| format!("coordinate {}", c.name), v)?;
         }
@@ -439,14 +439,8 @@ fn check_coordinates(coordinates: &[Coordinate]) -> Result<(), ModelError> {
 /// most 3 rotations and 3 translations (OpenSim's CustomJoint); finite
 /// frames and axes; coordinates that exist.
 fn check_joints(joints: &[Joint], nc: usize) -> Result<(), ModelError> {
-    let mut names = std::collections::HashSet::new();
+    unique_names("joint", joints.iter().map(|x| x.name.as_str()))?;
     for (k, j) in joints.iter().enumerate() {
-        if !names.insert(j.name.as_str()) {
-            return Err(ModelError::DuplicateName {
-                kind: "joint",
-                name: j.name.clone(),
-            });
-        }
         if j.rotations.len() > 3 || j.translations.len() > 3 {
             // OpenSim's CustomJoint limit; keeps every model exportable.
             return Err(ModelError::TooManyAxes {
@@ -507,14 +501,8 @@ fn check_attachments(markers: &[Marker], ligaments: &[Ligament], contact_slots: 
         }
         Ok(())
     };
-    let mut names = std::collections::HashSet::new();
+    unique_names("marker", markers.iter().map(|x| x.name.as_str()))?;
     for m in markers {
-        if !names.insert(m.name.as_str()) {
-            return Err(ModelError::DuplicateName {
-                kind: "marker",
-                name: m.name.clone(),
-            });
-        }
         check_body("marker", &|| m.name.clone(), m.body)?;
         for v in m.position_in_body.iter() {
             finite(|| format!("marker {}", m.name), *v)?;

@@ -14,6 +14,7 @@
 //! - [`outcomes`]: stance phases P1-P4, 101-point curves, phase means, insole - barefoot differences (docs/method.md 7).
 //! - [`recommend`]: the insole recommendation: a stiffness meeting a target on the predicted effects (issue 7).
 //! - [`stats`]: the linear mixed model (docs/method.md 7).
+//! - [`fhir`]: a trial's or a patient's results as an HL7 FHIR R4 Bundle (docs/fhir.md).
 //! - [`linalg`]: the dense factorisations (Cholesky, LU) every module above solves with, on faer.
 //! - [`synth`]: synthetic trials with known truth (markers, pressure, motion) for accuracy tests.
 //! - [`trial`]: the upload metadata schema, plate pose and marker sets (docs/conventions.md).
@@ -31,6 +32,7 @@ pub mod analysis;
 pub mod contact;
 pub mod dynamics;
 pub mod estimator;
+pub mod fhir;
 pub mod formats;
 pub mod insoles;
 pub mod linalg;

@@ -141,6 +141,8 @@ pub const OWN: &[(&str, &[(u16, &[&str])])] = &[
     ("metrics", &[]),
     ("get_calibration", &[(404, &["calibration.none"])]),
     ("re_estimate", &[(409, &["estimate.no_markers"])]),
+    ("get_trial_fhir", &[]),
+    ("get_patient_fhir", &[]),
 ];
 
 fn reason(status: u16) -> &'static str {

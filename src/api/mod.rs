@@ -8,6 +8,7 @@
 mod calibration;
 mod cohort;
 mod contract;
+mod fhir;
 mod handlers;
 mod openapi;
 mod predictions;
@@ -126,6 +127,7 @@ pub fn router(state: AppState) -> Router {
         .route("/readyz", get(handlers::readyz))
         .route("/metrics", get(handlers::metrics))
         .merge(calibration::router())
+        .merge(fhir::router())
         .layer(DefaultBodyLimit::max(json_limit));
     let mut app = Router::new()
         .merge(upload)

@@ -4,6 +4,7 @@
 
 use super::calibration;
 use super::cohort;
+use super::fhir;
 use super::handlers;
 use super::predictions;
 use super::recommendation;
@@ -27,7 +28,7 @@ Outside the operations: a path that does not exist is a 404 `not_found` problem,
         handlers::revoke_key, handlers::list_audit, cohort::compare, cohort::create_insole_study, cohort::get_insole_study,
         predictions::create_prediction, predictions::get_trial_predictions, predictions::get_patient_predictions,
         recommendation::create_recommendation, recommendation::get_recommendation, handlers::healthz, handlers::readyz, handlers::metrics,
-        calibration::get_calibration, calibration::re_estimate,
+        calibration::get_calibration, calibration::re_estimate, fhir::get_trial_fhir, fhir::get_patient_fhir,
     ),
     components(schemas(super::Problem, crate::store::KeyRow, crate::store::AuditRow, predictions::PredictionIn, predictions::InsoleIn,
         recommendation::RecommendationIn, recommendation::RecommendOptionsIn, cohort::InsoleStudyIn)),

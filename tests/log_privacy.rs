@@ -59,9 +59,23 @@ async fn logs_hold_no_patient_data() {
         assert_eq!(r.status(), 422);
         let body = r.text().await.unwrap();
         assert!(!body.contains("Marguerite"), "problem bodies must not echo file contents: {body}");
+        // footscan's Excel export (its sheet name and cells carry a person's
+        // name) and the emed list (its File: line a dated path), whole and
+        // cut short.
+        let xls = std::fs::read(common::test_data("footscan-xls/footscan_test.xls")).unwrap();
+        let emed = std::fs::read(common::test_data("novel-emed/emed_test.lst")).unwrap();
+        for (bytes, status) in [(xls.clone(), 202), (emed.clone(), 202), (xls[..xls.len() / 2].to_vec(), 422), (emed[..emed.len() / 3].to_vec(), 422)] {
+            let form = Form::new().part("pressure", Part::bytes(bytes)).text("metadata", json!({"side": "R"}).to_string());
+            let r = app.client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&app.admin_key).multipart(form).send().await.unwrap();
+            assert_eq!(r.status(), status, "{}", r.text().await.unwrap());
+        }
+        app.drain().await;
         // The stored file lost its [Customer] section.
-        let (content,): (Vec<u8>,) = sqlx::query_as("SELECT content FROM trial_file").fetch_one(&app.db.pool).await.unwrap();
-        assert!(!String::from_utf8_lossy(&content).contains("Marguerite"));
+        let stored: Vec<(Vec<u8>,)> = sqlx::query_as("SELECT content FROM trial_file").fetch_all(&app.db.pool).await.unwrap();
+        assert_eq!(stored.len(), 3, "the APD, the workbook's recording and the emed list");
+        for (content,) in stored {
+            assert!(!String::from_utf8_lossy(&content).contains("Marguerite"));
+        }
         app.stop().await;
     }
     let logs = String::from_utf8_lossy(&capture.0.lock().unwrap()).to_string();
@@ -71,4 +85,15 @@ async fn logs_hold_no_patient_data() {
     for secret in ["SECRET-REF-4711", "Marguerite", "Yourcenar", "01.02.1903"] {
         assert!(!logs.contains(secret), "log lines contain `{secret}`");
     }
+    // The workbook's person, read from its sheet name at run time
+    // (`<Surname>_<Name> - <measurement> - <date>`), and the dates of both files.
+    use calamine::Reader;
+    let xls = std::fs::read(common::test_data("footscan-xls/footscan_test.xls")).unwrap();
+    let sheet = calamine::Xls::new(std::io::Cursor::new(xls)).unwrap().sheet_names()[0].clone();
+    let person: Vec<&str> = sheet.split(" - ").next().unwrap().split('_').filter(|w| w.len() >= 3).collect();
+    assert!(!person.is_empty());
+    for w in person {
+        assert!(!logs.contains(w), "log lines contain a word of the workbook's person name");
+    }
+    assert!(!logs.contains("07-07-2011") && !logs.contains("20150225"), "log lines contain a measurement date");
 }

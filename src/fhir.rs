@@ -50,10 +50,6 @@ pub const UCUM: &str = "http://unitsofmeasure.org";
 pub const LOINC: &str = "http://loinc.org";
 /// HL7's observation categories.
 const CATEGORY_SYSTEM: &str = "http://terminology.hl7.org/CodeSystem/observation-category";
-/// The method's limits, the DiagnosticReport's conclusion.
-pub const LIMITS: &str = "Foot kinematics estimated from pressure and the PiGe marker set against a generic \
-8-DOF foot model; insole effects are model predictions, not measurements. docs/accuracy.md gives the \
-measured accuracy and where it falls short.";
 
 /// The patient as the bundle shows it.
 #[derive(Debug, Clone)]
@@ -234,7 +230,7 @@ impl BundleBuilder {
             "effectiveDateTime": effective,
             "issued": self.now,
             "result": results,
-            "conclusion": format!("Side {}, condition {}. {LIMITS}", t.side, t.condition),
+            "conclusion": format!("Side {}, condition {}. {}", t.side, t.condition, crate::report::METHOD_LIMITS),
         });
         self.push(report);
     }

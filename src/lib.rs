@@ -14,6 +14,7 @@
 //! - [`outcomes`]: stance phases P1-P4, 101-point curves, phase means, insole - barefoot differences (docs/method.md 7).
 //! - [`recommend`]: the insole recommendation: a stiffness meeting a target on the predicted effects (issue 7).
 //! - [`stats`]: the linear mixed model (docs/method.md 7).
+//! - [`report`]: the printable trial report (HTML, A4) a clinician signs and files (docs/report.md).
 //! - [`fhir`]: a trial's or a patient's results as an HL7 FHIR R4 Bundle (docs/fhir.md).
 //! - [`linalg`]: the dense factorisations (Cholesky, LU) every module above solves with, on faer.
 //! - [`synth`]: synthetic trials with known truth (markers, pressure, motion) for accuracy tests.
@@ -42,6 +43,7 @@ pub mod outcomes;
 pub mod pressure;
 pub mod recommend;
 pub mod recording;
+pub mod report;
 pub mod stats;
 pub mod synth;
 pub mod trial;

@@ -8,6 +8,10 @@
 //! python; `PODOKIN_SKIP_PYTHON=1` skips the validation and says so). An
 //! unknown trial and another clinic's trial and patient are 404s.
 //!
+//! The trial's printable report (`GET /v1/trials/{id}/report`, HTML) is
+//! checked here for its sections and values; its printing is tested in the
+//! e2e suite (tests/e2e/pages.test.mjs).
+//!
 //! With insoles (optimised builds only: the stance simulations take minutes
 //! in a debug build): a prediction of two insoles and a one-point
 //! recommendation join the bundles.
@@ -153,6 +157,25 @@ async fn fhir_bundles(b: Backend, with_insoles: bool) {
         assert!((component(predicted[0], "difference-midfoot_forefoot-sagittal-P2") - d).abs() <= 0.005 + 1e-9);
         fetched.push(tb);
     }
+
+    // The printable report of the same trial: every section, the stored values.
+    let r = app.client.get(app.url(&format!("/v1/trials/{tid}/report"))).bearer_auth(&app.admin_key).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.headers()["content-type"], "text/html; charset=utf-8");
+    let html = r.text().await.unwrap();
+    if let Ok(out) = std::env::var("PODOKIN_FHIR_OUT") {
+        std::fs::write(std::path::Path::new(&out).join("report.html"), &html).unwrap();
+    }
+    for id in ["patient", "pressure", "force", "arch", "kinematics", "insoles", "calibration"] {
+        assert!(html.contains(&format!("<section id=\"{id}\">")), "report section {id}");
+    }
+    assert!(html.contains("FHIR-REF-1") && html.contains(concat!("podokin ", env!("CARGO_PKG_VERSION"))));
+    assert!(html.contains("Uncalibrated") && html.contains("One estimated trial"));
+    assert_eq!(html.matches("<div class=\"chart\">").count(), 9, "3 joints x 3 planes");
+    assert!(html.contains(&format!("Peak {:.0} N", analysis["chosen_stance"]["peak_force_n"].as_f64().unwrap())), "force caption");
+    assert_eq!(html.contains("No insole prediction for this trial."), !with_insoles);
+    let (_, foreign) = app.db.create_clinic("Report clinic").await.unwrap();
+    problem(app.client.get(app.url(&format!("/v1/trials/{tid}/report"))).bearer_auth(&foreign).send().await.unwrap(), 404, "not_found").await;
 
     let pb = bundle(&app, &app.admin_key, &format!("/v1/patients/{pid}/fhir")).await;
     assert_eq!(resources(&pb, "DiagnosticReport").len(), 2);

@@ -143,6 +143,7 @@ pub const OWN: &[(&str, &[(u16, &[&str])])] = &[
     ("re_estimate", &[(409, &["estimate.no_markers"])]),
     ("get_trial_fhir", &[]),
     ("get_patient_fhir", &[]),
+    ("get_report", &[]),
 ];
 
 fn reason(status: u16) -> &'static str {

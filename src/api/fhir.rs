@@ -96,7 +96,7 @@ async fn trial_facts(state: &St, caller: &Caller, t: &TrialRow) -> Result<Stored
 
 /// A stored result of the trial parsed as `T`; None when absent. A stored
 /// result that does not parse is a server fault (logged, 500).
-async fn stored<T: serde::de::DeserializeOwned>(state: &St, caller: &Caller, t: &TrialRow, kind: &str) -> Result<Option<T>, ApiError> {
+pub(super) async fn stored<T: serde::de::DeserializeOwned>(state: &St, caller: &Caller, t: &TrialRow, kind: &str) -> Result<Option<T>, ApiError> {
     match state.db.trial_result(&caller.clinic_id, &t.id, kind).await? {
         Some(text) => serde_json::from_str(&text).map(Some).map_err(|e| ApiError::internal(&e)),
         None => Ok(None),
@@ -104,7 +104,7 @@ async fn stored<T: serde::de::DeserializeOwned>(state: &St, caller: &Caller, t: 
 }
 
 /// The latest recommend job's result, when that job succeeded.
-async fn latest_recommendation(state: &St, caller: &Caller, patient_id: &str) -> Result<Option<Value>, ApiError> {
+pub(super) async fn latest_recommendation(state: &St, caller: &Caller, patient_id: &str) -> Result<Option<Value>, ApiError> {
     let jobs = state.db.patient_jobs(&caller.clinic_id, patient_id, "recommend").await?;
     let Some(job) = jobs.last().filter(|j| j.state == "succeeded") else { return Ok(None) };
     let Some(text) = state.db.job_result(&caller.clinic_id, &job.id, "insole_recommendation").await? else { return Ok(None) };

@@ -15,6 +15,7 @@ mod predictions;
 mod problem;
 mod ratelimit;
 mod recommendation;
+mod report;
 mod upload;
 
 pub use openapi::{document as openapi_document, document_pretty as openapi_document_pretty, ApiDoc};
@@ -128,6 +129,7 @@ pub fn router(state: AppState) -> Router {
         .route("/metrics", get(handlers::metrics))
         .merge(calibration::router())
         .merge(fhir::router())
+        .merge(report::router())
         .layer(DefaultBodyLimit::max(json_limit));
     let mut app = Router::new()
         .merge(upload)

@@ -8,6 +8,7 @@ use super::fhir;
 use super::handlers;
 use super::predictions;
 use super::recommendation;
+use super::report;
 use super::upload;
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
@@ -29,6 +30,7 @@ Outside the operations: a path that does not exist is a 404 `not_found` problem,
         predictions::create_prediction, predictions::get_trial_predictions, predictions::get_patient_predictions,
         recommendation::create_recommendation, recommendation::get_recommendation, handlers::healthz, handlers::readyz, handlers::metrics,
         calibration::get_calibration, calibration::re_estimate, fhir::get_trial_fhir, fhir::get_patient_fhir,
+        report::get_report,
     ),
     components(schemas(super::Problem, crate::store::KeyRow, crate::store::AuditRow, predictions::PredictionIn, predictions::InsoleIn,
         recommendation::RecommendationIn, recommendation::RecommendOptionsIn, cohort::InsoleStudyIn)),

@@ -245,7 +245,10 @@ fn peak_map_svg(g: &PressureGrid, peak: &[f64], a: &PressureAnalysis) -> String 
     let max_pa = peak.iter().copied().fold(0.0, f64::max);
     let (sx, sy) = (pitch_h * 1000.0, pitch_v * 1000.0);
     let mut s = String::new();
-    let _ = write!(s, "<svg xmlns=\"http://www.w3.org/2000/svg\" viewBox=\"0 0 {w_mm:.2} {:.2}\" style=\"width:100%;max-height:110mm\" role=\"img\" aria-label=\"Peak pressure map\">", h_mm + 9.0);
+    // viewBox units (foot mm) per printed mm: the map prints at most 62 mm
+    // wide and 110 mm tall, 7 printed mm of which are the legend
+    let u = (w_mm / 62.0).max(h_mm / 103.0);
+    let _ = write!(s, "<svg xmlns=\"http://www.w3.org/2000/svg\" viewBox=\"0 0 {w_mm:.2} {:.2}\" style=\"width:100%;max-height:110mm\" role=\"img\" aria-label=\"Peak pressure map\">", h_mm + 7.0 * u);
     let zone_at = |r: usize, c: usize| a.masks.zones.get(r * g.cols + c).copied().flatten();
     let mut centroid = [[0.0f64; 3]; 10];
     for r in r0..=r1 {
@@ -262,11 +265,11 @@ fn peak_map_svg(g: &PressureGrid, peak: &[f64], a: &PressureAnalysis) -> String 
             }
         }
     }
-    zone_borders(&mut s, [r0, r1, c0, c1], &zone_at, &place, [sx, sy]);
+    zone_borders(&mut s, [r0, r1, c0, c1], &zone_at, &place, [sx, sy], 0.35 * u);
     for (i, [x, y, n]) in centroid.iter().enumerate().filter(|(_, c)| c[2] > 0.0) {
-        let _ = write!(s, "<text x=\"{:.2}\" y=\"{:.2}\" font-size=\"{:.1}\" text-anchor=\"middle\" fill=\"#fff\" stroke=\"#000\" stroke-width=\"0.25\">{}</text>", x / n, y / n + 1.2, 3.6, i + 1);
+        let _ = write!(s, "<text x=\"{:.2}\" y=\"{:.2}\" font-size=\"{:.2}\" text-anchor=\"middle\" fill=\"#fff\" stroke=\"#000\" stroke-width=\"{:.2}\" font-weight=\"bold\">{}</text>", x / n, y / n + 1.1 * u, 3.2 * u, 0.25 * u, i + 1);
     }
-    legend(&mut s, w_mm, h_mm + 1.5, max_pa / 1000.0);
+    legend(&mut s, w_mm, h_mm + 1.0 * u, u, max_pa / 1000.0);
     s.push_str("</svg>");
     s
 }
@@ -278,6 +281,7 @@ fn zone_borders(
     zone_at: &dyn Fn(usize, usize) -> Option<Zone>,
     place: &dyn Fn(usize, usize) -> (usize, usize),
     [sx, sy]: [f64; 2],
+    width: f64,
 ) {
     let mut d = String::new();
     for r in r0..=r1 {
@@ -299,20 +303,23 @@ fn zone_borders(
             }
         }
     }
-    let _ = write!(s, "<path d=\"{d}\" stroke=\"#fff\" stroke-width=\"0.5\" fill=\"none\"/>");
+    let _ = write!(s, "<path d=\"{d}\" stroke=\"#fff\" stroke-width=\"{width:.2}\" fill=\"none\"/>");
 }
 
-/// A viridis bar from 0 to `max_kpa` at `y` (mm), `width` wide.
-fn legend(s: &mut String, width: f64, y: f64, max_kpa: f64) {
+/// A viridis bar from 0 to `max_kpa` at `y`, `width` wide; `u` viewBox
+/// units per printed mm.
+fn legend(s: &mut String, width: f64, y: f64, u: f64, max_kpa: f64) {
     let n = 20;
     for i in 0..n {
-        let _ = write!(s, "<rect x=\"{:.2}\" y=\"{y:.2}\" width=\"{:.2}\" height=\"2.5\" fill=\"{}\"/>", width * i as f64 / n as f64, width / n as f64 + 0.05, viridis(i as f64 / (n - 1) as f64));
+        let _ = write!(s, "<rect x=\"{:.2}\" y=\"{y:.2}\" width=\"{:.2}\" height=\"{:.2}\" fill=\"{}\"/>", width * i as f64 / n as f64, width / n as f64 + 0.05, 2.0 * u, viridis(i as f64 / (n - 1) as f64));
     }
     let _ = write!(
         s,
-        "<text x=\"0\" y=\"{:.2}\" font-size=\"3\">0</text><text x=\"{width:.2}\" y=\"{:.2}\" font-size=\"3\" text-anchor=\"end\">{} kPa</text>",
-        y + 6.5,
-        y + 6.5,
+        "<text x=\"0\" y=\"{:.2}\" font-size=\"{:.2}\">0</text><text x=\"{width:.2}\" y=\"{:.2}\" font-size=\"{:.2}\" text-anchor=\"end\">{} kPa</text>",
+        y + 5.0 * u,
+        2.6 * u,
+        y + 5.0 * u,
+        2.6 * u,
         num(max_kpa, 0)
     );
 }
@@ -358,7 +365,7 @@ impl Chart<'_> {
             "<text x=\"{x0:.2}\" y=\"{:.2}\" font-size=\"{fs}\">{}</text><text x=\"{x1:.2}\" y=\"{:.2}\" font-size=\"{fs}\" text-anchor=\"end\">{}</text>\
 <text x=\"{:.2}\" y=\"{:.2}\" font-size=\"{fs}\" text-anchor=\"middle\">{}</text>\
 <text x=\"{:.2}\" y=\"{:.2}\" font-size=\"{fs}\" text-anchor=\"end\">{}</text><text x=\"{:.2}\" y=\"{:.2}\" font-size=\"{fs}\" text-anchor=\"end\">{}</text>\
-<text x=\"1\" y=\"{:.2}\" font-size=\"{fs}\" transform=\"rotate(-90 1 {:.2})\" text-anchor=\"middle\" dy=\"2\">{}</text>",
+<text x=\"2.4\" y=\"{:.2}\" font-size=\"{fs}\" transform=\"rotate(-90 2.4 {:.2})\" text-anchor=\"middle\">{}</text>",
             y0 + 2.8, num(self.x_range[0], 0), y0 + 2.8, num(self.x_range[1], 0),
             (x0 + x1) / 2.0, y0 + 5.2, esc(self.x_label),
             x0 - 0.6, y1 + 2.0, num(self.y_range[1], 0), x0 - 0.6, y0, num(self.y_range[0], 0),

@@ -26,7 +26,7 @@ export class ApiError extends Error {
 
 /**
  * Call the API. `json` sends a JSON body, `form` a FormData; `as` is
- * "json" (default), "binary" (ArrayBuffer) or "none".
+ * "json" (default), "binary" (ArrayBuffer), "text" or "none".
  */
 export async function api(path, { method = "GET", json, form, as = "json", key = getKey(), signal, headers: extra = {} } = {}) {
   const headers = { ...extra };
@@ -60,6 +60,7 @@ export async function api(path, { method = "GET", json, form, as = "json", key =
   }
   if (as === "none" || resp.status === 204) return null;
   if (as === "binary") return resp.arrayBuffer();
+  if (as === "text") return resp.text();
   return resp.json();
 }
 

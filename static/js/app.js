@@ -471,6 +471,33 @@ function pollJob(job, panel) {
 
 // ---------------------------------------------------------------- trial
 
+/** Opens the server's report of the trial (GET /v1/trials/{id}/report, one
+ * printable HTML document) in a new tab. The API wants the Bearer header,
+ * so a plain link would be a 401: the tab opens at once (inside the click,
+ * so no popup blocker stops it), then shows the fetched document. */
+function reportButton(t) {
+  const status = h("span", { class: "muted", role: "status" });
+  const button = h("button", {
+    type: "button", class: "secondary", id: "open-report",
+    onclick: async () => {
+      const tab = window.open("", "_blank");
+      status.textContent = "Preparing the report…";
+      try {
+        const html = await api(`/v1/trials/${encodeURIComponent(t.id)}/report`, { as: "text" });
+        const url = URL.createObjectURL(new Blob([html], { type: "text/html" }));
+        if (tab) tab.location.href = url;
+        else window.location.href = url;
+        setTimeout(() => URL.revokeObjectURL(url), 60_000);
+        status.textContent = "";
+      } catch (e) {
+        if (tab) tab.close();
+        status.textContent = problemText(e);
+      }
+    },
+  }, "Open the report (print or file)");
+  return h("span", {}, button, " ", status);
+}
+
 async function viewTrial(id) {
   const token = navToken;
   const t = await api(`/v1/trials/${encodeURIComponent(id)}`);
@@ -488,6 +515,7 @@ async function viewTrial(id) {
       h("dt", {}, "Files"), h("dd", {}, t.files.map((f) => `${f.part} (${f.format}, ${(f.size_original / 1024).toFixed(1)} kB)`).join("; ") || "none"),
       h("dt", {}, "Marker set"), h("dd", {}, t.metadata?.marker_set ?? ""),
       h("dt", {}, "Uploaded"), h("dd", {}, fmtDate(t.created_ms))),
+    h("div", { class: "actions" }, reportButton(t)),
     jobsBox, pressureBox, kinBox, insoleBox)) return;
   focusHeading();
 

@@ -4,8 +4,8 @@
 # tests (tests/e2e/pages.test.mjs), stop the server. Exits non-zero on any
 # failure. Screenshots go to tests/artifacts/ (gitignored).
 #
-# Needs: cargo, node >= 18 with npm, Debian's chromium (installed with
-# apt-get when /usr/bin/chromium is missing and we are root).
+# Needs: cargo, node >= 18 with npm, Debian's chromium and poppler-utils
+# (installed with apt-get when missing and we are root).
 # Env: CARGO_TARGET_DIR (cargo's), PODOKIN_E2E_PORT (default: a free port),
 # CHROMIUM (default /usr/bin/chromium).
 set -euo pipefail
@@ -29,6 +29,17 @@ if [ ! -x "$chromium_bin" ]; then
   fi
 fi
 export CHROMIUM="$chromium_bin"
+
+# 1b. pdftotext and pdfinfo (poppler-utils) read the printed report back.
+if ! command -v pdftotext >/dev/null || ! command -v pdfinfo >/dev/null; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    log "installing poppler-utils with apt-get"
+    DEBIAN_FRONTEND=noninteractive timeout 900 apt-get install -y -qq poppler-utils >/dev/null || { timeout 600 apt-get update -qq; DEBIAN_FRONTEND=noninteractive timeout 900 apt-get install -y -qq poppler-utils >/dev/null; }
+  else
+    echo "[e2e] pdftotext is missing; install Debian's poppler-utils package" >&2
+    exit 1
+  fi
+fi
 
 # 2. playwright-core (exact version from package-lock.json).
 if [ ! -d "$here/node_modules/playwright-core" ]; then

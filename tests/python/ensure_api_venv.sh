@@ -8,9 +8,6 @@
 # The venv lives outside the clone so CI reuses it; PODOKIN_API_VENV overrides.
 set -euo pipefail
 venv="${PODOKIN_API_VENV:-${HOME:-/root}/.cache/podokin-venv-api}"
-py="$venv/bin/python"
-lock="${venv}.lock"
-# Bump this stamp when a pin changes: the venv is then rebuilt.
 pins=(
   "openapi-spec-validator==0.7.2"
   "schemathesis==4.3.18"
@@ -19,15 +16,4 @@ pins=(
   "attrs>=24"
   "python-dateutil>=2.8"
 )
-stamp="$(printf '%s\n' "${pins[@]}" | sha256sum | cut -c1-16)"
-mkdir -p "$(dirname "$venv")"
-exec 9>"$lock"
-flock 9
-if [ "$(cat "$venv/.podokin-pins" 2>/dev/null)" != "$stamp" ] || ! "$py" -c "import openapi_spec_validator, schemathesis, openapi_python_client, httpx, attrs, dateutil" >/dev/null 2>&1; then
-  echo "ensure_api_venv: creating $venv (${pins[*]})" >&2
-  rm -rf "$venv"
-  python3 -m venv "$venv" >&2
-  "$venv/bin/pip" install -q --disable-pip-version-check "${pins[@]}" >&2
-  echo "$stamp" >"$venv/.podokin-pins"
-fi
-echo "$py"
+exec bash "$(dirname "$0")/pinned_venv.sh" ensure_api_venv "$venv" "openapi_spec_validator, schemathesis, openapi_python_client, httpx, attrs, dateutil" "${pins[@]}"

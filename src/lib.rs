@@ -12,6 +12,7 @@
 //! - [`insoles`]: reference torques, stance simulations, sweeps (docs/method.md 6).
 //! - [`moments`]: joint moments from the GRF split over the pressure regions and inverse dynamics, Nm/kg (docs/method.md 7, chapter 4).
 //! - [`outcomes`]: stance phases P1-P4, 101-point curves, phase means, insole - barefoot differences (docs/method.md 7).
+//! - [`ligaments`]: each ligament's elongation over stance from its neutral length, the 8 % rupture flag (docs/method.md 7, thesis chapter 3).
 //! - [`recommend`]: the insole recommendation: a stiffness meeting a target on the predicted effects (issue 7).
 //! - [`stats`]: the linear mixed model (docs/method.md 7).
 //! - [`report`]: the printable trial report (HTML, A4) a clinician signs and files (docs/report.md).
@@ -36,6 +37,7 @@ pub mod estimator;
 pub mod fhir;
 pub mod formats;
 pub mod insoles;
+pub mod ligaments;
 pub mod linalg;
 pub mod model;
 pub mod moments;

@@ -92,6 +92,7 @@ async fn synthetic_trial_round_trip(b: Backend) {
     for (name, mean) in FOOT.iter().zip(&means) {
         assert!(mean.is_finite() && *mean <= 8.0, "{name}: mean abs error {mean:.2} deg; all: {report:?}");
     }
+    ligaments_over_http(&k, &dir.0);
     // Downloads.
     let mot = app.client.get(app.url(&format!("/v1/trials/{tid}/kinematics?format=mot"))).bearer_auth(&app.admin_key).send().await.unwrap().text().await.unwrap();
     let table = podokin::formats::read_mot(mot.as_bytes()).unwrap();
@@ -101,6 +102,56 @@ async fn synthetic_trial_round_trip(b: Backend) {
     let csv = app.client.get(app.url(&format!("/v1/trials/{tid}/kinematics?format=csv"))).bearer_auth(&app.admin_key).send().await.unwrap().text().await.unwrap();
     assert_eq!(csv.lines().count(), frames.len() + 1);
     app.stop().await;
+}
+
+/// The served ligament elongation (issue 20 item 4): all 36 ligaments,
+/// equal to what `podokin::ligaments` computes from the served frames' pose
+/// (the field is the product's, not a copy of something else), and its
+/// peaks near the truth's (truth.mot through the same function): the
+/// estimate's joint errors (above) move the peaks by a few % at most.
+fn ligaments_over_http(k: &Value, dir: &std::path::Path) {
+    use podokin::ligaments::{elongation_over_stance, LigamentElongations};
+    let served: LigamentElongations = serde_json::from_value(k["ligaments"].clone()).expect("a ligaments field");
+    let model = podokin::model::builtin_for_side(podokin::recording::Side::R);
+    let mut ws = podokin::model::KinematicsWorkspace::new(&model);
+    let q: Vec<Vec<f64>> = k["frames"].as_array().unwrap().iter().map(|f| serde_json::from_value(f["q"].clone()).unwrap()).collect();
+    let again = elongation_over_stance(&model, q.iter().map(|x| x.as_slice()), &mut ws).unwrap();
+    assert_eq!(served.ligaments.len(), 36);
+    assert_eq!(served.frames, q.len());
+    for (a, b) in served.ligaments.iter().zip(&again.ligaments) {
+        assert_eq!(a.name, b.name);
+        assert!((a.peak_pct - b.peak_pct).abs() < 1e-9 && (a.min_pct - b.min_pct).abs() < 1e-9, "{}: served {} / {}, recomputed {} / {}", a.name, a.peak_pct, a.min_pct, b.peak_pct, b.min_pct);
+    }
+    let table = podokin::formats::read_mot(&std::fs::read(dir.join("truth.mot")).unwrap()).unwrap();
+    let q_true = podokin::moments::coordinates_from_mot(&model, &table).unwrap();
+    let (t0, t1) = (served_time(k, 0), served_time(k, q.len() - 1));
+    let in_stance: Vec<&[f64]> = table.times_s.iter().zip(&q_true).filter(|(t, _)| **t >= t0 - 1e-9 && **t <= t1 + 1e-9).map(|(_, q)| q.as_slice()).collect();
+    let truth = elongation_over_stance(&model, in_stance.into_iter(), &mut ws).unwrap();
+    let worst = served
+        .ligaments
+        .iter()
+        .zip(&truth.ligaments)
+        .map(|(a, b)| ((a.peak_pct - b.peak_pct).abs(), a.name.as_str()))
+        .fold((0.0, ""), |w, x| if x.0 > w.0 { x } else { w });
+    let mut diffs: Vec<(f64, &str, f64, f64)> = served.ligaments.iter().zip(&truth.ligaments).map(|(a, b)| ((a.peak_pct - b.peak_pct).abs(), a.name.as_str(), a.peak_pct, b.peak_pct)).collect();
+    diffs.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let median = diffs[diffs.len() / 2].0;
+    println!("ligament peaks over HTTP vs truth: largest difference {:.2} % ({}), median {median:.2} %; worst five (|diff|, name, estimate, truth): {:?}", worst.0, worst.1, &diffs[..5]);
+    assert!(median <= LIGAMENT_MEDIAN_TOLERANCE_PCT, "median peak difference {median:.2} %");
+    assert!(worst.0 <= LIGAMENT_PEAK_TOLERANCE_PCT, "{} differs from the truth's peak by {:.2} %", worst.1, worst.0);
+}
+
+/// The largest |peak elongation - truth's| over the 36 ligaments, % of the
+/// neutral length, allowed on seed 11. Measured: 16.8 % (tarsometatarsal
+/// plantar 1: 15.6 % estimated where the truth peaks at -1.2 %; short
+/// ligaments across the TMT and midtarsal joints turn a 2-5 deg joint error
+/// into tens of % of their 7-15 mm), median 1.4 %. docs/method.md says so.
+const LIGAMENT_PEAK_TOLERANCE_PCT: f64 = 25.0;
+/// The median of the same, allowed: 3 % (measured 1.4 %).
+const LIGAMENT_MEDIAN_TOLERANCE_PCT: f64 = 3.0;
+
+fn served_time(k: &Value, i: usize) -> f64 {
+    k["frames"][i]["time_s"].as_f64().unwrap()
 }
 
 /// In-shoe recordings and plates posed away from the markers are job errors

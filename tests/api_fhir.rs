@@ -120,6 +120,11 @@ async fn fhir_bundles(b: Backend, with_insoles: bool) {
     let zones = observations(&tb, "regional-peak-pressure")[0]["component"].as_array().unwrap().len();
     assert_eq!(zones, analysis["zones"].as_array().unwrap().len());
     let kin = get_json(&app, &format!("/v1/trials/{tid}/kinematics")).await;
+    // The ligament elongation travels with the kinematics on both stores
+    // (its values are checked against the served pose in tests/api_estimate.rs).
+    let ligs = kin["ligaments"]["ligaments"].as_array().expect("ligaments in the kinematics");
+    assert_eq!(ligs.len(), 36);
+    assert!(ligs.iter().all(|l| l["curve_pct"].as_array().map(Vec::len) == Some(101) && l["peak_pct"].as_f64().is_some_and(f64::is_finite)));
     for joint in ["tibia_calcaneus", "calcaneus_midfoot", "midfoot_forefoot"] {
         let o = observations(&tb, &format!("joint-kinematics-{joint}"));
         assert_eq!(o.len(), 1, "{joint}");

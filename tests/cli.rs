@@ -107,7 +107,7 @@ fn synth_marker_rate_sets_the_trc_rate_and_refuses_nonsense() {
 }
 
 #[test]
-fn synth_then_estimate_and_moments_write_their_files() {
+fn synth_then_estimate_moments_and_ligaments_write_their_files() {
     let dir = temp_dir("est");
     let trial = dir.join("trial");
     let out = podokin(&["synth", "--out", trial.to_str().unwrap(), "--seed", "4", "--side", "R"]);
@@ -129,6 +129,31 @@ fn synth_then_estimate_and_moments_write_their_files() {
     let out = podokin(&["moments", "--trial", trial.to_str().unwrap(), "--body-mass", "70", "--out", moments.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(std::fs::read_to_string(&moments).unwrap().contains("ankle"));
+    // Ligament elongation of the truth (truth.mot) and of the estimate
+    // (kinematics.mot): 36 ligaments, the truth's equal to the library's.
+    let lig = dir.join("ligaments.json");
+    for d in [&trial, &est] {
+        let out = podokin(&["ligaments", "--trial", d.to_str().unwrap(), "--out", lig.to_str().unwrap()]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let l: podokin::ligaments::LigamentElongations = serde_json::from_slice(&std::fs::read(&lig).unwrap()).unwrap();
+        assert_eq!(l.ligaments.len(), 36);
+        assert!(String::from_utf8_lossy(&out.stdout).contains("36 ligaments"));
+        if d == &trial {
+            let model = podokin::model::builtin_for_side(podokin::recording::Side::R);
+            let table = podokin::formats::read_mot(&std::fs::read(trial.join("truth.mot")).unwrap()).unwrap();
+            let q = podokin::moments::coordinates_from_mot(&model, &table).unwrap();
+            let mut ws = podokin::model::KinematicsWorkspace::new(&model);
+            let expect = podokin::ligaments::elongation_over_stance(&model, q.iter().map(|x| x.as_slice()), &mut ws).unwrap();
+            // (JSON's decimal round trip may move the last bit.)
+            assert_eq!(l.flagged, expect.flagged);
+            for (a, b) in l.ligaments.iter().zip(&expect.ligaments) {
+                assert_eq!((&a.name, a.peak_frame, a.elongation_pct.len()), (&b.name, b.peak_frame, b.elongation_pct.len()));
+                assert!((a.peak_pct - b.peak_pct).abs() < 1e-9 && (a.min_pct - b.min_pct).abs() < 1e-9, "{}", a.name);
+            }
+        }
+    }
+    let out = podokin(&["ligaments", "--trial", dir.join("nothing").to_str().unwrap(), "--out", lig.to_str().unwrap()]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("truth.mot"), "{}", String::from_utf8_lossy(&out.stderr));
     let bad = podokin(&["estimate", "--pressure", "/nonexistent", "--markers", &p("markers.trc"), "--out", est.to_str().unwrap()]);
     assert!(!bad.status.success());
     let _ = std::fs::remove_dir_all(dir);

@@ -95,7 +95,9 @@ fn write_case(
     let case = dir.join(name);
     std::fs::create_dir_all(&case).unwrap();
     std::fs::write(case.join("model.osim"), osim_text).unwrap();
-    let poses = random_poses(model, 200, 7);
+    // The neutral pose first: the ligaments' elongation reference.
+    let mut poses = vec![vec![0.0; model.coordinate_count()]];
+    poses.extend(random_poses(model, 200, 7));
     let coord_names: Vec<String> = model.coordinates().iter().map(|c| c.name.clone()).collect();
     write_csv(&case.join("poses.csv"), &coord_names, &poses);
     let marker_header: Vec<String> = model
@@ -108,6 +110,18 @@ fn write_case(
         &marker_header,
         &markers_at(model, &poses),
     );
+    if !model.ligaments().is_empty() {
+        let names: Vec<String> = model.ligaments().iter().map(|l| l.name.clone()).collect();
+        let mut ws = KinematicsWorkspace::new(model);
+        let lengths: Vec<Vec<f64>> = poses
+            .iter()
+            .map(|q| {
+                ws.update(model, q).unwrap();
+                (0..names.len()).map(|i| ws.ligament_length(model, i).unwrap()).collect()
+            })
+            .collect();
+        write_csv(&case.join("ligaments.csv"), &names, &lengths);
+    }
     let expect = serde_json::json!({
         "coordinates": expect_coords,
         "markers": model.markers().iter().map(|m| m.name.clone()).collect::<Vec<_>>(),
@@ -172,6 +186,27 @@ fn opensim_agrees_with_podokin() {
         "OpenSim disagrees:\n{stdout}\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // The product's elongation (podokin::ligaments, issue 20 item 4) equals
+    // the one computed from OpenSim's Ligament lengths at the same states.
+    for (case, m) in [(&cases[0], &right), (&cases[1], &left)] {
+        let (_, poses) = read_csv(&case.join("poses.csv"));
+        let (names, os_len) = read_csv(&case.join("opensim_ligaments.csv"));
+        let mut ws = KinematicsWorkspace::new(m);
+        let e = podokin::ligaments::elongation_over_stance(m, poses.iter().map(|q| q.as_slice()), &mut ws).unwrap();
+        assert_eq!(e.ligaments.len(), 36);
+        let mut max_pct: f64 = 0.0;
+        for (i, l) in e.ligaments.iter().enumerate() {
+            assert_eq!(l.name, names[i]);
+            let l0 = os_len[0][i]; // the neutral pose is the first row
+            assert!((l.neutral_length_m - l0).abs() <= 1e-9, "{}: neutral {} vs OpenSim {l0}", l.name, l.neutral_length_m);
+            for (v, row) in l.elongation_pct.iter().zip(&os_len) {
+                max_pct = max_pct.max((v - 100.0 * (row[i] - l0) / l0).abs());
+            }
+        }
+        println!("{}: elongation vs OpenSim's lengths, max difference {max_pct:.3e} %", case.display());
+        // 1e-9 m on ligaments of 5 mm or more: at most 2e-5 %.
+        assert!(max_pct <= 2e-5, "{}: {max_pct} %", case.display());
+    }
     // podokin's import of what OpenSim wrote reproduces OpenSim's positions.
     for case in &cases {
         let text = std::fs::read_to_string(case.join("opensim_written.osim")).unwrap();

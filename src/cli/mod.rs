@@ -10,6 +10,7 @@ pub mod accuracy;
 mod estimate;
 pub mod moments;
 pub mod family;
+pub mod ligaments;
 pub mod predict;
 pub mod study;
 pub use estimate::{CalibrateArgs, EstimateArgs};
@@ -57,6 +58,8 @@ pub enum Command {
     Predict(PredictArgs),
     /// Joint moments (Nm/kg) of a trial directory (pressure.apd, grf.mot, kinematics.mot or truth.mot).
     Moments(MomentsArgs),
+    /// Each ligament's elongation over stance (% of its neutral length) of a trial directory (kinematics.mot or truth.mot).
+    Ligaments(ligaments::LigamentsArgs),
     /// Benchmarks that print figures.
     Bench {
         /// Which.
@@ -560,6 +563,7 @@ pub async fn run(cli: Cli) -> Result<(), String> {
         Command::Estimate(args) => estimate::run_estimate(args),
         Command::Calibrate(args) => estimate::run_calibrate(args),
         Command::Moments(args) => run_moments(args),
+        Command::Ligaments(args) => ligaments::run_ligaments(&args).map(|s| println!("{s}")),
         Command::Predict(args) => predict::run_predict(args),
         Command::Study { which: StudyWhich::Insoles(args) } => study::run_study_cli(args),
         Command::Bench { which } => run_bench(which),

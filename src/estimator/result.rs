@@ -135,6 +135,10 @@ pub struct TrialKinematics {
     /// fitted to this trial alone (uncalibrated).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub calibration: Option<crate::estimator::pipeline::calibrate::AppliedCalibration>,
+    /// Every ligament's elongation over stance from its neutral length
+    /// ([`crate::ligaments`]); `None` in results stored before it was kept.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ligaments: Option<crate::ligaments::LigamentElongations>,
 }
 
 /// The estimated contact in full (ellipsoid axes and bodies included), in

@@ -189,6 +189,7 @@ export async function renderKinematics(box, trial, deps) {
       h("tbody", {}, res.map((m) => h("tr", {}, h("td", {}, m.marker), h("td", { class: "num" }, m.rms_mm.toFixed(2)), h("td", { class: "num" }, m.max_mm.toFixed(2)), h("td", { class: "num" }, m.frames)))))),
       h("p", { class: "muted" }, "Distance between each measured marker and the model's marker at the estimated pose, over the stance frames. Markers that the marker set does not use are not fitted: their distances show how well the estimated pose predicts them."));
   }
+  box.append(...ligamentSection(h, r.value));
   const link = (format, text) => h("a", {
     class: "button secondary", href: `/v1/trials/${tid}/kinematics?format=${format}`, "data-format": format,
     onclick: (ev) => {
@@ -200,6 +201,38 @@ export async function renderKinematics(box, trial, deps) {
     link("json", "Download kinematics (JSON)"),
     link("csv", "Download kinematics (CSV)"),
     link("mot", "Download kinematics (OpenSim .mot)")));
+}
+
+/** The ligaments' elongation over stance (the result's `ligaments`,
+ * crate::ligaments): per ligament its neutral length, largest and smallest
+ * elongation in % of the neutral length and where in stance it peaked,
+ * those above the rupture threshold (8 %, thesis chapter 3) marked. */
+export function ligamentSection(h, k) {
+  const lig = k.ligaments;
+  const head = h("h3", {}, "Ligament elongation");
+  if (!lig || !Array.isArray(lig.ligaments) || !lig.ligaments.length) {
+    return [head, h("p", { class: "unavailable", "data-unavailable": "Ligaments", id: "ligaments-missing" },
+      "This result holds no ligament elongation (estimated before podokin computed it); estimate the trial again to see it.")];
+  }
+  const thr = lig.rupture_threshold_pct;
+  const at = (l) => (lig.frames > 1 ? (100 * l.peak_frame) / (lig.frames - 1) : 0);
+  const rows = [...lig.ligaments].sort((a, b) => b.peak_pct - a.peak_pct).map((l) => h("tr", { class: l.above_rupture_threshold ? "flagged" : "", "data-ligament": l.name },
+    h("td", {}, l.name.replaceAll("_", " ")),
+    h("td", { class: "num" }, (1000 * l.neutral_length_m).toFixed(1)),
+    h("td", { class: "num" }, l.peak_pct.toFixed(1)),
+    h("td", { class: "num" }, at(l).toFixed(0)),
+    h("td", { class: "num" }, l.min_pct.toFixed(1)),
+    h("td", {}, l.above_rupture_threshold ? `above ${thr} %` : "")));
+  const flagged = lig.flagged.length
+    ? `${lig.flagged.length} above the ${thr} % rupture threshold: ${lig.flagged.map((n) => n.replaceAll("_", " ")).join(", ")}.`
+    : `None above the ${thr} % rupture threshold.`;
+  return [head,
+    h("p", { id: "ligaments-summary" }, flagged),
+    h("div", { class: "table-wrap" }, h("table", { id: "ligament-elongation" },
+      h("caption", { class: "visually-hidden" }, "Each ligament's elongation over stance, % of its length in the neutral pose"),
+      h("thead", {}, h("tr", {}, ...["Ligament", "Neutral length, mm", "Largest, %", "at % stance", "Smallest, %", "Flag"].map((c, i) => h("th", { scope: "col", class: i && i < 5 ? "num" : "" }, c)))),
+      h("tbody", {}, rows))),
+    h("p", { class: "muted" }, `Path length (straight segments between the model's attachment points) in every estimated frame as a change from its length in the ${lig.reference}, as the thesis' figure 3.3C compares it; largest first. Attachments are placed to about 5 mm, and a few degrees of joint error move a short ligament (under ~15 mm, across the tarsometatarsal and midtarsal joints) by up to ~17 % on synthetic trials (docs/method.md): treat a flag on a short ligament as a prompt to look, not a finding. The thesis treats more than ${thr} % as the rupture range; on healthy synthetic walking several short midfoot ligaments exceed it too (their geometry needs refinement, as the thesis says of its own), so the flag speaks for the ankle ligaments.`)];
 }
 
 /** A cell's value and significance from the documented shapes. */

@@ -7,6 +7,7 @@
 // Run through tests/e2e/run.sh, which builds and starts the server.
 
 import { chromium } from "playwright-core";
+import { execFileSync } from "node:child_process";
 import fs from "node:fs";
 import os from "node:os";
 import path from "node:path";
@@ -367,7 +368,7 @@ await step("two synthetic trials with pressure, markers and GRF upload through t
   await page.waitForFunction(() => [...document.querySelectorAll(".job")].some((e) => e.querySelector("h3")?.textContent === "Job estimate" && e.dataset.state === "succeeded"), null, { timeout: 60_000 });
 }, ESTIMATE_MS);
 
-await step("the trial view draws the real kinematics: joint-angle charts with phases, mean +- SD over the two trials, marker residuals", async () => {
+await step("the trial view draws the real kinematics: joint-angle charts with phases, mean +- SD over the two trials, marker residuals, ligament elongation", async () => {
   const trialId = kinTrialUrls[1].split("/").pop();
   const real = await page.evaluate(async ([id, key]) => (await fetch(`/v1/trials/${id}/kinematics`, { headers: { Authorization: `Bearer ${key}` } })).json(), [trialId, KEY]);
   const curves = real.outcomes.joint_angles_deg;
@@ -409,6 +410,14 @@ await step("the trial view draws the real kinematics: joint-angle charts with ph
   assert(Math.abs(Number(await lmRow.locator("td").nth(1).textContent()) - lmRms) < 0.006, `LM RMS ${lmRms.toFixed(2)} mm shown`);
   const rms = await rows.evaluateAll((rs) => rs.map((r) => Number(r.children[1].textContent)));
   assert(rms.every((v) => v > 0 && v < 20), `residuals in mm: ${rms}`);
+  // Ligament elongation: a row per ligament of the result, largest first,
+  // the first row's value the result's largest peak.
+  const ligs = real.ligaments.ligaments;
+  const ligRows = page.locator("#ligament-elongation tbody tr");
+  assert(ligs.length === 36 && (await ligRows.count()) === ligs.length, `a row per ligament (${ligs.length})`);
+  const top = Math.max(...ligs.map((l) => l.peak_pct));
+  assert(Math.abs(Number(await ligRows.first().locator("td").nth(2).textContent()) - top) < 0.051, `largest elongation ${top.toFixed(1)} % first`);
+  assert((await page.locator("#ligament-elongation tr.flagged").count()) === real.ligaments.flagged.length, "the flagged ligaments marked");
   await page.locator("#kinematics").screenshot({ path: path.join(ART, "05-kinematics.png") });
 });
 
@@ -577,6 +586,50 @@ await step("the printable report fits one A4 page", async () => {
   assert(pages === 1, `report is one page (got ${pages})`);
   await page.emulateMedia({ media: "screen" });
 });
+
+// The server's trial report (GET /v1/trials/{id}/report), opened from the
+// trial page, printed at A4: nothing cut off, every section in the PDF's text.
+const REPORT_SECTIONS = ["Patient and trial", "Peak pressure and zones", "Vertical force over stance", "Arch index", "Foot kinematics",
+  "Insole prediction and recommendation", "Calibration"];
+await step("the trial report opens from the trial page and prints to A4 with nothing cut off", async () => {
+  await page.goto(kinTrialUrls[1]);
+  await page.locator("#open-report").waitFor();
+  const [tab] = await Promise.all([context.waitForEvent("page"), page.click("#open-report")]);
+  await tab.waitForURL(/^blob:/, { timeout: 20_000 });
+  await tab.locator("section#calibration").waitFor();
+  const text = await tab.locator("body").innerText();
+  for (const s of [...REPORT_SECTIONS, ref, "podokin "]) assert(text.includes(s), `the report shows "${s}"`);
+  assert((await tab.locator("section#kinematics .chart svg").count()) === 9, "nine kinematics charts");
+  assert(text.includes("mean ± SD over this patient's 2 estimated trials"), "the band over the patient's two trials");
+  assert((await tab.locator("section#insoles tbody tr").count()) === SWEEP.length, "one row per predicted insole");
+  // A4 less the @page margins (14 mm each side): 182 x 269 mm at 96 px per inch.
+  const mm = 96 / 25.4;
+  const box = { w: 182 * mm, h: 269 * mm };
+  await tab.setViewportSize({ width: Math.floor(box.w), height: Math.floor(box.h) });
+  await tab.emulateMedia({ media: "print" });
+  const check = await tab.evaluate(({ w, h }) => {
+    const out = [];
+    for (const el of document.body.querySelectorAll("*")) {
+      const r = el.getBoundingClientRect();
+      if (r.width === 0 && r.height === 0) continue;
+      const name = `${el.tagName.toLowerCase()}${el.id ? "#" + el.id : ""} in ${el.closest("section")?.id || "page"}`;
+      if (r.left < -0.5 || r.right > w + 0.5) out.push(`${name} spans x ${r.left.toFixed(1)}..${r.right.toFixed(1)} px`);
+      // Blocks that must not break across pages must fit on one.
+      if (el.matches("svg, figure, tr, .chart, h1, h2, h3") && r.height > h) out.push(`${name} is ${r.height.toFixed(0)} px tall`);
+    }
+    return { out, sw: document.documentElement.scrollWidth, cw: document.documentElement.clientWidth };
+  }, box);
+  assert(check.out.length === 0, `outside the A4 content box: ${check.out.slice(0, 8).join("; ")}`);
+  assert(check.sw <= check.cw, `horizontal overflow in print (${check.sw} > ${check.cw})`);
+  const pdfPath = path.join(ART, "trial-report.pdf");
+  fs.writeFileSync(pdfPath, await tab.pdf({ preferCSSPageSize: true, printBackground: true }));
+  const info = execFileSync("pdfinfo", [pdfPath]).toString();
+  assert(/Page size:.*\(A4\)/.test(info), `A4 pages: ${info}`);
+  const pdfText = execFileSync("pdftotext", ["-layout", pdfPath, "-"]).toString();
+  for (const s of [...REPORT_SECTIONS, ref]) assert(pdfText.includes(s), `the PDF's text holds "${s}"`);
+  await tab.screenshot({ path: path.join(ART, "10-trial-report-print.png"), fullPage: true });
+  await tab.close();
+}, 60_000);
 
 await step("keyboard: the skip link and the main controls are reachable with Tab", async () => {
   await page.goto(`${BASE}/#/patients`);

@@ -9,11 +9,16 @@ Each CASE_DIR holds what podokin wrote:
                 marker positions in the lab (ground) frame, m, per pose
   expect.json   optional: {"coordinates": N, "markers": [names]} that the
                 model must show after OpenSim loads it
+  ligaments.csv optional: header = ligament names, podokin's path length of
+                each (m) at every pose of poses.csv
 
 For every case the script
   1. loads model.osim in OpenSim, checks expect.json, and compares
      OpenSim's marker positions with podokin's at every pose (max |error|
      must be <= 1e-9 m);
+     and, with ligaments.csv, OpenSim's Ligament path lengths with
+     podokin's (max |error| <= 1e-9 m), writing OpenSim's lengths to
+     opensim_ligaments.csv;
   2. writes OpenSim's own serialisation of the loaded model
      (opensim_written.osim) plus 200 seeded random poses within the
      coordinate ranges (opensim_poses.csv) and OpenSim's marker positions
@@ -54,6 +59,32 @@ def set_pose(model, state, names, values):
     model.realizePosition(state)
 
 
+def check_ligaments(model, state, case, coord_names, poses, lig_path, result):
+    """OpenSim's Ligament lengths at podokin's poses against podokin's."""
+    lnames, podokin = read_csv(lig_path)
+    forces = model.getForceSet()
+    ligs = []
+    for n in lnames:
+        lig = osim.Ligament.safeDownCast(forces.get(n)) if forces.contains(n) else None
+        if lig is None:
+            result["problems"].append(f"ligament {n} missing in OpenSim")
+            return
+        ligs.append(lig)
+    max_err = 0.0
+    with open(os.path.join(case, "opensim_ligaments.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(lnames)
+        for q, ref in zip(poses, podokin):
+            set_pose(model, state, coord_names, q)
+            got = np.array([lig.getLength(state) for lig in ligs])
+            w.writerow([repr(float(v)) for v in got])
+            max_err = max(max_err, float(np.max(np.abs(got - ref))))
+    result["ligaments"] = len(ligs)
+    result["ligament_max_error_m"] = max_err
+    if not max_err <= TOL:
+        result["problems"].append(f"max ligament length error {max_err:.3e} m > {TOL}")
+
+
 def run_case(case):
     result = {"case": os.path.basename(case), "ok": True, "problems": []}
     model = osim.Model(os.path.join(case, "model.osim"))
@@ -86,6 +117,9 @@ def run_case(case):
         result["problems"].append(f"only {len(poses)} poses")
     if not max_err <= TOL:
         result["problems"].append(f"max marker error {max_err:.3e} m > {TOL}")
+    lig_path = os.path.join(case, "ligaments.csv")
+    if os.path.exists(lig_path):
+        check_ligaments(model, state, case, coord_names, poses, lig_path, result)
     # 2. OpenSim-written model and OpenSim's positions at its own poses.
     model.printToXML(os.path.join(case, "opensim_written.osim"))
     rng = np.random.default_rng(20261213)

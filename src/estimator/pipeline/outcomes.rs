@@ -1,5 +1,6 @@
 //! Stage 6: the joint angles of docs/method.md 7 per frame, the stance
-//! outcomes ([`crate::outcomes`]) and the result of the trial.
+//! outcomes ([`crate::outcomes`]), the ligaments' elongation
+//! ([`crate::ligaments`]) and the result of the trial.
 
 use super::stiffness::FittedSole;
 use super::{kin_err, EstimateTrialError, TrialContext};
@@ -119,6 +120,13 @@ pub(crate) fn assemble(
             out.len()
         ));
     }
+    let ligaments = match crate::ligaments::elongation_over_stance(&model, out.iter().map(|r| r.q.as_slice()), kin) {
+        Ok(l) => Some(l),
+        Err(e) => {
+            warnings.push(format!("ligament elongation not computed: {e}"));
+            None
+        }
+    };
     let ellipsoids = ellipsoid_summaries(&sole);
     let rec = input.pressure;
     Ok(TrialKinematics {
@@ -161,5 +169,6 @@ pub(crate) fn assemble(
             ground_height_m: sole.ground_m,
         }),
         calibration,
+        ligaments,
     })
 }

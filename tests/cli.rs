@@ -158,3 +158,38 @@ fn synth_then_estimate_moments_and_ligaments_write_their_files() {
     assert!(!bad.status.success());
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// `podokin model inertia` on a folder of two segments' meshes (one with
+/// soft tissue), written in mm: the JSON holds both, the bone's mass the
+/// box's closed form, and the floor's report when asked for.
+#[test]
+fn model_inertia_reads_a_mesh_folder() {
+    use podokin::formats::vtk_mesh::{write_vtk_tet_mesh, TetMesh};
+    let dir = temp_dir("inertia");
+    std::fs::create_dir_all(&dir).unwrap();
+    // A 20 x 10 x 10 mm box of five tetrahedra (the corner cut).
+    let p = |x: f64, y: f64, z: f64| nalgebra::Point3::new(x, y, z);
+    let points = vec![p(0.0, 0.0, 0.0), p(20.0, 0.0, 0.0), p(0.0, 10.0, 0.0), p(20.0, 10.0, 0.0), p(0.0, 0.0, 10.0), p(20.0, 0.0, 10.0), p(0.0, 10.0, 10.0), p(20.0, 10.0, 10.0)];
+    let tets = vec![[0, 1, 2, 4], [1, 3, 2, 7], [1, 5, 4, 7], [2, 6, 4, 7], [1, 2, 4, 7]];
+    let mesh = |hu: Option<Vec<f64>>| TetMesh { points: points.clone(), tets: tets.clone(), hu };
+    std::fs::write(dir.join("calcaneus.vtk"), write_vtk_tet_mesh(&mesh(Some(vec![300.0; 5])), 1.0)).unwrap();
+    std::fs::write(dir.join("calcaneus_soft.vtk"), write_vtk_tet_mesh(&mesh(None), 1.0)).unwrap();
+    std::fs::write(dir.join("toes.vtk"), write_vtk_tet_mesh(&mesh(Some(vec![100.0, 200.0, 300.0, 400.0, 500.0])), 1.0)).unwrap();
+    let out_path = dir.join("m.json");
+    let out = podokin(&["model", "inertia", "--meshes", dir.to_str().unwrap(), "--floor", "0.001", "--out", out_path.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("uniform greyscale") && stdout.contains("raised 3"), "{stdout}");
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&out_path).unwrap()).unwrap();
+    let segs = m["segments"].as_array().unwrap();
+    assert_eq!(segs.iter().map(|s| s["body"].as_str().unwrap()).collect::<Vec<_>>(), ["calcaneus", "toes"]);
+    let volume = 2e-6;
+    let bone = segs[0]["bone"]["mass_kg"].as_f64().unwrap();
+    assert!((bone - 900.0 * volume).abs() < 1e-12, "{bone}");
+    assert!(segs[0]["soft_tissue"]["mass_kg"].as_f64().is_some() && segs[1]["soft_tissue"].is_null());
+    assert_eq!(segs[0]["floor"]["raised"], 3);
+    let bad = podokin(&["model", "inertia", "--meshes", dir.join("none").to_str().unwrap(), "--out", out_path.to_str().unwrap()]);
+    assert!(!bad.status.success());
+    let _ = std::fs::remove_dir_all(dir);
+}
+

@@ -11,6 +11,7 @@ mod estimate;
 pub mod moments;
 pub mod family;
 pub mod ligaments;
+pub mod segments;
 pub mod predict;
 pub mod study;
 pub use estimate::{CalibrateArgs, EstimateArgs};
@@ -117,6 +118,25 @@ pub enum ModelAction {
         #[arg(long, default_value = "builtin")]
         model: String,
         /// Output TRC path.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
+    /// Segment mass, centre of mass and inertia from tetrahedral meshes
+    /// (VTK, CT greyscale per bone element; thesis eq. 3.1-3.2).
+    Inertia {
+        /// Folder of `BODY.vtk` bone meshes and optional `BODY_soft.vtk` soft tissue.
+        #[arg(long)]
+        meshes: std::path::PathBuf,
+        /// The meshes' length unit: `mm` (CT exports) or `m`.
+        #[arg(long, default_value = "mm")]
+        units: String,
+        /// Floor on principal moments, kg m^2 (the thesis: 0.001); off by default.
+        #[arg(long)]
+        floor: Option<f64>,
+        /// Equally spaced greyscale levels per segment (the thesis: 10); continuous by default.
+        #[arg(long)]
+        hu_levels: Option<usize>,
+        /// Output JSON.
         #[arg(long)]
         out: std::path::PathBuf,
     },
@@ -309,6 +329,10 @@ fn run_model(action: ModelAction) -> Result<(), String> {
             let m = load_model(&model)?;
             std::fs::write(&out, crate::model::export_osim(&m)).map_err(|e| format!("cannot write {}: {e}", out.display()))?;
             println!("wrote {} ({} coordinates, {} markers)", out.display(), m.coordinate_count(), m.markers().len());
+        }
+        ModelAction::Inertia { meshes, units, floor, hu_levels, out } => {
+            let opts = crate::model::segments::DensityOptions { principal_floor_kg_m2: floor, hu_levels, ..Default::default() };
+            println!("{}", segments::run_inertia(&meshes, &units, opts, &out)?);
         }
         ModelAction::Markers { motion, model, out } => {
             let m = load_model(&model)?;

@@ -162,6 +162,7 @@ pub fn read_pressure(
 pub mod c3d;
 pub mod mot;
 pub mod trc;
+pub mod vtk_mesh;
 
 /// The text of a TRC or `.mot` file: UTF-8 (else an error naming the
 /// offset of the first invalid byte), a leading byte-order mark dropped.

@@ -80,6 +80,7 @@ mod kinematics;
 mod motion;
 mod osim;
 mod scale;
+pub mod segments;
 
 pub use angles::{
     cardan_zxy_from_rotation, joint_angles, rotation_from_cardan_zxy, FootJoint, JointAngles, Plane,

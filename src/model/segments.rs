@@ -25,10 +25,11 @@
 //! theorem.
 //!
 //! Principal floor. The thesis floored every principal moment at
-//! 0.001 kg m^2 "to avoid problems during the dynamic simulation"; foot
-//! segments' moments are 1e-5 to 2e-4 kg m^2 (the built-in model's), so the
-//! floor multiplies them 5 to 100 times and slows every segment's angular
-//! response to a moment by as much. Here it is an option
+//! 0.001 kg m^2 "to avoid problems during the dynamic simulation"; the
+//! built-in model's foot segments' moments are 1.9e-5 to 2.7e-4 kg m^2, so
+//! the floor multiplies them 4 to 52 times and slows every segment's angular
+//! response to a moment by as much (its measured effect on the insole
+//! predictions: docs/segments.md). Here it is an option
 //! ([`DensityOptions::principal_floor_kg_m2`], off by default) and the
 //! result reports when it acts ([`FloorReport`]). Raising principal moments
 //! to a common floor keeps the triangle inequality (`I_3 <= I_1 + I_2`).

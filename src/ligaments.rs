@@ -44,9 +44,8 @@ pub struct LigamentElongation {
     /// The force model's rest length (thesis table 3.2, scaled with the
     /// model), m, for comparison only.
     pub rest_length_m: f64,
-    /// Elongation in each estimated frame, % of `neutral_length_m`.
-    pub elongation_pct: Vec<f64>,
-    /// The same over 0-100 % stance (101 points).
+    /// Elongation over 0-100 % stance (101 points), % of
+    /// `neutral_length_m` (per frame: [`elongation_per_frame`]).
     pub curve_pct: Vec<f64>,
     /// Largest elongation over stance, %.
     pub peak_pct: f64,
@@ -90,13 +89,14 @@ pub enum LigamentError {
     NoFrames,
 }
 
-/// The elongation of every ligament of `model` over the frames' coordinates
-/// (rad / m, model order), `kin` a workspace of `model`.
-pub fn elongation_over_stance<'a>(
+/// Per frame elongations: each ligament's neutral length (m, model order)
+/// and, per ligament, its elongation in every frame (% of that length), the
+/// frames' coordinates in rad / m, model order, `kin` a workspace of `model`.
+pub fn elongation_per_frame<'a>(
     model: &Model,
     frames: impl ExactSizeIterator<Item = &'a [f64]>,
     kin: &mut KinematicsWorkspace,
-) -> Result<LigamentElongations, LigamentError> {
+) -> Result<(Vec<f64>, Vec<Vec<f64>>), LigamentError> {
     let n = model.coordinate_count();
     let frame_count = frames.len();
     if frame_count == 0 {
@@ -117,11 +117,24 @@ pub fn elongation_over_stance<'a>(
             out.push(100.0 * (l - l0) / l0);
         }
     }
+    Ok((neutral, pct))
+}
+
+/// The elongation of every ligament of `model` over the frames' coordinates
+/// (rad / m, model order), `kin` a workspace of `model`: the 101-point
+/// curves, peaks and flags of [`LigamentElongations`].
+pub fn elongation_over_stance<'a>(
+    model: &Model,
+    frames: impl ExactSizeIterator<Item = &'a [f64]>,
+    kin: &mut KinematicsWorkspace,
+) -> Result<LigamentElongations, LigamentError> {
+    let frame_count = frames.len();
+    let (neutral, pct) = elongation_per_frame(model, frames, kin)?;
     let ligaments: Vec<LigamentElongation> = model
         .ligaments()
         .iter()
         .zip(neutral)
-        .zip(pct)
+        .zip(&pct)
         .map(|((lig, l0), e)| summarise(&lig.name, l0, lig.rest_length, e))
         .collect();
     let flagged = ligaments.iter().filter(|l| l.above_rupture_threshold).map(|l| l.name.clone()).collect();
@@ -147,7 +160,7 @@ fn neutral_lengths(model: &Model, kin: &KinematicsWorkspace) -> Result<Vec<f64>,
         .collect()
 }
 
-fn summarise(name: &str, neutral_length_m: f64, rest_length_m: f64, elongation_pct: Vec<f64>) -> LigamentElongation {
+fn summarise(name: &str, neutral_length_m: f64, rest_length_m: f64, elongation_pct: &[f64]) -> LigamentElongation {
     let (peak_frame, peak_pct) = elongation_pct
         .iter()
         .copied()
@@ -158,12 +171,11 @@ fn summarise(name: &str, neutral_length_m: f64, rest_length_m: f64, elongation_p
         name: name.to_string(),
         neutral_length_m,
         rest_length_m,
-        curve_pct: normalise(&elongation_pct),
+        curve_pct: normalise(elongation_pct),
         peak_pct,
         peak_frame,
         min_pct,
         above_rupture_threshold: peak_pct > RUPTURE_THRESHOLD_PCT,
-        elongation_pct,
     }
 }
 
@@ -187,8 +199,9 @@ mod tests {
         let frames = [vec![0.0; n], moved];
         let e = elongation_over_stance(&model, frames.iter().map(|q| q.as_slice()), &mut kin).unwrap();
         assert_eq!(e.ligaments.len(), model.ligaments().len());
-        for l in &e.ligaments {
-            for v in &l.elongation_pct {
+        let (_, per_frame) = elongation_per_frame(&model, frames.iter().map(|q| q.as_slice()), &mut kin).unwrap();
+        for (l, pct) in e.ligaments.iter().zip(&per_frame) {
+            for v in pct.iter().chain(&l.curve_pct) {
                 assert!(v.abs() < 1e-9, "{}: {v}", l.name);
             }
         }
@@ -206,13 +219,15 @@ mod tests {
         q[FootCoord::AnkleAngle.index()] = 20f64.to_radians();
         q[FootCoord::MidtarsalAp.index()] = -8f64.to_radians();
         let e = elongation_over_stance(&model, std::iter::once(q.as_slice()), &mut kin).unwrap();
+        let (_, per_frame) = elongation_per_frame(&model, std::iter::once(q.as_slice()), &mut kin).unwrap();
         for (i, l) in e.ligaments.iter().enumerate() {
             kin.update(&model, &vec![0.0; n]).unwrap();
             let l0 = kin.ligament_length(&model, i).unwrap();
             kin.update(&model, &q).unwrap();
             let l1 = kin.ligament_length(&model, i).unwrap();
             assert!((l.neutral_length_m - l0).abs() < 1e-15);
-            assert!((l.elongation_pct[0] - 100.0 * (l1 - l0) / l0).abs() < 1e-12);
+            assert!((per_frame[i][0] - 100.0 * (l1 - l0) / l0).abs() < 1e-12);
+            assert!((l.peak_pct - per_frame[i][0]).abs() < 1e-12);
             assert_eq!(l.peak_frame, 0);
             assert_eq!(l.curve_pct.len(), crate::outcomes::STANCE_POINTS);
         }
@@ -222,10 +237,10 @@ mod tests {
 
     #[test]
     fn peak_and_threshold() {
-        let l = summarise("x", 0.01, 0.012, vec![1.0, 9.5, 3.0]);
+        let l = summarise("x", 0.01, 0.012, &[1.0, 9.5, 3.0]);
         assert_eq!((l.peak_frame, l.peak_pct, l.min_pct), (1, 9.5, 1.0));
         assert!(l.above_rupture_threshold);
-        assert!(!summarise("y", 0.01, 0.01, vec![8.0, -20.0]).above_rupture_threshold);
+        assert!(!summarise("y", 0.01, 0.01, &[8.0, -20.0]).above_rupture_threshold);
     }
 
     #[test]

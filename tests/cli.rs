@@ -147,7 +147,7 @@ fn synth_then_estimate_moments_and_ligaments_write_their_files() {
             // (JSON's decimal round trip may move the last bit.)
             assert_eq!(l.flagged, expect.flagged);
             for (a, b) in l.ligaments.iter().zip(&expect.ligaments) {
-                assert_eq!((&a.name, a.peak_frame, a.elongation_pct.len()), (&b.name, b.peak_frame, b.elongation_pct.len()));
+                assert_eq!((&a.name, a.peak_frame, a.curve_pct.len()), (&b.name, b.peak_frame, b.curve_pct.len()));
                 assert!((a.peak_pct - b.peak_pct).abs() < 1e-9 && (a.min_pct - b.min_pct).abs() < 1e-9, "{}", a.name);
             }
         }

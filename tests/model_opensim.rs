@@ -192,14 +192,14 @@ fn opensim_agrees_with_podokin() {
         let (_, poses) = read_csv(&case.join("poses.csv"));
         let (names, os_len) = read_csv(&case.join("opensim_ligaments.csv"));
         let mut ws = KinematicsWorkspace::new(m);
-        let e = podokin::ligaments::elongation_over_stance(m, poses.iter().map(|q| q.as_slice()), &mut ws).unwrap();
-        assert_eq!(e.ligaments.len(), 36);
+        let (neutral, per_frame) = podokin::ligaments::elongation_per_frame(m, poses.iter().map(|q| q.as_slice()), &mut ws).unwrap();
+        assert_eq!(per_frame.len(), 36);
         let mut max_pct: f64 = 0.0;
-        for (i, l) in e.ligaments.iter().enumerate() {
-            assert_eq!(l.name, names[i]);
+        for (i, (lig, pct)) in m.ligaments().iter().zip(&per_frame).enumerate() {
+            assert_eq!(lig.name, names[i]);
             let l0 = os_len[0][i]; // the neutral pose is the first row
-            assert!((l.neutral_length_m - l0).abs() <= 1e-9, "{}: neutral {} vs OpenSim {l0}", l.name, l.neutral_length_m);
-            for (v, row) in l.elongation_pct.iter().zip(&os_len) {
+            assert!((neutral[i] - l0).abs() <= 1e-9, "{}: neutral {} vs OpenSim {l0}", lig.name, neutral[i]);
+            for (v, row) in pct.iter().zip(&os_len) {
                 max_pct = max_pct.max((v - 100.0 * (row[i] - l0) / l0).abs());
             }
         }

@@ -33,8 +33,7 @@ pub fn router() -> Router<super::AppState> {
     responses((status = 200, description = "An HL7 FHIR R4 Bundle of type collection", body = Object, content_type = "application/fhir+json")),
     security(("bearer" = [])))]
 pub async fn get_trial_fhir(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Response, ApiError> {
-    let trial = state.db.get_trial(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("trial"))?;
-    let patient = state.db.get_patient(&caller.clinic_id, &trial.patient_id).await?.ok_or_else(|| ApiError::not_found("trial"))?;
+    let (trial, patient) = trial_and_patient(&state, &caller, &id).await?;
     let facts = trial_facts(&state, &caller, &trial).await?;
     state.db.audit(&caller, "fhir.read", Some(&patient.id), Some(&trial.id)).await?;
     let bundle = crate::fhir::trial_bundle(&patient_facts(&patient), &facts.borrowed(&trial), crate::store::now_ms());
@@ -96,6 +95,14 @@ async fn trial_facts(state: &St, caller: &Caller, t: &TrialRow) -> Result<Stored
 
 /// A stored result of the trial parsed as `T`; None when absent. A stored
 /// result that does not parse is a server fault (logged, 500).
+/// The caller's clinic's trial `id` and its patient; 404 (`trial`) when
+/// either is not the caller's.
+pub(super) async fn trial_and_patient(state: &St, caller: &Caller, id: &str) -> Result<(TrialRow, PatientRow), ApiError> {
+    let trial = state.db.get_trial(&caller.clinic_id, id).await?.ok_or_else(|| ApiError::not_found("trial"))?;
+    let patient = state.db.get_patient(&caller.clinic_id, &trial.patient_id).await?.ok_or_else(|| ApiError::not_found("trial"))?;
+    Ok((trial, patient))
+}
+
 pub(super) async fn stored<T: serde::de::DeserializeOwned>(state: &St, caller: &Caller, t: &TrialRow, kind: &str) -> Result<Option<T>, ApiError> {
     match state.db.trial_result(&caller.clinic_id, &t.id, kind).await? {
         Some(text) => serde_json::from_str(&text).map(Some).map_err(|e| ApiError::internal(&e)),

@@ -35,8 +35,7 @@ pub fn router() -> Router<super::AppState> {
     responses((status = 200, description = "The report, one HTML document printable on A4", body = String, content_type = "text/html")),
     security(("bearer" = [])))]
 pub async fn get_report(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Response, ApiError> {
-    let trial = state.db.get_trial(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("trial"))?;
-    let patient = state.db.get_patient(&caller.clinic_id, &trial.patient_id).await?.ok_or_else(|| ApiError::not_found("trial"))?;
+    let (trial, patient) = super::fhir::trial_and_patient(&state, &caller, &id).await?;
     let analysis: Option<crate::pressure::PressureAnalysis> = stored(&state, &caller, &trial, "pressure_analysis").await?;
     let kinematics: Option<KinematicsFacts> = stored(&state, &caller, &trial, "kinematics").await?;
     let predictions: Option<crate::insoles::SweepResult> = stored(&state, &caller, &trial, "insole_predictions").await?;

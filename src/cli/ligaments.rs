@@ -1,7 +1,7 @@
 //! `podokin ligaments`: each ligament's elongation over a trial directory's
 //! stance, with its file I/O (the science is `crate::ligaments`).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use clap::Args;
 
@@ -43,7 +43,7 @@ pub fn run_ligaments(a: &LigamentsArgs) -> Result<String, String> {
         "builtin" => crate::model::builtin_for_side(side),
         path => super::load_model(path)?,
     };
-    let motion_file = motion_file(dir);
+    let motion_file = super::moments::motion_file(dir);
     let table = crate::formats::read_mot(&read(motion_file)?).map_err(|e| format!("{motion_file}: {e}"))?;
     let q = coordinates_from_mot(&model, &table).map_err(|e| format!("{motion_file}: {e}"))?;
     let mut kin = KinematicsWorkspace::new(&model);
@@ -66,12 +66,4 @@ pub fn run_ligaments(a: &LigamentsArgs) -> Result<String, String> {
         result.rupture_threshold_pct,
         a.out.display()
     ))
-}
-
-fn motion_file(dir: &Path) -> &'static str {
-    if dir.join("kinematics.mot").exists() {
-        "kinematics.mot"
-    } else {
-        "truth.mot"
-    }
 }

@@ -46,11 +46,7 @@ pub fn run_moments_cli(trial_dir: &Path, body_mass_kg: f64, out: &Path) -> Resul
     let forces = crate::formats::read_forces(&read("grf.mot")?, None)
         .map_err(|e| input("grf.mot", &e))?
         .forces;
-    let motion_file = if trial_dir.join("kinematics.mot").exists() {
-        "kinematics.mot"
-    } else {
-        "truth.mot"
-    };
+    let motion_file = motion_file(trial_dir);
     let table =
         crate::formats::read_mot(&read(motion_file)?).map_err(|e| input(motion_file, &e))?;
     let model = crate::model::builtin_for_side(side);
@@ -84,4 +80,14 @@ pub fn run_moments_cli(trial_dir: &Path, body_mass_kg: f64, out: &Path) -> Resul
         result.times_s.len(),
         out.display()
     ))
+}
+
+/// The motion of a trial directory: `kinematics.mot` (as `podokin
+/// estimate` writes it) when present, else `truth.mot` (`podokin synth`).
+pub(crate) fn motion_file(dir: &Path) -> &'static str {
+    if dir.join("kinematics.mot").exists() {
+        "kinematics.mot"
+    } else {
+        "truth.mot"
+    }
 }

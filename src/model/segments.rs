@@ -249,6 +249,8 @@ pub fn bone_densities(hu: &[f64], opts: &DensityOptions) -> (DensityLaw, Vec<f64
     let hu_max = hu.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let (rt, rc) = (opts.trabecular_kg_m3, opts.cortical_kg_m3);
     let span = hu_max - hu_min;
+    // A span below 1e-9 of the greyscale's magnitude (or of 1 HU) is
+    // rounding, not contrast: 3.2 is then singular.
     if !(span > 1e-9 * hu_max.abs().max(1.0)) {
         let law = DensityLaw { hu_min, hu_max, slope_kg_m3_per_hu: 0.0, intercept_kg_m3: (rt + rc) / 2.0, uniform_greyscale: true, hu_levels: opts.hu_levels };
         return (law, vec![(rt + rc) / 2.0; hu.len()]);

@@ -193,3 +193,41 @@ fn model_inertia_reads_a_mesh_folder() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+
+/// `podokin model landmarks` then `podokin model build` (issue 20 item 1):
+/// the built `.osim` imports with the built-in model's markers (1e-9 m);
+/// `--meshes` replaces one body's mass properties and says so; `--dof 15`
+/// and a landmark file with a missing field are clear errors.
+#[test]
+fn model_landmarks_then_build_round_trips() {
+    use podokin::formats::vtk_mesh::{write_vtk_tet_mesh, TetMesh};
+    let dir = temp_dir("landmarks");
+    let (l, x) = (dir.join("L.json"), dir.join("X.osim"));
+    let out = podokin(&["model", "landmarks", "--out", l.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("30 landmarks on 6 bones"), "{}", String::from_utf8_lossy(&out.stdout));
+    let meshes = dir.join("meshes");
+    std::fs::create_dir_all(&meshes).unwrap();
+    let p = |x: f64, y: f64, z: f64| nalgebra::Point3::new(x, y, z);
+    let points = vec![p(-80.0, -20.0, -20.0), p(0.0, -20.0, -20.0), p(-80.0, 20.0, -20.0), p(0.0, 20.0, -20.0), p(-80.0, -20.0, 20.0), p(0.0, -20.0, 20.0), p(-80.0, 20.0, 20.0), p(0.0, 20.0, 20.0)];
+    let mesh = TetMesh { points, tets: vec![[0, 1, 2, 4], [1, 3, 2, 7], [1, 5, 4, 7], [2, 6, 4, 7], [1, 2, 4, 7]], hu: Some(vec![200.0, 400.0, 600.0, 800.0, 1000.0]) };
+    std::fs::write(meshes.join("calcaneus.vtk"), write_vtk_tet_mesh(&mesh, 1.0)).unwrap();
+    let out = podokin(&["model", "build", "--landmarks", l.to_str().unwrap(), "--meshes", meshes.to_str().unwrap(), "--out", x.to_str().unwrap()]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("calcaneus: scale 1.0000") && stdout.contains("masses from the scan") && stdout.contains("talus: scale 1.0000 of the reference, landmark fit RMS 0.00 mm, masses from the reference"), "{stdout}");
+    let (built, _) = podokin::model::import_osim(&std::fs::read_to_string(&x).unwrap()).unwrap();
+    let builtin = podokin::model::builtin();
+    for (a, b) in built.markers().iter().zip(builtin.markers()) {
+        assert!((a.position_in_body - b.position_in_body).norm() < 1e-9, "{}", a.name);
+    }
+    let calc = built.body_id("calcaneus").unwrap();
+    assert!((built.bodies()[calc.0].mass - builtin.bodies()[calc.0].mass).abs() > 1e-3, "the scan's mass replaced the reference's");
+    let out = podokin(&["model", "build", "--landmarks", l.to_str().unwrap(), "--dof", "15", "--out", x.to_str().unwrap()]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("--dof 15"));
+    std::fs::write(&l, r#"{"schema": "podokin.landmarks/1", "side": "R", "frame": "lab", "bodies": {}}"#).unwrap();
+    let out = podokin(&["model", "build", "--landmarks", l.to_str().unwrap(), "--out", x.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("units"), "{stderr}");
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -133,6 +133,23 @@ fn write_case(
 #[path = "support/python.rs"]
 mod support_python;
 
+/// The built-in model's landmarks scaled by `factor` about the lab origin,
+/// the knee's moved `knee_forward_mm` forward, built.
+fn built_from_scaled_landmarks(factor: f64, knee_forward_mm: f64) -> Model {
+    use podokin::model::landmarks::{build_from_landmarks, landmarks_of, BuildOptions};
+    let builtin = model::builtin();
+    let mut set = landmarks_of(&builtin).unwrap();
+    for p in set.bodies.values_mut().flat_map(|b| b.values_mut()) {
+        *p = p.map(|v| v * factor);
+    }
+    for (name, p) in set.bodies.get_mut("shank").unwrap().iter_mut() {
+        if name.starts_with("knee_") {
+            p[0] += knee_forward_mm;
+        }
+    }
+    build_from_landmarks(&set, BuildOptions { reference: &builtin, masses: None }).unwrap().0
+}
+
 fn python() -> Option<String> {
     support_python::reference_python("OpenSim kinematics agreement")
 }
@@ -155,6 +172,14 @@ fn opensim_agrees_with_podokin() {
         ),
         write_case(&dir, "builtin_left", &export_osim(&left), &left, Some(14)),
     ];
+    // A model built from the built-in model's landmarks scaled x1.1 (issue
+    // 20 item 1): OpenSim loads it and its FK agrees.
+    let scaled = built_from_scaled_landmarks(1.1, 0.0);
+    cases.push(write_case(&dir, "built_from_landmarks_x1.1", &export_osim(&scaled), &scaled, Some(14)));
+    // And with the knee 30 mm forward, so the shank frame is turned against
+    // the foot's and the ankle joint's frame carries a rotation.
+    let leaning = built_from_scaled_landmarks(1.1, 30.0);
+    cases.push(write_case(&dir, "built_from_landmarks_knee_forward", &export_osim(&leaning), &leaning, Some(14)));
     for fixture in ["unusual_axes", "unusual_offsets"] {
         let text = std::fs::read_to_string(format!("{FIXTURES}/{fixture}.osim")).unwrap();
         let (imported, _warnings) = import_osim(&text).unwrap();

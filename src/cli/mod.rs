@@ -10,6 +10,7 @@ pub mod accuracy;
 mod estimate;
 pub mod moments;
 pub mod family;
+pub mod landmarks;
 pub mod ligaments;
 pub mod segments;
 pub mod predict;
@@ -118,6 +119,42 @@ pub enum ModelAction {
         #[arg(long, default_value = "builtin")]
         model: String,
         /// Output TRC path.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
+    /// Write a model's anatomical landmarks (mm, lab frame at zero
+    /// coordinates) in the builder's schema (docs/model-building.md).
+    Landmarks {
+        /// `builtin` or an OpenSim `.osim` file.
+        #[arg(long, default_value = "builtin")]
+        model: String,
+        /// Output JSON path.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
+    /// Build a patient's model from landmarks (body frames and joint axes
+    /// from the landmarks, markers, ligaments and ranges carried over from
+    /// the reference model) and write it as `.osim`.
+    Build {
+        /// Landmark JSON (`podokin model landmarks` writes the schema).
+        #[arg(long)]
+        landmarks: std::path::PathBuf,
+        /// The reference model: `builtin` or an OpenSim `.osim` file.
+        #[arg(long, default_value = "builtin")]
+        model: String,
+        /// Foot degrees of freedom (8, the thesis' Hicks model).
+        #[arg(long, default_value_t = 8)]
+        dof: u32,
+        /// Segment mass properties as `podokin model inertia` writes them (scan frame = the landmarks' frame).
+        #[arg(long)]
+        masses: Option<std::path::PathBuf>,
+        /// Or a folder of meshes to compute them from (as `model inertia --meshes`).
+        #[arg(long)]
+        meshes: Option<std::path::PathBuf>,
+        /// The meshes' length unit: `mm` or `m`.
+        #[arg(long, default_value = "mm")]
+        mesh_units: String,
+        /// Output `.osim` path.
         #[arg(long)]
         out: std::path::PathBuf,
     },
@@ -333,6 +370,11 @@ fn run_model(action: ModelAction) -> Result<(), String> {
         ModelAction::Inertia { meshes, units, floor, hu_levels, out } => {
             let opts = crate::model::segments::DensityOptions { principal_floor_kg_m2: floor, hu_levels, ..Default::default() };
             println!("{}", segments::run_inertia(&meshes, &units, opts, &out)?);
+        }
+        ModelAction::Landmarks { model, out } => println!("{}", landmarks::run_landmarks(&model, &out)?),
+        ModelAction::Build { landmarks: l, model, dof, masses, meshes, mesh_units, out } => {
+            let args = landmarks::BuildArgs { landmarks: &l, model: &model, dof, masses: masses.as_deref(), meshes: meshes.as_deref(), mesh_units: &mesh_units, out: &out };
+            println!("{}", landmarks::run_build(args)?);
         }
         ModelAction::Markers { motion, model, out } => {
             let m = load_model(&model)?;

@@ -47,8 +47,9 @@ fn read_mesh(path: &Path, metres_per_unit: f64) -> Result<TetMesh, String> {
     read_vtk_tet_mesh(&bytes, metres_per_unit).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-/// Runs `podokin model inertia`; returns a summary, one line per segment.
-pub fn run_inertia(meshes: &Path, units: &str, opts: DensityOptions, out: &Path) -> Result<String, String> {
+/// The segment properties of every mesh in `meshes`, with a summary line
+/// per segment (`podokin model inertia`, and `model build --meshes`).
+pub fn properties_of_meshes(meshes: &Path, units: &str, opts: &DensityOptions) -> Result<(Vec<SegmentProperties>, String), String> {
     let metres_per_unit = match units {
         "mm" => 1e-3,
         "m" => 1.0,
@@ -59,7 +60,7 @@ pub fn run_inertia(meshes: &Path, units: &str, opts: DensityOptions, out: &Path)
     for (body, bone_path, soft_path) in mesh_files(meshes)? {
         let bone = read_mesh(&bone_path, metres_per_unit)?;
         let soft = soft_path.as_deref().map(|p| read_mesh(p, metres_per_unit)).transpose()?;
-        let s = segment_properties(&body, &bone, soft.as_ref(), &opts).map_err(|e| e.to_string())?;
+        let s = segment_properties(&body, &bone, soft.as_ref(), opts).map_err(|e| e.to_string())?;
         let p = s.principal_moments_kg_m2;
         summary.push_str(&format!(
             "{body}: {:.4} kg ({} bone, {} soft-tissue elements), principal moments {:.3e} {:.3e} {:.3e} kg m^2{}{}\n",
@@ -74,6 +75,12 @@ pub fn run_inertia(meshes: &Path, units: &str, opts: DensityOptions, out: &Path)
         ));
         segments.push(s);
     }
+    Ok((segments, summary))
+}
+
+/// Runs `podokin model inertia`; returns a summary, one line per segment.
+pub fn run_inertia(meshes: &Path, units: &str, opts: DensityOptions, out: &Path) -> Result<String, String> {
+    let (segments, mut summary) = properties_of_meshes(meshes, units, &opts)?;
     let file = SegmentsFile { frame: "scan (the meshes' own coordinates, in m)", options: opts, segments };
     let json = serde_json::to_vec_pretty(&file).map_err(|e| e.to_string())?;
     std::fs::write(out, json).map_err(|e| format!("{}: {e}", out.display()))?;

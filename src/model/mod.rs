@@ -80,6 +80,7 @@ mod kinematics;
 mod motion;
 mod osim;
 mod scale;
+pub mod landmarks;
 pub mod segments;
 
 pub use angles::{

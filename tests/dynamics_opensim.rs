@@ -10,6 +10,9 @@
 //! evaluate the same closed-form physics in double precision); trajectories
 //! within 1e-4 rad (and 1e-4 m) over 0.5 s, both integrators run at 1e-10
 //! relative accuracy so their own error is far below that.
+//!
+//! Four minutes unoptimised: a debug build ignores it and
+//! scripts/test-all.sh runs it with `--release`.
 
 use podokin::dynamics::integrate::{Integrator, IntegratorSettings};
 use podokin::dynamics::{
@@ -53,6 +56,7 @@ fn applied(
 }
 
 #[test]
+#[cfg_attr(debug_assertions, ignore = "simulations: cargo test --release --test dynamics_opensim")]
 fn opensim_inverse_dynamics_and_forward_simulation_agree() {
     let Some(py) = python() else { return };
     let model = model::builtin();

@@ -4,6 +4,8 @@
 //!
 //! `accuracy_table_prints` and `speed_prints` are the benchmarks (ignored:
 //! run them in release with `--ignored --nocapture`, see docs/accuracy.md).
+//! The other tests take minutes unoptimised, so a debug build ignores them
+//! and scripts/test-all.sh runs them with `--release`.
 
 use podokin::accuracy::{
     accuracy_table_with_progress, foot_curves, speed_benchmark, synth_input,
@@ -37,6 +39,7 @@ fn python() -> Option<std::path::PathBuf> {
 /// within a factor 3 of 1; a fixed s_M is used and reported as given, a
 /// negative one is refused.
 #[test]
+#[cfg_attr(debug_assertions, ignore = "trial estimates: cargo test --release --test estimator_trial")]
 fn the_marker_scale_balances_pressure_and_marker_errors() {
     use podokin::estimator::MarkerScale;
     let trial = synth_input(3).unwrap();
@@ -87,6 +90,7 @@ fn the_marker_scale_balances_pressure_and_marker_errors() {
 /// the goal. The standing-sole prior's plane is reported and within its
 /// spread, without a warning.
 #[test]
+#[cfg_attr(debug_assertions, ignore = "trial estimates: cargo test --release --test estimator_trial")]
 fn a_synthetic_trial_end_to_end() {
     let trial = synth_input(3).unwrap();
     let mut last = 0.0;
@@ -172,6 +176,7 @@ fn a_synthetic_trial_end_to_end() {
 /// Without the standing-sole prior the refinement reports no plane (and
 /// the default reports one: `a_synthetic_trial_end_to_end`).
 #[test]
+#[cfg_attr(debug_assertions, ignore = "trial estimates: cargo test --release --test estimator_trial")]
 fn without_the_standing_sole_prior_no_plane_is_reported() {
     let trial = synth_input(3).unwrap();
     let mut opts = EstimateOptions::default();
@@ -184,6 +189,7 @@ fn without_the_standing_sole_prior_no_plane_is_reported() {
 }
 
 #[test]
+#[cfg_attr(debug_assertions, ignore = "trial estimates: cargo test --release --test estimator_trial")]
 fn an_in_shoe_recording_is_refused() {
     let mut trial = synth_input(4).unwrap();
     trial.data.pressure.placement = SensorPlacement::InShoe;
@@ -193,6 +199,7 @@ fn an_in_shoe_recording_is_refused() {
 }
 
 #[test]
+#[cfg_attr(debug_assertions, ignore = "trial estimates: cargo test --release --test estimator_trial")]
 fn missing_markers_are_named() {
     let mut trial = synth_input(4).unwrap();
     let dfi = trial.data.markers.marker_index("DFI").unwrap();
@@ -221,6 +228,7 @@ fn missing_markers_are_named() {
 }
 
 #[test]
+#[cfg_attr(debug_assertions, ignore = "trial estimates: cargo test --release --test estimator_trial")]
 fn a_plate_pose_one_metre_off_is_inconsistent() {
     for shift in [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]] {
         let mut trial = synth_input(4).unwrap();
@@ -235,6 +243,7 @@ fn a_plate_pose_one_metre_off_is_inconsistent() {
 }
 
 #[test]
+#[cfg_attr(debug_assertions, ignore = "trial estimates: cargo test --release --test estimator_trial")]
 fn cancellation_stops_the_run() {
     let trial = synth_input(5).unwrap();
     let mut calls = 0;

@@ -35,7 +35,7 @@ cargo test --locked --no-fail-fast -- --test-threads 2
 # The insole simulations and the 20-trial estimate over HTTP take seconds
 # optimised but minutes in a debug build: their tests are ignored in debug
 # and run here, optimised.
-cargo test --release --locked --no-fail-fast --test insoles_predict --test insoles_cli --test api_predict --test api_recommendation --test api_estimate --test api_calibration --test api_fhir --test indep_family --test insoles_study --test insoles_opensim --test estimator_trial --test dynamics_opensim -- --test-threads 2
+cargo test --release --locked --no-fail-fast --test insoles_predict --test insoles_cli --test api_predict --test api_recommendation --test api_estimate --test api_calibration --test api_fhir --test indep_family --test insoles_study --test insoles_opensim --test estimator_trial --test dynamics_opensim --test api_patient_model -- --test-threads 2
 cargo test --release --locked --no-fail-fast --test faults -- worker_killed_mid_sweep worker_killed_mid_study --test-threads 1
 
 # The independent trial generator's own self-check (conventions between its

@@ -287,6 +287,10 @@ fn bad_sets_are_errors_naming_the_point() {
     let mut units = good.clone();
     units.units = "inch".into();
     expect_error(&units, "units: 'inch'");
+    // Millimetres sent as metres: the knee is 500 m up.
+    let mut metres = good.clone();
+    metres.units = "m".into();
+    expect_error(&metres, "bodies.shank.knee_medial_condyle: 502 m from the frame's origin");
     let mut schema = good.clone();
     schema.schema = "other".into();
     expect_error(&schema, "schema");

@@ -69,6 +69,8 @@ pub const PROBLEM_CODES: &[(&str, &str)] = &[
     ("cohort.no_data", "409: no estimated kinematics among the selected trials"),
     ("key.invalid", "422: the key request is wrong (`field`)"),
     ("calibration.none", "404: the patient has no calibration yet (the detail says whether one is being computed)"),
+    ("model.invalid", "422: the model to attach is wrong: a landmark missing or degenerate, an unreadable `.osim`, or one the estimator cannot use (`field`)"),
+    ("model.none", "404: the patient has no model attached (estimates use the built-in model)"),
     ("estimate.no_markers", "409: the trial has no markers to estimate from, or its marker set is `none`"),
     ("internal", "500: an unexpected server error; it has been logged"),
     ("store.unavailable", "503: the database is unavailable; nothing stored; wait `Retry-After` seconds"),
@@ -144,6 +146,9 @@ pub const OWN: &[(&str, &[(u16, &[&str])])] = &[
     ("get_trial_fhir", &[]),
     ("get_patient_fhir", &[]),
     ("get_report", &[]),
+    ("attach_model", &[(422, &["model.invalid"])]),
+    ("get_model", &[(404, &["model.none"])]),
+    ("detach_model", &[(404, &["model.none"])]),
 ];
 
 fn reason(status: u16) -> &'static str {

@@ -11,6 +11,7 @@ mod contract;
 mod fhir;
 mod handlers;
 mod openapi;
+mod patient_model;
 mod predictions;
 mod problem;
 mod ratelimit;
@@ -128,6 +129,7 @@ pub fn router(state: AppState) -> Router {
         .route("/readyz", get(handlers::readyz))
         .route("/metrics", get(handlers::metrics))
         .merge(calibration::router())
+        .merge(patient_model::router())
         .merge(fhir::router())
         .merge(report::router())
         .layer(DefaultBodyLimit::max(json_limit));

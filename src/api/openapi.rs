@@ -6,6 +6,7 @@ use super::calibration;
 use super::cohort;
 use super::fhir;
 use super::handlers;
+use super::patient_model;
 use super::predictions;
 use super::recommendation;
 use super::report;
@@ -30,7 +31,7 @@ Outside the operations: a path that does not exist is a 404 `not_found` problem,
         predictions::create_prediction, predictions::get_trial_predictions, predictions::get_patient_predictions,
         recommendation::create_recommendation, recommendation::get_recommendation, handlers::healthz, handlers::readyz, handlers::metrics,
         calibration::get_calibration, calibration::re_estimate, fhir::get_trial_fhir, fhir::get_patient_fhir,
-        report::get_report,
+        report::get_report, patient_model::attach_model, patient_model::get_model, patient_model::detach_model,
     ),
     components(schemas(super::Problem, crate::store::KeyRow, crate::store::AuditRow, predictions::PredictionIn, predictions::InsoleIn,
         recommendation::RecommendationIn, recommendation::RecommendOptionsIn, cohort::InsoleStudyIn)),

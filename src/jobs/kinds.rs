@@ -47,6 +47,14 @@
 //!   tests (busy work for `duration_ms` with progress; optionally fails the
 //!   first `fail_attempts` attempts with a retryable or fatal error). Only the
 //!   CLI and tests enqueue it; the HTTP API cannot.
+//!
+//! The model: `calibrate` and `estimate` use the patient's attached model
+//! (`PUT /v1/patients/{id}/model`, table `patient_model`; mirrored for the
+//! other foot) and name it (`model_id` in the result; null: the built-in
+//! model). An estimate skips, with a warning, a calibration fitted with
+//! another model than the attached one (its sole lives in that model's body
+//! frames). `predict`, `recommend` and `insole_study` simulate each trial
+//! with the model its kinematics name, attached or since detached.
 
 use crate::store::{ClaimedJob, Db, FileRow, StoreError};
 use crate::trial::TrialMetadata;
@@ -181,20 +189,42 @@ pub struct JobOutput {
     pub follow_ups: Vec<(String, Value)>,
 }
 
+/// A patient's own model as stored (`patient_model`): id and `.osim` text.
+#[derive(Debug, Clone)]
+pub struct ModelText {
+    /// Model id (`model_id` in results).
+    pub id: String,
+    /// `.osim` text.
+    pub osim: String,
+}
+
+/// A stored trial's kinematics with the model they were estimated with.
+pub struct KinematicsInput {
+    /// Trial id.
+    pub id: String,
+    /// Trial metadata (side).
+    pub metadata: TrialMetadata,
+    /// The stored kinematics (JSON text).
+    pub kinematics: String,
+    /// The patient's model they name (`model_id`); None: the built-in model.
+    pub model: Option<ModelText>,
+}
+
 /// A job's inputs, loaded from the database.
 pub enum JobInput {
     /// Trial files and metadata.
     Ingest { metadata: TrialMetadata, files: Vec<FileRow> },
     /// Trial files and metadata for the estimator, and the patient's latest
-    /// calibration (static trial id, `calibration` result JSON text).
-    Estimate { metadata: TrialMetadata, files: Vec<FileRow>, calibration: Option<(String, String)> },
-    /// A static trial's files and metadata, its id and the patient's body mass.
-    Calibrate { metadata: TrialMetadata, files: Vec<FileRow>, trial_id: String, body_mass_kg: f64 },
-    /// The trial's stored kinematics (JSON text) and the sweep's parameters.
-    Predict { metadata: TrialMetadata, kinematics: String, params: Value },
-    /// A patient's usable trials (id, metadata, kinematics JSON text) and the
-    /// recommendation's parameters.
-    Recommend { trials: Vec<(String, TrialMetadata, String)>, params: Value },
+    /// calibration (static trial id, `calibration` result JSON text) and
+    /// the patient's attached model.
+    Estimate { metadata: TrialMetadata, files: Vec<FileRow>, calibration: Option<(String, String)>, model: Option<ModelText> },
+    /// A static trial's files and metadata, its id, the patient's body mass
+    /// and attached model.
+    Calibrate { metadata: TrialMetadata, files: Vec<FileRow>, trial_id: String, body_mass_kg: f64, model: Option<ModelText> },
+    /// The trial's stored kinematics and the sweep's parameters.
+    Predict { trial: KinematicsInput, params: Value },
+    /// A patient's usable trials and the recommendation's parameters.
+    Recommend { trials: Vec<KinematicsInput>, params: Value },
     /// The study's trials and parameters.
     InsoleStudy { trials: Vec<StudyTrialInput>, params: Value },
     /// Queue exercise.
@@ -213,6 +243,24 @@ pub struct StudyTrialInput {
     pub kinematics: String,
     /// This job's stored sweep of the trial from an earlier attempt (JSON text).
     pub done: Option<String>,
+    /// The patient's model the kinematics name (`model_id`); None: built-in.
+    pub model: Option<ModelText>,
+}
+
+/// The model a stored kinematics result names (`model_id`), if any.
+async fn model_of_kinematics(db: &Db, clinic_id: &str, kinematics: &str) -> Result<Option<ModelText>, JobError> {
+    let id = serde_json::from_str::<Value>(kinematics).ok().and_then(|v| v.get("model_id").and_then(Value::as_str).map(str::to_string));
+    let Some(id) = id else { return Ok(None) };
+    let row = db
+        .patient_model(clinic_id, &id)
+        .await?
+        .ok_or_else(|| JobError::fatal("model.invalid", "The model these kinematics were estimated with is gone.", format!("model {id}")))?;
+    Ok(Some(ModelText { id: row.id, osim: row.osim }))
+}
+
+/// The patient's attached model, if any.
+async fn attached_model(db: &Db, clinic_id: &str, patient_id: &str) -> Result<Option<ModelText>, JobError> {
+    Ok(db.current_patient_model(clinic_id, patient_id).await?.map(|r| ModelText { id: r.id, osim: r.osim }))
 }
 
 /// Load what a job needs.
@@ -236,11 +284,13 @@ pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
                         .get_patient(&job.clinic_id, &trial.patient_id)
                         .await?
                         .ok_or_else(|| JobError::fatal("patient.gone", "The patient was deleted.", "patient not found"))?;
-                    JobInput::Calibrate { metadata, files, trial_id: trial_id.to_string(), body_mass_kg: patient.body_mass_kg }
+                    let model = attached_model(db, &job.clinic_id, &trial.patient_id).await?;
+                    JobInput::Calibrate { metadata, files, trial_id: trial_id.to_string(), body_mass_kg: patient.body_mass_kg, model }
                 }
                 _ => {
                     let calibration = db.latest_calibration(&job.clinic_id, &trial.patient_id).await?;
-                    JobInput::Estimate { metadata, files, calibration }
+                    let model = attached_model(db, &job.clinic_id, &trial.patient_id).await?;
+                    JobInput::Estimate { metadata, files, calibration, model }
                 }
             })
         }
@@ -257,7 +307,9 @@ pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
             let kinematics = db.trial_result(&job.clinic_id, trial_id, "kinematics").await?.ok_or_else(|| {
                 JobError::fatal("predict.no_kinematics", "The trial has no estimated kinematics to predict from.", "no kinematics result")
             })?;
-            Ok(JobInput::Predict { metadata, kinematics, params: job.params.clone() })
+            let model = model_of_kinematics(db, &job.clinic_id, &kinematics).await?;
+            let trial = KinematicsInput { id: trial_id.to_string(), metadata, kinematics, model };
+            Ok(JobInput::Predict { trial, params: job.params.clone() })
         }
         "recommend" => {
             let patient_id = job
@@ -276,7 +328,8 @@ pub async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
                     continue;
                 }
                 let metadata = stored_metadata(&t.metadata)?;
-                trials.push((t.id, metadata, text));
+                let model = model_of_kinematics(db, &job.clinic_id, &text).await?;
+                trials.push(KinematicsInput { id: t.id, metadata, kinematics: text, model });
             }
             if trials.is_empty() {
                 return Err(JobError::fatal(
@@ -321,7 +374,8 @@ async fn load_study(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
         let Some(trial) = db.get_trial(&job.clinic_id, &r.trial_id).await? else { continue };
         let metadata = stored_metadata(&trial.metadata)?;
         let done = done.get(&r.trial_id).cloned();
-        trials.push(StudyTrialInput { id: r.trial_id, patient_id: r.patient_id, metadata, kinematics: r.content, done });
+        let model = model_of_kinematics(db, &job.clinic_id, &r.content).await?;
+        trials.push(StudyTrialInput { id: r.trial_id, patient_id: r.patient_id, metadata, kinematics: r.content, done, model });
     }
     if trials.is_empty() {
         return Err(JobError::fatal(
@@ -346,9 +400,9 @@ pub fn is_study_trial(condition: &str, kinematics: &str) -> bool {
 pub fn compute(input: JobInput, progress: &Progress) -> Result<JobOutput, JobError> {
     match input {
         JobInput::Ingest { metadata, files } => ingest(&metadata, &files, progress),
-        JobInput::Estimate { metadata, files, calibration } => estimate(&metadata, &files, calibration.as_ref(), progress),
-        JobInput::Calibrate { metadata, files, trial_id, body_mass_kg } => calibrate(&metadata, &files, &trial_id, body_mass_kg, progress),
-        JobInput::Predict { metadata, kinematics, params } => predict(&metadata, &kinematics, &params, progress),
+        JobInput::Estimate { metadata, files, calibration, model } => estimate(&metadata, &files, calibration.as_ref(), model.as_ref(), progress),
+        JobInput::Calibrate { metadata, files, trial_id, body_mass_kg, model } => calibrate(&metadata, &files, &trial_id, body_mass_kg, model.as_ref(), progress),
+        JobInput::Predict { trial, params } => predict(&trial, &params, progress),
         JobInput::Recommend { trials, params } => recommend(&trials, &params, progress),
         JobInput::InsoleStudy { trials, params } => insole_study(&trials, &params, progress),
         JobInput::Diagnostic { params, attempt } => diagnostic(&params, attempt, progress),
@@ -426,7 +480,22 @@ fn estimate_error(e: crate::estimator::EstimateTrialError) -> JobError {
     }
 }
 
-fn estimate(metadata: &TrialMetadata, files: &[FileRow], calibration: Option<&(String, String)>, progress: &Progress) -> Result<JobOutput, JobError> {
+/// The model for a foot: the patient's (`.osim` text, mirrored when it was
+/// built for the other foot) or the built-in one; with the patient model's id.
+fn model_for(model: Option<&ModelText>, side: crate::recording::Side) -> Result<(crate::model::Model, Option<String>), JobError> {
+    let Some(m) = model else { return Ok((crate::model::builtin_for_side(side), None)) };
+    let (parsed, _warnings) = crate::model::import_osim(&m.osim)
+        .map_err(|e| JobError::fatal("model.invalid", "The patient's stored model is unreadable; attach it again.", format!("model {}: {e}", m.id)))?;
+    let parsed = if parsed.side == side { parsed } else { parsed.mirrored() };
+    Ok((parsed, Some(m.id.clone())))
+}
+
+/// The `model_id` a stored result names (None: the built-in model).
+fn named_model_id(text: &str) -> Option<String> {
+    serde_json::from_str::<Value>(text).ok()?.get("model_id")?.as_str().map(str::to_string)
+}
+
+fn estimate(metadata: &TrialMetadata, files: &[FileRow], calibration: Option<&(String, String)>, model: Option<&ModelText>, progress: &Progress) -> Result<JobOutput, JobError> {
     use crate::estimator::{estimate_trial, Calibration, EstimateOptions};
     if metadata.kind == crate::trial::TrialKind::Static {
         return Err(JobError::fatal(
@@ -436,7 +505,10 @@ fn estimate(metadata: &TrialMetadata, files: &[FileRow], calibration: Option<&(S
         ));
     }
     let rec = stored_recordings(metadata, files)?;
-    let calibration = match calibration {
+    let (model, model_id) = model_for(model, metadata.side)?;
+    // A sole fitted in another model's body frames does not fit this one.
+    let stale = calibration.filter(|(_, text)| named_model_id(text) != model_id);
+    let calibration = match calibration.filter(|_| stale.is_none()) {
         None => None,
         Some((trial_id, text)) => {
             let mut c = Calibration::from_json(text.as_bytes()).map_err(|e| {
@@ -452,15 +524,21 @@ fn estimate(metadata: &TrialMetadata, files: &[FileRow], calibration: Option<&(S
         !progress.is_cancelled()
     };
     let calibration_trial_id = calibration.as_ref().and_then(|c| c.source.clone());
-    let opts = EstimateOptions { calibration, ..EstimateOptions::default() };
-    let kinematics = estimate_trial(&rec.input(&crate::analysis::recording_setup(metadata)), &opts, &mut report).map_err(estimate_error)?;
+    let opts = EstimateOptions { calibration, model: Some(model), ..EstimateOptions::default() };
+    let mut kinematics = estimate_trial(&rec.input(&crate::analysis::recording_setup(metadata)), &opts, &mut report).map_err(estimate_error)?;
+    if let Some((trial_id, _)) = stale {
+        kinematics.warnings.push(format!(
+            "the patient's calibration (static trial {trial_id}) was fitted with another model than the one attached now: not used; calibrate again"
+        ));
+    }
     let mut value = serde_json::to_value(&kinematics)
         .map_err(|e| JobError::fatal("internal.serialize", "The result could not be stored.", e.to_string()))?;
     value["calibration_trial_id"] = json!(calibration_trial_id);
+    value["model_id"] = json!(model_id);
     Ok(JobOutput { result: Some(("kinematics".into(), value)), follow_ups: Vec::new() })
 }
 
-fn calibrate(metadata: &TrialMetadata, files: &[FileRow], trial_id: &str, body_mass_kg: f64, progress: &Progress) -> Result<JobOutput, JobError> {
+fn calibrate(metadata: &TrialMetadata, files: &[FileRow], trial_id: &str, body_mass_kg: f64, model: Option<&ModelText>, progress: &Progress) -> Result<JobOutput, JobError> {
     use crate::estimator::{calibrate_sole, CalibrateOptions};
     if metadata.kind != crate::trial::TrialKind::Static {
         return Err(JobError::fatal(
@@ -471,12 +549,15 @@ fn calibrate(metadata: &TrialMetadata, files: &[FileRow], trial_id: &str, body_m
     }
     let rec = stored_recordings(metadata, files)?;
     progress.set(0.1);
-    let opts = CalibrateOptions { body_mass_kg: Some(body_mass_kg), ..CalibrateOptions::default() };
+    let (model, model_id) = model_for(model, metadata.side)?;
+    let mut opts = CalibrateOptions { body_mass_kg: Some(body_mass_kg), ..CalibrateOptions::default() };
+    opts.estimate.model = Some(model);
     let mut cal = calibrate_sole(&rec.input(&crate::analysis::recording_setup(metadata)), &opts).map_err(estimate_error)?;
     cal.source = Some(trial_id.to_string());
     progress.set(0.95);
-    let value = serde_json::to_value(&cal)
+    let mut value = serde_json::to_value(&cal)
         .map_err(|e| JobError::fatal("internal.serialize", "The result could not be stored.", e.to_string()))?;
+    value["model_id"] = json!(model_id);
     Ok(JobOutput { result: Some(("calibration".into(), value)), follow_ups: Vec::new() })
 }
 
@@ -491,11 +572,12 @@ fn sweep_params(params: &Value) -> Result<(Vec<crate::insoles::Insole>, crate::i
 
 /// The stance to simulate from a trial's stored kinematics (`trial`
 /// prefixes the details: "" or "trial ID: ").
-fn stance_of(metadata: &TrialMetadata, kinematics: &str, trial: &str) -> Result<crate::insoles::StanceTrial, JobError> {
+fn stance_of(metadata: &TrialMetadata, kinematics: &str, model: Option<&ModelText>, trial: &str) -> Result<crate::insoles::StanceTrial, JobError> {
     let k: crate::estimator::TrialKinematics = serde_json::from_str(kinematics).map_err(|e| {
         JobError::fatal("predict.kinematics_unreadable", "The trial's stored kinematics are unreadable.", format!("{trial}{e}"))
     })?;
-    crate::insoles::StanceTrial::from_kinematics(&k, crate::model::builtin_for_side(metadata.side)).map_err(|e| {
+    let (model, _) = model_for(model, metadata.side)?;
+    crate::insoles::StanceTrial::from_kinematics(&k, model).map_err(|e| {
         JobError::fatal(
             "predict.kinematics_incomplete",
             "The trial's kinematics cannot be simulated (estimate the trial again).",
@@ -537,10 +619,18 @@ fn to_json_value<T: serde::Serialize>(v: &T) -> Result<Value, JobError> {
     serde_json::to_value(v).map_err(|e| JobError::fatal("internal.serialize", "The result could not be stored.", e.to_string()))
 }
 
-fn predict(metadata: &TrialMetadata, kinematics: &str, params: &Value, progress: &Progress) -> Result<JobOutput, JobError> {
+/// What a result says of its model: `builtin`, or `patient` and the id.
+fn model_fields(model: Option<&ModelText>) -> (Value, Value) {
+    match model {
+        None => (json!("builtin"), Value::Null),
+        Some(m) => (json!("patient"), json!(m.id)),
+    }
+}
+
+fn predict(trial: &KinematicsInput, params: &Value, progress: &Progress) -> Result<JobOutput, JobError> {
     use crate::insoles::{default_threads, run_sweep_with_progress};
     let (insoles, controller) = sweep_params(params)?;
-    let stance = stance_of(metadata, kinematics, "")?;
+    let stance = stance_of(&trial.metadata, &trial.kinematics, trial.model.as_ref(), "")?;
     let prediction = prediction_of(&stance, "")?;
     progress.set(0.05);
     let threads = default_threads();
@@ -559,7 +649,9 @@ fn predict(metadata: &TrialMetadata, kinematics: &str, params: &Value, progress:
         m.insert("threads".into(), json!(threads));
         m.insert("elapsed_s".into(), json!(started.elapsed().as_secs_f64()));
         m.insert("grid".into(), params.get("grid").cloned().unwrap_or(Value::Null));
-        m.insert("model".into(), json!("builtin"));
+        let (model, model_id) = model_fields(trial.model.as_ref());
+        m.insert("model".into(), model);
+        m.insert("model_id".into(), model_id);
     }
     Ok(JobOutput { result: Some(("insole_predictions".into(), value)), follow_ups: Vec::new() })
 }
@@ -587,7 +679,7 @@ fn insole_study(trials: &[StudyTrialInput], params: &Value, progress: &Progress)
             Some(text) => text.clone(),
             None => {
                 let label = format!("trial {}: ", t.id);
-                let stance = stance_of(&t.metadata, &t.kinematics, &label)?;
+                let stance = stance_of(&t.metadata, &t.kinematics, t.model.as_ref(), &label)?;
                 let prediction = prediction_of(&stance, &label)?;
                 let report = |done: usize, n: usize| {
                     progress.set((i as f64 + done as f64 / n.max(1) as f64) / total * 0.99);
@@ -600,8 +692,9 @@ fn insole_study(trials: &[StudyTrialInput], params: &Value, progress: &Progress)
             }
         };
         let sweep: SweepResult = serde_json::from_str(&text).map_err(unreadable)?;
+        let (model, model_id) = model_fields(t.model.as_ref());
         records.push(json!({"trial_id": t.id, "patient_id": t.patient_id, "side": t.metadata.side,
-            "resumed": t.done.is_some(), "sweep_s": t0.elapsed().as_secs_f64()}));
+            "resumed": t.done.is_some(), "sweep_s": t0.elapsed().as_secs_f64(), "model": model, "model_id": model_id}));
         study_trials.push(StudyTrial { subject: t.patient_id.clone(), side: t.metadata.side, trial: t.id.clone(), sweep });
         progress.set((i + 1) as f64 / total * 0.99);
     }
@@ -615,7 +708,7 @@ fn insole_study(trials: &[StudyTrialInput], params: &Value, progress: &Progress)
         "simulations": trials.iter().filter(|t| t.done.is_none()).count() * (insoles.len() + 1),
         "threads": threads,
         "elapsed_s": started.elapsed().as_secs_f64(),
-        "model": "builtin",
+        "model": if trials.iter().any(|t| t.model.is_some()) { "per trial (see trials[].model)" } else { "builtin" },
         "method": format!("Each patient a subject; every barefoot walking trial with estimated kinematics (as stored: PiGe or \
 the trial's marker set, calibrated where the patient has a calibration) {STUDY_MODEL_METHOD} Simulations are deterministic: \
 read the estimates and their intervals first."),
@@ -623,8 +716,8 @@ read the estimates and their intervals first."),
     Ok(JobOutput { result: Some(("insole_study".into(), value)), follow_ups: Vec::new() })
 }
 
-fn recommend(trials: &[(String, TrialMetadata, String)], params: &Value, progress: &Progress) -> Result<JobOutput, JobError> {
-    use crate::insoles::{default_threads, StanceTrial};
+fn recommend(trials: &[KinematicsInput], params: &Value, progress: &Progress) -> Result<JobOutput, JobError> {
+    use crate::insoles::default_threads;
     use crate::recommend::{recommend_with_progress, RecommendError, RecommendOptions, Target};
     let target = Target::from_value(params.get("target").cloned().unwrap_or(Value::Null), &crate::model::builtin())
         .map_err(|e| JobError::fatal("recommend.invalid", "The recommendation's target is invalid.", e.to_string()))?;
@@ -632,18 +725,8 @@ fn recommend(trials: &[(String, TrialMetadata, String)], params: &Value, progres
         .map_err(|e| JobError::fatal("recommend.invalid", "The recommendation's options are invalid.", e.to_string()))?;
     options.threads = default_threads();
     let mut stances = Vec::with_capacity(trials.len());
-    for (id, metadata, text) in trials {
-        let k: crate::estimator::TrialKinematics = serde_json::from_str(text).map_err(|e| {
-            JobError::fatal("predict.kinematics_unreadable", "A trial's stored kinematics are unreadable.", format!("trial {id}: {e}"))
-        })?;
-        let stance = StanceTrial::from_kinematics(&k, crate::model::builtin_for_side(metadata.side)).map_err(|e| {
-            JobError::fatal(
-                "predict.kinematics_incomplete",
-                "A trial's kinematics cannot be simulated (estimate the trial again).",
-                format!("trial {id}: {e}"),
-            )
-        })?;
-        stances.push(stance);
+    for t in trials {
+        stances.push(stance_of(&t.metadata, &t.kinematics, t.model.as_ref(), &format!("trial {}: ", t.id))?);
     }
     let started = std::time::Instant::now();
     let report = |done: usize, total: usize| {
@@ -667,12 +750,13 @@ fn recommend(trials: &[(String, TrialMetadata, String)], params: &Value, progres
         .map_err(|e| JobError::fatal("internal.serialize", "The result could not be stored.", e.to_string()))?;
     if let Value::Object(m) = &mut value {
         m.insert("patient_id".into(), params.get("patient_id").cloned().unwrap_or(Value::Null));
-        m.insert("trial_ids".into(), json!(trials.iter().map(|t| &t.0).collect::<Vec<_>>()));
+        m.insert("trial_ids".into(), json!(trials.iter().map(|t| &t.id).collect::<Vec<_>>()));
+        m.insert("model_ids".into(), json!(trials.iter().map(|t| t.model.as_ref().map(|m| &m.id)).collect::<Vec<_>>()));
         m.insert("target".into(), json!(target));
         m.insert("controller".into(), json!(options.controller));
         m.insert("threads".into(), json!(options.threads));
         m.insert("elapsed_s".into(), json!(started.elapsed().as_secs_f64()));
-        m.insert("model".into(), json!("builtin"));
+        m.insert("model".into(), json!(if trials.iter().any(|t| t.model.is_some()) { "patient" } else { "builtin" }));
     }
     Ok(JobOutput { result: Some(("insole_recommendation".into(), value)), follow_ups: Vec::new() })
 }

@@ -54,6 +54,11 @@ use super::{BodyId, FootBodies, KinematicsWorkspace, Model, ModelError, Side};
 /// The `schema` value of a landmark file.
 pub const LANDMARKS_SCHEMA: &str = "podokin.landmarks/1";
 
+/// A landmark farther than this from the frame's origin (m) is refused: a
+/// foot scan spans well under a metre, so such a point is a unit mix-up
+/// (mm sent as `m`) or a broken export.
+pub const MAX_LANDMARK_DISTANCE_M: f64 = 100.0;
+
 /// Two points closer than this (m) cannot define a direction.
 pub const MIN_POINT_SEPARATION_M: f64 = 1e-3;
 
@@ -143,6 +148,9 @@ pub enum LandmarkError {
     /// A coordinate is not a finite number.
     #[error("bodies.{body}.{point}: not a finite number")]
     NotFinite { body: String, point: String },
+    /// A point implausibly far from the origin (wrong units?).
+    #[error("bodies.{body}.{point}: {metres:.0} m from the frame's origin (more than 100 m): check `units`")]
+    TooFar { body: String, point: String, metres: f64 },
     /// Two points that must define a direction coincide.
     #[error("{first} and {second} are {distance_mm:.3} mm apart: too close to define a direction")]
     Coincident { first: String, second: String, distance_mm: f64 },
@@ -201,7 +209,11 @@ impl Points<'_> {
         if p.iter().any(|v| !v.is_finite()) {
             return Err(LandmarkError::NotFinite { body: body.into(), point: name.into() });
         }
-        Ok(Point3::new(p[0], p[1], p[2]) * self.scale)
+        let p = Point3::new(p[0], p[1], p[2]) * self.scale;
+        if p.coords.norm() > MAX_LANDMARK_DISTANCE_M {
+            return Err(LandmarkError::TooFar { body: body.into(), point: name.into(), metres: p.coords.norm() });
+        }
+        Ok(p)
     }
 
     fn midpoint(&self, a: &str, b: &str) -> Result<Point3<f64>, LandmarkError> {
@@ -277,14 +289,18 @@ fn foot_axes(pts: &Points, side: Side, ankle: &Point3<f64>) -> Result<(Vector3<f
     Ok((x, y))
 }
 
+/// Metres per unit of the set (`mm` or `m`).
+fn unit_scale(set: &LandmarkSet) -> Result<f64, LandmarkError> {
+    match set.units.as_str() {
+        "mm" => Ok(1e-3),
+        "m" => Ok(1.0),
+        other => Err(LandmarkError::Field { field: "units".into(), message: format!("'{other}': expected mm or m") }),
+    }
+}
+
 /// Joint centres, body frames and joint axes from a landmark set (module docs).
 fn foot_geometry(set: &LandmarkSet) -> Result<FootGeometry, LandmarkError> {
-    let scale = match set.units.as_str() {
-        "mm" => 1e-3,
-        "m" => 1.0,
-        other => return Err(LandmarkError::Field { field: "units".into(), message: format!("'{other}': expected mm or m") }),
-    };
-    let pts = Points { set, scale };
+    let pts = Points { set, scale: unit_scale(set)? };
     let s = side_sign(set.side);
     let knee = pts.midpoint("knee_medial_condyle", "knee_lateral_condyle")?;
     let ankle = pts.midpoint("medial_malleolus_tip", "lateral_malleolus_tip")?;

@@ -810,6 +810,24 @@ impl Model {
         Model::new(parts).unwrap_or_else(|_| self.clone())
     }
 
+    /// Whether this model can stand in for `reference` in the estimator and
+    /// the simulations: the same coordinates (names, order), every marker
+    /// of `reference` by name, and the six foot bodies. The error says what
+    /// differs.
+    pub fn check_same_coordinates_and_markers(&self, reference: &Model) -> Result<(), String> {
+        let names = |m: &Model| m.coordinates().iter().map(|c| c.name.clone()).collect::<Vec<_>>();
+        if names(self) != names(reference) {
+            return Err(format!("its coordinates are not the built-in model's {:?} in that order", names(reference)));
+        }
+        if let Some(missing) = reference.markers().iter().find(|m| self.marker_id(&m.name).is_none()) {
+            return Err(format!("it has no marker {}", missing.name));
+        }
+        if self.foot_bodies().is_none() {
+            return Err("it lacks the shank, talus, calcaneus, midfoot, forefoot and toes bodies".into());
+        }
+        Ok(())
+    }
+
     /// A short human-readable summary (the CLI's `model show`).
     pub fn summary(&self) -> String {
         self.to_string()

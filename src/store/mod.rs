@@ -8,10 +8,12 @@
 //! (`migrations/sqlite`, `migrations/postgres`), embedded in the binary and
 //! applied in order by [`Db::migrate`].
 
+mod models;
 mod queries;
 mod queue;
 pub mod quota;
 
+pub use models::*;
 pub use queries::*;
 pub use queue::*;
 
@@ -101,6 +103,11 @@ const MIGRATIONS: &[(i64, &str, &str)] = &[
         3,
         include_str!("../../migrations/sqlite/0003_study_sweep.sql"),
         include_str!("../../migrations/postgres/0003_study_sweep.sql"),
+    ),
+    (
+        4,
+        include_str!("../../migrations/sqlite/0004_patient_model.sql"),
+        include_str!("../../migrations/postgres/0004_patient_model.sql"),
     ),
 ];
 

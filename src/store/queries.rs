@@ -342,6 +342,7 @@ impl Db {
             "DELETE FROM job WHERE clinic_id = $1 AND trial_id IN (SELECT id FROM trial WHERE patient_id = $2)",
             "DELETE FROM trial_file WHERE clinic_id = $1 AND trial_id IN (SELECT id FROM trial WHERE patient_id = $2)",
             "DELETE FROM trial WHERE clinic_id = $1 AND patient_id = $2",
+            "DELETE FROM patient_model WHERE clinic_id = $1 AND patient_id = $2",
         ] {
             sqlx::query(sql).bind(clinic_id).bind(id).execute(&mut *tx).await?;
         }

@@ -95,7 +95,7 @@ def main():
     }
     by_op = {
         "patient": ["get_patient", "list_trials", "create_trial", "get_patient_predictions", "create_recommendation", "get_recommendation",
-                    "get_calibration"],
+                    "get_calibration", "attach_model", "get_model", "detach_model"],
         "erase_patient": ["delete_patient"],
         "trial": ["get_trial", "get_pressure_analysis", "get_pressure", "get_kinematics", "create_prediction", "get_trial_predictions", "re_estimate"],
         "job": ["get_job", "cancel_job"],

@@ -5,7 +5,7 @@
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, UnitQuaternion, UnitVector3, Vector3};
 use serde::Serialize;
 
-use super::{foot_geometry, foot_structure, landmarks_of, FootGeometry, LandmarkError, LandmarkSet, Points, COLLINEAR_SINE, LANDMARKS_SCHEMA};
+use super::{foot_geometry, foot_structure, landmarks_of, unit_scale, FootGeometry, LandmarkError, LandmarkSet, Points, COLLINEAR_SINE, LANDMARKS_SCHEMA};
 use crate::model::segments::SegmentProperties;
 use crate::model::{BodyId, KinematicsWorkspace, Model};
 
@@ -83,11 +83,12 @@ fn fit_similarity(src: &[Point3<f64>], dst: &[Point3<f64>], body: &str, names: &
         sigma += (y.coords - ybar) * (x.coords - xbar).transpose() / n;
         var_x += (x.coords - xbar).norm_squared() / n;
     }
-    let svd = sigma.svd(true, true);
-    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+    // Bounded iterations: a degenerate matrix must not spin.
+    let svd = sigma.try_svd(true, true, f64::EPSILON, 1000);
+    let (Some(u), Some(v_t), Some(d)) = (svd.as_ref().and_then(|s| s.u), svd.as_ref().and_then(|s| s.v_t), svd.as_ref().map(|s| s.singular_values)) else {
         return Err(LandmarkError::Degenerate { what: format!("{body}'s landmarks"), message: "no similarity fits them".into() });
     };
-    let mut d = svd.singular_values;
+    let mut d = d;
     let order_ok = d[0] > 0.0 && d.iter().filter(|&&x| x > COLLINEAR_SINE * d.max()).count() >= 2;
     if !order_ok || var_x <= 0.0 {
         return Err(LandmarkError::Collinear { a: names[0].into(), b: names[1].into(), c: format!("the rest of {body}'s landmarks {:?}", &names[2..]) });
@@ -134,14 +135,6 @@ fn similarities(reference: &LandmarkSet, patient: &LandmarkSet) -> Result<Vec<Si
             fit_similarity(&src, &dst, body, names)
         })
         .collect()
-}
-
-fn unit_scale(set: &LandmarkSet) -> Result<f64, LandmarkError> {
-    match set.units.as_str() {
-        "mm" => Ok(1e-3),
-        "m" => Ok(1.0),
-        other => Err(LandmarkError::Field { field: "units".into(), message: format!("'{other}': expected mm or m") }),
-    }
 }
 
 /// Builds the patient's model from `set` (module docs of the parent).

@@ -575,14 +575,18 @@ fn linear_function(f: Node, joint: &str, axis: &str) -> Result<(f64, f64), OsimE
     }
 }
 
+/// One transform axis as read: direction, coordinate name, scale, offset.
+type RawAxis = (Vector3<f64>, Option<String>, f64, f64);
+/// One coordinate as read: name, range, default, locked.
+type RawCoordinate = (String, Option<[f64; 2]>, f64, bool);
+
 struct RawJoint {
     name: String,
     parent: FrameRef,
     child: FrameRef,
-    /// (kind, axis, coordinate name, scale, offset)
-    rotations: Vec<(Vector3<f64>, Option<String>, f64, f64)>,
-    translations: Vec<(Vector3<f64>, Option<String>, f64, f64)>,
-    coords: Vec<(String, Option<[f64; 2]>, f64, bool)>,
+    rotations: Vec<RawAxis>,
+    translations: Vec<RawAxis>,
+    coords: Vec<RawCoordinate>,
 }
 
 /// Reads an OpenSim 4 `.osim` document (see the module docs for what is supported).
@@ -602,8 +606,39 @@ pub fn import_osim(xml: &str) -> Result<(Model, Vec<Warning>), OsimError> {
     let model = child(root, "Model").ok_or(OsimError::NotOpenSim)?;
     let name = model.attribute("name").unwrap_or("imported").to_string();
     let mut warnings = Vec::new();
+    let (bodies, body_index) = read_bodies(model, &mut warnings)?;
+    let frames = FrameTable { body_index, offsets: offset_frames(model) };
+    let raw_joints = objects(model, "JointSet")
+        .into_iter()
+        .map(|j| read_joint(j, &frames))
+        .collect::<Result<Vec<_>, _>>()?;
+    let tree = tree_order(&raw_joints, &bodies)?;
+    let (coordinates, joints) = assemble_joints(&raw_joints, &tree, &mut warnings)?;
+    let new_bodies: Vec<Body> = tree.order.iter().map(|&o| bodies[o].clone()).collect();
+    let markers = read_markers(model, &frames, &tree.new_index, &mut warnings)?;
+    let ligaments = read_ligaments(model, &frames, &tree.new_index, &mut warnings)?;
+    warn_ignored_sets(model, &mut warnings);
+    // Side: OpenSim's naming (`calcn_l`) or a model name saying "left".
+    let is_left = name.to_ascii_lowercase().contains("left")
+        || new_bodies
+            .iter()
+            .any(|b| b.name.ends_with("_l") && b.name.starts_with("calcn"));
+    let model = Model::new(ModelParts {
+        name,
+        side: Some(if is_left { Side::L } else { Side::R }),
+        bodies: new_bodies,
+        joints,
+        coordinates,
+        markers,
+        ligaments,
+        contact_slots: Vec::new(),
+    })?;
+    Ok((with_contact_slots(model)?, warnings))
+}
 
-    // Bodies.
+/// The `Body` elements of the BodySet, and their indices by name; wrap
+/// objects are warnings.
+fn read_bodies(model: Node, warnings: &mut Vec<Warning>) -> Result<(Vec<Body>, HashMap<String, usize>), OsimError> {
     let mut bodies = Vec::new();
     let mut body_index = HashMap::new();
     for b in objects(model, "BodySet") {
@@ -645,256 +680,198 @@ pub fn import_osim(xml: &str) -> Result<(Model, Vec<Warning>), OsimError> {
             inertia_about_com: inertia,
         });
     }
+    Ok((bodies, body_index))
+}
 
-    // Offset frames: inside joints, bodies' components and the model's components.
+/// The `PhysicalOffsetFrame`s (and joints' frames) of `holder`'s child
+/// element `list`, inserted by `prefix/name`.
+fn insert_offsets<'a, 'i>(holder: Node<'a, 'i>, list: &str, prefix: &str, any_kind: bool, offsets: &mut HashMap<String, Node<'a, 'i>>) {
+    let Some(c) = child(holder, list) else { return };
+    for f in c
+        .children()
+        .filter(|c| c.is_element() && (any_kind || c.tag_name().name() == "PhysicalOffsetFrame"))
+    {
+        if let Some(fname) = f.attribute("name") {
+            offsets.insert(format!("{prefix}/{fname}"), f);
+        }
+    }
+}
+
+/// Offset frames by absolute path: inside joints, bodies' components and
+/// the model's and the ground's components.
+fn offset_frames<'a, 'i>(model: Node<'a, 'i>) -> HashMap<String, Node<'a, 'i>> {
     let mut offsets = HashMap::new();
     for j in objects(model, "JointSet") {
         let jname = j.attribute("name").unwrap_or("");
-        if let Some(frames) = child(j, "frames") {
-            for f in frames.children().filter(|c| c.is_element()) {
-                if let Some(fname) = f.attribute("name") {
-                    offsets.insert(format!("/jointset/{jname}/{fname}"), f);
-                }
-            }
-        }
+        insert_offsets(j, "frames", &format!("/jointset/{jname}"), true, &mut offsets);
     }
     for b in objects(model, "BodySet") {
         let bname = b.attribute("name").unwrap_or("");
         for holder in ["components", "frames"] {
-            if let Some(c) = child(b, holder) {
-                for f in c
-                    .children()
-                    .filter(|c| c.is_element() && c.tag_name().name() == "PhysicalOffsetFrame")
-                {
-                    if let Some(fname) = f.attribute("name") {
-                        offsets.insert(format!("/bodyset/{bname}/{fname}"), f);
-                    }
-                }
-            }
+            insert_offsets(b, holder, &format!("/bodyset/{bname}"), false, &mut offsets);
         }
     }
-    if let Some(c) = child(model, "components") {
-        for f in c
-            .children()
-            .filter(|c| c.is_element() && c.tag_name().name() == "PhysicalOffsetFrame")
-        {
-            if let Some(fname) = f.attribute("name") {
-                offsets.insert(format!("/{fname}"), f);
-            }
-        }
-    }
+    insert_offsets(model, "components", "", false, &mut offsets);
     if let Some(g) = child(model, "Ground") {
-        if let Some(c) = child(g, "components").or_else(|| child(g, "frames")) {
-            for f in c
-                .children()
-                .filter(|c| c.is_element() && c.tag_name().name() == "PhysicalOffsetFrame")
-            {
-                if let Some(fname) = f.attribute("name") {
-                    offsets.insert(format!("/ground/{fname}"), f);
-                }
-            }
-        }
+        let list = if child(g, "components").is_some() { "components" } else { "frames" };
+        insert_offsets(g, list, "/ground", false, &mut offsets);
     }
-    let frames = FrameTable {
-        body_index: body_index.clone(),
-        offsets,
-    };
+    offsets
+}
 
-    // Joints.
-    let mut raw_joints = Vec::new();
-    for j in objects(model, "JointSet") {
-        let kind = j.tag_name().name().to_string();
-        let jname = j.attribute("name").unwrap_or("").to_string();
-        let scope = format!("/jointset/{jname}");
-        let ctx = format!("joint '{jname}'");
-        let pf = text_of(j, "socket_parent_frame").ok_or_else(|| OsimError::Missing {
-            context: ctx.clone(),
-            element: "socket_parent_frame".into(),
-        })?;
-        let cf = text_of(j, "socket_child_frame").ok_or_else(|| OsimError::Missing {
-            context: ctx.clone(),
-            element: "socket_child_frame".into(),
-        })?;
-        let parent = frames.resolve(&pf, &scope, &ctx, 0)?;
-        let child_frame = frames.resolve(&cf, &scope, &ctx, 0)?;
-        let mut coords = Vec::new();
-        if let Some(cs) = child(j, "coordinates") {
-            for c in cs
-                .children()
-                .filter(|c| c.is_element() && c.tag_name().name() == "Coordinate")
-            {
-                let cname = c.attribute("name").unwrap_or("").to_string();
-                let cctx = format!("coordinate '{cname}'");
-                let range = match numbers(c, "range", &cctx)? {
-                    Some(v) if v.len() == 2 => Some([v[0].min(v[1]), v[0].max(v[1])]),
-                    None => None,
-                    Some(v) => {
-                        return Err(OsimError::BadNumber {
-                            context: cctx,
-                            element: "range".into(),
-                            text: format!("{} values", v.len()),
-                        })
-                    }
-                };
-                let default = number(c, "default_value", &cctx, Some(0.0))?;
-                let locked = text_of(c, "locked").is_some_and(|t| t == "true");
-                coords.push((cname, range, default, locked));
-            }
-        }
-        let cn = |k: usize| coords.get(k).map(|c| c.0.clone());
-        let e = |v: [f64; 3]| Vector3::from(v);
-        let (rotations, translations) = match kind.as_str() {
-            "CustomJoint" => {
-                let st = child(j, "SpatialTransform").ok_or_else(|| OsimError::Missing {
-                    context: ctx.clone(),
-                    element: "SpatialTransform".into(),
-                })?;
-                let mut rot = Vec::new();
-                let mut tra = Vec::new();
-                for ta in st
-                    .children()
-                    .filter(|c| c.is_element() && c.tag_name().name() == "TransformAxis")
-                {
-                    let aname = ta.attribute("name").unwrap_or("").to_string();
-                    let actx = format!("{ctx}, {aname}");
-                    let axis = vec3(ta, "axis", &actx, None)?;
-                    let names: Vec<String> = text_of(ta, "coordinates")
-                        .unwrap_or_default()
-                        .split_whitespace()
-                        .map(String::from)
-                        .collect();
-                    if names.len() > 1 {
-                        return Err(OsimError::MultiCoordinateAxis {
-                            joint: jname.clone(),
-                            axis: aname,
-                            count: names.len(),
-                        });
-                    }
-                    let func = ta.children().find(|c| {
-                        c.is_element() && !matches!(c.tag_name().name(), "coordinates" | "axis")
-                    });
-                    let func = match func {
-                        Some(f) if f.tag_name().name() == "function" => {
-                            f.children().find(|c| c.is_element())
-                        }
-                        other => other,
-                    };
-                    let (scale, offset) = match func {
-                        Some(f) => linear_function(f, &jname, &aname)?,
-                        // No function: OpenSim treats the axis as unused (value 0).
-                        None => (0.0, 0.0),
-                    };
-                    let coord = names.first().cloned();
-                    let (scale, coord) = if coord.is_some() && scale != 0.0 {
-                        (scale, coord)
-                    } else {
-                        (0.0, None)
-                    };
-                    if offset == 0.0 && coord.is_none() {
-                        continue; // identity axis
-                    }
-                    if aname.starts_with("rotation") {
-                        rot.push((aname, axis, coord, scale, offset));
-                    } else if aname.starts_with("translation") {
-                        tra.push((aname, axis, coord, scale, offset));
-                    } else {
-                        return Err(OsimError::Missing {
-                            context: actx,
-                            element: "TransformAxis name rotation1..3 / translation1..3".into(),
-                        });
-                    }
-                }
-                rot.sort_by(|a, b| a.0.cmp(&b.0));
-                tra.sort_by(|a, b| a.0.cmp(&b.0));
-                (
-                    rot.into_iter()
-                        .map(|(_, a, c, s, o)| (a, c, s, o))
-                        .collect::<Vec<_>>(),
-                    tra.into_iter()
-                        .map(|(_, a, c, s, o)| (a, c, s, o))
-                        .collect::<Vec<_>>(),
-                )
-            }
-            "PinJoint" => (vec![(e([0.0, 0.0, 1.0]), cn(0), 1.0, 0.0)], vec![]),
-            "SliderJoint" => (vec![], vec![(e([1.0, 0.0, 0.0]), cn(0), 1.0, 0.0)]),
-            "UniversalJoint" => (
-                vec![
-                    (e([1.0, 0.0, 0.0]), cn(0), 1.0, 0.0),
-                    (e([0.0, 1.0, 0.0]), cn(1), 1.0, 0.0),
-                ],
-                vec![],
-            ),
-            "BallJoint" => (
-                vec![
-                    (e([1.0, 0.0, 0.0]), cn(0), 1.0, 0.0),
-                    (e([0.0, 1.0, 0.0]), cn(1), 1.0, 0.0),
-                    (e([0.0, 0.0, 1.0]), cn(2), 1.0, 0.0),
-                ],
-                vec![],
-            ),
-            "FreeJoint" => (
-                vec![
-                    (e([1.0, 0.0, 0.0]), cn(0), 1.0, 0.0),
-                    (e([0.0, 1.0, 0.0]), cn(1), 1.0, 0.0),
-                    (e([0.0, 0.0, 1.0]), cn(2), 1.0, 0.0),
-                ],
-                vec![
-                    (e([1.0, 0.0, 0.0]), cn(3), 1.0, 0.0),
-                    (e([0.0, 1.0, 0.0]), cn(4), 1.0, 0.0),
-                    (e([0.0, 0.0, 1.0]), cn(5), 1.0, 0.0),
-                ],
-            ),
-            "WeldJoint" => (vec![], vec![]),
-            other => {
-                return Err(OsimError::UnsupportedJoint {
-                    name: jname,
-                    kind: other.into(),
+/// A joint's `Coordinate` elements.
+fn joint_coordinates(j: Node) -> Result<Vec<RawCoordinate>, OsimError> {
+    let mut coords = Vec::new();
+    let Some(cs) = child(j, "coordinates") else { return Ok(coords) };
+    for c in cs
+        .children()
+        .filter(|c| c.is_element() && c.tag_name().name() == "Coordinate")
+    {
+        let cname = c.attribute("name").unwrap_or("").to_string();
+        let cctx = format!("coordinate '{cname}'");
+        let range = match numbers(c, "range", &cctx)? {
+            Some(v) if v.len() == 2 => Some([v[0].min(v[1]), v[0].max(v[1])]),
+            None => None,
+            Some(v) => {
+                return Err(OsimError::BadNumber {
+                    context: cctx,
+                    element: "range".into(),
+                    text: format!("{} values", v.len()),
                 })
             }
         };
-        let needed = match kind.as_str() {
-            "PinJoint" | "SliderJoint" => 1,
-            "UniversalJoint" => 2,
-            "BallJoint" => 3,
-            "FreeJoint" => 6,
-            _ => 0,
-        };
-        if coords.len() < needed {
-            return Err(OsimError::Missing {
-                context: ctx,
-                element: format!("{needed} coordinates"),
-            });
-        }
-        if rotations.len() > 3 || translations.len() > 3 {
-            return Err(OsimError::Topology(format!(
-                "joint '{jname}': more than 3 rotation or translation axes"
-            )));
-        }
-        raw_joints.push(RawJoint {
-            name: jname,
-            parent,
-            child: child_frame,
-            rotations,
-            translations,
-            coords,
-        });
+        let default = number(c, "default_value", &cctx, Some(0.0))?;
+        let locked = text_of(c, "locked").is_some_and(|t| t == "true");
+        coords.push((cname, range, default, locked));
     }
+    Ok(coords)
+}
 
-    // Tree: one inboard joint per body, parents first.
+/// One `TransformAxis` of a CustomJoint: its name and axis, or None for an
+/// identity axis (no coordinate and no offset).
+fn transform_axis(ta: Node, ctx: &str, jname: &str) -> Result<Option<(String, RawAxis)>, OsimError> {
+    let aname = ta.attribute("name").unwrap_or("").to_string();
+    let actx = format!("{ctx}, {aname}");
+    let axis = vec3(ta, "axis", &actx, None)?;
+    let names: Vec<String> = text_of(ta, "coordinates")
+        .unwrap_or_default()
+        .split_whitespace()
+        .map(String::from)
+        .collect();
+    if names.len() > 1 {
+        return Err(OsimError::MultiCoordinateAxis { joint: jname.into(), axis: aname, count: names.len() });
+    }
+    let func = ta
+        .children()
+        .find(|c| c.is_element() && !matches!(c.tag_name().name(), "coordinates" | "axis"));
+    let func = match func {
+        Some(f) if f.tag_name().name() == "function" => f.children().find(|c| c.is_element()),
+        other => other,
+    };
+    let (scale, offset) = match func {
+        Some(f) => linear_function(f, jname, &aname)?,
+        // No function: OpenSim treats the axis as unused (value 0).
+        None => (0.0, 0.0),
+    };
+    let coord = names.first().cloned();
+    let (scale, coord) = if coord.is_some() && scale != 0.0 { (scale, coord) } else { (0.0, None) };
+    if offset == 0.0 && coord.is_none() {
+        return Ok(None);
+    }
+    if !(aname.starts_with("rotation") || aname.starts_with("translation")) {
+        return Err(OsimError::Missing { context: actx, element: "TransformAxis name rotation1..3 / translation1..3".into() });
+    }
+    Ok(Some((aname, (axis, coord, scale, offset))))
+}
+
+/// A CustomJoint's rotation and translation axes, each in name order.
+fn custom_joint_axes(j: Node, ctx: &str, jname: &str) -> Result<(Vec<RawAxis>, Vec<RawAxis>), OsimError> {
+    let st = child(j, "SpatialTransform").ok_or_else(|| OsimError::Missing {
+        context: ctx.into(),
+        element: "SpatialTransform".into(),
+    })?;
+    let mut rot = Vec::new();
+    let mut tra = Vec::new();
+    for ta in st
+        .children()
+        .filter(|c| c.is_element() && c.tag_name().name() == "TransformAxis")
+    {
+        let Some((aname, axis)) = transform_axis(ta, ctx, jname)? else { continue };
+        if aname.starts_with("rotation") {
+            rot.push((aname, axis));
+        } else {
+            tra.push((aname, axis));
+        }
+    }
+    rot.sort_by(|a, b| a.0.cmp(&b.0));
+    tra.sort_by(|a, b| a.0.cmp(&b.0));
+    Ok((rot.into_iter().map(|x| x.1).collect(), tra.into_iter().map(|x| x.1).collect()))
+}
+
+/// The axes of OpenSim's fixed-axis joints (Pin, Slider, Universal, Ball,
+/// Free, Weld) and how many coordinates each needs; None for other kinds.
+fn standard_joint_axes(kind: &str, coords: &[RawCoordinate]) -> Option<(Vec<RawAxis>, Vec<RawAxis>, usize)> {
+    let axis = |v: [f64; 3], k: usize| (Vector3::from(v), coords.get(k).map(|c| c.0.clone()), 1.0, 0.0);
+    let (x, y, z) = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]);
+    Some(match kind {
+        "PinJoint" => (vec![axis(z, 0)], vec![], 1),
+        "SliderJoint" => (vec![], vec![axis(x, 0)], 1),
+        "UniversalJoint" => (vec![axis(x, 0), axis(y, 1)], vec![], 2),
+        "BallJoint" => (vec![axis(x, 0), axis(y, 1), axis(z, 2)], vec![], 3),
+        "FreeJoint" => (vec![axis(x, 0), axis(y, 1), axis(z, 2)], vec![axis(x, 3), axis(y, 4), axis(z, 5)], 6),
+        "WeldJoint" => (vec![], vec![], 0),
+        _ => return None,
+    })
+}
+
+/// One joint of the JointSet: its frames, coordinates and axes.
+fn read_joint(j: Node, frames: &FrameTable) -> Result<RawJoint, OsimError> {
+    let kind = j.tag_name().name().to_string();
+    let jname = j.attribute("name").unwrap_or("").to_string();
+    let scope = format!("/jointset/{jname}");
+    let ctx = format!("joint '{jname}'");
+    let socket = |name: &str| text_of(j, name).ok_or_else(|| OsimError::Missing { context: ctx.clone(), element: name.into() });
+    let parent = frames.resolve(&socket("socket_parent_frame")?, &scope, &ctx, 0)?;
+    let child_frame = frames.resolve(&socket("socket_child_frame")?, &scope, &ctx, 0)?;
+    let coords = joint_coordinates(j)?;
+    let (rotations, translations, needed) = if kind == "CustomJoint" {
+        let (r, t) = custom_joint_axes(j, &ctx, &jname)?;
+        (r, t, 0)
+    } else {
+        standard_joint_axes(&kind, &coords).ok_or_else(|| OsimError::UnsupportedJoint { name: jname.clone(), kind: kind.clone() })?
+    };
+    if coords.len() < needed {
+        return Err(OsimError::Missing { context: ctx, element: format!("{needed} coordinates") });
+    }
+    if rotations.len() > 3 || translations.len() > 3 {
+        return Err(OsimError::Topology(format!("joint '{jname}': more than 3 rotation or translation axes")));
+    }
+    Ok(RawJoint { name: jname, parent, child: child_frame, rotations, translations, coords })
+}
+
+/// The body tree: each body's inboard joint, the bodies parents first
+/// (old indices in new order) and each old index's new one.
+struct Tree {
+    inboard: Vec<Option<usize>>,
+    order: Vec<usize>,
+    new_index: Vec<usize>,
+}
+
+/// One inboard joint per body, parents before children; loops and bodies
+/// without a joint are errors.
+fn tree_order(raw_joints: &[RawJoint], bodies: &[Body]) -> Result<Tree, OsimError> {
     let nb = bodies.len();
     let mut inboard: Vec<Option<usize>> = vec![None; nb];
     for (k, j) in raw_joints.iter().enumerate() {
-        let c = j.child.body.ok_or_else(|| {
-            OsimError::Topology(format!("joint '{}' has the ground as its child", j.name))
-        })?;
+        let c = j
+            .child
+            .body
+            .ok_or_else(|| OsimError::Topology(format!("joint '{}' has the ground as its child", j.name)))?;
         if inboard[c].replace(k).is_some() {
-            return Err(OsimError::Topology(format!(
-                "body '{}' has more than one inboard joint (kinematic loop)",
-                bodies[c].name
-            )));
+            return Err(OsimError::Topology(format!("body '{}' has more than one inboard joint (kinematic loop)", bodies[c].name)));
         }
     }
-    let mut order: Vec<usize> = Vec::with_capacity(nb); // old body indices in new order
+    let mut order: Vec<usize> = Vec::with_capacity(nb);
     let mut placed = vec![false; nb];
     while order.len() < nb {
         let before = order.len();
@@ -902,14 +879,8 @@ pub fn import_osim(xml: &str) -> Result<(Model, Vec<Warning>), OsimError> {
             if placed[b] {
                 continue;
             }
-            let j = inboard[b].ok_or_else(|| {
-                OsimError::Topology(format!("body '{}' has no joint", bodies[b].name))
-            })?;
-            let ready = match raw_joints[j].parent.body {
-                None => true,
-                Some(p) => placed[p],
-            };
-            if ready {
+            let j = inboard[b].ok_or_else(|| OsimError::Topology(format!("body '{}' has no joint", bodies[b].name)))?;
+            if raw_joints[j].parent.body.is_none_or(|p| placed[p]) {
                 placed[b] = true;
                 order.push(b);
             }
@@ -922,103 +893,95 @@ pub fn import_osim(xml: &str) -> Result<(Model, Vec<Warning>), OsimError> {
     for (n, &o) in order.iter().enumerate() {
         new_index[o] = n;
     }
+    Ok(Tree { inboard, order, new_index })
+}
 
-    // Coordinates in joint order (tree order), names unique.
+/// A joint's coordinate as podokin's: None (with a warning) when it drives
+/// no axis; locked coordinates get the range [default, default].
+fn imported_coordinate(rj: &RawJoint, c: &RawCoordinate, warnings: &mut Vec<Warning>) -> Option<Coordinate> {
+    let (cname, range, default, locked) = c;
+    let drives = |axes: &[RawAxis]| axes.iter().any(|a| a.1.as_deref() == Some(cname.as_str()));
+    let kind = if drives(&rj.rotations) {
+        AxisKind::Rotation
+    } else if drives(&rj.translations) {
+        AxisKind::Translation
+    } else {
+        warnings.push(Warning {
+            element: format!("joint '{}' coordinate '{cname}'", rj.name),
+            message: "drives no transform axis; dropped".into(),
+        });
+        return None;
+    };
+    let default_range = match kind {
+        AxisKind::Rotation => [-std::f64::consts::PI, std::f64::consts::PI],
+        AxisKind::Translation => [-10.0, 10.0],
+    };
+    let mut range = range.unwrap_or(default_range);
+    if *locked {
+        warnings.push(Warning {
+            element: format!("coordinate '{cname}'"),
+            message: "locked in OpenSim: imported with range [default, default]".into(),
+        });
+        range = [*default, *default];
+    }
+    Some(Coordinate {
+        name: cname.clone(),
+        kind,
+        range,
+        default: *default,
+        source: "imported from .osim".into(),
+        // .osim has no walking range: the prior uses the bounds
+        gait_range: None,
+    })
+}
+
+/// Read axes with their coordinates resolved to ids.
+fn joint_axes(rj: &RawJoint, list: &[RawAxis], kind: AxisKind, coord_index: &HashMap<String, usize>) -> Result<Vec<JointAxis>, OsimError> {
+    list.iter()
+        .map(|(a, c, s, off)| {
+            let coord = match c {
+                Some(n) => Some(CoordId(
+                    *coord_index
+                        .get(n)
+                        .ok_or_else(|| OsimError::UnknownCoordinate { joint: rj.name.clone(), name: n.clone() })?,
+                )),
+                None => None,
+            };
+            Ok(JointAxis { kind, axis: unit(*a, &rj.name)?, coord, scale: *s, offset: *off })
+        })
+        .collect()
+}
+
+/// Coordinates in joint (tree) order with unique names, and the joints.
+fn assemble_joints(raw_joints: &[RawJoint], tree: &Tree, warnings: &mut Vec<Warning>) -> Result<(Vec<Coordinate>, Vec<Joint>), OsimError> {
     let mut coordinates: Vec<Coordinate> = Vec::new();
     let mut coord_index: HashMap<String, usize> = HashMap::new();
     let mut joints = Vec::new();
-    for &o in &order {
-        let Some(jk) = inboard[o] else { continue };
+    for &o in &tree.order {
+        let Some(jk) = tree.inboard[o] else { continue };
         let rj = &raw_joints[jk];
-        for (cname, range, default, locked) in &rj.coords {
-            let is_rot = rj
-                .rotations
-                .iter()
-                .any(|a| a.1.as_deref() == Some(cname.as_str()));
-            let is_tra = rj
-                .translations
-                .iter()
-                .any(|a| a.1.as_deref() == Some(cname.as_str()));
-            if !is_rot && !is_tra {
-                warnings.push(Warning {
-                    element: format!("joint '{}' coordinate '{cname}'", rj.name),
-                    message: "drives no transform axis; dropped".into(),
-                });
-                continue;
+        for c in &rj.coords {
+            let Some(coordinate) = imported_coordinate(rj, c, warnings) else { continue };
+            if coord_index.insert(coordinate.name.clone(), coordinates.len()).is_some() {
+                return Err(OsimError::Model(ModelError::DuplicateName { kind: "coordinate", name: coordinate.name }));
             }
-            let kind = if is_rot {
-                AxisKind::Rotation
-            } else {
-                AxisKind::Translation
-            };
-            let default_range = match kind {
-                AxisKind::Rotation => [-std::f64::consts::PI, std::f64::consts::PI],
-                AxisKind::Translation => [-10.0, 10.0],
-            };
-            let mut range = range.unwrap_or(default_range);
-            if *locked {
-                warnings.push(Warning {
-                    element: format!("coordinate '{cname}'"),
-                    message: "locked in OpenSim: imported with range [default, default]".into(),
-                });
-                range = [*default, *default];
-            }
-            if coord_index
-                .insert(cname.clone(), coordinates.len())
-                .is_some()
-            {
-                return Err(OsimError::Model(ModelError::DuplicateName {
-                    kind: "coordinate",
-                    name: cname.clone(),
-                }));
-            }
-            coordinates.push(Coordinate {
-                name: cname.clone(),
-                kind,
-                range,
-                default: *default,
-                source: "imported from .osim".into(),
-                // .osim has no walking range: the prior uses the bounds
-                gait_range: None,
-            });
+            coordinates.push(coordinate);
         }
-        let to_axes = |list: &[(Vector3<f64>, Option<String>, f64, f64)],
-                       kind: AxisKind|
-         -> Result<Vec<JointAxis>, OsimError> {
-            list.iter()
-                .map(|(a, c, s, off)| {
-                    let coord = match c {
-                        Some(n) => Some(CoordId(*coord_index.get(n).ok_or_else(|| {
-                            OsimError::UnknownCoordinate {
-                                joint: rj.name.clone(),
-                                name: n.clone(),
-                            }
-                        })?)),
-                        None => None,
-                    };
-                    Ok(JointAxis {
-                        kind,
-                        axis: unit(*a, &rj.name)?,
-                        coord,
-                        scale: *s,
-                        offset: *off,
-                    })
-                })
-                .collect()
-        };
         joints.push(Joint {
             name: rj.name.clone(),
-            parent: rj.parent.body.map(|p| BodyId(new_index[p])),
-            child: BodyId(new_index[o]),
+            parent: rj.parent.body.map(|p| BodyId(tree.new_index[p])),
+            child: BodyId(tree.new_index[o]),
             frame_in_parent: rj.parent.in_base,
             frame_in_child: rj.child.in_base,
-            rotations: to_axes(&rj.rotations, AxisKind::Rotation)?,
-            translations: to_axes(&rj.translations, AxisKind::Translation)?,
+            rotations: joint_axes(rj, &rj.rotations, AxisKind::Rotation, &coord_index)?,
+            translations: joint_axes(rj, &rj.translations, AxisKind::Translation, &coord_index)?,
         });
     }
-    let new_bodies: Vec<Body> = order.iter().map(|&o| bodies[o].clone()).collect();
+    Ok((coordinates, joints))
+}
 
-    // Markers.
+/// The MarkerSet; markers on the ground are warnings.
+fn read_markers(model: Node, frames: &FrameTable, new_index: &[usize], warnings: &mut Vec<Warning>) -> Result<Vec<Marker>, OsimError> {
     let mut markers = Vec::new();
     for m in objects(model, "MarkerSet") {
         let mname = m.attribute("name").unwrap_or("").to_string();
@@ -1035,119 +998,92 @@ pub fn import_osim(xml: &str) -> Result<(Model, Vec<Warning>), OsimError> {
                 body: BodyId(new_index[b]),
                 position_in_body: f.in_base * Point3::from(loc),
             }),
-            None => warnings.push(Warning {
-                element: ctx,
-                message: "fixed on the ground; dropped".into(),
-            }),
+            None => warnings.push(Warning { element: ctx, message: "fixed on the ground; dropped".into() }),
         }
     }
+    Ok(markers)
+}
 
-    // Ligaments; other forces are warnings.
+/// A ligament's path points; None when a point is conditional, moving or
+/// on the ground.
+fn ligament_path(f: Node, fname: &str, ctx: &str, frames: &FrameTable, new_index: &[usize]) -> Result<Option<Vec<BodyPoint>>, OsimError> {
+    let points = child(f, "GeometryPath")
+        .and_then(|g| child(g, "PathPointSet"))
+        .and_then(|p| child(p, "objects"));
+    let mut path = Vec::new();
+    let Some(points) = points else { return Ok(Some(path)) };
+    for p in points.children().filter(|c| c.is_element()) {
+        if p.tag_name().name() != "PathPoint" {
+            return Ok(None);
+        }
+        let pf = text_of(p, "socket_parent_frame").ok_or_else(|| OsimError::Missing {
+            context: ctx.into(),
+            element: "socket_parent_frame".into(),
+        })?;
+        let fr = frames.resolve(&pf, &format!("/forceset/{fname}/geometrypath"), ctx, 0)?;
+        let loc = vec3(p, "location", ctx, Some(Vector3::zeros()))?;
+        let Some(b) = fr.body else { return Ok(None) };
+        path.push(BodyPoint { body: BodyId(new_index[b]), position_in_body: fr.in_base * Point3::from(loc) });
+    }
+    Ok(Some(path))
+}
+
+/// The ForceSet's ligaments; other forces, and ligaments podokin cannot
+/// represent, are warnings.
+fn read_ligaments(model: Node, frames: &FrameTable, new_index: &[usize], warnings: &mut Vec<Warning>) -> Result<Vec<Ligament>, OsimError> {
     let mut ligaments = Vec::new();
     for f in objects(model, "ForceSet") {
         let fname = f.attribute("name").unwrap_or("").to_string();
         if f.tag_name().name() != "Ligament" {
             warnings.push(Warning {
                 element: format!("ForceSet/{} '{fname}'", f.tag_name().name()),
-                message:
-                    "ignored (podokin models ligaments, contact and the insole bushing itself)"
-                        .into(),
+                message: "ignored (podokin models ligaments, contact and the insole bushing itself)".into(),
             });
             continue;
         }
         let ctx = format!("ligament '{fname}'");
-        let points = child(f, "GeometryPath")
-            .and_then(|g| child(g, "PathPointSet"))
-            .and_then(|p| child(p, "objects"));
-        let mut path = Vec::new();
-        let mut skipped = false;
-        if let Some(points) = points {
-            for p in points.children().filter(|c| c.is_element()) {
-                if p.tag_name().name() != "PathPoint" {
-                    skipped = true;
-                    continue;
-                }
-                let pf = text_of(p, "socket_parent_frame").ok_or_else(|| OsimError::Missing {
-                    context: ctx.clone(),
-                    element: "socket_parent_frame".into(),
-                })?;
-                let fr =
-                    frames.resolve(&pf, &format!("/forceset/{fname}/geometrypath"), &ctx, 0)?;
-                let loc = vec3(p, "location", &ctx, Some(Vector3::zeros()))?;
-                match fr.body {
-                    Some(b) => path.push(BodyPoint {
-                        body: BodyId(new_index[b]),
-                        position_in_body: fr.in_base * Point3::from(loc),
-                    }),
-                    None => skipped = true,
-                }
+        let path = match ligament_path(f, &fname, &ctx, frames, new_index)? {
+            Some(path) if path.len() >= 2 => path,
+            _ => {
+                warnings.push(Warning { element: ctx, message: "conditional/moving or ground path points, or fewer than 2 points: ligament dropped".into() });
+                continue;
             }
-        }
-        if skipped || path.len() < 2 {
-            warnings.push(Warning { element: ctx, message: "conditional/moving or ground path points, or fewer than 2 points: ligament dropped".into() });
-            continue;
-        }
+        };
         let rest_length = number(f, "resting_length", &ctx, None)?;
-        ligaments.push(Ligament {
-            name: fname,
-            path,
-            rest_length,
-        });
+        ligaments.push(Ligament { name: fname, path, rest_length });
     }
-    for set in [
-        "ConstraintSet",
-        "ContactGeometrySet",
-        "ControllerSet",
-        "ProbeSet",
-    ] {
+    Ok(ligaments)
+}
+
+/// Constraints, contact geometry, controllers and probes: listed as ignored.
+fn warn_ignored_sets(model: Node, warnings: &mut Vec<Warning>) {
+    for set in ["ConstraintSet", "ContactGeometrySet", "ControllerSet", "ProbeSet"] {
         for c in objects(model, set) {
             warnings.push(Warning {
-                element: format!(
-                    "{set}/{} '{}'",
-                    c.tag_name().name(),
-                    c.attribute("name").unwrap_or("")
-                ),
+                element: format!("{set}/{} '{}'", c.tag_name().name(), c.attribute("name").unwrap_or("")),
                 message: "ignored".into(),
             });
         }
     }
-    // Side: OpenSim's naming (`calcn_l`) or a model name saying "left".
-    let is_left = name.to_ascii_lowercase().contains("left")
-        || new_bodies
-            .iter()
-            .any(|b| b.name.ends_with("_l") && b.name.starts_with("calcn"));
-    let mut model = Model::new(ModelParts {
-        name,
-        side: Some(if is_left { Side::L } else { Side::R }),
-        bodies: new_bodies,
-        joints,
-        coordinates,
-        markers,
-        ligaments,
-        contact_slots: Vec::new(),
-    })?;
-    // Contact slots at the contact bodies' centres of mass when the model has the foot bodies.
-    if let Some(fb) = model.foot_bodies() {
-        let mut parts = model.to_parts();
-        for (region, b) in [
-            (ContactRegion::Calcaneus, fb.calcaneus),
-            (ContactRegion::Midfoot, fb.midfoot),
-            (ContactRegion::Forefoot, fb.forefoot),
-            (ContactRegion::Toes, fb.toes),
-        ] {
-            let com = model
-                .bodies()
-                .get(b.0)
-                .map(|x| x.com_in_body)
-                .unwrap_or_default();
-            parts.contact_slots.push(ContactSlot {
-                region,
-                body: b,
-                initial_centre_in_body: Point3::from(com),
-                ellipsoid: None,
-            });
-        }
-        model = Model::new(parts)?;
+}
+
+/// Contact slots at the contact bodies' centres of mass when the model has the foot bodies.
+fn with_contact_slots(model: Model) -> Result<Model, OsimError> {
+    let Some(fb) = model.foot_bodies() else { return Ok(model) };
+    let mut parts = model.to_parts();
+    for (region, b) in [
+        (ContactRegion::Calcaneus, fb.calcaneus),
+        (ContactRegion::Midfoot, fb.midfoot),
+        (ContactRegion::Forefoot, fb.forefoot),
+        (ContactRegion::Toes, fb.toes),
+    ] {
+        let com = model.bodies().get(b.0).map(|x| x.com_in_body).unwrap_or_default();
+        parts.contact_slots.push(ContactSlot {
+            region,
+            body: b,
+            initial_centre_in_body: Point3::from(com),
+            ellipsoid: None,
+        });
     }
-    Ok((model, warnings))
+    Ok(Model::new(parts)?)
 }

@@ -197,7 +197,8 @@ fn model_inertia_reads_a_mesh_folder() {
 /// `podokin model landmarks` then `podokin model build` (issue 20 item 1):
 /// the built `.osim` imports with the built-in model's markers (1e-9 m);
 /// `--meshes` replaces one body's mass properties and says so; `--dof 15`
-/// and a landmark file with a missing field are clear errors.
+/// gives the 15-DOF variant's coordinates; `--dof 9` and a landmark file
+/// with a missing field are clear errors.
 #[test]
 fn model_landmarks_then_build_round_trips() {
     use podokin::formats::vtk_mesh::{write_vtk_tet_mesh, TetMesh};
@@ -224,7 +225,12 @@ fn model_landmarks_then_build_round_trips() {
     let calc = built.body_id("calcaneus").unwrap();
     assert!((built.bodies()[calc.0].mass - builtin.bodies()[calc.0].mass).abs() > 1e-3, "the scan's mass replaced the reference's");
     let out = podokin(&["model", "build", "--landmarks", l.to_str().unwrap(), "--dof", "15", "--out", x.to_str().unwrap()]);
-    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("--dof 15"));
+    assert!(out.status.success() && String::from_utf8_lossy(&out.stdout).contains("21 coordinates"), "{}", String::from_utf8_lossy(&out.stderr));
+    let (built15, _) = podokin::model::import_osim(&std::fs::read_to_string(&x).unwrap()).unwrap();
+    let summary = |m: &podokin::model::Model| m.coordinates().iter().map(|c| (c.name.clone(), c.range)).collect::<Vec<_>>();
+    assert_eq!(summary(&built15), summary(&podokin::model::builtin_15dof()));
+    let out = podokin(&["model", "build", "--landmarks", l.to_str().unwrap(), "--dof", "9", "--out", x.to_str().unwrap()]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("--dof 9"));
     std::fs::write(&l, r#"{"schema": "podokin.landmarks/1", "side": "R", "frame": "lab", "bodies": {}}"#).unwrap();
     let out = podokin(&["model", "build", "--landmarks", l.to_str().unwrap(), "--out", x.to_str().unwrap()]);
     let stderr = String::from_utf8_lossy(&out.stderr);

@@ -180,6 +180,11 @@ fn opensim_agrees_with_podokin() {
     // the foot's and the ankle joint's frame carries a rotation.
     let leaning = built_from_scaled_landmarks(1.1, 30.0);
     cases.push(write_case(&dir, "built_from_landmarks_knee_forward", &export_osim(&leaning), &leaning, Some(14)));
+    // The 15-DOF variant (issue 20 item 3), both feet.
+    for side in [podokin::recording::Side::R, podokin::recording::Side::L] {
+        let m15 = model::builtin_15dof_for_side(side);
+        cases.push(write_case(&dir, &format!("builtin15_{side:?}"), &export_osim(&m15), &m15, Some(21)));
+    }
     for fixture in ["unusual_axes", "unusual_offsets"] {
         let text = std::fs::read_to_string(format!("{FIXTURES}/{fixture}.osim")).unwrap();
         let (imported, _warnings) = import_osim(&text).unwrap();
@@ -340,6 +345,8 @@ fn the_prior_uses_walking_ranges_where_the_model_has_them() {
         let (back, _) = import_osim(&export_osim(&m)).unwrap();
         let bounds: Vec<f64> = back.upper_bounds().iter().zip(back.lower_bounds()).map(|(h, l)| h - l).collect();
         assert_eq!(back.prior_ranges(), bounds);
+        // A patient's stored model gets the walking ranges back by name.
+        assert_eq!(back.with_walking_ranges_of(&m).prior_ranges(), m.prior_ranges());
     }
 }
 

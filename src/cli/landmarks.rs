@@ -52,7 +52,7 @@ pub struct BuildArgs<'a> {
     pub landmarks: &'a Path,
     /// `builtin` or an `.osim` reference model.
     pub model: &'a str,
-    /// Degrees of freedom of the foot (8).
+    /// Degrees of freedom of the foot (8 or 15).
     pub dof: u32,
     /// `model inertia` JSON.
     pub masses: Option<&'a Path>,
@@ -66,14 +66,15 @@ pub struct BuildArgs<'a> {
 
 /// Runs `podokin model build`; returns a summary, one line per body.
 pub fn run_build(args: BuildArgs) -> Result<String, String> {
-    if args.dof != 8 {
-        return Err(format!("--dof {}: the builder makes the 8-DOF model (the 15-DOF variant is not built yet)", args.dof));
+    if args.dof != 8 && args.dof != 15 {
+        return Err(format!("--dof {}: expected 8 (the thesis' Hicks axes) or 15 (three rotations per joint)", args.dof));
     }
     let set = read_landmarks(args.landmarks)?;
     let reference = super::load_model(args.model)?;
     let masses = read_masses(args.masses, args.meshes, args.mesh_units)?;
     let (model, report) = build_from_landmarks(&set, BuildOptions { reference: &reference, masses: masses.as_deref() })
         .map_err(|e| format!("{}: {e}", args.landmarks.display()))?;
+    let model = if args.dof == 15 { crate::model::three_rotations_per_joint(&model).map_err(|e| e.to_string())? } else { model };
     std::fs::write(args.out, crate::model::export_osim(&model)).map_err(|e| format!("cannot write {}: {e}", args.out.display()))?;
     let mut summary = String::new();
     for b in &report.bodies {

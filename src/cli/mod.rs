@@ -97,13 +97,13 @@ pub enum StudyWhich {
 pub enum ModelAction {
     /// Print the model's bodies, joints, coordinates and markers.
     Show {
-        /// `builtin` or an OpenSim `.osim` file.
+        /// `builtin`, `builtin15` (the 15-DOF variant) or an OpenSim `.osim` file.
         #[arg(long, default_value = "builtin")]
         model: String,
     },
     /// Write the model as an OpenSim 4 `.osim` file.
     Export {
-        /// `builtin` or an OpenSim `.osim` file.
+        /// `builtin`, `builtin15` (the 15-DOF variant) or an OpenSim `.osim` file.
         #[arg(long, default_value = "builtin")]
         model: String,
         /// Output path.
@@ -115,7 +115,7 @@ pub enum ModelAction {
         /// OpenSim `.mot` (columns named after the coordinates; `inDegrees=yes` for degrees).
         #[arg(long)]
         motion: std::path::PathBuf,
-        /// `builtin` or an OpenSim `.osim` file.
+        /// `builtin`, `builtin15` (the 15-DOF variant) or an OpenSim `.osim` file.
         #[arg(long, default_value = "builtin")]
         model: String,
         /// Output TRC path.
@@ -125,7 +125,7 @@ pub enum ModelAction {
     /// Write a model's anatomical landmarks (mm, lab frame at zero
     /// coordinates) in the builder's schema (docs/model-building.md).
     Landmarks {
-        /// `builtin` or an OpenSim `.osim` file.
+        /// `builtin`, `builtin15` (the 15-DOF variant) or an OpenSim `.osim` file.
         #[arg(long, default_value = "builtin")]
         model: String,
         /// Output JSON path.
@@ -142,7 +142,7 @@ pub enum ModelAction {
         /// The reference model: `builtin` or an OpenSim `.osim` file.
         #[arg(long, default_value = "builtin")]
         model: String,
-        /// Foot degrees of freedom (8, the thesis' Hicks model).
+        /// Foot degrees of freedom: 8 (the thesis' Hicks axes) or 15 (three rotations per joint).
         #[arg(long, default_value_t = 8)]
         dof: u32,
         /// Segment mass properties as `podokin model inertia` writes them (scan frame = the landmarks' frame).
@@ -344,10 +344,13 @@ pub struct LmmArgs {
     pub out: std::path::PathBuf,
 }
 
-/// Load `builtin` or an `.osim` file; warnings go to stderr.
+/// Load `builtin`, `builtin15` or an `.osim` file; warnings go to stderr.
 pub fn load_model(spec: &str) -> Result<crate::model::Model, String> {
     if spec == "builtin" {
         return Ok(crate::model::builtin());
+    }
+    if spec == "builtin15" {
+        return Ok(crate::model::builtin_15dof());
     }
     let xml = std::fs::read_to_string(spec).map_err(|e| format!("cannot read model {spec}: {e}"))?;
     let (model, warnings) = crate::model::import_osim(&xml).map_err(|e| format!("model {spec}: {e}"))?;

@@ -487,7 +487,8 @@ fn model_for(model: Option<&ModelText>, side: crate::recording::Side) -> Result<
     let (parsed, _warnings) = crate::model::import_osim(&m.osim)
         .map_err(|e| JobError::fatal("model.invalid", "The patient's stored model is unreadable; attach it again.", format!("model {}: {e}", m.id)))?;
     let parsed = if parsed.side == side { parsed } else { parsed.mirrored() };
-    Ok((parsed, Some(m.id.clone())))
+    // The .osim text lost the walking ranges: the prior is the built-in model's.
+    Ok((parsed.with_walking_ranges_of(&crate::model::builtin_for_side(side)), Some(m.id.clone())))
 }
 
 /// The `model_id` a stored result names (None: the built-in model).

@@ -29,6 +29,7 @@
 //!   and the Jacobian calls never allocate when given correctly sized outputs.
 //! - [`builtin()`]: the built-in right-foot model from `builtin_foot.json`
 //!   (every number cited there); [`Model::mirrored`] gives the left foot.
+//!   [`builtin_15dof`]: its 15-DOF variant (three rotations per foot joint).
 //! - Ligaments: [`KinematicsWorkspace::ligament_length`] and
 //!   [`KinematicsWorkspace::ligament_length_gradient`] (dL/dq, exact).
 //! - [`joint_angles`]: tibia-calcaneus, calcaneus-midfoot, midfoot-forefoot
@@ -76,6 +77,7 @@ use std::fmt;
 
 mod angles;
 mod builtin;
+mod fifteen_dof;
 mod kinematics;
 mod motion;
 mod osim;
@@ -87,6 +89,7 @@ pub use angles::{
     cardan_zxy_from_rotation, joint_angles, rotation_from_cardan_zxy, FootJoint, JointAngles, Plane,
 };
 pub use builtin::{builtin, builtin_for_side, try_builtin, BUILTIN_JSON};
+pub use fifteen_dof::{builtin_15dof, builtin_15dof_for_side, three_rotations_per_joint, RANGES as FIFTEEN_DOF_RANGES};
 pub use kinematics::KinematicsWorkspace;
 pub use motion::{markers_for_motion, MotionError};
 pub use osim::{export_osim, import_osim, OsimError, Warning};
@@ -807,6 +810,22 @@ impl Model {
         }
         // Mirroring a valid model yields a valid model; fall back to self never happens
         // but keeps this infallible without a panic.
+        Model::new(parts).unwrap_or_else(|_| self.clone())
+    }
+
+    /// This model with the walking ranges (the prior's scale,
+    /// [`Coordinate::gait_range`]) of `reference`'s coordinates of the same
+    /// name where it has none: an `.osim` file does not carry them, so a
+    /// model that went through one (a patient's stored model) gets the
+    /// built-in model's back and its estimates use the same prior.
+    pub fn with_walking_ranges_of(&self, reference: &Model) -> Model {
+        let mut parts = self.to_parts();
+        for c in &mut parts.coordinates {
+            if c.gait_range.is_none() {
+                c.gait_range = reference.coordinates().iter().find(|r| r.name == c.name).and_then(|r| r.gait_range);
+            }
+        }
+        // Only walking ranges changed, each one a valid reference's.
         Model::new(parts).unwrap_or_else(|_| self.clone())
     }
 

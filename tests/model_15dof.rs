@@ -210,3 +210,53 @@ fn mo_and_amp_recover_the_marked_segments_and_joint_angles() {
         assert!(worst.1.to_degrees() < bound && worst.2.to_degrees() < bound && worst.0 < 2e-3, "{set:?}: {worst:?}");
     }
 }
+
+/// A synthetic 15-DOF stance (40 frames, every foot coordinate a smooth
+/// swing of up to 0.12 rad, the shank rolling forward), noise-free markers,
+/// tracked with MO the way trials are (`estimate_stance`: the first frame
+/// from the neutral foot placed on the shank markers, then warm starts):
+/// every frame converges; from the second frame on the marked segments and
+/// the joint angles stay within the goal's 1 deg of the truth (measured
+/// 0.29 deg); the first, solved with the stronger first-frame prior, within
+/// 2.5 deg (measured 1.76).
+#[test]
+fn mo_tracks_a_synthetic_15dof_stance() {
+    use podokin::estimator::{estimate_stance, TrackingOptions};
+    let m = model::builtin_15dof();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(1515);
+    let (amp, phase): (Vec<f64>, Vec<f64>) = (0..15).map(|_| (rng.random_range(0.02..0.12), rng.random_range(0.0..6.28))).unzip();
+    let frames: Vec<Vec<f64>> = (0..40)
+        .map(|i| {
+            let t = i as f64 / 39.0;
+            let mut q = random_pose(&m, &mut rand::rngs::StdRng::seed_from_u64(0), 0.0);
+            q[0] = -0.3 + 0.6 * t; // the shank rolls over the foot
+            q[3] += 0.2 * t;
+            for k in 0..15 {
+                q[6 + k] = amp[k] * (std::f64::consts::PI * t + phase[k]).sin();
+            }
+            q
+        })
+        .collect();
+    let markers: Vec<Vec<_>> = frames.iter().map(|q| pose_at(&m, q).markers_in_world().iter().map(|p| Some(p.coords)).collect()).collect();
+    let obs: Vec<FrameObservation> = markers.iter().map(|mk| FrameObservation { pressure_pa: None, markers_m: mk, vertical_force_n: None }).collect();
+    let (contact, plate) = contact_at(&m, &frames[0]);
+    let w = Weights::for_set(MarkerSet::Mo, false, DEFAULT_PRIOR_WEIGHT);
+    let est = Estimator::new(&m, &contact, &plate, 0.0, MarkerSet::Mo, w, 1e4, 800.0).unwrap();
+    let out = estimate_stance(&est, &obs, &w, &TrackingOptions::default()).unwrap();
+    let mut worst = (0.0f64, 0.0f64, 0.0f64);
+    for (r, truth) in out.iter().zip(&frames) {
+        assert!(r.converged);
+        let (pos, rot, angle) = marked_errors(&m, &pose_at(&m, &r.q), &pose_at(&m, truth));
+        if std::ptr::eq(r, &out[0]) {
+            // The first frame is solved with the ten times stronger
+            // first-frame prior (FIRST_FRAME_PRIOR_WEIGHT), which places
+            // the foot from neutral: measured 1.76 deg.
+            println!("MO 15-DOF stance, first frame: marked segments within {:.3} deg, joint angles within {:.3} deg", rot.to_degrees(), angle.to_degrees());
+            assert!(rot.to_degrees() < 2.5 && angle.to_degrees() < 2.5 && pos < 2e-3);
+            continue;
+        }
+        worst = (worst.0.max(pos), worst.1.max(rot), worst.2.max(angle));
+    }
+    println!("MO over frames 2-40 of a 15-DOF stance: marked segments within {:.2} mm / {:.3} deg, joint angles within {:.3} deg", worst.0 * 1e3, worst.1.to_degrees(), worst.2.to_degrees());
+    assert!(worst.1.to_degrees() < 1.0 && worst.2.to_degrees() < 1.0 && worst.0 < 2e-3, "{worst:?}");
+}

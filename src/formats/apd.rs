@@ -140,9 +140,10 @@ pub fn is_identifying_key(key: &str) -> bool {
 }
 
 /// Which kind of section a header line opens.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 enum Section {
     /// Before the first section header.
+    #[default]
     Preamble,
     /// `[Customer]`: skipped, removed.
     Customer,
@@ -316,218 +317,176 @@ fn layout(keys: &Keys, line: usize) -> Result<Layout, ParseError> {
     })
 }
 
-/// Reads either APD flavour. `declared_units` (the upload metadata's
-/// `units`) is used only when the file has no `UnitPressure`.
-pub fn read_apd(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUpload, ParseError> {
-    super::pressure_common::reject_utf16(bytes)?;
-    let mut section = Section::Preamble;
-    let mut keys = Keys::default();
-    let mut removed_ranges: Vec<(usize, usize)> = Vec::new();
-    let mut removed_fields: Vec<String> = Vec::new();
-    let mut layout_: Option<Layout> = None;
-    let mut peak_raw: Option<(Vec<f64>, Vec<bool>)> = None; // (values in file units, active)
-    let mut frames_raw: Vec<f64> = Vec::new();
-    let mut frames_read = 0usize;
-    // The data block being read: its section, the line of its header, rows so far.
-    let mut block: Option<(Section, usize, usize)> = None;
-    let mut saw_data_section = false;
+/// The state of a pass over an APD file's lines.
+#[derive(Default)]
+struct ApdReader {
+    section: Section,
+    keys: Keys,
+    removed_ranges: Vec<(usize, usize)>,
+    removed_fields: Vec<String>,
+    layout: Option<Layout>,
+    /// The peak image: values in file units, and which cells are active.
+    peak_raw: Option<(Vec<f64>, Vec<bool>)>,
+    frames_raw: Vec<f64>,
+    frames_read: usize,
+    /// The data block being read: its section, the line of its header, rows so far.
+    block: Option<(Section, usize, usize)>,
+    saw_data_section: bool,
+}
 
-    for line in lines(bytes) {
+impl ApdReader {
+    /// One line of the file.
+    fn line(&mut self, line: &RawLine<'_>) -> Result<(), ParseError> {
         let text = trim(line.text);
         if text.is_empty() {
-            continue;
+            return Ok(());
         }
         if let [b'[', name @ .., b']'] = text {
-            finish_block(&block, layout_.as_ref(), line.number)?;
-            block = None;
-            let name = std::str::from_utf8(name).map_err(|_| {
-                ParseError::at_line(
-                    line.number,
-                    "section name: expected ASCII text such as [General] or [Data]",
-                )
-            })?;
-            section = section_of(name.trim(), line.number)?;
-            match section {
-                Section::Customer => {
-                    removed_ranges.push((line.start, line.end));
-                    push_unique(&mut removed_fields, "[Customer]");
-                }
-                Section::Peak | Section::Frame(_) => {
-                    if layout_.is_none() {
-                        layout_ = Some(layout(&keys, line.number)?);
-                    }
-                    let lay = layout_
-                        .as_ref()
-                        .ok_or_else(|| ParseError::at_line(line.number, "no layout"))?;
-                    start_block(
-                        section,
-                        &line,
-                        lay,
-                        peak_raw.is_some(),
-                        frames_read,
-                        &mut frames_raw,
-                    )?;
-                    if section == Section::Peak {
-                        peak_raw =
-                            Some((Vec::with_capacity(lay.cells), Vec::with_capacity(lay.cells)));
-                    } else {
-                        frames_read += 1;
-                    }
-                    saw_data_section = true;
-                    block = Some((section, line.number, 0));
-                }
-                Section::Header | Section::Preamble => {}
-            }
-            continue;
+            return self.section_header(line, name);
         }
-        match section {
-            Section::Customer => removed_ranges.push((line.start, line.end)),
-            Section::Preamble | Section::Header => {
-                let s = utf8(&line)?;
-                let Some((key, value)) = s.split_once('=') else {
-                    return Err(ParseError::at_line(
-                        line.number,
-                        if section == Section::Preamble {
-                            format!(
-                                "expected a section header such as [General], found {}",
-                                shown(text)
-                            )
-                        } else {
-                            format!("expected key=value or a [section], found {}", shown(text))
-                        },
-                    ));
-                };
-                let key = key.trim();
-                if is_identifying_key(key) {
-                    removed_ranges.push((line.start, line.end));
-                    push_unique(&mut removed_fields, key);
-                } else {
-                    if layout_.is_some() && is_layout_key(key) {
-                        return Err(ParseError::at_line(
-                            line.number,
-                            format!("{key}= after the data started; expected it before [Data]"),
-                        ));
-                    }
-                    keys.insert(key, value.trim(), line.number)?;
-                }
-            }
-            Section::Peak | Section::Frame(_) => {
-                let (sec, header_line, rows_done) = block
-                    .ok_or_else(|| ParseError::at_line(line.number, "data outside a block"))?;
-                let lay = layout_
-                    .as_ref()
-                    .ok_or_else(|| ParseError::at_line(line.number, "no layout"))?;
-                if rows_done >= lay.rows {
-                    return Err(ParseError::at_line(
-                        line.number,
-                        format!(
-                            "{} already has SensCountX = {} rows; expected a [section] or the end of the file",
-                            section_name(sec),
-                            lay.rows
-                        ),
-                    ));
-                }
-                match (sec, peak_raw.as_mut()) {
-                    (Section::Peak, Some((values, active))) => {
-                        read_row(line.text, line.number, lay.cols, |v| {
-                            match v {
-                                CellValue::Pressure(p) => {
-                                    values.push(p);
-                                    active.push(true);
-                                }
-                                CellValue::Inactive => {
-                                    values.push(0.0);
-                                    active.push(false);
-                                }
-                            }
-                            Ok(())
-                        })?;
-                    }
-                    (Section::Frame(_), Some((_, active))) => {
-                        let row_start = rows_done * lay.cols;
-                        let mut col = 0usize;
-                        read_row(line.text, line.number, lay.cols, |v| {
-                            let cell_active = active.get(row_start + col).copied().unwrap_or(false);
-                            col += 1;
-                            match v {
-                                CellValue::Inactive => frames_raw.push(0.0),
-                                CellValue::Pressure(p) if cell_active || p == 0.0 => frames_raw.push(p),
-                                CellValue::Pressure(p) => {
-                                    return Err(ParseError::at_line(
-                                        line.number,
-                                        format!(
-                                            "value {col} is {p}, but that cell is -1 (never loaded) in the [Data] peak image; expected -1 or 0"
-                                        ),
-                                    ))
-                                }
-                            }
-                            Ok(())
-                        })?;
-                    }
-                    _ => {
-                        return Err(ParseError::at_line(
-                            header_line,
-                            "frame before the [Data] peak image",
-                        ))
-                    }
-                }
-                block = Some((sec, header_line, rows_done + 1));
-            }
+        match self.section {
+            Section::Customer => self.removed_ranges.push((line.start, line.end)),
+            Section::Preamble | Section::Header => self.key_line(line, text)?,
+            Section::Peak | Section::Frame(_) => self.data_row(line)?,
         }
-    }
-    let end_line = last_line_number(bytes);
-    finish_block(&block, layout_.as_ref(), end_line)?;
-    let lay = match layout_ {
-        Some(l) if saw_data_section => l,
-        _ => {
-            return Err(ParseError::at_line(
-                end_line,
-                if keys.entries.is_empty() {
-                    "expected an APD file: [General], [Technical] and [Data] sections".to_string()
-                } else {
-                    "the file ends without a [Data] section; expected the peak image".to_string()
-                },
-            ))
-        }
-    };
-    let (peak_values, active) = peak_raw.ok_or_else(|| {
-        ParseError::at_line(
-            end_line,
-            "no [Data] section; expected the peak image before the frames",
-        )
-    })?;
-    if frames_read < lay.frame_count {
-        let next = lay.frame_range.map_or(0, |(lo, _)| lo + frames_read as i64);
-        return Err(ParseError::at_line(
-            end_line,
-            format!(
-                "the file ends after {frames_read} of {} frames; expected [Data{next}] (truncated file?)",
-                lay.frame_count
-            ),
-        ));
+        Ok(())
     }
 
-    let header_end = keys.entries.last().map_or(1, |e| e.line);
-    let pa_per_unit = resolve_pressure_unit(
-        keys.get("UnitPressure"),
-        declared_units,
-        header_end,
-        "UnitPressure",
-    )?;
-    let m_per_unit = match keys.get("UnitDistance") {
-        None => 1.0e-3,
-        Some((u, l)) => metres_per_distance_unit(u).ok_or_else(|| {
-            ParseError::at_line(
-                l,
-                format!(
-                    "UnitDistance: unknown unit {}; expected mm, cm, m or inch",
-                    shown(u.as_bytes())
-                ),
-            )
-        })?,
-    };
-    let (row_pitch, _) = keys.positive("LDistX", header_end)?;
-    let (col_pitch, _) = keys.positive("LDistY", header_end)?;
+    /// A `[section]` line: ends the block being read, starts the next.
+    fn section_header(&mut self, line: &RawLine<'_>, name: &[u8]) -> Result<(), ParseError> {
+        finish_block(&self.block, self.layout.as_ref(), line.number)?;
+        self.block = None;
+        let name = std::str::from_utf8(name)
+            .map_err(|_| ParseError::at_line(line.number, "section name: expected ASCII text such as [General] or [Data]"))?;
+        self.section = section_of(name.trim(), line.number)?;
+        match self.section {
+            Section::Customer => {
+                self.removed_ranges.push((line.start, line.end));
+                push_unique(&mut self.removed_fields, "[Customer]");
+            }
+            Section::Peak | Section::Frame(_) => {
+                if self.layout.is_none() {
+                    self.layout = Some(layout(&self.keys, line.number)?);
+                }
+                let lay = self.layout.as_ref().ok_or_else(|| ParseError::at_line(line.number, "no layout"))?;
+                start_block(self.section, line, lay, self.peak_raw.is_some(), self.frames_read, &mut self.frames_raw)?;
+                if self.section == Section::Peak {
+                    self.peak_raw = Some((Vec::with_capacity(lay.cells), Vec::with_capacity(lay.cells)));
+                } else {
+                    self.frames_read += 1;
+                }
+                self.saw_data_section = true;
+                self.block = Some((self.section, line.number, 0));
+            }
+            Section::Header | Section::Preamble => {}
+        }
+        Ok(())
+    }
+
+    /// A `key=value` line of a header section; identifying keys are removed.
+    fn key_line(&mut self, line: &RawLine<'_>, text: &[u8]) -> Result<(), ParseError> {
+        let s = utf8(line)?;
+        let Some((key, value)) = s.split_once('=') else {
+            return Err(ParseError::at_line(
+                line.number,
+                if self.section == Section::Preamble {
+                    format!("expected a section header such as [General], found {}", shown(text))
+                } else {
+                    format!("expected key=value or a [section], found {}", shown(text))
+                },
+            ));
+        };
+        let key = key.trim();
+        if is_identifying_key(key) {
+            self.removed_ranges.push((line.start, line.end));
+            push_unique(&mut self.removed_fields, key);
+            return Ok(());
+        }
+        if self.layout.is_some() && is_layout_key(key) {
+            return Err(ParseError::at_line(line.number, format!("{key}= after the data started; expected it before [Data]")));
+        }
+        self.keys.insert(key, value.trim(), line.number)
+    }
+
+    /// A row of the peak image or of a frame.
+    fn data_row(&mut self, line: &RawLine<'_>) -> Result<(), ParseError> {
+        let (sec, header_line, rows_done) = self.block.ok_or_else(|| ParseError::at_line(line.number, "data outside a block"))?;
+        let lay = self.layout.as_ref().ok_or_else(|| ParseError::at_line(line.number, "no layout"))?;
+        if rows_done >= lay.rows {
+            return Err(ParseError::at_line(
+                line.number,
+                format!("{} already has SensCountX = {} rows; expected a [section] or the end of the file", section_name(sec), lay.rows),
+            ));
+        }
+        match (sec, self.peak_raw.as_mut()) {
+            (Section::Peak, Some((values, active))) => read_row(line.text, line.number, lay.cols, |v| {
+                let (value, on) = match v {
+                    CellValue::Pressure(p) => (p, true),
+                    CellValue::Inactive => (0.0, false),
+                };
+                values.push(value);
+                active.push(on);
+                Ok(())
+            })?,
+            (Section::Frame(_), Some((_, active))) => {
+                let row_start = rows_done * lay.cols;
+                let mut col = 0usize;
+                let frames_raw = &mut self.frames_raw;
+                read_row(line.text, line.number, lay.cols, |v| {
+                    let cell_active = active.get(row_start + col).copied().unwrap_or(false);
+                    col += 1;
+                    match v {
+                        CellValue::Inactive => frames_raw.push(0.0),
+                        CellValue::Pressure(p) if cell_active || p == 0.0 => frames_raw.push(p),
+                        CellValue::Pressure(p) => {
+                            return Err(ParseError::at_line(
+                                line.number,
+                                format!("value {col} is {p}, but that cell is -1 (never loaded) in the [Data] peak image; expected -1 or 0"),
+                            ))
+                        }
+                    }
+                    Ok(())
+                })?
+            }
+            _ => return Err(ParseError::at_line(header_line, "frame before the [Data] peak image")),
+        }
+        self.block = Some((sec, header_line, rows_done + 1));
+        Ok(())
+    }
+
+    /// The end of the file: the last block complete, a peak image, every frame.
+    fn finish(&self, end_line: usize) -> Result<(), ParseError> {
+        finish_block(&self.block, self.layout.as_ref(), end_line)?;
+        let lay = match &self.layout {
+            Some(l) if self.saw_data_section => l,
+            _ => {
+                return Err(ParseError::at_line(
+                    end_line,
+                    if self.keys.entries.is_empty() {
+                        "expected an APD file: [General], [Technical] and [Data] sections".to_string()
+                    } else {
+                        "the file ends without a [Data] section; expected the peak image".to_string()
+                    },
+                ))
+            }
+        };
+        if self.peak_raw.is_none() {
+            return Err(ParseError::at_line(end_line, "no [Data] section; expected the peak image before the frames"));
+        }
+        if self.frames_read < lay.frame_count {
+            let next = lay.frame_range.map_or(0, |(lo, _)| lo + self.frames_read as i64);
+            return Err(ParseError::at_line(
+                end_line,
+                format!("the file ends after {} of {} frames; expected [Data{next}] (truncated file?)", self.frames_read, lay.frame_count),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The sensor window on the plate: StartSensX/Y (each checked), and that
+/// the window fits MaxSensorsX/Y where given; (first row, first column).
+fn sensor_window(keys: &Keys, lay: &Layout) -> Result<(usize, usize), ParseError> {
     let start_x = keys.optional_whole("StartSensX")?;
     let start_y = keys.optional_whole("StartSensY")?;
     for (start, key) in [(start_x, "StartSensX"), (start_y, "StartSensY")] {
@@ -535,10 +494,7 @@ pub fn read_apd(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUp
             check_offset(s, l, key)?;
         }
     }
-    for (start, count, max_key) in [
-        (start_x, lay.rows, "MaxSensorsX"),
-        (start_y, lay.cols, "MaxSensorsY"),
-    ] {
+    for (start, count, max_key) in [(start_x, lay.rows, "MaxSensorsX"), (start_y, lay.cols, "MaxSensorsY")] {
         if let Some((max, max_line)) = keys.optional_whole(max_key)? {
             let s = start.map_or(0, |(s, _)| s);
             if s.checked_add(count).is_none_or(|e| e > max) {
@@ -549,67 +505,84 @@ pub fn read_apd(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUp
             }
         }
     }
-    let side = match keys.get("FootSide") {
-        None => None,
-        Some((s, l)) => Some(match s.trim().to_ascii_lowercase().as_str() {
-            "l" | "left" => Side::L,
-            "r" | "right" => Side::R,
-            _ => {
-                return Err(ParseError::at_line(
-                    l,
-                    format!("FootSide: expected L or R, found {}", shown(s.as_bytes())),
-                ))
-            }
-        }),
-    };
+    Ok((start_x.map_or(0, |(s, _)| s), start_y.map_or(0, |(s, _)| s)))
+}
 
-    let (format, times_s) = match lay.frame_range {
-        None => (PressureFormat::PedcadApd, Vec::new()),
-        Some((_, _)) => {
-            let (dt, dt_line) = keys.positive("TimeDiff", header_end)?;
-            let s_per_unit = match keys.get("UnitTime") {
-                None => 1.0e-3,
-                Some((u, l)) => match u.trim() {
-                    "ms" => 1.0e-3,
-                    "s" => 1.0,
-                    "us" | "µs" => 1.0e-6,
-                    _ => {
-                        return Err(ParseError::at_line(
-                            l,
-                            format!(
-                                "UnitTime: expected ms, s or us, found {}",
-                                shown(u.as_bytes())
-                            ),
-                        ))
-                    }
-                },
-            };
-            // Divide by the exact integer 1000 rather than multiply by an inexact 1e-3.
-            let dt_s = if s_per_unit == 1.0e-3 {
-                dt / 1000.0
-            } else if s_per_unit == 1.0e-6 {
-                dt / 1.0e6
-            } else {
-                dt
-            };
-            if !dt_s.is_finite() || dt_s <= 0.0 {
-                return Err(ParseError::at_line(
-                    dt_line,
-                    "TimeDiff: expected a frame interval > 0",
-                ));
-            }
-            (
-                PressureFormat::FootscanApd,
-                (0..lay.frame_count).map(|k| k as f64 * dt_s).collect(),
-            )
-        }
-    };
-
-    let to_pa = |v: f64| v * pa_per_unit;
-    let peak_pa: Vec<f64> = peak_values.iter().map(|&v| to_pa(v)).collect();
-    for v in frames_raw.iter_mut() {
-        *v = to_pa(*v);
+/// `FootSide` (L / R / left / right), if given.
+fn foot_side(keys: &Keys) -> Result<Option<Side>, ParseError> {
+    let Some((s, l)) = keys.get("FootSide") else { return Ok(None) };
+    match s.trim().to_ascii_lowercase().as_str() {
+        "l" | "left" => Ok(Some(Side::L)),
+        "r" | "right" => Ok(Some(Side::R)),
+        _ => Err(ParseError::at_line(l, format!("FootSide: expected L or R, found {}", shown(s.as_bytes())))),
     }
+}
+
+/// The flavour and the frame times: pedcad (peak only) without a frame
+/// range; footscan with one, at TimeDiff in UnitTime (ms by default).
+fn format_and_times(keys: &Keys, lay: &Layout, header_end: usize) -> Result<(PressureFormat, Vec<f64>), ParseError> {
+    if lay.frame_range.is_none() {
+        return Ok((PressureFormat::PedcadApd, Vec::new()));
+    }
+    let (dt, dt_line) = keys.positive("TimeDiff", header_end)?;
+    let s_per_unit = match keys.get("UnitTime") {
+        None => 1.0e-3,
+        Some((u, l)) => match u.trim() {
+            "ms" => 1.0e-3,
+            "s" => 1.0,
+            "us" | "µs" => 1.0e-6,
+            _ => return Err(ParseError::at_line(l, format!("UnitTime: expected ms, s or us, found {}", shown(u.as_bytes())))),
+        },
+    };
+    // Divide by the exact integer 1000 rather than multiply by an inexact 1e-3.
+    let dt_s = if s_per_unit == 1.0e-3 {
+        dt / 1000.0
+    } else if s_per_unit == 1.0e-6 {
+        dt / 1.0e6
+    } else {
+        dt
+    };
+    if !dt_s.is_finite() || dt_s <= 0.0 {
+        return Err(ParseError::at_line(dt_line, "TimeDiff: expected a frame interval > 0"));
+    }
+    Ok((PressureFormat::FootscanApd, (0..lay.frame_count).map(|k| k as f64 * dt_s).collect()))
+}
+
+/// Metres per `UnitDistance` (mm by default).
+fn metres_per_unit(keys: &Keys) -> Result<f64, ParseError> {
+    match keys.get("UnitDistance") {
+        None => Ok(1.0e-3),
+        Some((u, l)) => metres_per_distance_unit(u)
+            .ok_or_else(|| ParseError::at_line(l, format!("UnitDistance: unknown unit {}; expected mm, cm, m or inch", shown(u.as_bytes())))),
+    }
+}
+
+/// Reads either APD flavour. `declared_units` (the upload metadata's
+/// `units`) is used only when the file has no `UnitPressure`.
+pub fn read_apd(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUpload, ParseError> {
+    super::pressure_common::reject_utf16(bytes)?;
+    let mut reader = ApdReader::default();
+    for line in lines(bytes) {
+        reader.line(&line)?;
+    }
+    reader.finish(last_line_number(bytes))?;
+    let ApdReader { keys, removed_ranges, removed_fields, layout, peak_raw, mut frames_raw, .. } = reader;
+    let (Some(lay), Some((peak_values, active))) = (layout, peak_raw) else {
+        return Err(ParseError::at_line(last_line_number(bytes), "no [Data] section; expected the peak image"));
+    };
+    let header_end = keys.entries.last().map_or(1, |e| e.line);
+    let pa_per_unit = resolve_pressure_unit(keys.get("UnitPressure"), declared_units, header_end, "UnitPressure")?;
+    let m_per_unit = metres_per_unit(&keys)?;
+    let (row_pitch, _) = keys.positive("LDistX", header_end)?;
+    let (col_pitch, _) = keys.positive("LDistY", header_end)?;
+    let first_cell = sensor_window(&keys, &lay)?;
+    let side = foot_side(&keys)?;
+    let (format, times_s) = format_and_times(&keys, &lay, header_end)?;
+    let peak_pa: Vec<f64> = peak_values.iter().map(|&v| v * pa_per_unit).collect();
+    for v in frames_raw.iter_mut() {
+        *v *= pa_per_unit;
+    }
+    // Divide by exact integers where the unit allows (mm, cm): no 1e-3 rounding.
     let metres = |v: f64| {
         if m_per_unit == 1.0e-3 {
             v / 1000.0
@@ -619,14 +592,7 @@ pub fn read_apd(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUp
             v * m_per_unit
         }
     };
-    let grid = PressureGrid {
-        rows: lay.rows,
-        cols: lay.cols,
-        row_pitch_m: metres(row_pitch),
-        col_pitch_m: metres(col_pitch),
-        first_cell: (start_x.map_or(0, |(s, _)| s), start_y.map_or(0, |(s, _)| s)),
-        active,
-    };
+    let grid = PressureGrid { rows: lay.rows, cols: lay.cols, row_pitch_m: metres(row_pitch), col_pitch_m: metres(col_pitch), first_cell, active };
     let recording = PressureRecording {
         grid,
         times_s,
@@ -636,11 +602,7 @@ pub fn read_apd(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUp
         side,
         format,
     };
-    Ok(PressureUpload {
-        recording,
-        stored_bytes: without_ranges(bytes, &removed_ranges),
-        removed_fields,
-    })
+    Ok(PressureUpload { recording, stored_bytes: without_ranges(bytes, &removed_ranges), removed_fields })
 }
 
 fn push_unique(list: &mut Vec<String>, name: &str) {

@@ -41,7 +41,7 @@
 
 use super::pressure_common::{
     check_size, last_line_number, lines, metres_per_distance_unit, parse_cell, parse_number,
-    reject_utf16, resolve_pressure_unit, shown, trim, utf8, without_ranges, CellValue, MAX_VALUES,
+    reject_utf16, resolve_pressure_unit, shown, trim, utf8, without_ranges, CellValue, RawLine, MAX_VALUES,
 };
 use super::{ParseError, PressureUpload};
 use crate::recording::{PressureFormat, PressureGrid, PressureRecording, SensorPlacement};
@@ -193,28 +193,27 @@ impl Header {
     }
 }
 
-/// Reads a Tekscan ASF movie.
-pub fn read_asf(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUpload, ParseError> {
-    reject_utf16(bytes)?;
-    let mut header = Header {
-        entries: Vec::new(),
-    };
-    let mut removed_ranges: Vec<(usize, usize)> = Vec::new();
-    let mut removed_fields: Vec<String> = Vec::new();
-    let mut in_comment = false;
-    let mut all = lines(bytes);
-    let mut data_line = None;
+/// What the header pass found: the known keys, the `ASCII_DATA` line, and
+/// the identifying lines removed from the stored copy.
+struct HeaderPass {
+    header: Header,
+    data_line: usize,
+    removed_ranges: Vec<(usize, usize)>,
+    removed_fields: Vec<String>,
+}
 
+/// Reads header lines up to `ASCII_DATA @@` (kept in `all` for the frames).
+/// Identifying lines (and the comment blocks they open) are removed.
+fn read_header<'b>(all: &mut impl Iterator<Item = RawLine<'b>>, bytes: &[u8]) -> Result<HeaderPass, ParseError> {
+    let mut pass = HeaderPass { header: Header { entries: Vec::new() }, data_line: 0, removed_ranges: Vec::new(), removed_fields: Vec::new() };
+    let mut in_comment = false;
     for line in all.by_ref() {
         let text = trim(line.text);
-        let key_bytes = text
-            .split(|b| b.is_ascii_whitespace())
-            .next()
-            .unwrap_or(&[]);
+        let key_bytes = text.split(|b| b.is_ascii_whitespace()).next().unwrap_or(&[]);
         let key = std::str::from_utf8(key_bytes).unwrap_or("");
         if in_comment {
             if !is_known_key(key) {
-                removed_ranges.push((line.start, line.end));
+                pass.removed_ranges.push((line.start, line.end));
                 continue;
             }
             in_comment = false;
@@ -224,320 +223,296 @@ pub fn read_asf(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUp
         }
         let value = trim(text.get(key_bytes.len()..).unwrap_or(&[]));
         if is_identifying(key, value) {
-            removed_ranges.push((line.start, line.end));
+            pass.removed_ranges.push((line.start, line.end));
             let name = key.trim_end_matches(':');
             let name = if name.is_empty() { "header line" } else { name };
-            if !removed_fields.iter().any(|n| n == name) {
-                removed_fields.push(name.to_string());
+            if !pass.removed_fields.iter().any(|n| n == name) {
+                pass.removed_fields.push(name.to_string());
             }
-            if name.eq_ignore_ascii_case("COMMENTS") || name.eq_ignore_ascii_case("COMMENT") {
-                in_comment = true;
-            }
+            in_comment |= name.eq_ignore_ascii_case("COMMENTS") || name.eq_ignore_ascii_case("COMMENT");
             continue;
         }
-        if header.entries.is_empty() && !looks_like_asf(text) {
-            return Err(ParseError::at_line(
-                line.number,
-                "expected a Tekscan ASF header starting with DATA_TYPE",
-            ));
+        if pass.header.entries.is_empty() && !looks_like_asf(text) {
+            return Err(ParseError::at_line(line.number, "expected a Tekscan ASF header starting with DATA_TYPE"));
         }
         if !is_known_key(key) {
             continue; // Unknown header lines are kept as they are.
         }
         let value = utf8(&line).map(|_| std::str::from_utf8(value).unwrap_or(""))?;
-        if let Some((_, first)) = header.get(key) {
-            return Err(ParseError::at_line(
-                line.number,
-                format!("duplicate {key} (first on line {first}); expected it once"),
-            ));
+        if let Some((_, first)) = pass.header.get(key) {
+            return Err(ParseError::at_line(line.number, format!("duplicate {key} (first on line {first}); expected it once")));
         }
-        header
-            .entries
-            .push((key.to_string(), value.to_string(), line.number));
+        pass.header.entries.push((key.to_string(), value.to_string(), line.number));
         if key == "ASCII_DATA" {
             if value != "@@" {
-                return Err(ParseError::at_line(
-                    line.number,
-                    format!("ASCII_DATA: expected @@, found {}", shown(value.as_bytes())),
-                ));
+                return Err(ParseError::at_line(line.number, format!("ASCII_DATA: expected @@, found {}", shown(value.as_bytes()))));
             }
-            data_line = Some(line.number);
-            break;
+            pass.data_line = line.number;
+            return Ok(pass);
         }
     }
-    let end_line = last_line_number(bytes);
-    let Some(data_line) = data_line else {
-        return Err(ParseError::at_line(
-            end_line,
-            "the file ends in the header; expected `ASCII_DATA @@` and the frames",
-        ));
-    };
+    Err(ParseError::at_line(last_line_number(bytes), "the file ends in the header; expected `ASCII_DATA @@` and the frames"))
+}
 
-    let (rows, rows_line) = header.whole("ROWS", data_line)?;
-    let (cols, _) = header.whole("COLS", data_line)?;
-    let declared_frames = match (header.get("START_FRAME"), header.get("END_FRAME")) {
+/// `START_FRAME` .. `END_FRAME` as (start, count, line of END_FRAME): both or neither.
+fn declared_frames(header: &Header, data_line: usize) -> Result<Option<(usize, usize, usize)>, ParseError> {
+    match (header.get("START_FRAME"), header.get("END_FRAME")) {
         (Some(_), Some(_)) => {
             let (start, _) = header.whole("START_FRAME", data_line)?;
             let (end, end_l) = header.whole("END_FRAME", data_line)?;
             if end < start {
-                return Err(ParseError::at_line(
-                    end_l,
-                    format!("END_FRAME {end} is before START_FRAME {start}"),
-                ));
+                return Err(ParseError::at_line(end_l, format!("END_FRAME {end} is before START_FRAME {start}")));
             }
-            let count = (end - start)
-                .checked_add(1)
-                .ok_or_else(|| ParseError::at_line(end_l, "END_FRAME: frame range too large"))?;
-            Some((start, count, end_l))
+            let count = (end - start).checked_add(1).ok_or_else(|| ParseError::at_line(end_l, "END_FRAME: frame range too large"))?;
+            Ok(Some((start, count, end_l)))
         }
-        (Some((_, l)), None) => {
-            return Err(ParseError::at_line(
-                l,
-                "START_FRAME without END_FRAME; expected both or neither",
-            ))
-        }
-        (None, Some((_, l))) => {
-            return Err(ParseError::at_line(
-                l,
-                "END_FRAME without START_FRAME; expected both or neither",
-            ))
-        }
-        (None, None) => None,
-    };
-    let (_, cols_line) = header.whole("COLS", data_line)?;
+        (Some((_, l)), None) => Err(ParseError::at_line(l, "START_FRAME without END_FRAME; expected both or neither")),
+        (None, Some((_, l))) => Err(ParseError::at_line(l, "END_FRAME without START_FRAME; expected both or neither")),
+        (None, None) => Ok(None),
+    }
+}
+
+/// The movie's layout from its header.
+struct Layout {
+    rows: usize,
+    cols: usize,
+    cells: usize,
+    /// (first frame number, frame count, line of END_FRAME).
+    declared: Option<(usize, usize, usize)>,
+    row_pitch_m: f64,
+    col_pitch_m: f64,
+    seconds_per_frame: f64,
+    pa_per_unit: f64,
+    placement: SensorPlacement,
+}
+
+/// The layout: size, frame range, pitches, frame interval, unmirrored, units, sensor kind.
+fn layout(header: &Header, data_line: usize, declared_units: Option<&str>) -> Result<Layout, ParseError> {
+    let (rows, rows_line) = header.whole("ROWS", data_line)?;
+    let (cols, cols_line) = header.whole("COLS", data_line)?;
+    let declared = declared_frames(header, data_line)?;
     let cells = check_size(rows, cols, 0, rows_line.max(cols_line))?;
-    if let Some((_, count, end_line)) = declared_frames {
+    if let Some((_, count, end_line)) = declared {
         check_size(rows, cols, count, end_line)?;
     }
     let row_pitch_m = header.spacing_m("ROW_SPACING", data_line)?;
     let col_pitch_m = header.spacing_m("COL_SPACING", data_line)?;
     let (spf_text, spf_line) = header.get("SECONDS_PER_FRAME").ok_or_else(|| {
-        ParseError::at_line(
-            data_line,
-            "missing SECONDS_PER_FRAME before ASCII_DATA; expected the frame interval in s",
-        )
+        ParseError::at_line(data_line, "missing SECONDS_PER_FRAME before ASCII_DATA; expected the frame interval in s")
     })?;
-    let spf = parse_number(spf_text.as_bytes(), spf_line, "SECONDS_PER_FRAME")?;
-    if spf <= 0.0 {
-        return Err(ParseError::at_line(
-            spf_line,
-            format!("SECONDS_PER_FRAME: expected > 0, found {spf}"),
-        ));
+    let seconds_per_frame = parse_number(spf_text.as_bytes(), spf_line, "SECONDS_PER_FRAME")?;
+    if seconds_per_frame <= 0.0 {
+        return Err(ParseError::at_line(spf_line, format!("SECONDS_PER_FRAME: expected > 0, found {seconds_per_frame}")));
     }
     for key in ["MIRROR_ROW", "MIRROR_COL"] {
         if let Some((v, l)) = header.get(key) {
             if v.trim() != "0" {
                 return Err(ParseError::at_line(
                     l,
-                    format!(
-                        "{key} {}: mirrored exports are not read; expected 0 (export unmirrored)",
-                        shown(v.as_bytes())
-                    ),
+                    format!("{key} {}: mirrored exports are not read; expected 0 (export unmirrored)", shown(v.as_bytes())),
                 ));
             }
         }
     }
-    let pa_per_unit =
-        resolve_pressure_unit(header.get("UNITS"), declared_units, data_line, "UNITS")?;
+    let pa_per_unit = resolve_pressure_unit(header.get("UNITS"), declared_units, data_line, "UNITS")?;
     let placement = match header.get("SENSOR_TYPE") {
-        Some((t, _))
-            if t.to_ascii_uppercase().contains("MAT")
-                || t.to_ascii_uppercase().contains("WALKWAY") =>
-        {
-            SensorPlacement::FloorPlate
-        }
+        Some((t, _)) if t.to_ascii_uppercase().contains("MAT") || t.to_ascii_uppercase().contains("WALKWAY") => SensorPlacement::FloorPlate,
         _ => SensorPlacement::InShoe,
     };
+    Ok(Layout { rows, cols, cells, declared, row_pitch_m, col_pitch_m, seconds_per_frame, pa_per_unit, placement })
+}
 
-    // Frames.
-    let mut active: Vec<bool> = Vec::new();
-    let mut frames_pa: Vec<f64> = Vec::with_capacity(
-        declared_frames
-            .map_or(cells, |d| d.1.saturating_mul(cells))
-            .min(1 << 22),
-    );
-    let mut frame_numbers: Vec<usize> = Vec::new();
-    let mut rows_done = rows; // no frame open
-    let mut frame_line = data_line;
-    let mut closed = false;
-    for line in all {
-        let text = trim(line.text);
-        if text.is_empty() {
-            continue;
+/// The frames as they are read, line by line.
+struct Frames<'l> {
+    layout: &'l Layout,
+    active: Vec<bool>,
+    frames_pa: Vec<f64>,
+    frame_numbers: Vec<usize>,
+    /// Rows of the open frame read so far (`rows`: no frame open).
+    rows_done: usize,
+    frame_line: usize,
+    closed: bool,
+}
+
+impl<'l> Frames<'l> {
+    fn new(layout: &'l Layout, data_line: usize) -> Self {
+        let capacity = layout.declared.map_or(layout.cells, |d| d.1.saturating_mul(layout.cells)).min(1 << 22);
+        Frames {
+            layout,
+            active: Vec::new(),
+            frames_pa: Vec::with_capacity(capacity),
+            frame_numbers: Vec::new(),
+            rows_done: layout.rows,
+            frame_line: data_line,
+            closed: false,
         }
-        if closed {
-            return Err(ParseError::at_line(
-                line.number,
-                "content after the closing @@; expected the end of the file",
-            ));
+    }
+
+    fn last_frame(&self) -> usize {
+        self.frame_numbers.last().copied().unwrap_or(0)
+    }
+
+    /// One line after `ASCII_DATA @@`.
+    fn line(&mut self, number: usize, text: &[u8]) -> Result<(), ParseError> {
+        let text = trim(text);
+        if text.is_empty() {
+            return Ok(());
+        }
+        if self.closed {
+            return Err(ParseError::at_line(number, "content after the closing @@; expected the end of the file"));
         }
         if text == b"@@" || text.starts_with(b"Frame") {
-            if rows_done < rows {
+            if self.rows_done < self.layout.rows {
                 return Err(ParseError::at_line(
-                    line.number,
-                    format!(
-                        "Frame {} ended after {rows_done} rows; expected ROWS = {rows}",
-                        frame_numbers.last().copied().unwrap_or(0)
-                    ),
+                    number,
+                    format!("Frame {} ended after {} rows; expected ROWS = {}", self.last_frame(), self.rows_done, self.layout.rows),
                 ));
             }
             if text == b"@@" {
-                closed = true;
-                continue;
+                self.closed = true;
+                return Ok(());
             }
-            let n_text = trim(text.get(5..).unwrap_or(&[]));
-            let n = std::str::from_utf8(n_text)
-                .ok()
-                .and_then(|t| t.parse::<usize>().ok())
-                .ok_or_else(|| {
-                    ParseError::at_line(
-                        line.number,
-                        format!("expected `Frame <number>`, found {}", shown(text)),
-                    )
-                })?;
-            let expected = match (frame_numbers.last(), declared_frames) {
-                (Some(&prev), _) => prev.checked_add(1),
-                (None, Some((start, _, _))) => Some(start),
-                (None, None) => Some(n),
-            };
-            if Some(n) != expected {
-                return Err(ParseError::at_line(
-                    line.number,
-                    format!(
-                        "Frame {n}: expected Frame {} (frames numbered consecutively)",
-                        expected.unwrap_or(0)
-                    ),
-                ));
-            }
-            if let Some((_, count, _)) = declared_frames {
-                if frame_numbers.len() >= count {
-                    return Err(ParseError::at_line(
-                        line.number,
-                        format!("Frame {n} is beyond END_FRAME; expected {count} frames"),
-                    ));
-                }
-            }
-            if (frame_numbers.len() + 2).saturating_mul(cells) > MAX_VALUES {
-                return Err(ParseError::at_line(
-                    line.number,
-                    format!("too many frames; expected at most {MAX_VALUES} values in all"),
-                ));
-            }
-            frame_numbers.push(n);
-            frame_line = line.number;
-            rows_done = 0;
-            continue;
+            return self.frame_start(number, text);
         }
-        if rows_done >= rows {
+        self.row(number, text)
+    }
+
+    /// A `Frame <n>` line: consecutive numbers, within the declared range and the size cap.
+    fn frame_start(&mut self, number: usize, text: &[u8]) -> Result<(), ParseError> {
+        let n = std::str::from_utf8(trim(text.get(5..).unwrap_or(&[])))
+            .ok()
+            .and_then(|t| t.parse::<usize>().ok())
+            .ok_or_else(|| ParseError::at_line(number, format!("expected `Frame <number>`, found {}", shown(text))))?;
+        let expected = match (self.frame_numbers.last(), self.layout.declared) {
+            (Some(&prev), _) => prev.checked_add(1),
+            (None, Some((start, _, _))) => Some(start),
+            (None, None) => Some(n),
+        };
+        if Some(n) != expected {
+            return Err(ParseError::at_line(number, format!("Frame {n}: expected Frame {} (frames numbered consecutively)", expected.unwrap_or(0))));
+        }
+        if let Some((_, count, _)) = self.layout.declared {
+            if self.frame_numbers.len() >= count {
+                return Err(ParseError::at_line(number, format!("Frame {n} is beyond END_FRAME; expected {count} frames")));
+            }
+        }
+        if (self.frame_numbers.len() + 2).saturating_mul(self.layout.cells) > MAX_VALUES {
+            return Err(ParseError::at_line(number, format!("too many frames; expected at most {MAX_VALUES} values in all")));
+        }
+        self.frame_numbers.push(n);
+        self.frame_line = number;
+        self.rows_done = 0;
+        Ok(())
+    }
+
+    /// A row of COLS comma-separated cells (numbers, or B outside the sensor).
+    fn row(&mut self, number: usize, text: &[u8]) -> Result<(), ParseError> {
+        let (rows, cols) = (self.layout.rows, self.layout.cols);
+        if self.rows_done >= rows {
             return Err(ParseError::at_line(
-                line.number,
-                if frame_numbers.is_empty() {
+                number,
+                if self.frame_numbers.is_empty() {
                     format!("expected `Frame <number>` or @@, found {}", shown(text))
                 } else {
-                    format!(
-                        "Frame {} already has ROWS = {rows} rows; expected `Frame <number>` or @@",
-                        frame_numbers.last().copied().unwrap_or(0)
-                    )
+                    format!("Frame {} already has ROWS = {rows} rows; expected `Frame <number>` or @@", self.last_frame())
                 },
             ));
         }
-        let first_frame = frame_numbers.len() == 1;
-        let row_start = rows_done * cols;
+        let row_start = self.rows_done * cols;
+        let text = if let [head @ .., b','] = text { trim(head) } else { text }; // one trailing comma
         let mut n = 0usize;
-        let text = if let [head @ .., b','] = text {
-            trim(head)
-        } else {
-            text
-        }; // one trailing comma
         for token in text.split(|&b| b == b',') {
-            let col = n;
             n += 1;
             if n > cols {
-                return Err(ParseError::at_line(
-                    line.number,
-                    format!(
-                        "more than COLS = {cols} values ({} found)",
-                        text.split(|&b| b == b',').count()
-                    ),
-                ));
+                return Err(ParseError::at_line(number, format!("more than COLS = {cols} values ({} found)", text.split(|&b| b == b',').count())));
             }
-            let token = trim(token);
-            let cell_inactive = token == b"B";
-            if first_frame {
-                active.push(!cell_inactive);
-            } else if active.get(row_start + col).copied() == Some(cell_inactive) {
-                return Err(ParseError::at_line(
-                    line.number,
-                    format!(
-                        "value {n} is {} here but {} in Frame {}; expected the same B (outside the sensor) cells in every frame",
-                        if cell_inactive { "B" } else { "a number" },
-                        if cell_inactive { "a number" } else { "B" },
-                        frame_numbers.first().copied().unwrap_or(0)
-                    ),
-                ));
-            }
-            if cell_inactive {
-                frames_pa.push(0.0);
-                continue;
-            }
-            match parse_cell(token, line.number, n, false)? {
-                CellValue::Pressure(p) => frames_pa.push(p * pa_per_unit),
-                CellValue::Inactive => {
-                    return Err(ParseError::at_line(
-                        line.number,
-                        format!("value {n} is -1; expected a pressure >= 0 or B"),
-                    ))
-                }
-            }
+            self.cell(number, n, row_start + n - 1, trim(token))?;
         }
         if n < cols {
-            return Err(ParseError::at_line(
-                line.number,
-                format!("{n} values; expected COLS = {cols} comma-separated values"),
-            ));
+            return Err(ParseError::at_line(number, format!("{n} values; expected COLS = {cols} comma-separated values")));
         }
-        rows_done += 1;
+        self.rows_done += 1;
+        Ok(())
     }
-    if !closed {
-        if rows_done < rows {
+
+    /// Cell `n` (1-based on its line) at flat index `at`: B cells must be
+    /// the same in every frame.
+    fn cell(&mut self, number: usize, n: usize, at: usize, token: &[u8]) -> Result<(), ParseError> {
+        let cell_inactive = token == b"B";
+        if self.frame_numbers.len() == 1 {
+            self.active.push(!cell_inactive);
+        } else if self.active.get(at).copied() == Some(cell_inactive) {
             return Err(ParseError::at_line(
-                end_line,
-                format!("the file ends inside Frame {} (line {frame_line}) after {rows_done} of {rows} rows (truncated file?)", frame_numbers.last().copied().unwrap_or(0)),
-            ));
-        }
-        return Err(ParseError::at_line(
-            end_line,
-            "the file ends without the closing @@ (truncated file?)",
-        ));
-    }
-    if frame_numbers.is_empty() {
-        return Err(ParseError::at_line(
-            end_line,
-            "no frames between ASCII_DATA @@ and the closing @@; expected `Frame 1` ...",
-        ));
-    }
-    if let Some((start, count, _)) = declared_frames {
-        if frame_numbers.len() != count {
-            return Err(ParseError::at_line(
-                end_line,
+                number,
                 format!(
-                    "{} frames found; START_FRAME {start} .. END_FRAME {} declares {count}",
-                    frame_numbers.len(),
-                    start.saturating_add(count - 1)
+                    "value {n} is {} here but {} in Frame {}; expected the same B (outside the sensor) cells in every frame",
+                    if cell_inactive { "B" } else { "a number" },
+                    if cell_inactive { "a number" } else { "B" },
+                    self.frame_numbers.first().copied().unwrap_or(0)
                 ),
             ));
         }
+        if cell_inactive {
+            self.frames_pa.push(0.0);
+            return Ok(());
+        }
+        match parse_cell(token, number, n, false)? {
+            CellValue::Pressure(p) => self.frames_pa.push(p * self.layout.pa_per_unit),
+            CellValue::Inactive => return Err(ParseError::at_line(number, format!("value {n} is -1; expected a pressure >= 0 or B"))),
+        }
+        Ok(())
     }
-    let first = frame_numbers.first().copied().unwrap_or(0);
-    let times_s = frame_numbers
-        .iter()
-        .map(|&n| (n - first) as f64 * spf)
-        .collect();
+
+    /// The end of the file: closed, complete, as many frames as declared.
+    fn finish(self, end_line: usize) -> Result<(Vec<bool>, Vec<f64>, Vec<f64>), ParseError> {
+        if !self.closed {
+            if self.rows_done < self.layout.rows {
+                return Err(ParseError::at_line(
+                    end_line,
+                    format!(
+                        "the file ends inside Frame {} (line {}) after {} of {} rows (truncated file?)",
+                        self.last_frame(),
+                        self.frame_line,
+                        self.rows_done,
+                        self.layout.rows
+                    ),
+                ));
+            }
+            return Err(ParseError::at_line(end_line, "the file ends without the closing @@ (truncated file?)"));
+        }
+        if self.frame_numbers.is_empty() {
+            return Err(ParseError::at_line(end_line, "no frames between ASCII_DATA @@ and the closing @@; expected `Frame 1` ..."));
+        }
+        if let Some((start, count, _)) = self.layout.declared {
+            if self.frame_numbers.len() != count {
+                return Err(ParseError::at_line(
+                    end_line,
+                    format!("{} frames found; START_FRAME {start} .. END_FRAME {} declares {count}", self.frame_numbers.len(), start.saturating_add(count - 1)),
+                ));
+            }
+        }
+        let first = self.frame_numbers.first().copied().unwrap_or(0);
+        let times_s = self.frame_numbers.iter().map(|&n| (n - first) as f64 * self.layout.seconds_per_frame).collect();
+        Ok((self.active, self.frames_pa, times_s))
+    }
+}
+
+/// Reads a Tekscan ASF movie.
+pub fn read_asf(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUpload, ParseError> {
+    reject_utf16(bytes)?;
+    let mut all = lines(bytes);
+    let pass = read_header(&mut all, bytes)?;
+    let layout = layout(&pass.header, pass.data_line, declared_units)?;
+    let mut frames = Frames::new(&layout, pass.data_line);
+    for line in all {
+        frames.line(line.number, line.text)?;
+    }
+    let (active, frames_pa, times_s) = frames.finish(last_line_number(bytes))?;
     let grid = PressureGrid {
-        rows,
-        cols,
-        row_pitch_m,
-        col_pitch_m,
+        rows: layout.rows,
+        cols: layout.cols,
+        row_pitch_m: layout.row_pitch_m,
+        col_pitch_m: layout.col_pitch_m,
         first_cell: (0, 0),
         active,
     };
@@ -546,13 +521,13 @@ pub fn read_asf(bytes: &[u8], declared_units: Option<&str>) -> Result<PressureUp
         times_s,
         frames_pa,
         peak_pa: None,
-        placement,
+        placement: layout.placement,
         side: None,
         format: PressureFormat::TekscanAsf,
     };
     Ok(PressureUpload {
         recording,
-        stored_bytes: without_ranges(bytes, &removed_ranges),
-        removed_fields,
+        stored_bytes: without_ranges(bytes, &pass.removed_ranges),
+        removed_fields: pass.removed_fields,
     })
 }

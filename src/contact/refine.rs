@@ -610,8 +610,155 @@ impl ParameterPrior {
     }
 }
 
+/// The largest finite measured pressure over the refinement frames, Pa,
+/// after checking each frame's sizes, the prior's length and the plane's spread.
+fn checked_reference_pressure(
+    model: &ContactModel,
+    plate: &ContactPlate,
+    frames: &[RefineFrame<'_>],
+    plane: Option<&SolePlane<'_>>,
+    prior: Option<&ParameterPrior>,
+) -> Result<f64, ContactError> {
+    model.validate()?;
+    if prior.is_some_and(|p| p.mean.len() != model.ellipsoids.len() || p.sd.len() != model.ellipsoids.len()) {
+        return Err(ContactError::NonFinite { what: "parameter prior (one entry per ellipsoid expected)" });
+    }
+    if plane.is_some_and(|p| !(p.sd_m.is_finite() && p.sd_m > 0.0)) {
+        return Err(ContactError::NonFinite { what: "sole plane spread (must be positive and finite)" });
+    }
+    let Some(first) = frames.first() else { return Err(ContactError::NoPressure) };
+    let (n, bodies) = (plate.cell_count(), first.body_to_world.len());
+    let mut p_ref: f64 = 0.0;
+    for f in frames {
+        super::check_pressure_frame(f.measured_pa, f.body_to_world, n, bodies, "body poses per refinement frame")?;
+        p_ref = f.measured_pa.iter().filter(|v| v.is_finite()).fold(p_ref, |a, v| a.max(*v));
+    }
+    if !(p_ref > 0.0) {
+        return Err(ContactError::NoPressure);
+    }
+    Ok(p_ref)
+}
+
+/// The refinement's fixed inputs: cost = 0.5 |r|^2 over the active cells of
+/// every frame, + 0.5 |r_plane|^2 (the standing sole), + the parameter prior.
+struct Problem<'a> {
+    plate: &'a ContactPlate,
+    frames: &'a [RefineFrame<'a>],
+    ground_height_m: f64,
+    active: Vec<usize>,
+    p_ref: f64,
+    plane: Option<&'a SolePlane<'a>>,
+    prior: Option<&'a ParameterPrior>,
+    options: &'a RefineOptions,
+}
+
+/// Residual buffers at one parameter vector.
+struct Residuals {
+    cells: DVector<f64>,
+    plane: Vec<f64>,
+}
+
+impl Problem<'_> {
+    /// The cost at `theta` (`trial` set to it), its residuals written to `out`.
+    fn cost_at(&self, trial: &mut ContactModel, theta: &DVector<f64>, ws: &mut ContactWorkspace, pb: &mut PlaneBuffers, out: &mut Residuals) -> Result<f64, ContactError> {
+        set(trial, theta);
+        residuals(trial, self.plate, self.frames, self.ground_height_m, &self.active, self.p_ref, ws, &mut out.cells)?;
+        if let Some(p) = self.plane {
+            plane_terms(trial, p, pb, &mut out.plane, None)?;
+        }
+        let plane_cost = 0.5 * out.plane.iter().map(|v| v * v).sum::<f64>();
+        Ok(0.5 * out.cells.norm_squared() + plane_cost + self.prior.map_or(0.0, |p| p.cost(theta)))
+    }
+
+    /// The Gauss-Newton normal equations J^T J, J^T r at `theta` (`trial`
+    /// set to it, `at` its residuals), over the rows that are not all zero.
+    #[allow(clippy::too_many_arguments)]
+    fn normal_equations(
+        &self,
+        trial: &ContactModel,
+        theta: &DVector<f64>,
+        at: &mut Residuals,
+        jacobian: &mut Jacobian,
+        pb: &mut PlaneBuffers,
+        jac_plane: &mut [f64],
+        jtj: &mut DMatrix<f64>,
+        jtr: &mut DVector<f64>,
+        nz_cols: &mut Vec<usize>,
+    ) -> Result<(), ContactError> {
+        let np = theta.len();
+        jacobian.fill(trial, theta, self.plate, self.frames, self.ground_height_m, self.p_ref)?;
+        let (jac, nz_rows) = (&jacobian.jac, &mut jacobian.nz_rows);
+        // normal equations over the rows that are not all zero (cells
+        // loaded in neither the measurement nor the simulation, most of
+        // the plate): the same sums, a tenth of the work
+        jtj.fill(0.0);
+        jtr.fill(0.0);
+        // in row order, as a dense pass over all rows would add them
+        nz_rows.sort_unstable();
+        // a row holds the columns of the one or two ellipsoids over its cell
+        for &k in nz_rows.iter() {
+            add_row_to_normal_equations(jtj, jtr, &jac[k * np..(k + 1) * np], at.cells[k], nz_cols);
+        }
+        if let Some(p) = self.plane {
+            // its Jacobian at theta (the residuals it writes again are those `at` holds)
+            plane_terms(trial, p, pb, &mut at.plane, Some(jac_plane))?;
+            for (e, &re) in at.plane.iter().enumerate() {
+                add_row_to_normal_equations(jtj, jtr, &jac_plane[e * np..(e + 1) * np], re, nz_cols);
+            }
+        }
+        for i in 0..np {
+            for j in 0..i {
+                jtj[(i, j)] = jtj[(j, i)];
+            }
+        }
+        if let Some(p) = self.prior {
+            p.add(theta, jtj, jtr);
+        }
+        Ok(())
+    }
+
+    /// The damped step from `theta`, limited per kind (centre, ln), projected.
+    fn step(&self, theta: &DVector<f64>, jtj: &DMatrix<f64>, jtr: &DVector<f64>, lambda: f64) -> Option<DVector<f64>> {
+        let np = theta.len();
+        let max_diag = (0..np).map(|i| jtj[(i, i)]).fold(0.0, f64::max).max(1e-300);
+        let mut a = jtj.clone();
+        for i in 0..np {
+            a[(i, i)] += lambda * (jtj[(i, i)] + 1e-9 * max_diag);
+        }
+        let mut step = a.cholesky()?.solve(&(-jtr));
+        let mut scale: f64 = 1.0;
+        for (i, s) in step.iter().enumerate() {
+            let lim = if i % PER < 3 { self.options.max_centre_step_m } else { self.options.max_log_step };
+            if s.abs() > lim {
+                scale = scale.min(lim / s.abs());
+            }
+        }
+        step *= scale;
+        let mut cand = theta + &step;
+        project(&mut cand, self.options);
+        Some(cand)
+    }
+
+    /// RMS of the residuals over loaded cells (measured or simulated), Pa.
+    fn rms_over_loaded_cells(&self, r: &DVector<f64>) -> f64 {
+        let (mut ss, mut cnt) = (0.0, 0usize);
+        for (f, fr) in self.frames.iter().enumerate() {
+            for (j, &c) in self.active.iter().enumerate() {
+                let d = r[f * self.active.len() + j] * self.p_ref;
+                let m = fr.measured_pa[c];
+                if d != 0.0 || (m.is_finite() && m > 0.0) {
+                    ss += d * d;
+                    cnt += 1;
+                }
+            }
+        }
+        (ss / cnt.max(1) as f64).sqrt()
+    }
+}
+
 /// [`refine_contact_on_plane`] with a [`ParameterPrior`] too (its length
-/// must match the model's ellipsoids).
+/// must match the model's ellipsoids). Levenberg-Marquardt: at most 20
+/// damping increases per iteration, lambda x 0.3 after an accepted step.
 pub fn refine_contact_with_priors(
     model: &mut ContactModel,
     plate: &ContactPlate,
@@ -621,214 +768,63 @@ pub fn refine_contact_with_priors(
     plane: Option<&SolePlane<'_>>,
     prior: Option<&ParameterPrior>,
 ) -> Result<RefineReport, ContactError> {
-    model.validate()?;
-    if let Some(p) = prior {
-        if p.mean.len() != model.ellipsoids.len() || p.sd.len() != model.ellipsoids.len() {
-            return Err(ContactError::NonFinite {
-                what: "parameter prior (one entry per ellipsoid expected)",
-            });
-        }
-    }
-    if let Some(p) = plane {
-        if !(p.sd_m.is_finite() && p.sd_m > 0.0) {
-            return Err(ContactError::NonFinite {
-                what: "sole plane spread (must be positive and finite)",
-            });
-        }
-    }
-    let n = plate.cell_count();
-    let Some(first) = frames.first() else {
-        return Err(ContactError::NoPressure);
-    };
-    let bodies = first.body_to_world.len();
-    let mut p_ref: f64 = 0.0;
-    for f in frames {
-        super::check_pressure_frame(
-            f.measured_pa,
-            f.body_to_world,
-            n,
-            bodies,
-            "body poses per refinement frame",
-        )?;
-        for v in f.measured_pa {
-            if v.is_finite() {
-                p_ref = p_ref.max(*v);
-            }
-        }
-    }
-    if !(p_ref > 0.0) {
-        return Err(ContactError::NoPressure);
-    }
-    let active: Vec<usize> = (0..n)
-        .filter(|&c| plate.active.get(c).copied().unwrap_or(false))
-        .collect();
-    let rows = active.len() * frames.len();
-    let np = PER * model.ellipsoids.len();
+    let p_ref = checked_reference_pressure(model, plate, frames, plane, prior)?;
+    let bodies = frames[0].body_to_world.len();
+    let active: Vec<usize> = (0..plate.cell_count()).filter(|&c| plate.active.get(c).copied().unwrap_or(false)).collect();
+    let problem = Problem { plate, frames, ground_height_m, active, p_ref, plane, prior, options };
+    let (rows, m) = (problem.active.len() * frames.len(), model.ellipsoids.len());
+    let np = PER * m;
     let mut ws = ContactWorkspace::new(model, plate, bodies);
     let mut theta = params(model);
     project(&mut theta, options);
     let mut trial = model.clone();
-    set(&mut trial, &theta);
-    let mut r = DVector::<f64>::zeros(rows);
-    let mut r_pert = DVector::<f64>::zeros(rows);
-    residuals(
-        &trial,
-        plate,
-        frames,
-        ground_height_m,
-        &active,
-        p_ref,
-        &mut ws,
-        &mut r,
-    )?;
-    // the standing-sole rows (one per ellipsoid), dense
-    let m = model.ellipsoids.len();
-    let (mut r_plane, mut r_plane_pert) = (vec![0.0; m], vec![0.0; m]);
-    let mut jac_plane = vec![0.0; m * np];
-    let mut plane_buffers = PlaneBuffers::new(m);
-    if let Some(p) = plane {
-        plane_terms(&trial, p, &mut plane_buffers, &mut r_plane, None)?;
-    }
-    let plane_cost = |r: &[f64]| 0.5 * r.iter().map(|v| v * v).sum::<f64>();
-    let prior_cost = |theta: &DVector<f64>| prior.map_or(0.0, |p| p.cost(theta));
-    let mut cost = 0.5 * r.norm_squared() + plane_cost(&r_plane) + prior_cost(&theta);
+    let mut pb = PlaneBuffers::new(m);
+    let mut at = Residuals { cells: DVector::zeros(rows), plane: vec![0.0; m] };
+    let mut cand_r = Residuals { cells: DVector::zeros(rows), plane: vec![0.0; m] };
+    let mut cost = problem.cost_at(&mut trial, &theta, &mut ws, &mut pb, &mut at)?;
     let initial_cost = cost;
-    let mut jacobian = Jacobian::new(model, plate, &active, frames.len(), bodies);
-    let mut jtj = DMatrix::<f64>::zeros(np, np);
-    let mut jtr = DVector::<f64>::zeros(np);
+    let mut jacobian = Jacobian::new(model, plate, &problem.active, frames.len(), bodies);
+    let (mut jtj, mut jtr) = (DMatrix::<f64>::zeros(np, np), DVector::<f64>::zeros(np));
+    let mut jac_plane = vec![0.0; m * np];
     let mut nz_cols: Vec<usize> = Vec::with_capacity(np);
-    let mut lambda = 1e-3;
-    let mut iterations = 0;
-    let mut converged = false;
+    let (mut lambda, mut iterations, mut converged) = (1e-3, 0, false);
     while iterations < options.max_iterations {
         iterations += 1;
         set(&mut trial, &theta);
-        jacobian.fill(&trial, &theta, plate, frames, ground_height_m, p_ref)?;
-        let (jac, nz_rows) = (&jacobian.jac, &mut jacobian.nz_rows);
-        // normal equations over the rows that are not all zero (cells
-        // loaded in neither the measurement nor the simulation, most of
-        // the plate): the same sums, a tenth of the work
-        jtj.fill(0.0);
-        jtr.fill(0.0);
-        // in row order, as a dense pass over all rows would add them
-        nz_rows.sort_unstable();
-        // a row holds the columns of the one or two ellipsoids over its
-        // cell
-        for &k in nz_rows.iter() {
-            let row = &jac[k * np..(k + 1) * np];
-            add_row_to_normal_equations(&mut jtj, &mut jtr, row, r[k], &mut nz_cols);
-        }
-        if let Some(p) = plane {
-            // its Jacobian at theta (the residuals it writes again are
-            // those r_plane holds)
-            plane_terms(
-                &trial,
-                p,
-                &mut plane_buffers,
-                &mut r_plane,
-                Some(&mut jac_plane),
-            )?;
-            for (e, &re) in r_plane.iter().enumerate() {
-                let row = &jac_plane[e * np..(e + 1) * np];
-                add_row_to_normal_equations(&mut jtj, &mut jtr, row, re, &mut nz_cols);
-            }
-        }
-        for i in 0..np {
-            for j in 0..i {
-                jtj[(i, j)] = jtj[(j, i)];
-            }
-        }
-        if let Some(p) = prior {
-            p.add(&theta, &mut jtj, &mut jtr);
-        }
-        let max_diag = (0..np).map(|i| jtj[(i, i)]).fold(0.0, f64::max).max(1e-300);
-        let mut accepted = false;
-        let mut rel = f64::INFINITY;
+        problem.normal_equations(&trial, &theta, &mut at, &mut jacobian, &mut pb, &mut jac_plane, &mut jtj, &mut jtr, &mut nz_cols)?;
+        let mut accepted = None;
         for _ in 0..20 {
-            let mut a = jtj.clone();
-            for i in 0..np {
-                a[(i, i)] += lambda * (jtj[(i, i)] + 1e-9 * max_diag);
-            }
-            let Some(chol) = a.cholesky() else {
+            let Some(cand) = problem.step(&theta, &jtj, &jtr, lambda) else {
                 lambda *= 10.0;
                 continue;
             };
-            let mut step = chol.solve(&(-&jtr));
-            // per-kind step limits
-            let mut scale: f64 = 1.0;
-            for (i, s) in step.iter().enumerate() {
-                let lim = if i % PER < 3 {
-                    options.max_centre_step_m
-                } else {
-                    options.max_log_step
-                };
-                if s.abs() > lim {
-                    scale = scale.min(lim / s.abs());
-                }
-            }
-            step *= scale;
-            let mut cand = &theta + &step;
-            project(&mut cand, options);
-            set(&mut trial, &cand);
-            residuals(
-                &trial,
-                plate,
-                frames,
-                ground_height_m,
-                &active,
-                p_ref,
-                &mut ws,
-                &mut r_pert,
-            )?;
-            if let Some(p) = plane {
-                plane_terms(&trial, p, &mut plane_buffers, &mut r_plane_pert, None)?;
-            }
-            let c_new = 0.5 * r_pert.norm_squared() + plane_cost(&r_plane_pert) + prior_cost(&cand);
+            let c_new = problem.cost_at(&mut trial, &cand, &mut ws, &mut pb, &mut cand_r)?;
             if c_new.is_finite() && c_new < cost {
-                rel = (cost - c_new) / cost.max(1e-300);
+                accepted = Some((cost - c_new) / cost.max(1e-300));
                 theta = cand;
-                std::mem::swap(&mut r, &mut r_pert);
-                std::mem::swap(&mut r_plane, &mut r_plane_pert);
+                std::mem::swap(&mut at, &mut cand_r);
                 cost = c_new;
                 lambda = (lambda * 0.3).max(1e-9);
-                accepted = true;
                 break;
             }
             lambda *= 10.0;
         }
-        if !accepted {
-            break;
-        }
+        let Some(rel) = accepted else { break };
         if rel < options.cost_tolerance {
             converged = true;
             break;
         }
     }
     set(model, &theta);
-    // RMS over loaded cells, Pa; `r` holds the residuals at theta (computed
-    // at the start and swapped in with every accepted step)
-    let (mut ss, mut cnt) = (0.0, 0usize);
-    for (f, fr) in frames.iter().enumerate() {
-        for (j, &c) in active.iter().enumerate() {
-            let d = r[f * active.len() + j] * p_ref;
-            let m = fr.measured_pa[c];
-            if d != 0.0 || (m.is_finite() && m > 0.0) {
-                ss += d * d;
-                cnt += 1;
-            }
-        }
-    }
     Ok(RefineReport {
         iterations,
         initial_cost,
         final_cost: cost,
-        rms_error_pa: (ss / cnt.max(1) as f64).sqrt(),
+        // `at` holds the residuals at theta (computed at the start and
+        // swapped in with every accepted step)
+        rms_error_pa: problem.rms_over_loaded_cells(&at.cells),
         converged,
-        // `r_plane` holds the plane residuals at theta (swapped in with
-        // every accepted step, like `r`)
-        sole_plane_rms_m: plane.map(|p| {
-            p.sd_m * (r_plane.iter().map(|v| v * v).sum::<f64>() / m.max(1) as f64).sqrt()
-        }),
+        sole_plane_rms_m: plane.map(|p| p.sd_m * (at.plane.iter().map(|v| v * v).sum::<f64>() / m.max(1) as f64).sqrt()),
     })
 }
 

@@ -401,140 +401,219 @@ fn gaussian_radius(semi: &Vector3<f64>, x: &Vector3<f64>) -> f64 {
     semi.x * semi.y * semi.z * g.norm_squared()
 }
 
-/// Places the spheres and fits their stiffness (module docs, Contact).
-pub fn fit_spheres(
-    pred: &Prediction<'_>,
-) -> Result<(SphereContact, SphereFitReport), PredictError> {
+/// podokin's contact loads over the reference, per ellipsoid and frame.
+struct EllipsoidLoads {
+    /// Vertical force, N.
+    force_n: Vec<Vec<f64>>,
+    /// Moment of its vertical cell forces about the ellipsoid centre's
+    /// vertical line, (x, z) components, N m.
+    moment_n_m: Vec<Vec<[f64; 2]>>,
+    /// Ellipsoid centres in the lab, per frame then ellipsoid, m.
+    centres: Vec<Vec<Vector3<f64>>>,
+}
+
+fn mismatch() -> PredictError {
+    PredictError::Dynamics(crate::dynamics::DynamicsError::ModelMismatch)
+}
+
+/// The body poses and twists (lab, about the lab origin) at the workspace's state.
+fn poses_and_twists(model: &Model, ws: &DynamicsWorkspace, poses: &mut [Isometry3<f64>], twists: &mut [[f64; 6]]) -> Result<(), PredictError> {
+    for b in 0..model.bodies().len() {
+        let id = BodyId(b);
+        let (Some(x), Some(v)) = (ws.body_to_world(id), ws.body_velocity(id)) else { return Err(mismatch()) };
+        poses[b] = *x;
+        let w = Vector3::new(v[0], v[1], v[2]);
+        let vo = Vector3::new(v[3], v[4], v[5]) + w.cross(&x.translation.vector);
+        twists[b] = [w.x, w.y, w.z, vo.x, vo.y, vo.z];
+    }
+    Ok(())
+}
+
+/// podokin's per-ellipsoid vertical force and its moments, per frame of the reference.
+fn ellipsoid_loads(pred: &Prediction<'_>, ws: &mut DynamicsWorkspace) -> Result<EllipsoidLoads, PredictError> {
     let trial = pred.trial;
     let model = &trial.model;
     let r = &pred.reference.reference;
-    let nf = r.q.len();
-    // podokin's per-ellipsoid vertical force and its moments, per frame.
-    let ne = trial.contact.ellipsoids.len();
-    let nb = model.bodies().len();
-    let mut ws = DynamicsWorkspace::new(model);
+    let (nf, ne, nb) = (r.q.len(), trial.contact.ellipsoids.len(), model.bodies().len());
     let mut cws = ContactWorkspace::new(&trial.contact, &trial.plate, nb);
     let mut poses = vec![Isometry3::identity(); nb];
     let mut twists = vec![[0.0; 6]; nb];
     let area = trial.plate.cell_area_m2();
-    let mut pod = vec![vec![0.0; nf]; ne];
-    // Per ellipsoid and frame: podokin's moment of its vertical cell forces
-    // about the ellipsoid centre's vertical line, (x, z) components, N m.
-    let mut pod_m = vec![vec![[0.0; 2]; nf]; ne];
-    let mut centres = vec![vec![Vector3::zeros(); ne]; nf];
+    let mut loads = EllipsoidLoads { force_n: vec![vec![0.0; nf]; ne], moment_n_m: vec![vec![[0.0; 2]; nf]; ne], centres: vec![vec![Vector3::zeros(); ne]; nf] };
     for i in 0..nf {
         ws.update(model, &r.q[i], &r.qdot[i])?;
-        for b in 0..nb {
-            let id = BodyId(b);
-            let (Some(x), Some(v)) = (ws.body_to_world(id), ws.body_velocity(id)) else {
-                return Err(PredictError::Dynamics(
-                    crate::dynamics::DynamicsError::ModelMismatch,
-                ));
-            };
-            poses[b] = *x;
-            let w = Vector3::new(v[0], v[1], v[2]);
-            let vo = Vector3::new(v[3], v[4], v[5]) + w.cross(&x.translation.vector);
-            twists[b] = [w.x, w.y, w.z, vo.x, vo.y, vo.z];
-        }
-        evaluate(
-            &trial.contact,
-            &trial.plate,
-            &poses,
-            trial.ground_height_m,
-            Some(&twists),
-            &mut cws,
-        )
-        .map_err(|e| PredictError::Contact(e.to_string()))?;
+        poses_and_twists(model, ws, &mut poses, &mut twists)?;
+        evaluate(&trial.contact, &trial.plate, &poses, trial.ground_height_m, Some(&twists), &mut cws)
+            .map_err(|e| PredictError::Contact(e.to_string()))?;
         for (ei, e) in trial.contact.ellipsoids.iter().enumerate() {
-            centres[i][ei] = poses[e.body.0]
-                .transform_point(&Point3::from(e.centre_in_body_m))
-                .coords;
+            loads.centres[i][ei] = poses[e.body.0].transform_point(&Point3::from(e.centre_in_body_m)).coords;
         }
-        for smp in cws.samples() {
-            if smp.pressure_pa > 0.0 {
-                let f = smp.pressure_pa * area;
-                pod[smp.ellipsoid][i] += f;
-                if let Some(cell) = trial.plate.cell_lab_m(smp.cell) {
-                    let c = centres[i][smp.ellipsoid];
-                    pod_m[smp.ellipsoid][i][0] += f * (cell.x - c.x);
-                    pod_m[smp.ellipsoid][i][1] += f * (cell.z - c.z);
-                }
+        for smp in cws.samples().iter().filter(|s| s.pressure_pa > 0.0) {
+            let f = smp.pressure_pa * area;
+            loads.force_n[smp.ellipsoid][i] += f;
+            if let Some(cell) = trial.plate.cell_lab_m(smp.cell) {
+                let c = loads.centres[i][smp.ellipsoid];
+                loads.moment_n_m[smp.ellipsoid][i][0] += f * (cell.x - c.x);
+                loads.moment_n_m[smp.ellipsoid][i][1] += f * (cell.z - c.z);
             }
         }
     }
-    // Placement frame: 50 % stance, foot flat (the contact placement's frame,
-    // docs/method.md 4.5). Placing each ellipsoid's spheres at its own peak-load
-    // frame was tried: the toes' fit got worse (75 N RMS against 25 N).
-    let fit_frames: Vec<usize> = vec![nf / 2; ne];
-    let ground_level_m = trial.plate.surface_height_m() + trial.ground_height_m;
+    Ok(loads)
+}
+
+/// Positions along the ellipsoid's long axis for its spheres, relative to
+/// the centre: one for a round ellipsoid, else SPHERES_PER_ELLIPSOID over
+/// STATION_FRACTION of the long semi-axis.
+fn stations(semi: &Vector3<f64>, long: usize) -> Vec<f64> {
+    let n = SPHERES_PER_ELLIPSOID.max(1);
+    if semi.max() / semi.min() < ROUND_RATIO || n == 1 {
+        return vec![0.0];
+    }
+    (0..n).map(|j| STATION_FRACTION * semi[long] * (2.0 * j as f64 / (n - 1) as f64 - 1.0)).collect()
+}
+
+/// One ellipsoid's spheres (stiffness still 0): below each station on the
+/// long near-horizontal axis, tangent to the ellipsoid's lowest point there
+/// with its Gaussian radius of curvature; `up` is the lab's up in the body.
+fn ellipsoid_spheres(ei: usize, e: &crate::contact::ContactEllipsoid, up: &Vector3<f64>, body_name: &str) -> Result<Vec<SphereSpec>, PredictError> {
+    let rm: Matrix3<f64> = *e.axes_in_body.matrix();
+    let semi = e.semi_axes_m;
+    // Longest near-horizontal semi-axis (|cos| to up < cos 45 deg).
+    let long = (0..3)
+        .filter(|&i| rm.column(i).dot(up).abs() < std::f64::consts::FRAC_1_SQRT_2)
+        .fold(None::<usize>, |l, i| if l.is_none_or(|l| semi[i] > semi[l]) { Some(i) } else { l })
+        .unwrap_or_else(|| semi.imax());
+    let a = rm * Matrix3::from_diagonal(&semi.map(|s| 1.0 / (s * s))) * rm.transpose();
+    let mut spheres = Vec::new();
+    for (j, s) in stations(&semi, long).iter().enumerate() {
+        // Station on the long axis, relative to the ellipsoid centre (body frame).
+        let d: Vector3<f64> = rm.column(long) * *s;
+        let a2 = up.dot(&(a * up));
+        let bq = 2.0 * up.dot(&(a * d));
+        let c0 = d.dot(&(a * d)) - 1.0;
+        let disc = bq * bq - 4.0 * a2 * c0;
+        if disc.is_nan() || disc <= 0.0 {
+            return Err(PredictError::Contact(format!("ellipsoid {ei}: station {j} outside the ellipsoid")));
+        }
+        let y_low = (-bq - disc.sqrt()) / (2.0 * a2);
+        let surf = d + up * y_low;
+        let radius = gaussian_radius(&semi, &(rm.transpose() * surf));
+        let centre = e.centre_in_body_m + surf + up * radius;
+        spheres.push(SphereSpec {
+            name: format!("sphere_{}_{j}", region_name(e.region)),
+            body: body_name.to_string(),
+            ellipsoid: ei,
+            location_m: [centre.x, centre.y, centre.z],
+            radius_m: radius,
+            stiffness_pa: 0.0,
+        });
+    }
+    Ok(spheres)
+}
+
+/// Every ellipsoid's spheres at the placement frame, and each ellipsoid's
+/// range of them.
+fn place_spheres(pred: &Prediction<'_>, ws: &mut DynamicsWorkspace, fit_frames: &[usize]) -> Result<(Vec<SphereSpec>, Vec<(Region, std::ops::Range<usize>)>), PredictError> {
+    let trial = pred.trial;
+    let model = &trial.model;
+    let r = &pred.reference.reference;
     let mut spheres = Vec::new();
     let mut per_ellipsoid = Vec::new();
     for (ei, e) in trial.contact.ellipsoids.iter().enumerate() {
         ws.update(model, &r.q[fit_frames[ei]], &r.qdot[fit_frames[ei]])?;
         let b = BodyId(e.body.0);
-        let x = ws.body_to_world(b).ok_or(PredictError::Dynamics(
-            crate::dynamics::DynamicsError::ModelMismatch,
-        ))?;
+        let x = ws.body_to_world(b).ok_or_else(mismatch)?;
         let up = x.rotation.inverse() * Vector3::y();
-        let rm: Matrix3<f64> = *e.axes_in_body.matrix();
-        let semi = e.semi_axes_m;
-        // Longest near-horizontal semi-axis (|cos| to up < cos 45 deg).
-        let mut long = None::<usize>;
-        for i in 0..3 {
-            if rm.column(i).dot(&up).abs() < std::f64::consts::FRAC_1_SQRT_2
-                && long.is_none_or(|l| semi[i] > semi[l])
-            {
-                long = Some(i);
-            }
-        }
-        let long = long.unwrap_or_else(|| semi.imax());
-        let ratio = semi.max() / semi.min();
-        let stations: Vec<f64> = if ratio < ROUND_RATIO {
-            vec![0.0]
-        } else {
-            let n = SPHERES_PER_ELLIPSOID.max(1);
-            (0..n)
-                .map(|j| {
-                    if n == 1 {
-                        0.0
-                    } else {
-                        STATION_FRACTION * semi[long] * (2.0 * j as f64 / (n - 1) as f64 - 1.0)
-                    }
-                })
-                .collect()
-        };
-        let a = rm * Matrix3::from_diagonal(&semi.map(|s| 1.0 / (s * s))) * rm.transpose();
-        let body_name = model.bodies()[b.0].name.clone();
         let first = spheres.len();
-        for (j, s) in stations.iter().enumerate() {
-            // Station on the long axis, relative to the ellipsoid centre (body frame).
-            let d: Vector3<f64> = rm.column(long) * *s;
-            let a2 = up.dot(&(a * up));
-            let bq = 2.0 * up.dot(&(a * d));
-            let c0 = d.dot(&(a * d)) - 1.0;
-            let disc = bq * bq - 4.0 * a2 * c0;
-            if disc.is_nan() || disc <= 0.0 {
-                return Err(PredictError::Contact(format!(
-                    "ellipsoid {ei}: station {j} outside the ellipsoid"
-                )));
-            }
-            let y_low = (-bq - disc.sqrt()) / (2.0 * a2);
-            let surf = d + up * y_low;
-            let radius = gaussian_radius(&semi, &(rm.transpose() * surf));
-            let centre = e.centre_in_body_m + surf + up * radius;
-            spheres.push(SphereSpec {
-                name: format!("sphere_{}_{j}", region_name(e.region)),
-                body: body_name.clone(),
-                ellipsoid: ei,
-                location_m: [centre.x, centre.y, centre.z],
-                radius_m: radius,
-                stiffness_pa: 0.0,
-            });
-        }
+        spheres.extend(ellipsoid_spheres(ei, e, &up, &model.bodies()[b.0].name)?);
         per_ellipsoid.push((e.region, first..spheres.len()));
     }
+    Ok((spheres, per_ellipsoid))
+}
+
+/// Per sphere and frame: its vertical force per unit E, and its lever arm
+/// (x, z) from its ellipsoid centre's vertical line, m.
+type SphereUnits = (Vec<Vec<f64>>, Vec<Vec<[f64; 2]>>);
+
+fn sphere_units(pred: &Prediction<'_>, contact: &SphereContact, ws: &mut DynamicsWorkspace, centres: &[Vec<Vector3<f64>>]) -> Result<SphereUnits, PredictError> {
+    let model = &pred.trial.model;
+    let r = &pred.reference.reference;
+    let (nf, ns) = (r.q.len(), contact.spheres.len());
+    let mut unit = vec![vec![0.0; nf]; ns];
+    let mut arm = vec![vec![[0.0; 2]; nf]; ns];
+    for i in 0..nf {
+        ws.update(model, &r.q[i], &r.qdot[i])?;
+        for si in 0..ns {
+            unit[si][i] = contact.sphere_vertical(model, ws, si, 1.0).ok_or_else(|| PredictError::Model("sphere body".into()))?;
+            let sp = &contact.spheres[si];
+            let b = body_id(model, &sp.body).ok_or_else(|| PredictError::Model("sphere body".into()))?;
+            let x = ws.body_to_world(b).ok_or_else(mismatch)?;
+            let p = x.transform_point(&Point3::from(Vector3::from(sp.location_m)));
+            let c = centres[i][sp.ellipsoid];
+            arm[si][i] = [p.x - c.x, p.z - c.z];
+        }
+    }
+    Ok((unit, arm))
+}
+
+/// One ellipsoid's sphere stiffnesses: non-negative least squares on the
+/// rows F(t), M_x(t)/L, M_z(t)/L (L its longest semi-axis, so every row is
+/// in N), active set: solve on the active columns, drop the most negative,
+/// repeat. Writes `es[si]` for the spheres it decides.
+fn fit_ellipsoid_stiffness(columns: std::ops::Range<usize>, units: &SphereUnits, loads: &EllipsoidLoads, ei: usize, l: f64, es: &mut [Option<f64>]) {
+    let (unit, arm) = units;
+    let nf = loads.force_n[ei].len();
+    let row = |si: usize, i: usize| -> [f64; 3] {
+        let g = unit[si][i];
+        [g, g * arm[si][i][0] / l, g * arm[si][i][1] / l]
+    };
+    let rhs = |i: usize| -> [f64; 3] { [loads.force_n[ei][i], loads.moment_n_m[ei][i][0] / l, loads.moment_n_m[ei][i][1] / l] };
+    let mut active: Vec<usize> = columns.filter(|&si| unit[si].iter().any(|g| *g > 0.0)).collect();
+    while !active.is_empty() {
+        let na = active.len();
+        let mut ata = nalgebra::DMatrix::<f64>::zeros(na, na);
+        let mut atb = nalgebra::DVector::<f64>::zeros(na);
+        for i in 0..nf {
+            let b = rhs(i);
+            let rows: Vec<[f64; 3]> = active.iter().map(|&si| row(si, i)).collect();
+            for a in 0..na {
+                for c in 0..na {
+                    ata[(a, c)] += (0..3).map(|k| rows[a][k] * rows[c][k]).sum::<f64>();
+                }
+                atb[a] += (0..3).map(|k| rows[a][k] * b[k]).sum::<f64>();
+            }
+        }
+        let Some(x) = ata.lu().solve(&atb) else {
+            active.pop();
+            continue;
+        };
+        let (worst, min) = x.iter().enumerate().fold((0, f64::INFINITY), |acc, (k, v)| if *v < acc.1 { (k, *v) } else { acc });
+        if min > 0.0 {
+            for (k, &si) in active.iter().enumerate() {
+                es[si] = Some(x[k]);
+            }
+            return;
+        }
+        // The best non-negative fit gives this sphere no force.
+        es[active[worst]] = Some(0.0);
+        active.remove(worst);
+    }
+}
+
+/// Places the spheres and fits their stiffness (module docs, Contact).
+pub fn fit_spheres(pred: &Prediction<'_>) -> Result<(SphereContact, SphereFitReport), PredictError> {
+    let trial = pred.trial;
+    let nf = pred.reference.reference.q.len();
+    let ne = trial.contact.ellipsoids.len();
+    let mut ws = DynamicsWorkspace::new(&trial.model);
+    let loads = ellipsoid_loads(pred, &mut ws)?;
+    // Placement frame: 50 % stance, foot flat (the contact placement's frame,
+    // docs/method.md 4.5). Placing each ellipsoid's spheres at its own peak-load
+    // frame was tried: the toes' fit got worse (75 N RMS against 25 N).
+    let fit_frames: Vec<usize> = vec![nf / 2; ne];
+    let (spheres, per_ellipsoid) = place_spheres(pred, &mut ws, &fit_frames)?;
     let mut contact = SphereContact {
-        ground_level_m,
+        ground_level_m: trial.plate.surface_height_m() + trial.ground_height_m,
         spheres,
         dissipation_s_per_m: 2.0 / 3.0 * trial.contact.damping_s_per_m,
         static_friction: FRICTION_COEFFICIENT,
@@ -545,116 +624,62 @@ pub fn fit_spheres(
         hertz_smoothing: HERTZ_SMOOTHING_PER_M,
         hunt_crossley_smoothing: HUNT_CROSSLEY_SMOOTHING_S_PER_M,
     };
-
-    // The spheres' vertical force per unit E and lever arm (x, z) from the
-    // ellipsoid centre's vertical line, per sphere and frame.
-    let ns = contact.spheres.len();
-    let mut unit = vec![vec![0.0; nf]; ns];
-    let mut arm = vec![vec![[0.0; 2]; nf]; ns];
-    for i in 0..nf {
-        ws.update(model, &r.q[i], &r.qdot[i])?;
-        for si in 0..ns {
-            unit[si][i] = contact
-                .sphere_vertical(model, &ws, si, 1.0)
-                .ok_or_else(|| PredictError::Model("sphere body".into()))?;
-            let sp = &contact.spheres[si];
-            let b = body_id(model, &sp.body)
-                .ok_or_else(|| PredictError::Model("sphere body".into()))?;
-            let x = ws.body_to_world(b).ok_or(PredictError::Dynamics(
-                crate::dynamics::DynamicsError::ModelMismatch,
-            ))?;
-            let p = x.transform_point(&Point3::from(Vector3::from(sp.location_m)));
-            let c = centres[i][sp.ellipsoid];
-            arm[si][i] = [p.x - c.x, p.z - c.z];
-        }
-    }
-    // Per ellipsoid: non-negative least squares of its spheres' stiffnesses
-    // on the rows F(t), M_x(t)/L, M_z(t)/L (L its longest semi-axis, so
-    // every row is in N).
-    let mut es: Vec<Option<f64>> = vec![None; ns];
+    let units = sphere_units(pred, &contact, &mut ws, &loads.centres)?;
+    let mut es: Vec<Option<f64>> = vec![None; contact.spheres.len()];
     for (ei, (_, range)) in per_ellipsoid.iter().enumerate() {
-        let l = trial.contact.ellipsoids[ei].semi_axes_m.max();
-        let cols: Vec<usize> = range.clone().collect();
-        let row = |si: usize, i: usize| -> [f64; 3] {
-            let g = unit[si][i];
-            [g, g * arm[si][i][0] / l, g * arm[si][i][1] / l]
-        };
-        let rhs = |i: usize| -> [f64; 3] { [pod[ei][i], pod_m[ei][i][0] / l, pod_m[ei][i][1] / l] };
-        let mut active: Vec<usize> = cols
-            .iter()
-            .copied()
-            .filter(|&si| unit[si].iter().any(|g| *g > 0.0))
-            .collect();
-        // Active-set NNLS: solve on the active columns, drop the most
-        // negative, repeat (at most SPHERES_PER_ELLIPSOID columns).
-        while !active.is_empty() {
-            let na = active.len();
-            let mut ata = nalgebra::DMatrix::<f64>::zeros(na, na);
-            let mut atb = nalgebra::DVector::<f64>::zeros(na);
-            for i in 0..nf {
-                let b = rhs(i);
-                let rows: Vec<[f64; 3]> = active.iter().map(|&si| row(si, i)).collect();
-                for a in 0..na {
-                    for c in 0..na {
-                        ata[(a, c)] += (0..3).map(|k| rows[a][k] * rows[c][k]).sum::<f64>();
-                    }
-                    atb[a] += (0..3).map(|k| rows[a][k] * b[k]).sum::<f64>();
-                }
-            }
-            let Some(x) = ata.clone().lu().solve(&atb) else {
-                active.pop();
-                continue;
-            };
-            let (worst, min) = x
-                .iter()
-                .enumerate()
-                .fold(
-                    (0, f64::INFINITY),
-                    |acc, (k, v)| if *v < acc.1 { (k, *v) } else { acc },
-                );
-            if min > 0.0 {
-                for (k, &si) in active.iter().enumerate() {
-                    es[si] = Some(x[k]);
-                }
-                break;
-            }
-            // The best non-negative fit gives this sphere no force.
-            es[active[worst]] = Some(0.0);
-            active.remove(worst);
-        }
+        fit_ellipsoid_stiffness(range.clone(), &units, &loads, ei, trial.contact.ellipsoids[ei].semi_axes_m.max(), &mut es);
     }
     let known: Vec<f64> = es.iter().flatten().copied().filter(|e| *e > 0.0).collect();
     if known.is_empty() {
-        return Err(PredictError::Contact(
-            "no sphere touches the ground over the reference".into(),
-        ));
+        return Err(PredictError::Contact("no sphere touches the ground over the reference".into()));
     }
     let mean_e = known.iter().sum::<f64>() / known.len() as f64;
-    let mut fits = Vec::with_capacity(ne);
+    let (fits, sphere_force) = set_stiffnesses(&mut contact, &per_ellipsoid, &es, mean_e, &units.0, &loads.force_n);
+    let podokin_force_n = pred.reference.contact_force_n.clone();
+    let diffs: Vec<f64> = sphere_force.iter().zip(&podokin_force_n).map(|(a, b)| a - b).collect();
+    let report = SphereFitReport {
+        fit_frames,
+        rms_n: (diffs.iter().map(|d| d * d).sum::<f64>() / nf as f64).sqrt(),
+        max_abs_n: diffs.iter().map(|d| d.abs()).fold(0.0, f64::max),
+        podokin_force_n,
+        sphere_force_n: sphere_force,
+        podokin_ellipsoid_force_n: loads.force_n,
+        ellipsoids: fits,
+    };
+    Ok((contact, report))
+}
+
+/// Writes the fitted stiffnesses into the spheres (the mean where the fit
+/// decided none), and reports each ellipsoid's fit and the spheres' total
+/// vertical force per frame.
+fn set_stiffnesses(
+    contact: &mut SphereContact,
+    per_ellipsoid: &[(Region, std::ops::Range<usize>)],
+    es: &[Option<f64>],
+    mean_e: f64,
+    unit: &[Vec<f64>],
+    podokin_force: &[Vec<f64>],
+) -> (Vec<EllipsoidFit>, Vec<f64>) {
+    let nf = podokin_force.first().map_or(0, Vec::len);
+    let mut fits = Vec::with_capacity(per_ellipsoid.len());
     let mut sphere_force = vec![0.0; nf];
     for (ei, (region, range)) in per_ellipsoid.iter().enumerate() {
-        let mut sq = 0.0;
+        let (mut fallback, mut zero) = (0, 0);
         let mut stiff = Vec::with_capacity(range.len());
-        let mut fallback = 0;
-        let mut zero = 0;
         for si in range.clone() {
             let e = es[si].unwrap_or_else(|| {
                 fallback += 1;
                 mean_e
             });
-            if e == 0.0 {
-                zero += 1;
-            }
+            zero += usize::from(e == 0.0);
             contact.spheres[si].stiffness_pa = e;
             stiff.push(e);
         }
+        let mut sq = 0.0;
         for i in 0..nf {
-            let f: f64 = range
-                .clone()
-                .map(|si| contact.spheres[si].stiffness_pa * unit[si][i])
-                .sum();
+            let f: f64 = range.clone().map(|si| contact.spheres[si].stiffness_pa * unit[si][i]).sum();
             sphere_force[i] += f;
-            sq += (f - pod[ei][i]).powi(2);
+            sq += (f - podokin_force[ei][i]).powi(2);
         }
         fits.push(EllipsoidFit {
             region: *region,
@@ -663,25 +688,10 @@ pub fn fit_spheres(
             fallback_spheres: fallback,
             zero_spheres: zero,
             rms_n: (sq / nf as f64).sqrt(),
-            peak_n: pod[ei].iter().cloned().fold(0.0, f64::max),
+            peak_n: podokin_force[ei].iter().cloned().fold(0.0, f64::max),
         });
     }
-    let podokin_force_n = pred.reference.contact_force_n.clone();
-    let diffs: Vec<f64> = sphere_force
-        .iter()
-        .zip(&podokin_force_n)
-        .map(|(a, b)| a - b)
-        .collect();
-    let report = SphereFitReport {
-        fit_frames,
-        rms_n: (diffs.iter().map(|d| d * d).sum::<f64>() / nf as f64).sqrt(),
-        max_abs_n: diffs.iter().map(|d| d.abs()).fold(0.0, f64::max),
-        podokin_force_n,
-        sphere_force_n: sphere_force,
-        podokin_ellipsoid_force_n: pod,
-        ellipsoids: fits,
-    };
-    Ok((contact, report))
+    (fits, sphere_force)
 }
 
 fn region_name(r: Region) -> &'static str {

@@ -30,6 +30,9 @@ export PROPTEST_CASES="${PROPTEST_CASES:-256}"
 # tests/*.proptest-regressions and re-checked first).
 export PROPTEST_RNG_SEED="${PROPTEST_RNG_SEED:-20261213}"
 
+# No function in src/ over 150 lines (issue 18); the script lists the longest.
+python3 scripts/long-functions.py --max 150 --top 5
+
 cargo test --locked --no-fail-fast -- --test-threads 2
 
 # The insole simulations and the 20-trial estimate over HTTP take seconds

@@ -96,7 +96,7 @@ async fn main() {
     // Queue throughput.
     let n_jobs = 1000;
     for _ in 0..n_jobs {
-        db.enqueue(&clinic, None, "diagnostic", &serde_json::json!({}), 3).await.unwrap();
+        db.enqueue(&clinic, None, podokin::store::JobKind::Diagnostic, &serde_json::json!({}), 3).await.unwrap();
     }
     cfg.workers = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
     cfg.poll = Duration::from_millis(10);

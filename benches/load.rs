@@ -256,7 +256,7 @@ async fn start_server(client: &reqwest::Client, workers: usize, tag: &str) -> Se
             while busy.load(Ordering::Relaxed) {
                 if let Ok((queued, _)) = db.queue_depth().await {
                     for _ in queued..(4 * workers as i64) {
-                        let _ = db.enqueue(&clinic, Some(&trial_id), "ingest", &serde_json::json!({}), 3).await;
+                        let _ = db.enqueue(&clinic, Some(&trial_id), podokin::store::JobKind::Ingest, &serde_json::json!({}), 3).await;
                     }
                     wakeup.notify();
                 }

@@ -12,7 +12,7 @@
 //!   machine with C cores its jobs/s should grow up to C workers and then
 //!   flatten.
 //! - `diagnostic` jobs with `duration_ms` 200: the job kind *sleeps* in
-//!   5 ms steps (src/jobs/kinds.rs), so it is NOT CPU bound; it measures the
+//!   5 ms steps (src/jobs/diagnostic.rs), so it is NOT CPU bound; it measures the
 //!   queue's concurrency (claims, heartbeats, completion) and should grow
 //!   with the worker count whatever the cores.
 //!
@@ -119,7 +119,7 @@ async fn queue_batch(
     db: &Db,
     clinic: &str,
     trial: Option<&str>,
-    kind: &str,
+    kind: podokin::store::JobKind,
     params: &serde_json::Value,
     n: usize,
 ) {
@@ -241,15 +241,15 @@ async fn main() {
         "{:>11} {:>8} {:>6} {:>9} {:>8} {:>9}  worker peak RSS MiB",
         "batch", "workers", "jobs", "seconds", "jobs/s", "speed-up"
     );
-    let batches: [(&str, Option<&str>, serde_json::Value, usize); 2] = [
+    let batches: [(podokin::store::JobKind, Option<&str>, serde_json::Value, usize); 2] = [
         (
-            "ingest",
+            podokin::store::JobKind::Ingest,
             Some(trial_id.as_str()),
             serde_json::json!({}),
             n_ingest,
         ),
         (
-            "diagnostic",
+            podokin::store::JobKind::Diagnostic,
             None,
             serde_json::json!({"duration_ms": 200}),
             n_diag,
@@ -287,7 +287,7 @@ async fn main() {
                 .join(" ");
             println!(
                 "{:>11} {:>8} {:>6} {:>9.2} {:>8.2} {:>8.2}x  {}",
-                kind,
+                kind.as_str(),
                 workers,
                 got,
                 secs,

@@ -16,7 +16,7 @@ async fn trial_with_kinematics(app: &TestApp, pid: &str, side: &str, condition: 
     let v: Value = r.json().await.unwrap();
     let tid = v["trial"]["id"].as_str().unwrap();
     // A job of the trial stores the result, as an `estimate` job would.
-    let job = app.db.enqueue(&app.clinic_id, Some(tid), "diagnostic", &json!({}), 1).await.unwrap();
+    let job = app.db.enqueue(&app.clinic_id, Some(tid), podokin::store::JobKind::Diagnostic, &json!({}), 1).await.unwrap();
     app.drain().await;
     let mut phases = serde_json::Map::new();
     for (k, ph) in ["P1", "P2", "P3", "P4"].iter().enumerate() {

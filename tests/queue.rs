@@ -22,7 +22,7 @@ async fn two_pools_run_each_job_once(b: Backend) {
     let app = TestApp::spawn(b).await;
     let mut ids = Vec::new();
     for i in 0..200 {
-        ids.push(app.db.enqueue(&app.clinic_id, None, "diagnostic", &json!({"duration_ms": i % 3}), 3).await.unwrap());
+        ids.push(app.db.enqueue(&app.clinic_id, None, podokin::store::JobKind::Diagnostic, &json!({"duration_ms": i % 3}), 3).await.unwrap());
     }
     let (tx, rx) = tokio::sync::watch::channel(false);
     let mut handles = Vec::new();
@@ -48,7 +48,7 @@ async fn two_pools_run_each_job_once(b: Backend) {
 /// A completion with a stale fencing token is refused.
 async fn stale_token_cannot_complete(b: Backend) {
     let app = TestApp::spawn(b).await;
-    let id = app.db.enqueue(&app.clinic_id, None, "diagnostic", &json!({}), 3).await.unwrap();
+    let id = app.db.enqueue(&app.clinic_id, None, podokin::store::JobKind::Diagnostic, &json!({}), 3).await.unwrap();
     let first = app.db.claim("worker-a", 1).await.unwrap().expect("claim");
     assert_eq!(first.id, id);
     tokio::time::sleep(Duration::from_millis(20)).await; // lease of 1 ms has expired
@@ -56,9 +56,9 @@ async fn stale_token_cannot_complete(b: Backend) {
     assert_eq!(second.id, id);
     assert!(second.token > first.token);
     assert_eq!(app.db.heartbeat(&first, 60_000, 0.5).await.unwrap(), LeaseCheck::Lost);
-    assert!(!app.db.complete(&first, Some(("diagnostic", &json!({"by": "a"}))), &[]).await.unwrap());
-    assert!(app.db.complete(&second, Some(("diagnostic", &json!({"by": "b"}))), &[]).await.unwrap());
-    assert!(!app.db.complete(&second, Some(("diagnostic", &json!({"by": "b"}))), &[]).await.unwrap(), "no second completion");
+    assert!(!app.db.complete(&first, Some((podokin::store::ResultKind::Diagnostic, &json!({"by": "a"}))), &[]).await.unwrap());
+    assert!(app.db.complete(&second, Some((podokin::store::ResultKind::Diagnostic, &json!({"by": "b"}))), &[]).await.unwrap());
+    assert!(!app.db.complete(&second, Some((podokin::store::ResultKind::Diagnostic, &json!({"by": "b"}))), &[]).await.unwrap(), "no second completion");
     let job = app.db.get_job(&app.clinic_id, &id).await.unwrap().unwrap();
     assert_eq!((job.state.as_str(), job.attempts), ("succeeded", 2));
     assert_eq!(app.count("result").await, 1);
@@ -68,7 +68,7 @@ async fn stale_token_cannot_complete(b: Backend) {
 /// Retryable failures retry up to the limit, then the job fails with its error kept.
 async fn failing_job_ends_failed(b: Backend) {
     let app = TestApp::spawn(b).await;
-    let id = app.db.enqueue(&app.clinic_id, None, "diagnostic", &json!({"fail_attempts": 99}), 3).await.unwrap();
+    let id = app.db.enqueue(&app.clinic_id, None, podokin::store::JobKind::Diagnostic, &json!({"fail_attempts": 99}), 3).await.unwrap();
     let ran = app.drain().await;
     assert_eq!(ran, 3, "three attempts");
     let job = app.db.get_job(&app.clinic_id, &id).await.unwrap().unwrap();
@@ -77,12 +77,12 @@ async fn failing_job_ends_failed(b: Backend) {
     let err: serde_json::Value = serde_json::from_str(job.error.as_deref().unwrap()).unwrap();
     assert_eq!(err["code"], "diagnostic.requested_failure");
     // One failure then success: retried once.
-    let id = app.db.enqueue(&app.clinic_id, None, "diagnostic", &json!({"fail_attempts": 1}), 3).await.unwrap();
+    let id = app.db.enqueue(&app.clinic_id, None, podokin::store::JobKind::Diagnostic, &json!({"fail_attempts": 1}), 3).await.unwrap();
     app.drain().await;
     let job = app.db.get_job(&app.clinic_id, &id).await.unwrap().unwrap();
     assert_eq!((job.state.as_str(), job.attempts), ("succeeded", 2));
     // Fatal errors fail at once.
-    let id = app.db.enqueue(&app.clinic_id, None, "diagnostic", &json!({"fail_attempts": 5, "fatal": true}), 3).await.unwrap();
+    let id = app.db.enqueue(&app.clinic_id, None, podokin::store::JobKind::Diagnostic, &json!({"fail_attempts": 5, "fatal": true}), 3).await.unwrap();
     app.drain().await;
     let job = app.db.get_job(&app.clinic_id, &id).await.unwrap().unwrap();
     assert_eq!((job.state.as_str(), job.attempts), ("failed", 1));
@@ -92,11 +92,11 @@ async fn failing_job_ends_failed(b: Backend) {
 /// Cancelling: queued at once; running at the next heartbeat.
 async fn cancel_queued_and_running(b: Backend) {
     let app = TestApp::spawn(b).await;
-    let queued = app.db.enqueue(&app.clinic_id, None, "diagnostic", &json!({}), 3).await.unwrap();
+    let queued = app.db.enqueue(&app.clinic_id, None, podokin::store::JobKind::Diagnostic, &json!({}), 3).await.unwrap();
     let r = app.client.post(app.url(&format!("/v1/jobs/{queued}/cancel"))).bearer_auth(&app.admin_key).send().await.unwrap();
     assert_eq!(r.status(), 200);
     assert_eq!(r.json::<serde_json::Value>().await.unwrap()["state"], "cancelled");
-    let running = app.db.enqueue(&app.clinic_id, None, "diagnostic", &json!({"duration_ms": 20_000}), 3).await.unwrap();
+    let running = app.db.enqueue(&app.clinic_id, None, podokin::store::JobKind::Diagnostic, &json!({"duration_ms": 20_000}), 3).await.unwrap();
     let db = app.db.clone();
     let cfg = app.cfg.clone();
     let worker = tokio::spawn(async move { podokin::jobs::run_one(&db, &cfg, "w").await });
@@ -124,7 +124,7 @@ async fn killed_worker_job_is_finished_by_another(b: Backend) {
     let db = Db::connect(&url, 4).await.unwrap();
     db.migrate().await.unwrap();
     let (clinic, _) = db.create_clinic("c").await.unwrap();
-    let id = db.enqueue(&clinic, None, "diagnostic", &json!({"duration_ms": 4000}), 3).await.unwrap();
+    let id = db.enqueue(&clinic, None, podokin::store::JobKind::Diagnostic, &json!({"duration_ms": 4000}), 3).await.unwrap();
     struct KillOnDrop(std::process::Child);
     impl Drop for KillOnDrop {
         fn drop(&mut self) {

@@ -6,6 +6,7 @@
 //! /v1/trials/{id}/estimate` estimates a walking trial again with the
 //! patient's current calibration (or calibrates again from a static trial).
 
+use crate::store::JobKind;
 use super::handlers::{accept_job, PathIn};
 use super::{ApiError, Auth, St};
 use axum::http::StatusCode;
@@ -44,7 +45,7 @@ pub async fn get_calibration(state: St, Auth(caller): Auth, PathIn(id): PathIn<S
         let mut pending = false;
         for t in state.db.list_trials(&caller.clinic_id, &id).await? {
             let jobs = state.db.trial_jobs(&caller.clinic_id, &t.id).await?;
-            pending |= jobs.iter().any(|j| j.kind == "calibrate" && (j.state == "queued" || j.state == "running"));
+            pending |= jobs.iter().any(|j| j.is(JobKind::Calibrate) && (j.state == "queued" || j.state == "running"));
         }
         let mut e = ApiError::new(
             StatusCode::NOT_FOUND,
@@ -80,8 +81,8 @@ pub async fn re_estimate(state: St, Auth(caller): Auth, PathIn(id): PathIn<Strin
         ));
     }
     let kind = match meta.kind {
-        crate::trial::TrialKind::Static => "calibrate",
-        crate::trial::TrialKind::Walking => "estimate",
+        crate::trial::TrialKind::Static => JobKind::Calibrate,
+        crate::trial::TrialKind::Walking => JobKind::Estimate,
     };
     accept_job(&state, &caller, Some(&id), kind, &json!({}), &format!("{kind}.request"), Some(&trial.patient_id), None).await
 }

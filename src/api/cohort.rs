@@ -3,6 +3,7 @@
 //! mixed model ([`crate::stats::cohort`]), plus each patient's arch type
 //! from the pressure analysis.
 
+use crate::store::{JobKind, ResultKind};
 use super::handlers::JsonIn;
 use super::{ApiError, Auth, St};
 use crate::stats::cohort::{compare_conditions, CohortComparison, CohortRow};
@@ -79,7 +80,7 @@ pub async fn compare(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<CohortI
     };
     let only_patients: Option<BTreeSet<String>> = body.patient_ids.map(|v| v.into_iter().collect());
     let only_conditions: Option<BTreeSet<String>> = body.conditions.map(|v| v.into_iter().collect());
-    let results = state.db.cohort_results(&caller.clinic_id, "kinematics").await?;
+    let results = state.db.cohort_results(&caller.clinic_id, ResultKind::Kinematics).await?;
     let mut rows = Vec::new();
     let mut trials = BTreeSet::new();
     let mut patients = BTreeSet::new();
@@ -108,7 +109,7 @@ pub async fn compare(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<CohortI
         .await
         .map_err(|e| ApiError::internal(&e))?;
     let mut arch: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
-    for r in state.db.cohort_results(&caller.clinic_id, "pressure_analysis").await? {
+    for r in state.db.cohort_results(&caller.clinic_id, ResultKind::PressureAnalysis).await? {
         if !patients.contains(&r.patient_id) {
             continue;
         }
@@ -169,7 +170,7 @@ pub async fn create_insole_study(state: St, Auth(caller): Auth, JsonIn(body): Js
         }
     }
     let only: Option<BTreeSet<&String>> = body.patient_ids.as_ref().map(|v| v.iter().collect());
-    let usable = state.db.cohort_results(&caller.clinic_id, "kinematics").await?.into_iter().any(|r| {
+    let usable = state.db.cohort_results(&caller.clinic_id, ResultKind::Kinematics).await?.into_iter().any(|r| {
         only.as_ref().is_none_or(|p| p.contains(&r.patient_id))
             && crate::jobs::is_study_trial(&r.condition, &r.content)
     });
@@ -181,7 +182,7 @@ pub async fn create_insole_study(state: St, Auth(caller): Auth, JsonIn(body): Js
         ));
     }
     let params = serde_json::json!({"patient_ids": body.patient_ids, "insoles": insoles, "controller": controller, "grid": grid});
-    super::handlers::accept_job(&state, &caller, None, "insole_study", &params, "cohort.insole_study", None, None).await
+    super::handlers::accept_job(&state, &caller, None, JobKind::InsoleStudy, &params, "cohort.insole_study", None, None).await
 }
 
 /// Study download format.
@@ -216,13 +217,13 @@ pub async fn get_insole_study(
     if !["json", "csv"].contains(&format.as_str()) {
         return Err(ApiError::field("query.invalid", "format", "Expected `json` or `csv`."));
     }
-    let job = state.db.get_job(&caller.clinic_id, &id).await?.filter(|j| j.kind == "insole_study").ok_or_else(|| ApiError::not_found("insole study"))?;
+    let job = state.db.get_job(&caller.clinic_id, &id).await?.filter(|j| j.is(JobKind::InsoleStudy)).ok_or_else(|| ApiError::not_found("insole study"))?;
     match job.state.as_str() {
         "succeeded" => {}
         "failed" | "cancelled" => return Err(ApiError::new(StatusCode::CONFLICT, "result.failed", "The insole study job did not succeed; see its error.")),
         _ => return Err(ApiError::new(StatusCode::CONFLICT, "result.pending", "Not computed yet: poll the study's job.")),
     }
-    let text = state.db.job_result(&caller.clinic_id, &job.id, "insole_study").await?.ok_or_else(|| ApiError::internal(&"succeeded insole_study job without a result"))?;
+    let text = state.db.job_result(&caller.clinic_id, &job.id, ResultKind::InsoleStudy).await?.ok_or_else(|| ApiError::internal(&"succeeded insole_study job without a result"))?;
     state.db.audit(&caller, "cohort.insole_study.read", None, Some(&job.id)).await?;
     let mut v: Value = serde_json::from_str(&text).map_err(|e| ApiError::internal(&e))?;
     if format == "csv" {

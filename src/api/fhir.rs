@@ -5,6 +5,7 @@
 //! patient of another clinic is a 404 like every lookup. A trial whose
 //! results are still being computed gives the bundle of what exists.
 
+use crate::store::{JobKind, ResultKind};
 use super::handlers::PathIn;
 use super::{ApiError, Auth, St};
 use crate::fhir::{KinematicsFacts, PatientFacts, TrialFacts};
@@ -87,9 +88,9 @@ impl StoredResults {
 
 async fn trial_facts(state: &St, caller: &Caller, t: &TrialRow) -> Result<StoredResults, ApiError> {
     Ok(StoredResults {
-        pressure: stored(state, caller, t, "pressure_analysis").await?,
-        kinematics: stored(state, caller, t, "kinematics").await?,
-        predictions: stored(state, caller, t, "insole_predictions").await?,
+        pressure: stored(state, caller, t, ResultKind::PressureAnalysis).await?,
+        kinematics: stored(state, caller, t, ResultKind::Kinematics).await?,
+        predictions: stored(state, caller, t, ResultKind::InsolePredictions).await?,
     })
 }
 
@@ -103,7 +104,7 @@ pub(super) async fn trial_and_patient(state: &St, caller: &Caller, id: &str) -> 
     Ok((trial, patient))
 }
 
-pub(super) async fn stored<T: serde::de::DeserializeOwned>(state: &St, caller: &Caller, t: &TrialRow, kind: &str) -> Result<Option<T>, ApiError> {
+pub(super) async fn stored<T: serde::de::DeserializeOwned>(state: &St, caller: &Caller, t: &TrialRow, kind: ResultKind) -> Result<Option<T>, ApiError> {
     match state.db.trial_result(&caller.clinic_id, &t.id, kind).await? {
         Some(text) => serde_json::from_str(&text).map(Some).map_err(|e| ApiError::internal(&e)),
         None => Ok(None),
@@ -112,9 +113,9 @@ pub(super) async fn stored<T: serde::de::DeserializeOwned>(state: &St, caller: &
 
 /// The latest recommend job's result, when that job succeeded.
 pub(super) async fn latest_recommendation(state: &St, caller: &Caller, patient_id: &str) -> Result<Option<Value>, ApiError> {
-    let jobs = state.db.patient_jobs(&caller.clinic_id, patient_id, "recommend").await?;
+    let jobs = state.db.patient_jobs(&caller.clinic_id, patient_id, JobKind::Recommend).await?;
     let Some(job) = jobs.last().filter(|j| j.state == "succeeded") else { return Ok(None) };
-    let Some(text) = state.db.job_result(&caller.clinic_id, &job.id, "insole_recommendation").await? else { return Ok(None) };
+    let Some(text) = state.db.job_result(&caller.clinic_id, &job.id, ResultKind::InsoleRecommendation).await? else { return Ok(None) };
     let mut v: Value = serde_json::from_str(&text).map_err(|e| ApiError::internal(&e))?;
     if let Value::Object(m) = &mut v {
         m.insert("job_id".into(), Value::String(job.id.clone()));

@@ -1,5 +1,6 @@
 //! JSON handlers: patients, trials, results, jobs, keys, audit, health.
 
+use crate::store::{JobKind, ResultKind};
 use super::{require_admin, ApiError, Auth, St};
 use crate::store::{AuditRow, JobRow, KeyRow, NewPatient, PatientRow, Role, TrialRow};
 use axum::extract::{Path, Query};
@@ -163,7 +164,7 @@ pub async fn accept_job(
     state: &St,
     caller: &crate::store::Caller,
     trial_id: Option<&str>,
-    kind: &str,
+    kind: JobKind,
     params: &Value,
     action: &str,
     patient_id: Option<&str>,
@@ -396,12 +397,12 @@ pub async fn get_trial(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>
     }))
 }
 
-async fn result_or_pending(state: &St, caller: &crate::store::Caller, trial: &TrialRow, kind: &str) -> Result<Value, ApiError> {
+async fn result_or_pending(state: &St, caller: &crate::store::Caller, trial: &TrialRow, kind: ResultKind) -> Result<Value, ApiError> {
     match state.db.trial_result(&caller.clinic_id, &trial.id, kind).await? {
         Some(text) => serde_json::from_str(&text).map_err(|e| ApiError::internal(&e)),
         None => {
             let jobs = state.db.trial_jobs(&caller.clinic_id, &trial.id).await?;
-            let failed = jobs.iter().rev().find(|j| j.kind == "ingest" && j.state == "failed");
+            let failed = jobs.iter().rev().find(|j| j.is(JobKind::Ingest) && j.state == "failed");
             if let Some(j) = failed {
                 let mut e = ApiError::new(StatusCode::CONFLICT, "result.failed", "The job that computes this result failed; see the job.");
                 e.1.field = Some(format!("job:{}", j.id));
@@ -417,7 +418,7 @@ async fn result_or_pending(state: &St, caller: &crate::store::Caller, trial: &Tr
     responses((status = 200, description = "The pressure analysis: stance, force, centre of pressure, zones, arch index", body = Object)), security(("bearer" = [])))]
 pub async fn get_pressure_analysis(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Json<Value>, ApiError> {
     let trial = load_trial(&state, &caller.clinic_id, &id).await?;
-    let v = result_or_pending(&state, &caller, &trial, "pressure_analysis").await?;
+    let v = result_or_pending(&state, &caller, &trial, ResultKind::PressureAnalysis).await?;
     state.db.audit(&caller, "result.read", Some(&trial.patient_id), Some(&id)).await?;
     Ok(Json(v))
 }
@@ -661,12 +662,12 @@ pub async fn get_kinematics(state: St, Auth(caller): Auth, PathIn(id): PathIn<St
     if !["json", "mot", "csv"].contains(&format.as_str()) {
         return Err(ApiError::field("query.invalid", "format", "Expected `json`, `mot` or `csv`."));
     }
-    let text = match state.db.trial_result(&caller.clinic_id, &trial.id, "kinematics").await? {
+    let text = match state.db.trial_result(&caller.clinic_id, &trial.id, ResultKind::Kinematics).await? {
         Some(t) => t,
         None => {
             let jobs = state.db.trial_jobs(&caller.clinic_id, &trial.id).await?;
-            let ingest_pending = jobs.iter().any(|j| j.kind == "ingest" && (j.state == "queued" || j.state == "running"));
-            let code = match jobs.iter().rev().find(|j| j.kind == "estimate") {
+            let ingest_pending = jobs.iter().any(|j| j.is(JobKind::Ingest) && (j.state == "queued" || j.state == "running"));
+            let code = match jobs.iter().rev().find(|j| j.is(JobKind::Estimate)) {
                 None if ingest_pending => "result.pending",
                 None => "result.not_requested",
                 Some(j) if j.state == "failed" || j.state == "cancelled" => "result.failed",

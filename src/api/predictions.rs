@@ -19,6 +19,7 @@
 //! patient view gives their mean, SD and n over the trials that have them
 //! ([`MechanismCell`]; no test: they are not differences from zero).
 
+use crate::store::{JobKind, ResultKind};
 use super::handlers::{accept_job, JobOut, JsonIn, PathIn};
 use super::{ApiError, Auth, St};
 use crate::insoles::{thesis_69, ControllerMode, Insole};
@@ -106,10 +107,10 @@ pub(super) fn requested_controller(controller: Option<&str>) -> Result<Controlle
 }
 
 /// Why a trial has no result of `result_kind` yet, from its `job_kind` jobs.
-async fn missing_result(state: &St, clinic_id: &str, trial_id: &str, job_kind: &str, what: &str) -> Result<ApiError, ApiError> {
+async fn missing_result(state: &St, clinic_id: &str, trial_id: &str, job_kind: JobKind, what: &str) -> Result<ApiError, ApiError> {
     let jobs = state.db.trial_jobs(clinic_id, trial_id).await?;
     let upstream_pending = jobs.iter().any(|j| j.state == "queued" || j.state == "running");
-    let (code, detail) = match jobs.iter().rev().find(|j| j.kind == job_kind) {
+    let (code, detail) = match jobs.iter().rev().find(|j| j.is(job_kind)) {
         Some(j) if j.state == "failed" || j.state == "cancelled" => {
             ("result.failed", format!("The {job_kind} job for this trial did not succeed; see its error."))
         }
@@ -128,8 +129,8 @@ pub async fn create_prediction(state: St, Auth(caller): Auth, PathIn(id): PathIn
     let trial = state.db.get_trial(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("trial"))?;
     let (insoles, grid) = requested_insoles(&body.grid, &body.insoles)?;
     let controller = requested_controller(body.controller.as_deref())?;
-    let Some(text) = state.db.trial_result(&caller.clinic_id, &trial.id, "kinematics").await? else {
-        return Err(missing_result(&state, &caller.clinic_id, &trial.id, "estimate", "estimated kinematics").await?);
+    let Some(text) = state.db.trial_result(&caller.clinic_id, &trial.id, ResultKind::Kinematics).await? else {
+        return Err(missing_result(&state, &caller.clinic_id, &trial.id, JobKind::Estimate, "estimated kinematics").await?);
     };
     // Results stored before the full contact model was kept cannot be simulated.
     let has_contact = serde_json::from_str::<Value>(&text)
@@ -143,7 +144,7 @@ pub async fn create_prediction(state: St, Auth(caller): Auth, PathIn(id): PathIn
         ));
     }
     let params = json!({"insoles": insoles, "controller": controller, "grid": grid});
-    accept_job(&state, &caller, Some(&trial.id), "predict", &params, "prediction.create", Some(&trial.patient_id), Some(&trial.id)).await
+    accept_job(&state, &caller, Some(&trial.id), JobKind::Predict, &params, "prediction.create", Some(&trial.patient_id), Some(&trial.id)).await
 }
 
 /// The trial's latest insole prediction: per insole the difference from
@@ -161,8 +162,8 @@ pub async fn create_prediction(state: St, Auth(caller): Auth, PathIn(id): PathIn
     security(("bearer" = [])))]
 pub async fn get_trial_predictions(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Response, ApiError> {
     let trial = state.db.get_trial(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("trial"))?;
-    let Some(text) = state.db.trial_result(&caller.clinic_id, &trial.id, "insole_predictions").await? else {
-        return Err(missing_result(&state, &caller.clinic_id, &trial.id, "predict", "insole prediction").await?);
+    let Some(text) = state.db.trial_result(&caller.clinic_id, &trial.id, ResultKind::InsolePredictions).await? else {
+        return Err(missing_result(&state, &caller.clinic_id, &trial.id, JobKind::Predict, "insole prediction").await?);
     };
     state.db.audit(&caller, "prediction.read", Some(&trial.patient_id), Some(&trial.id)).await?;
     let mut resp = text.into_response();
@@ -326,7 +327,7 @@ pub async fn get_patient_predictions(state: St, Auth(caller): Auth, PathIn(id): 
     let mut sweeps = Vec::new();
     let mut trials = Vec::new();
     for t in state.db.list_trials(&caller.clinic_id, &id).await? {
-        if let Some(text) = state.db.trial_result(&caller.clinic_id, &t.id, "insole_predictions").await? {
+        if let Some(text) = state.db.trial_result(&caller.clinic_id, &t.id, ResultKind::InsolePredictions).await? {
             let v: Value = serde_json::from_str(&text).map_err(|e| ApiError::internal(&e))?;
             trials.push(json!({"trial_id": t.id, "side": t.side, "condition": t.condition, "controller": v.get("controller")}));
             sweeps.push(v);

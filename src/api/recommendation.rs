@@ -11,6 +11,7 @@
 //! [`crate::recommend::RecommendOptions`] except the thread count, which the
 //! worker sets from its cores.
 
+use crate::store::{JobKind, ResultKind};
 use super::handlers::{accept_job, JobOut, JsonIn, PathIn};
 use super::predictions::{InsoleIn, MAX_STIFFNESS_N_M_PER_RAD};
 use super::{ApiError, Auth, St};
@@ -186,7 +187,7 @@ pub async fn create_recommendation(
     let mut usable = 0;
     let mut outdated = 0;
     for t in &trials {
-        if let Some(text) = state.db.trial_result(&caller.clinic_id, &t.id, "kinematics").await? {
+        if let Some(text) = state.db.trial_result(&caller.clinic_id, &t.id, ResultKind::Kinematics).await? {
             if crate::jobs::has_full_contact(&text) {
                 usable += 1;
             } else {
@@ -205,7 +206,7 @@ pub async fn create_recommendation(
         return Err(ApiError::new(StatusCode::CONFLICT, "recommendation.no_usable_trials", detail));
     }
     let params = json!({"patient_id": id, "target": target, "options": options});
-    accept_job(&state, &caller, None, "recommend", &params, "recommendation.create", Some(&id), None).await
+    accept_job(&state, &caller, None, JobKind::Recommend, &params, "recommendation.create", Some(&id), None).await
 }
 
 /// The outcome of the patient's latest recommendation request: `verdict`
@@ -218,7 +219,7 @@ pub async fn create_recommendation(
     security(("bearer" = [])))]
 pub async fn get_recommendation(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Response, ApiError> {
     state.db.get_patient(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("patient"))?;
-    let jobs = state.db.patient_jobs(&caller.clinic_id, &id, "recommend").await?;
+    let jobs = state.db.patient_jobs(&caller.clinic_id, &id, JobKind::Recommend).await?;
     let Some(job) = jobs.last() else {
         return Err(ApiError::new(StatusCode::CONFLICT, "result.not_requested", "No insole recommendation was requested for this patient."));
     };
@@ -229,7 +230,7 @@ pub async fn get_recommendation(state: St, Auth(caller): Auth, PathIn(id): PathI
         }
         _ => return Err(ApiError::new(StatusCode::CONFLICT, "result.pending", "Not computed yet: poll the patient's recommend job.")),
     }
-    let text = state.db.job_result(&caller.clinic_id, &job.id, "insole_recommendation").await?.ok_or_else(|| ApiError::internal(&"succeeded recommend job without a result"))?;
+    let text = state.db.job_result(&caller.clinic_id, &job.id, ResultKind::InsoleRecommendation).await?.ok_or_else(|| ApiError::internal(&"succeeded recommend job without a result"))?;
     state.db.audit(&caller, "recommendation.read", Some(&id), Some(&job.id)).await?;
     let mut v: Value = serde_json::from_str(&text).map_err(|e| ApiError::internal(&e))?;
     if let Value::Object(m) = &mut v {

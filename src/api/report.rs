@@ -8,6 +8,7 @@
 //! estimate used. A trial whose results are still being computed gets a
 //! report saying so per section.
 
+use crate::store::ResultKind;
 use super::fhir::{latest_recommendation, stored};
 use super::handlers::PathIn;
 use super::{ApiError, Auth, St};
@@ -36,9 +37,9 @@ pub fn router() -> Router<super::AppState> {
     security(("bearer" = [])))]
 pub async fn get_report(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Response, ApiError> {
     let (trial, patient) = super::fhir::trial_and_patient(&state, &caller, &id).await?;
-    let analysis: Option<crate::pressure::PressureAnalysis> = stored(&state, &caller, &trial, "pressure_analysis").await?;
-    let kinematics: Option<KinematicsFacts> = stored(&state, &caller, &trial, "kinematics").await?;
-    let predictions: Option<crate::insoles::SweepResult> = stored(&state, &caller, &trial, "insole_predictions").await?;
+    let analysis: Option<crate::pressure::PressureAnalysis> = stored(&state, &caller, &trial, ResultKind::PressureAnalysis).await?;
+    let kinematics: Option<KinematicsFacts> = stored(&state, &caller, &trial, ResultKind::Kinematics).await?;
+    let predictions: Option<crate::insoles::SweepResult> = stored(&state, &caller, &trial, ResultKind::InsolePredictions).await?;
     let recommendation = latest_recommendation(&state, &caller, &patient.id).await?;
     let peers = if kinematics.is_some() { band_trials(&state, &caller, &trial).await? } else { Vec::new() };
     let calibration_ms = match kinematics.as_ref().and_then(|k| k.calibration_trial_id.as_deref()) {
@@ -83,7 +84,7 @@ async fn band_trials(state: &St, caller: &Caller, trial: &crate::store::TrialRow
         if out.len() + 1 >= MAX_BAND_TRIALS {
             break;
         }
-        if let Some(k) = stored::<KinematicsFacts>(state, caller, &t, "kinematics").await? {
+        if let Some(k) = stored::<KinematicsFacts>(state, caller, &t, ResultKind::Kinematics).await? {
             out.push(k.outcomes);
         }
     }

@@ -5,10 +5,30 @@
 //! A worker that dies mid-job loses nothing: its lease expires and another
 //! worker re-claims the job; the dead worker's fencing token is stale, so
 //! it could not complete the job even if it came back.
+//!
+//! One file per job kind ([`JobKind`]), each with what it loads and
+//! computes and the result it stores: `ingest`, `estimate`, `calibrate`,
+//! `predict` (and the sweep pieces `recommend` and `insole_study` share),
+//! `recommend`, `insole_study`, `diagnostic`. `input` loads any job and
+//! dispatches its compute; `outcome` holds what a compute reports (progress,
+//! partial results) and returns (output or [`JobError`]). Loading reads the
+//! database (async); compute is pure and runs on a thread of its own,
+//! calling the science modules.
 
-mod kinds;
+mod calibrate;
+mod diagnostic;
+mod estimate;
+mod ingest;
+mod input;
+mod insole_study;
+mod outcome;
+mod predict;
+mod recommend;
 
-pub use kinds::{has_full_contact, is_study_trial, JobError, JobOutput, PartialResult, Progress};
+pub use crate::store::{JobKind, ResultKind};
+pub use input::has_full_contact;
+pub use insole_study::is_study_trial;
+pub use outcome::{JobError, JobOutput, PartialResult, Progress};
 
 use crate::config::Config;
 use crate::store::{ClaimedJob, Db, LeaseCheck, StoreError};
@@ -88,9 +108,9 @@ pub async fn run_one(db: &Db, cfg: &Config, worker: &str) -> Result<bool, StoreE
     crate::telemetry::observe_job(&job.kind, label, elapsed);
     match outcome {
         Ok(out) => {
-            let follow: Vec<(&str, serde_json::Value, i64)> =
-                out.follow_ups.iter().map(|(k, p)| (k.as_str(), p.clone(), cfg.max_attempts)).collect();
-            let result = out.result.as_ref().map(|(k, v)| (k.as_str(), v));
+            let follow: Vec<(JobKind, serde_json::Value, i64)> =
+                out.follow_ups.iter().map(|(k, p)| (*k, p.clone(), cfg.max_attempts)).collect();
+            let result = out.result.as_ref().map(|(k, v)| (*k, v));
             let done = with_retry(|| db.complete(&job, result, &follow)).await?;
             if done {
                 tracing::info!(parent: &span, ms = elapsed.as_millis() as u64, "job succeeded");
@@ -155,11 +175,11 @@ async fn keep_partial(db: &Db, job: &ClaimedJob, p: &PartialResult) -> bool {
 /// Load inputs, run the compute on a blocking thread while heartbeating
 /// and storing the partial results it hands over ([`Progress::keep`]).
 async fn execute(db: &Db, cfg: &Config, job: &ClaimedJob) -> Result<JobOutput, JobError> {
-    let input = kinds::load(db, job).await?;
+    let loaded = input::load(db, job).await?;
     let (partial_tx, mut partials) = tokio::sync::mpsc::unbounded_channel();
     let progress = Progress::with_partials(partial_tx);
     let compute_progress = progress.clone();
-    let mut compute = compute_thread(cfg.compute_nice, move || kinds::compute(input, &compute_progress));
+    let mut compute = compute_thread(cfg.compute_nice, move || input::compute(loaded, &compute_progress));
     let mut ticker = tokio::time::interval(cfg.heartbeat);
     ticker.tick().await;
     let lease_ms = cfg.lease.as_millis() as i64;

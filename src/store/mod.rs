@@ -8,11 +8,13 @@
 //! (`migrations/sqlite`, `migrations/postgres`), embedded in the binary and
 //! applied in order by [`Db::migrate`].
 
+mod kinds;
 mod models;
 mod queries;
 mod queue;
 pub mod quota;
 
+pub use kinds::{JobKind, ResultKind};
 pub use models::*;
 pub use queries::*;
 pub use queue::*;

@@ -1,7 +1,7 @@
 //! Rows and the statements that read and write them. Every statement that
 //! reads patient data is scoped by `clinic_id`: a clinic sees only its rows.
 
-use super::{new_id, now_ms, Db, StoreError};
+use super::{new_id, now_ms, Db, JobKind, ResultKind, StoreError};
 use serde::Serialize;
 use sha2::{Digest, Sha256};
 use sqlx::Row;
@@ -434,7 +434,7 @@ impl Db {
             .execute(&mut *tx)
             .await?;
         }
-        let job_id = super::insert_job(&mut tx, clinic_id, Some(&trial_id), "ingest", &serde_json::json!({}), ingest_max_attempts).await?;
+        let job_id = super::insert_job(&mut tx, clinic_id, Some(&trial_id), JobKind::Ingest, &serde_json::json!({}), ingest_max_attempts).await?;
         sqlx::query("INSERT INTO audit (clinic_id, key_id, action, patient_id, object_id, at_ms) VALUES ($1, $2, $3, $4, $5, $6)")
             .bind(clinic_id)
             .bind(key_id)
@@ -498,24 +498,24 @@ impl Db {
     }
 
     /// The latest result of a kind for a trial, JSON text.
-    pub async fn trial_result(&self, clinic_id: &str, trial_id: &str, kind: &str) -> Result<Option<String>, StoreError> {
+    pub async fn trial_result(&self, clinic_id: &str, trial_id: &str, kind: ResultKind) -> Result<Option<String>, StoreError> {
         let row: Option<(String,)> = sqlx::query_as(
             "SELECT content FROM result WHERE clinic_id = $1 AND trial_id = $2 AND kind = $3 ORDER BY created_ms DESC LIMIT 1",
         )
         .bind(clinic_id)
         .bind(trial_id)
-        .bind(kind)
+        .bind(kind.as_str())
         .fetch_optional(&self.pool)
         .await?;
         Ok(row.map(|r| r.0))
     }
 
     /// A job's result of `kind` (the one it completed with).
-    pub async fn job_result(&self, clinic_id: &str, job_id: &str, kind: &str) -> Result<Option<String>, StoreError> {
+    pub async fn job_result(&self, clinic_id: &str, job_id: &str, kind: ResultKind) -> Result<Option<String>, StoreError> {
         let row: Option<(String,)> = sqlx::query_as("SELECT content FROM result WHERE clinic_id = $1 AND job_id = $2 AND kind = $3")
             .bind(clinic_id)
             .bind(job_id)
-            .bind(kind)
+            .bind(kind.as_str())
             .fetch_optional(&self.pool)
             .await?;
         Ok(row.map(|r| r.0))
@@ -591,7 +591,7 @@ pub struct CohortResultRow {
 
 impl Db {
     /// The latest result of `kind` of every trial of the clinic.
-    pub async fn cohort_results(&self, clinic_id: &str, kind: &str) -> Result<Vec<CohortResultRow>, StoreError> {
+    pub async fn cohort_results(&self, clinic_id: &str, kind: ResultKind) -> Result<Vec<CohortResultRow>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT t.patient_id, t.id AS trial_id, t.condition, t.side, r.content FROM result r \
              JOIN trial t ON t.id = r.trial_id \
@@ -600,7 +600,7 @@ impl Db {
              ORDER BY t.patient_id, t.created_ms",
         )
         .bind(clinic_id)
-        .bind(kind)
+        .bind(kind.as_str())
         .fetch_all(&self.pool)
         .await?)
     }

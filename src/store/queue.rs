@@ -9,7 +9,7 @@
 //! lease (paused, partitioned, presumed dead) can never complete the job a
 //! second time after another worker re-claimed it.
 
-use super::{new_id, now_ms, Backend, Db, StoreError};
+use super::{new_id, now_ms, Backend, Db, JobKind, ResultKind, StoreError};
 use serde::Serialize;
 use sqlx::Row;
 
@@ -20,7 +20,8 @@ pub struct JobRow {
     pub id: String,
     /// Its trial, if any.
     pub trial_id: Option<String>,
-    /// `ingest`, `estimate`, `predict`, `recommend`, `diagnostic`.
+    /// A [`JobKind`]'s stored name (a string: rows written by another
+    /// build may name a kind this one does not know).
     pub kind: String,
     /// queued / running / succeeded / failed / cancelled.
     pub state: String,
@@ -42,6 +43,13 @@ pub struct JobRow {
     pub finished_ms: Option<i64>,
     /// Not before, Unix ms (retry backoff).
     pub run_after_ms: i64,
+}
+
+impl JobRow {
+    /// Is this a job of `kind`?
+    pub fn is(&self, kind: JobKind) -> bool {
+        self.kind == kind.as_str()
+    }
 }
 
 /// A claimed job: what a worker needs to run it and to prove its lease.
@@ -107,7 +115,7 @@ pub async fn insert_job(
     tx: &mut sqlx::Transaction<'_, sqlx::Any>,
     clinic_id: &str,
     trial_id: Option<&str>,
-    kind: &str,
+    kind: JobKind,
     params: &serde_json::Value,
     max_attempts: i64,
 ) -> Result<String, StoreError> {
@@ -120,7 +128,7 @@ pub async fn insert_job(
     .bind(&id)
     .bind(clinic_id)
     .bind(trial_id)
-    .bind(kind)
+    .bind(kind.as_str())
     .bind(params.to_string())
     .bind(max_attempts)
     .bind(now)
@@ -136,7 +144,7 @@ impl Db {
         &self,
         clinic_id: &str,
         trial_id: Option<&str>,
-        kind: &str,
+        kind: JobKind,
         params: &serde_json::Value,
         max_attempts: i64,
     ) -> Result<String, StoreError> {
@@ -170,13 +178,13 @@ impl Db {
 
     /// Patient-scoped jobs (no trial; `params.patient_id` names the
     /// patient) of a kind, oldest first.
-    pub async fn patient_jobs(&self, clinic_id: &str, patient_id: &str, kind: &str) -> Result<Vec<JobRow>, StoreError> {
+    pub async fn patient_jobs(&self, clinic_id: &str, patient_id: &str, kind: JobKind) -> Result<Vec<JobRow>, StoreError> {
         let rows: Vec<JobRow> = sqlx::query_as(sqlx::AssertSqlSafe(format!(
             "SELECT {JOB_COLUMNS} FROM job WHERE clinic_id = $1 AND kind = $2 AND trial_id IS NULL \
              AND params LIKE $3 ESCAPE '\\' ORDER BY created_ms, id"
         )))
         .bind(clinic_id)
-        .bind(kind)
+        .bind(kind.as_str())
         .bind(patient_params_pattern(patient_id))
         .fetch_all(&self.pool)
         .await?;
@@ -299,8 +307,8 @@ impl Db {
     pub async fn complete(
         &self,
         job: &ClaimedJob,
-        result: Option<(&str, &serde_json::Value)>,
-        follow_ups: &[(&str, serde_json::Value, i64)],
+        result: Option<(ResultKind, &serde_json::Value)>,
+        follow_ups: &[(JobKind, serde_json::Value, i64)],
     ) -> Result<bool, StoreError> {
         let now = now_ms();
         let mut tx = self.pool.begin().await?;
@@ -325,14 +333,14 @@ impl Db {
             .bind(&job.clinic_id)
             .bind(&job.trial_id)
             .bind(&job.id)
-            .bind(kind)
+            .bind(kind.as_str())
             .bind(content.to_string())
             .bind(now)
             .execute(&mut *tx)
             .await?;
         }
         for (kind, params, max_attempts) in follow_ups {
-            insert_job(&mut tx, &job.clinic_id, job.trial_id.as_deref(), kind, params, *max_attempts).await?;
+            insert_job(&mut tx, &job.clinic_id, job.trial_id.as_deref(), *kind, params, *max_attempts).await?;
         }
         tx.commit().await?;
         Ok(true)

@@ -7,7 +7,8 @@
 //! patient's current calibration (or calibrates again from a static trial).
 
 use crate::store::JobKind;
-use super::handlers::{accept_job, PathIn};
+use super::extract::PathIn;
+use super::jobs::accept_job;
 use super::{ApiError, Auth, St};
 use axum::http::StatusCode;
 use axum::response::Response;
@@ -67,7 +68,7 @@ pub async fn get_calibration(state: St, Auth(caller): Auth, PathIn(id): PathIn<S
 /// (a `estimate` job), or calibrate again from a static trial (a
 /// `calibrate` job). 202 with the job and its `Location`.
 #[utoipa::path(post, path = "/v1/trials/{id}/estimate", params(("id" = String, Path)), tag = "trials",
-    responses((status = 202, description = "The job was queued.", body = super::handlers::JobOut)),
+    responses((status = 202, description = "The job was queued.", body = super::jobs::JobOut)),
     security(("bearer" = [])))]
 pub async fn re_estimate(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Response, ApiError> {
     let trial = state.db.get_trial(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("trial"))?;

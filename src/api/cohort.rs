@@ -4,13 +4,22 @@
 //! from the pressure analysis.
 
 use crate::store::{JobKind, ResultKind};
-use super::handlers::JsonIn;
+use super::extract::{JsonIn, PathIn, QueryIn};
 use super::{ApiError, Auth, St};
 use crate::stats::cohort::{compare_conditions, CohortComparison, CohortRow};
 use axum::Json;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
+
+/// This resource's routes.
+pub fn router() -> axum::Router<super::AppState> {
+    use axum::routing::{get, post};
+    axum::Router::new()
+        .route("/v1/cohort/comparisons", post(compare))
+        .route("/v1/cohort/insole-study", post(create_insole_study))
+        .route("/v1/cohort/insole-study/{id}", get(get_insole_study))
+}
 
 /// Request body.
 #[derive(Debug, Deserialize, utoipa::ToSchema)]
@@ -154,7 +163,7 @@ pub const MAX_STUDY_PATIENTS: usize = 1000;
 /// so a worker that dies mid-study loses at most the trial it was
 /// simulating. The trials are those with kinematics when the job runs.
 #[utoipa::path(post, path = "/v1/cohort/insole-study", request_body = InsoleStudyIn, tag = "analysis",
-    responses((status = 202, description = "The queued `insole_study` job", body = super::handlers::JobOut, headers(("Location" = String, description = "The job: `/v1/jobs/{id}`")))),
+    responses((status = 202, description = "The queued `insole_study` job", body = super::jobs::JobOut, headers(("Location" = String, description = "The job: `/v1/jobs/{id}`")))),
     security(("bearer" = [])))]
 pub async fn create_insole_study(state: St, Auth(caller): Auth, JsonIn(body): JsonIn<InsoleStudyIn>) -> Result<axum::response::Response, ApiError> {
     let (insoles, grid) = super::predictions::requested_insoles(&body.grid, &body.insoles)?;
@@ -182,7 +191,7 @@ pub async fn create_insole_study(state: St, Auth(caller): Auth, JsonIn(body): Js
         ));
     }
     let params = serde_json::json!({"patient_ids": body.patient_ids, "insoles": insoles, "controller": controller, "grid": grid});
-    super::handlers::accept_job(&state, &caller, None, JobKind::InsoleStudy, &params, "cohort.insole_study", None, None).await
+    super::jobs::accept_job(&state, &caller, None, JobKind::InsoleStudy, &params, "cohort.insole_study", None, None).await
 }
 
 /// Study download format.
@@ -208,8 +217,8 @@ pub struct StudyQuery {
 pub async fn get_insole_study(
     state: St,
     Auth(caller): Auth,
-    super::handlers::PathIn(id): super::handlers::PathIn<String>,
-    super::handlers::QueryIn(q): super::handlers::QueryIn<StudyQuery>,
+    PathIn(id): PathIn<String>,
+    QueryIn(q): QueryIn<StudyQuery>,
 ) -> Result<axum::response::Response, ApiError> {
     use axum::http::{header, HeaderValue, StatusCode};
     use axum::response::IntoResponse;

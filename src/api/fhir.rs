@@ -6,7 +6,7 @@
 //! results are still being computed gives the bundle of what exists.
 
 use crate::store::{JobKind, ResultKind};
-use super::handlers::PathIn;
+use super::extract::PathIn;
 use super::{ApiError, Auth, St};
 use crate::fhir::{KinematicsFacts, PatientFacts, TrialFacts};
 use crate::store::{Caller, PatientRow, TrialRow};

@@ -4,19 +4,33 @@
 //!
 //! A clinic sees only its own rows: every lookup is scoped by the caller's
 //! clinic, and anything else is a 404 (not 403, which would confirm it exists).
+//!
+//! One file per resource, each with its `router()`: `patients`, `trials`
+//! (a trial and its results), `upload` (new trials), `predictions`,
+//! `recommendation`, `calibration`, `patient_model`, `cohort`, `jobs`,
+//! `keys`, `audit`, `fhir`, `report`, `health` (operations). Shared:
+//! `extract` (extractors whose rejections name the field), `problem` (the
+//! error type and problem body), `openapi` and `contract` (the document),
+//! `ratelimit`.
 
+mod audit;
 mod calibration;
 mod cohort;
 mod contract;
+mod extract;
 mod fhir;
-mod handlers;
+mod health;
+mod jobs;
+mod keys;
 mod openapi;
 mod patient_model;
+mod patients;
 mod predictions;
 mod problem;
 mod ratelimit;
 mod recommendation;
 mod report;
+mod trials;
 mod upload;
 
 pub use openapi::{document as openapi_document, document_pretty as openapi_document_pretty, ApiDoc};
@@ -29,7 +43,6 @@ use axum::extract::{DefaultBodyLimit, FromRequestParts, MatchedPath, Request, St
 use axum::http::{header, request::Parts, HeaderName, HeaderValue, StatusCode};
 use axum::middleware::{self, Next};
 use axum::response::Response;
-use axum::routing::{get, post};
 use axum::Router;
 use std::sync::Arc;
 use std::time::Instant;
@@ -104,30 +117,17 @@ pub fn router(state: AppState) -> Router {
     let upload_limit = state.cfg.max_upload_bytes;
     let json_limit = state.cfg.max_json_bytes;
     let static_dir = std::env::var("PODOKIN_STATIC_DIR").unwrap_or_else(|_| "static".into());
-    let upload = Router::new()
-        .route("/v1/patients/{id}/trials", post(upload::create_trial).get(handlers::list_trials))
-        .layer(DefaultBodyLimit::max(upload_limit));
+    let upload = upload::router().layer(DefaultBodyLimit::max(upload_limit));
     let api = Router::new()
-        .route("/v1/patients", post(handlers::create_patient).get(handlers::list_patients))
-        .route("/v1/patients/{id}", get(handlers::get_patient).delete(handlers::delete_patient))
-        .route("/v1/trials/{id}", get(handlers::get_trial))
-        .route("/v1/trials/{id}/pressure-analysis", get(handlers::get_pressure_analysis))
-        .route("/v1/trials/{id}/pressure", get(handlers::get_pressure))
-        .route("/v1/trials/{id}/kinematics", get(handlers::get_kinematics))
-        .route("/v1/trials/{id}/insole-predictions", post(predictions::create_prediction).get(predictions::get_trial_predictions))
-        .route("/v1/patients/{id}/insole-predictions", get(predictions::get_patient_predictions))
-        .route("/v1/patients/{id}/insole-recommendation", post(recommendation::create_recommendation).get(recommendation::get_recommendation))
-        .route("/v1/jobs/{id}", get(handlers::get_job))
-        .route("/v1/jobs/{id}/cancel", post(handlers::cancel_job))
-        .route("/v1/keys", post(handlers::create_key).get(handlers::list_keys))
-        .route("/v1/keys/{id}", axum::routing::delete(handlers::revoke_key))
-        .route("/v1/audit", get(handlers::list_audit))
-        .route("/v1/cohort/comparisons", post(cohort::compare))
-        .route("/v1/cohort/insole-study", post(cohort::create_insole_study))
-        .route("/v1/cohort/insole-study/{id}", get(cohort::get_insole_study))
-        .route("/healthz", get(handlers::healthz))
-        .route("/readyz", get(handlers::readyz))
-        .route("/metrics", get(handlers::metrics))
+        .merge(patients::router())
+        .merge(trials::router())
+        .merge(predictions::router())
+        .merge(recommendation::router())
+        .merge(jobs::router())
+        .merge(keys::router())
+        .merge(audit::router())
+        .merge(cohort::router())
+        .merge(health::router())
         .merge(calibration::router())
         .merge(patient_model::router())
         .merge(fhir::router())

@@ -5,7 +5,7 @@
 use super::calibration;
 use super::cohort;
 use super::fhir;
-use super::handlers;
+use super::{audit, health, jobs, keys, patients, trials};
 use super::patient_model;
 use super::predictions;
 use super::recommendation;
@@ -24,12 +24,12 @@ every code. A failed job carries `error.code` (schema `JobErrorOut`). 429 and 50
 Outside the operations: a path that does not exist is a 404 `not_found` problem, a method a path does not have a 405 \
 `method_not_allowed` problem."),
     paths(
-        handlers::create_patient, handlers::list_patients, handlers::get_patient, handlers::delete_patient,
-        upload::create_trial, handlers::list_trials, handlers::get_trial, handlers::get_pressure_analysis,
-        handlers::get_pressure, handlers::get_kinematics, handlers::get_job, handlers::cancel_job, handlers::create_key, handlers::list_keys,
-        handlers::revoke_key, handlers::list_audit, cohort::compare, cohort::create_insole_study, cohort::get_insole_study,
+        patients::create_patient, patients::list_patients, patients::get_patient, patients::delete_patient,
+        upload::create_trial, trials::list_trials, trials::get_trial, trials::get_pressure_analysis,
+        trials::get_pressure, trials::get_kinematics, jobs::get_job, jobs::cancel_job, keys::create_key, keys::list_keys,
+        keys::revoke_key, audit::list_audit, cohort::compare, cohort::create_insole_study, cohort::get_insole_study,
         predictions::create_prediction, predictions::get_trial_predictions, predictions::get_patient_predictions,
-        recommendation::create_recommendation, recommendation::get_recommendation, handlers::healthz, handlers::readyz, handlers::metrics,
+        recommendation::create_recommendation, recommendation::get_recommendation, health::healthz, health::readyz, health::metrics,
         calibration::get_calibration, calibration::re_estimate, fhir::get_trial_fhir, fhir::get_patient_fhir,
         report::get_report, patient_model::attach_model, patient_model::get_model, patient_model::detach_model,
     ),

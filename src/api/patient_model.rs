@@ -7,7 +7,7 @@
 //! (`model_id` in the kinematics result). A detached model stays stored for
 //! the results that name it; erasing the patient erases it.
 
-use super::handlers::{JsonIn, PathIn};
+use super::extract::{JsonIn, PathIn};
 use super::{ApiError, Auth, St};
 use crate::model::landmarks::{build_from_landmarks, BuildOptions, LandmarkError, LandmarkSet};
 use crate::model::segments::SegmentProperties;

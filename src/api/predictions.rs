@@ -20,7 +20,8 @@
 //! ([`MechanismCell`]; no test: they are not differences from zero).
 
 use crate::store::{JobKind, ResultKind};
-use super::handlers::{accept_job, JobOut, JsonIn, PathIn};
+use super::extract::{JsonIn, PathIn};
+use super::jobs::{accept_job, JobOut};
 use super::{ApiError, Auth, St};
 use crate::insoles::{thesis_69, ControllerMode, Insole};
 use axum::http::{header, HeaderValue, StatusCode};
@@ -29,6 +30,14 @@ use axum::Json;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
+
+/// This resource's routes.
+pub fn router() -> axum::Router<super::AppState> {
+    use axum::routing::{get, post};
+    axum::Router::new()
+        .route("/v1/trials/{id}/insole-predictions", post(create_prediction).get(get_trial_predictions))
+        .route("/v1/patients/{id}/insole-predictions", get(get_patient_predictions))
+}
 
 /// Largest stiffness accepted, N m/rad: ten times the thesis' largest
 /// bending stiffness (90 N m/rad, docs/method.md section 6); beyond it the

@@ -12,7 +12,8 @@
 //! worker sets from its cores.
 
 use crate::store::{JobKind, ResultKind};
-use super::handlers::{accept_job, JobOut, JsonIn, PathIn};
+use super::extract::{JsonIn, PathIn};
+use super::jobs::{accept_job, JobOut};
 use super::predictions::{InsoleIn, MAX_STIFFNESS_N_M_PER_RAD};
 use super::{ApiError, Auth, St};
 use crate::insoles::{ControllerMode, Insole};
@@ -22,6 +23,13 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Deserialize;
 use serde_json::{json, Value};
+
+/// This resource's routes.
+pub fn router() -> axum::Router<super::AppState> {
+    use axum::routing::post;
+    axum::Router::new()
+        .route("/v1/patients/{id}/insole-recommendation", post(create_recommendation).get(get_recommendation))
+}
 
 /// Request body.
 #[derive(Debug, Deserialize, utoipa::ToSchema)]

@@ -10,7 +10,7 @@
 
 use crate::store::ResultKind;
 use super::fhir::{latest_recommendation, stored};
-use super::handlers::PathIn;
+use super::extract::PathIn;
 use super::{ApiError, Auth, St};
 use crate::fhir::KinematicsFacts;
 use crate::outcomes::StanceOutcomes;

@@ -7,16 +7,24 @@
 //! are checked in it (`crate::store::quota`: 403 `quota.storage`, 429
 //! `quota.uploads_per_day`).
 
-use super::handlers::{job_out, JobOut, TrialOut};
+use super::jobs::{job_out, JobOut};
+use super::trials::TrialOut;
 use super::{ApiError, Auth, St};
 use crate::store::{NewFile, NewTrial, StoreError};
 use crate::trial::TrialMetadata;
 use axum::extract::multipart::{Multipart, MultipartRejection};
-use super::handlers::PathIn;
+use super::extract::PathIn;
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Serialize;
+
+/// The upload route, with a patient's trial list on the same path (the caller layers the upload body limit on it).
+pub fn router() -> axum::Router<super::AppState> {
+    use axum::routing::post;
+    axum::Router::new()
+        .route("/v1/patients/{id}/trials", post(create_trial).get(super::trials::list_trials))
+}
 use serde_json::{json, Value};
 use sha2::{Digest, Sha256};
 

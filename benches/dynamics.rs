@@ -352,7 +352,7 @@ fn estimated_sweeps(subjects: usize) {
         let opts = podokin::synth::SynthOptions::from_seed(seed, None, None);
         podokin::trial_folder::write_trial(&dir, &opts).expect("synth trial");
         let read = |f: &str| std::fs::read(dir.join(f)).expect(f);
-        let meta = podokin::trial::parse_metadata(&read("metadata.json")).expect("metadata.json");
+        let meta = podokin::upload_metadata::parse_metadata(&read("metadata.json")).expect("metadata.json");
         let pressure = podokin::formats::read_pressure(&read("pressure.apd"), None).expect("pressure.apd").recording;
         let markers = podokin::formats::read_markers(&read("markers.trc"), None).expect("markers.trc").trajectories;
         let forces = podokin::formats::read_forces(&read("grf.mot"), None).expect("grf.mot").forces;

@@ -31,7 +31,7 @@ use crate::model::{FootCoord, Model};
 use crate::outcomes::normalise;
 use crate::recording::{ForcePlateSeries, ForceRecording};
 use crate::synth::{generate, metadata_json, SynthData, SynthOptions};
-use crate::trial::parse_metadata;
+use crate::upload_metadata::parse_metadata;
 
 /// Goal of issue 5 for PiGe: mean difference, deg.
 pub const GOAL_MEAN_DEG: f64 = 3.0;

@@ -4,7 +4,7 @@
 //! crates), shared by the `ingest` job and the CLI.
 
 use crate::recording::{ForceRecording, MarkerTrajectories, PressureRecording};
-use crate::trial::TrialMetadata;
+use crate::upload_metadata::TrialMetadata;
 use serde_json::{json, Value};
 
 /// What the pressure file holds (stored as the trial's parse summary).
@@ -198,7 +198,7 @@ impl PressureAnalysisError {
 /// (docs/conventions.md "Time": pressure frame time + `pressure_start_s`).
 pub fn analysis_options(meta: &TrialMetadata) -> crate::pressure::AnalysisOptions {
     use crate::pressure::StanceChoice;
-    use crate::trial::StanceSelector;
+    use crate::upload_metadata::StanceSelector;
     let mut opts = crate::pressure::AnalysisOptions::for_side(meta.side);
     opts.stance = match &meta.stance {
         None => StanceChoice::First,

@@ -19,7 +19,7 @@
 //! - [`fhir`]: a trial's or a patient's results as an HL7 FHIR R4 Bundle (docs/fhir.md).
 //! - [`linalg`]: the dense factorisations (Cholesky, LU) every module above solves with, on faer.
 //! - [`synth`]: synthetic trials with known truth (markers, pressure, motion) for accuracy tests.
-//! - [`trial`]: the upload metadata schema, plate pose and marker sets (docs/conventions.md).
+//! - [`upload_metadata`]: a trial's upload metadata schema, plate pose and marker sets (docs/conventions.md).
 //! - [`analysis`]: per-trial glue: parse summaries, marker checks, the pressure analysis with the trial's options,
 //!   the upload metadata as the estimator's [`estimator::RecordingSetup`].
 //! - [`trial_folder`]: synthetic trials written as folders of files (the generator's files on disk).
@@ -48,7 +48,7 @@ pub mod recording;
 pub mod report;
 pub mod stats;
 pub mod synth;
-pub mod trial;
+pub mod upload_metadata;
 pub mod trial_folder;
 
 #[cfg(feature = "service")]

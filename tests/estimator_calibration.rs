@@ -11,7 +11,7 @@ use podokin::estimator::{
 use podokin::recording::{PressureRecording, Side};
 use podokin::synth::{generate, generate_static, metadata_json, static_metadata_json, SynthOptions};
 use podokin::analysis::recording_setup;
-use podokin::trial::{parse_metadata, TrialMetadata};
+use podokin::upload_metadata::{parse_metadata, TrialMetadata};
 
 /// Seed of the synthetic subject (none of docs/accuracy.md's).
 const SEED: u64 = 4242;

@@ -32,7 +32,7 @@ fn trials_of(out: &std::path::Path) -> Vec<StudyTrial> {
         for t in 0..2 {
             let dir = out.join(format!("subjects/subject_{s:02}/trial_{t:03}"));
             let sweep: SweepResult = serde_json::from_slice(&std::fs::read(dir.join("sweep.json")).unwrap()).unwrap();
-            let meta = podokin::trial::parse_metadata(&std::fs::read(dir.join("metadata.json")).unwrap()).unwrap();
+            let meta = podokin::upload_metadata::parse_metadata(&std::fs::read(dir.join("metadata.json")).unwrap()).unwrap();
             v.push(StudyTrial { subject: format!("subject_{s:02}"), side: meta.side, trial: format!("{s}/{t}"), sweep });
         }
     }

@@ -11,7 +11,7 @@ use podokin::recording::{
     ForcePlateSeries, ForceRecording, PressureFormat, PressureGrid, PressureRecording,
     SensorPlacement,
 };
-use podokin::trial::PlatePose;
+use podokin::upload_metadata::PlatePose;
 
 #[path = "support/alloc.rs"]
 mod counting_alloc;

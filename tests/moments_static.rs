@@ -15,7 +15,7 @@ use podokin::recording::{
     ForcePlateSeries, ForceRecording, PressureFormat, PressureGrid, PressureRecording,
     SensorPlacement,
 };
-use podokin::trial::PlatePose;
+use podokin::upload_metadata::PlatePose;
 
 const MASS_KG: f64 = 70.0;
 const G: f64 = 9.80665;

@@ -80,10 +80,10 @@ fn same_seed_gives_identical_bytes_and_other_seeds_differ() {
 fn every_file_parses_and_the_upload_and_ingest_checks_accept_it() {
     let (dir, truth) = shared_trial();
     // Upload: metadata, pressure, markers (PiGe + tibia present, plausible units), grf.
-    let meta = podokin::trial::parse_metadata(&read(dir, "metadata.json")).unwrap();
+    let meta = podokin::upload_metadata::parse_metadata(&read(dir, "metadata.json")).unwrap();
     assert_eq!(meta.side, Side::R);
     assert_eq!(meta.condition, "barefoot");
-    assert_eq!(meta.plate_pose, podokin::trial::PlatePose::default());
+    assert_eq!(meta.plate_pose, podokin::upload_metadata::PlatePose::default());
     let p = read_pressure(&read(dir, "pressure.apd"), None).unwrap();
     assert!(p.recording.frame_count() > 100);
     assert_eq!((p.recording.grid.rows, p.recording.grid.cols), (64, 64));
@@ -403,7 +403,7 @@ fn pressure_start_on_the_marker_clock_is_honoured() {
     opts.pressure_start_s = 0.05;
     opts.grf_rate_hz = 100.0;
     let d = generate(&opts).unwrap();
-    let meta = podokin::trial::parse_metadata(
+    let meta = podokin::upload_metadata::parse_metadata(
         serde_json::to_string(&podokin::synth::metadata_json(&opts))
             .unwrap()
             .as_bytes(),

@@ -75,7 +75,7 @@ fn every_upload_format_is_parsed_within_the_held_limit() {
     let opts = podokin::synth::SynthOptions::from_seed(21, None, None);
     podokin::trial_folder::write_trial(&dir, &opts).expect("synthetic trial");
     let read = |n: &str| std::fs::read(dir.join(n)).expect(n);
-    let metadata = podokin::trial::parse_metadata(&read("metadata.json")).expect("metadata");
+    let metadata = podokin::upload_metadata::parse_metadata(&read("metadata.json")).expect("metadata");
     let pressure = |b: &[u8]| {
         let p = podokin::formats::read_pressure(b, Some("kPa")).expect("pressure parses");
         std::hint::black_box(podokin::analysis::pressure_summary(&p.recording));

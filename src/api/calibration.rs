@@ -72,7 +72,7 @@ pub async fn get_calibration(state: St, Auth(caller): Auth, PathIn(id): PathIn<S
     security(("bearer" = [])))]
 pub async fn re_estimate(state: St, Auth(caller): Auth, PathIn(id): PathIn<String>) -> Result<Response, ApiError> {
     let trial = state.db.get_trial(&caller.clinic_id, &id).await?.ok_or_else(|| ApiError::not_found("trial"))?;
-    let meta: crate::trial::TrialMetadata = serde_json::from_str(&trial.metadata).map_err(|e| ApiError::internal(&e))?;
+    let meta: crate::upload_metadata::TrialMetadata = serde_json::from_str(&trial.metadata).map_err(|e| ApiError::internal(&e))?;
     let has_markers = state.db.trial_files(&caller.clinic_id, &id).await?.iter().any(|f| f.part == "markers");
     if !has_markers || meta.marker_set.estimator_set().is_none() {
         return Err(ApiError::new(
@@ -82,8 +82,8 @@ pub async fn re_estimate(state: St, Auth(caller): Auth, PathIn(id): PathIn<Strin
         ));
     }
     let kind = match meta.kind {
-        crate::trial::TrialKind::Static => JobKind::Calibrate,
-        crate::trial::TrialKind::Walking => JobKind::Estimate,
+        crate::upload_metadata::TrialKind::Static => JobKind::Calibrate,
+        crate::upload_metadata::TrialKind::Walking => JobKind::Estimate,
     };
     accept_job(&state, &caller, Some(&id), kind, &json!({}), &format!("{kind}.request"), Some(&trial.patient_id), None).await
 }

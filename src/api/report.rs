@@ -96,7 +96,7 @@ async fn band_trials(state: &St, caller: &Caller, trial: &crate::store::TrialRow
 async fn peak_image(state: &St, caller: &Caller, trial: &crate::store::TrialRow) -> Option<(crate::recording::PressureGrid, Vec<f64>)> {
     let files = state.db.trial_files(&caller.clinic_id, &trial.id).await.ok()?;
     let file = files.into_iter().find(|f| f.part == "pressure")?;
-    let units = serde_json::from_str::<crate::trial::TrialMetadata>(&trial.metadata).ok().and_then(|m| m.units.get("pressure").cloned());
+    let units = serde_json::from_str::<crate::upload_metadata::TrialMetadata>(&trial.metadata).ok().and_then(|m| m.units.get("pressure").cloned());
     let read = tokio::task::spawn_blocking(move || crate::formats::read_pressure(&file.content, units.as_deref())).await;
     match read {
         Ok(Ok(parsed)) => {

@@ -172,7 +172,7 @@ pub async fn get_pressure(state: St, Auth(caller): Auth, PathIn(id): PathIn<Stri
     let trial = load_trial(&state, &caller.clinic_id, &id).await?;
     let files = state.db.trial_files(&caller.clinic_id, &id).await?;
     let file = files.into_iter().find(|f| f.part == "pressure").ok_or_else(|| ApiError::not_found("pressure file"))?;
-    let meta: crate::trial::TrialMetadata = serde_json::from_str(&trial.metadata).map_err(|e| ApiError::internal(&e))?;
+    let meta: crate::upload_metadata::TrialMetadata = serde_json::from_str(&trial.metadata).map_err(|e| ApiError::internal(&e))?;
     let units = meta.units.get("pressure").cloned();
     let rec = tokio::task::spawn_blocking(move || crate::formats::read_pressure(&file.content, units.as_deref()))
         .await

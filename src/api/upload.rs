@@ -11,7 +11,7 @@ use super::jobs::{job_out, JobOut};
 use super::trials::TrialOut;
 use super::{ApiError, Auth, St};
 use crate::store::{NewFile, NewTrial, StoreError};
-use crate::trial::TrialMetadata;
+use crate::upload_metadata::TrialMetadata;
 use axum::extract::multipart::{Multipart, MultipartRejection};
 use super::extract::PathIn;
 use axum::http::{HeaderMap, StatusCode};
@@ -136,14 +136,14 @@ pub async fn create_trial(
     // Moves each part out: the body is held once while it is parsed.
     let mut take = |name: &str| parts.iter().position(|(n, _)| n == name).map(|i| parts.swap_remove(i).1);
     let metadata_bytes = take("metadata").ok_or_else(|| ApiError::part("upload.missing_part", "metadata", "The `metadata` part is required."))?;
-    let metadata = crate::trial::parse_metadata(&metadata_bytes).map_err(|e| {
+    let metadata = crate::upload_metadata::parse_metadata(&metadata_bytes).map_err(|e| {
         let mut err = ApiError::field("metadata.invalid", &e.field, format!("metadata.{}: {}", e.field, e.message));
         err.1.part = Some("metadata".into());
         err
     })?;
     let pressure = take("pressure").ok_or_else(|| ApiError::part("upload.missing_part", "pressure", "The `pressure` part is required."))?;
     let markers = take("markers");
-    if metadata.kind == crate::trial::TrialKind::Static && markers.is_none() {
+    if metadata.kind == crate::upload_metadata::TrialKind::Static && markers.is_none() {
         return Err(ApiError::part(
             "upload.missing_part",
             "markers",

@@ -12,7 +12,7 @@ use crate::estimator::{
     EstimateTrialError, MarkerSet, TrialInput,
 };
 use crate::recording::{ForceRecording, MarkerTrajectories, PressureRecording};
-use crate::trial::{MarkerSetName, TrialMetadata};
+use crate::upload_metadata::{MarkerSetName, TrialMetadata};
 
 /// `estimate` flags.
 #[derive(Debug, Clone, Args)]
@@ -144,8 +144,8 @@ impl TrialFiles {
             }
         };
         let pose = match plate_pose {
-            None => crate::trial::PlatePose::default(),
-            Some(p) => crate::trial::parse_plate_pose(&read(p)?).map_err(|e| parse_err(p, e))?,
+            None => crate::upload_metadata::PlatePose::default(),
+            Some(p) => crate::upload_metadata::parse_plate_pose(&read(p)?).map_err(|e| parse_err(p, e))?,
         };
         let side = super::parse_side(side)?.or(prec.side).ok_or_else(|| {
             "--side L|R is needed: the pressure file does not state the foot".to_string()
@@ -159,7 +159,7 @@ impl TrialFiles {
             pressure_start_s: 0.0,
             units: BTreeMap::new(),
             stance: None,
-            kind: crate::trial::TrialKind::Walking,
+            kind: crate::upload_metadata::TrialKind::Walking,
         };
         Ok(TrialFiles {
             pressure: prec,

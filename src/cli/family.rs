@@ -31,7 +31,7 @@ use crate::formats::MotTable;
 use crate::model::FootCoord;
 use crate::outcomes::normalise;
 use crate::recording::{ForceRecording, MarkerTrajectories, PressureRecording};
-use crate::trial::TrialMetadata;
+use crate::upload_metadata::TrialMetadata;
 
 /// `bench family` flags.
 #[derive(Debug, Clone, Args)]
@@ -158,7 +158,7 @@ fn read(p: &Path) -> Result<Vec<u8>, String> {
 /// Reads a trial directory (`grf.mot` and `ik_all.mot` optional).
 pub(crate) fn read_trial(dir: &Path) -> Result<WalkingTrial, String> {
     let err = |f: &str, e: &dyn std::fmt::Display| format!("{}/{f}: {e}", dir.display());
-    let meta = crate::trial::parse_metadata(&read(&dir.join("metadata.json"))?)
+    let meta = crate::upload_metadata::parse_metadata(&read(&dir.join("metadata.json"))?)
         .map_err(|e| err("metadata.json", &e))?;
     let pressure = crate::formats::read_pressure(&read(&dir.join("pressure.apd"))?, None)
         .map_err(|e| err("pressure.apd", &e))?

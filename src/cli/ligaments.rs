@@ -33,7 +33,7 @@ pub fn run_ligaments(a: &LigamentsArgs) -> Result<String, String> {
         std::fs::read(&p).map_err(|e| format!("{}: {e}", p.display()))
     };
     let side = if dir.join("metadata.json").exists() {
-        crate::trial::parse_metadata(&read("metadata.json")?)
+        crate::upload_metadata::parse_metadata(&read("metadata.json")?)
             .map_err(|e| format!("metadata.json: {e}"))?
             .side
     } else {

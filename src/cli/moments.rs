@@ -20,7 +20,7 @@ pub fn run_moments_cli(trial_dir: &Path, body_mass_kg: f64, out: &Path) -> Resul
     let input = |file: &str, e: &dyn std::fmt::Display| format!("{file}: {e}");
     let meta = if trial_dir.join("metadata.json").exists() {
         Some(
-            crate::trial::parse_metadata(&read("metadata.json")?)
+            crate::upload_metadata::parse_metadata(&read("metadata.json")?)
                 .map_err(|e| input("metadata.json", &e))?,
         )
     } else {

@@ -10,7 +10,7 @@ use super::input::{model_for, ModelText};
 use super::outcome::{JobError, JobOutput, Progress};
 use crate::estimator::{calibrate_sole, CalibrateOptions, Calibration};
 use crate::store::{FileRow, ResultKind};
-use crate::trial::{TrialKind, TrialMetadata};
+use crate::upload_metadata::{TrialKind, TrialMetadata};
 use serde::Serialize;
 
 /// The stored `calibration` result: the sole and the model it lives in.

@@ -16,7 +16,7 @@ use super::input::{model_for, named_model_id, part, ModelText};
 use super::outcome::{JobError, JobOutput, Progress};
 use crate::estimator::{estimate_trial, Calibration, EstimateOptions, EstimateTrialError, TrialKinematics};
 use crate::store::{FileRow, ResultKind};
-use crate::trial::{TrialKind, TrialMetadata};
+use crate::upload_metadata::{TrialKind, TrialMetadata};
 use serde::Serialize;
 
 /// The stored `kinematics` result: the estimate and what it used.

@@ -7,7 +7,7 @@
 use super::input::part;
 use super::outcome::{JobError, JobOutput, Progress};
 use crate::store::{FileRow, JobKind, ResultKind};
-use crate::trial::{TrialKind, TrialMetadata};
+use crate::upload_metadata::{TrialKind, TrialMetadata};
 
 /// The pressure analysis of a stored trial, and its follow-up job.
 pub(super) fn compute(metadata: &TrialMetadata, files: &[FileRow], progress: &Progress) -> Result<JobOutput, JobError> {

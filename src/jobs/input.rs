@@ -12,7 +12,7 @@
 use super::outcome::{JobError, JobOutput, Progress};
 use super::{calibrate, diagnostic, estimate, ingest, insole_study, predict, recommend};
 use crate::store::{ClaimedJob, Db, FileRow, JobKind, ResultKind};
-use crate::trial::TrialMetadata;
+use crate::upload_metadata::TrialMetadata;
 use serde_json::Value;
 
 /// A patient's own model as stored (`patient_model`): id and `.osim` text.

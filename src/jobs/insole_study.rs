@@ -18,7 +18,7 @@ use crate::insoles::study::{fit_insole_study, InsoleStudy, StudyTrial, STUDY_MOD
 use crate::insoles::{default_threads, run_sweep_with_progress, ControllerMode, SweepResult};
 use crate::recording::Side;
 use crate::store::{ClaimedJob, Db, ResultKind};
-use crate::trial::TrialMetadata;
+use crate::upload_metadata::TrialMetadata;
 use serde::Serialize;
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};

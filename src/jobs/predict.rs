@@ -10,7 +10,7 @@ use super::input::{model_fields, model_for, model_of_kinematics, stored_metadata
 use super::outcome::{JobError, JobOutput, Progress};
 use crate::insoles::{default_threads, run_sweep_with_progress, ControllerMode, Insole, PredictError, Prediction, StanceTrial, SweepResult};
 use crate::store::{ClaimedJob, Db, ResultKind};
-use crate::trial::TrialMetadata;
+use crate::upload_metadata::TrialMetadata;
 use serde::Serialize;
 use serde_json::{json, Value};
 

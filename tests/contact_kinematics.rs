@@ -38,19 +38,16 @@ fn setup() -> (Model, ContactModel, ContactPlate, Vec<f64>) {
         .map(|(i, s)| {
             let pose = kin.body_to_world(s.body).unwrap();
             let axes = Rotation3::from_euler_angles(0.1, 0.2 * i as f64, -0.1);
-            let mut e = ContactEllipsoid {
+            // the lowest point `sink` below y = 0
+            ContactEllipsoid {
                 region: s.region.into(),
                 body: s.body.into(),
                 centre_in_body_m: s.initial_centre_in_body.coords,
                 axes_in_body: axes,
                 semi_axes_m: semi[i],
                 stiffness_pa_per_m: 3e7,
-            };
-            // shift the centre vertically so the lowest point is `sink` below y = 0
-            let w = e.in_world(pose);
-            let target = w.centre_m + Vector3::y() * (-sink[i] - w.lowest_height_m());
-            e.centre_in_body_m = pose.inverse_transform_point(&target.into()).coords;
-            e
+            }
+            .sunk_below(pose, 0.0, sink[i])
         })
         .collect();
     let grid = PressureGrid {

@@ -65,18 +65,15 @@ fn pipeline_builds_a_sole_that_explains_the_trial() {
             .enumerate()
             .map(|(i, s)| {
                 let p = kin.body_to_world(s.body).unwrap();
-                let mut e = ContactEllipsoid {
+                ContactEllipsoid {
                     region: s.region.into(),
                     body: s.body.into(),
                     centre_in_body_m: s.initial_centre_in_body.coords,
                     axes_in_body: Rotation3::from_euler_angles(0.0, 0.15 * i as f64, 0.05),
                     semi_axes_m: semi[i],
                     stiffness_pa_per_m: k_gen[i],
-                };
-                let w = e.in_world(p);
-                let target = w.centre_m + Vector3::y() * (-sink[i] - w.lowest_height_m());
-                e.centre_in_body_m = p.inverse_transform_point(&target.into()).coords;
-                e
+                }
+                .sunk_below(p, 0.0, sink[i])
             })
             .collect(),
         damping_s_per_m: 0.0,

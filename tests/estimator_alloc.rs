@@ -29,18 +29,15 @@ fn frame_solve_allocates_only_its_result() {
         .iter()
         .map(|s| {
             let pose = kin.body_to_world(s.body).unwrap();
-            let mut e = ContactEllipsoid {
+            ContactEllipsoid {
                 region: s.region.into(),
                 body: s.body.into(),
                 centre_in_body_m: s.initial_centre_in_body.coords,
                 axes_in_body: Rotation3::identity(),
                 semi_axes_m: Vector3::new(0.03, 0.015, 0.025),
                 stiffness_pa_per_m: 3e7,
-            };
-            let w = e.in_world(pose);
-            let target = w.centre_m + Vector3::y() * (-0.005 - w.lowest_height_m());
-            e.centre_in_body_m = pose.inverse_transform_point(&target.into()).coords;
-            e
+            }
+            .sunk_below(pose, 0.0, 0.005)
         })
         .collect();
     let contact = ContactModel {

@@ -43,18 +43,15 @@ fn setup() -> (Model, ContactModel, ContactPlate) {
         .enumerate()
         .map(|(i, s)| {
             let pose = kin.body_to_world(s.body).unwrap();
-            let mut e = ContactEllipsoid {
+            ContactEllipsoid {
                 region: s.region.into(),
                 body: s.body.into(),
                 centre_in_body_m: s.initial_centre_in_body.coords,
                 axes_in_body: Rotation3::from_euler_angles(0.05, 0.1 * i as f64, 0.0),
                 semi_axes_m: semi[i],
                 stiffness_pa_per_m: 3e7,
-            };
-            let w = e.in_world(pose);
-            let target = w.centre_m + Vector3::y() * (-sink[i] - w.lowest_height_m());
-            e.centre_in_body_m = pose.inverse_transform_point(&target.into()).coords;
-            e
+            }
+            .sunk_below(pose, 0.0, sink[i])
         })
         .collect();
     let grid = PressureGrid {

@@ -142,18 +142,15 @@ fn contact_at(m: &Model, q: &[f64]) -> (ContactModel, ContactPlate) {
         .enumerate()
         .map(|(i, s)| {
             let pose = ws.body_to_world(s.body).unwrap();
-            let mut e = ContactEllipsoid {
+            ContactEllipsoid {
                 region: s.region.into(),
                 body: s.body.into(),
                 centre_in_body_m: s.initial_centre_in_body.coords,
                 axes_in_body: Rotation3::identity(),
                 semi_axes_m: Vector3::new(0.03, 0.015, 0.025),
                 stiffness_pa_per_m: 3e7,
-            };
-            let w = e.in_world(pose);
-            let target = w.centre_m + Vector3::y() * (-(0.004 + 0.001 * i as f64) - w.lowest_height_m());
-            e.centre_in_body_m = pose.inverse_transform_point(&target.into()).coords;
-            e
+            }
+            .sunk_below(pose, 0.0, 0.004 + 0.001 * i as f64)
         })
         .collect();
     let grid = PressureGrid { rows: 64, cols: 64, row_pitch_m: 0.00762, col_pitch_m: 0.00508, first_cell: (0, 0), active: vec![true; 4096] };

@@ -58,6 +58,16 @@ impl ContactEllipsoid {
         Ok(())
     }
 
+    /// The same pad moved along lab up so that at `body_to_world` its
+    /// lowest point is `depth_m` (m) below the ground at `ground_level_m`
+    /// (lab up, m): how synthetic soles of tests and benchmarks are set on
+    /// a pose, each pad sunk by a chosen depth.
+    pub fn sunk_below(&self, body_to_world: &Isometry3<f64>, ground_level_m: f64, depth_m: f64) -> ContactEllipsoid {
+        let w = self.in_world(body_to_world);
+        let target = w.centre_m + LAB_UP * (ground_level_m - depth_m - w.lowest_height_m());
+        ContactEllipsoid { centre_in_body_m: body_to_world.inverse_transform_point(&target.into()).coords, ..self.clone() }
+    }
+
     /// Where this pad stood on the ground at `body_to_world`, with the
     /// ground at `ground_level_m` (lab up): lab up in the body frame and the
     /// depth of its lowest point below the ground, m (negative: clear of
@@ -471,6 +481,29 @@ mod tests {
         let scaled = e.scaled_self_similar(&clear, 1.5);
         let (p0, p1) = (lowest_point(&e), lowest_point(&scaled));
         assert!((p0 - p1).norm() < 1e-12);
+    }
+
+    /// A sunk pad's lowest point is the asked depth below the ground, and
+    /// it moved straight down or up in the lab (a tilted pad on a turned body).
+    #[test]
+    fn sunk_below_sets_the_lowest_point_and_moves_only_vertically() {
+        let e = ContactEllipsoid {
+            region: Region::Calcaneus,
+            body: BodyIndex(0),
+            centre_in_body_m: Vector3::new(0.01, -0.02, 0.03),
+            axes_in_body: Rotation3::from_euler_angles(0.3, -0.2, 0.5),
+            semi_axes_m: Vector3::new(0.04, 0.015, 0.025),
+            stiffness_pa_per_m: 2e7,
+        };
+        let pose = Isometry3::new(Vector3::new(0.1, 0.05, -0.2), Vector3::new(0.2, 0.7, -0.1));
+        for (ground, depth) in [(0.0, 0.004), (0.012, -0.003), (-0.01, 0.02)] {
+            let sunk = e.sunk_below(&pose, ground, depth);
+            let (w0, w1) = (e.in_world(&pose), sunk.in_world(&pose));
+            assert!((w1.lowest_height_m() - (ground - depth)).abs() < 1e-15);
+            let moved = w1.centre_m - w0.centre_m;
+            assert!(moved.x.abs() < 1e-15 && moved.z.abs() < 1e-15, "{moved:?}");
+            assert_eq!((sunk.semi_axes_m, sunk.axes_in_body), (e.semi_axes_m, e.axes_in_body));
+        }
     }
 
     /// The cap window holds every vertical line that penetrates, and is

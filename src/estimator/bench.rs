@@ -95,7 +95,7 @@ pub fn synthetic_stance_benchmark_with_data(
     let mut ellipsoids = Vec::new();
     for (i, s) in model.contact_slots().iter().enumerate() {
         let pose = *kin.body_to_world(s.body).map_err(kin_err)?;
-        let mut e = ContactEllipsoid {
+        let e = ContactEllipsoid {
             region: s.region.into(),
             body: s.body.into(),
             centre_in_body_m: s.initial_centre_in_body.coords,
@@ -103,10 +103,7 @@ pub fn synthetic_stance_benchmark_with_data(
             semi_axes_m: semi.get(i).copied().unwrap_or(Vector3::repeat(0.02)),
             stiffness_pa_per_m: DEFAULT_STIFFNESS_PA_PER_M,
         };
-        let w = e.in_world(&pose);
-        let target = w.centre_m + Vector3::y() * (-0.004 - w.lowest_height_m());
-        e.centre_in_body_m = pose.inverse_transform_point(&target.into()).coords;
-        ellipsoids.push(e);
+        ellipsoids.push(e.sunk_below(&pose, 0.0, 0.004));
     }
     let contact = ContactModel {
         ellipsoids,

@@ -121,7 +121,7 @@ pub fn check_markers(m: &MarkerTrajectories, meta: &TrialMetadata) -> Result<Val
     let missing: Vec<String> =
         required.iter().filter(|r| !names.iter().any(|n| n == *r)).map(|r| r.to_string()).collect();
     if !missing.is_empty() {
-        return Err(MarkerCheckError::Missing { set: format!("{:?}", meta.marker_set).to_lowercase(), missing });
+        return Err(MarkerCheckError::Missing { set: meta.marker_set.name().to_string(), missing });
     }
     let tracked: Vec<usize> = if required.is_empty() {
         (0..m.names.len()).collect()

@@ -3,6 +3,7 @@
 //! field at fault. Used by the API at upload and by the CLI's
 //! `--plate-pose FILE.json`.
 
+use crate::estimator::MarkerSet;
 use crate::recording::Side;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -11,58 +12,39 @@ use std::collections::BTreeMap;
 /// The pressure plate's pose in the lab frame (one home: the contact model's).
 pub use crate::contact::PlatePose;
 
-/// Which marker set the estimator tracks (docs/method.md section 3 table).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum MarkerSetName {
-    /// Markers only, all 12 foot markers.
-    Mo,
-    /// All markers + pressure.
-    Amp,
-    /// LM, CCrD, CMTII + pressure.
-    Pig,
-    /// PiG + DFI + pressure: the clinic default.
-    Pige,
-    /// CCrD, DFI + pressure.
-    #[serde(rename = "2m")]
-    TwoM,
-    /// CMTII + pressure.
-    #[serde(rename = "1m")]
-    OneM,
-    /// Store the markers, do not estimate.
-    None,
-}
+/// The marker set an upload names (metadata `marker_set`): one of the
+/// estimator's sets ([`MarkerSet`], where each set's markers and weights
+/// live: docs/method.md section 3 table) or `none` (store the markers, do
+/// not estimate). Spelt as the API and the CLI spell it: `mo`, `amp`,
+/// `pig`, `pige`, `2m`, `1m`, `none`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MarkerSetName(Option<MarkerSet>);
 
 impl MarkerSetName {
-    /// Parse the API / CLI spelling.
-    pub fn parse(s: &str) -> Option<Self> {
-        Some(match s {
-            "mo" => Self::Mo,
-            "amp" => Self::Amp,
-            "pig" => Self::Pig,
-            "pige" => Self::Pige,
-            "2m" => Self::TwoM,
-            "1m" => Self::OneM,
-            "none" => Self::None,
-            _ => return None,
-        })
+    /// `none`: the markers are stored, nothing is estimated.
+    pub const NONE: MarkerSetName = MarkerSetName(None);
+
+    /// One of the estimator's sets.
+    pub const fn set(set: MarkerSet) -> MarkerSetName {
+        MarkerSetName(Some(set))
     }
-}
 
-impl MarkerSetName {
-    /// The estimator's marker set (its markers and weights live there, one
-    /// home: [`crate::estimator::MarkerSet`]); None for `none`.
-    pub fn estimator_set(self) -> Option<crate::estimator::MarkerSet> {
-        use crate::estimator::MarkerSet as M;
-        Some(match self {
-            Self::Mo => M::Mo,
-            Self::Amp => M::Amp,
-            Self::Pig => M::Pig,
-            Self::Pige => M::Pige,
-            Self::TwoM => M::TwoM,
-            Self::OneM => M::OneM,
-            Self::None => return None,
-        })
+    /// Parse the API / CLI spelling (exactly, lower case).
+    pub fn parse(s: &str) -> Option<Self> {
+        if s == "none" {
+            return Some(Self::NONE);
+        }
+        MarkerSet::ALL.into_iter().find(|m| m.name() == s).map(Self::set)
+    }
+
+    /// The API / CLI spelling.
+    pub fn name(self) -> &'static str {
+        self.0.map_or("none", MarkerSet::name)
+    }
+
+    /// The estimator's marker set; None for `none`.
+    pub fn estimator_set(self) -> Option<MarkerSet> {
+        self.0
     }
 
     /// All markers the upload must carry for this set (foot + tibia).
@@ -71,6 +53,19 @@ impl MarkerSetName {
             None => Vec::new(),
             Some(set) => set.foot_markers().iter().copied().chain(crate::estimator::TIBIA_MARKERS).collect(),
         }
+    }
+}
+
+impl Serialize for MarkerSetName {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for MarkerSetName {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(deserializer)?;
+        MarkerSetName::parse(&s).ok_or_else(|| serde::de::Error::custom("expected one of mo, amp, pig, pige, 2m, 1m, none"))
     }
 }
 
@@ -181,8 +176,8 @@ pub fn parse_metadata(text: &[u8]) -> Result<TrialMetadata, FieldError> {
     };
     let marker_set = match obj.get("marker_set") {
         // a static trial calibrates from every marker of the full set
-        None if kind == TrialKind::Static => MarkerSetName::Mo,
-        None => MarkerSetName::Pige,
+        None if kind == TrialKind::Static => MarkerSetName::set(MarkerSet::Mo),
+        None => MarkerSetName::set(MarkerSet::Pige),
         Some(Value::String(s)) => MarkerSetName::parse(s)
             .ok_or_else(|| field_err("marker_set", "expected one of mo, amp, pig, pige, 2m, 1m, none"))?,
         Some(_) => return Err(field_err("marker_set", "expected a string")),
@@ -251,7 +246,7 @@ pub fn parse_metadata(text: &[u8]) -> Result<TrialMetadata, FieldError> {
         }
         Some(_) => return Err(field_err("stance", "expected a stance index (0, 1, ...) or [t0, t1]")),
     };
-    if kind == TrialKind::Static && marker_set == MarkerSetName::None {
+    if kind == TrialKind::Static && marker_set == MarkerSetName::NONE {
         return Err(field_err("marker_set", "a static trial calibrates from its markers: expected mo (the default), amp or pige, not none"));
     }
     Ok(TrialMetadata { side, condition, marker_set, marker_map, plate_pose, pressure_start_s, units, stance, kind })
@@ -310,10 +305,24 @@ mod tests {
     use super::*;
 
     #[test]
+    fn marker_set_names_round_trip_through_serde() {
+        let names = ["mo", "amp", "pig", "pige", "2m", "1m", "none"];
+        for name in names {
+            let m = MarkerSetName::parse(name).unwrap();
+            assert_eq!(m.name(), name);
+            assert_eq!(serde_json::to_value(m).unwrap(), name);
+            assert_eq!(serde_json::from_value::<MarkerSetName>(name.into()).unwrap(), m);
+        }
+        assert_eq!(MarkerSetName::parse("none").unwrap().estimator_set(), None);
+        assert_eq!(MarkerSetName::parse("2m").unwrap().estimator_set(), Some(MarkerSet::TwoM));
+        assert!(MarkerSetName::parse("PiGe").is_none() && serde_json::from_value::<MarkerSetName>("x".into()).is_err());
+    }
+
+    #[test]
     fn defaults_and_fields() {
         let m = parse_metadata(br#"{"side": "L"}"#).unwrap();
         assert_eq!(m.side, Side::L);
-        assert_eq!(m.marker_set, MarkerSetName::Pige);
+        assert_eq!(m.marker_set, MarkerSetName::set(MarkerSet::Pige));
         assert_eq!(m.plate_pose, PlatePose::default());
         let e = parse_metadata(br#"{"side": "X"}"#).unwrap_err();
         assert_eq!(e.field, "side");

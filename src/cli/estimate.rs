@@ -205,7 +205,7 @@ pub fn run_estimate(a: EstimateArgs) -> Result<(), String> {
         a.model.as_deref(),
         a.plate_pose.as_deref(),
         a.side.as_deref(),
-        MarkerSetName::Pige,
+        MarkerSetName::set(MarkerSet::Pige),
     )?;
     let calibration = match &a.calibration {
         Some(p) => Some(Calibration::from_json(&read(p)?).map_err(|e| parse_err(p, e))?),
@@ -254,7 +254,7 @@ pub fn run_calibrate(a: CalibrateArgs) -> Result<(), String> {
         a.model.as_deref(),
         a.plate_pose.as_deref(),
         a.side.as_deref(),
-        MarkerSetName::Mo,
+        MarkerSetName::set(MarkerSet::Mo),
     )?;
     let opts = CalibrateOptions {
         estimate: EstimateOptions {

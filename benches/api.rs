@@ -28,7 +28,8 @@ async fn main() {
     let db = Db::connect(&url, 32).await.expect("database");
     db.migrate().await.expect("migrate");
     let (clinic, key) = db.create_clinic("bench").await.unwrap();
-    let mut cfg = Config { database_url: url.clone(), workers: 0, ..Config::default() };
+    let mut cfg = Config { database_url: url.clone(), ..Config::default() };
+    cfg.jobs.workers = 0;
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     let state = podokin::api::AppState::new(db.clone(), cfg.clone(), podokin::jobs::Wakeup::default());
@@ -98,8 +99,8 @@ async fn main() {
     for _ in 0..n_jobs {
         db.enqueue(&clinic, None, podokin::store::JobKind::Diagnostic, &serde_json::json!({}), 3).await.unwrap();
     }
-    cfg.workers = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
-    cfg.poll = Duration::from_millis(10);
+    cfg.jobs.workers = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
+    cfg.jobs.poll = Duration::from_millis(10);
     let (tx, rx) = tokio::sync::watch::channel(false);
     let start = Instant::now();
     let handles = podokin::jobs::spawn_pool(db.clone(), cfg.clone(), podokin::jobs::Wakeup::default(), rx);
@@ -111,6 +112,6 @@ async fn main() {
     for h in handles {
         let _ = h.await;
     }
-    println!("queue: {n_jobs} no-op jobs with {} workers in {:.2} s = {:.0} jobs/s", cfg.workers, elapsed, n_jobs as f64 / elapsed);
+    println!("queue: {n_jobs} no-op jobs with {} workers in {:.2} s = {:.0} jobs/s", cfg.jobs.workers, elapsed, n_jobs as f64 / elapsed);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -214,14 +214,11 @@ async fn start_server(client: &reqwest::Client, workers: usize, tag: &str) -> Se
     let db = Db::connect(&url, 64).await.expect("database");
     db.migrate().await.expect("migrate");
     let (clinic, key) = db.create_clinic(&format!("load bench {tag}")).await.expect("clinic");
-    let cfg = Config {
-        database_url: url.clone(),
-        workers,
-        poll: Duration::from_millis(20),
-        heartbeat: Duration::from_secs(1),
-        lease: Duration::from_secs(30),
-        ..Config::default()
-    };
+    let mut cfg = Config { database_url: url.clone(), ..Config::default() };
+    cfg.jobs.workers = workers;
+    cfg.jobs.poll = Duration::from_millis(20);
+    cfg.jobs.heartbeat = Duration::from_secs(1);
+    cfg.jobs.lease = Duration::from_secs(30);
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.expect("bind");
     let addr = listener.local_addr().expect("addr");
     let wakeup = podokin::jobs::Wakeup::default();
@@ -271,7 +268,8 @@ async fn start_server(client: &reqwest::Client, workers: usize, tag: &str) -> Se
 /// `nice`; prints one table; returns (ok, failed) requests.
 async fn run_configuration(client: &reqwest::Client, server: &Server, nice: i32, seconds: f64) -> (usize, usize) {
     let (stop, rx) = tokio::sync::watch::channel(false);
-    let cfg = Config { compute_nice: nice, ..server.cfg.clone() };
+    let mut cfg = server.cfg.clone();
+    cfg.jobs.compute_nice = nice;
     let handles = podokin::jobs::spawn_pool(server.db.clone(), cfg, server.wakeup.clone(), rx);
     // The workers' rate with no requests at all: what reads must not starve.
     tokio::time::sleep(Duration::from_millis(500)).await;

@@ -178,11 +178,8 @@ async fn main() {
     let (clinic, key) = db.create_clinic("scale bench").await.expect("clinic");
 
     // One stored trial (through the API, workers off) for the ingest jobs.
-    let cfg = Config {
-        database_url: url.clone(),
-        workers: 0,
-        ..Config::default()
-    };
+    let mut cfg = Config { database_url: url.clone(), ..Config::default() };
+    cfg.jobs.workers = 0;
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
         .await
         .expect("bind");

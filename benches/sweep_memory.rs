@@ -61,7 +61,8 @@ async fn main() {
     let db = Db::connect(&url, 4).await.expect("connect");
     db.migrate().await.expect("migrate");
     let (clinic_id, admin_key) = db.create_clinic("Bench clinic").await.expect("clinic");
-    let cfg = Config { database_url: url.clone(), workers: 0, ..Config::default() };
+    let mut cfg = Config { database_url: url.clone(), ..Config::default() };
+    cfg.jobs.workers = 0;
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.expect("bind");
     let base = format!("http://{}", listener.local_addr().expect("addr"));
     let state = podokin::api::AppState::new(db.clone(), cfg.clone(), podokin::jobs::Wakeup::default());

@@ -105,7 +105,7 @@ async fn real_files_upload_and_ingest(b: Backend) {
 }
 
 async fn broken_uploads_store_nothing(b: Backend) {
-    let app = TestApp::spawn_with(b, |c| c.max_upload_bytes = 2_000_000).await;
+    let app = TestApp::spawn_with(b, |c| c.uploads.max_bytes = 2_000_000).await;
     let pid = app.patient(&app.admin_key, "P-9").await;
     let meta = json!({"side": "R"});
     // Malformed multipart.
@@ -330,7 +330,7 @@ async fn broken_workbooks_store_nothing(b: Backend) {
     assert_eq!(n, 0, "nothing stored");
     app.stop().await;
     // the reader process dies (as a limit would kill it): a 422, not a 5xx
-    let app = TestApp::spawn_with(b, |c| c.pressure_reader_exe = Some("/bin/false".into())).await;
+    let app = TestApp::spawn_with(b, |c| c.uploads.pressure_reader_exe = Some("/bin/false".into())).await;
     let pid = app.patient(&app.admin_key, "XLS-2").await;
     let v = problem(post_trial(&app, &pid, form(Some(real), None, Some(meta))).await, 422, "pressure.parse").await;
     assert!(v["detail"].as_str().unwrap().contains("stopped"), "{v}");

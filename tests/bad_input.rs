@@ -63,7 +63,7 @@ fn mutate(rng: &mut rand::rngs::StdRng, mut bytes: Vec<u8>) -> Vec<u8> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn corrupted_uploads_and_calls_never_5xx() {
     let cases: usize = std::env::var("PODOKIN_BAD_INPUT_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(2000);
-    let app = TestApp::spawn_with(Backend::Sqlite, |c| c.max_upload_bytes = 5_000_000).await;
+    let app = TestApp::spawn_with(Backend::Sqlite, |c| c.uploads.max_bytes = 5_000_000).await;
     let pid = app.patient(&app.admin_key, "fuzz").await;
     let sources: Vec<(&str, Vec<u8>)> = vec![
         ("pressure", footscan_walk()),

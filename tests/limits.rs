@@ -63,8 +63,8 @@ const WINDOW: Duration = Duration::from_secs(2);
 /// seconds the clinic is admitted again. 10 requests at once: exactly 3 pass.
 async fn rate_limit_per_clinic(b: Backend) {
     let app = TestApp::spawn_with(b, |c| {
-        c.rate_limit_per_minute = 3;
-        c.rate_limit_window = WINDOW;
+        c.quotas.rate_limit_per_minute = 3;
+        c.quotas.rate_limit_window = WINDOW;
     })
     .await;
     let (_, uploader) = app.db.create_key(&app.clinic_id, Role::Uploader, "plate pc").await.unwrap();
@@ -137,7 +137,7 @@ fn stored_size() -> u64 {
 /// patient frees the bytes; then 4 uploads at once: exactly 2 pass.
 async fn storage_quota(b: Backend) {
     let size = stored_size();
-    let app = TestApp::spawn_with(b, |c| c.quota_stored_bytes = size * 2 + size / 2).await;
+    let app = TestApp::spawn_with(b, |c| c.quotas.stored_bytes = size * 2 + size / 2).await;
     let key = app.admin_key.clone();
     let pid = new_patient(&app, &app.clinic_id, "Q-1").await;
     for i in 0..2 {
@@ -184,7 +184,7 @@ async fn storage_quota(b: Backend) {
 /// idempotent replay of an accepted upload is not a new upload; another
 /// clinic is not affected.
 async fn uploads_per_day_quota(b: Backend) {
-    let app = TestApp::spawn_with(b, |c| c.quota_uploads_per_day = 2).await;
+    let app = TestApp::spawn_with(b, |c| c.quotas.uploads_per_day = 2).await;
     let key = app.admin_key.clone();
     let pid = new_patient(&app, &app.clinic_id, "D-1").await;
     let r = app.client.post(app.url(&format!("/v1/patients/{pid}/trials"))).bearer_auth(&key).header("Idempotency-Key", "first").multipart(upload_form("first")).send().await.unwrap();
@@ -246,7 +246,7 @@ async fn wait_for_uploads_in_progress(app: &TestApp, n: usize) {
 /// accepted.
 async fn upload_over_the_concurrency_cap(b: Backend) {
     use std::io::Write;
-    let app = TestApp::spawn_with(b, |c| c.max_concurrent_uploads = 1).await;
+    let app = TestApp::spawn_with(b, |c| c.uploads.max_concurrent = 1).await;
     let key = app.admin_key.clone();
     let pid = new_patient(&app, &app.clinic_id, "C-1").await;
     assert_eq!(uploads_in_progress(&app).await, 0);

@@ -28,8 +28,8 @@ async fn two_pools_run_each_job_once(b: Backend) {
     let mut handles = Vec::new();
     for pool in ["pool-a", "pool-b"] {
         let mut cfg = app.cfg.clone();
-        cfg.workers = 2;
-        cfg.worker_name = pool.into();
+        cfg.jobs.workers = 2;
+        cfg.jobs.worker_name = pool.into();
         let db = Db::connect(&app.database_url, 6).await.unwrap();
         handles.extend(podokin::jobs::spawn_pool(db, cfg, podokin::jobs::Wakeup::default(), rx.clone()));
     }

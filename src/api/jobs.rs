@@ -93,7 +93,7 @@ pub async fn accept_job(
     patient_id: Option<&str>,
     object_id: Option<&str>,
 ) -> Result<Response, ApiError> {
-    let job_id = state.db.enqueue(&caller.clinic_id, trial_id, kind, params, state.cfg.max_attempts).await?;
+    let job_id = state.db.enqueue(&caller.clinic_id, trial_id, kind, params, state.cfg.jobs.max_attempts).await?;
     state.db.audit(caller, action, patient_id, Some(object_id.unwrap_or(&job_id))).await?;
     state.wakeup.notify();
     let job = state.db.get_job(&caller.clinic_id, &job_id).await?.ok_or_else(|| ApiError::not_found("job"))?;

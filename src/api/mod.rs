@@ -58,7 +58,7 @@ pub struct AppState {
     /// Wakes in-process workers when a job is queued.
     pub wakeup: Wakeup,
     limiter: Arc<ratelimit::RateLimiter>,
-    /// Upload slots (`Config::max_concurrent_uploads`, at least 1): an
+    /// Upload slots (`UploadSettings::max_concurrent`, at least 1): an
     /// upload holds one while it is read, checked and stored.
     uploads: Arc<tokio::sync::Semaphore>,
     /// How many slots `uploads` has.
@@ -73,8 +73,8 @@ impl AppState {
 
     /// State for a router.
     pub fn new(db: Db, cfg: Config, wakeup: Wakeup) -> Self {
-        let limiter = Arc::new(ratelimit::RateLimiter::new(cfg.rate_limit_per_minute, cfg.rate_limit_window));
-        let upload_slots = cfg.max_concurrent_uploads.max(1);
+        let limiter = Arc::new(ratelimit::RateLimiter::new(cfg.quotas.rate_limit_per_minute, cfg.quotas.rate_limit_window));
+        let upload_slots = cfg.uploads.max_concurrent.max(1);
         let uploads = Arc::new(tokio::sync::Semaphore::new(upload_slots));
         AppState { db, cfg: Arc::new(cfg), wakeup, limiter, uploads, upload_slots }
     }
@@ -114,8 +114,8 @@ pub fn require_admin(caller: &Caller) -> Result<(), ApiError> {
 
 /// The whole application router.
 pub fn router(state: AppState) -> Router {
-    let upload_limit = state.cfg.max_upload_bytes;
-    let json_limit = state.cfg.max_json_bytes;
+    let upload_limit = state.cfg.uploads.max_bytes;
+    let json_limit = state.cfg.http.max_json_bytes;
     let static_dir = std::env::var("PODOKIN_STATIC_DIR").unwrap_or_else(|_| "static".into());
     let upload = upload::router().layer(DefaultBodyLimit::max(upload_limit));
     let api = Router::new()
@@ -141,8 +141,8 @@ pub fn router(state: AppState) -> Router {
         .fallback_service(tower_http::services::ServeDir::new(static_dir).not_found_service(axum::routing::any(not_found)))
         .with_state(state.clone())
         .layer(middleware::from_fn(observe));
-    if !state.cfg.cors_origins.is_empty() {
-        let origins: Vec<HeaderValue> = state.cfg.cors_origins.iter().filter_map(|o| o.parse().ok()).collect();
+    if !state.cfg.http.cors_origins.is_empty() {
+        let origins: Vec<HeaderValue> = state.cfg.http.cors_origins.iter().filter_map(|o| o.parse().ok()).collect();
         app = app.layer(
             tower_http::cors::CorsLayer::new()
                 .allow_origin(origins)

@@ -1,5 +1,5 @@
 //! Per-clinic request rate limit: at most `limit` authenticated requests per
-//! window (one minute by default, `Config::rate_limit_window`) for each
+//! window (one minute by default, `QuotaSettings::rate_limit_window`) for each
 //! clinic, whatever key of the clinic sends them.
 //!
 //! A fixed window that opens at the clinic's first request after the last

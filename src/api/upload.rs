@@ -152,7 +152,7 @@ pub async fn create_trial(
     }
     let grf = take("grf");
     let meta = metadata.clone();
-    let exe = state.cfg.pressure_reader_exe.clone();
+    let exe = state.cfg.uploads.pressure_reader_exe.clone();
     let checked = tokio::task::spawn_blocking(move || check_files(&meta, pressure, markers, grf, exe.as_deref()))
         .await
         .map_err(|e| ApiError::internal(&e))??;
@@ -168,8 +168,8 @@ pub async fn create_trial(
         idempotency_key: idempotency_key.clone(),
         files: checked.files,
     };
-    let quota = crate::store::quota::Quota { stored_bytes: state.cfg.quota_stored_bytes, uploads_per_day: state.cfg.quota_uploads_per_day };
-    let (trial_id, job_id) = match state.db.create_trial(&caller.clinic_id, &new_trial, state.cfg.max_attempts, &caller.key_id, &quota).await {
+    let quota = crate::store::quota::Quota { stored_bytes: state.cfg.quotas.stored_bytes, uploads_per_day: state.cfg.quotas.uploads_per_day };
+    let (trial_id, job_id) = match state.db.create_trial(&caller.clinic_id, &new_trial, state.cfg.jobs.max_attempts, &caller.key_id, &quota).await {
         Err(StoreError::Conflict(_) | StoreError::Quota(_))
             if idempotency_key.is_some()
                 && state.db.trial_by_idempotency_key(&caller.clinic_id, idempotency_key.as_deref().unwrap_or_default()).await?.is_some() =>

@@ -508,19 +508,19 @@ pub enum ClinicAction {
 impl PoolArgs {
     fn apply(&self, cfg: &mut Config) {
         if let Some(w) = self.workers {
-            cfg.workers = w;
+            cfg.jobs.workers = w;
         }
-        cfg.lease = Duration::from_secs_f64(self.lease_seconds.max(0.1));
-        cfg.heartbeat = Duration::from_secs_f64(self.heartbeat_seconds.max(0.05));
-        cfg.poll = Duration::from_millis(self.poll_ms.max(10));
-        cfg.max_attempts = self.max_attempts.max(1);
-        cfg.compute_nice = self.compute_nice.clamp(0, 19);
-        cfg.retry_backoff = Duration::from_secs_f64(self.retry_backoff_seconds.max(0.0));
+        cfg.jobs.lease = Duration::from_secs_f64(self.lease_seconds.max(0.1));
+        cfg.jobs.heartbeat = Duration::from_secs_f64(self.heartbeat_seconds.max(0.05));
+        cfg.jobs.poll = Duration::from_millis(self.poll_ms.max(10));
+        cfg.jobs.max_attempts = self.max_attempts.max(1);
+        cfg.jobs.compute_nice = self.compute_nice.clamp(0, 19);
+        cfg.jobs.retry_backoff = Duration::from_secs_f64(self.retry_backoff_seconds.max(0.0));
     }
 }
 
 async fn open_db(url: &str, cfg: &Config) -> Result<Db, String> {
-    let db = Db::connect(url, (cfg.workers as u32 * 2 + 8).max(10)).await.map_err(|e| format!("database: {e}"))?;
+    let db = Db::connect(url, (cfg.jobs.workers as u32 * 2 + 8).max(10)).await.map_err(|e| format!("database: {e}"))?;
     db.migrate().await.map_err(|e| format!("migrations: {e}"))?;
     Ok(db)
 }
@@ -563,19 +563,19 @@ pub async fn run(cli: Cli) -> Result<(), String> {
         Command::Serve(args) => {
             let mut cfg = Config { database_url: args.db.database_url.clone(), ..Config::default() };
             args.pool.apply(&mut cfg);
-            cfg.max_upload_bytes = args.max_upload_bytes;
-            cfg.max_concurrent_uploads = args.max_concurrent_uploads.max(1);
-            cfg.rate_limit_per_minute = args.rate_limit_per_minute;
-            cfg.quota_stored_bytes = args.quota_stored_bytes;
-            cfg.quota_uploads_per_day = args.quota_uploads_per_day;
-            cfg.cors_origins = args.cors_origins.clone();
+            cfg.uploads.max_bytes = args.max_upload_bytes;
+            cfg.uploads.max_concurrent = args.max_concurrent_uploads.max(1);
+            cfg.quotas.rate_limit_per_minute = args.rate_limit_per_minute;
+            cfg.quotas.stored_bytes = args.quota_stored_bytes;
+            cfg.quotas.uploads_per_day = args.quota_uploads_per_day;
+            cfg.http.cors_origins = args.cors_origins.clone();
             let db = open_db(&cfg.database_url, &cfg).await?;
             let listener = tokio::net::TcpListener::bind(&args.bind).await.map_err(|e| format!("bind {}: {e}", args.bind))?;
             let addr = listener.local_addr().map_err(|e| e.to_string())?;
             let (tx, rx) = tokio::sync::watch::channel(false);
             let wakeup = crate::jobs::Wakeup::default();
             let workers = crate::jobs::spawn_pool(db.clone(), cfg.clone(), wakeup.clone(), rx);
-            tracing::info!(%addr, workers = cfg.workers, "podokin listening");
+            tracing::info!(%addr, workers = cfg.jobs.workers, "podokin listening");
             println!("podokin listening on http://{addr}");
             let state = crate::api::AppState::new(db, cfg, wakeup);
             crate::api::serve(listener, state, shutdown_signal()).await.map_err(|e| e.to_string())?;
@@ -591,8 +591,8 @@ pub async fn run(cli: Cli) -> Result<(), String> {
             let db = open_db(&cfg.database_url, &cfg).await?;
             let (tx, rx) = tokio::sync::watch::channel(false);
             let workers = crate::jobs::spawn_pool(db, cfg.clone(), crate::jobs::Wakeup::default(), rx);
-            tracing::info!(workers = cfg.workers, name = %cfg.worker_name, "podokin worker started");
-            println!("podokin worker {} started with {} threads", cfg.worker_name, cfg.workers);
+            tracing::info!(workers = cfg.jobs.workers, name = %cfg.jobs.worker_name, "podokin worker started");
+            println!("podokin worker {} started with {} threads", cfg.jobs.worker_name, cfg.jobs.workers);
             shutdown_signal().await;
             let _ = tx.send(true);
             for w in workers {

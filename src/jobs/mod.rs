@@ -47,16 +47,16 @@ impl Wakeup {
     }
 }
 
-/// Start `cfg.workers` worker loops; they stop when `shutdown` turns true.
+/// Start `cfg.jobs.workers` worker loops; they stop when `shutdown` turns true.
 pub fn spawn_pool(db: Db, cfg: Config, wakeup: Wakeup, shutdown: watch::Receiver<bool>) -> Vec<tokio::task::JoinHandle<()>> {
-    (0..cfg.workers)
+    (0..cfg.jobs.workers)
         .map(|i| {
             let db = db.clone();
             let cfg = cfg.clone();
             let wakeup = wakeup.clone();
             let mut shutdown = shutdown.clone();
             tokio::spawn(async move {
-                let name = format!("{}#{i}", cfg.worker_name);
+                let name = format!("{}#{i}", cfg.jobs.worker_name);
                 loop {
                     if *shutdown.borrow() {
                         break;
@@ -68,7 +68,7 @@ pub fn spawn_pool(db: Db, cfg: Config, wakeup: Wakeup, shutdown: watch::Receiver
                     }
                     tokio::select! {
                         _ = wakeup.0.notified() => {}
-                        _ = tokio::time::sleep(cfg.poll) => {}
+                        _ = tokio::time::sleep(cfg.jobs.poll) => {}
                         _ = shutdown.changed() => {}
                     }
                 }
@@ -81,7 +81,7 @@ pub fn spawn_pool(db: Db, cfg: Config, wakeup: Wakeup, shutdown: watch::Receiver
 /// ran. Tests use it to drain the queue without sleeps.
 pub async fn drain(db: &Db, cfg: &Config) -> Result<usize, StoreError> {
     let mut n = 0;
-    while run_one(db, cfg, &format!("{}#drain", cfg.worker_name)).await? {
+    while run_one(db, cfg, &format!("{}#drain", cfg.jobs.worker_name)).await? {
         n += 1;
     }
     Ok(n)
@@ -89,7 +89,7 @@ pub async fn drain(db: &Db, cfg: &Config) -> Result<usize, StoreError> {
 
 /// Claim and run one job. Ok(false) when there was nothing to claim.
 pub async fn run_one(db: &Db, cfg: &Config, worker: &str) -> Result<bool, StoreError> {
-    let lease_ms = cfg.lease.as_millis() as i64;
+    let lease_ms = cfg.jobs.lease.as_millis() as i64;
     let Some(job) = db.claim(worker, lease_ms).await? else { return Ok(false) };
     let span = tracing::info_span!("job", job_id = %job.id, kind = %job.kind, attempt = job.attempt);
     let _enter = span.enter();
@@ -109,7 +109,7 @@ pub async fn run_one(db: &Db, cfg: &Config, worker: &str) -> Result<bool, StoreE
     match outcome {
         Ok(out) => {
             let follow: Vec<(JobKind, serde_json::Value, i64)> =
-                out.follow_ups.iter().map(|(k, p)| (*k, p.clone(), cfg.max_attempts)).collect();
+                out.follow_ups.iter().map(|(k, p)| (*k, p.clone(), cfg.jobs.max_attempts)).collect();
             let result = out.result.as_ref().map(|(k, v)| (*k, v));
             let done = with_retry(|| db.complete(&job, result, &follow)).await?;
             if done {
@@ -127,7 +127,7 @@ pub async fn run_one(db: &Db, cfg: &Config, worker: &str) -> Result<bool, StoreE
         }
         Err(e) => {
             let retryable = matches!(e, JobError::Retryable { .. });
-            let backoff = cfg.retry_backoff.as_millis() as i64 * (1_i64 << (job.attempt - 1).clamp(0, 10));
+            let backoff = cfg.jobs.retry_backoff.as_millis() as i64 * (1_i64 << (job.attempt - 1).clamp(0, 10));
             let body = e.to_json();
             if let JobError::Retryable { detail, code, .. } | JobError::Fatal { detail, code, .. } = &e {
                 tracing::warn!(parent: &span, code = %code, detail = %detail, retryable, "job attempt failed");
@@ -179,10 +179,10 @@ async fn execute(db: &Db, cfg: &Config, job: &ClaimedJob) -> Result<JobOutput, J
     let (partial_tx, mut partials) = tokio::sync::mpsc::unbounded_channel();
     let progress = Progress::with_partials(partial_tx);
     let compute_progress = progress.clone();
-    let mut compute = compute_thread(cfg.compute_nice, move || input::compute(loaded, &compute_progress));
-    let mut ticker = tokio::time::interval(cfg.heartbeat);
+    let mut compute = compute_thread(cfg.jobs.compute_nice, move || input::compute(loaded, &compute_progress));
+    let mut ticker = tokio::time::interval(cfg.jobs.heartbeat);
     ticker.tick().await;
-    let lease_ms = cfg.lease.as_millis() as i64;
+    let lease_ms = cfg.jobs.lease.as_millis() as i64;
     let mut lost = false;
     let result = loop {
         tokio::select! {
@@ -230,7 +230,7 @@ async fn execute(db: &Db, cfg: &Config, job: &ClaimedJob) -> Result<JobOutput, J
 /// What a compute thread hands back: its value, or the panic that ended it.
 type ComputeOutcome<T> = Result<T, Box<dyn std::any::Any + Send>>;
 
-/// Runs `f` on a thread of its own at nice `nice` (Config::compute_nice)
+/// Runs `f` on a thread of its own at nice `nice` (JobSettings::compute_nice)
 /// and answers with its value, or its panic, when it ends. A thread per job
 /// rather than tokio's blocking pool: a thread cannot take back a priority
 /// it gave up without CAP_SYS_NICE, and the pool's threads also parse the

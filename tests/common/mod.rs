@@ -51,16 +51,20 @@ pub fn postgres_admin_url() -> String {
 
 /// Config with short leases for tests; no in-process workers (tests drain).
 pub fn test_config(url: &str) -> Config {
+    let defaults = Config::default();
     Config {
         database_url: url.to_string(),
-        workers: 0,
-        lease: Duration::from_millis(1500),
-        heartbeat: Duration::from_millis(200),
-        poll: Duration::from_millis(50),
-        max_attempts: 3,
-        retry_backoff: Duration::from_millis(0),
-        pressure_reader_exe: Some(env!("CARGO_BIN_EXE_podokin").into()),
-        ..Config::default()
+        jobs: podokin::config::JobSettings {
+            workers: 0,
+            lease: Duration::from_millis(1500),
+            heartbeat: Duration::from_millis(200),
+            poll: Duration::from_millis(50),
+            max_attempts: 3,
+            retry_backoff: Duration::from_millis(0),
+            ..defaults.jobs
+        },
+        uploads: podokin::config::UploadSettings { pressure_reader_exe: Some(env!("CARGO_BIN_EXE_podokin").into()), ..defaults.uploads },
+        ..defaults
     }
 }
 

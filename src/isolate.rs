@@ -71,37 +71,28 @@ pub fn read_xls_isolated(bytes: &[u8], exe: &Path) -> Result<PressureUpload, Par
         tracing::error!(error = %e, exe = %exe.display(), "cannot start the isolated workbook reader");
         ParseError::file("the workbook could not be read here; try again later")
     })?;
-    let mut stdin = child.stdin.take();
-    let mut stdout = child.stdout.take();
-    // feed and drain on threads: either pipe can fill
-    let input = bytes.to_vec();
-    let writer = std::thread::spawn(move || {
-        if let Some(s) = stdin.as_mut() {
-            let _ = s.write_all(&input);
-        }
-    });
-    let reader = std::thread::spawn(move || {
-        let mut out = Vec::new();
-        if let Some(s) = stdout.as_mut() {
-            let _ = s.take(256 * 1024 * 1024).read_to_end(&mut out);
-        }
-        out
-    });
-    let start = Instant::now();
-    let status = loop {
-        match child.try_wait() {
-            Ok(Some(s)) => break s,
-            Ok(None) if start.elapsed() > CHILD_WALL_TIMEOUT => {
-                let _ = child.kill();
-                let _ = child.wait();
-                return Err(stopped("wall timeout"));
+    let stdin = child.stdin.take();
+    let stdout = child.stdout.take();
+    // Feed and drain on threads (either pipe can fill); scoped, so the
+    // writer borrows the upload instead of copying it. A killed child closes
+    // both pipes, so the threads end and the scope's join returns.
+    let (status, out) = std::thread::scope(|scope| {
+        scope.spawn(move || {
+            if let Some(mut s) = stdin {
+                let _ = s.write_all(bytes);
             }
-            Ok(None) => std::thread::sleep(Duration::from_millis(5)),
-            Err(_) => return Err(stopped("wait failed")),
-        }
-    };
-    let _ = writer.join();
-    let out = reader.join().unwrap_or_default();
+        });
+        let reader = scope.spawn(move || {
+            let mut out = Vec::new();
+            if let Some(s) = stdout {
+                let _ = s.take(256 * 1024 * 1024).read_to_end(&mut out);
+            }
+            out
+        });
+        let status = wait_for(&mut child);
+        (status, reader.join().unwrap_or_default())
+    });
+    let status = status.map_err(stopped)?;
     match status.code() {
         Some(0) => {
             let mut up = crate::formats::read_pressure(&out, None).map_err(|_| stopped("child output unreadable"))?;
@@ -111,6 +102,24 @@ pub fn read_xls_isolated(bytes: &[u8], exe: &Path) -> Result<PressureUpload, Par
         }
         Some(EXIT_PARSE_ERROR) => Err(serde_json::from_slice(&out).map_err(|_| stopped("child error unreadable"))?),
         _ => Err(stopped("killed or crashed")),
+    }
+}
+
+/// The child's exit status, killing it after [`CHILD_WALL_TIMEOUT`]; the
+/// reason when it had to be stopped or could not be waited for.
+fn wait_for(child: &mut std::process::Child) -> Result<std::process::ExitStatus, &'static str> {
+    let start = Instant::now();
+    loop {
+        match child.try_wait() {
+            Ok(Some(s)) => return Ok(s),
+            Ok(None) if start.elapsed() > CHILD_WALL_TIMEOUT => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err("wall timeout");
+            }
+            Ok(None) => std::thread::sleep(Duration::from_millis(5)),
+            Err(_) => return Err("wait failed"),
+        }
     }
 }
 

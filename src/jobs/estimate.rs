@@ -12,7 +12,7 @@
 //! warning, a calibration fitted with another model than the attached one
 //! (its sole lives in that model's body frames).
 
-use super::input::{model_for, named_model_id, part, ModelText};
+use super::input::{model_for, part, ModelText, ResultHeader};
 use super::outcome::{JobError, JobOutput, Progress};
 use crate::estimator::{estimate_trial, Calibration, EstimateOptions, EstimateTrialError, TrialKinematics};
 use crate::store::{FileRow, ResultKind};
@@ -48,7 +48,7 @@ pub(super) fn compute(
     let rec = StoredRecordings::parse(metadata, files)?;
     let (model, model_id) = model_for(model, metadata.side)?;
     // A sole fitted in another model's body frames does not fit this one.
-    let stale = calibration.filter(|(_, text)| named_model_id(text) != model_id);
+    let stale = calibration.filter(|(_, text)| ResultHeader::of(text).model_id != model_id);
     let calibration = match calibration.filter(|_| stale.is_none()) {
         None => None,
         Some((trial_id, text)) => {

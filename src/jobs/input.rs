@@ -11,7 +11,7 @@
 
 use super::outcome::{JobError, JobOutput, Progress};
 use super::{calibrate, diagnostic, estimate, ingest, insole_study, predict, recommend};
-use crate::store::{ClaimedJob, Db, FileRow, JobKind, ResultKind};
+use crate::store::{ClaimedJob, Db, FileRow, JobKind, ResultKind, TrialRow};
 use crate::upload_metadata::TrialMetadata;
 use serde_json::Value;
 
@@ -90,14 +90,7 @@ pub fn compute(input: JobInput, progress: &Progress) -> Result<JobOutput, JobErr
 /// The inputs of `ingest`, `estimate` and `calibrate`: the job's trial, its
 /// metadata and files, and what the kind needs of the patient.
 async fn load_trial_job(db: &Db, job: &ClaimedJob, kind: JobKind) -> Result<JobInput, JobError> {
-    let trial_id = job
-        .trial_id
-        .as_deref()
-        .ok_or_else(|| JobError::fatal("job.invalid", "The job has no trial.", format!("{kind} without trial_id")))?;
-    let trial = db
-        .get_trial(&job.clinic_id, trial_id)
-        .await?
-        .ok_or_else(|| JobError::fatal("trial.gone", "The trial was deleted.", "trial not found"))?;
+    let (trial_id, trial) = job_trial(db, job, kind).await?;
     let metadata = stored_metadata(&trial.metadata)?;
     let files = db.trial_files(&job.clinic_id, trial_id).await?;
     Ok(match kind {
@@ -118,6 +111,19 @@ async fn load_trial_job(db: &Db, job: &ClaimedJob, kind: JobKind) -> Result<JobI
     })
 }
 
+/// The trial a trial-scoped job (`kind`) names, and its id.
+pub(super) async fn job_trial<'j>(db: &Db, job: &'j ClaimedJob, kind: JobKind) -> Result<(&'j str, TrialRow), JobError> {
+    let trial_id = job
+        .trial_id
+        .as_deref()
+        .ok_or_else(|| JobError::fatal("job.invalid", "The job has no trial.", format!("{kind} without trial_id")))?;
+    let trial = db
+        .get_trial(&job.clinic_id, trial_id)
+        .await?
+        .ok_or_else(|| JobError::fatal("trial.gone", "The trial was deleted.", "trial not found"))?;
+    Ok((trial_id, trial))
+}
+
 /// A trial's metadata as the upload stored it (validated then, so a
 /// failure here is a damaged row: fatal, not retried).
 pub(super) fn stored_metadata(text: &str) -> Result<TrialMetadata, JobError> {
@@ -135,17 +141,19 @@ pub(super) async fn simulatable_kinematics(
     metadata: &str,
 ) -> Result<Option<KinematicsInput>, JobError> {
     let Some(text) = db.trial_result(clinic_id, trial_id, ResultKind::Kinematics).await? else { return Ok(None) };
-    if !has_full_contact(&text) {
+    let header = ResultHeader::of(&text);
+    if header.contact_full.is_none() {
         return Ok(None);
     }
     let metadata = stored_metadata(metadata)?;
-    let model = model_of_kinematics(db, clinic_id, &text).await?;
+    let model = patient_model(db, clinic_id, header.model_id).await?;
     Ok(Some(KinematicsInput { id: trial_id.to_string(), metadata, kinematics: text, model }))
 }
 
-/// The model a stored kinematics result names (`model_id`), if any.
-pub(super) async fn model_of_kinematics(db: &Db, clinic_id: &str, kinematics: &str) -> Result<Option<ModelText>, JobError> {
-    let Some(id) = named_model_id(kinematics) else { return Ok(None) };
+/// A stored result's patient model (its `model_id`, None: the built-in
+/// model), read back; gone is fatal.
+pub(super) async fn patient_model(db: &Db, clinic_id: &str, model_id: Option<String>) -> Result<Option<ModelText>, JobError> {
+    let Some(id) = model_id else { return Ok(None) };
     let row = db
         .patient_model(clinic_id, &id)
         .await?
@@ -161,7 +169,27 @@ async fn attached_model(db: &Db, clinic_id: &str, patient_id: &str) -> Result<Op
 /// Does a stored `kinematics` result keep the full contact model (needed to
 /// simulate the trial; results of older versions do not)?
 pub fn has_full_contact(kinematics: &str) -> bool {
-    serde_json::from_str::<Value>(kinematics).map(|v| v.get("contact_full").is_some_and(|c| !c.is_null())).unwrap_or(false)
+    ResultHeader::of(kinematics).contact_full.is_some()
+}
+
+/// The two fields the jobs read of a stored `kinematics` or `calibration`
+/// result before using it, parsed in one pass that skips the rest (a
+/// trial's kinematics hold every frame).
+#[derive(serde::Deserialize, Default)]
+pub(super) struct ResultHeader {
+    /// The patient model it was computed with; None: the built-in model.
+    #[serde(default)]
+    pub model_id: Option<String>,
+    /// The full contact model (kinematics only); None when absent or null.
+    #[serde(default)]
+    pub contact_full: Option<serde::de::IgnoredAny>,
+}
+
+impl ResultHeader {
+    /// Read from a stored result; an unreadable one has neither field.
+    pub fn of(text: &str) -> ResultHeader {
+        serde_json::from_str(text).unwrap_or_default()
+    }
 }
 
 /// The stored file of an upload part (`pressure`, `markers`, `grf`).
@@ -180,15 +208,26 @@ pub(super) fn model_for(model: Option<&ModelText>, side: crate::recording::Side)
     Ok((parsed.with_walking_ranges_of(&crate::model::builtin_for_side(side)), Some(m.id.clone())))
 }
 
-/// The `model_id` a stored result names (None: the built-in model).
-pub(super) fn named_model_id(text: &str) -> Option<String> {
-    serde_json::from_str::<Value>(text).ok()?.get("model_id")?.as_str().map(str::to_string)
-}
-
 /// What a result says of its model: `builtin`, or `patient` and the id.
 pub(super) fn model_fields(model: Option<&ModelText>) -> (&'static str, Option<String>) {
     match model {
         None => ("builtin", None),
         Some(m) => ("patient", Some(m.id.clone())),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn result_header_reads_model_and_contact_and_skips_the_rest() {
+        let h = ResultHeader::of(r#"{"frames": [[1, 2], [3]], "contact_full": {"ellipsoids": []}, "model_id": "m1"}"#);
+        assert!(h.contact_full.is_some() && h.model_id.as_deref() == Some("m1"));
+        let h = ResultHeader::of(r#"{"contact_full": null, "model_id": null}"#);
+        assert!(h.contact_full.is_none() && h.model_id.is_none());
+        assert!(ResultHeader::of("{}").contact_full.is_none());
+        assert!(ResultHeader::of("not json").model_id.is_none());
+        assert!(has_full_contact(r#"{"contact_full": {}}"#) && !has_full_contact(r#"{"contact_full": null}"#));
     }
 }

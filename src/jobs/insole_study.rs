@@ -11,7 +11,7 @@
 //! re-claimed job reads the stored sweeps back and simulates only the
 //! others. Queued by `POST /v1/cohort/insole-study`.
 
-use super::input::{has_full_contact, model_fields, model_of_kinematics, stored_metadata, JobInput, ModelText};
+use super::input::{model_fields, patient_model, stored_metadata, JobInput, ModelText, ResultHeader};
 use super::outcome::{to_json_value, JobError, JobOutput, Progress};
 use super::predict::{prediction_of, stance_of, sweep_error, SweepParams};
 use crate::insoles::study::{fit_insole_study, InsoleStudy, StudyTrial, STUDY_MODEL_METHOD};
@@ -45,7 +45,12 @@ pub struct StudyTrialInput {
 /// input; and only kinematics that keep the full contact model can be
 /// simulated.
 pub fn is_study_trial(condition: &str, kinematics: &str) -> bool {
-    condition.eq_ignore_ascii_case("barefoot") && has_full_contact(kinematics)
+    enters_study(condition, &ResultHeader::of(kinematics))
+}
+
+/// [`is_study_trial`] on a result header already read.
+fn enters_study(condition: &str, kinematics: &ResultHeader) -> bool {
+    condition.eq_ignore_ascii_case("barefoot") && kinematics.contact_full.is_some()
 }
 
 /// The stored `insole_study` result.
@@ -90,13 +95,14 @@ pub(super) async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError
     let done: BTreeMap<String, String> = db.study_sweeps(&job.clinic_id, &job.id).await?.into_iter().collect();
     let mut trials = Vec::new();
     for r in db.cohort_results(&job.clinic_id, ResultKind::Kinematics).await? {
-        if only.as_ref().is_some_and(|p| !p.contains(&r.patient_id)) || !is_study_trial(&r.condition, &r.content) {
+        let header = ResultHeader::of(&r.content);
+        if only.as_ref().is_some_and(|p| !p.contains(&r.patient_id)) || !enters_study(&r.condition, &header) {
             continue;
         }
         let Some(trial) = db.get_trial(&job.clinic_id, &r.trial_id).await? else { continue };
         let metadata = stored_metadata(&trial.metadata)?;
         let done = done.get(&r.trial_id).cloned();
-        let model = model_of_kinematics(db, &job.clinic_id, &r.content).await?;
+        let model = patient_model(db, &job.clinic_id, header.model_id).await?;
         trials.push(StudyTrialInput { id: r.trial_id, patient_id: r.patient_id, metadata, kinematics: r.content, done, model });
     }
     if trials.is_empty() {

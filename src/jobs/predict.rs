@@ -6,10 +6,10 @@
 //! `recommend` and `insole_study` share: its parameters, the stance of a
 //! stored trial, its reference torques, its errors.
 
-use super::input::{model_fields, model_for, model_of_kinematics, stored_metadata, JobInput, KinematicsInput, ModelText};
+use super::input::{job_trial, model_fields, model_for, patient_model, stored_metadata, JobInput, KinematicsInput, ModelText, ResultHeader};
 use super::outcome::{JobError, JobOutput, Progress};
 use crate::insoles::{default_threads, run_sweep_with_progress, ControllerMode, Insole, PredictError, Prediction, StanceTrial, SweepResult};
-use crate::store::{ClaimedJob, Db, ResultKind};
+use crate::store::{ClaimedJob, Db, JobKind, ResultKind};
 use crate::upload_metadata::TrialMetadata;
 use serde::Serialize;
 use serde_json::{json, Value};
@@ -34,19 +34,12 @@ struct PredictionResult<'a> {
 
 /// The trial and its stored kinematics.
 pub(super) async fn load(db: &Db, job: &ClaimedJob) -> Result<JobInput, JobError> {
-    let trial_id = job
-        .trial_id
-        .as_deref()
-        .ok_or_else(|| JobError::fatal("job.invalid", "The job has no trial.", "predict without trial_id"))?;
-    let trial = db
-        .get_trial(&job.clinic_id, trial_id)
-        .await?
-        .ok_or_else(|| JobError::fatal("trial.gone", "The trial was deleted.", "trial not found"))?;
+    let (trial_id, trial) = job_trial(db, job, JobKind::Predict).await?;
     let metadata = stored_metadata(&trial.metadata)?;
     let kinematics = db.trial_result(&job.clinic_id, trial_id, ResultKind::Kinematics).await?.ok_or_else(|| {
         JobError::fatal("predict.no_kinematics", "The trial has no estimated kinematics to predict from.", "no kinematics result")
     })?;
-    let model = model_of_kinematics(db, &job.clinic_id, &kinematics).await?;
+    let model = patient_model(db, &job.clinic_id, ResultHeader::of(&kinematics).model_id).await?;
     let trial = KinematicsInput { id: trial_id.to_string(), metadata, kinematics, model };
     Ok(JobInput::Predict { trial, params: job.params.clone() })
 }

@@ -20,6 +20,9 @@ pub use crate::contact::PlatePose;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct MarkerSetName(Option<MarkerSet>);
 
+/// What a `marker_set` must be, as its errors say.
+const MARKER_SET_EXPECTED: &str = "expected one of mo, amp, pig, pige, 2m, 1m, none";
+
 impl MarkerSetName {
     /// `none`: the markers are stored, nothing is estimated.
     pub const NONE: MarkerSetName = MarkerSetName(None);
@@ -65,7 +68,7 @@ impl Serialize for MarkerSetName {
 impl<'de> Deserialize<'de> for MarkerSetName {
     fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
         let s = String::deserialize(deserializer)?;
-        MarkerSetName::parse(&s).ok_or_else(|| serde::de::Error::custom("expected one of mo, amp, pig, pige, 2m, 1m, none"))
+        MarkerSetName::parse(&s).ok_or_else(|| serde::de::Error::custom(MARKER_SET_EXPECTED))
     }
 }
 
@@ -179,7 +182,7 @@ pub fn parse_metadata(text: &[u8]) -> Result<TrialMetadata, FieldError> {
         None if kind == TrialKind::Static => MarkerSetName::set(MarkerSet::Mo),
         None => MarkerSetName::set(MarkerSet::Pige),
         Some(Value::String(s)) => MarkerSetName::parse(s)
-            .ok_or_else(|| field_err("marker_set", "expected one of mo, amp, pig, pige, 2m, 1m, none"))?,
+            .ok_or_else(|| field_err("marker_set", MARKER_SET_EXPECTED))?,
         Some(_) => return Err(field_err("marker_set", "expected a string")),
     };
     let marker_map = match obj.get("marker_map") {
